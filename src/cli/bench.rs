@@ -1,0 +1,148 @@
+//! `empower bench`: prints performance figures (never asserted in tests).
+
+use anyhow::{bail, Result};
+use clap::Args;
+use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentMap};
+use empower::gridworld::{GridMap, Gridworld};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// What to measure: empowerment (default: everything available).
+    pub what: Vec<String>,
+    /// Map to measure on.
+    #[arg(long, default_value = "paper")]
+    pub map: String,
+    /// Repetitions for short runs (the median is printed).
+    #[arg(long, default_value_t = 7)]
+    pub runs: usize,
+    /// Skip the long stochastic E_λ run.
+    #[arg(long)]
+    pub skip_discounted: bool,
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    let what = if a.what.is_empty() { vec!["empowerment".to_string()] } else { a.what.clone() };
+    for w in &what {
+        match w.as_str() {
+            "empowerment" => bench_empowerment(&a)?,
+            other => bail!("unknown bench {other:?}: expected empowerment"),
+        }
+    }
+    Ok(())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn timed(world: &Gridworld, cfg: &EmpowermentConfig, runs: usize) -> Result<(f64, EmpowermentMap)> {
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..runs.max(1) {
+        let t = Instant::now();
+        let m = empowerment::compute(world, cfg, None)?;
+        times.push(t.elapsed().as_secs_f64());
+        last = Some(m);
+    }
+    Ok((median(times), last.unwrap()))
+}
+
+fn max_gap(m: &EmpowermentMap, k: usize) -> f64 {
+    m.states.iter().map(|s| s.horizons[&k].width()).fold(0.0, f64::max)
+}
+
+fn bench_empowerment(a: &BenchArgs) -> Result<()> {
+    let map = GridMap::load(&a.map)?;
+    println!("== bench empowerment: map '{}' ({} free cells), {} threads", map.name, map.walls.iter().filter(|w| !**w).count(), rayon::current_num_threads());
+    // (a) deterministic E_λ.
+    let det = Gridworld::new(map.clone(), 0.0)?;
+    let cfg = EmpowermentConfig {
+        horizons: vec![],
+        discounted: Some(Discount::default()),
+        ..Default::default()
+    };
+    let (t, _) = timed(&det, &cfg, a.runs.max(3) * 3)?;
+    println!("(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33) + π*: median {:.2} ms over {} runs", t * 1e3, a.runs.max(3) * 3);
+
+    // (b) stochastic 5-step.
+    let sto = Gridworld::new(map.clone(), 0.2)?;
+    for tol in [1e-4, 1e-6] {
+        let cfg = EmpowermentConfig {
+            slip: 0.2,
+            horizons: vec![5],
+            discounted: None,
+            tol_bits: tol,
+            ..Default::default()
+        };
+        let (t, m) = timed(&sto, &cfg, a.runs)?;
+        let st = &m.stats[0];
+        println!(
+            "(b) stochastic p=0.2, 5-step, gap ≤ {tol:e} bits: median {:.3} s over {} runs; {} classes; max certified gap {:.2e} bits; BA iterations mean {:.1}, max {}",
+            t,
+            a.runs,
+            m.classes,
+            max_gap(&m, 5),
+            st.ba_iterations_total as f64 / m.classes as f64,
+            st.ba_iterations_max
+        );
+    }
+    let cfg = EmpowermentConfig {
+        slip: 0.2,
+        horizons: (1..=5).collect(),
+        discounted: None,
+        ..Default::default()
+    };
+    let m = empowerment::compute(&sto, &cfg, None)?;
+    println!("    distinct rows per neighbourhood class vs 5^n sequences (p=0.2, {} classes at radius 5):", m.classes);
+    println!("    {:>3} {:>10} {:>10} {:>10} {:>12}", "n", "5^n", "mean rows", "max rows", "BA it mean");
+    for st in &m.stats {
+        println!(
+            "    {:>3} {:>10} {:>10.1} {:>10} {:>12.1}",
+            st.horizon,
+            st.sequences,
+            st.rows_total as f64 / m.classes as f64,
+            st.rows_max,
+            st.ba_iterations_total as f64 / m.classes as f64
+        );
+    }
+    if a.skip_discounted {
+        return Ok(());
+    }
+    // (c) stochastic E_λ.
+    let cfg = EmpowermentConfig {
+        slip: 0.2,
+        horizons: vec![],
+        discounted: Some(Discount::default()),
+        ..Default::default()
+    };
+    let t = Instant::now();
+    let m = empowerment::compute(&sto, &cfg, None)?;
+    let secs = t.elapsed().as_secs_f64();
+    let widths: Vec<f64> = m.states.iter().map(|s| s.discounted.unwrap().width()).collect();
+    let vals: Vec<f64> = m.states.iter().map(|s| s.discounted.unwrap().value).collect();
+    println!(
+        "(c) stochastic p=0.2 E_λ (λ 0.95, H 32): {:.1} s, {} classes; E_λ lower-bound mean {:.3} bits; interval width mean {:.3} bits, max {:.3} (relative mean {:.2} %)",
+        secs,
+        m.classes,
+        vals.iter().sum::<f64>() / vals.len() as f64,
+        widths.iter().sum::<f64>() / widths.len() as f64,
+        widths.iter().copied().fold(0.0, f64::max),
+        100.0 * widths.iter().zip(&vals).map(|(w, v)| w / v.max(1e-12)).sum::<f64>() / widths.len() as f64
+    );
+    println!("    {:>3} {:>12} {:>10} {:>10} {:>10} {:>12} {:>10}", "n", "5^n", "exact cls", "interval", "mean rows", "mean width", "BA it max");
+    for st in &m.stats {
+        let w: f64 = m.states.iter().map(|s| s.horizons[&st.horizon].width()).sum::<f64>() / m.states.len() as f64;
+        let mean_rows = if st.classes_exact > 0 {
+            format!("{:.0}", st.rows_total as f64 / st.classes_exact as f64)
+        } else {
+            "-".into()
+        };
+        println!(
+            "    {:>3} {:>12.3e} {:>10} {:>10} {:>10} {:>12.4} {:>10}",
+            st.horizon, st.sequences, st.classes_exact, st.classes_interval, mean_rows, w, st.ba_iterations_max
+        );
+    }
+    Ok(())
+}

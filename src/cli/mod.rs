@@ -1,0 +1,29 @@
+//! Command-line interface (SPEC §2.2).
+
+mod bench;
+mod map;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "empower", version, about = "Empowerment-based policy pre-training (Schneider et al., 2025)")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Compute an empowerment map (n-step and/or discounted), with JSON and PNG output.
+    Map(map::MapArgs),
+    /// Print performance figures.
+    Bench(bench::BenchArgs),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Map(a) => map::run(a),
+        Command::Bench(a) => bench::run(a),
+    }
+}

@@ -1,0 +1,262 @@
+//! Channel capacity by an accelerated Blahut–Arimoto iteration that stops on
+//! Blahut's certified bounds.
+//!
+//! For an input distribution p with output q = pW and D_x = KL(W_x ‖ q):
+//! `L = log Σ_x p_x e^{D_x} ≤ C ≤ U = max_x D_x`. We stop when U − L ≤ tol.
+//! The update is the over-relaxed (natural-gradient, Matz & Duhamel 2004)
+//! step p'_x ∝ p_x e^{μ D_x}; μ = 1 is plain BA (monotone), larger μ is tried
+//! and kept while the mutual information keeps increasing.
+//! Inputs whose mass has collapsed are set aside to save work; the final
+//! upper bound is always taken over *all* inputs, and set-aside inputs that
+//! would break the gap are brought back, so the bounds stay certified.
+
+use std::f64::consts::LN_2;
+
+/// A discrete memoryless channel as sparse rows (CSR): row x is W(·|x).
+#[derive(Debug, Clone, Default)]
+pub struct Channel {
+    pub num_outputs: usize,
+    /// Row x spans `offsets[x]..offsets[x+1]` of `cols`/`probs`.
+    pub offsets: Vec<usize>,
+    pub cols: Vec<u32>,
+    pub probs: Vec<f64>,
+}
+
+impl Channel {
+    pub fn new(num_outputs: usize) -> Channel {
+        Channel {
+            num_outputs,
+            offsets: vec![0],
+            cols: Vec::new(),
+            probs: Vec::new(),
+        }
+    }
+
+    /// From a dense row-stochastic matrix (tests, small channels).
+    pub fn from_dense(rows: &[Vec<f64>]) -> Channel {
+        let mut ch = Channel::new(rows.first().map_or(0, |r| r.len()));
+        for r in rows {
+            ch.push_row(r.iter().enumerate().filter(|(_, &p)| p > 0.0).map(|(j, &p)| (j as u32, p)));
+        }
+        ch
+    }
+
+    pub fn push_row(&mut self, entries: impl IntoIterator<Item = (u32, f64)>) {
+        for (j, p) in entries {
+            self.cols.push(j);
+            self.probs.push(p);
+        }
+        self.offsets.push(self.cols.len());
+    }
+
+    pub fn num_inputs(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    pub fn nnz(&self) -> usize {
+        self.cols.len()
+    }
+
+    fn row(&self, x: usize) -> (&[u32], &[f64]) {
+        let (a, b) = (self.offsets[x], self.offsets[x + 1]);
+        (&self.cols[a..b], &self.probs[a..b])
+    }
+}
+
+/// Stopping rule and limits.
+#[derive(Debug, Clone, Copy)]
+pub struct BaOptions {
+    /// Certified gap U − L to reach, in bits (default 1e-4).
+    pub tol_bits: f64,
+    /// Safety cap on iterations; if reached, the bounds are still valid.
+    pub max_iter: usize,
+}
+
+impl Default for BaOptions {
+    fn default() -> Self {
+        BaOptions {
+            tol_bits: 1e-4,
+            max_iter: 100_000,
+        }
+    }
+}
+
+/// Result of a capacity computation; values in bits.
+#[derive(Debug, Clone)]
+pub struct BaResult {
+    /// The certified lower bound L (within `upper - lower` of C).
+    pub value: f64,
+    pub lower: f64,
+    pub upper: f64,
+    pub iterations: usize,
+    /// Input distribution reaching `value` (capacity-achieving up to the gap).
+    pub input: Vec<f64>,
+}
+
+/// Computes D_x = Σ_y W log(W/q) for the listed inputs, given log q.
+fn divergences(ch: &Channel, neg_h: &[f64], log_q: &[f64], xs: &[u32], d: &mut [f64]) {
+    for &x in xs {
+        let (cols, probs) = ch.row(x as usize);
+        let mut cross = 0.0;
+        for (j, p) in cols.iter().zip(probs) {
+            cross += p * log_q[*j as usize];
+        }
+        d[x as usize] = neg_h[x as usize] - cross;
+    }
+}
+
+fn output_log(ch: &Channel, p: &[f64], xs: &[u32], q: &mut [f64], log_q: &mut [f64]) {
+    q.iter_mut().for_each(|v| *v = 0.0);
+    for &x in xs {
+        let px = p[x as usize];
+        let (cols, probs) = ch.row(x as usize);
+        for (j, w) in cols.iter().zip(probs) {
+            q[*j as usize] += px * w;
+        }
+    }
+    for (lq, &v) in log_q.iter_mut().zip(q.iter()) {
+        // Outputs with q = 0 are only hit by rows with p = 0; a huge finite
+        // value keeps D of such rows large (as it truly is) without NaNs.
+        *lq = if v > 0.0 { v.ln() } else { -745.0 };
+    }
+}
+
+/// Capacity of `ch` (bits) with certified bounds.
+pub fn capacity(ch: &Channel, opts: &BaOptions) -> BaResult {
+    capacity_from(ch, opts, None)
+}
+
+/// As [`capacity`], starting from a given input distribution (warm start).
+pub fn capacity_from(ch: &Channel, opts: &BaOptions, init: Option<&[f64]>) -> BaResult {
+    let n = ch.num_inputs();
+    if n == 0 {
+        return BaResult {
+            value: 0.0,
+            lower: 0.0,
+            upper: 0.0,
+            iterations: 0,
+            input: vec![],
+        };
+    }
+    let tol = opts.tol_bits.max(1e-13) * LN_2;
+    let neg_h: Vec<f64> = (0..n)
+        .map(|x| {
+            let (_, probs) = ch.row(x);
+            probs.iter().filter(|&&w| w > 0.0).map(|w| w * w.ln()).sum()
+        })
+        .collect();
+    let mut p = match init {
+        Some(init) if init.len() == n && init.iter().sum::<f64>() > 0.0 => {
+            // Mix in a little uniform mass so no input starts dead.
+            let s: f64 = init.iter().sum();
+            init.iter().map(|v| 0.99 * v / s + 0.01 / n as f64).collect::<Vec<_>>()
+        }
+        _ => vec![1.0 / n as f64; n],
+    };
+    let all: Vec<u32> = (0..n as u32).collect();
+    let mut active = all.clone();
+    let mut q = vec![0.0; ch.num_outputs];
+    let mut log_q = vec![0.0; ch.num_outputs];
+    let mut d = vec![0.0; n];
+    let mut p_new = vec![0.0; n];
+    let mut d_new = vec![0.0; n];
+
+    output_log(ch, &p, &active, &mut q, &mut log_q);
+    divergences(ch, &neg_h, &log_q, &active, &mut d);
+    let info = |p: &[f64], d: &[f64], xs: &[u32]| xs.iter().map(|&x| p[x as usize] * d[x as usize]).sum::<f64>();
+    let mut i_cur = info(&p, &d, &active);
+    let mut mu = 1.0f64;
+    let mut iterations = 0;
+    let mut best_lower = f64::NEG_INFINITY;
+    loop {
+        // Bounds for the current p over the active set.
+        let u_act = active.iter().map(|&x| d[x as usize]).fold(f64::NEG_INFINITY, f64::max);
+        let lse = active
+            .iter()
+            .map(|&x| p[x as usize] * (d[x as usize] - u_act).exp())
+            .sum::<f64>()
+            .ln()
+            + u_act;
+        best_lower = best_lower.max(lse).max(i_cur);
+        if u_act - best_lower <= tol || iterations >= opts.max_iter {
+            // Certify over every input, including those set aside.
+            if active.len() < n {
+                let inactive: Vec<u32> = {
+                    let mut mark = vec![false; n];
+                    active.iter().for_each(|&x| mark[x as usize] = true);
+                    (0..n as u32).filter(|&x| !mark[x as usize]).collect()
+                };
+                divergences(ch, &neg_h, &log_q, &inactive, &mut d);
+                let back: Vec<u32> = inactive
+                    .iter()
+                    .copied()
+                    .filter(|&x| d[x as usize] > best_lower + tol)
+                    .collect();
+                if !back.is_empty() && iterations < opts.max_iter {
+                    for &x in &back {
+                        p[x as usize] = 1e-9;
+                    }
+                    let s: f64 = p.iter().sum();
+                    p.iter_mut().for_each(|v| *v /= s);
+                    active = all.iter().copied().filter(|&x| p[x as usize] > 0.0).collect();
+                    output_log(ch, &p, &active, &mut q, &mut log_q);
+                    divergences(ch, &neg_h, &log_q, &active, &mut d);
+                    i_cur = info(&p, &d, &active);
+                    mu = 1.0;
+                    continue;
+                }
+            }
+            let upper = d.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let lower = best_lower.min(upper);
+            return BaResult {
+                value: lower / LN_2,
+                lower: lower / LN_2,
+                upper: upper / LN_2,
+                iterations,
+                input: p,
+            };
+        }
+        iterations += 1;
+        // Over-relaxed step with adaptive μ.
+        loop {
+            let mut s = 0.0;
+            for &x in &active {
+                let v = p[x as usize] * (mu * (d[x as usize] - u_act)).exp();
+                p_new[x as usize] = v;
+                s += v;
+            }
+            for &x in &active {
+                p_new[x as usize] /= s;
+            }
+            output_log(ch, &p_new, &active, &mut q, &mut log_q);
+            divergences(ch, &neg_h, &log_q, &active, &mut d_new);
+            let i_new = info(&p_new, &d_new, &active);
+            if i_new >= i_cur || mu <= 1.0 {
+                std::mem::swap(&mut p, &mut p_new);
+                std::mem::swap(&mut d, &mut d_new);
+                i_cur = i_new;
+                mu = (mu * 1.5).min(256.0);
+                break;
+            }
+            mu = (mu * 0.5).max(1.0);
+        }
+        // Set aside inputs whose mass has collapsed.
+        if iterations % 8 == 0 && active.len() > 1 {
+            let thresh = 1e-14;
+            let before = active.len();
+            active.retain(|&x| p[x as usize] > thresh);
+            if active.len() < before {
+                for x in 0..n {
+                    if p[x] <= thresh {
+                        p[x] = 0.0;
+                    }
+                }
+                let s: f64 = active.iter().map(|&x| p[x as usize]).sum();
+                active.iter().for_each(|&x| p[x as usize] /= s);
+                output_log(ch, &p, &active, &mut q, &mut log_q);
+                divergences(ch, &neg_h, &log_q, &active, &mut d);
+                i_cur = info(&p, &d, &active);
+            }
+        }
+    }
+}

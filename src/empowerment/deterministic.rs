@@ -1,0 +1,87 @@
+//! Deterministic fast path: E_n(s) = log2 |ball of radius n around s|
+//! (with `stay`, the states reachable in exactly n steps are those within n
+//! moves). One BFS per state gives every horizon.
+
+use crate::gridworld::{Gridworld, ACTIONS, NUM_ACTIONS};
+use rayon::prelude::*;
+
+/// All-pairs shortest-path distances, one BFS per state (row-major n×n,
+/// `u16::MAX` = unreachable).
+pub struct Distances {
+    pub n: usize,
+    pub d: Vec<u16>,
+}
+
+impl Distances {
+    pub fn get(&self, a: usize, b: usize) -> u16 {
+        self.d[a * self.n + b]
+    }
+}
+
+pub fn all_distances(world: &Gridworld) -> Distances {
+    let n = world.num_states();
+    let mut d = vec![u16::MAX; n * n];
+    d.par_chunks_mut(n).enumerate().for_each(|(s, row)| {
+        let mut queue = Vec::with_capacity(n);
+        queue.push(s as u32);
+        row[s] = 0;
+        let mut head = 0;
+        while head < queue.len() {
+            let u = queue[head] as usize;
+            head += 1;
+            for a in &ACTIONS[..4] {
+                let v = world.step_det(u, *a);
+                if row[v] == u16::MAX {
+                    row[v] = row[u] + 1;
+                    queue.push(v as u32);
+                }
+            }
+        }
+    });
+    Distances { n, d }
+}
+
+/// ball[k] = number of states within k moves of s, for k = 0..=max_k.
+pub fn ball_sizes(dist: &Distances, s: usize, max_k: usize) -> Vec<u32> {
+    let mut counts = vec![0u32; max_k + 1];
+    for &x in &dist.d[s * dist.n..(s + 1) * dist.n] {
+        if (x as usize) <= max_k {
+            counts[x as usize] += 1;
+        }
+    }
+    for k in 1..=max_k {
+        counts[k] += counts[k - 1];
+    }
+    counts
+}
+
+/// A capacity-achieving first-action distribution for horizon n: the output
+/// must be uniform over the ball; each endpoint's mass is split uniformly
+/// over the first actions from which it is still reachable in n − 1 moves.
+pub fn policy(world: &Gridworld, dist: &Distances, s: usize, n: usize) -> [f64; NUM_ACTIONS] {
+    let n = n.max(1);
+    let succ: Vec<usize> = ACTIONS.iter().map(|&a| world.step_det(s, a)).collect();
+    let mut out = [0.0; NUM_ACTIONS];
+    let mut total = 0.0;
+    for e in 0..world.num_states() {
+        if dist.get(s, e) as usize > n {
+            continue;
+        }
+        let mut ok = [false; NUM_ACTIONS];
+        let mut k = 0;
+        for a in 0..NUM_ACTIONS {
+            if (dist.get(succ[a], e) as usize) < n {
+                ok[a] = true;
+                k += 1;
+            }
+        }
+        for a in 0..NUM_ACTIONS {
+            if ok[a] {
+                out[a] += 1.0 / k as f64;
+            }
+        }
+        total += 1.0;
+    }
+    out.iter_mut().for_each(|v| *v /= total);
+    out
+}

@@ -1,0 +1,49 @@
+//! Observations: one-hot cell index, or an RGB image (SPEC §1.1).
+
+use super::Gridworld;
+
+/// Colours of the RGB observation.
+pub const WALL_RGB: [u8; 3] = [128, 128, 128];
+pub const FREE_RGB: [u8; 3] = [0, 0, 0];
+pub const AGENT_RGB: [u8; 3] = [255, 0, 0];
+pub const GOAL_RGB: [u8; 3] = [0, 255, 0];
+
+/// One-hot vector of the agent's state (length = number of free cells).
+pub fn one_hot(world: &Gridworld, state: usize) -> Vec<f32> {
+    let mut v = vec![0.0; world.num_states()];
+    v[state] = 1.0;
+    v
+}
+
+/// Image height, width and channels for a pixels-per-cell scale.
+pub fn rgb_shape(world: &Gridworld, pixels_per_cell: usize) -> (usize, usize, usize) {
+    (world.map.rows * pixels_per_cell, world.map.cols * pixels_per_cell, 3)
+}
+
+/// Row-major HWC RGB image: walls grey, free black, agent red, goal green
+/// (the agent is drawn over the goal when they coincide).
+pub fn rgb(world: &Gridworld, agent: usize, goal: Option<usize>, pixels_per_cell: usize) -> Vec<u8> {
+    let (h, w, _) = rgb_shape(world, pixels_per_cell);
+    let mut img = vec![0u8; h * w * 3];
+    let cols = world.map.cols;
+    let paint = |img: &mut Vec<u8>, r: usize, c: usize, rgb: [u8; 3]| {
+        for y in r * pixels_per_cell..(r + 1) * pixels_per_cell {
+            for x in c * pixels_per_cell..(c + 1) * pixels_per_cell {
+                img[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&rgb);
+            }
+        }
+    };
+    for r in 0..world.map.rows {
+        for c in 0..cols {
+            let col = if world.map.walls[r * cols + c] { WALL_RGB } else { FREE_RGB };
+            paint(&mut img, r, c, col);
+        }
+    }
+    if let Some(g) = goal {
+        let (r, c) = world.cells[g];
+        paint(&mut img, r, c, GOAL_RGB);
+    }
+    let (r, c) = world.cells[agent];
+    paint(&mut img, r, c, AGENT_RGB);
+    img
+}

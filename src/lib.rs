@@ -1,0 +1,8 @@
+//! `empower`: empowerment-based policy pre-training (Schneider et al., 2025).
+//!
+//! The algorithm core ([`gridworld`], [`empowerment`]) knows nothing of any
+//! middleware; the binary's subcommands are thin layers over it.
+
+pub mod empowerment;
+pub mod gridworld;
+pub mod plot;
