@@ -23,7 +23,11 @@ impl Image {
         for _ in 0..width * height {
             data.extend_from_slice(&bg);
         }
-        Image { width, height, data }
+        Image {
+            width,
+            height,
+            data,
+        }
     }
 
     pub fn put(&mut self, x: usize, y: usize, c: [u8; 3]) {
@@ -56,7 +60,11 @@ impl Image {
     pub fn text(&mut self, x: usize, y: usize, s: &str, scale: usize, c: [u8; 3]) -> usize {
         for (i, ch) in s.chars().enumerate() {
             let code = ch as usize;
-            let glyph = if code < 128 { BASIC_LEGACY[code] } else { BASIC_LEGACY[b'?' as usize] };
+            let glyph = if code < 128 {
+                BASIC_LEGACY[code]
+            } else {
+                BASIC_LEGACY[b'?' as usize]
+            };
             for (row, bits) in glyph.iter().enumerate() {
                 for col in 0..8 {
                     if bits >> col & 1 == 1 {
@@ -94,11 +102,13 @@ impl Image {
 
     pub fn write_png(&self, path: &Path) -> std::io::Result<()> {
         let file = std::fs::File::create(path)?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), self.width as u32, self.height as u32);
+        let mut enc =
+            png::Encoder::new(BufWriter::new(file), self.width as u32, self.height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         let mut w = enc.write_header().map_err(std::io::Error::other)?;
-        w.write_image_data(&self.data).map_err(std::io::Error::other)?;
+        w.write_image_data(&self.data)
+            .map_err(std::io::Error::other)?;
         Ok(())
     }
 }
@@ -121,7 +131,11 @@ pub fn viridis(t: f64) -> [u8; 3] {
         [0xB4, 0xDE, 0x2C],
         [0xFD, 0xE7, 0x25],
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let x = t * (P.len() - 1) as f64;
     let i = (x.floor() as usize).min(P.len() - 2);
     let f = x - i as f64;
@@ -155,14 +169,22 @@ fn label(v: f64) -> String {
 
 /// Panels side by side, each with its own colour bar, under a title.
 pub fn heatmap_figure(title: &str, panels: &[Panel]) -> Image {
-    let max_dim = panels.iter().map(|p| p.rows.max(p.cols)).max().unwrap_or(1).max(1);
+    let max_dim = panels
+        .iter()
+        .map(|p| p.rows.max(p.cols))
+        .max()
+        .unwrap_or(1)
+        .max(1);
     let px = (320 / max_dim).clamp(4, 24);
     let bar_w = 14;
     let label_w = text_width("000.0", 1) + 6;
     let pad = 16;
     let title_h = 34;
     let sub_h = 18;
-    let panel_ws: Vec<usize> = panels.iter().map(|p| p.cols * px + 8 + bar_w + label_w).collect();
+    let panel_ws: Vec<usize> = panels
+        .iter()
+        .map(|p| p.cols * px + 8 + bar_w + label_w)
+        .collect();
     let grid_h = panels.iter().map(|p| p.rows * px).max().unwrap_or(0);
     let width = pad + panel_ws.iter().map(|w| w + pad).sum::<usize>();
     let width = width.max(text_width(title, 2) + 2 * pad);
@@ -189,10 +211,22 @@ pub fn heatmap_figure(title: &str, panels: &[Panel]) -> Image {
         if let Some((r, c)) = p.marker {
             img.rect(x0 + c * px, y0 + r * px, px, px, [255, 0, 0]);
             if px > 6 {
-                img.rect(x0 + c * px + 1, y0 + r * px + 1, px - 2, px - 2, [255, 0, 0]);
+                img.rect(
+                    x0 + c * px + 1,
+                    y0 + r * px + 1,
+                    px - 2,
+                    px - 2,
+                    [255, 0, 0],
+                );
             }
         }
-        img.rect(x0.saturating_sub(1), y0 - 1, p.cols * px + 2, p.rows * px + 2, BLACK);
+        img.rect(
+            x0.saturating_sub(1),
+            y0 - 1,
+            p.cols * px + 2,
+            p.rows * px + 2,
+            BLACK,
+        );
         // Colour bar.
         let bx = x0 + p.cols * px + 8;
         let bh = p.rows * px;
@@ -205,9 +239,21 @@ pub fn heatmap_figure(title: &str, panels: &[Panel]) -> Image {
             img.text(bx + bar_w + 3, y0, "n/a", 1, BLACK);
         } else {
             img.text(bx + bar_w + 3, y0, &label(hi), 1, BLACK);
-            img.text(bx + bar_w + 3, y0 + bh.saturating_sub(8), &label(lo), 1, BLACK);
+            img.text(
+                bx + bar_w + 3,
+                y0 + bh.saturating_sub(8),
+                &label(lo),
+                1,
+                BLACK,
+            );
             if bh > 40 {
-                img.text(bx + bar_w + 3, y0 + bh / 2 - 4, &label((lo + hi) / 2.0), 1, BLACK);
+                img.text(
+                    bx + bar_w + 3,
+                    y0 + bh / 2 - 4,
+                    &label((lo + hi) / 2.0),
+                    1,
+                    BLACK,
+                );
             }
         }
         x0 += pw + pad;

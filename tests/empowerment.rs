@@ -70,14 +70,20 @@ fn deterministic_is_log_ball_size_brute_force() {
             let mut prev = -1.0;
             for n in 1..=5 {
                 let e = m.states[s].horizons[&n].value;
-                assert!((e - (brute_reachable(&w, s, n) as f64).log2()).abs() < 1e-12, "{name} s {s} n {n}");
+                assert!(
+                    (e - (brute_reachable(&w, s, n) as f64).log2()).abs() < 1e-12,
+                    "{name} s {s} n {n}"
+                );
                 assert!(e >= prev, "non-decreasing");
                 prev = e;
             }
             let (r, c) = w.cells[s];
             let free_nb = [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)]
                 .iter()
-                .filter(|(dr, dc)| w.map.is_free(r as isize + *dr as isize, c as isize + *dc as isize))
+                .filter(|(dr, dc)| {
+                    w.map
+                        .is_free(r as isize + *dr as isize, c as isize + *dc as isize)
+                })
                 .count();
             assert!((m.states[s].horizons[&1].value - ((1 + free_nb) as f64).log2()).abs() < 1e-12);
             let p: f64 = m.states[s].policy.iter().sum();
@@ -108,7 +114,9 @@ fn discounted_sum_matches_definition() {
     };
     let m = compute(&w, &c, None).unwrap();
     for s in [0, 40, 103] {
-        let expected: f64 = (0..=6).map(|k| 0.9f64.powi(k) * (brute_reachable(&w, s, k as usize + 1) as f64).log2()).sum();
+        let expected: f64 = (0..=6)
+            .map(|k| 0.9f64.powi(k) * (brute_reachable(&w, s, k as usize + 1) as f64).log2())
+            .sum();
         assert!((m.states[s].discounted.unwrap().value - expected).abs() < 1e-9);
     }
 }
@@ -116,7 +124,17 @@ fn discounted_sum_matches_definition() {
 fn naive_capacity(w: &Gridworld, s: usize, n: usize) -> (f64, usize) {
     let rows = naive_rows(w, s, n);
     let ch = Channel::from_dense(&rows);
-    (capacity(&ch, &BaOptions { tol_bits: 1e-9, max_iter: 1_000_000 }).value, rows.len())
+    (
+        capacity(
+            &ch,
+            &BaOptions {
+                tol_bits: 1e-9,
+                max_iter: 1_000_000,
+            },
+        )
+        .value,
+        rows.len(),
+    )
 }
 
 #[test]
@@ -131,7 +149,12 @@ fn stochastic_dedup_matches_naive_enumeration() {
                 let (exact, _) = naive_capacity(&w, s, n);
                 let iv = m.states[s].horizons[&n];
                 assert!(iv.exact);
-                assert!((iv.value - exact).abs() < 1e-6, "slip {slip} s {s} n {n}: {} vs {}", iv.value, exact);
+                assert!(
+                    (iv.value - exact).abs() < 1e-6,
+                    "slip {slip} s {s} n {n}: {} vs {}",
+                    iv.value,
+                    exact
+                );
                 assert!(iv.lower <= exact + 1e-8 && exact <= iv.upper + 1e-8);
             }
         }
@@ -139,7 +162,12 @@ fn stochastic_dedup_matches_naive_enumeration() {
         // small map's walls make some moves equal to `stay` already at n = 1).
         assert!(m.stats[0].rows_max <= 5);
         for st in m.stats.iter().skip(1) {
-            assert!((st.rows_max as f64) < st.sequences, "n {}: {} rows", st.horizon, st.rows_max);
+            assert!(
+                (st.rows_max as f64) < st.sequences,
+                "n {}: {} rows",
+                st.horizon,
+                st.rows_max
+            );
         }
     }
 }
@@ -154,7 +182,10 @@ fn walls_break_symmetry_and_dedup_counts_distinct_rows() {
         (0..w.num_states())
             .map(|s| {
                 let rows = naive_rows(&w, s, 3);
-                let keys: HashSet<Vec<i64>> = rows.iter().map(|r| r.iter().map(|p| (p * 1e9).round() as i64).collect()).collect();
+                let keys: HashSet<Vec<i64>> = rows
+                    .iter()
+                    .map(|r| r.iter().map(|p| (p * 1e9).round() as i64).collect())
+                    .collect();
                 keys.len()
             })
             .max()
@@ -184,7 +215,10 @@ fn symmetric_states_share_values_and_policies_map_back() {
     let rot = [br[1], br[0], br[3], br[2], br[4]];
     let refl = [br[3], br[2], br[1], br[0], br[4]];
     let close = |a: [f64; 5], b: [f64; 5]| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-9);
-    assert!(close(tl, rot) || close(tl, refl) || close(tl, [tl[2], tl[3], tl[0], tl[1], tl[4]]), "{tl:?} vs {br:?}");
+    assert!(
+        close(tl, rot) || close(tl, refl) || close(tl, [tl[2], tl[3], tl[0], tl[1], tl[4]]),
+        "{tl:?} vs {br:?}"
+    );
     // Moving into walls from the top-left corner is the same as staying:
     // mass on up/left should not exceed that on down/right.
     assert!(tl[1] + tl[3] >= tl[0] + tl[2] - 1e-9, "{tl:?}");
@@ -209,11 +243,24 @@ fn certified_intervals_contain_exact_values() {
             if !b.exact {
                 intervals += 1;
             }
-            assert!(b.lower <= e.upper + 1e-9, "s {s} n {n}: lower {} > exact {}", b.lower, e.value);
-            assert!(b.upper >= e.lower - 1e-9, "s {s} n {n}: upper {} < exact {}", b.upper, e.value);
+            assert!(
+                b.lower <= e.upper + 1e-9,
+                "s {s} n {n}: lower {} > exact {}",
+                b.lower,
+                e.value
+            );
+            assert!(
+                b.upper >= e.lower - 1e-9,
+                "s {s} n {n}: upper {} < exact {}",
+                b.upper,
+                e.value
+            );
         }
     }
-    assert!(intervals > 100, "budget should force intervals, got {intervals}");
+    assert!(
+        intervals > 100,
+        "budget should force intervals, got {intervals}"
+    );
 }
 
 #[test]

@@ -12,20 +12,75 @@ fn parse(s: &str) -> Result<GridMap, MapError> {
 #[test]
 fn malformed_maps_name_line_and_column() {
     let e = parse("; c\n...\n..\n").unwrap_err();
-    assert!(matches!(e, MapError::Ragged { line: 3, column: 3, found: 2, expected: 3, .. }), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            MapError::Ragged {
+                line: 3,
+                column: 3,
+                found: 2,
+                expected: 3,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     assert!(e.to_string().contains("line 3, column 3"), "{e}");
     let e = parse("..\n.x\n").unwrap_err();
-    assert!(matches!(e, MapError::UnknownChar { line: 2, column: 2, ch: 'x', .. }), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            MapError::UnknownChar {
+                line: 2,
+                column: 2,
+                ch: 'x',
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     assert!(e.to_string().contains("test.txt: line 2, column 2"), "{e}");
     let e = parse("; only a comment\n\n").unwrap_err();
     assert!(matches!(e, MapError::Empty { .. }), "{e:?}");
     assert!(e.to_string().contains("line 2, column 1"), "{e}");
     let e = parse("").unwrap_err();
-    assert!(matches!(e, MapError::Empty { line: 1, column: 1, .. }), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            MapError::Empty {
+                line: 1,
+                column: 1,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     let e = parse(";x\n###\n###\n").unwrap_err();
-    assert!(matches!(e, MapError::NoFreeCell { line: 2, column: 1, .. }), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            MapError::NoFreeCell {
+                line: 2,
+                column: 1,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     let e = parse("S.\n.S\n").unwrap_err();
-    assert!(matches!(e, MapError::DuplicateStart { line: 2, column: 2, first_line: 1, first_column: 1, .. }), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            MapError::DuplicateStart {
+                line: 2,
+                column: 2,
+                first_line: 1,
+                first_column: 1,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     let e = GridMap::load("/nonexistent/map.txt").unwrap_err();
     assert!(e.to_string().contains("paper"), "{e}");
 }
@@ -43,7 +98,10 @@ fn shipped_maps() {
     let paper = GridMap::load("paper").unwrap();
     let w = Gridworld::new(paper, 0.0).unwrap();
     assert_eq!(w.num_states(), 835);
-    assert!(w.distances(0).iter().all(|&d| d != u32::MAX), "paper map is connected");
+    assert!(
+        w.distances(0).iter().all(|&d| d != u32::MAX),
+        "paper map is connected"
+    );
     let fr = Gridworld::new(GridMap::load("four_rooms").unwrap(), 0.0).unwrap();
     assert_eq!(fr.num_states(), 104);
     assert!(fr.distances(0).iter().all(|&d| d != u32::MAX));
@@ -72,15 +130,38 @@ fn kernel_rows_sum_to_one_walls_stay_stay_never_slips() {
     let down = w.state_of(2, 1).unwrap();
     let up = w.kernel(s, Action::Up);
     // Up: intended blocked (stay 0.8), slips left (blocked, stay 0.1) and right (0.1).
-    assert!(up.contains(&(s, 0.9)) || up.iter().any(|&(t, p)| t == s && (p - 0.9).abs() < 1e-12), "{up:?}");
-    assert!(up.iter().any(|&(t, p)| t == right && (p - 0.1).abs() < 1e-12), "{up:?}");
+    assert!(
+        up.contains(&(s, 0.9)) || up.iter().any(|&(t, p)| t == s && (p - 0.9).abs() < 1e-12),
+        "{up:?}"
+    );
+    assert!(
+        up.iter()
+            .any(|&(t, p)| t == right && (p - 0.1).abs() < 1e-12),
+        "{up:?}"
+    );
     let r = w.kernel(s, Action::Right);
-    assert!(r.iter().any(|&(t, p)| t == right && (p - 0.8).abs() < 1e-12), "{r:?}");
-    assert!(r.iter().any(|&(t, p)| t == down && (p - 0.1).abs() < 1e-12), "{r:?}");
-    assert!(r.iter().any(|&(t, p)| t == s && (p - 0.1).abs() < 1e-12), "{r:?}");
-    assert_eq!(w.rational_slip().map(|r| (r.intended, r.side, r.denom)), Some((8, 1, 10)));
+    assert!(
+        r.iter()
+            .any(|&(t, p)| t == right && (p - 0.8).abs() < 1e-12),
+        "{r:?}"
+    );
+    assert!(
+        r.iter().any(|&(t, p)| t == down && (p - 0.1).abs() < 1e-12),
+        "{r:?}"
+    );
+    assert!(
+        r.iter().any(|&(t, p)| t == s && (p - 0.1).abs() < 1e-12),
+        "{r:?}"
+    );
+    assert_eq!(
+        w.rational_slip().map(|r| (r.intended, r.side, r.denom)),
+        Some((8, 1, 10))
+    );
     let w4 = Gridworld::new(w.map.clone(), 0.4).unwrap();
-    assert_eq!(w4.rational_slip().map(|r| (r.intended, r.side, r.denom)), Some((3, 1, 5)));
+    assert_eq!(
+        w4.rational_slip().map(|r| (r.intended, r.side, r.denom)),
+        Some((3, 1, 5))
+    );
     assert!(Gridworld::new(w.map.clone(), 1.5).is_err());
 }
 
@@ -90,12 +171,12 @@ fn distances_match_floyd_warshall() {
     let n = w.num_states();
     let inf = u32::MAX / 4;
     let mut d = vec![vec![inf; n]; n];
-    for s in 0..n {
-        d[s][s] = 0;
+    for (s, row) in d.iter_mut().enumerate() {
+        row[s] = 0;
         for a in ACTIONS {
             let t = w.step_det(s, a);
             if t != s {
-                d[s][t] = 1;
+                row[t] = 1;
             }
         }
     }

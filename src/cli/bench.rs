@@ -22,7 +22,11 @@ pub struct BenchArgs {
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
-    let what = if a.what.is_empty() { vec!["empowerment".to_string()] } else { a.what.clone() };
+    let what = if a.what.is_empty() {
+        vec!["empowerment".to_string()]
+    } else {
+        a.what.clone()
+    };
     for w in &what {
         match w.as_str() {
             "empowerment" => bench_empowerment(&a)?,
@@ -50,12 +54,20 @@ fn timed(world: &Gridworld, cfg: &EmpowermentConfig, runs: usize) -> Result<(f64
 }
 
 fn max_gap(m: &EmpowermentMap, k: usize) -> f64 {
-    m.states.iter().map(|s| s.horizons[&k].width()).fold(0.0, f64::max)
+    m.states
+        .iter()
+        .map(|s| s.horizons[&k].width())
+        .fold(0.0, f64::max)
 }
 
 fn bench_empowerment(a: &BenchArgs) -> Result<()> {
     let map = GridMap::load(&a.map)?;
-    println!("== bench empowerment: map '{}' ({} free cells), {} threads", map.name, map.walls.iter().filter(|w| !**w).count(), rayon::current_num_threads());
+    println!(
+        "== bench empowerment: map '{}' ({} free cells), {} threads",
+        map.name,
+        map.walls.iter().filter(|w| !**w).count(),
+        rayon::current_num_threads()
+    );
     // (a) deterministic E_λ.
     let det = Gridworld::new(map.clone(), 0.0)?;
     let cfg = EmpowermentConfig {
@@ -64,7 +76,11 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
         ..Default::default()
     };
     let (t, _) = timed(&det, &cfg, a.runs.max(3) * 3)?;
-    println!("(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33) + π*: median {:.2} ms over {} runs", t * 1e3, a.runs.max(3) * 3);
+    println!(
+        "(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33) + π*: median {:.2} ms over {} runs",
+        t * 1e3,
+        a.runs.max(3) * 3
+    );
 
     // (b) stochastic 5-step.
     let sto = Gridworld::new(map.clone(), 0.2)?;
@@ -96,7 +112,10 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
     };
     let m = empowerment::compute(&sto, &cfg, None)?;
     println!("    distinct rows per neighbourhood class vs 5^n sequences (p=0.2, {} classes at radius 5):", m.classes);
-    println!("    {:>3} {:>10} {:>10} {:>10} {:>12}", "n", "5^n", "mean rows", "max rows", "BA it mean");
+    println!(
+        "    {:>3} {:>10} {:>10} {:>10} {:>12}",
+        "n", "5^n", "mean rows", "max rows", "BA it mean"
+    );
     for st in &m.stats {
         println!(
             "    {:>3} {:>10} {:>10.1} {:>10} {:>12.1}",
@@ -120,8 +139,16 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
     let t = Instant::now();
     let m = empowerment::compute(&sto, &cfg, None)?;
     let secs = t.elapsed().as_secs_f64();
-    let widths: Vec<f64> = m.states.iter().map(|s| s.discounted.unwrap().width()).collect();
-    let vals: Vec<f64> = m.states.iter().map(|s| s.discounted.unwrap().value).collect();
+    let widths: Vec<f64> = m
+        .states
+        .iter()
+        .map(|s| s.discounted.unwrap().width())
+        .collect();
+    let vals: Vec<f64> = m
+        .states
+        .iter()
+        .map(|s| s.discounted.unwrap().value)
+        .collect();
     println!(
         "(c) stochastic p=0.2 E_λ (λ 0.95, H 32): {:.1} s, {} classes; E_λ lower-bound mean {:.3} bits; interval width mean {:.3} bits, max {:.3} (relative mean {:.2} %)",
         secs,
@@ -131,9 +158,17 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
         widths.iter().copied().fold(0.0, f64::max),
         100.0 * widths.iter().zip(&vals).map(|(w, v)| w / v.max(1e-12)).sum::<f64>() / widths.len() as f64
     );
-    println!("    {:>3} {:>12} {:>10} {:>10} {:>10} {:>12} {:>10}", "n", "5^n", "exact cls", "interval", "mean rows", "mean width", "BA it max");
+    println!(
+        "    {:>3} {:>12} {:>10} {:>10} {:>10} {:>12} {:>10}",
+        "n", "5^n", "exact cls", "interval", "mean rows", "mean width", "BA it max"
+    );
     for st in &m.stats {
-        let w: f64 = m.states.iter().map(|s| s.horizons[&st.horizon].width()).sum::<f64>() / m.states.len() as f64;
+        let w: f64 = m
+            .states
+            .iter()
+            .map(|s| s.horizons[&st.horizon].width())
+            .sum::<f64>()
+            / m.states.len() as f64;
         let mean_rows = if st.classes_exact > 0 {
             format!("{:.0}", st.rows_total as f64 / st.classes_exact as f64)
         } else {
@@ -141,7 +176,13 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
         };
         println!(
             "    {:>3} {:>12.3e} {:>10} {:>10} {:>10} {:>12.4} {:>10}",
-            st.horizon, st.sequences, st.classes_exact, st.classes_interval, mean_rows, w, st.ba_iterations_max
+            st.horizon,
+            st.sequences,
+            st.classes_exact,
+            st.classes_interval,
+            mean_rows,
+            w,
+            st.ba_iterations_max
         );
     }
     Ok(())

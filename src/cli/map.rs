@@ -50,10 +50,10 @@ pub struct MapArgs {
     pub policy_horizon: Option<usize>,
     /// Memory budget: stored nonzeros per level and neighbourhood before
     /// falling back to certified intervals.
-    #[arg(long, default_value_t = 400_000)]
+    #[arg(long, default_value_t = 300_000)]
     pub max_nnz: usize,
     /// Rows kept per level in interval (beam) mode.
-    #[arg(long, default_value_t = 400)]
+    #[arg(long, default_value_t = 64)]
     pub beam: usize,
     /// No progress bar.
     #[arg(long)]
@@ -73,8 +73,15 @@ pub fn parse_cell(s: &str, what: &str) -> Result<(usize, usize)> {
     if parts.len() != 2 {
         bail!("{what}: expected ROW,COL (two 0-based integers), got {s:?}");
     }
-    let r = parts[0].parse().with_context(|| format!("{what}: row {:?} is not a non-negative integer", parts[0]))?;
-    let c = parts[1].parse().with_context(|| format!("{what}: column {:?} is not a non-negative integer", parts[1]))?;
+    let r = parts[0]
+        .parse()
+        .with_context(|| format!("{what}: row {:?} is not a non-negative integer", parts[0]))?;
+    let c = parts[1].parse().with_context(|| {
+        format!(
+            "{what}: column {:?} is not a non-negative integer",
+            parts[1]
+        )
+    })?;
     Ok((r, c))
 }
 
@@ -102,7 +109,10 @@ pub fn config_from(a: &MapArgs) -> Result<EmpowermentConfig> {
     Ok(EmpowermentConfig {
         slip: a.slip,
         horizons,
-        discounted: a.discounted.then_some(Discount { lambda: a.lambda, h: a.h }),
+        discounted: a.discounted.then_some(Discount {
+            lambda: a.lambda,
+            h: a.h,
+        }),
         tol_bits: a.tol,
         max_nnz: a.max_nnz,
         beam_rows: a.beam,
@@ -130,12 +140,14 @@ pub fn run(a: MapArgs) -> Result<()> {
     print_summary(&world, &cfg, &em, &a.units, factor);
     if let Some(path) = &a.json {
         let v = to_json(&world, &cfg, &em, &a.units, factor);
-        std::fs::write(path, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing --json {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("writing --json {}", path.display()))?;
         println!("wrote {}", path.display());
     }
     if let Some(path) = &a.png {
         let img = figure(&world, &cfg, &em, goal, &a.units, factor);
-        img.write_png(path).with_context(|| format!("writing --png {}", path.display()))?;
+        img.write_png(path)
+            .with_context(|| format!("writing --png {}", path.display()))?;
         println!("wrote {}", path.display());
     }
     Ok(())
@@ -143,14 +155,23 @@ pub fn run(a: MapArgs) -> Result<()> {
 
 fn stats(values: &[Interval]) -> (f64, f64, f64, f64, usize) {
     let min = values.iter().map(|i| i.value).fold(f64::INFINITY, f64::min);
-    let max = values.iter().map(|i| i.value).fold(f64::NEG_INFINITY, f64::max);
+    let max = values
+        .iter()
+        .map(|i| i.value)
+        .fold(f64::NEG_INFINITY, f64::max);
     let mean = values.iter().map(|i| i.value).sum::<f64>() / values.len() as f64;
     let width = values.iter().map(|i| i.width()).sum::<f64>() / values.len() as f64;
     let inexact = values.iter().filter(|i| !i.exact).count();
     (min, max, mean, width, inexact)
 }
 
-pub fn print_summary(world: &Gridworld, cfg: &EmpowermentConfig, em: &EmpowermentMap, units: &str, f: f64) {
+pub fn print_summary(
+    world: &Gridworld,
+    cfg: &EmpowermentConfig,
+    em: &EmpowermentMap,
+    units: &str,
+    f: f64,
+) {
     println!(
         "map {} ({}x{}, {} free cells), slip {}, units {}, {} neighbourhood classes, {:.3} s",
         world.map.name,
@@ -162,16 +183,27 @@ pub fn print_summary(world: &Gridworld, cfg: &EmpowermentConfig, em: &Empowermen
         em.classes,
         em.seconds
     );
-    println!("{:>10} {:>10} {:>10} {:>10} {:>12}  status", "horizon", "min", "max", "mean", "mean width");
+    println!(
+        "{:>10} {:>10} {:>10} {:>10} {:>12}  status",
+        "horizon", "min", "max", "mean", "mean width"
+    );
     let mut rows: Vec<(String, Vec<Interval>)> = cfg
         .horizons
         .iter()
-        .map(|&k| (format!("E_{k}"), em.states.iter().map(|s| s.horizons[&k].scaled(f)).collect()))
+        .map(|&k| {
+            (
+                format!("E_{k}"),
+                em.states.iter().map(|s| s.horizons[&k].scaled(f)).collect(),
+            )
+        })
         .collect();
     if let Some(d) = cfg.discounted {
         rows.push((
             format!("E_λ(λ={},H={})", d.lambda, d.h),
-            em.states.iter().filter_map(|s| s.discounted.map(|i| i.scaled(f))).collect(),
+            em.states
+                .iter()
+                .filter_map(|s| s.discounted.map(|i| i.scaled(f)))
+                .collect(),
         ));
     }
     for (name, vals) in rows {
@@ -189,7 +221,13 @@ fn iv_json(i: Interval) -> Value {
     json!({"value": i.value, "lower": i.lower, "upper": i.upper, "exact": i.exact})
 }
 
-pub fn to_json(world: &Gridworld, cfg: &EmpowermentConfig, em: &EmpowermentMap, units: &str, f: f64) -> Value {
+pub fn to_json(
+    world: &Gridworld,
+    cfg: &EmpowermentConfig,
+    em: &EmpowermentMap,
+    units: &str,
+    f: f64,
+) -> Value {
     let d = cfg.discounted.unwrap_or_default();
     let states: Vec<Value> = em
         .states
@@ -197,8 +235,11 @@ pub fn to_json(world: &Gridworld, cfg: &EmpowermentConfig, em: &EmpowermentMap, 
         .enumerate()
         .map(|(s, st)| {
             let (r, c) = world.cells[s];
-            let hz: serde_json::Map<String, Value> =
-                st.horizons.iter().map(|(k, i)| (k.to_string(), iv_json(i.scaled(f)))).collect();
+            let hz: serde_json::Map<String, Value> = st
+                .horizons
+                .iter()
+                .map(|(k, i)| (k.to_string(), iv_json(i.scaled(f))))
+                .collect();
             let mut o = json!({"cell": [r, c], "horizons": hz});
             if let Some(i) = st.discounted {
                 o["discounted"] = iv_json(i.scaled(f));
@@ -224,7 +265,14 @@ pub fn to_json(world: &Gridworld, cfg: &EmpowermentConfig, em: &EmpowermentMap, 
 
 /// Paper Figure 2 layout: one heatmap per requested horizon, E_λ, and the
 /// dense reward map of a goal.
-pub fn figure(world: &Gridworld, cfg: &EmpowermentConfig, em: &EmpowermentMap, goal: usize, units: &str, f: f64) -> empower::plot::Image {
+pub fn figure(
+    world: &Gridworld,
+    cfg: &EmpowermentConfig,
+    em: &EmpowermentMap,
+    goal: usize,
+    units: &str,
+    f: f64,
+) -> empower::plot::Image {
     let grid = |vals: &[f64]| {
         let mut g = vec![None; world.map.rows * world.map.cols];
         for (s, &(r, c)) in world.cells.iter().enumerate() {
@@ -266,6 +314,9 @@ pub fn figure(world: &Gridworld, cfg: &EmpowermentConfig, em: &EmpowermentMap, g
         .discounted
         .map(|d| format!(", lambda {} H {}", d.lambda, d.h))
         .unwrap_or_default();
-    let title = format!("empowerment of '{}', slip {}{}, {}", world.map.name, world.slip, disc, units);
+    let title = format!(
+        "empowerment of '{}', slip {}{}, {}",
+        world.map.name, world.slip, disc, units
+    );
     heatmap_figure(&title, &panels)
 }

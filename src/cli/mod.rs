@@ -7,7 +7,11 @@ mod progress;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "empower", version, about = "Empowerment-based policy pre-training (Schneider et al., 2025)")]
+#[command(
+    name = "empower",
+    version,
+    about = "Empowerment-based policy pre-training (Schneider et al., 2025)"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,

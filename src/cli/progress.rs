@@ -42,7 +42,11 @@ impl DelayedBar {
                 bar.finish_and_clear();
             })
         });
-        DelayedBar { counter, done, handle }
+        DelayedBar {
+            counter,
+            done,
+            handle,
+        }
     }
 
     pub fn finish(mut self) {

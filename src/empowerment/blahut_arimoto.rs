@@ -36,7 +36,12 @@ impl Channel {
     pub fn from_dense(rows: &[Vec<f64>]) -> Channel {
         let mut ch = Channel::new(rows.first().map_or(0, |r| r.len()));
         for r in rows {
-            ch.push_row(r.iter().enumerate().filter(|(_, &p)| p > 0.0).map(|(j, &p)| (j as u32, p)));
+            ch.push_row(
+                r.iter()
+                    .enumerate()
+                    .filter(|(_, &p)| p > 0.0)
+                    .map(|(j, &p)| (j as u32, p)),
+            );
         }
         ch
     }
@@ -152,12 +157,21 @@ pub fn capacity_from(ch: &Channel, opts: &BaOptions, init: Option<&[f64]>) -> Ba
         Some(init) if init.len() == n && init.iter().sum::<f64>() > 0.0 => {
             // Mix in a little uniform mass so no input starts dead.
             let s: f64 = init.iter().sum();
-            init.iter().map(|v| 0.99 * v / s + 0.01 / n as f64).collect::<Vec<_>>()
+            init.iter()
+                .map(|v| 0.99 * v / s + 0.01 / n as f64)
+                .collect::<Vec<_>>()
         }
         _ => vec![1.0 / n as f64; n],
     };
     let mut iterations = 0;
-    let (mut lower, mut upper) = iterate(ch, &neg_h, &mut p, tol.max(POLISH_GAP), opts.max_iter, &mut iterations);
+    let (mut lower, mut upper) = iterate(
+        ch,
+        &neg_h,
+        &mut p,
+        tol.max(POLISH_GAP),
+        opts.max_iter,
+        &mut iterations,
+    );
     // Newton polish on the support, kept only when it narrows the gap; if it
     // fails, BA runs on for a while (sharpening the support) and it is
     // tried again.
@@ -198,10 +212,21 @@ pub fn capacity_from(ch: &Channel, opts: &BaOptions, init: Option<&[f64]>) -> Ba
 /// Accelerated BA from `p` until the certified gap is ≤ `gap` or the
 /// iteration count reaches `max_iter`; returns (L, U) in nats, with U taken
 /// over all rows for the final p.
-fn iterate(ch: &Channel, neg_h: &[f64], p: &mut Vec<f64>, gap: f64, max_iter: usize, iterations: &mut usize) -> (f64, f64) {
+fn iterate(
+    ch: &Channel,
+    neg_h: &[f64],
+    p: &mut Vec<f64>,
+    gap: f64,
+    max_iter: usize,
+    iterations: &mut usize,
+) -> (f64, f64) {
     let n = ch.num_inputs();
     let all: Vec<u32> = (0..n as u32).collect();
-    let mut active: Vec<u32> = all.iter().copied().filter(|&x| p[x as usize] > 0.0).collect();
+    let mut active: Vec<u32> = all
+        .iter()
+        .copied()
+        .filter(|&x| p[x as usize] > 0.0)
+        .collect();
     if active.is_empty() {
         p.iter_mut().for_each(|v| *v = 1.0 / n as f64);
         active = all.clone();
@@ -211,7 +236,11 @@ fn iterate(ch: &Channel, neg_h: &[f64], p: &mut Vec<f64>, gap: f64, max_iter: us
     let mut d = vec![0.0; n];
     let mut p_new = vec![0.0; n];
     let mut d_new = vec![0.0; n];
-    let info = |p: &[f64], d: &[f64], xs: &[u32]| xs.iter().map(|&x| p[x as usize] * d[x as usize]).sum::<f64>();
+    let info = |p: &[f64], d: &[f64], xs: &[u32]| {
+        xs.iter()
+            .map(|&x| p[x as usize] * d[x as usize])
+            .sum::<f64>()
+    };
 
     output_log(ch, p, &active, &mut q, &mut log_q);
     divergences(ch, neg_h, &log_q, &active, &mut d);
@@ -220,24 +249,41 @@ fn iterate(ch: &Channel, neg_h: &[f64], p: &mut Vec<f64>, gap: f64, max_iter: us
     let mut best_lower = f64::NEG_INFINITY;
     loop {
         // Bounds for the current p over the active set.
-        let u_act = active.iter().map(|&x| d[x as usize]).fold(f64::NEG_INFINITY, f64::max);
-        let lse = active.iter().map(|&x| p[x as usize] * (d[x as usize] - u_act).exp()).sum::<f64>().ln() + u_act;
+        let u_act = active
+            .iter()
+            .map(|&x| d[x as usize])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let lse = active
+            .iter()
+            .map(|&x| p[x as usize] * (d[x as usize] - u_act).exp())
+            .sum::<f64>()
+            .ln()
+            + u_act;
         best_lower = best_lower.max(lse).max(i_cur);
         if u_act - best_lower <= gap || *iterations >= max_iter {
             // Certify over every input, including those set aside.
             if active.len() < n {
                 let mut mark = vec![false; n];
                 active.iter().for_each(|&x| mark[x as usize] = true);
-                let inactive: Vec<u32> = all.iter().copied().filter(|&x| !mark[x as usize]).collect();
+                let inactive: Vec<u32> =
+                    all.iter().copied().filter(|&x| !mark[x as usize]).collect();
                 divergences(ch, neg_h, &log_q, &inactive, &mut d);
-                let back: Vec<u32> = inactive.iter().copied().filter(|&x| d[x as usize] > best_lower + gap).collect();
+                let back: Vec<u32> = inactive
+                    .iter()
+                    .copied()
+                    .filter(|&x| d[x as usize] > best_lower + gap)
+                    .collect();
                 if !back.is_empty() && *iterations < max_iter {
                     for &x in &back {
                         p[x as usize] = 1e-9;
                     }
                     let s: f64 = p.iter().sum();
                     p.iter_mut().for_each(|v| *v /= s);
-                    active = all.iter().copied().filter(|&x| p[x as usize] > 0.0).collect();
+                    active = all
+                        .iter()
+                        .copied()
+                        .filter(|&x| p[x as usize] > 0.0)
+                        .collect();
                     output_log(ch, p, &active, &mut q, &mut log_q);
                     divergences(ch, neg_h, &log_q, &active, &mut d);
                     i_cur = info(p, &d, &active);
@@ -331,19 +377,37 @@ fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
         }
         // Divergences of every row: the support's residuals, and whether an
         // input outside the support should enter it.
-        let log_q: Vec<f64> = q.iter().map(|&v| if v > 0.0 { v.ln() } else { -745.0 }).collect();
+        let log_q: Vec<f64> = q
+            .iter()
+            .map(|&v| if v > 0.0 { v.ln() } else { -745.0 })
+            .collect();
         let d_all: Vec<f64> = (0..p.len())
             .map(|x| {
                 let (cols, probs) = ch.row(x);
-                neg_h[x] - cols.iter().zip(probs).map(|(j, w)| w * log_q[*j as usize]).sum::<f64>()
+                neg_h[x]
+                    - cols
+                        .iter()
+                        .zip(probs)
+                        .map(|(j, w)| w * log_q[*j as usize])
+                        .sum::<f64>()
             })
             .collect();
         let dvals: Vec<f64> = support.iter().map(|&x| d_all[x]).collect();
         let c_est: f64 = support.iter().zip(&dvals).map(|(&x, d)| p[x] * d).sum();
         let resid = dvals.iter().map(|d| (d - c_est).abs()).fold(0.0, f64::max);
         if resid < 1e-13 {
-            let (best, dmax) = d_all.iter().enumerate().fold((0, f64::NEG_INFINITY), |acc, (x, &d)| if d > acc.1 { (x, d) } else { acc });
-            if dmax <= c_est + 1e-13 || support.contains(&best) || support.len() >= n_out.min(NEWTON_MAX_SUPPORT) {
+            let (best, dmax) =
+                d_all
+                    .iter()
+                    .enumerate()
+                    .fold(
+                        (0, f64::NEG_INFINITY),
+                        |acc, (x, &d)| if d > acc.1 { (x, d) } else { acc },
+                    );
+            if dmax <= c_est + 1e-13
+                || support.contains(&best)
+                || support.len() >= n_out.min(NEWTON_MAX_SUPPORT)
+            {
                 return;
             }
             support.push(best);
@@ -365,7 +429,11 @@ fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
         let mut rhs = vec![0.0; k];
         for i in 0..m {
             for j in i..m {
-                let v: f64 = b[i * n_out..(i + 1) * n_out].iter().zip(&b[j * n_out..(j + 1) * n_out]).map(|(x, y)| x * y).sum();
+                let v: f64 = b[i * n_out..(i + 1) * n_out]
+                    .iter()
+                    .zip(&b[j * n_out..(j + 1) * n_out])
+                    .map(|(x, y)| x * y)
+                    .sum();
                 a[i * k + j] = v;
                 a[j * k + i] = v;
             }
@@ -375,12 +443,14 @@ fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
             rhs[i] = dvals[i];
         }
         rhs[m] = 1.0 - support.iter().map(|&x| p[x]).sum::<f64>();
-        let Some(sol) = solve(&mut a, &mut rhs, k) else { return };
+        let Some(sol) = solve(&mut a, &mut rhs, k) else {
+            return;
+        };
         // Inputs Newton wants negative leave the support (without stepping);
         // otherwise take the full step.
-        let neg = (0..m).filter(|&i| p[support[i]] + sol[i] <= 0.0).min_by(|&i, &j| {
-            (p[support[i]] + sol[i]).total_cmp(&(p[support[j]] + sol[j]))
-        });
+        let neg = (0..m)
+            .filter(|&i| p[support[i]] + sol[i] <= 0.0)
+            .min_by(|&i, &j| (p[support[i]] + sol[i]).total_cmp(&(p[support[j]] + sol[j])));
         if let Some(i) = neg {
             if m == 1 {
                 return;
@@ -393,7 +463,7 @@ fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
             }
         }
         let s: f64 = p.iter().sum();
-        if !(s > 0.0) || !s.is_finite() {
+        if s.is_nan() || s <= 0.0 || !s.is_finite() {
             return;
         }
         p.iter_mut().for_each(|v| *v /= s);
@@ -403,7 +473,8 @@ fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
 /// Gaussian elimination with partial pivoting; None if singular.
 fn solve(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
     for col in 0..n {
-        let piv = (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
+        let piv =
+            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
         if a[piv * n + col].abs() < 1e-300 {
             return None;
         }

@@ -120,7 +120,12 @@ impl LocalWorld {
     }
 
     /// Kernel rows as (successor, weight) for a given per-branch weighting.
-    pub fn kernel<M: Mass>(&self, intended: M, side: M, one: M) -> Vec<[Vec<(u16, M)>; NUM_ACTIONS]> {
+    pub fn kernel<M: Mass>(
+        &self,
+        intended: M,
+        side: M,
+        one: M,
+    ) -> Vec<[Vec<(u16, M)>; NUM_ACTIONS]> {
         (0..self.len())
             .map(|c| {
                 ACTIONS.map(|a| {
@@ -205,7 +210,12 @@ impl<M: Mass> Level<M> {
         ch.probs.reserve(self.nnz());
         for i in 0..self.num_rows() {
             let (cells, mass) = self.row(i);
-            ch.push_row(cells.iter().zip(mass).map(|(&c, &m)| (remap[c as usize], m.prob(self.denom))));
+            ch.push_row(
+                cells
+                    .iter()
+                    .zip(mass)
+                    .map(|(&c, &m)| (remap[c as usize], m.prob(self.denom))),
+            );
         }
         ch
     }
@@ -290,12 +300,19 @@ pub fn extend<M: Mass>(
                 let (rc, rm) = out.row(r as usize);
                 if rc.len() == touched.len()
                     && rc.iter().zip(&touched).all(|(x, y)| x == y)
-                    && rm.iter().zip(&touched).all(|(m, &t)| m.key() == acc[t as usize].key())
+                    && rm
+                        .iter()
+                        .zip(&touched)
+                        .all(|(m, &t)| m.key() == acc[t as usize].key())
                 {
                     found = Some(r);
                     break;
                 }
-                cur = if chain[r as usize] == u32::MAX { None } else { Some(chain[r as usize]) };
+                cur = if chain[r as usize] == u32::MAX {
+                    None
+                } else {
+                    Some(chain[r as usize])
+                };
             }
             match found {
                 Some(r) => {
@@ -330,7 +347,12 @@ pub fn extend<M: Mass>(
 
 /// Kernel weights for the exact path: (intended, side, one, denom).
 pub fn exact_weights(r: RationalSlip) -> (u128, u128, u128, f64) {
-    (r.intended as u128, r.side as u128, r.denom as u128, r.denom as f64)
+    (
+        r.intended as u128,
+        r.side as u128,
+        r.denom as u128,
+        r.denom as f64,
+    )
 }
 
 /// Whether `denom^levels` fits in u128 (so exact masses cannot overflow).

@@ -37,7 +37,10 @@ pub struct Discount {
 
 impl Default for Discount {
     fn default() -> Self {
-        Discount { lambda: 0.95, h: 32 }
+        Discount {
+            lambda: 0.95,
+            h: 32,
+        }
     }
 }
 
@@ -71,9 +74,9 @@ impl Default for EmpowermentConfig {
             horizons: vec![1, 3, 5, 32],
             discounted: Some(Discount::default()),
             tol_bits: 1e-4,
-            max_nnz: 400_000,
-            beam_rows: 400,
-            beam_tol_bits: 1e-3,
+            max_nnz: 300_000,
+            beam_rows: 64,
+            beam_tol_bits: 1e-2,
             policy_horizon: None,
         }
     }
@@ -194,10 +197,16 @@ pub struct EmpowermentMap {
 impl EmpowermentMap {
     /// Values of one horizon (bits), by state.
     pub fn horizon_values(&self, n: usize) -> Option<Vec<f64>> {
-        self.states.iter().map(|s| s.horizons.get(&n).map(|i| i.value)).collect()
+        self.states
+            .iter()
+            .map(|s| s.horizons.get(&n).map(|i| i.value))
+            .collect()
     }
     pub fn discounted_values(&self) -> Option<Vec<f64>> {
-        self.states.iter().map(|s| s.discounted.map(|i| i.value)).collect()
+        self.states
+            .iter()
+            .map(|s| s.discounted.map(|i| i.value))
+            .collect()
     }
 }
 
@@ -225,7 +234,10 @@ pub fn compute(
             .into_par_iter()
             .map(|s| {
                 let balls = deterministic::ball_sizes(&dist, s, k_max);
-                let horizons = hs.iter().map(|&k| (k, Interval::exact((balls[k] as f64).log2()))).collect();
+                let horizons = hs
+                    .iter()
+                    .map(|&k| (k, Interval::exact((balls[k] as f64).log2())))
+                    .collect();
                 let r = StateResult {
                     horizons,
                     discounted: None,
@@ -290,13 +302,26 @@ fn stochastic(
         .map(|s| {
             let rows: Vec<Vec<(u32, f64)>> = ACTIONS
                 .iter()
-                .map(|&a| world.kernel(s, a).into_iter().map(|(t, p)| (t as u32, p)).collect())
+                .map(|&a| {
+                    world
+                        .kernel(s, a)
+                        .into_iter()
+                        .map(|(t, p)| (t as u32, p))
+                        .collect()
+                })
                 .collect();
             let mut ch = Channel::new(world.num_states());
             for r in rows {
                 ch.push_row(r);
             }
-            capacity(&ch, &BaOptions { tol_bits: 1e-9, max_iter: 100_000 }).upper
+            capacity(
+                &ch,
+                &BaOptions {
+                    tol_bits: 1e-9,
+                    max_iter: 100_000,
+                },
+            )
+            .upper
         })
         .collect();
     let rational = world.rational_slip().filter(|r| exact_fits(r.denom, k_max));
@@ -311,8 +336,8 @@ fn stochastic(
             let near = bounded_bfs(world, rep, k_max as u32);
             let mut max_c1 = vec![0.0f64; k_max + 1];
             for &(t, d) in &near {
-                for k in d as usize..=k_max {
-                    max_c1[k] = max_c1[k].max(c1[t]);
+                for m in max_c1.iter_mut().skip(d as usize) {
+                    *m = m.max(c1[t]);
                 }
             }
             let mut ball = vec![0usize; k_max + 1];
@@ -385,7 +410,10 @@ fn stochastic(
         }
     }
     EmpowermentMap {
-        states: states.into_iter().map(|s| s.expect("every state is in a class")).collect(),
+        states: states
+            .into_iter()
+            .map(|s| s.expect("every state is in a class"))
+            .collect(),
         stats: stats.into_values().collect(),
         classes: groups.len(),
         seconds: 0.0,
@@ -425,7 +453,7 @@ fn run_class<M: Mass>(
     };
     let beam_opts = BaOptions {
         tol_bits: cfg.beam_tol_bits.max(cfg.tol_bits),
-        max_iter: 2_000,
+        max_iter: 300,
     };
     let mut level = Level::<M>::initial(ctx.lw.origin);
     let mut input: Option<Vec<f64>> = None; // BA input over `level`, if run
@@ -443,7 +471,9 @@ fn run_class<M: Mass>(
         let next = match full {
             Some(l) => l,
             None => {
-                let p = input.take().unwrap_or_else(|| capacity(&level.to_channel(ctx.lw.len()), &beam_opts).input);
+                let p = input
+                    .take()
+                    .unwrap_or_else(|| capacity(&level.to_channel(ctx.lw.len()), &beam_opts).input);
                 let mut idx: Vec<usize> = (0..level.num_rows()).collect();
                 idx.sort_by(|&a, &b| p[b].total_cmp(&p[a]));
                 idx.truncate(cfg.beam_rows.max(1));

@@ -95,14 +95,18 @@ pub fn canonical(world: &Gridworld, s: usize, radius: u32) -> Neighbourhood {
     let base = reachable_offsets(world, s, radius);
     let mut best: Option<Neighbourhood> = None;
     for t in TRANSFORMS {
-        let mut cells: Vec<((i32, i32), u32)> = base.iter().map(|&(o, d)| (t.apply(o), d)).collect();
+        let mut cells: Vec<((i32, i32), u32)> =
+            base.iter().map(|&(o, d)| (t.apply(o), d)).collect();
         cells.sort_unstable();
         let better = match &best {
             None => true,
             Some(b) => cells.iter().map(|c| c.0).lt(b.cells.iter().map(|c| c.0)),
         };
         if better {
-            best = Some(Neighbourhood { cells, transform: t });
+            best = Some(Neighbourhood {
+                cells,
+                transform: t,
+            });
         }
     }
     best.expect("8 transforms")

@@ -67,7 +67,10 @@ pub struct GridMap {
 /// works from any directory.
 pub const BUILTIN_MAPS: &[(&str, &str)] = &[
     ("open", include_str!("../../launch_configs/maps/open.txt")),
-    ("four_rooms", include_str!("../../launch_configs/maps/four_rooms.txt")),
+    (
+        "four_rooms",
+        include_str!("../../launch_configs/maps/four_rooms.txt"),
+    ),
     ("paper", include_str!("../../launch_configs/maps/paper.txt")),
     ("small", include_str!("../../launch_configs/maps/small.txt")),
 ];

@@ -21,8 +21,13 @@ pub enum Action {
 }
 
 pub const NUM_ACTIONS: usize = 5;
-pub const ACTIONS: [Action; NUM_ACTIONS] =
-    [Action::Up, Action::Down, Action::Left, Action::Right, Action::Stay];
+pub const ACTIONS: [Action; NUM_ACTIONS] = [
+    Action::Up,
+    Action::Down,
+    Action::Left,
+    Action::Right,
+    Action::Stay,
+];
 pub const ACTION_NAMES: [&str; NUM_ACTIONS] = ["up", "down", "left", "right", "stay"];
 
 impl Action {

@@ -17,12 +17,21 @@ pub fn one_hot(world: &Gridworld, state: usize) -> Vec<f32> {
 
 /// Image height, width and channels for a pixels-per-cell scale.
 pub fn rgb_shape(world: &Gridworld, pixels_per_cell: usize) -> (usize, usize, usize) {
-    (world.map.rows * pixels_per_cell, world.map.cols * pixels_per_cell, 3)
+    (
+        world.map.rows * pixels_per_cell,
+        world.map.cols * pixels_per_cell,
+        3,
+    )
 }
 
 /// Row-major HWC RGB image: walls grey, free black, agent red, goal green
 /// (the agent is drawn over the goal when they coincide).
-pub fn rgb(world: &Gridworld, agent: usize, goal: Option<usize>, pixels_per_cell: usize) -> Vec<u8> {
+pub fn rgb(
+    world: &Gridworld,
+    agent: usize,
+    goal: Option<usize>,
+    pixels_per_cell: usize,
+) -> Vec<u8> {
     let (h, w, _) = rgb_shape(world, pixels_per_cell);
     let mut img = vec![0u8; h * w * 3];
     let cols = world.map.cols;
@@ -35,7 +44,11 @@ pub fn rgb(world: &Gridworld, agent: usize, goal: Option<usize>, pixels_per_cell
     };
     for r in 0..world.map.rows {
         for c in 0..cols {
-            let col = if world.map.walls[r * cols + c] { WALL_RGB } else { FREE_RGB };
+            let col = if world.map.walls[r * cols + c] {
+                WALL_RGB
+            } else {
+                FREE_RGB
+            };
             paint(&mut img, r, c, col);
         }
     }

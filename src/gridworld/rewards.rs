@@ -17,7 +17,9 @@ impl std::str::FromStr for GoalReward {
         match s {
             "dense" => Ok(GoalReward::Dense),
             "sparse" => Ok(GoalReward::Sparse),
-            _ => Err(format!("unknown goal reward {s:?}: expected dense or sparse")),
+            _ => Err(format!(
+                "unknown goal reward {s:?}: expected dense or sparse"
+            )),
         }
     }
 }
@@ -30,7 +32,12 @@ pub fn goal_reward(world: &Gridworld, goal: usize, kind: GoalReward) -> Vec<f64>
             .collect(),
         GoalReward::Dense => {
             let d = world.distances(goal);
-            let max = d.iter().filter(|&&x| x != u32::MAX).max().copied().unwrap_or(0);
+            let max = d
+                .iter()
+                .filter(|&&x| x != u32::MAX)
+                .max()
+                .copied()
+                .unwrap_or(0);
             d.iter()
                 .map(|&x| {
                     if x == u32::MAX {
@@ -50,7 +57,7 @@ pub fn goal_reward(world: &Gridworld, goal: usize, kind: GoalReward) -> Vec<f64>
 pub fn normalised(values: &[f64]) -> Vec<f64> {
     let min = values.iter().copied().fold(f64::INFINITY, f64::min);
     let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !(max > min) {
+    if max.is_nan() || min.is_nan() || max <= min {
         return vec![1.0; values.len()];
     }
     values.iter().map(|v| (v - min) / (max - min)).collect()

@@ -15,7 +15,11 @@ pub fn optimal_values(world: &Gridworld, reward: &[f64], horizon: usize, gamma: 
             .map(|s| {
                 kernel[s]
                     .iter()
-                    .map(|row| row.iter().map(|&(t, p)| p * (reward[t] + gamma * v[t])).sum::<f64>())
+                    .map(|row| {
+                        row.iter()
+                            .map(|&(t, p)| p * (reward[t] + gamma * v[t]))
+                            .sum::<f64>()
+                    })
                     .fold(f64::NEG_INFINITY, f64::max)
             })
             .collect();

@@ -1,0 +1,229 @@
+//! The `empower` binary: outputs and error messages.
+
+use std::process::Command;
+
+fn empower(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(args)
+        .output()
+        .expect("run empower");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("empower-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn map_writes_json_and_png() {
+    let json = tmp("four.json");
+    let png = tmp("four.png");
+    let (ok, stdout, stderr) = empower(&[
+        "map",
+        "--map",
+        "four_rooms",
+        "--discounted",
+        "--H",
+        "8",
+        "--json",
+        json.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("E_32") && stdout.contains("mean"),
+        "{stdout}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["units"], "bits");
+    assert_eq!(v["H"], 8);
+    let states = v["states"].as_array().unwrap();
+    assert_eq!(states.len(), 104);
+    let s0 = &states[0];
+    assert_eq!(s0["cell"], serde_json::json!([1, 1]));
+    // Corner (1,1) of four rooms: 3 cells within 1 move.
+    let e1 = s0["horizons"]["1"]["value"].as_f64().unwrap();
+    assert!((e1 - 3f64.log2()).abs() < 1e-12);
+    assert_eq!(s0["horizons"]["1"]["lower"], s0["horizons"]["1"]["value"]);
+    assert!(s0["discounted"]["value"].as_f64().unwrap() > 0.0);
+    let p: f64 = s0["policy"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .sum();
+    assert!((p - 1.0).abs() < 1e-9);
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+}
+
+#[test]
+fn nats_are_bits_times_ln2() {
+    let jb = tmp("b.json");
+    let jn = tmp("n.json");
+    assert!(
+        empower(&[
+            "map",
+            "--map",
+            "small",
+            "--slip",
+            "0.2",
+            "--horizons",
+            "2",
+            "--json",
+            jb.to_str().unwrap()
+        ])
+        .0
+    );
+    assert!(
+        empower(&[
+            "map",
+            "--map",
+            "small",
+            "--slip",
+            "0.2",
+            "--horizons",
+            "2",
+            "--units",
+            "nats",
+            "--json",
+            jn.to_str().unwrap()
+        ])
+        .0
+    );
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&jb).unwrap()).unwrap();
+    let n: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&jn).unwrap()).unwrap();
+    assert_eq!(n["units"], "nats");
+    for (sb, sn) in b["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(n["states"].as_array().unwrap())
+    {
+        let vb = sb["horizons"]["2"]["value"].as_f64().unwrap();
+        let vn = sn["horizons"]["2"]["value"].as_f64().unwrap();
+        assert!((vb * std::f64::consts::LN_2 - vn).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn bad_inputs_give_clear_errors() {
+    let bad_map = tmp("bad.txt");
+    std::fs::write(&bad_map, "; x\n#..#\n#.?#\n").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                bad_map.to_str().unwrap().into(),
+            ],
+            "line 3, column 3",
+        ),
+        (
+            vec!["map".into(), "--map".into(), "nope".into()],
+            "unknown map",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--slip".into(),
+                "1.5".into(),
+            ],
+            "--slip",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--horizons".into(),
+                "0".into(),
+            ],
+            "--horizons",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--horizons".into(),
+                "x".into(),
+            ],
+            "--horizons",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--units".into(),
+                "furlongs".into(),
+            ],
+            "--units",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--discounted".into(),
+                "--lambda".into(),
+                "0".into(),
+            ],
+            "--lambda",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--tol".into(),
+                "-1".into(),
+            ],
+            "--tol",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--goal".into(),
+                "0,0".into(),
+            ],
+            "wall",
+        ),
+        (
+            vec![
+                "map".into(),
+                "--map".into(),
+                "small".into(),
+                "--goal".into(),
+                "1".into(),
+            ],
+            "ROW,COL",
+        ),
+        (vec!["bench".into(), "warp".into()], "unknown bench"),
+    ];
+    for (args, needle) in cases {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, _, stderr) = empower(&a);
+        assert!(!ok, "{args:?} should fail");
+        assert!(
+            stderr.contains(needle),
+            "{args:?}: {stderr:?} lacks {needle:?}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
