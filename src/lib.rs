@@ -5,4 +5,5 @@
 
 pub mod empowerment;
 pub mod gridworld;
+pub mod nn;
 pub mod plot;

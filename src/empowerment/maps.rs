@@ -324,6 +324,18 @@ fn stochastic(
             .upper
         })
         .collect();
+    // c[y] = max over moves a and cells z of P(y | z, a): no open-loop
+    // sequence whose last non-`stay` action is a move lands on y ≠ s with
+    // higher probability (Σ_z P(S_{k-1}=z) P(y|z,a) ≤ max_z P(y|z,a)), so
+    // C ≤ log2 Σ_y max_x W_x(y) ≤ log2(1 + Σ_{y≠s} c[y]).
+    let mut c_last = vec![0.0f64; world.num_states()];
+    for z in 0..world.num_states() {
+        for &a in &ACTIONS[..4] {
+            for (y, p) in world.kernel(z, a) {
+                c_last[y] = c_last[y].max(p);
+            }
+        }
+    }
     let rational = world.rational_slip().filter(|r| exact_fits(r.denom, k_max));
     let mut order: Vec<usize> = (0..groups.len()).collect();
     order.sort_by_key(|&i| std::cmp::Reverse(groups[i].0.cells.len()));
@@ -340,11 +352,19 @@ fn stochastic(
                     *m = m.max(c1[t]);
                 }
             }
-            let mut ball = vec![0usize; k_max + 1];
-            for &d in &lw.dist {
-                for b in ball.iter_mut().skip(d as usize) {
-                    *b += 1;
+            // Upper bound from the output support, sharpened by the
+            // max-row-sum bound: log2(1 + Σ_{y≠s, d(y)≤k} c[y]) ≤ log2|ball_k|.
+            let mut log_support = vec![0.0f64; k_max + 1];
+            let mut mass = vec![1.0f64; k_max + 1];
+            for &(t, d) in &near {
+                if t != rep {
+                    for m in mass.iter_mut().skip(d as usize) {
+                        *m += c_last[t];
+                    }
                 }
+            }
+            for (l, m) in log_support.iter_mut().zip(&mass) {
+                *l = m.log2();
             }
             let ctx = ClassCtx {
                 lw: &lw,
@@ -352,7 +372,7 @@ fn stochastic(
                 hs,
                 pol_h,
                 k_max,
-                ball: &ball,
+                log_support: &log_support,
                 max_c1: &max_c1,
             };
             let out = match rational {
@@ -437,7 +457,8 @@ struct ClassCtx<'a> {
     hs: &'a [usize],
     pol_h: usize,
     k_max: usize,
-    ball: &'a [usize],
+    /// Per horizon, a certified upper bound from the reachable outputs.
+    log_support: &'a [f64],
     max_c1: &'a [f64],
 }
 
@@ -482,7 +503,7 @@ fn run_class<M: Mass>(
         };
         level = next;
         let wanted = ctx.hs.binary_search(&k).is_ok() || k == ctx.pol_h;
-        let log_ball = (ctx.ball[k] as f64).log2();
+        let log_ball = ctx.log_support[k];
         let (iv, rows, iters) = if level.complete {
             if wanted {
                 let res = capacity(&level.to_channel(ctx.lw.len()), &exact_opts);

@@ -1,0 +1,59 @@
+//! Adam (Kingma & Ba 2015) with the default betas.
+
+use super::{Mat, F};
+
+#[derive(Debug, Clone)]
+pub struct Adam {
+    pub lr: F,
+    pub beta1: F,
+    pub beta2: F,
+    pub eps: F,
+    t: i32,
+    m: Vec<Mat>,
+    v: Vec<Mat>,
+}
+
+impl Adam {
+    pub fn new(lr: F) -> Adam {
+        Adam {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            t: 0,
+            m: Vec::new(),
+            v: Vec::new(),
+        }
+    }
+
+    /// One update of every (value, grad) pair, in a fixed order.
+    pub fn step(&mut self, params: &mut [(&mut Mat, &mut Mat)]) {
+        if self.m.is_empty() {
+            self.m = params
+                .iter()
+                .map(|(p, _)| Mat::zeros(p.nrows(), p.ncols()))
+                .collect();
+            self.v = self.m.clone();
+        }
+        self.t += 1;
+        let bc1 = 1.0 - self.beta1.powi(self.t);
+        let bc2 = 1.0 - self.beta2.powi(self.t);
+        let step = self.lr * bc2.sqrt() / bc1;
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps * bc2.sqrt());
+        for ((p, g), (m, v)) in params
+            .iter_mut()
+            .zip(self.m.iter_mut().zip(self.v.iter_mut()))
+        {
+            for (((pv, &gv), mv), vv) in p
+                .iter_mut()
+                .zip(g.iter())
+                .zip(m.iter_mut())
+                .zip(v.iter_mut())
+            {
+                *mv = b1 * *mv + (1.0 - b1) * gv;
+                *vv = b2 * *vv + (1.0 - b2) * gv * gv;
+                *pv -= step * *mv / (vv.sqrt() + eps);
+            }
+        }
+    }
+}

@@ -1,0 +1,55 @@
+//! Categorical policy head: log-softmax, entropy, and the gradient of the
+//! policy-gradient loss with an entropy bonus.
+
+use super::{Mat, F};
+
+/// Row-wise log-softmax of `logits` into `out`.
+pub fn log_softmax(logits: &Mat, out: &mut Mat) {
+    if out.shape() != logits.shape() {
+        *out = Mat::zeros(logits.nrows(), logits.ncols());
+    }
+    for i in 0..logits.nrows() {
+        let row = logits.row(i);
+        let m = row.max();
+        let lse = row.iter().map(|v| (v - m).exp()).sum::<F>().ln() + m;
+        for j in 0..logits.ncols() {
+            out[(i, j)] = logits[(i, j)] - lse;
+        }
+    }
+}
+
+/// Entropy of each row of a log-probability matrix.
+pub fn entropy(logp: &Mat, i: usize) -> F {
+    (0..logp.ncols())
+        .map(|j| -logp[(i, j)].exp() * logp[(i, j)])
+        .sum()
+}
+
+/// Gradient w.r.t. logits of
+/// L = (1/B) Σ_i [ −w_i log π(a_i|s_i) − β H(π(·|s_i)) ].
+/// Returns (policy loss, mean entropy).
+pub fn pg_entropy_grad(
+    logp: &Mat,
+    actions: &[usize],
+    weights: &[F],
+    beta: F,
+    dlogits: &mut Mat,
+) -> (F, F) {
+    let (b, k) = logp.shape();
+    if dlogits.shape() != (b, k) {
+        *dlogits = Mat::zeros(b, k);
+    }
+    let inv = 1.0 / b as F;
+    let (mut loss, mut ent) = (0.0, 0.0);
+    for i in 0..b {
+        let h = entropy(logp, i);
+        ent += h;
+        loss -= weights[i] * logp[(i, actions[i])];
+        for j in 0..k {
+            let p = logp[(i, j)].exp();
+            let ind = if j == actions[i] { 1.0 } else { 0.0 };
+            dlogits[(i, j)] = inv * (-weights[i] * (ind - p) + beta * p * (logp[(i, j)] + h));
+        }
+    }
+    (loss * inv, ent * inv)
+}

@@ -1,0 +1,95 @@
+//! Fully connected layer y = x W + b (W: in × out), with a one-hot fast
+//! path that gathers rows of W instead of multiplying.
+
+use super::{gemm, Mat, Rng, View, F};
+
+#[derive(Debug, Clone)]
+pub struct Linear {
+    pub w: Mat,
+    pub b: Mat,
+    pub gw: Mat,
+    pub gb: Mat,
+}
+
+impl Linear {
+    /// Orthogonal-free default: uniform ±sqrt(6/(in+out)) * gain (Glorot)
+    /// for the weights, zero bias.
+    pub fn new(inputs: usize, outputs: usize, gain: F, rng: &mut Rng) -> Linear {
+        let lim = gain * (6.0 / (inputs + outputs) as F).sqrt();
+        let w = Mat::from_fn(inputs, outputs, |_, _| {
+            ((rng.uniform() * 2.0 - 1.0) as F) * lim
+        });
+        Linear {
+            gw: Mat::zeros(inputs, outputs),
+            gb: Mat::zeros(1, outputs),
+            w,
+            b: Mat::zeros(1, outputs),
+        }
+    }
+
+    pub fn inputs(&self) -> usize {
+        self.w.nrows()
+    }
+    pub fn outputs(&self) -> usize {
+        self.w.ncols()
+    }
+
+    pub fn forward(&self, x: &Mat, y: &mut Mat) {
+        gemm(1.0, View::of(x), View::of(&self.w), 0.0, y);
+        self.add_bias(y);
+    }
+
+    /// One-hot input given as indices: y_i = W[idx_i, :] + b.
+    pub fn forward_onehot(&self, idx: &[usize], y: &mut Mat) {
+        let out = self.outputs();
+        if y.shape() != (idx.len(), out) {
+            *y = Mat::zeros(idx.len(), out);
+        }
+        for j in 0..out {
+            let col = self.w.column(j);
+            let bj = self.b[(0, j)];
+            let ycol = y.column_mut(j);
+            for (yi, &i) in ycol.into_iter().zip(idx) {
+                *yi = col[i] + bj;
+            }
+        }
+    }
+
+    fn add_bias(&self, y: &mut Mat) {
+        for j in 0..y.ncols() {
+            let bj = self.b[(0, j)];
+            y.column_mut(j).iter_mut().for_each(|v| *v += bj);
+        }
+    }
+
+    /// Accumulates gW += xᵀ dy, gb += Σ dy; writes dx = dy Wᵀ if asked.
+    pub fn backward(&mut self, x: &Mat, dy: &Mat, dx: Option<&mut Mat>) {
+        gemm(1.0, View::of(x).t(), View::of(dy), 1.0, &mut self.gw);
+        self.accumulate_bias(dy);
+        if let Some(dx) = dx {
+            gemm(1.0, View::of(dy), View::of(&self.w).t(), 0.0, dx);
+        }
+    }
+
+    pub fn backward_onehot(&mut self, idx: &[usize], dy: &Mat) {
+        for j in 0..dy.ncols() {
+            let d = dy.column(j);
+            let mut g = self.gw.column_mut(j);
+            for (&i, &v) in idx.iter().zip(d.iter()) {
+                g[i] += v;
+            }
+        }
+        self.accumulate_bias(dy);
+    }
+
+    fn accumulate_bias(&mut self, dy: &Mat) {
+        for j in 0..dy.ncols() {
+            self.gb[(0, j)] += dy.column(j).sum();
+        }
+    }
+
+    pub fn zero_grad(&mut self) {
+        self.gw.fill(0.0);
+        self.gb.fill(0.0);
+    }
+}

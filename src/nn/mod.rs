@@ -1,0 +1,110 @@
+//! Small neural networks on nalgebra with hand-written backward passes
+//! (gradient-checked in tests). Activations are batch-major: a batch is a
+//! `Mat` with one sample per row.
+
+pub mod activation;
+pub mod adam;
+pub mod categorical;
+pub mod linear;
+pub mod mlp;
+pub mod params;
+pub mod rng;
+
+pub use adam::Adam;
+pub use linear::Linear;
+pub use mlp::{Activation, Input, Mlp, MlpCache};
+pub use params::{ParamError, Params, Shapes};
+pub use rng::Rng;
+
+/// The scalar of every network.
+pub type F = f32;
+/// A dense column-major matrix (nalgebra).
+pub type Mat = nalgebra::DMatrix<F>;
+
+/// A strided read-only view of a matrix (for transposes without copies).
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    data: &'a [F],
+    rows: usize,
+    cols: usize,
+    rs: isize,
+    cs: isize,
+}
+
+impl<'a> View<'a> {
+    pub fn of(m: &'a Mat) -> View<'a> {
+        View {
+            data: m.as_slice(),
+            rows: m.nrows(),
+            cols: m.ncols(),
+            rs: 1,
+            cs: m.nrows() as isize,
+        }
+    }
+    /// The transpose (strides swapped).
+    pub fn t(self) -> View<'a> {
+        View {
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+            ..self
+        }
+    }
+}
+
+/// c = α a·b + β c, straight into matrixmultiply (any sizes, any strides;
+/// nalgebra's own small-size fallback mishandles strided views).
+pub fn gemm(alpha: F, a: View, b: View, beta: F, c: &mut Mat) {
+    assert_eq!(a.cols, b.rows, "gemm: inner dimensions");
+    if c.shape() != (a.rows, b.cols) {
+        assert!(beta == 0.0, "gemm: output shape mismatch with beta != 0");
+        *c = Mat::zeros(a.rows, b.cols);
+    }
+    if a.rows == 0 || b.cols == 0 {
+        return;
+    }
+    if a.cols == 0 {
+        c.iter_mut().for_each(|v| *v *= beta);
+        return;
+    }
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let crs = 1isize;
+    let ccs = m as isize;
+    // SAFETY: the views cover their slices (constructed from whole matrices)
+    // and c has shape m × n with column-major strides.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.data.as_ptr(),
+            a.rs,
+            a.cs,
+            b.data.as_ptr(),
+            b.rs,
+            b.cs,
+            beta,
+            c.as_mut_slice().as_mut_ptr(),
+            crs,
+            ccs,
+        );
+    }
+}
+
+/// Global L2 norm clipping over a set of gradients; returns the norm before.
+pub fn clip_grad_norm(grads: &mut [&mut Mat], max_norm: F) -> F {
+    let norm = grads
+        .iter()
+        .map(|g| g.iter().map(|x| x * x).sum::<F>())
+        .sum::<F>()
+        .sqrt();
+    if norm > max_norm && norm > 0.0 {
+        let s = max_norm / norm;
+        for g in grads.iter_mut() {
+            g.iter_mut().for_each(|x| *x *= s);
+        }
+    }
+    norm
+}

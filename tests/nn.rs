@@ -1,0 +1,185 @@
+//! Gradient checks (central finite differences) and optimiser behaviour.
+
+use empower::nn::categorical::{log_softmax, pg_entropy_grad};
+use empower::nn::{clip_grad_norm, Activation, Adam, Input, Mat, Mlp, MlpCache, Rng, F};
+
+/// Scalar loss of an MLP output: Σ c ⊙ y (c fixed random), so dL/dy = c.
+fn loss(net: &Mlp, input: Input, c: &Mat) -> f64 {
+    let mut cache = MlpCache::default();
+    let y = net.forward(input, &mut cache);
+    y.iter()
+        .zip(c.iter())
+        .map(|(a, b)| (*a as f64) * (*b as f64))
+        .sum()
+}
+
+fn gradcheck(act: Activation, onehot: bool) {
+    let mut rng = Rng::new(7);
+    let (inp, out, batch) = (6, 3, 4);
+    let mut net = Mlp::new(&[inp, 5, 4, out], act, 1.0, &mut rng);
+    // Keep ReLU pre-activations away from 0 so the finite difference is valid.
+    for l in &mut net.layers {
+        l.b.iter_mut()
+            .for_each(|b| *b = 0.1 * (rng.uniform() as F - 0.5));
+    }
+    let x = Mat::from_fn(batch, inp, |_, _| rng.normal() as F);
+    let idx = vec![0usize, 3, 5, 3];
+    let input = if onehot {
+        Input::OneHot(&idx)
+    } else {
+        Input::Dense(&x)
+    };
+    let c = Mat::from_fn(batch, out, |_, _| rng.normal() as F);
+    let mut cache = MlpCache::default();
+    net.zero_grad();
+    net.forward(input, &mut cache);
+    net.backward(input, &mut cache, &c);
+    let analytic: Vec<Vec<F>> = net
+        .params_mut()
+        .iter()
+        .map(|(_, g)| g.iter().copied().collect())
+        .collect();
+    let eps = 1e-3f32;
+    let mut worst = 0.0f64;
+    for (pi, grads) in analytic.iter().enumerate() {
+        for (k, &g) in grads.iter().enumerate() {
+            let orig;
+            {
+                let mut ps = net.params_mut();
+                orig = ps[pi].0.as_slice()[k];
+                ps[pi].0.as_mut_slice()[k] = orig + eps;
+            }
+            let lp = loss(&net, input, &c);
+            net.params_mut()[pi].0.as_mut_slice()[k] = orig - eps;
+            let lm = loss(&net, input, &c);
+            net.params_mut()[pi].0.as_mut_slice()[k] = orig;
+            let num = (lp - lm) / (2.0 * eps as f64);
+            let err = (num - g as f64).abs() / (1.0 + num.abs());
+            worst = worst.max(err);
+        }
+    }
+    assert!(
+        worst < 5e-3,
+        "{act:?} onehot={onehot}: worst relative error {worst}"
+    );
+}
+
+#[test]
+fn mlp_gradients_relu_dense() {
+    gradcheck(Activation::Relu, false);
+}
+#[test]
+fn mlp_gradients_tanh_dense() {
+    gradcheck(Activation::Tanh, false);
+}
+#[test]
+fn mlp_gradients_relu_onehot() {
+    gradcheck(Activation::Relu, true);
+}
+
+#[test]
+fn onehot_gather_equals_dense_matmul() {
+    let mut rng = Rng::new(3);
+    let net = Mlp::new(&[7, 8, 5], Activation::Relu, 1.0, &mut rng);
+    let idx = [2usize, 6, 0];
+    let x = Mat::from_fn(3, 7, |i, j| if idx[i] == j { 1.0 } else { 0.0 });
+    let (mut c1, mut c2) = (MlpCache::default(), MlpCache::default());
+    let a = net.forward(Input::OneHot(&idx), &mut c1).clone();
+    let b = net.forward(Input::Dense(&x), &mut c2).clone();
+    assert!((a - b).abs().max() < 1e-6);
+}
+
+#[test]
+fn policy_gradient_entropy_loss_gradient() {
+    let mut rng = Rng::new(11);
+    let (b, k) = (5, 5);
+    let logits = Mat::from_fn(b, k, |_, _| rng.normal() as F);
+    let actions = [0usize, 4, 2, 2, 1];
+    let weights: Vec<F> = (0..b).map(|_| rng.normal() as F).collect();
+    let beta = 0.1;
+    let value = |z: &Mat| -> f64 {
+        let mut lp = Mat::zeros(0, 0);
+        log_softmax(z, &mut lp);
+        let mut d = Mat::zeros(0, 0);
+        let (l, h) = pg_entropy_grad(&lp, &actions, &weights, beta, &mut d);
+        (l - beta * h) as f64
+    };
+    let mut lp = Mat::zeros(0, 0);
+    log_softmax(&logits, &mut lp);
+    let mut d = Mat::zeros(0, 0);
+    pg_entropy_grad(&lp, &actions, &weights, beta, &mut d);
+    let eps = 1e-3;
+    for i in 0..b {
+        for j in 0..k {
+            let mut zp = logits.clone();
+            zp[(i, j)] += eps;
+            let mut zm = logits.clone();
+            zm[(i, j)] -= eps;
+            let num = (value(&zp) - value(&zm)) / (2.0 * eps as f64);
+            assert!(
+                (num - d[(i, j)] as f64).abs() < 1e-3,
+                "({i},{j}): {num} vs {}",
+                d[(i, j)]
+            );
+        }
+    }
+}
+
+#[test]
+fn adam_minimises_a_quadratic() {
+    // f(p) = Σ (p − t)², from 0.
+    let target = Mat::from_row_slice(1, 4, &[1.0, -2.0, 0.5, 3.0]);
+    let mut p = Mat::zeros(1, 4);
+    let mut g = Mat::zeros(1, 4);
+    let mut opt = Adam::new(0.05);
+    for _ in 0..2000 {
+        g = (&p - &target) * 2.0;
+        opt.step(&mut [(&mut p, &mut g)]);
+    }
+    let _ = g;
+    assert!((&p - &target).abs().max() < 1e-3, "{p}");
+}
+
+#[test]
+fn grad_clipping_caps_the_global_norm() {
+    let mut a = Mat::from_row_slice(1, 2, &[3.0, 0.0]);
+    let mut b = Mat::from_row_slice(1, 1, &[4.0]);
+    let n = clip_grad_norm(&mut [&mut a, &mut b], 0.5);
+    assert!((n - 5.0).abs() < 1e-6);
+    let after = (a.norm_squared() + b.norm_squared()).sqrt();
+    assert!((after - 0.5).abs() < 1e-6);
+}
+
+#[test]
+fn export_import_round_trip_and_shape_mismatch() {
+    let mut rng = Rng::new(1);
+    let a = Mlp::new(&[10, 16, 5], Activation::Relu, 0.01, &mut rng);
+    let mut b = Mlp::new(&[10, 16, 5], Activation::Relu, 0.01, &mut Rng::new(2));
+    let p = a.export();
+    b.import(&p).unwrap();
+    let q = b.export();
+    assert_eq!(
+        p.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        q.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(p.checksum(), q.checksum());
+    let mut c = Mlp::new(&[10, 17, 5], Activation::Relu, 0.01, &mut rng);
+    let e = c.import(&p).unwrap_err();
+    assert!(e.to_string().contains("10x16"), "{e}");
+    let mut truncated = p.clone();
+    truncated.data.pop();
+    assert!(b.import(&truncated).is_err());
+}
+
+#[test]
+fn rng_is_deterministic() {
+    let mut a = Rng::new(42);
+    let mut b = Rng::new(42);
+    for _ in 0..100 {
+        assert_eq!(a.next_u64(), b.next_u64());
+    }
+    let mut r = Rng::new(5);
+    let n = 100_000;
+    let ones = (0..n).filter(|_| r.categorical(&[0.25, 0.75]) == 1).count();
+    assert!((ones as f64 / n as f64 - 0.75).abs() < 0.01);
+}
