@@ -7,3 +7,4 @@ pub mod empowerment;
 pub mod gridworld;
 pub mod nn;
 pub mod plot;
+pub mod rl;

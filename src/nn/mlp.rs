@@ -104,6 +104,20 @@ impl Mlp {
         self.layers.iter_mut().for_each(Linear::zero_grad);
     }
 
+    /// A cache holding only the given rows of `cache` (for a backward pass
+    /// over a subset of a batch that was forwarded once).
+    pub fn gather_cache(cache: &MlpCache, rows: &[usize]) -> MlpCache {
+        let outs = cache
+            .outs
+            .iter()
+            .map(|m| Mat::from_fn(rows.len(), m.ncols(), |i, j| m[(rows[i], j)]))
+            .collect();
+        MlpCache {
+            outs,
+            ..Default::default()
+        }
+    }
+
     /// (value, grad) pairs in a fixed order: w0, b0, w1, b1, …
     pub fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
         self.layers

@@ -1,0 +1,138 @@
+//! Advantage actor-critic with a one-step TD critic and an entropy bonus.
+//! Config → networks → loss → update.
+
+use super::env::VecEnv;
+use super::reinforce::clip;
+use super::rollout::{collect, Rollout};
+use super::state_net::StateNet;
+use super::Metrics;
+use crate::nn::categorical::pg_entropy_grad;
+use crate::nn::{Activation, Adam, Mat, ParamError, Params, Rng, F};
+use serde::{Deserialize, Serialize};
+
+/// Actor-critic settings; defaults are the paper's (SPEC §1.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorCriticConfig {
+    /// Hidden layer sizes of actor and critic (paper: 2×256).
+    pub hidden: Vec<usize>,
+    /// Hidden activation.
+    pub activation: Activation,
+    /// Actor learning rate (paper: 1e-4).
+    pub actor_lr: F,
+    /// Critic learning rate (paper: 1e-4).
+    pub critic_lr: F,
+    /// Entropy bonus coefficient (paper: 0.1).
+    pub entropy_coef: F,
+    /// Discount (paper: 0.99).
+    pub gamma: F,
+    /// Steps per environment per update (see REINFORCE's note on "batch 32").
+    pub steps_per_update: usize,
+    /// Global gradient-norm clip (none in the paper).
+    pub max_grad_norm: Option<F>,
+}
+
+impl Default for ActorCriticConfig {
+    fn default() -> Self {
+        ActorCriticConfig {
+            hidden: vec![256, 256],
+            activation: Activation::Relu,
+            actor_lr: 1e-4,
+            critic_lr: 1e-4,
+            entropy_coef: 0.1,
+            gamma: 0.99,
+            steps_per_update: 32,
+            max_grad_norm: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ActorCritic {
+    pub cfg: ActorCriticConfig,
+    pub actor: StateNet,
+    pub critic: StateNet,
+    aopt: Adam,
+    copt: Adam,
+    rng: Rng,
+}
+
+impl ActorCritic {
+    pub fn new(cfg: ActorCriticConfig, n_states: usize, seed: u64) -> ActorCritic {
+        let mut rng = Rng::new(seed);
+        let actor = StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, &mut rng);
+        let critic = StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng);
+        ActorCritic {
+            aopt: Adam::new(cfg.actor_lr),
+            copt: Adam::new(cfg.critic_lr),
+            actor,
+            critic,
+            rng,
+            cfg,
+        }
+    }
+
+    pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
+        let table = self.actor.prob_table();
+        collect(env, self.cfg.steps_per_update, &mut self.rng, |s, rng| {
+            rng.categorical(&table[s])
+        })
+    }
+
+    /// TD(0): δ = r + γ V(s') − V(s). Episodes end only by the time limit,
+    /// which is not part of the state, so s' is bootstrapped also at the
+    /// limit (partial-episode bootstrapping, Pardo et al. 2018).
+    pub fn update(&mut self, ro: &Rollout) -> Metrics {
+        let n = ro.len();
+        let mut adv = vec![0.0; n];
+        let mut dv = Mat::zeros(n, 1);
+        let mut value_loss = 0.0;
+        for k in 0..n {
+            let next_v = self.critic.value(ro.next_obs[k]);
+            let v = self.critic.value(ro.obs[k]);
+            let target = ro.rewards[k] + self.cfg.gamma * next_v;
+            adv[k] = target - v;
+            dv[(k, 0)] = (v - target) / n as F;
+            value_loss += 0.5 * (v - target).powi(2) / n as F;
+        }
+        self.critic.backward(&ro.obs, &dv);
+        if let Some(c) = self.cfg.max_grad_norm {
+            clip(&mut self.critic.mlp, c);
+        }
+        self.copt.step(&mut self.critic.mlp.params_mut());
+        self.critic.invalidate();
+
+        let logp_all = self.actor.log_probs();
+        let logp = Mat::from_fn(n, 5, |i, j| logp_all[(ro.obs[i], j)]);
+        let mut dlogits = Mat::zeros(n, 5);
+        let (policy_loss, entropy) = pg_entropy_grad(
+            &logp,
+            &ro.actions,
+            &adv,
+            self.cfg.entropy_coef,
+            &mut dlogits,
+        );
+        self.actor.backward(&ro.obs, &dlogits);
+        if let Some(c) = self.cfg.max_grad_norm {
+            clip(&mut self.actor.mlp, c);
+        }
+        self.aopt.step(&mut self.actor.mlp.params_mut());
+        self.actor.invalidate();
+        Metrics {
+            policy_loss,
+            value_loss,
+            entropy,
+            transitions: n,
+        }
+    }
+
+    pub fn export_policy(&self) -> Params {
+        self.actor.mlp.export()
+    }
+
+    pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.actor.mlp.import(p)?;
+        self.actor.invalidate();
+        Ok(())
+    }
+}

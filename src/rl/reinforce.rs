@@ -1,0 +1,173 @@
+//! REINFORCE (Williams 1992), optionally with a learned state-value
+//! baseline, and an entropy bonus. Read top to bottom: config → networks →
+//! loss → update.
+
+use super::env::VecEnv;
+use super::returns::discounted_returns;
+use super::rollout::{collect, Rollout};
+use super::state_net::StateNet;
+use super::Metrics;
+use crate::nn::categorical::pg_entropy_grad;
+use crate::nn::{clip_grad_norm, Activation, Adam, Mat, ParamError, Params, Rng, F};
+use serde::{Deserialize, Serialize};
+
+/// REINFORCE settings; defaults are the paper's (SPEC §1.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReinforceConfig {
+    /// Hidden layer sizes of policy and baseline (paper: 2×256).
+    pub hidden: Vec<usize>,
+    /// Hidden activation.
+    pub activation: Activation,
+    /// Actor learning rate (paper: 1e-4).
+    pub lr: F,
+    /// Learn a state-value baseline (REINFORCE with baseline).
+    pub baseline: bool,
+    /// Baseline learning rate (paper: 3e-4).
+    pub baseline_lr: F,
+    /// Entropy bonus coefficient (paper: 0.1).
+    pub entropy_coef: F,
+    /// Discount (paper: 0.99).
+    pub gamma: F,
+    /// Steps per environment per update. The paper's "batch 32": with 16
+    /// envs and 32-step episodes, each update sees one whole episode per env
+    /// (512 transitions) — our reading, since full-episode returns need
+    /// whole episodes.
+    pub steps_per_update: usize,
+    /// Normalise advantages within a batch.
+    pub normalize_advantages: bool,
+    /// Global gradient-norm clip (none in the paper).
+    pub max_grad_norm: Option<F>,
+}
+
+impl Default for ReinforceConfig {
+    fn default() -> Self {
+        ReinforceConfig {
+            hidden: vec![256, 256],
+            activation: Activation::Relu,
+            lr: 1e-4,
+            baseline: false,
+            baseline_lr: 3e-4,
+            entropy_coef: 0.1,
+            gamma: 0.99,
+            steps_per_update: 32,
+            normalize_advantages: false,
+            max_grad_norm: None,
+        }
+    }
+}
+
+/// The agent: policy network, optional baseline, optimisers, RNG.
+#[derive(Debug, Clone)]
+pub struct Reinforce {
+    pub cfg: ReinforceConfig,
+    pub policy: StateNet,
+    pub baseline: Option<StateNet>,
+    opt: Adam,
+    vopt: Adam,
+    rng: Rng,
+}
+
+impl Reinforce {
+    pub fn new(cfg: ReinforceConfig, n_states: usize, seed: u64) -> Reinforce {
+        let mut rng = Rng::new(seed);
+        let policy = StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, &mut rng);
+        let baseline = cfg
+            .baseline
+            .then(|| StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng));
+        Reinforce {
+            opt: Adam::new(cfg.lr),
+            vopt: Adam::new(cfg.baseline_lr),
+            policy,
+            baseline,
+            rng,
+            cfg,
+        }
+    }
+
+    /// Collects one update's worth of experience with the current policy.
+    pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
+        let table = self.policy.prob_table();
+        collect(env, self.cfg.steps_per_update, &mut self.rng, |s, rng| {
+            rng.categorical(&table[s])
+        })
+    }
+
+    /// Loss and update from a rollout of the current policy.
+    pub fn update(&mut self, ro: &Rollout) -> Metrics {
+        let n = ro.len();
+        // Monte-Carlo returns; episodes cut by the rollout end bootstrap from
+        // the baseline (or 0 without one).
+        let last: Vec<F> = match &mut self.baseline {
+            Some(b) => ro.last_obs.iter().map(|&s| b.value(s)).collect(),
+            None => vec![0.0; ro.n_envs],
+        };
+        let returns = discounted_returns(&ro.rewards, &ro.dones, &last, self.cfg.gamma, ro.n_envs);
+        let mut adv = returns.clone();
+        let mut value_loss = 0.0;
+        if let Some(b) = &mut self.baseline {
+            let mut dv = Mat::zeros(n, 1);
+            for k in 0..n {
+                let v = b.value(ro.obs[k]);
+                adv[k] -= v;
+                // d/dv of ½(v − G)² averaged over the batch.
+                dv[(k, 0)] = (v - returns[k]) / n as F;
+                value_loss += 0.5 * (v - returns[k]).powi(2) / n as F;
+            }
+            b.backward(&ro.obs, &dv);
+            if let Some(c) = self.cfg.max_grad_norm {
+                clip(&mut b.mlp, c);
+            }
+            self.vopt.step(&mut b.mlp.params_mut());
+            b.invalidate();
+        }
+        if self.cfg.normalize_advantages {
+            normalize(&mut adv);
+        }
+        let logp_all = self.policy.log_probs();
+        let logp = Mat::from_fn(n, 5, |i, j| logp_all[(ro.obs[i], j)]);
+        let mut dlogits = Mat::zeros(n, 5);
+        let (policy_loss, entropy) = pg_entropy_grad(
+            &logp,
+            &ro.actions,
+            &adv,
+            self.cfg.entropy_coef,
+            &mut dlogits,
+        );
+        self.policy.backward(&ro.obs, &dlogits);
+        if let Some(c) = self.cfg.max_grad_norm {
+            clip(&mut self.policy.mlp, c);
+        }
+        self.opt.step(&mut self.policy.mlp.params_mut());
+        self.policy.invalidate();
+        Metrics {
+            policy_loss,
+            value_loss,
+            entropy,
+            transitions: n,
+        }
+    }
+
+    pub fn export_policy(&self) -> Params {
+        self.policy.mlp.export()
+    }
+
+    pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.policy.mlp.import(p)?;
+        self.policy.invalidate();
+        Ok(())
+    }
+}
+
+pub(crate) fn clip(mlp: &mut crate::nn::Mlp, max_norm: F) {
+    let mut grads: Vec<&mut Mat> = mlp.params_mut().into_iter().map(|(_, g)| g).collect();
+    clip_grad_norm(&mut grads, max_norm);
+}
+
+pub(crate) fn normalize(x: &mut [F]) {
+    let n = x.len() as F;
+    let mean = x.iter().sum::<F>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<F>() / n;
+    let sd = var.sqrt().max(1e-8);
+    x.iter_mut().for_each(|v| *v = (*v - mean) / sd);
+}

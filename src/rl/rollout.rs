@@ -1,0 +1,61 @@
+//! A batch of on-policy experience, time-major (index t·N + i).
+
+use super::env::{StepOut, VecEnv};
+use crate::nn::Rng;
+
+#[derive(Debug, Clone, Default)]
+pub struct Rollout {
+    pub n_envs: usize,
+    pub obs: Vec<usize>,
+    pub actions: Vec<usize>,
+    pub rewards: Vec<f32>,
+    pub dones: Vec<bool>,
+    /// The state reached by each transition (before a time-limit reset).
+    pub next_obs: Vec<usize>,
+    /// States after the last step (for bootstrapping).
+    pub last_obs: Vec<usize>,
+    /// Returns of the episodes that finished inside this rollout.
+    pub episode_returns: Vec<f64>,
+}
+
+impl Rollout {
+    pub fn len(&self) -> usize {
+        self.obs.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.obs.is_empty()
+    }
+}
+
+/// Runs `steps` vectorised steps, choosing actions by sampling from the
+/// per-state probability table `probs(state) -> [f32; 5]`.
+pub fn collect(
+    env: &mut VecEnv,
+    steps: usize,
+    rng: &mut Rng,
+    mut policy: impl FnMut(usize, &mut Rng) -> usize,
+) -> Rollout {
+    let n = env.num_envs();
+    let mut r = Rollout {
+        n_envs: n,
+        ..Default::default()
+    };
+    r.obs.reserve(steps * n);
+    let mut out = StepOut::default();
+    let mut acts = vec![0usize; n];
+    for _ in 0..steps {
+        for i in 0..n {
+            let s = env.states[i];
+            acts[i] = policy(s, rng);
+            r.obs.push(s);
+        }
+        env.step(&acts, &mut out);
+        r.actions.extend_from_slice(&acts);
+        r.rewards.extend(out.rewards.iter().map(|&x| x as f32));
+        r.dones.extend_from_slice(&out.dones);
+        r.next_obs.extend_from_slice(&out.next_states);
+        r.episode_returns.extend_from_slice(&out.finished_returns);
+    }
+    r.last_obs = env.states.clone();
+    r
+}

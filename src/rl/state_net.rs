@@ -1,0 +1,118 @@
+//! A network over one-hot states, evaluated for *every* state at once.
+//!
+//! With one-hot input the network is a function of the state only, so one
+//! forward pass over all states (a large, efficient gemm) serves every
+//! action choice of a rollout, and the backward pass aggregates per-sample
+//! output gradients by state first and runs over the distinct states only.
+//! Both are exact rewrites of the per-sample computation.
+
+use crate::nn::categorical::log_softmax;
+use crate::nn::{Activation, Input, Mat, Mlp, MlpCache, Rng, F};
+
+#[derive(Debug, Clone)]
+pub struct StateNet {
+    pub mlp: Mlp,
+    cache: MlpCache,
+    all: Vec<usize>,
+    /// Row-wise log-softmax of the outputs (for policy nets).
+    pub logp: Mat,
+    fresh: bool,
+}
+
+impl StateNet {
+    pub fn new(
+        n_states: usize,
+        hidden: &[usize],
+        outputs: usize,
+        act: Activation,
+        out_gain: F,
+        rng: &mut Rng,
+    ) -> StateNet {
+        let mut sizes = vec![n_states];
+        sizes.extend_from_slice(hidden);
+        sizes.push(outputs);
+        StateNet {
+            mlp: Mlp::new(&sizes, act, out_gain, rng),
+            cache: MlpCache::default(),
+            all: (0..n_states).collect(),
+            logp: Mat::zeros(0, 0),
+            fresh: false,
+        }
+    }
+
+    /// Recomputes outputs for every state (after a weight change).
+    pub fn refresh(&mut self) {
+        self.mlp.forward(Input::OneHot(&self.all), &mut self.cache);
+        if self.mlp.outputs() > 1 {
+            let out = self.cache.outs.last().expect("forward ran");
+            log_softmax(out, &mut self.logp);
+        }
+        self.fresh = true;
+    }
+
+    fn ensure(&mut self) {
+        if !self.fresh {
+            self.refresh();
+        }
+    }
+
+    /// Network outputs for all states (n_states × outputs).
+    pub fn outputs(&mut self) -> &Mat {
+        self.ensure();
+        self.cache.outs.last().expect("forward ran")
+    }
+
+    /// Log-probabilities for all states.
+    pub fn log_probs(&mut self) -> &Mat {
+        self.ensure();
+        &self.logp
+    }
+
+    /// Action probabilities for every state (policy nets).
+    pub fn prob_table(&mut self) -> Vec<[F; 5]> {
+        let lp = self.log_probs();
+        (0..lp.nrows())
+            .map(|s| {
+                let mut p = [0.0; 5];
+                for (a, v) in p.iter_mut().enumerate() {
+                    *v = lp[(s, a)].exp();
+                }
+                p
+            })
+            .collect()
+    }
+
+    /// Scalar output (value nets) of one state.
+    pub fn value(&mut self, s: usize) -> F {
+        self.outputs()[(s, 0)]
+    }
+
+    /// Backward for per-sample output gradients `dout` (rows match
+    /// `states`), aggregated by state; zeroes gradients first.
+    pub fn backward(&mut self, states: &[usize], dout: &Mat) {
+        self.ensure();
+        let n = self.all.len();
+        let mut slot = vec![usize::MAX; n];
+        let mut uniq = Vec::new();
+        for &s in states {
+            if slot[s] == usize::MAX {
+                slot[s] = uniq.len();
+                uniq.push(s);
+            }
+        }
+        let mut agg = Mat::zeros(uniq.len(), dout.ncols());
+        for (i, &s) in states.iter().enumerate() {
+            for j in 0..dout.ncols() {
+                agg[(slot[s], j)] += dout[(i, j)];
+            }
+        }
+        let mut sub = Mlp::gather_cache(&self.cache, &uniq);
+        self.mlp.zero_grad();
+        self.mlp.backward(Input::OneHot(&uniq), &mut sub, &agg);
+    }
+
+    /// Marks outputs stale after the weights changed.
+    pub fn invalidate(&mut self) {
+        self.fresh = false;
+    }
+}

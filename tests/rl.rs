@@ -1,0 +1,167 @@
+//! RL: returns/GAE by hand, and each algorithm learning a tiny map.
+
+use empower::gridworld::rewards::{goal_reward, GoalReward};
+use empower::gridworld::{GridMap, Gridworld};
+use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
+use empower::rl::env::{EnvConfig, VecEnv};
+use empower::rl::eval::evaluate;
+use empower::rl::reinforce::{Reinforce, ReinforceConfig};
+use empower::rl::returns::{discounted_returns, gae};
+use empower::rl::train::{train_on_policy, EvalSpec, OnPolicy};
+
+#[test]
+fn discounted_returns_by_hand() {
+    // One env, rewards 1, 2, 3 with a done after step 2 (index 1); bootstrap 10.
+    let r = [1.0, 2.0, 3.0];
+    let d = [false, true, false];
+    let g = discounted_returns(&r, &d, &[10.0], 0.5, 1);
+    assert_eq!(g, vec![1.0 + 0.5 * 2.0, 2.0, 3.0 + 0.5 * 10.0]);
+    // Two envs interleaved (time-major).
+    let r2 = [1.0, 0.0, 1.0, 1.0];
+    let d2 = [false, false, false, true];
+    let g2 = discounted_returns(&r2, &d2, &[0.0, 5.0], 0.9, 2);
+    assert_eq!(g2, vec![1.0 + 0.9 * 1.0, 0.0 + 0.9 * 1.0, 1.0, 1.0]);
+}
+
+#[test]
+fn gae_by_hand() {
+    let r = [1.0f32, 0.0, 2.0];
+    let v = [0.5f32, 1.0, 1.5];
+    let d = [false, false, true];
+    let (g, l) = (0.9f32, 0.8f32);
+    let (adv, targets) = gae(&r, &d, &v, &[7.0], g, l, 1);
+    let d2 = 2.0 - 1.5; // terminal: no bootstrap
+    let d1 = 0.0 + g * 1.5 - 1.0;
+    let d0 = 1.0 + g * 1.0 - 0.5;
+    let a2 = d2;
+    let a1 = d1 + g * l * a2;
+    let a0 = d0 + g * l * a1;
+    for (x, y) in adv.iter().zip([a0, a1, a2]) {
+        assert!((x - y).abs() < 1e-6, "{adv:?}");
+    }
+    for k in 0..3 {
+        assert!((targets[k] - (adv[k] + v[k])).abs() < 1e-6);
+    }
+    // λ = 1 equals discounted returns minus values.
+    let (adv1, _) = gae(&r, &d, &v, &[7.0], g, 1.0, 1);
+    let ret = discounted_returns(&r, &d, &[7.0], g, 1);
+    for k in 0..3 {
+        assert!((adv1[k] - (ret[k] - v[k])).abs() < 1e-5);
+    }
+}
+
+fn tiny() -> (VecEnv, VecEnv) {
+    let map = GridMap::parse(&".....\n".repeat(5), "open5").unwrap();
+    let world = Gridworld::new(map, 0.0).unwrap();
+    let goal = world.state_of(4, 4).unwrap();
+    let reward = goal_reward(&world, goal, GoalReward::Dense);
+    let cfg = EnvConfig {
+        num_envs: 16,
+        episode_length: 12,
+        use_map_start: true,
+    };
+    let env = VecEnv::new(world.clone(), reward.clone(), Some(goal), cfg.clone(), 1);
+    let eval = VecEnv::new(world, reward, Some(goal), cfg, 2);
+    (env, eval)
+}
+
+fn learns(agent: &mut dyn OnPolicy, steps: u64) -> f64 {
+    let (mut env, eval) = tiny();
+    let spec = EvalSpec {
+        every: steps,
+        episodes: 200,
+        deterministic: true,
+        seed: 9,
+    };
+    let curve = train_on_policy(agent, &mut env, &eval, steps, &spec, |_, _| {});
+    let last = curve.last().unwrap();
+    assert!(
+        curve[0].fraction_of_optimal < 0.8,
+        "untrained should be poor: {:?}",
+        curve[0]
+    );
+    last.fraction_of_optimal
+}
+
+#[test]
+fn reinforce_learns_open_5x5() {
+    let cfg = ReinforceConfig {
+        hidden: vec![64, 64],
+        lr: 3e-3,
+        entropy_coef: 0.01,
+        steps_per_update: 12,
+        ..Default::default()
+    };
+    let mut a = Reinforce::new(cfg, 25, 3);
+    let f = learns(&mut a, 150_000);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}
+
+#[test]
+fn reinforce_with_baseline_learns_open_5x5() {
+    let cfg = ReinforceConfig {
+        hidden: vec![64, 64],
+        lr: 3e-3,
+        baseline: true,
+        baseline_lr: 3e-3,
+        entropy_coef: 0.01,
+        steps_per_update: 12,
+        ..Default::default()
+    };
+    let mut a = Reinforce::new(cfg, 25, 4);
+    let f = learns(&mut a, 150_000);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}
+
+#[test]
+fn actor_critic_learns_open_5x5() {
+    let cfg = ActorCriticConfig {
+        hidden: vec![64, 64],
+        actor_lr: 1e-3,
+        critic_lr: 1e-2,
+        gamma: 0.9,
+        entropy_coef: 0.01,
+        steps_per_update: 12,
+        ..Default::default()
+    };
+    let mut a = ActorCritic::new(cfg, 25, 5);
+    let f = learns(&mut a, 150_000);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}
+
+#[test]
+fn weights_transfer_between_agents() {
+    let (env, _) = tiny();
+    let mut a = Reinforce::new(
+        ReinforceConfig {
+            hidden: vec![32, 32],
+            ..Default::default()
+        },
+        25,
+        1,
+    );
+    let mut b = ActorCritic::new(
+        ActorCriticConfig {
+            hidden: vec![32, 32],
+            ..Default::default()
+        },
+        25,
+        2,
+    );
+    b.import_policy(&a.export_policy()).unwrap();
+    let ta = a.prob_table();
+    let tb = OnPolicy::prob_table(&mut b);
+    assert_eq!(ta, tb);
+    let e1 = evaluate(&env, &ta, 10, true, 1, 0);
+    let e2 = evaluate(&env, &tb, 10, true, 1, 0);
+    assert_eq!(e1, e2);
+    let mut c = ActorCritic::new(
+        ActorCriticConfig {
+            hidden: vec![16, 16],
+            ..Default::default()
+        },
+        25,
+        2,
+    );
+    assert!(c.import_policy(&a.export_policy()).is_err());
+}
