@@ -3,8 +3,14 @@
 use anyhow::{bail, Result};
 use clap::Args;
 use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentMap};
+use empower::gridworld::rewards::normalised;
 use empower::gridworld::{GridMap, Gridworld};
-use std::time::Instant;
+use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
+use empower::rl::env::{EnvConfig, VecEnv};
+use empower::rl::reinforce::{Reinforce, ReinforceConfig};
+use empower::rl::train::OnPolicy;
+use empower::rl::Timings;
+use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
@@ -30,7 +36,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
     for w in &what {
         match w.as_str() {
             "empowerment" => bench_empowerment(&a)?,
-            other => bail!("unknown bench {other:?}: expected empowerment"),
+            "learn" => bench_learn(&a)?,
+            other => bail!("unknown bench {other:?}: expected empowerment or learn"),
         }
     }
     Ok(())
@@ -185,5 +192,74 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
             st.ba_iterations_max
         );
     }
+    Ok(())
+}
+
+fn bench_learn(a: &BenchArgs) -> Result<()> {
+    let map = GridMap::load(&a.map)?;
+    let world = Gridworld::new(map, 0.0)?;
+    let n = world.num_states();
+    // Pre-training phase: reward = normalised deterministic E_λ.
+    let em = empowerment::compute(
+        &world,
+        &EmpowermentConfig {
+            horizons: vec![],
+            discounted: Some(Discount::default()),
+            ..Default::default()
+        },
+        None,
+    )?;
+    let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    println!(
+        "== bench learn: map '{}' ({n} cells, one-hot), 16 envs, MLP 2x256, 32 steps/env per update (512 transitions), pre-training on E_λ; {} threads",
+        world.map.name,
+        rayon::current_num_threads()
+    );
+    let updates = (a.runs.max(1) * 30).max(100);
+    let run = |name: &str, agent: &mut dyn OnPolicy| {
+        let mut env = VecEnv::new(world.clone(), reward.clone(), None, EnvConfig::default(), 1);
+        for _ in 0..5 {
+            let ro = agent.collect(&mut env);
+            agent.update(&ro);
+        }
+        let before: Timings = agent.timings();
+        let t = Instant::now();
+        let mut steps = 0usize;
+        for _ in 0..updates {
+            let ro = agent.collect(&mut env);
+            agent.update(&ro);
+            steps += ro.len();
+        }
+        let secs = t.elapsed().as_secs_f64();
+        let after = agent.timings();
+        let per = |x: Duration, y: Duration| (x - y).as_secs_f64() * 1e3 / updates as f64;
+        println!(
+            "{name:<22} {:>9.0} env-steps/s  ({updates} updates, {steps} steps, {:.2} ms/update: rollout {:.2}, forward {:.2}, backward {:.2}, optimiser {:.2}, other {:.2})",
+            steps as f64 / secs,
+            secs * 1e3 / updates as f64,
+            per(after.rollout, before.rollout),
+            per(after.forward, before.forward),
+            per(after.backward, before.backward),
+            per(after.optimiser, before.optimiser),
+            secs * 1e3 / updates as f64
+                - per(after.rollout, before.rollout)
+                - per(after.forward, before.forward)
+                - per(after.backward, before.backward)
+                - per(after.optimiser, before.optimiser),
+        );
+    };
+    let mut r = Reinforce::new(ReinforceConfig::default(), n, 1);
+    run("reinforce", &mut r);
+    let mut rb = Reinforce::new(
+        ReinforceConfig {
+            baseline: true,
+            ..Default::default()
+        },
+        n,
+        1,
+    );
+    run("reinforce+baseline", &mut rb);
+    let mut ac = ActorCritic::new(ActorCriticConfig::default(), n, 1);
+    run("actor-critic", &mut ac);
     Ok(())
 }

@@ -12,8 +12,8 @@ pub enum Activation {
 impl Activation {
     pub fn forward(self, x: &mut Mat) {
         match self {
-            Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Activation::Tanh => x.iter_mut().for_each(|v| *v = v.tanh()),
+            Activation::Relu => x.as_mut_slice().iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::Tanh => x.as_mut_slice().iter_mut().for_each(|v| *v = v.tanh()),
         }
     }
 

@@ -44,15 +44,19 @@ impl Adam {
             .iter_mut()
             .zip(self.m.iter_mut().zip(self.v.iter_mut()))
         {
-            for (((pv, &gv), mv), vv) in p
-                .iter_mut()
-                .zip(g.iter())
-                .zip(m.iter_mut())
-                .zip(v.iter_mut())
-            {
-                *mv = b1 * *mv + (1.0 - b1) * gv;
-                *vv = b2 * *vv + (1.0 - b2) * gv * gv;
-                *pv -= step * *mv / (vv.sqrt() + eps);
+            let (p, g) = (p.as_mut_slice(), g.as_slice());
+            let (m, v) = (m.as_mut_slice(), v.as_mut_slice());
+            // Plain indexed loop over equal-length slices: auto-vectorises.
+            #[allow(clippy::needless_range_loop)]
+            let n = p.len();
+            let (g, m, v) = (&g[..n], &mut m[..n], &mut v[..n]);
+            for i in 0..n {
+                let gi = g[i];
+                let mi = b1 * m[i] + (1.0 - b1) * gi;
+                let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
+                m[i] = mi;
+                v[i] = vi;
+                p[i] -= step * mi / (vi.sqrt() + eps);
             }
         }
     }

@@ -5,10 +5,11 @@ use super::env::VecEnv;
 use super::reinforce::clip;
 use super::rollout::{collect, Rollout};
 use super::state_net::StateNet;
-use super::Metrics;
+use super::{Metrics, Timings};
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::{Activation, Adam, Mat, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
 
 /// Actor-critic settings; defaults are the paper's (SPEC §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,6 +56,8 @@ pub struct ActorCritic {
     aopt: Adam,
     copt: Adam,
     rng: Rng,
+    rollout_time: Duration,
+    optimiser_time: Duration,
 }
 
 impl ActorCritic {
@@ -69,6 +72,8 @@ impl ActorCritic {
             critic,
             rng,
             cfg,
+            rollout_time: Duration::ZERO,
+            optimiser_time: Duration::ZERO,
         }
     }
 
@@ -99,7 +104,9 @@ impl ActorCritic {
         if let Some(c) = self.cfg.max_grad_norm {
             clip(&mut self.critic.mlp, c);
         }
+        let t = Instant::now();
         self.copt.step(&mut self.critic.mlp.params_mut());
+        self.optimiser_time += t.elapsed();
         self.critic.invalidate();
 
         let logp_all = self.actor.log_probs();
@@ -116,13 +123,24 @@ impl ActorCritic {
         if let Some(c) = self.cfg.max_grad_norm {
             clip(&mut self.actor.mlp, c);
         }
+        let t = Instant::now();
         self.aopt.step(&mut self.actor.mlp.params_mut());
+        self.optimiser_time += t.elapsed();
         self.actor.invalidate();
         Metrics {
             policy_loss,
             value_loss,
             entropy,
             transitions: n,
+        }
+    }
+
+    pub fn timings(&self) -> Timings {
+        Timings {
+            rollout: self.rollout_time,
+            forward: self.actor.forward_time + self.critic.forward_time,
+            backward: self.actor.backward_time + self.critic.backward_time,
+            optimiser: self.optimiser_time,
         }
     }
 

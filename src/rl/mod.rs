@@ -23,3 +23,12 @@ pub struct Metrics {
     pub entropy: f32,
     pub transitions: usize,
 }
+
+/// Where the time of training went (for `empower bench learn`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Timings {
+    pub rollout: std::time::Duration,
+    pub forward: std::time::Duration,
+    pub backward: std::time::Duration,
+    pub optimiser: std::time::Duration,
+}

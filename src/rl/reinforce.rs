@@ -6,10 +6,11 @@ use super::env::VecEnv;
 use super::returns::discounted_returns;
 use super::rollout::{collect, Rollout};
 use super::state_net::StateNet;
-use super::Metrics;
+use super::{Metrics, Timings};
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::{clip_grad_norm, Activation, Adam, Mat, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
 
 /// REINFORCE settings; defaults are the paper's (SPEC §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,6 +67,8 @@ pub struct Reinforce {
     opt: Adam,
     vopt: Adam,
     rng: Rng,
+    rollout_time: Duration,
+    optimiser_time: Duration,
 }
 
 impl Reinforce {
@@ -82,6 +85,8 @@ impl Reinforce {
             baseline,
             rng,
             cfg,
+            rollout_time: Duration::ZERO,
+            optimiser_time: Duration::ZERO,
         }
     }
 
@@ -118,7 +123,9 @@ impl Reinforce {
             if let Some(c) = self.cfg.max_grad_norm {
                 clip(&mut b.mlp, c);
             }
+            let t = Instant::now();
             self.vopt.step(&mut b.mlp.params_mut());
+            self.optimiser_time += t.elapsed();
             b.invalidate();
         }
         if self.cfg.normalize_advantages {
@@ -138,13 +145,29 @@ impl Reinforce {
         if let Some(c) = self.cfg.max_grad_norm {
             clip(&mut self.policy.mlp, c);
         }
+        let t = Instant::now();
         self.opt.step(&mut self.policy.mlp.params_mut());
+        self.optimiser_time += t.elapsed();
         self.policy.invalidate();
         Metrics {
             policy_loss,
             value_loss,
             entropy,
             transitions: n,
+        }
+    }
+
+    pub fn timings(&self) -> Timings {
+        let (mut f, mut b) = (self.policy.forward_time, self.policy.backward_time);
+        if let Some(v) = &self.baseline {
+            f += v.forward_time;
+            b += v.backward_time;
+        }
+        Timings {
+            rollout: self.rollout_time,
+            forward: f,
+            backward: b,
+            optimiser: self.optimiser_time,
         }
     }
 

@@ -14,11 +14,11 @@ pub fn discounted_returns(
     let mut out = vec![0.0; rewards.len()];
     let mut next: Vec<f32> = last_values.to_vec();
     for t in (0..t_len).rev() {
-        for i in 0..n_envs {
+        for (i, nx) in next.iter_mut().enumerate() {
             let k = t * n_envs + i;
-            let g = rewards[k] + if dones[k] { 0.0 } else { gamma * next[i] };
+            let g = rewards[k] + if dones[k] { 0.0 } else { gamma * *nx };
             out[k] = g;
-            next[i] = g;
+            *nx = g;
         }
     }
     out

@@ -44,9 +44,8 @@ pub fn collect(
     let mut out = StepOut::default();
     let mut acts = vec![0usize; n];
     for _ in 0..steps {
-        for i in 0..n {
-            let s = env.states[i];
-            acts[i] = policy(s, rng);
+        for (a, &s) in acts.iter_mut().zip(&env.states) {
+            *a = policy(s, rng);
             r.obs.push(s);
         }
         env.step(&acts, &mut out);

@@ -8,6 +8,7 @@
 
 use crate::nn::categorical::log_softmax;
 use crate::nn::{Activation, Input, Mat, Mlp, MlpCache, Rng, F};
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
 pub struct StateNet {
@@ -17,6 +18,9 @@ pub struct StateNet {
     /// Row-wise log-softmax of the outputs (for policy nets).
     pub logp: Mat,
     fresh: bool,
+    /// Time spent in forward / backward passes (for `bench learn`).
+    pub forward_time: Duration,
+    pub backward_time: Duration,
 }
 
 impl StateNet {
@@ -37,17 +41,21 @@ impl StateNet {
             all: (0..n_states).collect(),
             logp: Mat::zeros(0, 0),
             fresh: false,
+            forward_time: Duration::ZERO,
+            backward_time: Duration::ZERO,
         }
     }
 
     /// Recomputes outputs for every state (after a weight change).
     pub fn refresh(&mut self) {
+        let t = Instant::now();
         self.mlp.forward(Input::OneHot(&self.all), &mut self.cache);
         if self.mlp.outputs() > 1 {
             let out = self.cache.outs.last().expect("forward ran");
             log_softmax(out, &mut self.logp);
         }
         self.fresh = true;
+        self.forward_time += t.elapsed();
     }
 
     fn ensure(&mut self) {
@@ -91,6 +99,7 @@ impl StateNet {
     /// `states`), aggregated by state; zeroes gradients first.
     pub fn backward(&mut self, states: &[usize], dout: &Mat) {
         self.ensure();
+        let t = Instant::now();
         let n = self.all.len();
         let mut slot = vec![usize::MAX; n];
         let mut uniq = Vec::new();
@@ -109,6 +118,7 @@ impl StateNet {
         let mut sub = Mlp::gather_cache(&self.cache, &uniq);
         self.mlp.zero_grad();
         self.mlp.backward(Input::OneHot(&uniq), &mut sub, &agg);
+        self.backward_time += t.elapsed();
     }
 
     /// Marks outputs stale after the weights changed.

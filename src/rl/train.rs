@@ -6,7 +6,7 @@ use super::env::VecEnv;
 use super::eval::{evaluate, EvalResult};
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
-use super::Metrics;
+use super::{Metrics, Timings};
 use crate::nn::{ParamError, Params, F};
 
 /// What a node or a sweep needs from an on-policy learner.
@@ -16,6 +16,7 @@ pub trait OnPolicy {
     fn prob_table(&mut self) -> Vec<[F; 5]>;
     fn export_policy(&self) -> Params;
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError>;
+    fn timings(&self) -> Timings;
 }
 
 impl OnPolicy for Reinforce {
@@ -34,6 +35,9 @@ impl OnPolicy for Reinforce {
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         Reinforce::import_policy(self, p)
     }
+    fn timings(&self) -> Timings {
+        Reinforce::timings(self)
+    }
 }
 
 impl OnPolicy for ActorCritic {
@@ -51,6 +55,9 @@ impl OnPolicy for ActorCritic {
     }
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         ActorCritic::import_policy(self, p)
+    }
+    fn timings(&self) -> Timings {
+        ActorCritic::timings(self)
     }
 }
 
