@@ -82,11 +82,20 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
         discounted: Some(Discount::default()),
         ..Default::default()
     };
-    let (t, _) = timed(&det, &cfg, a.runs.max(3) * 3)?;
+    let runs = a.runs.max(3) * 3;
+    let (t_pi, _) = timed(&det, &cfg, runs)?;
+    let (t, _) = timed(
+        &det,
+        &EmpowermentConfig {
+            policy: false,
+            ..cfg.clone()
+        },
+        runs,
+    )?;
     println!(
-        "(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33) + π*: median {:.2} ms over {} runs",
+        "(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33): median {:.2} ms; with π* (horizon 33) {:.2} ms; over {runs} runs",
         t * 1e3,
-        a.runs.max(3) * 3
+        t_pi * 1e3
     );
 
     // (b) stochastic 5-step.

@@ -20,24 +20,37 @@ impl Distances {
 
 pub fn all_distances(world: &Gridworld) -> Distances {
     let n = world.num_states();
+    // Flat neighbour table (blocked moves point back to the state itself,
+    // which BFS then ignores as already visited).
+    let nbr: Vec<u32> = (0..n)
+        .flat_map(|s| {
+            ACTIONS[..4]
+                .iter()
+                .map(move |&a| world.step_det(s, a) as u32)
+        })
+        .collect();
     let mut d = vec![u16::MAX; n * n];
-    d.par_chunks_mut(n).enumerate().for_each(|(s, row)| {
-        let mut queue = Vec::with_capacity(n);
-        queue.push(s as u32);
-        row[s] = 0;
-        let mut head = 0;
-        while head < queue.len() {
-            let u = queue[head] as usize;
-            head += 1;
-            for a in &ACTIONS[..4] {
-                let v = world.step_det(u, *a);
-                if row[v] == u16::MAX {
-                    row[v] = row[u] + 1;
-                    queue.push(v as u32);
+    d.par_chunks_mut(n).enumerate().for_each_init(
+        || Vec::with_capacity(n),
+        |queue: &mut Vec<u32>, (s, row)| {
+            queue.clear();
+            queue.push(s as u32);
+            row[s] = 0;
+            let mut head = 0;
+            while head < queue.len() {
+                let u = queue[head] as usize;
+                head += 1;
+                let du = row[u] + 1;
+                for &v in &nbr[u * 4..u * 4 + 4] {
+                    let v = v as usize;
+                    if row[v] == u16::MAX {
+                        row[v] = du;
+                        queue.push(v as u32);
+                    }
                 }
             }
-        }
-    });
+        },
+    );
     Distances { n, d }
 }
 
@@ -60,24 +73,23 @@ pub fn ball_sizes(dist: &Distances, s: usize, max_k: usize) -> Vec<u32> {
 /// over the first actions from which it is still reachable in n − 1 moves.
 pub fn policy(world: &Gridworld, dist: &Distances, s: usize, n: usize) -> [f64; NUM_ACTIONS] {
     let n = n.max(1);
-    let succ: Vec<usize> = ACTIONS.iter().map(|&a| world.step_det(s, a)).collect();
+    let m = dist.n;
+    let row = |t: usize| &dist.d[t * m..(t + 1) * m];
+    let from_s = row(s);
+    let succ: [&[u16]; NUM_ACTIONS] = ACTIONS.map(|a| row(world.step_det(s, a)));
     let mut out = [0.0; NUM_ACTIONS];
     let mut total = 0.0;
-    for e in 0..world.num_states() {
-        if dist.get(s, e) as usize > n {
+    let lim = n as u16;
+    for e in 0..m {
+        if from_s[e] > lim {
             continue;
         }
-        let mut ok = [false; NUM_ACTIONS];
-        let mut k = 0;
-        for a in 0..NUM_ACTIONS {
-            if (dist.get(succ[a], e) as usize) < n {
-                ok[a] = true;
-                k += 1;
-            }
-        }
+        // Actions after which e is still within n − 1 moves.
+        let ok = succ.map(|r| r[e] < lim);
+        let k = ok.iter().filter(|&&b| b).count() as f64;
         for a in 0..NUM_ACTIONS {
             if ok[a] {
-                out[a] += 1.0 / k as f64;
+                out[a] += 1.0 / k;
             }
         }
         total += 1.0;

@@ -65,6 +65,9 @@ pub struct EmpowermentConfig {
     /// Horizon whose π* is reported (default: largest requested horizon,
     /// else H + 1).
     pub policy_horizon: Option<usize>,
+    /// Compute π* (deterministic worlds can skip it to save time; the
+    /// stochastic path gets it from BA for free).
+    pub policy: bool,
 }
 
 impl Default for EmpowermentConfig {
@@ -78,6 +81,7 @@ impl Default for EmpowermentConfig {
             beam_rows: 64,
             beam_tol_bits: 1e-2,
             policy_horizon: None,
+            policy: true,
         }
     }
 }
@@ -241,7 +245,11 @@ pub fn compute(
                 let r = StateResult {
                     horizons,
                     discounted: None,
-                    policy: deterministic::policy(world, &dist, s, pol_h),
+                    policy: if cfg.policy {
+                        deterministic::policy(world, &dist, s, pol_h)
+                    } else {
+                        [0.2; NUM_ACTIONS]
+                    },
                 };
                 if let Some(p) = progress {
                     p.fetch_add(1, Ordering::Relaxed);
