@@ -4,6 +4,7 @@
 //! middleware; the binary's subcommands are thin layers over it.
 
 pub mod empowerment;
+pub mod experiment;
 pub mod gridworld;
 pub mod nn;
 pub mod plot;

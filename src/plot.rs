@@ -260,3 +260,144 @@ pub fn heatmap_figure(title: &str, panels: &[Panel]) -> Image {
     }
     img
 }
+
+/// One curve: mean ± s.e.m. at each x.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub name: String,
+    pub xs: Vec<f64>,
+    pub mean: Vec<f64>,
+    pub sem: Vec<f64>,
+}
+
+/// Distinct colours for up to 8 series (tab10-like).
+pub const PALETTE: [[u8; 3]; 8] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+];
+
+fn blend(a: [u8; 3], b: [u8; 3], t: f64) -> [u8; 3] {
+    let mut c = [0u8; 3];
+    for k in 0..3 {
+        c[k] = (a[k] as f64 * (1.0 - t) + b[k] as f64 * t).round() as u8;
+    }
+    c
+}
+
+/// A learning-curve chart: lines with shaded ± s.e.m. bands, axes with
+/// tick labels, a legend.
+pub fn line_chart(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Image {
+    let (w, h) = (820usize, 460usize);
+    let (left, right, top, bottom) = (70usize, 230usize, 40usize, 50usize);
+    let (pw, ph) = (w - left - right, h - top - bottom);
+    let mut img = Image::new(w, h, WHITE);
+    img.text(left, 12, title, 1, BLACK);
+    let all_x = series.iter().flat_map(|s| s.xs.iter().copied());
+    let (x0, x1) = all_x.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
+    let ys = series
+        .iter()
+        .flat_map(|s| s.mean.iter().zip(&s.sem).flat_map(|(m, e)| [m - e, m + e]));
+    let (mut y0, mut y1) = ys
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+            (a.min(y), b.max(y))
+        });
+    if !y0.is_finite() {
+        (y0, y1) = (0.0, 1.0);
+    }
+    if y1 <= y0 {
+        y1 = y0 + 1.0;
+    }
+    let pad = 0.05 * (y1 - y0);
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let px = |x: f64| left as f64 + (x - x0) / (x1 - x0) * pw as f64;
+    let py = |y: f64| top as f64 + (1.0 - (y - y0) / (y1 - y0)) * ph as f64;
+    // Bands first, then lines on top.
+    for (si, s) in series.iter().enumerate() {
+        let col = blend(PALETTE[si % 8], WHITE, 0.75);
+        for k in 0..s.xs.len().saturating_sub(1) {
+            let (xa, xb) = (px(s.xs[k]) as i64, px(s.xs[k + 1]) as i64);
+            for x in xa..=xb {
+                let t = if xb > xa {
+                    (x - xa) as f64 / (xb - xa) as f64
+                } else {
+                    0.0
+                };
+                let m = s.mean[k] * (1.0 - t) + s.mean[k + 1] * t;
+                let e = s.sem[k] * (1.0 - t) + s.sem[k + 1] * t;
+                let (ya, yb) = (py(m + e) as i64, py(m - e) as i64);
+                for y in ya..=yb {
+                    if x >= 0 && y >= 0 {
+                        img.put(x as usize, y as usize, col);
+                    }
+                }
+            }
+        }
+    }
+    for (si, s) in series.iter().enumerate() {
+        let col = PALETTE[si % 8];
+        for k in 0..s.xs.len().saturating_sub(1) {
+            for d in 0..2 {
+                img.line(
+                    px(s.xs[k]) as i64,
+                    py(s.mean[k]) as i64 + d,
+                    px(s.xs[k + 1]) as i64,
+                    py(s.mean[k + 1]) as i64 + d,
+                    col,
+                );
+            }
+        }
+        let ly = top + 10 + si * 16;
+        img.fill(left + pw + 14, ly, 18, 3, col);
+        img.text(left + pw + 38, ly - 3, &s.name, 1, BLACK);
+    }
+    img.rect(left, top, pw + 1, ph + 1, BLACK);
+    for i in 0..=4 {
+        let fy = y0 + (y1 - y0) * i as f64 / 4.0;
+        let yy = py(fy) as usize;
+        img.fill(left - 4, yy, 4, 1, BLACK);
+        let l = label(fy);
+        img.text(
+            left.saturating_sub(8 + text_width(&l, 1)),
+            yy.saturating_sub(4),
+            &l,
+            1,
+            BLACK,
+        );
+        let fx = x0 + (x1 - x0) * i as f64 / 4.0;
+        let xx = px(fx) as usize;
+        img.fill(xx, top + ph + 1, 1, 4, BLACK);
+        let l = if fx.abs() >= 1e6 {
+            format!("{:.1}M", fx / 1e6)
+        } else if fx.abs() >= 1e3 {
+            format!("{:.0}k", fx / 1e3)
+        } else {
+            format!("{fx:.0}")
+        };
+        img.text(
+            xx.saturating_sub(text_width(&l, 1) / 2),
+            top + ph + 10,
+            &l,
+            1,
+            BLACK,
+        );
+    }
+    img.text(
+        left + pw / 2 - text_width(xlabel, 1) / 2,
+        h - 18,
+        xlabel,
+        1,
+        BLACK,
+    );
+    img.text(4, top - 14, ylabel, 1, BLACK);
+    img
+}

@@ -165,3 +165,44 @@ fn weights_transfer_between_agents() {
     );
     assert!(c.import_policy(&a.export_policy()).is_err());
 }
+
+#[test]
+fn behaviour_cloning_reproduces_pi_star() {
+    use empower::empowerment::{compute, EmpowermentConfig};
+    use empower::nn::{Activation, Rng};
+    use empower::rl::bc::{clone_policy, mean_kl, BcConfig};
+    use empower::rl::state_net::StateNet;
+    let world = Gridworld::new(GridMap::load("small").unwrap(), 0.2).unwrap();
+    let em = compute(
+        &world,
+        &EmpowermentConfig {
+            slip: 0.2,
+            horizons: vec![3],
+            discounted: None,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let target: Vec<[f64; 5]> = em.states.iter().map(|s| s.policy).collect();
+    let mut net = StateNet::new(
+        world.num_states(),
+        &[32, 32],
+        5,
+        Activation::Relu,
+        0.01,
+        &mut Rng::new(1),
+    );
+    let before = mean_kl(&mut net, &target);
+    let kl = clone_policy(
+        &mut net,
+        &target,
+        &BcConfig {
+            steps: 1500,
+            batch: 256,
+            lr: 3e-3,
+        },
+        2,
+    );
+    assert!(kl < 0.02 && kl < before / 5.0, "KL {before} -> {kl}");
+}

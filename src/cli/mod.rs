@@ -1,6 +1,7 @@
 //! Command-line interface (SPEC §2.2).
 
 mod bench;
+mod experiment;
 mod map;
 mod progress;
 
@@ -23,11 +24,14 @@ pub enum Command {
     Map(map::MapArgs),
     /// Print performance figures.
     Bench(bench::BenchArgs),
+    /// Run a sweep (seeds × variants × goals) from a YAML file, or merge shards.
+    Experiment(experiment::ExperimentArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Map(a) => map::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Experiment(a) => experiment::run(a),
     }
 }

@@ -5,6 +5,7 @@
 //! evaluate given weights).
 
 pub mod actor_critic;
+pub mod bc;
 pub mod env;
 pub mod eval;
 pub mod reinforce;

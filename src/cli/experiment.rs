@@ -1,0 +1,198 @@
+//! `empower experiment <file.yaml> [--shard i/N] [--out DIR]` and
+//! `empower experiment merge <dir>... --out DIR`.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use empower::experiment::results::{read_csv, write_results};
+use empower::experiment::run::{plan, run_experiment, total_steps, Progress, Shard};
+use empower::experiment::ExperimentConfig;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+#[derive(Args, Debug)]
+pub struct ExperimentArgs {
+    /// An experiment YAML file, or `merge` followed by shard result folders.
+    #[arg(required = true)]
+    pub args: Vec<String>,
+    /// Run only slice i of N (0-based), e.g. `--shard 2/8`.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Results folder (default: results/<name>[-shard-i-of-N]).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_shard(s: &str) -> Result<Shard> {
+    let (i, n) = s
+        .split_once('/')
+        .with_context(|| format!("--shard: expected i/N, got {s:?}"))?;
+    let index: usize = i
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard: index {i:?} is not an integer"))?;
+    let count: usize = n
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard: count {n:?} is not an integer"))?;
+    if count == 0 || index >= count {
+        bail!("--shard: need 0 ≤ i < N, got {index}/{count}");
+    }
+    Ok(Shard { index, count })
+}
+
+pub fn run(a: ExperimentArgs) -> Result<()> {
+    if a.args[0] == "merge" {
+        return merge(&a);
+    }
+    if a.args.len() != 1 {
+        bail!(
+            "experiment: expected one YAML file (or `merge DIR...`), got {:?}",
+            a.args
+        );
+    }
+    let file = &a.args[0];
+    let text = std::fs::read_to_string(file).with_context(|| format!("reading {file}"))?;
+    let cfg = ExperimentConfig::parse(&text, file)?;
+    let shard = a
+        .shard
+        .as_deref()
+        .map(parse_shard)
+        .transpose()?
+        .unwrap_or(Shard::ALL);
+    let out = a.out.clone().unwrap_or_else(|| {
+        let mut name = cfg.name.clone();
+        if shard.count > 1 {
+            name.push_str(&format!("-shard-{}-of-{}", shard.index, shard.count));
+        }
+        PathBuf::from("results").join(name)
+    });
+    // Parallelism is over runs; keep each gemm single-threaded.
+    if std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+        std::env::set_var("MATMUL_NUM_THREADS", "1");
+    }
+    let (world, goals, jobs) = plan(&cfg, shard)?;
+    println!(
+        "experiment {} ({:?}) on '{}' ({} cells, slip {}): {} seeds × {} variants × {} goals = {} fine-tuning runs in this shard ({}/{})",
+        cfg.name,
+        cfg.algorithm,
+        world.map.name,
+        world.num_states(),
+        cfg.slip,
+        cfg.seeds.len(),
+        cfg.variants.len(),
+        goals.len(),
+        jobs.len(),
+        shard.index,
+        shard.count
+    );
+    if let Some(r) = &cfg.reduction {
+        println!("REDUCED SCALE: {r}");
+    }
+    let total = total_steps(&cfg, &jobs);
+    let progress = Progress::default();
+    let t0 = Instant::now();
+    let done = std::sync::atomic::AtomicBool::new(false);
+    let result = std::thread::scope(|scope| {
+        let h = (!a.quiet).then(|| {
+            let (p, d) = (&progress, &done);
+            let n_jobs = jobs.len();
+            scope.spawn(move || {
+                let bar = ProgressBar::new(total);
+                bar.set_style(
+                    ProgressStyle::with_template(
+                        "{elapsed_precise} [{bar:40}] {percent}% {msg} ETA {eta}",
+                    )
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+                );
+                while !d.load(Ordering::Relaxed) {
+                    let steps = p.env_steps.load(Ordering::Relaxed);
+                    let rate = steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+                    bar.set_position(steps.min(total));
+                    bar.set_message(format!(
+                        "runs {}/{n_jobs}, {:.0}k env-steps/s",
+                        p.runs_done.load(Ordering::Relaxed),
+                        rate / 1e3
+                    ));
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+                bar.finish_and_clear();
+            })
+        });
+        let r = run_experiment(&cfg, shard, &progress);
+        done.store(true, Ordering::Relaxed);
+        if let Some(h) = h {
+            let _ = h.join();
+        }
+        r
+    });
+    let rows = result?;
+    let secs = t0.elapsed().as_secs_f64();
+    let order: Vec<String> = cfg.variants.iter().map(|v| v.name.clone()).collect();
+    let title = format!(
+        "{} ({:?}, {}, slip {})",
+        cfg.name, cfg.algorithm, world.map.name, cfg.slip
+    );
+    let summary = write_results(&out, &title, &rows, &order)
+        .with_context(|| format!("writing results to {}", out.display()))?;
+    std::fs::write(out.join("experiment.yaml"), &text)
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{} evaluations in {:.1} s ({:.0} env-steps/s); results in {}",
+        rows.len(),
+        secs,
+        progress.env_steps.load(Ordering::Relaxed) as f64 / secs,
+        out.display()
+    );
+    print_summary(&summary);
+    Ok(())
+}
+
+fn print_summary(summary: &[empower::experiment::Summary]) {
+    println!(
+        "{:<24} {:>5} {:>22} {:>22}",
+        "variant", "runs", "AUC (return/optimal)", "final (return/optimal)"
+    );
+    for s in summary {
+        println!(
+            "{:<24} {:>5} {:>14.3} ± {:<5.3} {:>14.3} ± {:<5.3}",
+            s.variant, s.runs, s.auc, s.auc_sem, s.final_fraction, s.final_sem
+        );
+    }
+}
+
+fn merge(a: &ExperimentArgs) -> Result<()> {
+    let dirs = &a.args[1..];
+    if dirs.is_empty() {
+        bail!("experiment merge: give the shard result folders to merge");
+    }
+    let out = a
+        .out
+        .clone()
+        .context("experiment merge: --out DIR is required")?;
+    let mut rows = Vec::new();
+    let mut order: Vec<String> = Vec::new();
+    for d in dirs {
+        let path = PathBuf::from(d).join("evals.csv");
+        let r = read_csv(&path).map_err(anyhow::Error::msg)?;
+        for x in &r {
+            if !order.contains(&x.variant) {
+                order.push(x.variant.clone());
+            }
+        }
+        rows.extend(r);
+    }
+    let summary = write_results(&out, "merged", &rows, &order)?;
+    println!(
+        "merged {} evaluations from {} folders into {}",
+        rows.len(),
+        dirs.len(),
+        out.display()
+    );
+    print_summary(&summary);
+    Ok(())
+}

@@ -1,0 +1,249 @@
+//! Experiment files: sweeps of seeds × variants × goals for one algorithm.
+
+use crate::rl::actor_critic::ActorCriticConfig;
+use crate::rl::bc::BcConfig;
+use crate::rl::env::EnvConfig;
+use crate::rl::reinforce::ReinforceConfig;
+use serde::{Deserialize, Serialize};
+
+/// Which on-policy learner (one-hot input; SPEC §1.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algorithm {
+    Reinforce,
+    ReinforceBaseline,
+    ActorCritic,
+}
+
+/// How a variant is pre-trained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pretrain {
+    /// Random initialisation (the baseline).
+    None,
+    /// RL on the normalised empowerment reward (capacity-maximising).
+    Maximising,
+    /// Behaviour cloning of π* (capacity-achieving).
+    Achieving,
+}
+
+/// Which empowerment: an n-step horizon or the discounted sum. In YAML:
+/// `discounted` or a horizon number (`5`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "EmpowermentSpec", into = "EmpowermentSpec")]
+pub enum Empowerment {
+    Discounted,
+    Horizon(usize),
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+enum EmpowermentSpec {
+    Horizon(usize),
+    Named(String),
+}
+
+impl TryFrom<EmpowermentSpec> for Empowerment {
+    type Error = String;
+    fn try_from(s: EmpowermentSpec) -> Result<Self, String> {
+        match s {
+            EmpowermentSpec::Horizon(h) => Ok(Empowerment::Horizon(h)),
+            EmpowermentSpec::Named(n) if n == "discounted" => Ok(Empowerment::Discounted),
+            EmpowermentSpec::Named(n) => Err(format!(
+                "empowerment: expected `discounted` or a horizon number, got {n:?}"
+            )),
+        }
+    }
+}
+
+impl From<Empowerment> for EmpowermentSpec {
+    fn from(e: Empowerment) -> Self {
+        match e {
+            Empowerment::Discounted => EmpowermentSpec::Named("discounted".into()),
+            Empowerment::Horizon(h) => EmpowermentSpec::Horizon(h),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Variant {
+    /// Label in tables and plots.
+    pub name: String,
+    pub pretrain: Pretrain,
+    /// Reward (maximising) or π* horizon (achieving); default discounted.
+    #[serde(default = "default_emp")]
+    pub empowerment: Empowerment,
+}
+
+fn default_emp() -> Empowerment {
+    Empowerment::Discounted
+}
+
+/// Goals to fine-tune on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Goals {
+    /// "all" free cells (the paper: 835 runs).
+    All(String),
+    /// This many cells, drawn without replacement with `goal_seed`.
+    Count(usize),
+    /// Explicit [row, col] cells.
+    Cells(Vec<[usize; 2]>),
+}
+
+/// An experiment; every field documented, paper defaults (SPEC §1.4–1.5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// Results folder name.
+    pub name: String,
+    /// What the experiment shows (printed and written to the results).
+    #[serde(default)]
+    pub description: String,
+    /// For reduced configs: how this differs from the paper's scale.
+    #[serde(default)]
+    pub reduction: Option<String>,
+    /// Map name or file.
+    pub map: String,
+    /// Slip probability.
+    #[serde(default)]
+    pub slip: f64,
+    pub algorithm: Algorithm,
+    /// Seeds (paper: 5 for REINFORCE/AC).
+    pub seeds: Vec<u64>,
+    pub variants: Vec<Variant>,
+    pub goals: Goals,
+    /// Seed for drawing goals when `goals` is a count.
+    #[serde(default)]
+    pub goal_seed: u64,
+    /// Environment steps of pre-training (paper: 16 × 1M).
+    pub pretrain_steps: u64,
+    /// Environment steps of each fine-tuning run (paper: 16 × 1M).
+    pub finetune_steps: u64,
+    /// Evaluate every this many fine-tuning steps (paper: 25,000).
+    #[serde(default = "default_eval_every")]
+    pub eval_every: u64,
+    /// Episodes per evaluation (paper: 5 for REINFORCE/AC).
+    #[serde(default = "default_eval_episodes")]
+    pub eval_episodes: usize,
+    /// Greedy evaluation actions.
+    #[serde(default = "default_true")]
+    pub eval_deterministic: bool,
+    /// Discounted-empowerment λ and H.
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    #[serde(default = "default_h", rename = "H")]
+    pub h: usize,
+    #[serde(default)]
+    pub env: EnvConfig,
+    #[serde(default)]
+    pub reinforce: ReinforceConfig,
+    #[serde(default)]
+    pub actor_critic: ActorCriticConfig,
+    #[serde(default)]
+    pub bc: BcConfig,
+}
+
+fn default_eval_every() -> u64 {
+    25_000
+}
+fn default_eval_episodes() -> usize {
+    5
+}
+fn default_true() -> bool {
+    true
+}
+fn default_lambda() -> f64 {
+    0.95
+}
+fn default_h() -> usize {
+    32
+}
+
+/// Errors in an experiment file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("{file}: {key}: {message}")]
+    Invalid {
+        file: String,
+        key: String,
+        message: String,
+    },
+}
+
+impl ExperimentConfig {
+    pub fn parse(text: &str, file: &str) -> Result<ExperimentConfig, ConfigError> {
+        let cfg: ExperimentConfig = serde_yaml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError::Invalid {
+                file: file.to_string(),
+                key: key.to_string(),
+                message,
+            })
+        };
+        if self.seeds.is_empty() {
+            return bad("seeds", "needs at least one seed".into());
+        }
+        if self.variants.is_empty() {
+            return bad("variants", "needs at least one variant".into());
+        }
+        if !(0.0..=1.0).contains(&self.slip) {
+            return bad(
+                "slip",
+                format!("expected a probability in [0, 1], got {}", self.slip),
+            );
+        }
+        if self.eval_every == 0 {
+            return bad("eval_every", "must be > 0".into());
+        }
+        if self.eval_episodes == 0 {
+            return bad("eval_episodes", "must be > 0".into());
+        }
+        if self.env.num_envs == 0 || self.env.episode_length == 0 {
+            return bad("env", "num_envs and episode_length must be > 0".into());
+        }
+        if !(self.lambda > 0.0 && self.lambda <= 1.0) {
+            return bad("lambda", format!("expected (0, 1], got {}", self.lambda));
+        }
+        for (i, v) in self.variants.iter().enumerate() {
+            if let Empowerment::Horizon(0) = v.empowerment {
+                return bad(
+                    &format!("variants[{i}].empowerment"),
+                    "horizon must be ≥ 1".into(),
+                );
+            }
+        }
+        if let Goals::All(s) = &self.goals {
+            if s != "all" {
+                return bad(
+                    "goals",
+                    format!("expected \"all\", a count, or a list of [row, col]; got {s:?}"),
+                );
+            }
+        }
+        let lr_ok = [
+            self.reinforce.lr,
+            self.reinforce.baseline_lr,
+            self.actor_critic.actor_lr,
+            self.actor_critic.critic_lr,
+            self.bc.lr,
+        ]
+        .iter()
+        .all(|&x| x > 0.0 && x.is_finite());
+        if !lr_ok {
+            return bad("lr", "learning rates must be positive".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,333 @@
+//! Running an experiment: one pre-training per (seed, variant), then one
+//! fine-tuning run per goal from those same weights, all in parallel.
+
+use super::config::{Algorithm, Empowerment, ExperimentConfig, Goals, Pretrain};
+use super::results::EvalRow;
+use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
+use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
+use crate::gridworld::{GridMap, Gridworld, WorldError};
+use crate::nn::{Params, Rng};
+use crate::rl::actor_critic::ActorCritic;
+use crate::rl::bc::clone_policy;
+use crate::rl::env::VecEnv;
+use crate::rl::reinforce::Reinforce;
+use crate::rl::train::{train_on_policy, EvalSpec, OnPolicy};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    World(#[from] WorldError),
+    #[error(transparent)]
+    Map(#[from] crate::gridworld::MapError),
+    #[error(transparent)]
+    Empowerment(#[from] EmpowermentError),
+    #[error("goal ({0}, {1}) is not a free cell of the map")]
+    BadGoal(usize, usize),
+    #[error("goals: asked for {asked} goals but the map has {cells} free cells")]
+    TooManyGoals { asked: usize, cells: usize },
+}
+
+/// Which slice of the fine-tuning runs this process does (i of N).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+}
+
+/// One fine-tuning run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Job {
+    pub seed: u64,
+    pub variant: usize,
+    pub goal: usize,
+}
+
+/// The world, goal list and this shard's jobs.
+pub fn plan(
+    cfg: &ExperimentConfig,
+    shard: Shard,
+) -> Result<(Gridworld, Vec<usize>, Vec<Job>), RunError> {
+    let world = Gridworld::new(GridMap::load(&cfg.map)?, cfg.slip)?;
+    let n = world.num_states();
+    let goals: Vec<usize> = match &cfg.goals {
+        Goals::All(_) => (0..n).collect(),
+        Goals::Count(k) => {
+            if *k > n {
+                return Err(RunError::TooManyGoals {
+                    asked: *k,
+                    cells: n,
+                });
+            }
+            let mut rng = Rng::new(cfg.goal_seed);
+            let mut all: Vec<usize> = (0..n).collect();
+            for i in 0..*k {
+                let j = i + rng.below(n - i);
+                all.swap(i, j);
+            }
+            all.truncate(*k);
+            all
+        }
+        Goals::Cells(cells) => cells
+            .iter()
+            .map(|&[r, c]| world.state_of(r, c).ok_or(RunError::BadGoal(r, c)))
+            .collect::<Result<_, _>>()?,
+    };
+    let mut jobs = Vec::new();
+    for &seed in &cfg.seeds {
+        for v in 0..cfg.variants.len() {
+            for &g in &goals {
+                jobs.push(Job {
+                    seed,
+                    variant: v,
+                    goal: g,
+                });
+            }
+        }
+    }
+    let jobs = jobs
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| i % shard.count == shard.index)
+        .map(|(_, j)| j)
+        .collect();
+    Ok((world, goals, jobs))
+}
+
+fn new_agent(cfg: &ExperimentConfig, n: usize, seed: u64) -> Box<dyn OnPolicy + Send> {
+    match cfg.algorithm {
+        Algorithm::Reinforce => Box::new(Reinforce::new(
+            crate::rl::reinforce::ReinforceConfig {
+                baseline: false,
+                ..cfg.reinforce.clone()
+            },
+            n,
+            seed,
+        )),
+        Algorithm::ReinforceBaseline => Box::new(Reinforce::new(
+            crate::rl::reinforce::ReinforceConfig {
+                baseline: true,
+                ..cfg.reinforce.clone()
+            },
+            n,
+            seed,
+        )),
+        Algorithm::ActorCritic => Box::new(ActorCritic::new(cfg.actor_critic.clone(), n, seed)),
+    }
+}
+
+/// Progress counters shared with a UI.
+#[derive(Debug, Default)]
+pub struct Progress {
+    pub env_steps: AtomicU64,
+    pub runs_done: AtomicU64,
+}
+
+/// Runs this shard; returns every evaluation row.
+pub fn run_experiment(
+    cfg: &ExperimentConfig,
+    shard: Shard,
+    progress: &Progress,
+) -> Result<Vec<EvalRow>, RunError> {
+    let (world, _goals, jobs) = plan(cfg, shard)?;
+    let n = world.num_states();
+    // Empowerment maps each variant needs (values for rewards, π* for BC).
+    let mut needed: Vec<Empowerment> = cfg
+        .variants
+        .iter()
+        .filter(|v| v.pretrain != Pretrain::None)
+        .map(|v| v.empowerment)
+        .collect();
+    needed.sort_by_key(|e| match e {
+        Empowerment::Discounted => 0,
+        Empowerment::Horizon(h) => *h,
+    });
+    needed.dedup();
+    let mut maps: HashMap<Empowerment, (Vec<f64>, Vec<[f64; 5]>)> = HashMap::new();
+    for e in needed {
+        let ecfg = match e {
+            Empowerment::Discounted => EmpowermentConfig {
+                slip: cfg.slip,
+                horizons: vec![],
+                discounted: Some(Discount {
+                    lambda: cfg.lambda,
+                    h: cfg.h,
+                }),
+                ..Default::default()
+            },
+            Empowerment::Horizon(h) => EmpowermentConfig {
+                slip: cfg.slip,
+                horizons: vec![h],
+                discounted: None,
+                ..Default::default()
+            },
+        };
+        let m = empowerment::compute(&world, &ecfg, None)?;
+        let values = match e {
+            Empowerment::Discounted => m.discounted_values().expect("discounted"),
+            Empowerment::Horizon(h) => m.horizon_values(h).expect("horizon"),
+        };
+        let policy = m.states.iter().map(|s| s.policy).collect();
+        maps.insert(e, (normalised(&values), policy));
+    }
+    // Pre-train once per (seed, variant) that this shard needs.
+    let mut keys: Vec<(u64, usize)> = jobs.iter().map(|j| (j.seed, j.variant)).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    let pretrained: HashMap<(u64, usize), Option<Params>> = keys
+        .par_iter()
+        .map(|&(seed, vi)| {
+            let v = &cfg.variants[vi];
+            let mut agent = new_agent(cfg, n, seed);
+            let weights = match v.pretrain {
+                Pretrain::None => None,
+                Pretrain::Maximising => {
+                    let reward = maps[&v.empowerment].0.clone();
+                    let mut env = VecEnv::new(
+                        world.clone(),
+                        reward.clone(),
+                        None,
+                        cfg.env.clone(),
+                        seed ^ 0xA5A5,
+                    );
+                    let eval_env =
+                        VecEnv::new(world.clone(), reward, None, cfg.env.clone(), seed ^ 0x5A5A);
+                    let spec = EvalSpec {
+                        every: cfg.pretrain_steps.max(1),
+                        episodes: cfg.eval_episodes,
+                        deterministic: cfg.eval_deterministic,
+                        seed,
+                    };
+                    train_on_policy(
+                        agent.as_mut(),
+                        &mut env,
+                        &eval_env,
+                        cfg.pretrain_steps,
+                        &spec,
+                        |m, _| {
+                            progress
+                                .env_steps
+                                .fetch_add(m.transitions as u64, Ordering::Relaxed);
+                        },
+                    );
+                    Some(agent.export_policy())
+                }
+                Pretrain::Achieving => {
+                    let target = &maps[&v.empowerment].1;
+                    let mut net = crate::rl::state_net::StateNet::new(
+                        n,
+                        &hidden(cfg),
+                        5,
+                        activation(cfg),
+                        0.01,
+                        &mut Rng::new(seed ^ 0xBC),
+                    );
+                    clone_policy(&mut net, target, &cfg.bc, seed);
+                    Some(net.mlp.export())
+                }
+            };
+            ((seed, vi), weights)
+        })
+        .collect();
+    // Fine-tune per goal from those weights.
+    let rows: Vec<Vec<EvalRow>> = jobs
+        .par_iter()
+        .map(|job| {
+            let mut agent = new_agent(
+                cfg,
+                n,
+                job.seed
+                    .wrapping_mul(1_000_003)
+                    .wrapping_add(job.goal as u64),
+            );
+            if let Some(w) = &pretrained[&(job.seed, job.variant)] {
+                agent.import_policy(w).expect("same architecture");
+            }
+            let reward = goal_reward(&world, job.goal, GoalReward::Dense);
+            let env_seed = job.seed ^ (job.goal as u64).wrapping_mul(0x9E37);
+            let mut env = VecEnv::new(
+                world.clone(),
+                reward.clone(),
+                Some(job.goal),
+                cfg.env.clone(),
+                env_seed,
+            );
+            let eval_env = VecEnv::new(
+                world.clone(),
+                reward,
+                Some(job.goal),
+                cfg.env.clone(),
+                env_seed ^ 1,
+            );
+            let spec = EvalSpec {
+                every: cfg.eval_every,
+                episodes: cfg.eval_episodes,
+                deterministic: cfg.eval_deterministic,
+                seed: env_seed ^ 2,
+            };
+            let curve = train_on_policy(
+                agent.as_mut(),
+                &mut env,
+                &eval_env,
+                cfg.finetune_steps,
+                &spec,
+                |m, _| {
+                    progress
+                        .env_steps
+                        .fetch_add(m.transitions as u64, Ordering::Relaxed);
+                },
+            );
+            progress.runs_done.fetch_add(1, Ordering::Relaxed);
+            let (gr, gc) = world.cells[job.goal];
+            curve
+                .into_iter()
+                .map(|e| EvalRow {
+                    variant: cfg.variants[job.variant].name.clone(),
+                    seed: job.seed,
+                    goal_row: gr,
+                    goal_col: gc,
+                    env_steps: e.env_steps,
+                    mean_return: e.mean_return,
+                    optimal_return: e.optimal_return,
+                    fraction_of_optimal: e.fraction_of_optimal,
+                    success_rate: e.success_rate,
+                    episode_length: e.episode_length,
+                })
+                .collect()
+        })
+        .collect();
+    Ok(rows.into_iter().flatten().collect())
+}
+
+fn hidden(cfg: &ExperimentConfig) -> Vec<usize> {
+    match cfg.algorithm {
+        Algorithm::ActorCritic => cfg.actor_critic.hidden.clone(),
+        _ => cfg.reinforce.hidden.clone(),
+    }
+}
+
+fn activation(cfg: &ExperimentConfig) -> crate::nn::Activation {
+    match cfg.algorithm {
+        Algorithm::ActorCritic => cfg.actor_critic.activation,
+        _ => cfg.reinforce.activation,
+    }
+}
+
+/// Total environment steps this shard will run (for progress bars).
+pub fn total_steps(cfg: &ExperimentConfig, jobs: &[Job]) -> u64 {
+    let mut keys: Vec<(u64, usize)> = jobs.iter().map(|j| (j.seed, j.variant)).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    let pre = keys
+        .iter()
+        .filter(|(_, v)| cfg.variants[*v].pretrain == Pretrain::Maximising)
+        .count() as u64
+        * cfg.pretrain_steps;
+    pre + jobs.len() as u64 * cfg.finetune_steps
+}

@@ -1,0 +1,66 @@
+//! Behaviour cloning of the capacity-achieving policy π* (the paper's
+//! "capacity-achieving" pre-training): states drawn uniformly, actions
+//! sampled from π*(·|s), cross-entropy on the sampled actions.
+
+use super::state_net::StateNet;
+use crate::nn::categorical::pg_entropy_grad;
+use crate::nn::{Adam, Mat, Rng, F};
+use serde::{Deserialize, Serialize};
+
+/// Behaviour-cloning settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BcConfig {
+    /// Gradient steps.
+    pub steps: usize,
+    /// (state, action) samples per step.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: F,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            steps: 2000,
+            batch: 512,
+            lr: 1e-3,
+        }
+    }
+}
+
+/// Fits `net` (a 5-output policy) to `target[s]` = π*(·|s); returns the
+/// final mean KL(π* ‖ π) over states, in nats.
+pub fn clone_policy(net: &mut StateNet, target: &[[f64; 5]], cfg: &BcConfig, seed: u64) -> f64 {
+    let mut rng = Rng::new(seed);
+    let mut opt = Adam::new(cfg.lr);
+    let n = target.len();
+    let probs: Vec<[F; 5]> = target.iter().map(|p| p.map(|x| x as F)).collect();
+    let ones = vec![1.0; cfg.batch];
+    let mut dlogits = Mat::zeros(cfg.batch, 5);
+    for _ in 0..cfg.steps {
+        let states: Vec<usize> = (0..cfg.batch).map(|_| rng.below(n)).collect();
+        let actions: Vec<usize> = states.iter().map(|&s| rng.categorical(&probs[s])).collect();
+        let lp = net.log_probs();
+        let logp = Mat::from_fn(cfg.batch, 5, |i, j| lp[(states[i], j)]);
+        pg_entropy_grad(&logp, &actions, &ones, 0.0, &mut dlogits);
+        net.backward(&states, &dlogits);
+        opt.step(&mut net.mlp.params_mut());
+        net.invalidate();
+    }
+    mean_kl(net, target)
+}
+
+/// Mean over states of KL(target ‖ net) in nats.
+pub fn mean_kl(net: &mut StateNet, target: &[[f64; 5]]) -> f64 {
+    let lp = net.log_probs();
+    let mut kl = 0.0;
+    for (s, p) in target.iter().enumerate() {
+        for a in 0..5 {
+            if p[a] > 0.0 {
+                kl += p[a] * (p[a].ln() - lp[(s, a)] as f64);
+            }
+        }
+    }
+    kl / target.len() as f64
+}
