@@ -1,0 +1,115 @@
+//! Experiment files: the shipped ones parse; bad ones name the key.
+
+use empower::experiment::{plan, ExperimentConfig, Shard};
+
+#[test]
+fn shipped_experiments_parse_and_plan() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch_configs/experiments");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "yaml") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let cfg = ExperimentConfig::parse(&text, p.to_str().unwrap())
+                .unwrap_or_else(|e| panic!("{e}"));
+            let (_, goals, jobs) = plan(&cfg, Shard::ALL).unwrap();
+            assert_eq!(
+                jobs.len(),
+                cfg.seeds.len() * cfg.variants.len() * goals.len()
+            );
+            if p.to_str().unwrap().contains("reduced") {
+                assert!(
+                    cfg.reduction.is_some(),
+                    "{}: reduced configs state their reduction",
+                    p.display()
+                );
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 12);
+}
+
+const BASE: &str = "name: t\nmap: small\nalgorithm: reinforce\nseeds: [0]\nvariants: [{name: s, pretrain: none}]\ngoals: 2\npretrain_steps: 10\nfinetune_steps: 10\n";
+
+#[test]
+fn unknown_and_bad_keys_are_named() {
+    let e = ExperimentConfig::parse(&format!("{BASE}colour: red\n"), "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("colour") && e.contains("x.yaml"), "{e}");
+    let e = ExperimentConfig::parse(
+        &format!("{BASE}reinforce: {{lr: 0.1, momentum: 3}}\n"),
+        "x.yaml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("momentum"), "{e}");
+    let e = ExperimentConfig::parse(&format!("{BASE}slip: 2\n"), "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("slip"), "{e}");
+    let e = ExperimentConfig::parse(&format!("{BASE}eval_every: 0\n"), "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("eval_every"), "{e}");
+    let e = ExperimentConfig::parse(
+        &BASE.replace(
+            "pretrain: none",
+            "pretrain: maximising, empowerment: sideways",
+        ),
+        "x.yaml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("empowerment"), "{e}");
+    let cfg = ExperimentConfig::parse(&BASE.replace("goals: 2", "goals: 99"), "x.yaml").unwrap();
+    assert!(plan(&cfg, Shard::ALL)
+        .unwrap_err()
+        .to_string()
+        .contains("99"));
+}
+
+#[test]
+fn shards_partition_the_runs() {
+    let cfg =
+        ExperimentConfig::parse(&BASE.replace("seeds: [0]", "seeds: [0, 1, 2]"), "x.yaml").unwrap();
+    let (_, _, all) = plan(&cfg, Shard::ALL).unwrap();
+    let mut joined = Vec::new();
+    for i in 0..4 {
+        joined.extend(plan(&cfg, Shard { index: i, count: 4 }).unwrap().2);
+    }
+    assert_eq!(joined.len(), all.len());
+    for j in &all {
+        assert!(joined.contains(j));
+    }
+}
+
+#[test]
+fn tiny_experiment_runs_and_round_trips() {
+    use empower::experiment::results::{read_csv, write_results};
+    use empower::experiment::run::{run_experiment, Progress};
+    let text = BASE
+        .replace("variants: [{name: s, pretrain: none}]", "variants: [{name: s, pretrain: none}, {name: m, pretrain: maximising, empowerment: 2}, {name: a, pretrain: achieving, empowerment: 2}]")
+        .replace("pretrain_steps: 10", "pretrain_steps: 2048")
+        .replace("finetune_steps: 10", "finetune_steps: 2048\neval_every: 1024\nreinforce: {hidden: [16, 16]}\nbc: {steps: 20}");
+    let cfg = ExperimentConfig::parse(&text, "tiny.yaml").unwrap();
+    let rows = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
+    // 3 variants × 2 goals, evaluations at 0, 1024, 2048.
+    assert_eq!(rows.len(), 3 * 2 * 3);
+    assert!(rows
+        .iter()
+        .all(|r| r.fraction_of_optimal.is_finite() && r.optimal_return > 0.0));
+    let dir = std::env::temp_dir().join(format!("empower-exp-{}", std::process::id()));
+    let order = vec!["s".to_string(), "m".to_string(), "a".to_string()];
+    let summary = write_results(&dir, "tiny", &rows, &order).unwrap();
+    assert_eq!(summary.len(), 3);
+    assert_eq!(summary[0].runs, 2);
+    let back = read_csv(&dir.join("evals.csv")).unwrap();
+    assert_eq!(back.len(), rows.len());
+    assert_eq!(back[0].variant, rows[0].variant);
+    assert!(dir.join("curves.png").exists());
+    // Same seed, same results.
+    let again = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
+    assert_eq!(again, rows);
+}
