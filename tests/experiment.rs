@@ -99,7 +99,7 @@ fn tiny_experiment_runs_and_round_trips() {
     assert_eq!(rows.len(), 3 * 2 * 3);
     assert!(rows
         .iter()
-        .all(|r| r.fraction_of_optimal.is_finite() && r.optimal_return > 0.0));
+        .all(|r| r.eval.fraction_of_optimal.is_finite() && r.eval.optimal_return > 0.0));
     let dir = std::env::temp_dir().join(format!("empower-exp-{}", std::process::id()));
     let order = vec!["s".to_string(), "m".to_string(), "a".to_string()];
     let summary = write_results(&dir, "tiny", &rows, &order).unwrap();

@@ -2,6 +2,7 @@
 //! (area under the fine-tuning curve), and learning-curve PNGs.
 
 use crate::plot::{line_chart, Series};
+use crate::rl::eval::EvalResult;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -12,12 +13,7 @@ pub struct EvalRow {
     pub seed: u64,
     pub goal_row: usize,
     pub goal_col: usize,
-    pub env_steps: u64,
-    pub mean_return: f64,
-    pub optimal_return: f64,
-    pub fraction_of_optimal: f64,
-    pub success_rate: f64,
-    pub episode_length: f64,
+    pub eval: EvalResult,
 }
 
 pub const CSV_HEADER: &str =
@@ -33,12 +29,12 @@ pub fn write_csv(rows: &[EvalRow], path: &Path) -> std::io::Result<()> {
             r.seed,
             r.goal_row,
             r.goal_col,
-            r.env_steps,
-            r.mean_return,
-            r.optimal_return,
-            r.fraction_of_optimal,
-            r.success_rate,
-            r.episode_length
+            r.eval.env_steps,
+            r.eval.mean_return,
+            r.eval.optimal_return,
+            r.eval.fraction_of_optimal,
+            r.eval.success_rate,
+            r.eval.episode_length
         ));
     }
     std::fs::write(path, s)
@@ -67,12 +63,14 @@ pub fn read_csv(path: &Path) -> Result<Vec<EvalRow>, String> {
             seed: f[1].parse().map_err(|_| err("seed"))?,
             goal_row: f[2].parse().map_err(|_| err("goal_row"))?,
             goal_col: f[3].parse().map_err(|_| err("goal_col"))?,
-            env_steps: f[4].parse().map_err(|_| err("env_steps"))?,
-            mean_return: num(5, "mean_return")?,
-            optimal_return: num(6, "optimal_return")?,
-            fraction_of_optimal: num(7, "fraction_of_optimal")?,
-            success_rate: num(8, "success_rate")?,
-            episode_length: num(9, "episode_length")?,
+            eval: EvalResult {
+                env_steps: f[4].parse().map_err(|_| err("env_steps"))?,
+                mean_return: num(5, "mean_return")?,
+                optimal_return: num(6, "optimal_return")?,
+                fraction_of_optimal: num(7, "fraction_of_optimal")?,
+                success_rate: num(8, "success_rate")?,
+                episode_length: num(9, "episode_length")?,
+            },
         });
     }
     Ok(rows)
@@ -111,7 +109,7 @@ fn by_run(rows: &[EvalRow]) -> BTreeMap<RunKey, Vec<&EvalRow>> {
             .push(r);
     }
     for v in runs.values_mut() {
-        v.sort_by_key(|r| r.env_steps);
+        v.sort_by_key(|r| r.eval.env_steps);
     }
     runs
 }
@@ -126,7 +124,7 @@ pub fn summarise(rows: &[EvalRow], order: &[String]) -> Vec<Summary> {
                 .iter()
                 .filter(|(k, _)| &k.0 == name)
                 .map(|(_, v)| {
-                    let f: Vec<f64> = v.iter().map(|r| r.fraction_of_optimal).collect();
+                    let f: Vec<f64> = v.iter().map(|r| r.eval.fraction_of_optimal).collect();
                     (
                         f.iter().sum::<f64>() / f.len() as f64,
                         *f.last().unwrap_or(&f64::NAN),
@@ -157,7 +155,7 @@ pub fn curves(rows: &[EvalRow], order: &[String], value: impl Fn(&EvalRow) -> f6
         .filter_map(|name| {
             let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
             for r in rows.iter().filter(|r| &r.variant == name) {
-                at.entry(r.env_steps).or_default().push(value(r));
+                at.entry(r.eval.env_steps).or_default().push(value(r));
             }
             if at.is_empty() {
                 return None;
@@ -203,14 +201,14 @@ pub fn write_results(
         title,
         "fine-tuning environment steps",
         "return / optimal",
-        &curves(rows, order, |r| r.fraction_of_optimal),
+        &curves(rows, order, |r| r.eval.fraction_of_optimal),
     );
     img.write_png(&dir.join("curves.png"))?;
     let img = line_chart(
         title,
         "fine-tuning environment steps",
         "mean return",
-        &curves(rows, order, |r| r.mean_return),
+        &curves(rows, order, |r| r.eval.mean_return),
     );
     img.write_png(&dir.join("returns.png"))?;
     Ok(summary)

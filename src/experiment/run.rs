@@ -287,17 +287,12 @@ pub fn run_experiment(
             let (gr, gc) = world.cells[job.goal];
             curve
                 .into_iter()
-                .map(|e| EvalRow {
+                .map(|eval| EvalRow {
                     variant: cfg.variants[job.variant].name.clone(),
                     seed: job.seed,
                     goal_row: gr,
                     goal_col: gc,
-                    env_steps: e.env_steps,
-                    mean_return: e.mean_return,
-                    optimal_return: e.optimal_return,
-                    fraction_of_optimal: e.fraction_of_optimal,
-                    success_rate: e.success_rate,
-                    episode_length: e.episode_length,
+                    eval,
                 })
                 .collect()
         })

@@ -2,14 +2,12 @@
 //! Config → networks → loss → update.
 
 use super::env::VecEnv;
-use super::reinforce::clip;
-use super::rollout::{collect, Rollout};
+use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
-use crate::nn::categorical::pg_entropy_grad;
-use crate::nn::{Activation, Adam, Mat, ParamError, Params, Rng, F};
+use crate::nn::{Activation, Adam, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Actor-critic settings; defaults are the paper's (SPEC §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -78,10 +76,14 @@ impl ActorCritic {
     }
 
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        let table = self.actor.prob_table();
-        collect(env, self.cfg.steps_per_update, &mut self.rng, |s, rng| {
-            rng.categorical(&table[s])
-        })
+        let (ro, t) = sample_rollout(
+            &mut self.actor,
+            env,
+            self.cfg.steps_per_update,
+            &mut self.rng,
+        );
+        self.rollout_time += t;
+        ro
     }
 
     /// TD(0): δ = r + γ V(s') − V(s). Episodes end only by the time limit,
@@ -90,43 +92,17 @@ impl ActorCritic {
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
         let n = ro.len();
         let mut adv = vec![0.0; n];
-        let mut dv = Mat::zeros(n, 1);
-        let mut value_loss = 0.0;
+        let mut targets = vec![0.0; n];
         for k in 0..n {
-            let next_v = self.critic.value(ro.next_obs[k]);
-            let v = self.critic.value(ro.obs[k]);
-            let target = ro.rewards[k] + self.cfg.gamma * next_v;
-            adv[k] = target - v;
-            dv[(k, 0)] = (v - target) / n as F;
-            value_loss += 0.5 * (v - target).powi(2) / n as F;
+            targets[k] = ro.rewards[k] + self.cfg.gamma * self.critic.value(ro.next_obs[k]);
+            adv[k] = targets[k] - self.critic.value(ro.obs[k]);
         }
-        self.critic.backward(&ro.obs, &dv);
-        if let Some(c) = self.cfg.max_grad_norm {
-            clip(&mut self.critic.mlp, c);
-        }
-        let t = Instant::now();
-        self.copt.step(&mut self.critic.mlp.params_mut());
-        self.optimiser_time += t.elapsed();
-        self.critic.invalidate();
-
-        let logp_all = self.actor.log_probs();
-        let logp = Mat::from_fn(n, 5, |i, j| logp_all[(ro.obs[i], j)]);
-        let mut dlogits = Mat::zeros(n, 5);
-        let (policy_loss, entropy) = pg_entropy_grad(
-            &logp,
-            &ro.actions,
-            &adv,
-            self.cfg.entropy_coef,
-            &mut dlogits,
-        );
-        self.actor.backward(&ro.obs, &dlogits);
-        if let Some(c) = self.cfg.max_grad_norm {
-            clip(&mut self.actor.mlp, c);
-        }
-        let t = Instant::now();
-        self.aopt.step(&mut self.actor.mlp.params_mut());
-        self.optimiser_time += t.elapsed();
-        self.actor.invalidate();
+        let value_loss = self.critic.value_regression(&ro.obs, &targets);
+        self.optimiser_time += self.critic.apply(&mut self.copt, self.cfg.max_grad_norm);
+        let (policy_loss, entropy) =
+            self.actor
+                .policy_gradient(&ro.obs, &ro.actions, &adv, self.cfg.entropy_coef);
+        self.optimiser_time += self.actor.apply(&mut self.aopt, self.cfg.max_grad_norm);
         Metrics {
             policy_loss,
             value_loss,

@@ -4,13 +4,12 @@
 
 use super::env::VecEnv;
 use super::returns::discounted_returns;
-use super::rollout::{collect, Rollout};
+use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
-use crate::nn::categorical::pg_entropy_grad;
-use crate::nn::{clip_grad_norm, Activation, Adam, Mat, ParamError, Params, Rng, F};
+use crate::nn::{Activation, Adam, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// REINFORCE settings; defaults are the paper's (SPEC §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -92,10 +91,14 @@ impl Reinforce {
 
     /// Collects one update's worth of experience with the current policy.
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        let table = self.policy.prob_table();
-        collect(env, self.cfg.steps_per_update, &mut self.rng, |s, rng| {
-            rng.categorical(&table[s])
-        })
+        let (ro, t) = sample_rollout(
+            &mut self.policy,
+            env,
+            self.cfg.steps_per_update,
+            &mut self.rng,
+        );
+        self.rollout_time += t;
+        ro
     }
 
     /// Loss and update from a rollout of the current policy.
@@ -111,44 +114,19 @@ impl Reinforce {
         let mut adv = returns.clone();
         let mut value_loss = 0.0;
         if let Some(b) = &mut self.baseline {
-            let mut dv = Mat::zeros(n, 1);
-            for k in 0..n {
-                let v = b.value(ro.obs[k]);
-                adv[k] -= v;
-                // d/dv of ½(v − G)² averaged over the batch.
-                dv[(k, 0)] = (v - returns[k]) / n as F;
-                value_loss += 0.5 * (v - returns[k]).powi(2) / n as F;
+            for (a, &s) in adv.iter_mut().zip(&ro.obs) {
+                *a -= b.value(s);
             }
-            b.backward(&ro.obs, &dv);
-            if let Some(c) = self.cfg.max_grad_norm {
-                clip(&mut b.mlp, c);
-            }
-            let t = Instant::now();
-            self.vopt.step(&mut b.mlp.params_mut());
-            self.optimiser_time += t.elapsed();
-            b.invalidate();
+            value_loss = b.value_regression(&ro.obs, &returns);
+            self.optimiser_time += b.apply(&mut self.vopt, self.cfg.max_grad_norm);
         }
         if self.cfg.normalize_advantages {
             normalize(&mut adv);
         }
-        let logp_all = self.policy.log_probs();
-        let logp = Mat::from_fn(n, 5, |i, j| logp_all[(ro.obs[i], j)]);
-        let mut dlogits = Mat::zeros(n, 5);
-        let (policy_loss, entropy) = pg_entropy_grad(
-            &logp,
-            &ro.actions,
-            &adv,
-            self.cfg.entropy_coef,
-            &mut dlogits,
-        );
-        self.policy.backward(&ro.obs, &dlogits);
-        if let Some(c) = self.cfg.max_grad_norm {
-            clip(&mut self.policy.mlp, c);
-        }
-        let t = Instant::now();
-        self.opt.step(&mut self.policy.mlp.params_mut());
-        self.optimiser_time += t.elapsed();
-        self.policy.invalidate();
+        let (policy_loss, entropy) =
+            self.policy
+                .policy_gradient(&ro.obs, &ro.actions, &adv, self.cfg.entropy_coef);
+        self.optimiser_time += self.policy.apply(&mut self.opt, self.cfg.max_grad_norm);
         Metrics {
             policy_loss,
             value_loss,
@@ -180,11 +158,6 @@ impl Reinforce {
         self.policy.invalidate();
         Ok(())
     }
-}
-
-pub(crate) fn clip(mlp: &mut crate::nn::Mlp, max_norm: F) {
-    let mut grads: Vec<&mut Mat> = mlp.params_mut().into_iter().map(|(_, g)| g).collect();
-    clip_grad_norm(&mut grads, max_norm);
 }
 
 pub(crate) fn normalize(x: &mut [F]) {

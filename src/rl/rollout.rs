@@ -1,7 +1,9 @@
 //! A batch of on-policy experience, time-major (index t·N + i).
 
 use super::env::{StepOut, VecEnv};
+use super::state_net::StateNet;
 use crate::nn::Rng;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, Default)]
 pub struct Rollout {
@@ -57,4 +59,19 @@ pub fn collect(
     }
     r.last_obs = env.states.clone();
     r
+}
+
+/// A rollout with a policy network's current action distribution; returns
+/// it with the time spent stepping (the policy table's forward pass is
+/// counted by the network itself).
+pub fn sample_rollout(
+    policy: &mut StateNet,
+    env: &mut VecEnv,
+    steps: usize,
+    rng: &mut Rng,
+) -> (Rollout, Duration) {
+    let table = policy.prob_table();
+    let t = Instant::now();
+    let ro = collect(env, steps, rng, |s, rng| rng.categorical(&table[s]));
+    (ro, t.elapsed())
 }

@@ -6,8 +6,8 @@
 //! output gradients by state first and runs over the distinct states only.
 //! Both are exact rewrites of the per-sample computation.
 
-use crate::nn::categorical::log_softmax;
-use crate::nn::{Activation, Input, Mat, Mlp, MlpCache, Rng, F};
+use crate::nn::categorical::{log_softmax, pg_entropy_grad};
+use crate::nn::{clip_grad_norm, Activation, Adam, Input, Mat, Mlp, MlpCache, Rng, F};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
@@ -119,6 +119,50 @@ impl StateNet {
         self.mlp.zero_grad();
         self.mlp.backward(Input::OneHot(&uniq), &mut sub, &agg);
         self.backward_time += t.elapsed();
+    }
+
+    /// Policy-gradient backward for L = mean[−w·log π(a|s) − β H(π(·|s))];
+    /// returns (policy loss, mean entropy).
+    pub fn policy_gradient(
+        &mut self,
+        obs: &[usize],
+        actions: &[usize],
+        weights: &[F],
+        beta: F,
+    ) -> (F, F) {
+        let lp = self.log_probs();
+        let logp = Mat::from_fn(obs.len(), 5, |i, j| lp[(obs[i], j)]);
+        let mut dlogits = Mat::zeros(obs.len(), 5);
+        let out = pg_entropy_grad(&logp, actions, weights, beta, &mut dlogits);
+        self.backward(obs, &dlogits);
+        out
+    }
+
+    /// Value-regression backward for L = mean ½(V(s) − target)²; returns L.
+    pub fn value_regression(&mut self, obs: &[usize], targets: &[F]) -> F {
+        let n = obs.len() as F;
+        let mut dv = Mat::zeros(obs.len(), 1);
+        let mut loss = 0.0;
+        for (k, (&s, &t)) in obs.iter().zip(targets).enumerate() {
+            let v = self.value(s);
+            dv[(k, 0)] = (v - t) / n;
+            loss += 0.5 * (v - t).powi(2) / n;
+        }
+        self.backward(obs, &dv);
+        loss
+    }
+
+    /// Clips (optionally) and applies the gradients; returns the optimiser time.
+    pub fn apply(&mut self, opt: &mut Adam, max_grad_norm: Option<F>) -> Duration {
+        if let Some(c) = max_grad_norm {
+            let mut grads: Vec<&mut Mat> =
+                self.mlp.params_mut().into_iter().map(|(_, g)| g).collect();
+            clip_grad_norm(&mut grads, c);
+        }
+        let t = Instant::now();
+        opt.step(&mut self.mlp.params_mut());
+        self.invalidate();
+        t.elapsed()
     }
 
     /// Marks outputs stale after the weights changed.
