@@ -45,6 +45,12 @@ impl Linear {
         if y.shape() != (idx.len(), out) {
             *y = Mat::zeros(idx.len(), out);
         }
+        // Every state in order (a whole-table forward): a copy of W.
+        if idx.len() == self.inputs() && idx.iter().enumerate().all(|(i, &s)| i == s) {
+            y.as_mut_slice().copy_from_slice(self.w.as_slice());
+            self.add_bias(y);
+            return;
+        }
         for j in 0..out {
             let col = self.w.column(j);
             let bj = self.b[(0, j)];
@@ -56,9 +62,16 @@ impl Linear {
     }
 
     fn add_bias(&self, y: &mut Mat) {
-        for j in 0..y.ncols() {
-            let bj = self.b[(0, j)];
-            y.column_mut(j).iter_mut().for_each(|v| *v += bj);
+        let rows = y.nrows();
+        if rows == 0 {
+            return;
+        }
+        for (col, &bj) in y
+            .as_mut_slice()
+            .chunks_exact_mut(rows)
+            .zip(self.b.as_slice())
+        {
+            col.iter_mut().for_each(|v| *v += bj);
         }
     }
 
@@ -83,8 +96,12 @@ impl Linear {
     }
 
     fn accumulate_bias(&mut self, dy: &Mat) {
-        for j in 0..dy.ncols() {
-            self.gb[(0, j)] += dy.column(j).sum();
+        let rows = dy.nrows();
+        if rows == 0 {
+            return;
+        }
+        for (col, g) in dy.as_slice().chunks_exact(rows).zip(self.gb.as_mut_slice()) {
+            *g += col.iter().sum::<F>();
         }
     }
 

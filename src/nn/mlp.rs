@@ -110,7 +110,23 @@ impl Mlp {
         let outs = cache
             .outs
             .iter()
-            .map(|m| Mat::from_fn(rows.len(), m.ncols(), |i, j| m[(rows[i], j)]))
+            .map(|m| {
+                let (r, c) = m.shape();
+                let mut g = Mat::zeros(rows.len(), c);
+                let src = m.as_slice();
+                for (j, dst) in g
+                    .as_mut_slice()
+                    .chunks_exact_mut(rows.len().max(1))
+                    .enumerate()
+                    .take(c)
+                {
+                    let col = &src[j * r..(j + 1) * r];
+                    for (d, &i) in dst.iter_mut().zip(rows) {
+                        *d = col[i];
+                    }
+                }
+                g
+            })
             .collect();
         MlpCache {
             outs,
