@@ -206,3 +206,18 @@ fn behaviour_cloning_reproduces_pi_star() {
     );
     assert!(kl < 0.02 && kl < before / 5.0, "KL {before} -> {kl}");
 }
+
+#[test]
+fn ppo_learns_open_5x5() {
+    use empower::rl::ppo::{Ppo, PpoConfig};
+    let cfg = PpoConfig {
+        hidden: vec![64, 64],
+        lr: 1e-3,
+        steps_per_update: 24,
+        gamma: 0.9,
+        ..Default::default()
+    };
+    let mut a = Ppo::new(cfg, 25, 6);
+    let f = learns(&mut a, 50_000);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}

@@ -7,6 +7,7 @@ use empower::gridworld::rewards::normalised;
 use empower::gridworld::{GridMap, Gridworld};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
 use empower::rl::env::{EnvConfig, VecEnv};
+use empower::rl::ppo::{Ppo, PpoConfig};
 use empower::rl::reinforce::{Reinforce, ReinforceConfig};
 use empower::rl::train::OnPolicy;
 use empower::rl::Timings;
@@ -225,8 +226,12 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
         rayon::current_num_threads()
     );
     let updates = (a.runs.max(1) * 30).max(100);
-    let run = |name: &str, agent: &mut dyn OnPolicy| {
-        let mut env = VecEnv::new(world.clone(), reward.clone(), None, EnvConfig::default(), 1);
+    let run = |name: &str, agent: &mut dyn OnPolicy, num_envs: usize, updates: usize| {
+        let env_cfg = EnvConfig {
+            num_envs,
+            ..Default::default()
+        };
+        let mut env = VecEnv::new(world.clone(), reward.clone(), None, env_cfg, 1);
         for _ in 0..5 {
             let ro = agent.collect(&mut env);
             agent.update(&ro);
@@ -258,7 +263,7 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
         );
     };
     let mut r = Reinforce::new(ReinforceConfig::default(), n, 1);
-    run("reinforce", &mut r);
+    run("reinforce", &mut r, 16, updates);
     let mut rb = Reinforce::new(
         ReinforceConfig {
             baseline: true,
@@ -267,8 +272,12 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
         n,
         1,
     );
-    run("reinforce+baseline", &mut rb);
+    run("reinforce+baseline", &mut rb, 16, updates);
     let mut ac = ActorCritic::new(ActorCriticConfig::default(), n, 1);
-    run("actor-critic", &mut ac);
+    run("actor-critic", &mut ac, 16, updates);
+    println!("PPO, paper settings with the one-hot MLP (64x64, SB3 default) instead of the CNN: 4 envs, 1024 transitions/update, 10 epochs x minibatch 64:");
+    let mut ppo = Ppo::new(PpoConfig::default(), n, 1);
+    run("ppo (one-hot MLP)", &mut ppo, 4, (updates / 10).max(10));
+    println!("(DQN and the CNN/RGB variants are not implemented yet.)");
     Ok(())
 }

@@ -3,6 +3,7 @@
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::bc::BcConfig;
 use crate::rl::env::EnvConfig;
+use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
 use serde::{Deserialize, Serialize};
 
@@ -13,6 +14,8 @@ pub enum Algorithm {
     Reinforce,
     ReinforceBaseline,
     ActorCritic,
+    /// PPO with the one-hot MLP (the paper's PPO uses RGB + CNN: not yet).
+    PpoMlp,
 }
 
 /// How a variant is pre-trained.
@@ -141,6 +144,8 @@ pub struct ExperimentConfig {
     pub reinforce: ReinforceConfig,
     #[serde(default)]
     pub actor_critic: ActorCriticConfig,
+    #[serde(default)]
+    pub ppo: PpoConfig,
     #[serde(default)]
     pub bc: BcConfig,
 }

@@ -119,6 +119,7 @@ fn new_agent(cfg: &ExperimentConfig, n: usize, seed: u64) -> Box<dyn OnPolicy + 
             seed,
         )),
         Algorithm::ActorCritic => Box::new(ActorCritic::new(cfg.actor_critic.clone(), n, seed)),
+        Algorithm::PpoMlp => Box::new(crate::rl::ppo::Ppo::new(cfg.ppo.clone(), n, seed)),
     }
 }
 
@@ -303,6 +304,7 @@ pub fn run_experiment(
 fn hidden(cfg: &ExperimentConfig) -> Vec<usize> {
     match cfg.algorithm {
         Algorithm::ActorCritic => cfg.actor_critic.hidden.clone(),
+        Algorithm::PpoMlp => cfg.ppo.hidden.clone(),
         _ => cfg.reinforce.hidden.clone(),
     }
 }
@@ -310,6 +312,7 @@ fn hidden(cfg: &ExperimentConfig) -> Vec<usize> {
 fn activation(cfg: &ExperimentConfig) -> crate::nn::Activation {
     match cfg.algorithm {
         Algorithm::ActorCritic => cfg.actor_critic.activation,
+        Algorithm::PpoMlp => cfg.ppo.activation,
         _ => cfg.reinforce.activation,
     }
 }

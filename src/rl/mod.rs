@@ -8,6 +8,7 @@ pub mod actor_critic;
 pub mod bc;
 pub mod env;
 pub mod eval;
+pub mod ppo;
 pub mod reinforce;
 pub mod returns;
 pub mod rollout;

@@ -4,6 +4,7 @@
 use super::actor_critic::ActorCritic;
 use super::env::VecEnv;
 use super::eval::{evaluate, EvalResult};
+use super::ppo::Ppo;
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
 use super::{Metrics, Timings};
@@ -58,6 +59,27 @@ impl OnPolicy for ActorCritic {
     }
     fn timings(&self) -> Timings {
         ActorCritic::timings(self)
+    }
+}
+
+impl OnPolicy for Ppo {
+    fn collect(&mut self, env: &mut VecEnv) -> Rollout {
+        Ppo::collect(self, env)
+    }
+    fn update(&mut self, ro: &Rollout) -> Metrics {
+        Ppo::update(self, ro)
+    }
+    fn prob_table(&mut self) -> Vec<[F; 5]> {
+        self.actor.prob_table()
+    }
+    fn export_policy(&self) -> Params {
+        Ppo::export_policy(self)
+    }
+    fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
+        Ppo::import_policy(self, p)
+    }
+    fn timings(&self) -> Timings {
+        Ppo::timings(self)
     }
 }
 
