@@ -106,7 +106,7 @@ impl Linear {
     }
 
     pub fn zero_grad(&mut self) {
-        self.gw.fill(0.0);
-        self.gb.fill(0.0);
+        self.gw.as_mut_slice().fill(0.0);
+        self.gb.as_mut_slice().fill(0.0);
     }
 }

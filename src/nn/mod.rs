@@ -108,3 +108,16 @@ pub fn clip_grad_norm(grads: &mut [&mut Mat], max_norm: F) -> F {
     }
     norm
 }
+
+/// Σ x², with 8 independent accumulators so that it vectorises.
+pub fn sum_squares(x: &[F]) -> F {
+    let mut acc = [0.0 as F; 8];
+    let chunks = x.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for k in 0..8 {
+            acc[k] += c[k] * c[k];
+        }
+    }
+    acc.iter().sum::<F>() + rest.iter().map(|v| v * v).sum::<F>()
+}
