@@ -19,16 +19,13 @@ impl Activation {
 
     /// dx = dy ⊙ f'(x), with f'(x) written through y = f(x).
     pub fn backward(self, y: &Mat, dy: &mut Mat) {
+        let (d, y) = (dy.as_mut_slice(), y.as_slice());
         match self {
-            Activation::Relu => dy.iter_mut().zip(y.iter()).for_each(|(d, &v)| {
-                if v <= 0.0 {
-                    *d = 0.0
-                }
-            }),
-            Activation::Tanh => dy
+            Activation::Relu => d
                 .iter_mut()
-                .zip(y.iter())
-                .for_each(|(d, &v)| *d *= 1.0 - v * v),
+                .zip(y)
+                .for_each(|(d, &v)| *d = if v > 0.0 { *d } else { 0.0 }),
+            Activation::Tanh => d.iter_mut().zip(y).for_each(|(d, &v)| *d *= 1.0 - v * v),
         }
     }
 }

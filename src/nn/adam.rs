@@ -54,6 +54,11 @@ impl Adam {
                 let gi = g[i];
                 let mi = b1 * m[i] + (1.0 - b1) * gi;
                 let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
+                // Moments of rarely-touched rows (one-hot inputs) decay
+                // geometrically into subnormals, which are ~100× slower on
+                // x86; flush them to zero (|m| < 1e-30 moves p by < 1e-26).
+                let mi = if mi.abs() < 1e-30 { 0.0 } else { mi };
+                let vi = if vi < 1e-35 { 0.0 } else { vi };
                 m[i] = mi;
                 v[i] = vi;
                 p[i] -= step * mi / (vi.sqrt() + eps);

@@ -51,11 +51,19 @@ impl Linear {
             self.add_bias(y);
             return;
         }
-        for j in 0..out {
-            let col = self.w.column(j);
-            let bj = self.b[(0, j)];
-            let ycol = y.column_mut(j);
-            for (yi, &i) in ycol.into_iter().zip(idx) {
+        let (n_in, rows) = (self.inputs(), idx.len());
+        if rows == 0 {
+            return;
+        }
+        let w = self.w.as_slice();
+        for ((j, ycol), &bj) in y
+            .as_mut_slice()
+            .chunks_exact_mut(rows)
+            .enumerate()
+            .zip(self.b.as_slice())
+        {
+            let col = &w[j * n_in..(j + 1) * n_in];
+            for (yi, &i) in ycol.iter_mut().zip(idx) {
                 *yi = col[i] + bj;
             }
         }
@@ -85,11 +93,14 @@ impl Linear {
     }
 
     pub fn backward_onehot(&mut self, idx: &[usize], dy: &Mat) {
-        for j in 0..dy.ncols() {
-            let d = dy.column(j);
-            let mut g = self.gw.column_mut(j);
-            for (&i, &v) in idx.iter().zip(d.iter()) {
-                g[i] += v;
+        let (n_in, rows) = (self.inputs(), dy.nrows());
+        if rows > 0 {
+            let gw = self.gw.as_mut_slice();
+            for (j, d) in dy.as_slice().chunks_exact(rows).enumerate() {
+                let g = &mut gw[j * n_in..(j + 1) * n_in];
+                for (&i, &v) in idx.iter().zip(d) {
+                    g[i] += v;
+                }
             }
         }
         self.accumulate_bias(dy);

@@ -97,13 +97,13 @@ pub fn gemm(alpha: F, a: View, b: View, beta: F, c: &mut Mat) {
 pub fn clip_grad_norm(grads: &mut [&mut Mat], max_norm: F) -> F {
     let norm = grads
         .iter()
-        .map(|g| g.iter().map(|x| x * x).sum::<F>())
+        .map(|g| sum_squares(g.as_slice()))
         .sum::<F>()
         .sqrt();
     if norm > max_norm && norm > 0.0 {
         let s = max_norm / norm;
         for g in grads.iter_mut() {
-            g.iter_mut().for_each(|x| *x *= s);
+            g.as_mut_slice().iter_mut().for_each(|x| *x *= s);
         }
     }
     norm
