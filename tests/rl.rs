@@ -221,3 +221,29 @@ fn ppo_learns_open_5x5() {
     let f = learns(&mut a, 50_000);
     assert!(f >= 0.9, "fraction of optimal {f}");
 }
+
+#[test]
+fn dqn_learns_open_5x5() {
+    use empower::rl::dqn::{train_dqn, Dqn, DqnConfig};
+    let (mut env, eval) = tiny();
+    let cfg = DqnConfig {
+        lr: 1e-3,
+        eps_decay_steps: 20_000,
+        target_interval: 500,
+        gamma: 0.9,
+        gradient_steps: 1,
+        ..Default::default()
+    };
+    let mut a = Dqn::new(cfg, 25, 8);
+    let spec = EvalSpec {
+        every: 60_000,
+        episodes: 200,
+        deterministic: true,
+        seed: 9,
+    };
+    let curve = train_dqn(&mut a, &mut env, &eval, 60_000, &spec);
+    let f = curve.last().unwrap().fraction_of_optimal;
+    assert!(f >= 0.9, "fraction of optimal {f}; curve {curve:?}");
+    // Replay holds every transition (capacity permitting).
+    assert_eq!(a.replay.len(), 60_000);
+}

@@ -6,7 +6,8 @@ use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentMap};
 use empower::gridworld::rewards::normalised;
 use empower::gridworld::{GridMap, Gridworld};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
-use empower::rl::env::{EnvConfig, VecEnv};
+use empower::rl::dqn::{Dqn, DqnConfig};
+use empower::rl::env::{EnvConfig, StepOut, VecEnv};
 use empower::rl::ppo::{Ppo, PpoConfig};
 use empower::rl::reinforce::{Reinforce, ReinforceConfig};
 use empower::rl::train::OnPolicy;
@@ -278,6 +279,40 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
     println!("PPO, paper settings with the one-hot MLP (64x64, SB3 default) instead of the CNN: 4 envs, 1024 transitions/update, 10 epochs x minibatch 64:");
     let mut ppo = Ppo::new(PpoConfig::default(), n, 1);
     run("ppo (one-hot MLP)", &mut ppo, 4, (updates / 10).max(10));
-    println!("(DQN and the CNN/RGB variants are not implemented yet.)");
+    for gs in [1usize, 10] {
+        let mut dqn = Dqn::new(
+            DqnConfig {
+                gradient_steps: gs,
+                ..Default::default()
+            },
+            n,
+            1,
+        );
+        let mut env = VecEnv::new(
+            world.clone(),
+            reward.clone(),
+            None,
+            EnvConfig {
+                num_envs: 1,
+                ..Default::default()
+            },
+            1,
+        );
+        let mut out = StepOut::default();
+        let steps = 20_000 / gs.max(1) + 2_000;
+        for _ in 0..1000 {
+            dqn.step(&mut env, &mut out);
+        }
+        let t = Instant::now();
+        for _ in 0..steps {
+            dqn.step(&mut env, &mut out);
+        }
+        println!(
+            "{:<22} {:>9.0} env-steps/s  (1 env, MLP 64x64 one-hot, train every 4 steps, batch 32, {gs} gradient step(s) per update)",
+            format!("dqn ({gs} grad step)"),
+            steps as f64 / t.elapsed().as_secs_f64()
+        );
+    }
+    println!("(the CNN/RGB variants of PPO and DQN are not implemented yet.)");
     Ok(())
 }

@@ -6,6 +6,7 @@
 
 pub mod actor_critic;
 pub mod bc;
+pub mod dqn;
 pub mod env;
 pub mod eval;
 pub mod ppo;
