@@ -187,12 +187,9 @@ impl Dqn {
         self.steps += states.len();
         let now = self.steps;
         // How many multiples of `every` this step passed (N envs advance N).
-        let crossed = |every: usize| {
-            if every == 0 {
-                0
-            } else {
-                now / every - before / every
-            }
+        let crossed = |every: usize| match (now.checked_div(every), before.checked_div(every)) {
+            (Some(a), Some(b)) => a - b,
+            _ => 0,
         };
         if self.steps >= self.cfg.seed_steps {
             for _ in 0..crossed(self.cfg.train_every) * self.cfg.gradient_steps {
