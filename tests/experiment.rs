@@ -113,3 +113,26 @@ fn tiny_experiment_runs_and_round_trips() {
     let again = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
     assert_eq!(again, rows);
 }
+
+#[test]
+fn every_algorithm_runs_a_tiny_sweep() {
+    use empower::experiment::run::{run_experiment, Progress};
+    for algo in ["reinforce_baseline", "actor_critic", "ppo_mlp", "dqn_mlp"] {
+        let text = BASE
+            .replace("algorithm: reinforce", &format!("algorithm: {algo}"))
+            .replace("variants: [{name: s, pretrain: none}]", "variants: [{name: s, pretrain: none}, {name: m, pretrain: maximising, empowerment: discounted}]")
+            .replace("pretrain_steps: 10", "pretrain_steps: 1024\nH: 4")
+            .replace("finetune_steps: 10", "finetune_steps: 1024\neval_every: 512\nreinforce: {hidden: [8]}\nactor_critic: {hidden: [8]}\nppo: {hidden: [8], epochs: 1, steps_per_update: 16}\ndqn: {hidden: [8]}");
+        let cfg =
+            ExperimentConfig::parse(&text, "tiny.yaml").unwrap_or_else(|e| panic!("{algo}: {e}"));
+        let rows = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
+        assert_eq!(rows.len(), 2 * 2 * 3, "{algo}");
+    }
+    let bad = BASE
+        .replace("algorithm: reinforce", "algorithm: dqn_mlp")
+        .replace("pretrain: none", "pretrain: achieving");
+    let e = ExperimentConfig::parse(&bad, "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("variants[0].pretrain"), "{e}");
+}

@@ -2,6 +2,7 @@
 
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::bc::BcConfig;
+use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
@@ -16,6 +17,8 @@ pub enum Algorithm {
     ActorCritic,
     /// PPO with the one-hot MLP (the paper's PPO uses RGB + CNN: not yet).
     PpoMlp,
+    /// DQN with the one-hot MLP (the paper's DQN uses RGB + CNN: not yet).
+    DqnMlp,
 }
 
 /// How a variant is pre-trained.
@@ -147,6 +150,8 @@ pub struct ExperimentConfig {
     #[serde(default)]
     pub ppo: PpoConfig,
     #[serde(default)]
+    pub dqn: DqnConfig,
+    #[serde(default)]
     pub bc: BcConfig,
 }
 
@@ -222,6 +227,9 @@ impl ExperimentConfig {
             return bad("lambda", format!("expected (0, 1], got {}", self.lambda));
         }
         for (i, v) in self.variants.iter().enumerate() {
+            if self.algorithm == Algorithm::DqnMlp && v.pretrain == Pretrain::Achieving {
+                return bad(&format!("variants[{i}].pretrain"), "capacity-achieving (behaviour cloning) needs a policy network; DQN has a Q-network".into());
+            }
             if let Empowerment::Horizon(0) = v.empowerment {
                 return bad(
                     &format!("variants[{i}].empowerment"),

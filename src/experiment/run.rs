@@ -9,7 +9,9 @@ use crate::gridworld::{GridMap, Gridworld, WorldError};
 use crate::nn::{Params, Rng};
 use crate::rl::actor_critic::ActorCritic;
 use crate::rl::bc::clone_policy;
+use crate::rl::dqn::{train_dqn, Dqn};
 use crate::rl::env::VecEnv;
+use crate::rl::eval::EvalResult;
 use crate::rl::reinforce::Reinforce;
 use crate::rl::train::{train_on_policy, EvalSpec, OnPolicy};
 use rayon::prelude::*;
@@ -100,26 +102,79 @@ pub fn plan(
     Ok((world, goals, jobs))
 }
 
-fn new_agent(cfg: &ExperimentConfig, n: usize, seed: u64) -> Box<dyn OnPolicy + Send> {
-    match cfg.algorithm {
-        Algorithm::Reinforce => Box::new(Reinforce::new(
-            crate::rl::reinforce::ReinforceConfig {
-                baseline: false,
-                ..cfg.reinforce.clone()
-            },
-            n,
-            seed,
-        )),
-        Algorithm::ReinforceBaseline => Box::new(Reinforce::new(
-            crate::rl::reinforce::ReinforceConfig {
-                baseline: true,
-                ..cfg.reinforce.clone()
-            },
-            n,
-            seed,
-        )),
-        Algorithm::ActorCritic => Box::new(ActorCritic::new(cfg.actor_critic.clone(), n, seed)),
-        Algorithm::PpoMlp => Box::new(crate::rl::ppo::Ppo::new(cfg.ppo.clone(), n, seed)),
+/// The learner of a run: an on-policy agent or DQN.
+enum Learner {
+    OnPolicy(Box<dyn OnPolicy + Send>),
+    Dqn(Box<Dqn>),
+}
+
+impl Learner {
+    fn new(cfg: &ExperimentConfig, n: usize, seed: u64) -> Learner {
+        use crate::rl::reinforce::ReinforceConfig;
+        let on = |a: Box<dyn OnPolicy + Send>| Learner::OnPolicy(a);
+        match cfg.algorithm {
+            Algorithm::Reinforce => on(Box::new(Reinforce::new(
+                ReinforceConfig {
+                    baseline: false,
+                    ..cfg.reinforce.clone()
+                },
+                n,
+                seed,
+            ))),
+            Algorithm::ReinforceBaseline => on(Box::new(Reinforce::new(
+                ReinforceConfig {
+                    baseline: true,
+                    ..cfg.reinforce.clone()
+                },
+                n,
+                seed,
+            ))),
+            Algorithm::ActorCritic => on(Box::new(ActorCritic::new(
+                cfg.actor_critic.clone(),
+                n,
+                seed,
+            ))),
+            Algorithm::PpoMlp => on(Box::new(crate::rl::ppo::Ppo::new(cfg.ppo.clone(), n, seed))),
+            Algorithm::DqnMlp => Learner::Dqn(Box::new(Dqn::new(cfg.dqn.clone(), n, seed))),
+        }
+    }
+
+    fn train(
+        &mut self,
+        env: &mut VecEnv,
+        eval_env: &VecEnv,
+        steps: u64,
+        spec: &EvalSpec,
+        progress: &Progress,
+    ) -> Vec<EvalResult> {
+        match self {
+            Learner::OnPolicy(a) => {
+                train_on_policy(a.as_mut(), env, eval_env, steps, spec, |m, _| {
+                    progress
+                        .env_steps
+                        .fetch_add(m.transitions as u64, Ordering::Relaxed);
+                })
+            }
+            Learner::Dqn(d) => {
+                let curve = train_dqn(d, env, eval_env, steps, spec);
+                progress.env_steps.fetch_add(steps, Ordering::Relaxed);
+                curve
+            }
+        }
+    }
+
+    fn export(&self) -> Params {
+        match self {
+            Learner::OnPolicy(a) => a.export_policy(),
+            Learner::Dqn(d) => d.export_q(),
+        }
+    }
+
+    fn import(&mut self, p: &Params) -> Result<(), crate::nn::ParamError> {
+        match self {
+            Learner::OnPolicy(a) => a.import_policy(p),
+            Learner::Dqn(d) => d.import_q(p),
+        }
     }
 }
 
@@ -185,7 +240,7 @@ pub fn run_experiment(
         .par_iter()
         .map(|&(seed, vi)| {
             let v = &cfg.variants[vi];
-            let mut agent = new_agent(cfg, n, seed);
+            let mut agent = Learner::new(cfg, n, seed);
             let weights = match v.pretrain {
                 Pretrain::None => None,
                 Pretrain::Maximising => {
@@ -205,19 +260,8 @@ pub fn run_experiment(
                         deterministic: cfg.eval_deterministic,
                         seed,
                     };
-                    train_on_policy(
-                        agent.as_mut(),
-                        &mut env,
-                        &eval_env,
-                        cfg.pretrain_steps,
-                        &spec,
-                        |m, _| {
-                            progress
-                                .env_steps
-                                .fetch_add(m.transitions as u64, Ordering::Relaxed);
-                        },
-                    );
-                    Some(agent.export_policy())
+                    agent.train(&mut env, &eval_env, cfg.pretrain_steps, &spec, progress);
+                    Some(agent.export())
                 }
                 Pretrain::Achieving => {
                     let target = &maps[&v.empowerment].1;
@@ -240,7 +284,7 @@ pub fn run_experiment(
     let rows: Vec<Vec<EvalRow>> = jobs
         .par_iter()
         .map(|job| {
-            let mut agent = new_agent(
+            let mut agent = Learner::new(
                 cfg,
                 n,
                 job.seed
@@ -248,7 +292,7 @@ pub fn run_experiment(
                     .wrapping_add(job.goal as u64),
             );
             if let Some(w) = &pretrained[&(job.seed, job.variant)] {
-                agent.import_policy(w).expect("same architecture");
+                agent.import(w).expect("same architecture");
             }
             let reward = goal_reward(&world, job.goal, GoalReward::Dense);
             let env_seed = job.seed ^ (job.goal as u64).wrapping_mul(0x9E37);
@@ -272,18 +316,7 @@ pub fn run_experiment(
                 deterministic: cfg.eval_deterministic,
                 seed: env_seed ^ 2,
             };
-            let curve = train_on_policy(
-                agent.as_mut(),
-                &mut env,
-                &eval_env,
-                cfg.finetune_steps,
-                &spec,
-                |m, _| {
-                    progress
-                        .env_steps
-                        .fetch_add(m.transitions as u64, Ordering::Relaxed);
-                },
-            );
+            let curve = agent.train(&mut env, &eval_env, cfg.finetune_steps, &spec, progress);
             progress.runs_done.fetch_add(1, Ordering::Relaxed);
             let (gr, gc) = world.cells[job.goal];
             curve
@@ -305,6 +338,7 @@ fn hidden(cfg: &ExperimentConfig) -> Vec<usize> {
     match cfg.algorithm {
         Algorithm::ActorCritic => cfg.actor_critic.hidden.clone(),
         Algorithm::PpoMlp => cfg.ppo.hidden.clone(),
+        Algorithm::DqnMlp => cfg.dqn.hidden.clone(),
         _ => cfg.reinforce.hidden.clone(),
     }
 }
@@ -313,6 +347,7 @@ fn activation(cfg: &ExperimentConfig) -> crate::nn::Activation {
     match cfg.algorithm {
         Algorithm::ActorCritic => cfg.actor_critic.activation,
         Algorithm::PpoMlp => cfg.ppo.activation,
+        Algorithm::DqnMlp => cfg.dqn.activation,
         _ => cfg.reinforce.activation,
     }
 }
