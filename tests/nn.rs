@@ -183,3 +183,89 @@ fn rng_is_deterministic() {
     let ones = (0..n).filter(|_| r.categorical(&[0.25, 0.75]) == 1).count();
     assert!((ones as f64 / n as f64 - 0.75).abs() < 0.01);
 }
+
+#[test]
+fn conv2d_gradients_and_shape() {
+    use empower::nn::conv::Conv2d;
+    let mut rng = Rng::new(21);
+    let (c, h, w) = (2, 7, 6);
+    let mut conv = Conv2d::new(c, h, w, 3, 3, 2, &mut rng);
+    assert_eq!((conv.out_h(), conv.out_w()), (3, 2));
+    conv.b.iter_mut().for_each(|b| *b = rng.normal() as F);
+    let batch = 2;
+    let x = Mat::from_fn(batch, c * h * w, |_, _| rng.normal() as F);
+    let cvec = Mat::from_fn(batch, conv.out_features(), |_, _| rng.normal() as F);
+    // Against a direct (naive) convolution.
+    let mut out = Mat::zeros(0, 0);
+    conv.forward(&x, &mut out);
+    for n in 0..batch {
+        for oc in 0..3 {
+            for oy in 0..3 {
+                for ox in 0..2 {
+                    let mut s = conv.b[(0, oc)];
+                    for ci in 0..c {
+                        for ky in 0..3 {
+                            for kx in 0..3 {
+                                s += conv.w[((ci * 3 + ky) * 3 + kx, oc)]
+                                    * x[(n, (ci * h + oy * 2 + ky) * w + ox * 2 + kx)];
+                            }
+                        }
+                    }
+                    assert!((out[(n, oc * 6 + oy * 2 + ox)] - s).abs() < 1e-4);
+                }
+            }
+        }
+    }
+    let loss = |conv: &mut Conv2d, x: &Mat| -> f64 {
+        let mut o = Mat::zeros(0, 0);
+        conv.forward(x, &mut o);
+        o.iter()
+            .zip(cvec.iter())
+            .map(|(a, b)| (*a as f64) * (*b as f64))
+            .sum()
+    };
+    conv.zero_grad();
+    conv.forward(&x, &mut out);
+    let mut dx = Mat::zeros(0, 0);
+    conv.backward(&cvec, Some(&mut dx));
+    let eps = 1e-2f32;
+    let (gw, gb) = (conv.gw.clone(), conv.gb.clone());
+    for k in 0..conv.w.len() {
+        let o = conv.w.as_slice()[k];
+        conv.w.as_mut_slice()[k] = o + eps;
+        let lp = loss(&mut conv, &x);
+        conv.w.as_mut_slice()[k] = o - eps;
+        let lm = loss(&mut conv, &x);
+        conv.w.as_mut_slice()[k] = o;
+        let num = (lp - lm) / (2.0 * eps as f64);
+        assert!(
+            (num - gw.as_slice()[k] as f64).abs() < 1e-2 * (1.0 + num.abs()),
+            "w {k}: {num} vs {}",
+            gw.as_slice()[k]
+        );
+    }
+    for k in 0..3 {
+        let o = conv.b[(0, k)];
+        conv.b[(0, k)] = o + eps;
+        let lp = loss(&mut conv, &x);
+        conv.b[(0, k)] = o - eps;
+        let lm = loss(&mut conv, &x);
+        conv.b[(0, k)] = o;
+        assert!(((lp - lm) / (2.0 * eps as f64) - gb[(0, k)] as f64).abs() < 1e-2);
+    }
+    let mut xp = x.clone();
+    for k in (0..x.len()).step_by(5) {
+        let o = x.as_slice()[k];
+        xp.as_mut_slice()[k] = o + eps;
+        let lp = loss(&mut conv, &xp);
+        xp.as_mut_slice()[k] = o - eps;
+        let lm = loss(&mut conv, &xp);
+        xp.as_mut_slice()[k] = o;
+        let num = (lp - lm) / (2.0 * eps as f64);
+        assert!(
+            (num - dx.as_slice()[k] as f64).abs() < 1e-2 * (1.0 + num.abs()),
+            "x {k}: {num} vs {}",
+            dx.as_slice()[k]
+        );
+    }
+}

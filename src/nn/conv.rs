@@ -1,0 +1,177 @@
+//! 2-D convolution (valid padding, square kernel, stride) by im2col + one
+//! gemm per batch, with a hand-written backward (col2im). Activations are
+//! per-sample CHW, samples as rows of a `Mat` (B × C·H·W), like the MLP.
+
+use super::{gemm, Mat, Rng, View, F};
+
+#[derive(Debug, Clone)]
+pub struct Conv2d {
+    pub in_ch: usize,
+    pub out_ch: usize,
+    pub kernel: usize,
+    pub stride: usize,
+    pub in_h: usize,
+    pub in_w: usize,
+    /// Weights as a (C·k·k) × OC matrix (im2col column order c, ky, kx).
+    pub w: Mat,
+    pub b: Mat,
+    pub gw: Mat,
+    pub gb: Mat,
+    cols: Mat,
+    y: Mat,
+}
+
+impl Conv2d {
+    pub fn new(
+        in_ch: usize,
+        in_h: usize,
+        in_w: usize,
+        out_ch: usize,
+        kernel: usize,
+        stride: usize,
+        rng: &mut Rng,
+    ) -> Conv2d {
+        assert!(
+            kernel <= in_h && kernel <= in_w && stride >= 1,
+            "conv: kernel larger than input"
+        );
+        let k = in_ch * kernel * kernel;
+        let lim = (6.0 / (k + out_ch) as F).sqrt() * 2f32.sqrt();
+        Conv2d {
+            in_ch,
+            out_ch,
+            kernel,
+            stride,
+            in_h,
+            in_w,
+            w: Mat::from_fn(k, out_ch, |_, _| ((rng.uniform() * 2.0 - 1.0) as F) * lim),
+            b: Mat::zeros(1, out_ch),
+            gw: Mat::zeros(k, out_ch),
+            gb: Mat::zeros(1, out_ch),
+            cols: Mat::zeros(0, 0),
+            y: Mat::zeros(0, 0),
+        }
+    }
+
+    pub fn out_h(&self) -> usize {
+        (self.in_h - self.kernel) / self.stride + 1
+    }
+    pub fn out_w(&self) -> usize {
+        (self.in_w - self.kernel) / self.stride + 1
+    }
+    pub fn out_features(&self) -> usize {
+        self.out_ch * self.out_h() * self.out_w()
+    }
+
+    /// Fills `cols` (B·P × C·k·k) from x (B × C·H·W).
+    fn im2col(&mut self, x: &Mat) {
+        let (b, p, k) = (
+            x.nrows(),
+            self.out_h() * self.out_w(),
+            self.in_ch * self.kernel * self.kernel,
+        );
+        if self.cols.shape() != (b * p, k) {
+            self.cols = Mat::zeros(b * p, k);
+        }
+        let (ow, ks, st) = (self.out_w(), self.kernel, self.stride);
+        let rows = b * p;
+        let cols = self.cols.as_mut_slice();
+        for n in 0..b {
+            for c in 0..self.in_ch {
+                for ky in 0..ks {
+                    for kx in 0..ks {
+                        let col = (c * ks + ky) * ks + kx;
+                        for pi in 0..p {
+                            let (oy, ox) = (pi / ow, pi % ow);
+                            let (iy, ix) = (oy * st + ky, ox * st + kx);
+                            cols[col * rows + n * p + pi] =
+                                x[(n, (c * self.in_h + iy) * self.in_w + ix)];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// y (B × OC·P, channel-major per sample) = conv(x) + b.
+    pub fn forward(&mut self, x: &Mat, out: &mut Mat) {
+        let (b, p) = (x.nrows(), self.out_h() * self.out_w());
+        self.im2col(x);
+        let cols = std::mem::take(&mut self.cols);
+        gemm(1.0, View::of(&cols), View::of(&self.w), 0.0, &mut self.y);
+        self.cols = cols;
+        if out.shape() != (b, self.out_ch * p) {
+            *out = Mat::zeros(b, self.out_ch * p);
+        }
+        let rows = b * p;
+        let y = self.y.as_slice();
+        for oc in 0..self.out_ch {
+            let bias = self.b[(0, oc)];
+            for n in 0..b {
+                for pi in 0..p {
+                    out[(n, oc * p + pi)] = y[oc * rows + n * p + pi] + bias;
+                }
+            }
+        }
+    }
+
+    /// Accumulates gW, gb from d(out); writes d(x) if asked. Must follow
+    /// `forward` on the same x (im2col is reused).
+    pub fn backward(&mut self, dout: &Mat, dx: Option<&mut Mat>) {
+        let (b, p) = (dout.nrows(), self.out_h() * self.out_w());
+        let rows = b * p;
+        let mut dy = Mat::zeros(rows, self.out_ch);
+        {
+            let d = dy.as_mut_slice();
+            for oc in 0..self.out_ch {
+                for n in 0..b {
+                    for pi in 0..p {
+                        d[oc * rows + n * p + pi] = dout[(n, oc * p + pi)];
+                    }
+                }
+            }
+        }
+        gemm(
+            1.0,
+            View::of(&self.cols).t(),
+            View::of(&dy),
+            1.0,
+            &mut self.gw,
+        );
+        for (oc, col) in dy.as_slice().chunks_exact(rows.max(1)).enumerate() {
+            self.gb[(0, oc)] += col.iter().sum::<F>();
+        }
+        if let Some(dx) = dx {
+            let mut dcols = Mat::zeros(0, 0);
+            gemm(1.0, View::of(&dy), View::of(&self.w).t(), 0.0, &mut dcols);
+            let feat = self.in_ch * self.in_h * self.in_w;
+            if dx.shape() != (b, feat) {
+                *dx = Mat::zeros(b, feat);
+            } else {
+                dx.as_mut_slice().fill(0.0);
+            }
+            let (ow, ks, st) = (self.out_w(), self.kernel, self.stride);
+            let dc = dcols.as_slice();
+            for n in 0..b {
+                for c in 0..self.in_ch {
+                    for ky in 0..ks {
+                        for kx in 0..ks {
+                            let col = (c * ks + ky) * ks + kx;
+                            for pi in 0..p {
+                                let (oy, ox) = (pi / ow, pi % ow);
+                                let (iy, ix) = (oy * st + ky, ox * st + kx);
+                                dx[(n, (c * self.in_h + iy) * self.in_w + ix)] +=
+                                    dc[col * rows + n * p + pi];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    pub fn zero_grad(&mut self) {
+        self.gw.as_mut_slice().fill(0.0);
+        self.gb.as_mut_slice().fill(0.0);
+    }
+}
