@@ -63,6 +63,17 @@ fn unknown_and_bad_keys_are_named() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("empowerment"), "{e}");
+    let e = ExperimentConfig::parse(&format!("{BASE}ppo: {{minibatch: 0}}\n"), "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ppo.minibatch"), "{e}");
+    let e = ExperimentConfig::parse(
+        &format!("{BASE}reinforce: {{steps_per_update: 0}}\n"),
+        "x.yaml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("reinforce.steps_per_update"), "{e}");
     let cfg = ExperimentConfig::parse(&BASE.replace("goals: 2", "goals: 99"), "x.yaml").unwrap();
     assert!(plan(&cfg, Shard::ALL)
         .unwrap_err()

@@ -237,10 +237,13 @@ pub fn compute(
         let states: Vec<StateResult> = (0..n)
             .into_par_iter()
             .map(|s| {
-                let balls = deterministic::ball_sizes(&dist, s, k_max);
+                // Distances never exceed the number of states, so the ball
+                // stops growing there; long horizons reuse the last size.
+                let cap = k_max.min(n);
+                let balls = deterministic::ball_sizes(&dist, s, cap);
                 let horizons = hs
                     .iter()
-                    .map(|&k| (k, Interval::exact((balls[k] as f64).log2())))
+                    .map(|&k| (k, Interval::exact((balls[k.min(cap)] as f64).log2())))
                     .collect();
                 let r = StateResult {
                     horizons,

@@ -237,6 +237,37 @@ impl ExperimentConfig {
                 );
             }
         }
+        let positive = [
+            (
+                "reinforce.steps_per_update",
+                self.reinforce.steps_per_update,
+            ),
+            (
+                "actor_critic.steps_per_update",
+                self.actor_critic.steps_per_update,
+            ),
+            ("ppo.steps_per_update", self.ppo.steps_per_update),
+            ("ppo.minibatch", self.ppo.minibatch),
+            ("ppo.epochs", self.ppo.epochs),
+            ("dqn.batch", self.dqn.batch),
+            ("dqn.train_every", self.dqn.train_every),
+            ("dqn.buffer_size", self.dqn.buffer_size),
+            ("bc.batch", self.bc.batch),
+        ];
+        if let Some((key, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return bad(key, "must be ≥ 1".into());
+        }
+        if let Some(h) = [
+            &self.reinforce.hidden,
+            &self.actor_critic.hidden,
+            &self.ppo.hidden,
+            &self.dqn.hidden,
+        ]
+        .iter()
+        .find(|h| h.contains(&0))
+        {
+            return bad("hidden", format!("layer sizes must be ≥ 1, got {h:?}"));
+        }
         if let Goals::All(s) = &self.goals {
             if s != "all" {
                 return bad(
