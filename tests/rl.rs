@@ -25,12 +25,16 @@ fn discounted_returns_by_hand() {
 
 #[test]
 fn gae_by_hand() {
+    // One env, three steps; the episode ends after step 2 (index 2) with a
+    // true terminal (successor value 0); successors of steps 0, 1 are the
+    // next states.
     let r = [1.0f32, 0.0, 2.0];
     let v = [0.5f32, 1.0, 1.5];
+    let next_v = [1.0f32, 1.5, 0.0];
     let d = [false, false, true];
     let (g, l) = (0.9f32, 0.8f32);
-    let (adv, targets) = gae(&r, &d, &v, &[7.0], g, l, 1);
-    let d2 = 2.0 - 1.5; // terminal: no bootstrap
+    let (adv, targets) = gae(&r, &d, &v, &next_v, g, l, 1);
+    let d2 = 2.0 - 1.5;
     let d1 = 0.0 + g * 1.5 - 1.0;
     let d0 = 1.0 + g * 1.0 - 0.5;
     let a2 = d2;
@@ -42,12 +46,23 @@ fn gae_by_hand() {
     for k in 0..3 {
         assert!((targets[k] - (adv[k] + v[k])).abs() < 1e-6);
     }
-    // λ = 1 equals discounted returns minus values.
-    let (adv1, _) = gae(&r, &d, &v, &[7.0], g, 1.0, 1);
-    let ret = discounted_returns(&r, &d, &[7.0], g, 1);
+    // λ = 1 equals discounted returns minus values (same terminal).
+    let (adv1, _) = gae(&r, &d, &v, &next_v, g, 1.0, 1);
+    let ret = discounted_returns(&r, &d, &[0.0], g, 1);
     for k in 0..3 {
         assert!((adv1[k] - (ret[k] - v[k])).abs() < 1e-5);
     }
+    // Two interleaved envs: the recursion never mixes them.
+    let (a2e, _) = gae(
+        &[1.0, 0.0, 0.0, 0.0],
+        &[false; 4],
+        &[0.0; 4],
+        &[0.0; 4],
+        1.0,
+        1.0,
+        2,
+    );
+    assert_eq!(a2e, vec![1.0, 0.0, 0.0, 0.0]);
 }
 
 fn tiny() -> (VecEnv, VecEnv) {

@@ -62,9 +62,4 @@ impl Rng {
         }
         probs.len() - 1
     }
-
-    /// An independent stream derived from this one.
-    pub fn fork(&mut self) -> Rng {
-        Rng::new(self.next_u64())
-    }
 }

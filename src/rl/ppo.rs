@@ -3,6 +3,7 @@
 //! gradient-norm clipping; separate actor and critic MLPs on one-hot
 //! states. Config → networks → loss → update.
 
+use super::returns::gae;
 use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
@@ -114,24 +115,17 @@ impl Ppo {
     /// state does not show, so each step bootstraps from its true successor
     /// V(s') while the advantage recursion stops at episode boundaries.
     fn advantages(&mut self, ro: &Rollout) -> (Vec<F>, Vec<F>) {
-        let (n, ne) = (ro.len(), ro.n_envs);
-        let (g, l) = (self.cfg.gamma, self.cfg.gae_lambda);
         let v: Vec<F> = ro.obs.iter().map(|&s| self.critic.value(s)).collect();
-        let mut adv = vec![0.0; n];
-        let mut next_adv = vec![0.0; ne];
-        for k in (0..n).rev() {
-            let i = k % ne;
-            let delta = ro.rewards[k] + g * self.critic.value(ro.next_obs[k]) - v[k];
-            let carry = if ro.dones[k] || k + ne >= n {
-                0.0
-            } else {
-                next_adv[i]
-            };
-            adv[k] = delta + g * l * carry;
-            next_adv[i] = adv[k];
-        }
-        let returns = adv.iter().zip(&v).map(|(a, b)| a + b).collect();
-        (adv, returns)
+        let next_v: Vec<F> = ro.next_obs.iter().map(|&s| self.critic.value(s)).collect();
+        gae(
+            &ro.rewards,
+            &ro.dones,
+            &v,
+            &next_v,
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+            ro.n_envs,
+        )
     }
 
     pub fn update(&mut self, ro: &Rollout) -> Metrics {

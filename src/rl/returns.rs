@@ -24,34 +24,34 @@ pub fn discounted_returns(
     out
 }
 
-/// Generalised advantage estimation (Schulman et al. 2016). Returns
-/// (advantages, value targets = advantages + values).
+/// Generalised advantage estimation (Schulman et al. 2016) with explicit
+/// successor values: δ_t = r_t + γ V(s'_t) − V(s_t), and
+/// A_t = δ_t + γλ A_{t+1} within an episode (the recursion stops at `dones`
+/// and at the end of the rollout). Passing V(s'_t) = 0 where an episode
+/// truly terminates gives the textbook form; we bootstrap time limits.
+/// Returns (advantages, value targets = advantages + values).
 pub fn gae(
     rewards: &[f32],
     dones: &[bool],
     values: &[f32],
-    last_values: &[f32],
+    next_values: &[f32],
     gamma: f32,
     lambda: f32,
     n_envs: usize,
 ) -> (Vec<f32>, Vec<f32>) {
-    let t_len = rewards.len() / n_envs;
-    let mut adv = vec![0.0; rewards.len()];
+    let n = rewards.len();
+    let mut adv = vec![0.0; n];
     let mut next_adv = vec![0.0f32; n_envs];
-    for t in (0..t_len).rev() {
-        for i in 0..n_envs {
-            let k = t * n_envs + i;
-            let next_v = if t + 1 < t_len {
-                values[k + n_envs]
-            } else {
-                last_values[i]
-            };
-            let nonterminal = if dones[k] { 0.0 } else { 1.0 };
-            let delta = rewards[k] + gamma * next_v * nonterminal - values[k];
-            let a = delta + gamma * lambda * nonterminal * next_adv[i];
-            adv[k] = a;
-            next_adv[i] = a;
-        }
+    for k in (0..n).rev() {
+        let i = k % n_envs;
+        let delta = rewards[k] + gamma * next_values[k] - values[k];
+        let carry = if dones[k] || k + n_envs >= n {
+            0.0
+        } else {
+            next_adv[i]
+        };
+        adv[k] = delta + gamma * lambda * carry;
+        next_adv[i] = adv[k];
     }
     let targets = adv.iter().zip(values).map(|(a, v)| a + v).collect();
     (adv, targets)
