@@ -179,7 +179,7 @@ pub fn capacity_from(ch: &Channel, opts: &BaOptions, init: Option<&[f64]>) -> Ba
     while upper - lower > tol && iterations < opts.max_iter {
         let saved = p.clone();
         let mut improved = false;
-        for thresh in [1e-3, 1e-6] {
+        for thresh in [1e-3, 1e-6, -1.0] {
             newton_polish(ch, &neg_h, &mut p, thresh);
             let budget = (iterations + 3).min(opts.max_iter);
             let (l, u) = iterate(ch, &neg_h, &mut p, tol, budget, &mut iterations);
@@ -348,8 +348,23 @@ const NEWTON_MAX_SUPPORT: usize = 400;
 /// poor step can cost time but never validity.
 fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
     let pmax = p.iter().copied().fold(0.0, f64::max);
-    let mut support: Vec<usize> = (0..p.len()).filter(|&x| p[x] > thresh * pmax).collect();
     let n_out = ch.num_outputs;
+    let mut support: Vec<usize> = if thresh > 0.0 {
+        // Support guess by mass.
+        (0..p.len()).filter(|&x| p[x] > thresh * pmax).collect()
+    } else {
+        // Support guess by divergence: inputs whose D_x is near the top are
+        // the candidates for D_x = C, whatever their current mass.
+        let xs: Vec<u32> = (0..p.len() as u32).collect();
+        let (mut q, mut lq, mut d) = (vec![0.0; n_out], vec![0.0; n_out], vec![0.0; p.len()]);
+        output_log(ch, p, &xs, &mut q, &mut lq);
+        divergences(ch, neg_h, &lq, &xs, &mut d);
+        let mut by_d: Vec<usize> = (0..p.len()).collect();
+        by_d.sort_by(|&a, &b| d[b].total_cmp(&d[a]));
+        let top = d[by_d[0]];
+        by_d.into_iter().take_while(|&x| d[x] >= top - 1e-3).take(n_out).collect()
+    };
+    support.sort_unstable();
     // An optimal input needs at most as many inputs as outputs; more would
     // make the Jacobian singular. Keep the heaviest.
     if support.len() > n_out {
