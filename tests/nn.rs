@@ -269,3 +269,60 @@ fn conv2d_gradients_and_shape() {
         );
     }
 }
+
+#[test]
+fn cnn_gradients_and_nature_shapes() {
+    use empower::nn::cnn::{nature_layers, CnnNet};
+    // Shape mapping: 84 px is the Nature network (7×7×64 features).
+    let l = nature_layers(84, 84).unwrap();
+    let net = CnnNet::new(3, 84, 84, &l, &[512], 5, 0.01, &mut Rng::new(1));
+    assert_eq!(net.head.inputs(), 7 * 7 * 64);
+    let net = CnnNet::new(
+        3,
+        33,
+        33,
+        &nature_layers(33, 33).unwrap(),
+        &[512],
+        5,
+        0.01,
+        &mut Rng::new(1),
+    );
+    assert_eq!(net.head.inputs(), 11 * 11 * 64);
+    assert!(nature_layers(6, 40).is_none());
+    // Finite differences on a small network.
+    let mut rng = Rng::new(5);
+    let (c, h, w) = (2, 8, 8);
+    let mut net = CnnNet::new(c, h, w, &[(3, 3, 2), (2, 2, 1)], &[4], 3, 1.0, &mut rng);
+    let x = Mat::from_fn(2, c * h * w, |_, _| rng.normal() as F);
+    let cv = Mat::from_fn(2, 3, |_, _| rng.normal() as F);
+    let loss = |net: &mut CnnNet| -> f64 {
+        net.forward(&x)
+            .iter()
+            .zip(cv.iter())
+            .map(|(a, b)| (*a as f64) * (*b as f64))
+            .sum()
+    };
+    net.zero_grad();
+    net.forward(&x);
+    net.backward(&x, &cv);
+    let analytic: Vec<Vec<F>> = net
+        .params_mut()
+        .iter()
+        .map(|(_, g)| g.as_slice().to_vec())
+        .collect();
+    let eps = 3e-3f32;
+    let mut worst = 0.0f64;
+    for (pi, grads) in analytic.iter().enumerate() {
+        for (k, &g) in grads.iter().enumerate() {
+            let o = net.params_mut()[pi].0.as_slice()[k];
+            net.params_mut()[pi].0.as_mut_slice()[k] = o + eps;
+            let lp = loss(&mut net);
+            net.params_mut()[pi].0.as_mut_slice()[k] = o - eps;
+            let lm = loss(&mut net);
+            net.params_mut()[pi].0.as_mut_slice()[k] = o;
+            let num = (lp - lm) / (2.0 * eps as f64);
+            worst = worst.max((num - g as f64).abs() / (1.0 + num.abs()));
+        }
+    }
+    assert!(worst < 2e-2, "worst relative error {worst}");
+}

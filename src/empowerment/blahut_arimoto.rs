@@ -362,7 +362,10 @@ fn newton_polish(ch: &Channel, neg_h: &[f64], p: &mut [f64], thresh: f64) {
         let mut by_d: Vec<usize> = (0..p.len()).collect();
         by_d.sort_by(|&a, &b| d[b].total_cmp(&d[a]));
         let top = d[by_d[0]];
-        by_d.into_iter().take_while(|&x| d[x] >= top - 1e-3).take(n_out).collect()
+        by_d.into_iter()
+            .take_while(|&x| d[x] >= top - 1e-3)
+            .take(n_out)
+            .collect()
     };
     support.sort_unstable();
     // An optimal input needs at most as many inputs as outputs; more would

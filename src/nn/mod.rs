@@ -5,6 +5,7 @@
 pub mod activation;
 pub mod adam;
 pub mod categorical;
+pub mod cnn;
 pub mod conv;
 pub mod linear;
 pub mod mlp;
