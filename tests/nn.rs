@@ -275,7 +275,7 @@ fn cnn_gradients_and_nature_shapes() {
     use empower::nn::cnn::{nature_layers, CnnNet};
     // Shape mapping: 84 px is the Nature network (7×7×64 features).
     let l = nature_layers(84, 84).unwrap();
-    let net = CnnNet::new(3, 84, 84, &l, &[512], 5, 0.01, &mut Rng::new(1));
+    let net = CnnNet::new((3, 84, 84), &l, &[512], 5, 0.01, &mut Rng::new(1));
     assert_eq!(net.head.inputs(), 7 * 7 * 64);
     let net = CnnNet::new(
         3,
@@ -292,7 +292,7 @@ fn cnn_gradients_and_nature_shapes() {
     // Finite differences on a small network.
     let mut rng = Rng::new(5);
     let (c, h, w) = (2, 8, 8);
-    let mut net = CnnNet::new(c, h, w, &[(3, 3, 2), (2, 2, 1)], &[4], 3, 1.0, &mut rng);
+    let mut net = CnnNet::new((c, h, w), &[(3, 3, 2), (2, 2, 1)], &[4], 3, 1.0, &mut rng);
     let x = Mat::from_fn(2, c * h * w, |_, _| rng.normal() as F);
     let cv = Mat::from_fn(2, 3, |_, _| rng.normal() as F);
     let loss = |net: &mut CnnNet| -> f64 {

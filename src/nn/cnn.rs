@@ -31,11 +31,10 @@ pub struct CnnNet {
 }
 
 impl CnnNet {
-    /// `layers` as (out channels, kernel, stride); `hidden` e.g. [512].
+    /// Image (channels, height, width); `layers` as (out channels, kernel,
+    /// stride); `hidden` e.g. [512].
     pub fn new(
-        ch: usize,
-        h: usize,
-        w: usize,
+        (ch, h, w): (usize, usize, usize),
         layers: &[(usize, usize, usize)],
         hidden: &[usize],
         outputs: usize,
