@@ -278,9 +278,7 @@ fn cnn_gradients_and_nature_shapes() {
     let net = CnnNet::new((3, 84, 84), &l, &[512], 5, 0.01, &mut Rng::new(1));
     assert_eq!(net.head.inputs(), 7 * 7 * 64);
     let net = CnnNet::new(
-        3,
-        33,
-        33,
+        (3, 33, 33),
         &nature_layers(33, 33).unwrap(),
         &[512],
         5,
