@@ -197,19 +197,20 @@ pub fn write_results(
         ));
     }
     std::fs::write(dir.join("summary.csv"), s)?;
-    let img = line_chart(
-        title,
-        "fine-tuning environment steps",
-        "return / optimal",
-        &curves(rows, order, |r| r.eval.fraction_of_optimal),
-    );
-    img.write_png(&dir.join("curves.png"))?;
-    let img = line_chart(
-        title,
-        "fine-tuning environment steps",
-        "mean return",
-        &curves(rows, order, |r| r.eval.mean_return),
-    );
-    img.write_png(&dir.join("returns.png"))?;
+    let charts: [(&str, &str, fn(&EvalRow) -> f64); 2] = [
+        ("curves.png", "return / optimal", |r| {
+            r.eval.fraction_of_optimal
+        }),
+        ("returns.png", "mean return", |r| r.eval.mean_return),
+    ];
+    for (file, ylabel, value) in charts {
+        line_chart(
+            title,
+            "fine-tuning environment steps",
+            ylabel,
+            &curves(rows, order, value),
+        )
+        .write_png(&dir.join(file))?;
+    }
     Ok(summary)
 }

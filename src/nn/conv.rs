@@ -73,19 +73,33 @@ impl Conv2d {
         if self.cols.shape() != (b * p, k) {
             self.cols = Mat::zeros(b * p, k);
         }
-        let (ow, ks, st) = (self.out_w(), self.kernel, self.stride);
+        let mut cols = std::mem::take(&mut self.cols);
+        let data = cols.as_mut_slice();
+        self.for_each_tap(b, |ci, xi| data[ci] = x[xi]);
+        self.cols = cols;
+    }
+
+    /// Visits every (im2col index, input index) pair of a batch of `b`:
+    /// im2col gathers along it, col2im scatters back along it.
+    fn for_each_tap(&self, b: usize, mut f: impl FnMut(usize, (usize, usize))) {
+        let (p, ow, ks, st) = (
+            self.out_h() * self.out_w(),
+            self.out_w(),
+            self.kernel,
+            self.stride,
+        );
         let rows = b * p;
-        let cols = self.cols.as_mut_slice();
         for n in 0..b {
             for c in 0..self.in_ch {
                 for ky in 0..ks {
                     for kx in 0..ks {
                         let col = (c * ks + ky) * ks + kx;
                         for pi in 0..p {
-                            let (oy, ox) = (pi / ow, pi % ow);
-                            let (iy, ix) = (oy * st + ky, ox * st + kx);
-                            cols[col * rows + n * p + pi] =
-                                x[(n, (c * self.in_h + iy) * self.in_w + ix)];
+                            let (iy, ix) = ((pi / ow) * st + ky, (pi % ow) * st + kx);
+                            f(
+                                col * rows + n * p + pi,
+                                (n, (c * self.in_h + iy) * self.in_w + ix),
+                            );
                         }
                     }
                 }
@@ -150,23 +164,8 @@ impl Conv2d {
             } else {
                 dx.as_mut_slice().fill(0.0);
             }
-            let (ow, ks, st) = (self.out_w(), self.kernel, self.stride);
             let dc = dcols.as_slice();
-            for n in 0..b {
-                for c in 0..self.in_ch {
-                    for ky in 0..ks {
-                        for kx in 0..ks {
-                            let col = (c * ks + ky) * ks + kx;
-                            for pi in 0..p {
-                                let (oy, ox) = (pi / ow, pi % ow);
-                                let (iy, ix) = (oy * st + ky, ox * st + kx);
-                                dx[(n, (c * self.in_h + iy) * self.in_w + ix)] +=
-                                    dc[col * rows + n * p + pi];
-                            }
-                        }
-                    }
-                }
-            }
+            self.for_each_tap(b, |ci, xi| dx[xi] += dc[ci]);
         }
     }
 
