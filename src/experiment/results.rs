@@ -177,6 +177,9 @@ pub fn curves(rows: &[EvalRow], order: &[String], value: impl Fn(&EvalRow) -> f6
         .collect()
 }
 
+/// A chart file: name, y label, and the plotted value of a row.
+type Chart = (&'static str, &'static str, fn(&EvalRow) -> f64);
+
 /// Writes evals.csv, summary.csv and curves.png into `dir`; returns the summary.
 pub fn write_results(
     dir: &Path,
@@ -197,7 +200,7 @@ pub fn write_results(
         ));
     }
     std::fs::write(dir.join("summary.csv"), s)?;
-    let charts: [(&str, &str, fn(&EvalRow) -> f64); 2] = [
+    let charts: [Chart; 2] = [
         ("curves.png", "return / optimal", |r| {
             r.eval.fraction_of_optimal
         }),
