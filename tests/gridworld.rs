@@ -238,3 +238,27 @@ fn observations() {
     assert_eq!(px(0, 0), WALL_RGB);
     assert_eq!(img.len(), w.map.rows * ppc * width * 3);
 }
+
+#[test]
+fn rgb_batches_are_chw_in_unit_range() {
+    use empower::gridworld::observation::rgb_batch_chw;
+    let w = Gridworld::new(GridMap::load("small").unwrap(), 0.0).unwrap();
+    let ppc = 2;
+    let (h, wd) = (w.map.rows * ppc, w.map.cols * ppc);
+    let b = rgb_batch_chw(&w, &[0, 3], &[Some(5), None], ppc);
+    assert_eq!(b.len(), 2);
+    assert_eq!(b[0].len(), 3 * h * wd);
+    let (ar, ac) = w.cells[0];
+    let i = (ar * ppc) * wd + ac * ppc;
+    // Agent is red: R = 1, G = 0, B = 0 at its pixel.
+    assert_eq!(
+        (b[0][i], b[0][h * wd + i], b[0][2 * h * wd + i]),
+        (1.0, 0.0, 0.0)
+    );
+    let (gr, gc) = w.cells[5];
+    let j = (gr * ppc) * wd + gc * ppc;
+    assert_eq!((b[0][j], b[0][h * wd + j]), (0.0, 1.0));
+    // No goal drawn in the second observation.
+    assert_eq!(b[1][h * wd + j], 0.0);
+    assert!(b.iter().flatten().all(|&v| (0.0..=1.0).contains(&v)));
+}

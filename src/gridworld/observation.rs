@@ -60,3 +60,28 @@ pub fn rgb(
     paint(&mut img, r, c, AGENT_RGB);
     img
 }
+
+/// A batch of RGB observations as network input: one row per (agent, goal)
+/// pair, channel-major (CHW) floats in [0, 1] — the layout `nn::cnn` reads.
+pub fn rgb_batch_chw(
+    world: &Gridworld,
+    agents: &[usize],
+    goals: &[Option<usize>],
+    pixels_per_cell: usize,
+) -> Vec<Vec<f32>> {
+    let (h, w, _) = rgb_shape(world, pixels_per_cell);
+    agents
+        .iter()
+        .zip(goals)
+        .map(|(&a, &g)| {
+            let img = rgb(world, a, g, pixels_per_cell);
+            let mut chw = vec![0.0f32; 3 * h * w];
+            for (i, px) in img.chunks_exact(3).enumerate() {
+                for c in 0..3 {
+                    chw[c * h * w + i] = px[c] as f32 / 255.0;
+                }
+            }
+            chw
+        })
+        .collect()
+}
