@@ -67,10 +67,10 @@ fn map_writes_json_and_png() {
 
 #[test]
 fn nats_are_bits_times_ln2() {
-    let jb = tmp("b.json");
-    let jn = tmp("n.json");
-    assert!(
-        empower(&[
+    // `map` on the small slippery map, 2 steps, plus `extra`; its JSON.
+    let run = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let path = tmp(name);
+        let mut args = vec![
             "map",
             "--map",
             "small",
@@ -79,30 +79,14 @@ fn nats_are_bits_times_ln2() {
             "--horizons",
             "2",
             "--json",
-            jb.to_str().unwrap()
-        ])
-        .0
-    );
-    assert!(
-        empower(&[
-            "map",
-            "--map",
-            "small",
-            "--slip",
-            "0.2",
-            "--horizons",
-            "2",
-            "--units",
-            "nats",
-            "--json",
-            jn.to_str().unwrap()
-        ])
-        .0
-    );
-    let b: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&jb).unwrap()).unwrap();
-    let n: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&jn).unwrap()).unwrap();
+            path.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        assert!(empower(&args).0, "{args:?}");
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    };
+    let b = run("b.json", &[]);
+    let n = run("n.json", &["--units", "nats"]);
     assert_eq!(n["units"], "nats");
     for (sb, sn) in b["states"]
         .as_array()

@@ -126,16 +126,11 @@ fn output_log(ch: &Channel, p: &[f64], xs: &[u32], q: &mut [f64], log_q: &mut [f
     }
 }
 
-/// Capacity of `ch` (bits) with certified bounds.
-pub fn capacity(ch: &Channel, opts: &BaOptions) -> BaResult {
-    capacity_from(ch, opts, None)
-}
-
 /// Gap at which BA hands over to the Newton polish (nats).
 const POLISH_GAP: f64 = 1e-3;
 
-/// As [`capacity`], starting from a given input distribution (warm start).
-pub fn capacity_from(ch: &Channel, opts: &BaOptions, init: Option<&[f64]>) -> BaResult {
+/// Capacity of `ch` (bits) with certified bounds, from the uniform input.
+pub fn capacity(ch: &Channel, opts: &BaOptions) -> BaResult {
     let n = ch.num_inputs();
     if n == 0 {
         return BaResult {
@@ -153,16 +148,7 @@ pub fn capacity_from(ch: &Channel, opts: &BaOptions, init: Option<&[f64]>) -> Ba
             probs.iter().filter(|&&w| w > 0.0).map(|w| w * w.ln()).sum()
         })
         .collect();
-    let mut p = match init {
-        Some(init) if init.len() == n && init.iter().sum::<f64>() > 0.0 => {
-            // Mix in a little uniform mass so no input starts dead.
-            let s: f64 = init.iter().sum();
-            init.iter()
-                .map(|v| 0.99 * v / s + 0.01 / n as f64)
-                .collect::<Vec<_>>()
-        }
-        _ => vec![1.0 / n as f64; n],
-    };
+    let mut p = vec![1.0 / n as f64; n];
     let mut iterations = 0;
     let (mut lower, mut upper) = iterate(
         ch,

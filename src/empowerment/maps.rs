@@ -2,7 +2,7 @@
 //! exact sharing across symmetric neighbourhoods and certified intervals
 //! where a horizon's channel exceeds the memory budget.
 
-use super::blahut_arimoto::{capacity, capacity_from, BaOptions, Channel};
+use super::blahut_arimoto::{capacity, BaOptions, Channel};
 use super::channel::{exact_fits, exact_weights, extend, Level, LocalWorld, Mass};
 use super::deterministic;
 use super::symmetry::{bounded_bfs, classes, Transform};
@@ -544,7 +544,7 @@ fn run_class<M: Mass>(
                 )
             }
         } else {
-            let res = capacity_from(&level.to_channel(ctx.lw.len()), &beam_opts, None);
+            let res = capacity(&level.to_channel(ctx.lw.len()), &beam_opts);
             if k == ctx.pol_h {
                 out.policy = level.first_action_marginal(&res.input);
             }

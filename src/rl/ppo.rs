@@ -3,7 +3,7 @@
 //! gradient-norm clipping; separate actor and critic MLPs on one-hot
 //! states. Config → networks → loss → update.
 
-use super::returns::gae;
+use super::returns::{gae, normalize};
 use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
@@ -149,7 +149,7 @@ impl Ppo {
                 let actions: Vec<usize> = mb.iter().map(|&k| ro.actions[k]).collect();
                 let mut adv: Vec<F> = mb.iter().map(|&k| adv_all[k]).collect();
                 if self.cfg.normalize_advantages && adv.len() > 1 {
-                    super::reinforce::normalize(&mut adv);
+                    normalize(&mut adv);
                 }
                 // Actor: clipped surrogate. d(−min(rA, clip(r)A))/d log π is
                 // −rA where the unclipped term is the minimum, else 0.

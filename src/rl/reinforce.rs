@@ -3,7 +3,7 @@
 //! loss → update.
 
 use super::env::VecEnv;
-use super::returns::discounted_returns;
+use super::returns::{discounted_returns, normalize};
 use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
@@ -158,12 +158,4 @@ impl Reinforce {
         self.policy.invalidate();
         Ok(())
     }
-}
-
-pub(crate) fn normalize(x: &mut [F]) {
-    let n = x.len() as F;
-    let mean = x.iter().sum::<F>() / n;
-    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<F>() / n;
-    let sd = var.sqrt().max(1e-8);
-    x.iter_mut().for_each(|v| *v = (*v - mean) / sd);
 }

@@ -56,3 +56,12 @@ pub fn gae(
     let targets = adv.iter().zip(values).map(|(a, v)| a + v).collect();
     (adv, targets)
 }
+
+/// Standardises to mean 0, standard deviation 1 (advantage normalisation).
+pub fn normalize(x: &mut [f32]) {
+    let n = x.len() as f32;
+    let mean = x.iter().sum::<f32>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n;
+    let sd = var.sqrt().max(1e-8);
+    x.iter_mut().for_each(|v| *v = (*v - mean) / sd);
+}

@@ -20,68 +20,36 @@ pub trait OnPolicy {
     fn timings(&self) -> Timings;
 }
 
-impl OnPolicy for Reinforce {
-    fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        Reinforce::collect(self, env)
-    }
-    fn update(&mut self, ro: &Rollout) -> Metrics {
-        Reinforce::update(self, ro)
-    }
-    fn prob_table(&mut self) -> Vec<[F; 5]> {
-        self.policy.prob_table()
-    }
-    fn export_policy(&self) -> Params {
-        Reinforce::export_policy(self)
-    }
-    fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
-        Reinforce::import_policy(self, p)
-    }
-    fn timings(&self) -> Timings {
-        Reinforce::timings(self)
-    }
+/// Each learner already has these as inherent methods; the trait only
+/// forwards to them (`$policy` names its policy network).
+macro_rules! on_policy {
+    ($ty:ident, $policy:ident) => {
+        impl OnPolicy for $ty {
+            fn collect(&mut self, env: &mut VecEnv) -> Rollout {
+                $ty::collect(self, env)
+            }
+            fn update(&mut self, ro: &Rollout) -> Metrics {
+                $ty::update(self, ro)
+            }
+            fn prob_table(&mut self) -> Vec<[F; 5]> {
+                self.$policy.prob_table()
+            }
+            fn export_policy(&self) -> Params {
+                $ty::export_policy(self)
+            }
+            fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
+                $ty::import_policy(self, p)
+            }
+            fn timings(&self) -> Timings {
+                $ty::timings(self)
+            }
+        }
+    };
 }
 
-impl OnPolicy for ActorCritic {
-    fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        ActorCritic::collect(self, env)
-    }
-    fn update(&mut self, ro: &Rollout) -> Metrics {
-        ActorCritic::update(self, ro)
-    }
-    fn prob_table(&mut self) -> Vec<[F; 5]> {
-        self.actor.prob_table()
-    }
-    fn export_policy(&self) -> Params {
-        ActorCritic::export_policy(self)
-    }
-    fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
-        ActorCritic::import_policy(self, p)
-    }
-    fn timings(&self) -> Timings {
-        ActorCritic::timings(self)
-    }
-}
-
-impl OnPolicy for Ppo {
-    fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        Ppo::collect(self, env)
-    }
-    fn update(&mut self, ro: &Rollout) -> Metrics {
-        Ppo::update(self, ro)
-    }
-    fn prob_table(&mut self) -> Vec<[F; 5]> {
-        self.actor.prob_table()
-    }
-    fn export_policy(&self) -> Params {
-        Ppo::export_policy(self)
-    }
-    fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
-        Ppo::import_policy(self, p)
-    }
-    fn timings(&self) -> Timings {
-        Ppo::timings(self)
-    }
-}
+on_policy!(Reinforce, policy);
+on_policy!(ActorCritic, actor);
+on_policy!(Ppo, actor);
 
 /// Evaluation schedule.
 #[derive(Debug, Clone, Copy)]
