@@ -262,3 +262,20 @@ fn rgb_batches_are_chw_in_unit_range() {
     assert_eq!(b[1][h * wd + j], 0.0);
     assert!(b.iter().flatten().all(|&v| (0.0..=1.0).contains(&v)));
 }
+
+#[test]
+fn fast_renderer_matches_reference_images() {
+    use empower::gridworld::observation::{rgb_batch_chw, RgbRenderer};
+    let w = Gridworld::new(GridMap::load("small").unwrap(), 0.0).unwrap();
+    for ppc in [1, 2] {
+        let r = RgbRenderer::new(&w, ppc);
+        let mut out = vec![0.0; r.len()];
+        for agent in 0..w.num_states() {
+            for goal in [None, Some(0), Some(w.num_states() - 1), Some(agent)] {
+                r.fill(agent, goal, &mut out);
+                let want = &rgb_batch_chw(&w, &[agent], &[goal], ppc)[0];
+                assert_eq!(&out, want, "agent {agent} goal {goal:?} ppc {ppc}");
+            }
+        }
+    }
+}

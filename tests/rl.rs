@@ -164,8 +164,8 @@ fn weights_transfer_between_agents() {
         2,
     );
     b.import_policy(&a.export_policy()).unwrap();
-    let ta = a.prob_table();
-    let tb = OnPolicy::prob_table(&mut b);
+    let ta = a.prob_table().unwrap();
+    let tb = OnPolicy::prob_table(&mut b).unwrap();
     assert_eq!(ta, tb);
     let e1 = evaluate(&env, &ta, 10, true, 1, 0);
     let e2 = evaluate(&env, &tb, 10, true, 1, 0);
@@ -261,4 +261,124 @@ fn dqn_learns_open_5x5() {
     assert!(f >= 0.9, "fraction of optimal {f}; curve {curve:?}");
     // Replay holds every transition (capacity permitting).
     assert_eq!(a.replay.len(), 60_000);
+}
+
+/// 7×7 open room, start in the centre, the goal drawn per episode from two
+/// opposite corners: only an agent that reads the goal off the image can
+/// beat ~0.7 of optimal.
+fn two_goal_rgb() -> (VecEnv, VecEnv) {
+    use empower::rl::env::Task;
+    let mut text = ".......\n".repeat(7);
+    text.replace_range(3 * 8 + 3..3 * 8 + 4, "S");
+    let world = Gridworld::new(GridMap::parse(&text, "open7").unwrap(), 0.0).unwrap();
+    let goals = [world.state_of(0, 0).unwrap(), world.state_of(6, 6).unwrap()];
+    let tasks = std::sync::Arc::new(Task::goals(&world, &goals, GoalReward::Dense));
+    let cfg = EnvConfig {
+        num_envs: 8,
+        episode_length: 10,
+        use_map_start: true,
+    };
+    (
+        VecEnv::with_tasks(world.clone(), tasks.clone(), cfg.clone(), 1),
+        VecEnv::with_tasks(world, tasks, cfg, 2),
+    )
+}
+
+fn small_cnn() -> empower::rl::pixels::CnnConfig {
+    empower::rl::pixels::CnnConfig {
+        layers: vec![[8, 3, 1], [16, 3, 1], [16, 3, 1]],
+        hidden: 64,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn ppo_cnn_reads_the_goal_from_pixels() {
+    use empower::rl::ppo::{Ppo, PpoConfig};
+    let (mut env, eval) = two_goal_rgb();
+    let cfg = PpoConfig {
+        cnn: small_cnn(),
+        lr: 1e-3,
+        steps_per_update: 32,
+        epochs: 4,
+        gamma: 0.9,
+        ..Default::default()
+    };
+    let mut a = Ppo::new_cnn(cfg, &env.world.clone(), 11);
+    let spec = EvalSpec {
+        every: 30_000,
+        episodes: 200,
+        deterministic: true,
+        seed: 5,
+    };
+    let curve = train_on_policy(&mut a, &mut env, &eval, 30_000, &spec, |_, _| {});
+    let (first, last) = (curve[0], *curve.last().unwrap());
+    assert!(first.fraction_of_optimal < 0.8, "untrained: {first:?}");
+    assert!(last.fraction_of_optimal >= 0.9, "trained: {last:?}");
+    assert!(last.success_rate >= 0.95, "trained: {last:?}");
+}
+
+#[test]
+fn dqn_cnn_reads_the_goal_from_pixels() {
+    use empower::rl::dqn::{train_dqn, Dqn, DqnConfig};
+    let (mut env, eval) = two_goal_rgb();
+    let cfg = DqnConfig {
+        cnn: small_cnn(),
+        lr: 1e-3,
+        eps_decay_steps: 10_000,
+        target_interval: 500,
+        gamma: 0.9,
+        ..Default::default()
+    };
+    let mut a = Dqn::new_cnn(cfg, &env.world.clone(), 12);
+    let spec = EvalSpec {
+        every: 30_000,
+        episodes: 200,
+        deterministic: true,
+        seed: 5,
+    };
+    let curve = train_dqn(&mut a, &mut env, &eval, 30_000, &spec);
+    let last = *curve.last().unwrap();
+    assert!(
+        last.fraction_of_optimal >= 0.9,
+        "trained: {last:?}; {curve:?}"
+    );
+    assert!(last.success_rate >= 0.95, "trained: {last:?}");
+}
+
+#[test]
+fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
+    use empower::rl::ppo::{Ppo, PpoConfig};
+    let (env, _) = two_goal_rgb();
+    let cfg = |load_critic| PpoConfig {
+        cnn: small_cnn(),
+        load_critic,
+        ..Default::default()
+    };
+    let mut src = Ppo::new_cnn(cfg(true), &env.world, 1);
+    let mut fresh = Ppo::new_cnn(cfg(false), &env.world, 2);
+    let w = src.export_all();
+    fresh.import_policy(&w).unwrap();
+    let (s, g) = (vec![0, 5, 17], vec![Some(0), None, Some(48)]);
+    let (lp_src, v_src) = src.nets.infer(&s, &g);
+    let (lp, v) = fresh.nets.infer(&s, &g);
+    assert_eq!(lp_src, lp, "policy comes from the pre-trained weights");
+    assert_ne!(v_src, v);
+    // Loading the critic too reproduces the source's values.
+    let mut both = Ppo::new_cnn(cfg(true), &env.world, 2);
+    both.import_policy(&w).unwrap();
+    assert_eq!(both.nets.infer(&s, &g).1, v_src);
+    // Wrong shapes are rejected.
+    let mut other = Ppo::new_cnn(
+        PpoConfig {
+            cnn: empower::rl::pixels::CnnConfig {
+                hidden: 32,
+                ..small_cnn()
+            },
+            ..Default::default()
+        },
+        &env.world,
+        3,
+    );
+    assert!(other.import_policy(&w).is_err());
 }

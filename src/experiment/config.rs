@@ -8,17 +8,30 @@ use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
 use serde::{Deserialize, Serialize};
 
-/// Which on-policy learner (one-hot input; SPEC §1.4).
+/// Which learner (SPEC §1.4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Algorithm {
     Reinforce,
     ReinforceBaseline,
     ActorCritic,
-    /// PPO with the one-hot MLP (the paper's PPO uses RGB + CNN: not yet).
+    /// PPO with the Nature CNN on RGB, goals drawn per episode (the paper's).
+    Ppo,
+    /// DQN with the Nature CNN on RGB, goals drawn per episode (the paper's).
+    Dqn,
+    /// PPO with an MLP on one-hot states, one fine-tuning run per goal.
     PpoMlp,
-    /// DQN with the one-hot MLP (the paper's DQN uses RGB + CNN: not yet).
+    /// DQN with an MLP on one-hot states, one fine-tuning run per goal.
     DqnMlp,
+}
+
+impl Algorithm {
+    /// RGB observations with the goal drawn in the image: one fine-tuning
+    /// run per seed and variant, a goal drawn uniformly from `goals` per
+    /// episode (SPEC §1.3).
+    pub fn random_goals(self) -> bool {
+        matches!(self, Algorithm::Ppo | Algorithm::Dqn)
+    }
 }
 
 /// How a variant is pre-trained.
@@ -130,7 +143,7 @@ pub struct ExperimentConfig {
     /// Evaluate every this many fine-tuning steps (paper: 25,000).
     #[serde(default = "default_eval_every")]
     pub eval_every: u64,
-    /// Episodes per evaluation (paper: 5 for REINFORCE/AC).
+    /// Episodes per evaluation (paper: 5 for REINFORCE/AC, 25 for PPO/DQN).
     #[serde(default = "default_eval_episodes")]
     pub eval_episodes: usize,
     /// Greedy evaluation actions.
@@ -227,8 +240,13 @@ impl ExperimentConfig {
             return bad("lambda", format!("expected (0, 1], got {}", self.lambda));
         }
         for (i, v) in self.variants.iter().enumerate() {
-            if self.algorithm == Algorithm::DqnMlp && v.pretrain == Pretrain::Achieving {
-                return bad(&format!("variants[{i}].pretrain"), "capacity-achieving (behaviour cloning) needs a policy network; DQN has a Q-network".into());
+            if v.pretrain == Pretrain::Achieving {
+                if matches!(self.algorithm, Algorithm::Dqn | Algorithm::DqnMlp) {
+                    return bad(&format!("variants[{i}].pretrain"), "capacity-achieving (behaviour cloning) needs a policy network; DQN has a Q-network".into());
+                }
+                if self.algorithm == Algorithm::Ppo {
+                    return bad(&format!("variants[{i}].pretrain"), "capacity-achieving (behaviour cloning) is implemented for the one-hot MLPs; use ppo_mlp".into());
+                }
             }
             if let Empowerment::Horizon(0) = v.empowerment {
                 return bad(

@@ -11,8 +11,9 @@ use std::path::Path;
 pub struct EvalRow {
     pub variant: String,
     pub seed: u64,
-    pub goal_row: usize,
-    pub goal_col: usize,
+    /// The fine-tuning goal [row, col]; none when goals are drawn per
+    /// episode (PPO/DQN on RGB), written as empty CSV fields.
+    pub goal: Option<(usize, usize)>,
     pub eval: EvalResult,
 }
 
@@ -27,8 +28,8 @@ pub fn write_csv(rows: &[EvalRow], path: &Path) -> std::io::Result<()> {
             "{},{},{},{},{},{},{},{},{},{}\n",
             r.variant,
             r.seed,
-            r.goal_row,
-            r.goal_col,
+            r.goal.map_or(String::new(), |g| g.0.to_string()),
+            r.goal.map_or(String::new(), |g| g.1.to_string()),
             r.eval.env_steps,
             r.eval.mean_return,
             r.eval.optimal_return,
@@ -61,8 +62,13 @@ pub fn read_csv(path: &Path) -> Result<Vec<EvalRow>, String> {
         rows.push(EvalRow {
             variant: f[0].to_string(),
             seed: f[1].parse().map_err(|_| err("seed"))?,
-            goal_row: f[2].parse().map_err(|_| err("goal_row"))?,
-            goal_col: f[3].parse().map_err(|_| err("goal_col"))?,
+            goal: match (f[2], f[3]) {
+                ("", "") => None,
+                (r, c) => Some((
+                    r.parse().map_err(|_| err("goal_row"))?,
+                    c.parse().map_err(|_| err("goal_col"))?,
+                )),
+            },
             eval: EvalResult {
                 env_steps: f[4].parse().map_err(|_| err("env_steps"))?,
                 mean_return: num(5, "mean_return")?,
@@ -99,12 +105,12 @@ fn mean_sem(v: &[f64]) -> (f64, f64) {
     (m, (var / n).sqrt())
 }
 
-type RunKey = (String, u64, usize, usize);
+type RunKey = (String, u64, Option<(usize, usize)>);
 
 fn by_run(rows: &[EvalRow]) -> BTreeMap<RunKey, Vec<&EvalRow>> {
     let mut runs: BTreeMap<RunKey, Vec<&EvalRow>> = BTreeMap::new();
     for r in rows {
-        runs.entry((r.variant.clone(), r.seed, r.goal_row, r.goal_col))
+        runs.entry((r.variant.clone(), r.seed, r.goal))
             .or_default()
             .push(r);
     }

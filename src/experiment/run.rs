@@ -10,8 +10,10 @@ use crate::nn::{Params, Rng};
 use crate::rl::actor_critic::ActorCritic;
 use crate::rl::bc::clone_policy;
 use crate::rl::dqn::{train_dqn, Dqn};
+use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
 use crate::rl::eval::EvalResult;
+use crate::rl::ppo::Ppo;
 use crate::rl::reinforce::Reinforce;
 use crate::rl::train::{train_on_policy, EvalSpec, OnPolicy};
 use rayon::prelude::*;
@@ -30,6 +32,8 @@ pub enum RunError {
     BadGoal(usize, usize),
     #[error("goals: asked for {asked} goals but the map has {cells} free cells")]
     TooManyGoals { asked: usize, cells: usize },
+    #[error("{0}")]
+    Config(String),
 }
 
 /// Which slice of the fine-tuning runs this process does (i of N).
@@ -43,12 +47,12 @@ impl Shard {
     pub const ALL: Shard = Shard { index: 0, count: 1 };
 }
 
-/// One fine-tuning run.
+/// One fine-tuning run: on one goal, or (`None`) on goals drawn per episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Job {
     pub seed: u64,
     pub variant: usize,
-    pub goal: usize,
+    pub goal: Option<usize>,
 }
 
 /// The world, goal list and this shard's jobs.
@@ -81,14 +85,26 @@ pub fn plan(
             .map(|&[r, c]| world.state_of(r, c).ok_or(RunError::BadGoal(r, c)))
             .collect::<Result<_, _>>()?,
     };
+    if cfg.algorithm.random_goals() {
+        let cnn = match cfg.algorithm {
+            Algorithm::Ppo => &cfg.ppo.cnn,
+            _ => &cfg.dqn.cnn,
+        };
+        cnn.layers_for(&world).map_err(RunError::Config)?;
+    }
+    let per_run: Vec<Option<usize>> = if cfg.algorithm.random_goals() {
+        vec![None]
+    } else {
+        goals.iter().map(|&g| Some(g)).collect()
+    };
     let mut jobs = Vec::new();
     for &seed in &cfg.seeds {
         for v in 0..cfg.variants.len() {
-            for &g in &goals {
+            for &goal in &per_run {
                 jobs.push(Job {
                     seed,
                     variant: v,
-                    goal: g,
+                    goal,
                 });
             }
         }
@@ -109,8 +125,9 @@ enum Learner {
 }
 
 impl Learner {
-    fn new(cfg: &ExperimentConfig, n: usize, seed: u64) -> Learner {
+    fn new(cfg: &ExperimentConfig, world: &Gridworld, seed: u64) -> Learner {
         use crate::rl::reinforce::ReinforceConfig;
+        let n = world.num_states();
         let on = |a: Box<dyn OnPolicy + Send>| Learner::OnPolicy(a);
         match cfg.algorithm {
             Algorithm::Reinforce => on(Box::new(Reinforce::new(
@@ -134,8 +151,10 @@ impl Learner {
                 n,
                 seed,
             ))),
-            Algorithm::PpoMlp => on(Box::new(crate::rl::ppo::Ppo::new(cfg.ppo.clone(), n, seed))),
+            Algorithm::PpoMlp => on(Box::new(Ppo::new(cfg.ppo.clone(), n, seed))),
             Algorithm::DqnMlp => Learner::Dqn(Box::new(Dqn::new(cfg.dqn.clone(), n, seed))),
+            Algorithm::Ppo => on(Box::new(Ppo::new_cnn(cfg.ppo.clone(), world, seed))),
+            Algorithm::Dqn => Learner::Dqn(Box::new(Dqn::new_cnn(cfg.dqn.clone(), world, seed))),
         }
     }
 
@@ -165,7 +184,7 @@ impl Learner {
 
     fn export(&self) -> Params {
         match self {
-            Learner::OnPolicy(a) => a.export_policy(),
+            Learner::OnPolicy(a) => a.export_all(),
             Learner::Dqn(d) => d.export_q(),
         }
     }
@@ -191,7 +210,8 @@ pub fn run_experiment(
     shard: Shard,
     progress: &Progress,
 ) -> Result<Vec<EvalRow>, RunError> {
-    let (world, _goals, jobs) = plan(cfg, shard)?;
+    let (world, goals, jobs) = plan(cfg, shard)?;
+    let goal_tasks = std::sync::Arc::new(Task::goals(&world, &goals, GoalReward::Dense));
     let n = world.num_states();
     // Empowerment maps each variant needs (values for rewards, π* for BC).
     let mut needed: Vec<Empowerment> = cfg
@@ -240,7 +260,7 @@ pub fn run_experiment(
         .par_iter()
         .map(|&(seed, vi)| {
             let v = &cfg.variants[vi];
-            let mut agent = Learner::new(cfg, n, seed);
+            let mut agent = Learner::new(cfg, &world, seed);
             let weights = match v.pretrain {
                 Pretrain::None => None,
                 Pretrain::Maximising => {
@@ -284,32 +304,26 @@ pub fn run_experiment(
     let rows: Vec<Vec<EvalRow>> = jobs
         .par_iter()
         .map(|job| {
+            let goal_key = job.goal.map_or(u64::MAX, |g| g as u64);
             let mut agent = Learner::new(
                 cfg,
-                n,
-                job.seed
-                    .wrapping_mul(1_000_003)
-                    .wrapping_add(job.goal as u64),
+                &world,
+                job.seed.wrapping_mul(1_000_003).wrapping_add(goal_key),
             );
             if let Some(w) = &pretrained[&(job.seed, job.variant)] {
                 agent.import(w).expect("same architecture");
             }
-            let reward = goal_reward(&world, job.goal, GoalReward::Dense);
-            let env_seed = job.seed ^ (job.goal as u64).wrapping_mul(0x9E37);
-            let mut env = VecEnv::new(
-                world.clone(),
-                reward.clone(),
-                Some(job.goal),
-                cfg.env.clone(),
-                env_seed,
-            );
-            let eval_env = VecEnv::new(
-                world.clone(),
-                reward,
-                Some(job.goal),
-                cfg.env.clone(),
-                env_seed ^ 1,
-            );
+            let tasks = match job.goal {
+                Some(g) => std::sync::Arc::new(vec![Task {
+                    goal: Some(g),
+                    reward: goal_reward(&world, g, GoalReward::Dense),
+                }]),
+                None => goal_tasks.clone(),
+            };
+            let env_seed = job.seed ^ goal_key.wrapping_mul(0x9E37);
+            let mut env =
+                VecEnv::with_tasks(world.clone(), tasks.clone(), cfg.env.clone(), env_seed);
+            let eval_env = VecEnv::with_tasks(world.clone(), tasks, cfg.env.clone(), env_seed ^ 1);
             let spec = EvalSpec {
                 every: cfg.eval_every,
                 episodes: cfg.eval_episodes,
@@ -318,14 +332,13 @@ pub fn run_experiment(
             };
             let curve = agent.train(&mut env, &eval_env, cfg.finetune_steps, &spec, progress);
             progress.runs_done.fetch_add(1, Ordering::Relaxed);
-            let (gr, gc) = world.cells[job.goal];
+            let goal = job.goal.map(|g| world.cells[g]);
             curve
                 .into_iter()
                 .map(|eval| EvalRow {
                     variant: cfg.variants[job.variant].name.clone(),
                     seed: job.seed,
-                    goal_row: gr,
-                    goal_col: gc,
+                    goal,
                     eval,
                 })
                 .collect()

@@ -85,3 +85,77 @@ pub fn rgb_batch_chw(
         })
         .collect()
 }
+
+/// Renders CHW float observations fast: the walls are drawn once, each
+/// observation copies that background and paints goal and agent.
+#[derive(Debug, Clone)]
+pub struct RgbRenderer {
+    background: Vec<f32>,
+    cells: Vec<(usize, usize)>,
+    ppc: usize,
+    h: usize,
+    w: usize,
+}
+
+impl RgbRenderer {
+    pub fn new(world: &Gridworld, pixels_per_cell: usize) -> RgbRenderer {
+        let ppc = pixels_per_cell.max(1);
+        let (h, w, _) = rgb_shape(world, ppc);
+        let img = rgb(world, 0, None, ppc);
+        let mut background = vec![0.0f32; 3 * h * w];
+        for (i, px) in img.chunks_exact(3).enumerate() {
+            for c in 0..3 {
+                background[c * h * w + i] = px[c] as f32 / 255.0;
+            }
+        }
+        let mut r = RgbRenderer {
+            background,
+            cells: world.cells.clone(),
+            ppc,
+            h,
+            w,
+        };
+        // `rgb` drew an agent at state 0; paint that cell free again.
+        let bg = r.background.clone();
+        let mut clean = bg;
+        r.paint(&mut clean, 0, FREE_RGB);
+        r.background = clean;
+        r
+    }
+
+    /// (channels, height, width).
+    pub fn shape(&self) -> (usize, usize, usize) {
+        (3, self.h, self.w)
+    }
+
+    /// Floats per observation.
+    pub fn len(&self) -> usize {
+        3 * self.h * self.w
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn paint(&self, out: &mut [f32], state: usize, rgb: [u8; 3]) {
+        let (r, c) = self.cells[state];
+        let hw = self.h * self.w;
+        for y in r * self.ppc..(r + 1) * self.ppc {
+            for x in c * self.ppc..(c + 1) * self.ppc {
+                for (ch, &v) in rgb.iter().enumerate() {
+                    out[ch * hw + y * self.w + x] = v as f32 / 255.0;
+                }
+            }
+        }
+    }
+
+    /// Writes the observation of (agent, goal) into `out` (len() floats),
+    /// identical to [`rgb_batch_chw`].
+    pub fn fill(&self, agent: usize, goal: Option<usize>, out: &mut [f32]) {
+        out.copy_from_slice(&self.background);
+        if let Some(g) = goal {
+            self.paint(out, g, GOAL_RGB);
+        }
+        self.paint(out, agent, AGENT_RGB);
+    }
+}

@@ -2,7 +2,7 @@
 //! connected layer) with an MLP head, adapted to the image size.
 
 use super::conv::Conv2d;
-use super::{Activation, Input, Mat, Mlp, MlpCache, Rng, F};
+use super::{Activation, Input, Mat, Mlp, MlpCache, ParamError, Params, Rng, F};
 
 /// (out channels, kernel, stride) of the three convolutions for an image of
 /// `h` × `w` pixels: the Nature shapes (8/4, 4/2, 3/1) from 36 px up (84 px
@@ -99,6 +99,22 @@ impl CnnNet {
     pub fn zero_grad(&mut self) {
         self.convs.iter_mut().for_each(Conv2d::zero_grad);
         self.head.zero_grad();
+    }
+
+    /// Parameter tensors: convolutions (w, b) first, then the head.
+    pub fn tensors(&self) -> Vec<&Mat> {
+        let mut v: Vec<&Mat> = self.convs.iter().flat_map(|c| [&c.w, &c.b]).collect();
+        v.extend(self.head.tensors());
+        v
+    }
+
+    pub fn export(&self) -> Params {
+        Params::from_tensors(&self.tensors())
+    }
+
+    /// Loads weights; the shapes must match exactly.
+    pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
+        p.load_into(self.params_mut().into_iter().map(|(w, _)| w).collect())
     }
 
     /// (value, grad) pairs: convolutions first, then the head.

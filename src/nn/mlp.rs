@@ -151,41 +151,22 @@ impl Mlp {
         )
     }
 
+    /// Weights and biases in layer order.
+    pub fn tensors(&self) -> Vec<&Mat> {
+        self.layers.iter().flat_map(|l| [&l.w, &l.b]).collect()
+    }
+
     pub fn export(&self) -> Params {
-        let mut data = Vec::new();
-        for l in &self.layers {
-            data.extend_from_slice(l.w.as_slice());
-            data.extend_from_slice(l.b.as_slice());
-        }
-        Params {
-            shapes: self.shapes(),
-            data,
-        }
+        Params::from_tensors(&self.tensors())
     }
 
     /// Loads weights; the shapes must match exactly.
     pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
-        let mine = self.shapes();
-        if mine != p.shapes {
-            return Err(ParamError::ShapeMismatch {
-                expected: mine.to_string(),
-                found: p.shapes.to_string(),
-            });
-        }
-        if p.data.len() != mine.len() {
-            return Err(ParamError::Length {
-                expected: mine.len(),
-                found: p.data.len(),
-            });
-        }
-        let mut off = 0;
-        for l in &mut self.layers {
-            for m in [&mut l.w, &mut l.b] {
-                let n = m.len();
-                m.as_mut_slice().copy_from_slice(&p.data[off..off + n]);
-                off += n;
-            }
-        }
-        Ok(())
+        p.load_into(
+            self.layers
+                .iter_mut()
+                .flat_map(|l| [&mut l.w, &mut l.b])
+                .collect(),
+        )
     }
 }

@@ -49,3 +49,76 @@ pub enum ParamError {
     #[error("weights carry {found} values, the shapes need {expected}")]
     Length { expected: usize, found: usize },
 }
+
+impl Params {
+    /// Concatenates tensors (in order) with their shapes.
+    pub fn from_tensors(tensors: &[&super::Mat]) -> Params {
+        let mut data = Vec::with_capacity(tensors.iter().map(|m| m.len()).sum());
+        for m in tensors {
+            data.extend_from_slice(m.as_slice());
+        }
+        Params {
+            shapes: Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect()),
+            data,
+        }
+    }
+
+    /// Copies into tensors of exactly these shapes, or says what differs.
+    pub fn load_into(&self, mut tensors: Vec<&mut super::Mat>) -> Result<(), ParamError> {
+        let mine = Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect());
+        if mine != self.shapes {
+            return Err(ParamError::ShapeMismatch {
+                expected: mine.to_string(),
+                found: self.shapes.to_string(),
+            });
+        }
+        if self.data.len() != mine.len() {
+            return Err(ParamError::Length {
+                expected: mine.len(),
+                found: self.data.len(),
+            });
+        }
+        let mut off = 0;
+        for m in tensors.iter_mut() {
+            let n = m.len();
+            m.as_mut_slice().copy_from_slice(&self.data[off..off + n]);
+            off += n;
+        }
+        Ok(())
+    }
+
+    /// Splits concatenated parameters after `n` tensors (e.g. actor | critic).
+    pub fn split_at(&self, n: usize) -> Option<(Params, Params)> {
+        if n > self.shapes.0.len() {
+            return None;
+        }
+        let a = Shapes(self.shapes.0[..n].to_vec());
+        let b = Shapes(self.shapes.0[n..].to_vec());
+        let k = a.len();
+        if self.data.len() < k {
+            return None;
+        }
+        Some((
+            Params {
+                shapes: a,
+                data: self.data[..k].to_vec(),
+            },
+            Params {
+                shapes: b,
+                data: self.data[k..].to_vec(),
+            },
+        ))
+    }
+
+    /// Concatenation (inverse of [`Params::split_at`]).
+    pub fn concat(&self, other: &Params) -> Params {
+        let mut shapes = self.shapes.0.clone();
+        shapes.extend_from_slice(&other.shapes.0);
+        let mut data = self.data.clone();
+        data.extend_from_slice(&other.data);
+        Params {
+            shapes: Shapes(shapes),
+            data,
+        }
+    }
+}

@@ -1,11 +1,14 @@
 //! DQN (Mnih et al. 2015): replay buffer, target network with Polyak τ at a
 //! fixed interval, linearly decaying ε-greedy, seed steps, Huber loss,
-//! gradient-norm clipping; Q-network MLP on one-hot states.
+//! gradient-norm clipping. The Q-network is an MLP on one-hot states or the
+//! paper's Nature CNN on RGB (agent, goal) images, behind one trait.
 //! Config → networks → loss → update.
 
 use super::env::{StepOut, VecEnv};
-use super::eval::{evaluate, EvalResult};
+use super::eval::{evaluate, evaluate_with, EvalResult};
+use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
+use crate::gridworld::Gridworld;
 use crate::nn::{
     clip_grad_norm, Activation, Adam, Input, Mat, Mlp, MlpCache, ParamError, Params, Rng, F,
 };
@@ -15,9 +18,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DqnConfig {
-    /// Q-network hidden sizes for the one-hot MLP variant (SB3's default
-    /// 64×64; the paper's DQN uses the Nature CNN on RGB, not yet here).
+    /// Q-network hidden sizes for the one-hot MLP variant (SB3's default 64×64).
     pub hidden: Vec<usize>,
+    /// The CNN of the RGB variant (the paper's).
+    pub cnn: CnnConfig,
     pub activation: Activation,
     /// Adam learning rate (paper: 1e-4).
     pub lr: F,
@@ -49,6 +53,7 @@ impl Default for DqnConfig {
     fn default() -> Self {
         DqnConfig {
             hidden: vec![64, 64],
+            cnn: CnnConfig::default(),
             activation: Activation::Relu,
             lr: 1e-4,
             buffer_size: 1_000_000,
@@ -67,10 +72,13 @@ impl Default for DqnConfig {
     }
 }
 
-/// Ring buffer of one-hot transitions.
+/// Ring buffer of transitions as (state, goal) indices; images are
+/// rendered when sampled.
 #[derive(Debug, Clone, Default)]
 pub struct Replay {
     s: Vec<u32>,
+    /// Goal of the transition, `NO_GOAL` if none.
+    g: Vec<u32>,
     a: Vec<u8>,
     r: Vec<f32>,
     s2: Vec<u32>,
@@ -91,52 +99,164 @@ impl Replay {
     pub fn is_empty(&self) -> bool {
         self.s.is_empty()
     }
-    pub fn push(&mut self, s: usize, a: usize, r: f32, s2: usize) {
+    pub fn push(&mut self, s: usize, g: Option<usize>, a: usize, r: f32, s2: usize) {
+        let g = g.map_or(NO_GOAL, |g| g as u32);
         if self.s.len() < self.cap {
             self.s.push(s as u32);
+            self.g.push(g);
             self.a.push(a as u8);
             self.r.push(r);
             self.s2.push(s2 as u32);
         } else {
             let i = self.next;
             self.s[i] = s as u32;
+            self.g[i] = g;
             self.a[i] = a as u8;
             self.r[i] = r;
             self.s2[i] = s2 as u32;
         }
         self.next = (self.next + 1) % self.cap;
     }
+
+    fn goal(&self, i: usize) -> Option<usize> {
+        (self.g[i] != NO_GOAL).then_some(self.g[i] as usize)
+    }
 }
 
+const NO_GOAL: u32 = u32::MAX;
+
+/// What DQN needs from its Q-network.
+pub trait QNet: Send {
+    /// Q-values (B × 5) of a batch, without gradients.
+    fn q(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat;
+    /// Forward on a minibatch, kept for `backward`.
+    fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat;
+    /// Zeroes gradients, then backward of d loss/d Q.
+    fn backward(&mut self, s: &[usize], dq: &Mat);
+    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)>;
+    fn tensors(&self) -> Vec<&Mat>;
+    /// A Q-value of the state alone (one-hot) allows a greedy table.
+    fn state_only(&self) -> bool;
+    fn boxed_clone(&self) -> Box<dyn QNet>;
+    fn export(&self) -> Params;
+    fn import(&mut self, p: &Params) -> Result<(), ParamError>;
+}
+
+/// Q-network MLP on one-hot states.
 #[derive(Debug, Clone)]
+pub struct MlpQ {
+    pub mlp: Mlp,
+    cache: MlpCache,
+}
+
+impl QNet for MlpQ {
+    fn q(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat {
+        self.forward(s, g)
+    }
+    fn forward(&mut self, s: &[usize], _: &[Option<usize>]) -> Mat {
+        self.mlp.forward(Input::OneHot(s), &mut self.cache).clone()
+    }
+    fn backward(&mut self, s: &[usize], dq: &Mat) {
+        self.mlp.zero_grad();
+        self.mlp.backward(Input::OneHot(s), &mut self.cache, dq);
+    }
+    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
+        self.mlp.params_mut()
+    }
+    fn tensors(&self) -> Vec<&Mat> {
+        self.mlp.tensors()
+    }
+    fn state_only(&self) -> bool {
+        true
+    }
+    fn boxed_clone(&self) -> Box<dyn QNet> {
+        Box::new(self.clone())
+    }
+    fn export(&self) -> Params {
+        self.mlp.export()
+    }
+    fn import(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.mlp.import(p)
+    }
+}
+
+/// Nature-CNN Q-network on RGB observations.
+#[derive(Debug, Clone)]
+pub struct CnnQ {
+    pub net: PixelNet,
+}
+
+impl QNet for CnnQ {
+    fn q(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat {
+        self.net.infer(s, g)
+    }
+    fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat {
+        self.net.forward(s, g).clone()
+    }
+    fn backward(&mut self, _: &[usize], dq: &Mat) {
+        self.net.backward(dq);
+    }
+    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
+        self.net.net.params_mut()
+    }
+    fn tensors(&self) -> Vec<&Mat> {
+        self.net.net.tensors()
+    }
+    fn state_only(&self) -> bool {
+        false
+    }
+    fn boxed_clone(&self) -> Box<dyn QNet> {
+        Box::new(self.clone())
+    }
+    fn export(&self) -> Params {
+        self.net.net.export()
+    }
+    fn import(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.net.net.import(p)
+    }
+}
+
 pub struct Dqn {
     pub cfg: DqnConfig,
-    pub q: Mlp,
-    pub target: Mlp,
+    pub q: Box<dyn QNet>,
+    pub target: Box<dyn QNet>,
     pub replay: Replay,
     opt: Adam,
     rng: Rng,
     steps: usize,
-    cache: MlpCache,
-    tcache: MlpCache,
 }
 
 impl Dqn {
+    /// DQN with the one-hot MLP.
     pub fn new(cfg: DqnConfig, n_states: usize, seed: u64) -> Dqn {
         let mut rng = Rng::new(seed);
         let mut sizes = vec![n_states];
         sizes.extend_from_slice(&cfg.hidden);
         sizes.push(5);
-        let q = Mlp::new(&sizes, cfg.activation, 1.0, &mut rng);
+        let q = MlpQ {
+            mlp: Mlp::new(&sizes, cfg.activation, 1.0, &mut rng),
+            cache: MlpCache::default(),
+        };
+        Dqn::with_net(cfg, Box::new(q), rng)
+    }
+
+    /// DQN with the Nature CNN on RGB observations of `world`.
+    pub fn new_cnn(cfg: DqnConfig, world: &Gridworld, seed: u64) -> Dqn {
+        let mut rng = Rng::new(seed);
+        let q = CnnQ {
+            net: PixelNet::new(world, &cfg.cnn, 5, 1.0, &mut rng),
+        };
+        Dqn::with_net(cfg, Box::new(q), rng)
+    }
+
+    fn with_net(cfg: DqnConfig, q: Box<dyn QNet>, rng: Rng) -> Dqn {
         Dqn {
-            target: q.clone(),
+            target: q.boxed_clone(),
             q,
             replay: Replay::new(cfg.buffer_size),
             opt: Adam::new(cfg.lr),
             rng,
             steps: 0,
-            cache: MlpCache::default(),
-            tcache: MlpCache::default(),
             cfg,
         }
     }
@@ -146,27 +266,28 @@ impl Dqn {
         self.cfg.eps_start + f * (self.cfg.eps_end - self.cfg.eps_start)
     }
 
-    fn greedy(&mut self, states: &[usize]) -> Vec<usize> {
-        let q = self.q.forward(Input::OneHot(states), &mut self.cache);
-        (0..states.len())
-            .map(|i| {
-                (0..5)
-                    .max_by(|&a, &b| q[(i, a)].total_cmp(&q[(i, b)]))
-                    .unwrap_or(4)
-            })
-            .collect()
+    fn greedy(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<usize> {
+        let q = self.q.q(states, goals);
+        (0..states.len()).map(|i| argmax(&q, i)).collect()
     }
 
     /// One vectorised environment step (ε-greedy), stored in the replay
     /// buffer, with training and target updates on schedule.
     pub fn step(&mut self, env: &mut VecEnv, out: &mut StepOut) {
         let states = env.states.clone();
+        let goals = env.goals();
         let eps = self.epsilon();
-        let greedy = self.greedy(&states);
+        let explore = self.steps < self.cfg.seed_steps;
+        // Skip the forward pass while every action is random anyway.
+        let greedy = if explore || eps >= 1.0 {
+            vec![0; states.len()]
+        } else {
+            self.greedy(&states, &goals)
+        };
         let actions: Vec<usize> = greedy
             .iter()
             .map(|&g| {
-                if self.steps < self.cfg.seed_steps || self.rng.uniform() < eps {
+                if explore || self.rng.uniform() < eps {
                     self.rng.below(5)
                 } else {
                     g
@@ -178,6 +299,7 @@ impl Dqn {
             // The time limit is not terminal (the state has no clock).
             self.replay.push(
                 states[i],
+                goals[i],
                 actions[i],
                 out.rewards[i] as f32,
                 out.next_states[i],
@@ -198,11 +320,10 @@ impl Dqn {
         }
         if crossed(self.cfg.target_interval) > 0 {
             let tau = self.cfg.tau;
-            for (t, o) in self.target.layers.iter_mut().zip(&self.q.layers) {
-                for (tm, om) in [(&mut t.w, &o.w), (&mut t.b, &o.b)] {
-                    for (x, &y) in tm.as_mut_slice().iter_mut().zip(om.as_slice()) {
-                        *x = tau * y + (1.0 - tau) * *x;
-                    }
+            let online = self.q.tensors();
+            for ((t, _), o) in self.target.params_mut().into_iter().zip(online) {
+                for (x, &y) in t.as_mut_slice().iter_mut().zip(o.as_slice()) {
+                    *x = tau * y + (1.0 - tau) * *x;
                 }
             }
         }
@@ -219,40 +340,48 @@ impl Dqn {
         let idx: Vec<usize> = (0..b).map(|_| self.rng.below(n)).collect();
         let s: Vec<usize> = idx.iter().map(|&i| self.replay.s[i] as usize).collect();
         let s2: Vec<usize> = idx.iter().map(|&i| self.replay.s2[i] as usize).collect();
-        let qt = self.target.forward(Input::OneHot(&s2), &mut self.tcache);
+        let g: Vec<Option<usize>> = idx.iter().map(|&i| self.replay.goal(i)).collect();
+        let qt = self.target.q(&s2, &g);
         let y: Vec<F> = (0..b)
             .map(|k| {
                 let m = (0..5).map(|a| qt[(k, a)]).fold(F::NEG_INFINITY, F::max);
                 self.replay.r[idx[k]] + self.cfg.gamma * m
             })
             .collect();
-        let q = self.q.forward(Input::OneHot(&s), &mut self.cache);
+        let q = self.q.forward(&s, &g);
         let mut dq = Mat::zeros(b, 5);
         for k in 0..b {
             let a = self.replay.a[idx[k]] as usize;
             dq[(k, a)] = (q[(k, a)] - y[k]).clamp(-1.0, 1.0) / b as F;
         }
-        self.q.zero_grad();
-        self.q.backward(Input::OneHot(&s), &mut self.cache, &dq);
+        self.q.backward(&s, &dq);
         {
-            let mut grads: Vec<&mut Mat> =
-                self.q.params_mut().into_iter().map(|(_, g)| g).collect();
+            let mut params = self.q.params_mut();
+            let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
             clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
         }
         self.opt.step(&mut self.q.params_mut());
     }
 
-    /// Greedy policy as a one-hot probability table (for evaluation).
-    pub fn greedy_table(&mut self, n_states: usize) -> Vec<[F; 5]> {
-        let all: Vec<usize> = (0..n_states).collect();
-        self.greedy(&all)
+    /// Greedy action distributions (one-hot) for a batch.
+    pub fn greedy_probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; 5]> {
+        self.greedy(states, goals)
             .into_iter()
-            .map(|a| {
-                let mut p = [0.0; 5];
-                p[a] = 1.0;
-                p
-            })
+            .map(one_hot)
             .collect()
+    }
+
+    /// Greedy evaluation (through a per-state table when the net allows).
+    pub fn evaluate(&mut self, env: &VecEnv, episodes: usize, seed: u64, steps: u64) -> EvalResult {
+        if self.q.state_only() {
+            let all: Vec<usize> = (0..env.world.num_states()).collect();
+            let table = self.greedy_probs(&all, &vec![None; all.len()]);
+            evaluate(env, &table, episodes, true, seed, steps)
+        } else {
+            evaluate_with(env, episodes, true, seed, steps, |s, g| {
+                self.greedy_probs(s, g)
+            })
+        }
     }
 
     pub fn export_q(&self) -> Params {
@@ -262,9 +391,21 @@ impl Dqn {
     /// Loads a (pre-trained) Q-network into both online and target nets.
     pub fn import_q(&mut self, p: &Params) -> Result<(), ParamError> {
         self.q.import(p)?;
-        self.target = self.q.clone();
+        self.target = self.q.boxed_clone();
         Ok(())
     }
+}
+
+fn argmax(q: &Mat, row: usize) -> usize {
+    (0..5)
+        .max_by(|&a, &b| q[(row, a)].total_cmp(&q[(row, b)]))
+        .unwrap_or(4)
+}
+
+fn one_hot(a: usize) -> [F; 5] {
+    let mut p = [0.0; 5];
+    p[a] = 1.0;
+    p
 }
 
 /// Trains for `total_steps` env steps, evaluating greedily on schedule.
@@ -275,15 +416,7 @@ pub fn train_dqn(
     total_steps: u64,
     spec: &EvalSpec,
 ) -> Vec<EvalResult> {
-    let n = env.world.num_states();
-    let mut curve = vec![evaluate(
-        eval_env,
-        &agent.greedy_table(n),
-        spec.episodes,
-        true,
-        spec.seed,
-        0,
-    )];
+    let mut curve = vec![agent.evaluate(eval_env, spec.episodes, spec.seed, 0)];
     let mut out = StepOut::default();
     let mut steps = 0u64;
     let mut next_eval = spec.every;
@@ -291,14 +424,7 @@ pub fn train_dqn(
         agent.step(env, &mut out);
         steps += env.num_envs() as u64;
         if steps >= next_eval {
-            curve.push(evaluate(
-                eval_env,
-                &agent.greedy_table(n),
-                spec.episodes,
-                true,
-                spec.seed ^ steps,
-                steps,
-            ));
+            curve.push(agent.evaluate(eval_env, spec.episodes, spec.seed ^ steps, steps));
             next_eval += spec.every;
         }
     }

@@ -33,37 +33,70 @@ pub fn evaluate(
     seed: u64,
     env_steps: u64,
 ) -> EvalResult {
+    evaluate_with(env, episodes, deterministic, seed, env_steps, |s, _| {
+        s.iter().map(|&s| probs[s]).collect()
+    })
+}
+
+/// Evaluation with any policy `policy(states, goals) -> distributions`.
+/// The episodes run in lockstep (one batched policy call per time step);
+/// each draws its start and, in a multi-task env, its task.
+pub fn evaluate_with(
+    env: &VecEnv,
+    episodes: usize,
+    deterministic: bool,
+    seed: u64,
+    env_steps: u64,
+    mut policy: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; 5]>,
+) -> EvalResult {
     let world = &env.world;
     let mut rng = Rng::new(seed);
     let horizon = env.cfg.episode_length;
-    let v = optimal_values(world, &env.reward, horizon, 1.0);
     let starts = env.starts();
-    let optimal = starts.iter().map(|&s| v[s]).sum::<f64>() / starts.len() as f64;
-    let (mut total, mut successes, mut lengths) = (0.0, 0usize, 0.0);
+    let episodes = episodes.max(1);
+    let mut states = Vec::with_capacity(episodes);
+    let mut tasks = Vec::with_capacity(episodes);
     for _ in 0..episodes {
-        let mut s = starts[rng.below(starts.len())];
-        let mut reached = None;
-        let mut ret = 0.0;
-        for t in 0..horizon {
-            let p = &probs[s];
+        states.push(starts[rng.below(starts.len())]);
+        tasks.push(if env.tasks.len() > 1 {
+            rng.below(env.tasks.len())
+        } else {
+            0
+        });
+    }
+    // Optimal return of each task used, averaged over the start distribution.
+    let mut optimal_of: Vec<Option<f64>> = vec![None; env.tasks.len()];
+    let mut optimal = 0.0;
+    for &k in &tasks {
+        let o = *optimal_of[k].get_or_insert_with(|| {
+            let v = optimal_values(world, &env.tasks[k].reward, horizon, 1.0);
+            starts.iter().map(|&s| v[s]).sum::<f64>() / starts.len() as f64
+        });
+        optimal += o / episodes as f64;
+    }
+    let goals: Vec<Option<usize>> = tasks.iter().map(|&k| env.tasks[k].goal).collect();
+    let mut reached: Vec<Option<usize>> = vec![None; episodes];
+    let mut total = 0.0;
+    for t in 0..horizon {
+        let p = policy(&states, &goals);
+        for e in 0..episodes {
             let a = if deterministic {
-                (0..5).max_by(|&i, &j| p[i].total_cmp(&p[j])).unwrap_or(4)
+                (0..5)
+                    .max_by(|&i, &j| p[e][i].total_cmp(&p[e][j]))
+                    .unwrap_or(4)
             } else {
-                rng.categorical(p)
+                rng.categorical(&p[e])
             };
-            s = world.sample_step(s, ACTIONS[a], rng.uniform());
-            ret += env.reward[s];
-            if reached.is_none() && Some(s) == env.goal {
-                reached = Some(t + 1);
+            let s = world.sample_step(states[e], ACTIONS[a], rng.uniform());
+            states[e] = s;
+            total += env.tasks[tasks[e]].reward[s];
+            if reached[e].is_none() && goals[e] == Some(s) {
+                reached[e] = Some(t + 1);
             }
         }
-        total += ret;
-        if reached.is_some() {
-            successes += 1;
-        }
-        lengths += reached.unwrap_or(horizon) as f64;
     }
-    let mean = total / episodes.max(1) as f64;
+    let mean = total / episodes as f64;
+    let has_goal = goals.iter().any(Option::is_some);
     EvalResult {
         env_steps,
         mean_return: mean,
@@ -73,11 +106,15 @@ pub fn evaluate(
         } else {
             f64::NAN
         },
-        success_rate: if env.goal.is_some() {
-            successes as f64 / episodes.max(1) as f64
+        success_rate: if has_goal {
+            reached.iter().filter(|r| r.is_some()).count() as f64 / episodes as f64
         } else {
             f64::NAN
         },
-        episode_length: lengths / episodes.max(1) as f64,
+        episode_length: reached
+            .iter()
+            .map(|r| r.unwrap_or(horizon) as f64)
+            .sum::<f64>()
+            / episodes as f64,
     }
 }

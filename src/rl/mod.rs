@@ -9,6 +9,7 @@ pub mod bc;
 pub mod dqn;
 pub mod env;
 pub mod eval;
+pub mod pixels;
 pub mod ppo;
 pub mod reinforce;
 pub mod returns;

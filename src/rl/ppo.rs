@@ -1,12 +1,16 @@
 //! Proximal policy optimisation (Schulman et al. 2017) with GAE, clipping,
 //! advantage normalisation, epochs × minibatches, value loss and global
-//! gradient-norm clipping; separate actor and critic MLPs on one-hot
-//! states. Config → networks → loss → update.
+//! gradient-norm clipping. Two network choices behind one trait: separate
+//! actor and critic MLPs on one-hot states, or the paper's Nature CNN on
+//! RGB (agent, goal) images with shared features and policy + value heads
+//! (Stable-Baselines3's CnnPolicy). Config → networks → loss → update.
 
+use super::pixels::{CnnConfig, PixelNet};
 use super::returns::{gae, normalize};
-use super::rollout::{sample_rollout, Rollout};
+use super::rollout::{collect, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
+use crate::gridworld::Gridworld;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
 use crate::nn::{
     clip_grad_norm, Activation, Adam, Input, Mat, MlpCache, ParamError, Params, Rng, F,
@@ -20,9 +24,13 @@ use std::time::{Duration, Instant};
 #[serde(deny_unknown_fields, default)]
 pub struct PpoConfig {
     /// Hidden sizes of actor and critic for the one-hot MLP variant
-    /// (Stable-Baselines3's MlpPolicy default, 64×64; the paper's PPO uses
-    /// the Nature CNN on RGB, not implemented yet).
+    /// (Stable-Baselines3's MlpPolicy default, 64×64).
     pub hidden: Vec<usize>,
+    /// The CNN of the RGB variant (the paper's).
+    pub cnn: CnnConfig,
+    /// Fine-tuning from pre-trained weights loads the critic too (true) or
+    /// the policy only with a fresh critic (false); the paper finds both alike.
+    pub load_critic: bool,
     pub activation: Activation,
     /// Adam learning rate (paper: 1e-4).
     pub lr: F,
@@ -53,6 +61,8 @@ impl Default for PpoConfig {
     fn default() -> Self {
         PpoConfig {
             hidden: vec![64, 64],
+            cnn: CnnConfig::default(),
+            load_critic: true,
             activation: Activation::Relu,
             lr: 1e-4,
             steps_per_update: 256,
@@ -69,13 +79,210 @@ impl Default for PpoConfig {
     }
 }
 
+/// What PPO needs from its networks.
+pub trait PpoNets: Send {
+    /// Log-probabilities (B × 5) and values of a batch, without gradients.
+    fn infer(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>);
+    /// Forward on a minibatch, kept for `backward`: (logits B × 5, values).
+    fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>);
+    /// Zeroes gradients, then backward from d loss/d logits and d loss/d values.
+    fn backward(&mut self, s: &[usize], dlogits: &Mat, dvalues: &[F]);
+    /// (value, grad) pairs of every parameter, in a fixed order.
+    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)>;
+    /// The weights changed (drop cached tables).
+    fn changed(&mut self);
+    /// Per-state action table, for nets of the state alone (fast evaluation).
+    fn prob_table(&mut self) -> Option<Vec<[F; 5]>>;
+    /// The policy's weights (what actors need).
+    fn export_policy(&self) -> Params;
+    /// Policy and critic (what a fine-tuning run can start from).
+    fn export_all(&self) -> Params;
+    /// Loads `export_all` weights (the critic only if `with_critic`) or
+    /// `export_policy` weights.
+    fn import(&mut self, p: &Params, with_critic: bool) -> Result<(), ParamError>;
+    fn forward_time(&self) -> Duration;
+}
+
+/// Actor and critic MLPs on one-hot states.
 #[derive(Debug, Clone)]
-pub struct Ppo {
-    pub cfg: PpoConfig,
+pub struct MlpNets {
     pub actor: StateNet,
     pub critic: StateNet,
-    aopt: Adam,
-    copt: Adam,
+    acache: MlpCache,
+    ccache: MlpCache,
+}
+
+impl MlpNets {
+    pub fn new(cfg: &PpoConfig, n_states: usize, rng: &mut Rng) -> MlpNets {
+        MlpNets {
+            actor: StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, rng),
+            critic: StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, rng),
+            acache: MlpCache::default(),
+            ccache: MlpCache::default(),
+        }
+    }
+}
+
+impl PpoNets for MlpNets {
+    fn infer(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
+        let lp = self.actor.log_probs();
+        let logp = Mat::from_fn(s.len(), 5, |i, j| lp[(s[i], j)]);
+        let v = s.iter().map(|&x| self.critic.value(x)).collect();
+        (logp, v)
+    }
+    fn forward(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
+        let logits = self
+            .actor
+            .mlp
+            .forward(Input::OneHot(s), &mut self.acache)
+            .clone();
+        let v = self.critic.mlp.forward(Input::OneHot(s), &mut self.ccache);
+        (logits, v.as_slice().to_vec())
+    }
+    fn backward(&mut self, s: &[usize], dlogits: &Mat, dvalues: &[F]) {
+        self.actor.mlp.zero_grad();
+        self.actor
+            .mlp
+            .backward(Input::OneHot(s), &mut self.acache, dlogits);
+        self.critic.mlp.zero_grad();
+        let dv = Mat::from_column_slice(dvalues.len(), 1, dvalues);
+        self.critic
+            .mlp
+            .backward(Input::OneHot(s), &mut self.ccache, &dv);
+    }
+    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
+        let mut v = self.actor.mlp.params_mut();
+        v.extend(self.critic.mlp.params_mut());
+        v
+    }
+    fn changed(&mut self) {
+        self.actor.invalidate();
+        self.critic.invalidate();
+    }
+    fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+        Some(self.actor.prob_table())
+    }
+    fn export_policy(&self) -> Params {
+        self.actor.mlp.export()
+    }
+    fn export_all(&self) -> Params {
+        self.actor.mlp.export().concat(&self.critic.mlp.export())
+    }
+    fn import(&mut self, p: &Params, with_critic: bool) -> Result<(), ParamError> {
+        let n = self.actor.mlp.tensors().len();
+        let r = match p.split_at(n) {
+            Some((a, c)) if !c.shapes.0.is_empty() => {
+                self.actor.mlp.import(&a)?;
+                if with_critic {
+                    self.critic.mlp.import(&c)?;
+                }
+                Ok(())
+            }
+            _ => self.actor.mlp.import(p),
+        };
+        self.changed();
+        r
+    }
+    fn forward_time(&self) -> Duration {
+        self.actor.forward_time + self.critic.forward_time
+    }
+}
+
+/// Nature CNN on RGB with shared features; output 0..5 are the policy
+/// logits, output 5 the value (one 512 × 6 layer = SB3's action_net and
+/// value_net side by side).
+#[derive(Debug, Clone)]
+pub struct CnnNets {
+    pub net: PixelNet,
+    /// Fresh value-head weights and bias, restored when fine-tuning loads
+    /// the policy only.
+    fresh_value: (Vec<F>, F),
+    forward_time: Duration,
+}
+
+impl CnnNets {
+    pub fn new(cfg: &PpoConfig, world: &Gridworld, rng: &mut Rng) -> CnnNets {
+        let mut net = PixelNet::new(world, &cfg.cnn, 6, 1.0, rng);
+        let last = net.net.head.layers.last_mut().expect("head has layers");
+        // Policy logits start near uniform (gain 0.01), the value at gain 1.
+        for j in 0..5 {
+            last.w.column_mut(j).scale_mut(0.01);
+        }
+        let fresh_value = (last.w.column(5).iter().copied().collect(), last.b[(0, 5)]);
+        CnnNets {
+            net,
+            fresh_value,
+            forward_time: Duration::ZERO,
+        }
+    }
+}
+
+impl PpoNets for CnnNets {
+    fn infer(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>) {
+        let t = Instant::now();
+        let out = self.net.infer(s, g);
+        let mut logp = Mat::zeros(0, 0);
+        log_softmax(&out.columns(0, 5).into_owned(), &mut logp);
+        let v = out.column(5).iter().copied().collect();
+        self.forward_time += t.elapsed();
+        (logp, v)
+    }
+    fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>) {
+        let out = self.net.forward(s, g);
+        (
+            out.columns(0, 5).into_owned(),
+            out.column(5).iter().copied().collect(),
+        )
+    }
+    fn backward(&mut self, _: &[usize], dlogits: &Mat, dvalues: &[F]) {
+        let dout = Mat::from_fn(dlogits.nrows(), 6, |i, j| {
+            if j < 5 {
+                dlogits[(i, j)]
+            } else {
+                dvalues[i]
+            }
+        });
+        self.net.backward(&dout);
+    }
+    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
+        self.net.net.params_mut()
+    }
+    fn changed(&mut self) {}
+    fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+        None
+    }
+    fn export_policy(&self) -> Params {
+        self.net.net.export()
+    }
+    fn export_all(&self) -> Params {
+        self.net.net.export()
+    }
+    fn import(&mut self, p: &Params, with_critic: bool) -> Result<(), ParamError> {
+        self.net.net.import(p)?;
+        if !with_critic {
+            let last = self
+                .net
+                .net
+                .head
+                .layers
+                .last_mut()
+                .expect("head has layers");
+            for (i, &w) in self.fresh_value.0.iter().enumerate() {
+                last.w[(i, 5)] = w;
+            }
+            last.b[(0, 5)] = self.fresh_value.1;
+        }
+        Ok(())
+    }
+    fn forward_time(&self) -> Duration {
+        self.forward_time
+    }
+}
+
+pub struct Ppo {
+    pub cfg: PpoConfig,
+    pub nets: Box<dyn PpoNets>,
+    opt: Adam,
     rng: Rng,
     rollout_time: Duration,
     optimiser_time: Duration,
@@ -83,15 +290,24 @@ pub struct Ppo {
 }
 
 impl Ppo {
+    /// PPO with the one-hot MLPs.
     pub fn new(cfg: PpoConfig, n_states: usize, seed: u64) -> Ppo {
         let mut rng = Rng::new(seed);
-        let actor = StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, &mut rng);
-        let critic = StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng);
+        let nets = Box::new(MlpNets::new(&cfg, n_states, &mut rng));
+        Ppo::with_nets(cfg, nets, rng)
+    }
+
+    /// PPO with the Nature CNN on RGB observations of `world`.
+    pub fn new_cnn(cfg: PpoConfig, world: &Gridworld, seed: u64) -> Ppo {
+        let mut rng = Rng::new(seed);
+        let nets = Box::new(CnnNets::new(&cfg, world, &mut rng));
+        Ppo::with_nets(cfg, nets, rng)
+    }
+
+    fn with_nets(cfg: PpoConfig, nets: Box<dyn PpoNets>, rng: Rng) -> Ppo {
         Ppo {
-            aopt: Adam::new(cfg.lr),
-            copt: Adam::new(cfg.lr),
-            actor,
-            critic,
+            opt: Adam::new(cfg.lr),
+            nets,
             rng,
             cfg,
             rollout_time: Duration::ZERO,
@@ -101,23 +317,30 @@ impl Ppo {
     }
 
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        let (ro, t) = sample_rollout(
-            &mut self.actor,
-            env,
-            self.cfg.steps_per_update,
-            &mut self.rng,
-        );
-        self.rollout_time += t;
+        let t = Instant::now();
+        let before = self.nets.forward_time();
+        let nets = &mut self.nets;
+        let ro = collect(env, self.cfg.steps_per_update, &mut self.rng, |s, g| {
+            probs_of(&nets.infer(s, g).0)
+        });
+        let net_time = self.nets.forward_time().saturating_sub(before);
+        self.rollout_time += t.elapsed().saturating_sub(net_time);
         ro
+    }
+
+    /// Action probabilities of a batch.
+    pub fn probs(&mut self, s: &[usize], g: &[Option<usize>]) -> Vec<[F; 5]> {
+        probs_of(&self.nets.infer(s, g).0)
     }
 
     /// GAE over the rollout. Episodes end only at the time limit, which the
     /// state does not show, so each step bootstraps from its true successor
     /// V(s') while the advantage recursion stops at episode boundaries.
-    fn advantages(&mut self, ro: &Rollout) -> (Vec<F>, Vec<F>) {
-        let v: Vec<F> = ro.obs.iter().map(|&s| self.critic.value(s)).collect();
-        let next_v: Vec<F> = ro.next_obs.iter().map(|&s| self.critic.value(s)).collect();
-        gae(
+    fn advantages(&mut self, ro: &Rollout) -> (Vec<F>, Vec<F>, Vec<F>) {
+        let (logp, v) = self.nets.infer(&ro.obs, &ro.goals);
+        let (_, next_v) = self.nets.infer(&ro.next_obs, &ro.goals);
+        let old_logp = (0..ro.len()).map(|k| logp[(k, ro.actions[k])]).collect();
+        let (adv, ret) = gae(
             &ro.rewards,
             &ro.dones,
             &v,
@@ -125,18 +348,14 @@ impl Ppo {
             self.cfg.gamma,
             self.cfg.gae_lambda,
             ro.n_envs,
-        )
+        );
+        (adv, ret, old_logp)
     }
 
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
         let n = ro.len();
-        let (adv_all, returns) = self.advantages(ro);
-        let old_logp: Vec<F> = {
-            let lp = self.actor.log_probs();
-            (0..n).map(|k| lp[(ro.obs[k], ro.actions[k])]).collect()
-        };
+        let (adv_all, returns, old_logp) = self.advantages(ro);
         let mut order: Vec<usize> = (0..n).collect();
-        let (mut acache, mut ccache) = (MlpCache::default(), MlpCache::default());
         let (mut logp, mut dlogits) = (Mat::zeros(0, 0), Mat::zeros(0, 0));
         let (mut pl, mut vl, mut ent, mut count) = (0.0, 0.0, 0.0, 0);
         let t0 = Instant::now();
@@ -146,15 +365,16 @@ impl Ppo {
             }
             for mb in order.chunks(self.cfg.minibatch) {
                 let states: Vec<usize> = mb.iter().map(|&k| ro.obs[k]).collect();
+                let goals: Vec<Option<usize>> = mb.iter().map(|&k| ro.goals[k]).collect();
                 let actions: Vec<usize> = mb.iter().map(|&k| ro.actions[k]).collect();
                 let mut adv: Vec<F> = mb.iter().map(|&k| adv_all[k]).collect();
                 if self.cfg.normalize_advantages && adv.len() > 1 {
                     normalize(&mut adv);
                 }
+                let (logits, v) = self.nets.forward(&states, &goals);
                 // Actor: clipped surrogate. d(−min(rA, clip(r)A))/d log π is
                 // −rA where the unclipped term is the minimum, else 0.
-                let logits = self.actor.mlp.forward(Input::OneHot(&states), &mut acache);
-                log_softmax(logits, &mut logp);
+                log_softmax(&logits, &mut logp);
                 let mut w = vec![0.0; mb.len()];
                 for (i, &k) in mb.iter().enumerate() {
                     let ratio = (logp[(i, actions[i])] - old_logp[k]).exp();
@@ -170,46 +390,34 @@ impl Ppo {
                 let (_, h) =
                     pg_entropy_grad(&logp, &actions, &w, self.cfg.entropy_coef, &mut dlogits);
                 ent += h;
-                self.actor.mlp.zero_grad();
-                self.actor
-                    .mlp
-                    .backward(Input::OneHot(&states), &mut acache, &dlogits);
                 // Critic: vf_coef · mean (V − R)².
-                let v = self.critic.mlp.forward(Input::OneHot(&states), &mut ccache);
-                let dv = Mat::from_fn(mb.len(), 1, |i, _| {
-                    2.0 * self.cfg.vf_coef * (v[(i, 0)] - returns[mb[i]]) / mb.len() as F
-                });
+                let m = mb.len() as F;
+                let dv: Vec<F> = mb
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &k)| 2.0 * self.cfg.vf_coef * (v[i] - returns[k]) / m)
+                    .collect();
                 vl += mb
                     .iter()
                     .enumerate()
-                    .map(|(i, &k)| (v[(i, 0)] - returns[k]).powi(2))
+                    .map(|(i, &k)| (v[i] - returns[k]).powi(2))
                     .sum::<F>()
-                    / mb.len() as F;
-                self.critic.mlp.zero_grad();
-                self.critic
-                    .mlp
-                    .backward(Input::OneHot(&states), &mut ccache, &dv);
+                    / m;
+                self.nets.backward(&states, &dlogits, &dv);
                 let t = Instant::now();
                 {
-                    let mut grads: Vec<&mut Mat> = self
-                        .actor
-                        .mlp
-                        .params_mut()
-                        .into_iter()
-                        .map(|(_, g)| g)
-                        .collect();
-                    grads.extend(self.critic.mlp.params_mut().into_iter().map(|(_, g)| g));
+                    let mut params = self.nets.params_mut();
+                    let mut grads: Vec<&mut Mat> =
+                        params.iter_mut().map(|(_, g)| &mut **g).collect();
                     clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
                 }
-                self.aopt.step(&mut self.actor.mlp.params_mut());
-                self.copt.step(&mut self.critic.mlp.params_mut());
+                self.opt.step(&mut self.nets.params_mut());
                 self.optimiser_time += t.elapsed();
                 count += 1;
             }
         }
         self.minibatch_time += t0.elapsed();
-        self.actor.invalidate();
-        self.critic.invalidate();
+        self.nets.changed();
         let c = count.max(1) as F;
         Metrics {
             policy_loss: pl / c,
@@ -223,19 +431,32 @@ impl Ppo {
     pub fn timings(&self) -> Timings {
         Timings {
             rollout: self.rollout_time,
-            forward: self.actor.forward_time + self.critic.forward_time,
+            forward: self.nets.forward_time(),
             backward: self.minibatch_time.saturating_sub(self.optimiser_time),
             optimiser: self.optimiser_time,
         }
     }
 
-    pub fn export_policy(&self) -> Params {
-        self.actor.mlp.export()
+    pub fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+        self.nets.prob_table()
     }
 
-    pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
-        self.actor.mlp.import(p)?;
-        self.actor.invalidate();
-        Ok(())
+    pub fn export_policy(&self) -> Params {
+        self.nets.export_policy()
     }
+
+    pub fn export_all(&self) -> Params {
+        self.nets.export_all()
+    }
+
+    /// Loads pre-trained weights (the critic too if `load_critic`).
+    pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.nets.import(p, self.cfg.load_critic)
+    }
+}
+
+fn probs_of(logp: &Mat) -> Vec<[F; 5]> {
+    (0..logp.nrows())
+        .map(|i| std::array::from_fn(|a| logp[(i, a)].exp()))
+        .collect()
 }

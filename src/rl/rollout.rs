@@ -2,20 +2,23 @@
 
 use super::env::{StepOut, VecEnv};
 use super::state_net::StateNet;
-use crate::nn::Rng;
+use crate::nn::{Rng, F};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, Default)]
 pub struct Rollout {
     pub n_envs: usize,
     pub obs: Vec<usize>,
+    /// Goal shown with each observation (and its successor).
+    pub goals: Vec<Option<usize>>,
     pub actions: Vec<usize>,
     pub rewards: Vec<f32>,
     pub dones: Vec<bool>,
     /// The state reached by each transition (before a time-limit reset).
     pub next_obs: Vec<usize>,
-    /// States after the last step (for bootstrapping).
+    /// States and goals after the last step (for bootstrapping).
     pub last_obs: Vec<usize>,
+    pub last_goals: Vec<Option<usize>>,
     /// Returns of the episodes that finished inside this rollout.
     pub episode_returns: Vec<f64>,
 }
@@ -29,13 +32,13 @@ impl Rollout {
     }
 }
 
-/// Runs `steps` vectorised steps, choosing actions by sampling from the
-/// per-state probability table `probs(state) -> [f32; 5]`.
+/// Runs `steps` vectorised steps, sampling each action from the
+/// distribution `probs(states, goals)` returns for the N envs.
 pub fn collect(
     env: &mut VecEnv,
     steps: usize,
     rng: &mut Rng,
-    mut policy: impl FnMut(usize, &mut Rng) -> usize,
+    mut probs: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; 5]>,
 ) -> Rollout {
     let n = env.num_envs();
     let mut r = Rollout {
@@ -46,10 +49,13 @@ pub fn collect(
     let mut out = StepOut::default();
     let mut acts = vec![0usize; n];
     for _ in 0..steps {
-        for (a, &s) in acts.iter_mut().zip(&env.states) {
-            *a = policy(s, rng);
-            r.obs.push(s);
+        let goals = env.goals();
+        let p = probs(&env.states, &goals);
+        for (a, p) in acts.iter_mut().zip(&p) {
+            *a = rng.categorical(p);
         }
+        r.obs.extend_from_slice(&env.states);
+        r.goals.extend_from_slice(&goals);
         env.step(&acts, &mut out);
         r.actions.extend_from_slice(&acts);
         r.rewards.extend(out.rewards.iter().map(|&x| x as f32));
@@ -58,6 +64,7 @@ pub fn collect(
         r.episode_returns.extend_from_slice(&out.finished_returns);
     }
     r.last_obs = env.states.clone();
+    r.last_goals = env.goals();
     r
 }
 
@@ -72,6 +79,8 @@ pub fn sample_rollout(
 ) -> (Rollout, Duration) {
     let table = policy.prob_table();
     let t = Instant::now();
-    let ro = collect(env, steps, rng, |s, rng| rng.categorical(&table[s]));
+    let ro = collect(env, steps, rng, |s, _| {
+        s.iter().map(|&s| table[s]).collect()
+    });
     (ro, t.elapsed())
 }

@@ -3,7 +3,7 @@
 
 use super::actor_critic::ActorCritic;
 use super::env::VecEnv;
-use super::eval::{evaluate, EvalResult};
+use super::eval::{evaluate, evaluate_with, EvalResult};
 use super::ppo::Ppo;
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
@@ -14,8 +14,15 @@ use crate::nn::{ParamError, Params, F};
 pub trait OnPolicy {
     fn collect(&mut self, env: &mut VecEnv) -> Rollout;
     fn update(&mut self, ro: &Rollout) -> Metrics;
-    fn prob_table(&mut self) -> Vec<[F; 5]>;
+    /// Per-state action table, for policies of the state alone.
+    fn prob_table(&mut self) -> Option<Vec<[F; 5]>>;
+    /// Action distributions for a batch of (state, goal) observations.
+    fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; 5]>;
     fn export_policy(&self) -> Params;
+    /// Everything a fine-tuning run may start from (policy, maybe critic).
+    fn export_all(&self) -> Params {
+        self.export_policy()
+    }
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError>;
     fn timings(&self) -> Timings;
 }
@@ -31,8 +38,12 @@ macro_rules! on_policy {
             fn update(&mut self, ro: &Rollout) -> Metrics {
                 $ty::update(self, ro)
             }
-            fn prob_table(&mut self) -> Vec<[F; 5]> {
-                self.$policy.prob_table()
+            fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+                Some(self.$policy.prob_table())
+            }
+            fn probs(&mut self, states: &[usize], _: &[Option<usize>]) -> Vec<[F; 5]> {
+                let t = self.$policy.prob_table();
+                states.iter().map(|&s| t[s]).collect()
             }
             fn export_policy(&self) -> Params {
                 $ty::export_policy(self)
@@ -49,7 +60,54 @@ macro_rules! on_policy {
 
 on_policy!(Reinforce, policy);
 on_policy!(ActorCritic, actor);
-on_policy!(Ppo, actor);
+
+impl OnPolicy for Ppo {
+    fn collect(&mut self, env: &mut VecEnv) -> Rollout {
+        Ppo::collect(self, env)
+    }
+    fn update(&mut self, ro: &Rollout) -> Metrics {
+        Ppo::update(self, ro)
+    }
+    fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+        Ppo::prob_table(self)
+    }
+    fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; 5]> {
+        Ppo::probs(self, states, goals)
+    }
+    fn export_policy(&self) -> Params {
+        Ppo::export_policy(self)
+    }
+    fn export_all(&self) -> Params {
+        Ppo::export_all(self)
+    }
+    fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
+        Ppo::import_policy(self, p)
+    }
+    fn timings(&self) -> Timings {
+        Ppo::timings(self)
+    }
+}
+
+/// Evaluates an on-policy agent (through its table when it has one).
+pub fn evaluate_agent(
+    agent: &mut dyn OnPolicy,
+    eval_env: &VecEnv,
+    spec: &EvalSpec,
+    seed: u64,
+    steps: u64,
+) -> EvalResult {
+    match agent.prob_table() {
+        Some(t) => evaluate(eval_env, &t, spec.episodes, spec.deterministic, seed, steps),
+        None => evaluate_with(
+            eval_env,
+            spec.episodes,
+            spec.deterministic,
+            seed,
+            steps,
+            |s, g| agent.probs(s, g),
+        ),
+    }
+}
 
 /// Evaluation schedule.
 #[derive(Debug, Clone, Copy)]
@@ -74,14 +132,7 @@ pub fn train_on_policy(
     spec: &EvalSpec,
     mut on_update: impl FnMut(&Metrics, u64),
 ) -> Vec<EvalResult> {
-    let mut curve = vec![evaluate(
-        eval_env,
-        &agent.prob_table(),
-        spec.episodes,
-        spec.deterministic,
-        spec.seed,
-        0,
-    )];
+    let mut curve = vec![evaluate_agent(agent, eval_env, spec, spec.seed, 0)];
     let mut steps = 0u64;
     let mut next_eval = spec.every;
     while steps < total_steps {
@@ -90,11 +141,10 @@ pub fn train_on_policy(
         steps += ro.len() as u64;
         on_update(&m, steps);
         if steps >= next_eval {
-            curve.push(evaluate(
+            curve.push(evaluate_agent(
+                agent,
                 eval_env,
-                &agent.prob_table(),
-                spec.episodes,
-                spec.deterministic,
+                spec,
                 spec.seed ^ steps,
                 steps,
             ));
