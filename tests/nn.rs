@@ -285,7 +285,13 @@ fn cnn_gradients_and_nature_shapes() {
         0.01,
         &mut Rng::new(1),
     );
-    assert_eq!(net.head.inputs(), 11 * 11 * 64);
+    assert_eq!(net.head.inputs(), 5 * 5 * 64);
+    // Every size from 7 px up gets a stack that fits.
+    for m in 7..100 {
+        let l = nature_layers(m, m + 3).unwrap();
+        let net = CnnNet::new((3, m, m + 3), &l, &[8], 5, 0.01, &mut Rng::new(1));
+        assert!(net.head.inputs() >= 64, "{m} px");
+    }
     assert!(nature_layers(6, 40).is_none());
     // Finite differences on a small network.
     let mut rng = Rng::new(5);

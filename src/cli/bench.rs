@@ -3,7 +3,7 @@
 use anyhow::{bail, Result};
 use clap::Args;
 use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentMap};
-use empower::gridworld::rewards::normalised;
+use empower::gridworld::rewards::{normalised, GoalReward};
 use empower::gridworld::{GridMap, Gridworld};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
 use empower::rl::dqn::{Dqn, DqnConfig};
@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// What to measure: empowerment (default: everything available).
+    /// What to measure: empowerment (default), learn, rgb (the CNN part of learn).
     pub what: Vec<String>,
     /// Map to measure on.
     #[arg(long, default_value = "paper")]
@@ -39,7 +39,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
         match w.as_str() {
             "empowerment" => bench_empowerment(&a)?,
             "learn" => bench_learn(&a)?,
-            other => bail!("unknown bench {other:?}: expected empowerment or learn"),
+            // Only the CNN part of `learn`, on --map.
+            "rgb" => bench_rgb(&Gridworld::new(GridMap::load(&a.map)?, 0.0)?)?,
+            other => bail!("unknown bench {other:?}: expected empowerment, learn or rgb"),
         }
     }
     Ok(())
@@ -313,6 +315,81 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
             steps as f64 / t.elapsed().as_secs_f64()
         );
     }
-    println!("(the CNN/RGB variants of PPO and DQN are not implemented yet.)");
+    bench_rgb(&world)?;
+    if world.map.name != "four_rooms" {
+        // The map of the reduced experiments.
+        bench_rgb(&Gridworld::new(GridMap::load("four_rooms")?, 0.0)?)?;
+    }
+    Ok(())
+}
+
+/// PPO and DQN with the Nature CNN on RGB, the paper's settings, goals
+/// drawn per episode (the fine-tuning protocol; cost is the same).
+fn bench_rgb(world: &Gridworld) -> Result<()> {
+    use empower::rl::env::Task;
+    use empower::rl::pixels::CnnConfig;
+    let cnn = CnnConfig::default();
+    let layers = cnn.layers_for(world).map_err(anyhow::Error::msg)?;
+    let goals: Vec<usize> = (0..world.num_states()).collect();
+    let tasks = std::sync::Arc::new(Task::goals(world, &goals, GoalReward::Dense));
+    println!(
+        "RGB ({}x{} px, 1 px/cell), Nature CNN convs {:?} (out, kernel, stride) + FC {}, goals drawn per episode:",
+        world.map.rows, world.map.cols, layers, cnn.hidden
+    );
+    let env_of = |num_envs| {
+        VecEnv::with_tasks(
+            world.clone(),
+            tasks.clone(),
+            EnvConfig {
+                num_envs,
+                ..Default::default()
+            },
+            1,
+        )
+    };
+    let mut ppo = Ppo::new_cnn(PpoConfig::default(), world, 1);
+    let mut env = env_of(4);
+    let ro = ppo.collect(&mut env);
+    ppo.update(&ro);
+    let t = Instant::now();
+    let updates = 2;
+    for _ in 0..updates {
+        let ro = ppo.collect(&mut env);
+        ppo.update(&ro);
+    }
+    let secs = t.elapsed().as_secs_f64();
+    println!(
+        "{:<22} {:>9.0} env-steps/s  ({} '{}', 4 envs, 1024 transitions/update, 10 epochs x 64; {:.2} s/update)",
+        "ppo (RGB CNN)",
+        (updates * 1024) as f64 / secs,
+        world.num_states(),
+        world.map.name,
+        secs / updates as f64
+    );
+    for gs in [1usize, 10] {
+        let mut dqn = Dqn::new_cnn(
+            DqnConfig {
+                gradient_steps: gs,
+                ..Default::default()
+            },
+            world,
+            1,
+        );
+        let mut env = env_of(1);
+        let mut out = StepOut::default();
+        for _ in 0..200 {
+            dqn.step(&mut env, &mut out);
+        }
+        let steps = 1200 / gs;
+        let t = Instant::now();
+        for _ in 0..steps {
+            dqn.step(&mut env, &mut out);
+        }
+        println!(
+            "{:<22} {:>9.0} env-steps/s  (1 env, train every 4 steps, batch 32, {gs} gradient step(s) per update)",
+            format!("dqn RGB ({gs} grad step)"),
+            steps as f64 / t.elapsed().as_secs_f64()
+        );
+    }
     Ok(())
 }

@@ -5,14 +5,19 @@ use super::conv::Conv2d;
 use super::{Activation, Input, Mat, Mlp, MlpCache, ParamError, Params, Rng, F};
 
 /// (out channels, kernel, stride) of the three convolutions for an image of
-/// `h` × `w` pixels: the Nature shapes (8/4, 4/2, 3/1) from 36 px up (84 px
-/// gives 20 → 9 → 7); (4/2, 3/1, 3/1) from 11 px (a 33-cell map at 1 px per
-/// cell gives 15 → 13 → 11); (3/1, 3/1, 3/1) below, down to 7 px.
+/// `h` × `w` pixels. Nature (8/4, 4/2, 3/1) needs ≥ 36 px (84 px gives
+/// 20 → 9 → 7). Smaller images keep the channels and the shrink-then-refine
+/// pattern with smaller kernels and strides: (5/2, 3/2, 3/1) from 20 px (the
+/// 33-cell paper map at 1 px per cell gives 15 → 7 → 5, 1600 features);
+/// (4/2, 3/1, 3/1) from 12 px (13 px gives 5 → 3 → 1); (3/1, 3/1, 3/1)
+/// from 7 px. Below 7 px there is no sensible stack.
 pub fn nature_layers(h: usize, w: usize) -> Option<[(usize, usize, usize); 3]> {
     let m = h.min(w);
     if m >= 36 {
         Some([(32, 8, 4), (64, 4, 2), (64, 3, 1)])
-    } else if m >= 11 {
+    } else if m >= 20 {
+        Some([(32, 5, 2), (64, 3, 2), (64, 3, 1)])
+    } else if m >= 12 {
         Some([(32, 4, 2), (64, 3, 1), (64, 3, 1)])
     } else if m >= 7 {
         Some([(32, 3, 1), (64, 3, 1), (64, 3, 1)])

@@ -18,7 +18,7 @@ pub struct Conv2d {
     pub gw: Mat,
     pub gb: Mat,
     cols: Mat,
-    y: Mat,
+    dcols: Mat,
 }
 
 impl Conv2d {
@@ -49,7 +49,7 @@ impl Conv2d {
             gw: Mat::zeros(k, out_ch),
             gb: Mat::zeros(1, out_ch),
             cols: Mat::zeros(0, 0),
-            y: Mat::zeros(0, 0),
+            dcols: Mat::zeros(0, 0),
         }
     }
 
@@ -63,7 +63,9 @@ impl Conv2d {
         self.out_ch * self.out_h() * self.out_w()
     }
 
-    /// Fills `cols` (B·P × C·k·k) from x (B × C·H·W).
+    /// Fills `cols` (P·B × C·k·k, row = position·B + sample) from x
+    /// (B × C·H·W). With this row order every copy is a contiguous run of
+    /// B floats, and the gemm's output is already laid out as `out`.
     fn im2col(&mut self, x: &Mat) {
         let (b, p, k) = (
             x.nrows(),
@@ -74,14 +76,15 @@ impl Conv2d {
             self.cols = Mat::zeros(b * p, k);
         }
         let mut cols = std::mem::take(&mut self.cols);
-        let data = cols.as_mut_slice();
-        self.for_each_tap(b, |ci, xi| data[ci] = x[xi]);
+        let (data, xs) = (cols.as_mut_slice(), x.as_slice());
+        self.for_each_tap(b, |ci, xi| data[ci..ci + b].copy_from_slice(&xs[xi..xi + b]));
         self.cols = cols;
     }
 
-    /// Visits every (im2col index, input index) pair of a batch of `b`:
-    /// im2col gathers along it, col2im scatters back along it.
-    fn for_each_tap(&self, b: usize, mut f: impl FnMut(usize, (usize, usize))) {
+    /// Visits every (im2col offset, input offset) pair of a batch of `b`,
+    /// each the start of a run of `b` samples: im2col gathers along it,
+    /// col2im scatters back along it.
+    fn for_each_tap(&self, b: usize, mut f: impl FnMut(usize, usize)) {
         let (p, ow, ks, st) = (
             self.out_h() * self.out_w(),
             self.out_w(),
@@ -89,18 +92,16 @@ impl Conv2d {
             self.stride,
         );
         let rows = b * p;
-        for n in 0..b {
-            for c in 0..self.in_ch {
-                for ky in 0..ks {
-                    for kx in 0..ks {
-                        let col = (c * ks + ky) * ks + kx;
-                        for pi in 0..p {
-                            let (iy, ix) = ((pi / ow) * st + ky, (pi % ow) * st + kx);
-                            f(
-                                col * rows + n * p + pi,
-                                (n, (c * self.in_h + iy) * self.in_w + ix),
-                            );
-                        }
+        for c in 0..self.in_ch {
+            for ky in 0..ks {
+                for kx in 0..ks {
+                    let col = (c * ks + ky) * ks + kx;
+                    for pi in 0..p {
+                        let (iy, ix) = ((pi / ow) * st + ky, (pi % ow) * st + kx);
+                        f(
+                            col * rows + pi * b,
+                            ((c * self.in_h + iy) * self.in_w + ix) * b,
+                        );
                     }
                 }
             }
@@ -111,22 +112,17 @@ impl Conv2d {
     pub fn forward(&mut self, x: &Mat, out: &mut Mat) {
         let (b, p) = (x.nrows(), self.out_h() * self.out_w());
         self.im2col(x);
-        let cols = std::mem::take(&mut self.cols);
-        gemm(1.0, View::of(&cols), View::of(&self.w), 0.0, &mut self.y);
-        self.cols = cols;
-        if out.shape() != (b, self.out_ch * p) {
-            *out = Mat::zeros(b, self.out_ch * p);
+        // (P·B × OC) column-major is (B × OC·P) column-major: the same buffer.
+        let mut y = std::mem::replace(out, Mat::zeros(0, 0));
+        if y.shape() != (b * p, self.out_ch) {
+            y = Mat::zeros(b * p, self.out_ch);
         }
-        let rows = b * p;
-        let y = self.y.as_slice();
-        for oc in 0..self.out_ch {
+        gemm(1.0, View::of(&self.cols), View::of(&self.w), 0.0, &mut y);
+        for (oc, col) in y.as_mut_slice().chunks_exact_mut((b * p).max(1)).enumerate() {
             let bias = self.b[(0, oc)];
-            for n in 0..b {
-                for pi in 0..p {
-                    out[(n, oc * p + pi)] = y[oc * rows + n * p + pi] + bias;
-                }
-            }
+            col.iter_mut().for_each(|v| *v += bias);
         }
+        *out = y.reshape_generic(nalgebra::Dyn(b), nalgebra::Dyn(self.out_ch * p));
     }
 
     /// Accumulates gW, gb from d(out); writes d(x) if asked. Must follow
@@ -134,38 +130,28 @@ impl Conv2d {
     pub fn backward(&mut self, dout: &Mat, dx: Option<&mut Mat>) {
         let (b, p) = (dout.nrows(), self.out_h() * self.out_w());
         let rows = b * p;
-        let mut dy = Mat::zeros(rows, self.out_ch);
-        {
-            let d = dy.as_mut_slice();
-            for oc in 0..self.out_ch {
-                for n in 0..b {
-                    for pi in 0..p {
-                        d[oc * rows + n * p + pi] = dout[(n, oc * p + pi)];
-                    }
-                }
-            }
-        }
-        gemm(
-            1.0,
-            View::of(&self.cols).t(),
-            View::of(&dy),
-            1.0,
-            &mut self.gw,
-        );
-        for (oc, col) in dy.as_slice().chunks_exact(rows.max(1)).enumerate() {
+        let dy = View::reshaped(dout, rows, self.out_ch);
+        gemm(1.0, View::of(&self.cols).t(), dy, 1.0, &mut self.gw);
+        for (oc, col) in dout.as_slice().chunks_exact(rows.max(1)).enumerate() {
             self.gb[(0, oc)] += col.iter().sum::<F>();
         }
         if let Some(dx) = dx {
-            let mut dcols = Mat::zeros(0, 0);
-            gemm(1.0, View::of(&dy), View::of(&self.w).t(), 0.0, &mut dcols);
+            let mut dcols = std::mem::take(&mut self.dcols);
+            gemm(1.0, dy, View::of(&self.w).t(), 0.0, &mut dcols);
             let feat = self.in_ch * self.in_h * self.in_w;
             if dx.shape() != (b, feat) {
                 *dx = Mat::zeros(b, feat);
             } else {
                 dx.as_mut_slice().fill(0.0);
             }
-            let dc = dcols.as_slice();
-            self.for_each_tap(b, |ci, xi| dx[xi] += dc[ci]);
+            let (dc, d) = (dcols.as_slice(), dx.as_mut_slice());
+            self.for_each_tap(b, |ci, xi| {
+                for (t, &v) in d[xi..xi + b].iter_mut().zip(&dc[ci..ci + b]) {
+                    *t += v;
+                }
+            });
+            // Keep the buffer for the next backward.
+            self.dcols = dcols;
         }
     }
 

@@ -43,6 +43,17 @@ impl<'a> View<'a> {
             cs: m.nrows() as isize,
         }
     }
+    /// The same column-major data read as `rows` × `cols`.
+    pub fn reshaped(m: &'a Mat, rows: usize, cols: usize) -> View<'a> {
+        assert_eq!(rows * cols, m.len(), "reshape keeps the element count");
+        View {
+            data: m.as_slice(),
+            rows,
+            cols,
+            rs: 1,
+            cs: rows as isize,
+        }
+    }
     /// The transpose (strides swapped).
     pub fn t(self) -> View<'a> {
         View {
