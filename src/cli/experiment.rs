@@ -76,8 +76,13 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         std::env::set_var("MATMUL_NUM_THREADS", "1");
     }
     let (world, goals, jobs) = plan(&cfg, shard)?;
+    let goal_text = if cfg.algorithm.random_goals() {
+        format!("1 run (goal drawn per episode from {} cells)", goals.len())
+    } else {
+        format!("{} goals", goals.len())
+    };
     println!(
-        "experiment {} ({:?}) on '{}' ({} cells, slip {}): {} seeds × {} variants × {} goals = {} fine-tuning runs in this shard ({}/{})",
+        "experiment {} ({:?}) on '{}' ({} cells, slip {}): {} seeds × {} variants × {goal_text} = {} fine-tuning runs in this shard ({}/{})",
         cfg.name,
         cfg.algorithm,
         world.map.name,
@@ -85,7 +90,6 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         cfg.slip,
         cfg.seeds.len(),
         cfg.variants.len(),
-        goals.len(),
         jobs.len(),
         shard.index,
         shard.count

@@ -1,9 +1,12 @@
 //! Command-line interface (SPEC §2.2).
 
+mod bag;
 mod bench;
 mod experiment;
+mod launch;
 mod map;
 mod progress;
+mod run;
 
 use clap::{Parser, Subcommand};
 
@@ -26,6 +29,12 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Run a sweep (seeds × variants × goals) from a YAML file, or merge shards.
     Experiment(experiment::ExperimentArgs),
+    /// Run the whole system from a launch file (the main job).
+    Launch(launch::LaunchArgs),
+    /// Run one node (env, reward, learner, evaluator, recorder).
+    Run(run::RunArgs),
+    /// Inspect a recorded bag: info, plot, export.
+    Bag(bag::BagArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -33,5 +42,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Map(a) => map::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Experiment(a) => experiment::run(a),
+        Command::Launch(a) => launch::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Bag(a) => bag::run(a),
     }
 }

@@ -93,6 +93,10 @@ pub struct Variant {
     /// Reward (maximising) or π* horizon (achieving); default discounted.
     #[serde(default = "default_emp")]
     pub empowerment: Empowerment,
+    /// PPO fine-tuning loads the pre-trained critic too (overrides
+    /// `ppo.load_critic` for this variant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_critic: Option<bool>,
 }
 
 fn default_emp() -> Empowerment {

@@ -126,35 +126,17 @@ enum Learner {
 
 impl Learner {
     fn new(cfg: &ExperimentConfig, world: &Gridworld, seed: u64) -> Learner {
-        use crate::rl::reinforce::ReinforceConfig;
-        let n = world.num_states();
-        let on = |a: Box<dyn OnPolicy + Send>| Learner::OnPolicy(a);
         match cfg.algorithm {
-            Algorithm::Reinforce => on(Box::new(Reinforce::new(
-                ReinforceConfig {
-                    baseline: false,
-                    ..cfg.reinforce.clone()
-                },
-                n,
+            Algorithm::DqnMlp => Learner::Dqn(Box::new(Dqn::new(
+                cfg.dqn.clone(),
+                world.num_states(),
                 seed,
             ))),
-            Algorithm::ReinforceBaseline => on(Box::new(Reinforce::new(
-                ReinforceConfig {
-                    baseline: true,
-                    ..cfg.reinforce.clone()
-                },
-                n,
-                seed,
-            ))),
-            Algorithm::ActorCritic => on(Box::new(ActorCritic::new(
-                cfg.actor_critic.clone(),
-                n,
-                seed,
-            ))),
-            Algorithm::PpoMlp => on(Box::new(Ppo::new(cfg.ppo.clone(), n, seed))),
-            Algorithm::DqnMlp => Learner::Dqn(Box::new(Dqn::new(cfg.dqn.clone(), n, seed))),
-            Algorithm::Ppo => on(Box::new(Ppo::new_cnn(cfg.ppo.clone(), world, seed))),
             Algorithm::Dqn => Learner::Dqn(Box::new(Dqn::new_cnn(cfg.dqn.clone(), world, seed))),
+            a => Learner::OnPolicy(
+                on_policy_agent(a, &cfg.reinforce, &cfg.actor_critic, &cfg.ppo, world, seed)
+                    .expect("on-policy algorithm"),
+            ),
         }
     }
 
@@ -195,6 +177,41 @@ impl Learner {
             Learner::Dqn(d) => d.import_q(p),
         }
     }
+}
+
+/// The on-policy learner of an algorithm (`None` for DQN).
+pub fn on_policy_agent(
+    algorithm: Algorithm,
+    reinforce: &crate::rl::reinforce::ReinforceConfig,
+    actor_critic: &crate::rl::actor_critic::ActorCriticConfig,
+    ppo: &crate::rl::ppo::PpoConfig,
+    world: &Gridworld,
+    seed: u64,
+) -> Option<Box<dyn OnPolicy + Send>> {
+    use crate::rl::reinforce::ReinforceConfig;
+    let n = world.num_states();
+    Some(match algorithm {
+        Algorithm::Reinforce => Box::new(Reinforce::new(
+            ReinforceConfig {
+                baseline: false,
+                ..reinforce.clone()
+            },
+            n,
+            seed,
+        )),
+        Algorithm::ReinforceBaseline => Box::new(Reinforce::new(
+            ReinforceConfig {
+                baseline: true,
+                ..reinforce.clone()
+            },
+            n,
+            seed,
+        )),
+        Algorithm::ActorCritic => Box::new(ActorCritic::new(actor_critic.clone(), n, seed)),
+        Algorithm::PpoMlp => Box::new(Ppo::new(ppo.clone(), n, seed)),
+        Algorithm::Ppo => Box::new(Ppo::new_cnn(ppo.clone(), world, seed)),
+        Algorithm::Dqn | Algorithm::DqnMlp => return None,
+    })
 }
 
 /// Progress counters shared with a UI.
@@ -253,9 +270,7 @@ pub fn run_experiment(
         maps.insert(e, (normalised(&values), policy));
     }
     // Pre-train once per (seed, variant) that this shard needs.
-    let mut keys: Vec<(u64, usize)> = jobs.iter().map(|j| (j.seed, j.variant)).collect();
-    keys.sort_unstable();
-    keys.dedup();
+    let keys = pretrain_keys(cfg, jobs.as_slice());
     let pretrained: HashMap<(u64, usize), Option<Params>> = keys
         .par_iter()
         .map(|&(seed, vi)| {
@@ -305,12 +320,22 @@ pub fn run_experiment(
         .par_iter()
         .map(|job| {
             let goal_key = job.goal.map_or(u64::MAX, |g| g as u64);
+            let variant_cfg;
+            let cfg = match cfg.variants[job.variant].load_critic {
+                Some(load_critic) => {
+                    let mut c = cfg.clone();
+                    c.ppo.load_critic = load_critic;
+                    variant_cfg = c;
+                    &variant_cfg
+                }
+                None => cfg,
+            };
             let mut agent = Learner::new(
                 cfg,
                 &world,
                 job.seed.wrapping_mul(1_000_003).wrapping_add(goal_key),
             );
-            if let Some(w) = &pretrained[&(job.seed, job.variant)] {
+            if let Some(w) = &pretrained[&(job.seed, same_pretraining(cfg, job.variant))] {
                 agent.import(w).expect("same architecture");
             }
             let tasks = match job.goal {
@@ -367,13 +392,32 @@ fn activation(cfg: &ExperimentConfig) -> crate::nn::Activation {
 
 /// Total environment steps this shard will run (for progress bars).
 pub fn total_steps(cfg: &ExperimentConfig, jobs: &[Job]) -> u64 {
-    let mut keys: Vec<(u64, usize)> = jobs.iter().map(|j| (j.seed, j.variant)).collect();
-    keys.sort_unstable();
-    keys.dedup();
+    let keys = pretrain_keys(cfg, jobs);
     let pre = keys
         .iter()
         .filter(|(_, v)| cfg.variants[*v].pretrain == Pretrain::Maximising)
         .count() as u64
         * cfg.pretrain_steps;
     pre + jobs.len() as u64 * cfg.finetune_steps
+}
+
+/// The first variant pre-trained the same way as `vi` (variants that differ
+/// only in how fine-tuning loads the weights share one pre-training).
+fn same_pretraining(cfg: &ExperimentConfig, vi: usize) -> usize {
+    let v = &cfg.variants[vi];
+    cfg.variants
+        .iter()
+        .position(|u| u.pretrain == v.pretrain && u.empowerment == v.empowerment)
+        .unwrap_or(vi)
+}
+
+/// (seed, variant) of every pre-training the jobs need.
+fn pretrain_keys(cfg: &ExperimentConfig, jobs: &[Job]) -> Vec<(u64, usize)> {
+    let mut keys: Vec<(u64, usize)> = jobs
+        .iter()
+        .map(|j| (j.seed, same_pretraining(cfg, j.variant)))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys
 }

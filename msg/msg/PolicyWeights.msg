@@ -1,0 +1,17 @@
+# Flat network parameters (latched, keep-last 1 on /empower/policy).
+
+MsgHeader header
+uint64 policy_version
+# Total environment steps of the run when these weights were made.
+uint64 env_steps
+# Environment steps of the current phase.
+uint64 phase_env_steps
+# "reinforce", "actor_critic", "ppo", ...
+string algorithm
+# "pretrain" or "finetune".
+string phase
+# Architecture: one shape per tensor, in order; data is their concatenation.
+LayerShape[] shapes
+float32[] data
+# FNV-1a over the little-endian bytes of data; receivers reject a mismatch.
+uint64 checksum

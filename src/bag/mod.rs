@@ -1,0 +1,273 @@
+//! rosbag2-compatible MCAP (SPEC §2.8): profile `ros2`, `ros2msg` schemas
+//! with the full `.msg` text and dependencies, `cdr` messages (the exact
+//! wire bytes), channel metadata with the offered QoS, zstd chunks, and the
+//! `rosbag2` metadata record. Chunks are flushed at least every couple of
+//! seconds, so a killed recorder leaves a file readable up to its last
+//! complete chunk; the reader reports where such a file ends.
+
+use crate::msgs::{Cdr, CdrReader, MsgHeader};
+use crate::transport::topics::Topic;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("{path}: {message}")]
+    Io { path: String, message: String },
+    #[error("{path}: not an MCAP file or damaged before any message: {message}")]
+    Format { path: String, message: String },
+    #[error("bag has no channel for topic {0}")]
+    UnknownTopic(String),
+}
+
+/// The QoS a topic's publishers offer, in rosbag2's YAML (bag version 9).
+pub fn offered_qos_yaml(topic: &Topic) -> String {
+    let (history, depth, durability) = if topic.qos.latched {
+        ("keep_last", 1, "transient_local")
+    } else {
+        ("keep_last", topic.qos.depth, "volatile")
+    };
+    let inf = "    sec: 9223372036\n    nsec: 854775807\n";
+    format!(
+        "- history: {history}\n  depth: {depth}\n  reliability: reliable\n  durability: {durability}\n  deadline:\n{inf}  lifespan:\n{inf}  liveliness: automatic\n  liveliness_lease_duration:\n{inf}  avoid_ros_namespace_conventions: false\n"
+    )
+}
+
+struct ChannelInfo {
+    id: u16,
+    topic: Topic,
+    count: u64,
+}
+
+/// Writes a bag incrementally.
+pub struct BagWriter {
+    w: mcap::Writer<BufWriter<File>>,
+    channels: BTreeMap<String, ChannelInfo>,
+    path: String,
+    first: Option<u64>,
+    last: u64,
+    since_flush: std::time::Instant,
+}
+
+fn io_err(path: &str, e: impl std::fmt::Display) -> BagError {
+    BagError::Io {
+        path: path.to_string(),
+        message: e.to_string(),
+    }
+}
+
+impl BagWriter {
+    /// A bag for these topics; `schemas` maps ROS types to schema text.
+    pub fn create(
+        path: &Path,
+        topics: &[Topic],
+        schemas: &[(String, String)],
+    ) -> Result<BagWriter, BagError> {
+        let p = path.display().to_string();
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| io_err(&p, e))?;
+        }
+        let file = File::create(path).map_err(|e| io_err(&p, e))?;
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .chunk_size(Some(4 << 20))
+            .profile("ros2")
+            .library("empower")
+            .create(BufWriter::new(file))
+            .map_err(|e| io_err(&p, e))?;
+        let mut schema_ids = BTreeMap::new();
+        for (ty, text) in schemas {
+            let id = w
+                .add_schema(ty, "ros2msg", text.as_bytes())
+                .map_err(|e| io_err(&p, e))?;
+            schema_ids.insert(ty.clone(), id);
+        }
+        let mut channels = BTreeMap::new();
+        for t in topics {
+            let schema = schema_ids.get(&t.ros_type).copied().unwrap_or(0);
+            let meta = BTreeMap::from([
+                ("offered_qos_profiles".to_string(), offered_qos_yaml(t)),
+                ("topic_type_hash".to_string(), String::new()),
+            ]);
+            let id = w
+                .add_channel(schema, &t.name, "cdr", &meta)
+                .map_err(|e| io_err(&p, e))?;
+            channels.insert(
+                t.name.clone(),
+                ChannelInfo {
+                    id,
+                    topic: t.clone(),
+                    count: 0,
+                },
+            );
+        }
+        Ok(BagWriter {
+            w,
+            channels,
+            path: p,
+            first: None,
+            last: 0,
+            since_flush: std::time::Instant::now(),
+        })
+    }
+
+    /// Appends one message (`publish_time` from its header stamp).
+    pub fn write(&mut self, topic: &str, log_time: u64, publish_time: u64, data: &[u8]) -> Result<(), BagError> {
+        let ch = self
+            .channels
+            .get_mut(topic)
+            .ok_or_else(|| BagError::UnknownTopic(topic.to_string()))?;
+        ch.count += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: ch.id,
+            sequence: ch.count as u32,
+            log_time,
+            publish_time,
+        };
+        self.w
+            .write_to_known_channel(&header, data)
+            .map_err(|e| io_err(&self.path, e))?;
+        self.first.get_or_insert(log_time);
+        self.last = self.last.max(log_time);
+        // Bound what a crash can lose.
+        if self.since_flush.elapsed() > std::time::Duration::from_secs(2) {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the current chunk: everything written so far survives a kill.
+    pub fn flush(&mut self) -> Result<(), BagError> {
+        self.since_flush = std::time::Instant::now();
+        self.w.flush().map_err(|e| io_err(&self.path, e))
+    }
+
+    /// Writes the `rosbag2` metadata record and the summary.
+    pub fn finish(mut self) -> Result<(), BagError> {
+        let first = self.first.unwrap_or(0);
+        let total: u64 = self.channels.values().map(|c| c.count).sum();
+        let mut yaml = format!(
+            "version: 9\nstorage_identifier: mcap\nduration:\n  nanoseconds: {}\nstarting_time:\n  nanoseconds_since_epoch: {first}\nmessage_count: {total}\ntopics_with_message_count:\n",
+            self.last.saturating_sub(first)
+        );
+        for c in self.channels.values() {
+            let qos: String = offered_qos_yaml(&c.topic)
+                .lines()
+                .map(|l| format!("        {l}\n"))
+                .collect();
+            yaml.push_str(&format!(
+                "  - topic_metadata:\n      name: {}\n      type: {}\n      serialization_format: cdr\n      offered_qos_profiles:\n{qos}      type_description_hash: \"\"\n    message_count: {}\n",
+                c.topic.name, c.topic.ros_type, c.count
+            ));
+        }
+        yaml.push_str("compression_format: \"\"\ncompression_mode: \"\"\nrelative_file_paths: []\nfiles: []\ncustom_data: {}\nros_distro: \"\"\n");
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: "rosbag2".into(),
+                metadata: BTreeMap::from([("serialized_metadata".to_string(), yaml)]),
+            })
+            .map_err(|e| io_err(&self.path, e))?;
+        self.w.finish().map_err(|e| io_err(&self.path, e))?;
+        Ok(())
+    }
+}
+
+/// One recorded message.
+#[derive(Debug, Clone)]
+pub struct BagMessage {
+    pub topic: String,
+    pub ros_type: String,
+    pub log_time: u64,
+    pub publish_time: u64,
+    pub data: Vec<u8>,
+}
+
+/// Every readable message; `Some(reason)` if the file ends early (a
+/// killed recorder): the messages before that point are all returned.
+pub fn read_bag(path: &Path) -> Result<(Vec<BagMessage>, Option<String>), BagError> {
+    let p = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| io_err(&p, e))?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| BagError::Format {
+        path: p.clone(),
+        message: e.to_string(),
+    })?;
+    let mut out = Vec::new();
+    let mut truncated = None;
+    for m in stream {
+        match m {
+            Ok(m) => out.push(BagMessage {
+                topic: m.channel.topic.clone(),
+                ros_type: m
+                    .channel
+                    .schema
+                    .as_ref()
+                    .map(|s| s.name.clone())
+                    .unwrap_or_default(),
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+                data: m.data.into_owned(),
+            }),
+            Err(e) => {
+                truncated = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    Ok((out, truncated))
+}
+
+/// The header every empower message starts with.
+pub fn peek_header(data: &[u8]) -> Option<MsgHeader> {
+    let mut r = CdrReader::new(data, "message").ok()?;
+    MsgHeader::read(&mut r).ok()
+}
+
+/// Per-topic figures of a bag.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TopicInfo {
+    pub topic: String,
+    pub ros_type: String,
+    pub count: u64,
+    pub bytes: u64,
+    /// Missing sequence numbers, summed over publishers.
+    pub gaps: u64,
+    pub publishers: Vec<String>,
+}
+
+/// Topics, counts, duration (s) and sequence gaps per publisher.
+pub fn info(messages: &[BagMessage]) -> (Vec<TopicInfo>, f64) {
+    let mut topics: BTreeMap<String, TopicInfo> = BTreeMap::new();
+    let mut seqs: BTreeMap<(String, String), Vec<u64>> = BTreeMap::new();
+    let (mut t0, mut t1) = (u64::MAX, 0u64);
+    for m in messages {
+        let e = topics.entry(m.topic.clone()).or_insert_with(|| TopicInfo {
+            topic: m.topic.clone(),
+            ros_type: m.ros_type.clone(),
+            ..Default::default()
+        });
+        e.count += 1;
+        e.bytes += m.data.len() as u64;
+        t0 = t0.min(m.log_time);
+        t1 = t1.max(m.log_time);
+        if let Some(h) = peek_header(&m.data) {
+            seqs.entry((m.topic.clone(), h.publisher)).or_default().push(h.seq);
+        }
+    }
+    for ((topic, publisher), mut s) in seqs {
+        s.sort_unstable();
+        s.dedup();
+        let span = s.last().map_or(0, |l| l - s[0] + 1);
+        let e = topics.get_mut(&topic).expect("seen above");
+        e.gaps += span - s.len() as u64;
+        e.publishers.push(publisher);
+    }
+    let dur = if t1 >= t0 && t0 != u64::MAX {
+        (t1 - t0) as f64 / 1e9
+    } else {
+        0.0
+    };
+    (topics.into_values().collect(), dur)
+}

@@ -1,0 +1,252 @@
+//! Launch files (SPEC §2.7), in the spirit of ROS 2 YAML launch:
+//!
+//! ```yaml
+//! run_id: quickstart
+//! transport: {kind: iceoryx2}
+//! params: quickstart_params.yaml        # `<node>: ros__parameters:` file
+//! launch:
+//!   - node: {exec: reward}
+//!   - node: {exec: env, name: env_0, param: [{name: worker_id, value: 0}]}
+//!   - node: {exec: learner, respawn: true}
+//! ```
+//!
+//! Each node's parameters are the params file's sections for it, then the
+//! node's `param:` entries (`{name, value}` or `{from: file}`); the
+//! launcher writes the merged file into the run folder and validates it
+//! before anything starts.
+
+use crate::nodes::params::{NodeParams, ParamsError, TransportParams};
+use crate::nodes::NodeKind;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error("{file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("{file}: launch[{index}]: {message}")]
+    Node {
+        file: String,
+        index: usize,
+        message: String,
+    },
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+}
+
+/// A `param:` entry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub enum ParamEntry {
+    Value {
+        name: String,
+        value: serde_yaml::Value,
+    },
+    From {
+        from: String,
+    },
+}
+
+/// A `node:` entry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeEntry {
+    /// Package (must be `empower` if given).
+    #[serde(default)]
+    pub pkg: Option<String>,
+    /// env | reward | learner | evaluator | recorder.
+    pub exec: String,
+    /// Unique node name (default: exec).
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub param: Vec<ParamEntry>,
+    /// Restart the node if it dies.
+    #[serde(default)]
+    pub respawn: bool,
+    /// Seconds before a respawn.
+    #[serde(default = "one")]
+    pub respawn_delay: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchItem {
+    pub node: NodeEntry,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    /// Identifies the run (message headers, run folder name).
+    pub run_id: String,
+    /// Folder under which `<run_id>/` is created.
+    #[serde(default = "runs")]
+    pub runs_dir: String,
+    #[serde(default)]
+    pub transport: TransportParams,
+    /// Params file for every node (relative to the launch file).
+    #[serde(default)]
+    pub params: Option<String>,
+    pub launch: Vec<LaunchItem>,
+}
+
+fn runs() -> String {
+    "runs".into()
+}
+
+/// A node ready to start.
+#[derive(Debug, Clone)]
+pub struct PlannedNode {
+    pub kind: NodeKind,
+    pub name: String,
+    pub params: NodeParams,
+    /// The merged params file to write (ROS 2 params-file YAML).
+    pub params_yaml: String,
+    pub respawn: bool,
+    pub respawn_delay: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub file: LaunchFile,
+    pub run_dir: PathBuf,
+    pub nodes: Vec<PlannedNode>,
+}
+
+fn section(v: &serde_yaml::Value, key: &str) -> serde_yaml::Mapping {
+    v.get(key)
+        .and_then(|s| s.get("ros__parameters"))
+        .and_then(|p| p.as_mapping())
+        .cloned()
+        .unwrap_or_default()
+}
+
+/// Parses and validates a launch file; every node's parameters are
+/// checked (unknown keys are errors naming them).
+pub fn plan(path: &Path) -> Result<Plan, LaunchError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| LaunchError::Parse {
+        file: file.clone(),
+        message: e.to_string(),
+    })?;
+    plan_text(&text, &file, path.parent().unwrap_or(Path::new(".")))
+}
+
+pub fn plan_text(text: &str, file: &str, base: &Path) -> Result<Plan, LaunchError> {
+    let lf: LaunchFile = serde_yaml::from_str(text).map_err(|e| LaunchError::Parse {
+        file: file.to_string(),
+        message: e.to_string(),
+    })?;
+    let read_yaml = |rel: &str| -> Result<(serde_yaml::Value, String), LaunchError> {
+        let p = base.join(rel);
+        let name = p.display().to_string();
+        let t = std::fs::read_to_string(&p).map_err(|e| LaunchError::Parse {
+            file: name.clone(),
+            message: e.to_string(),
+        })?;
+        let v = serde_yaml::from_str(&t).map_err(|e| LaunchError::Parse {
+            file: name.clone(),
+            message: e.to_string(),
+        })?;
+        Ok((v, name))
+    };
+    let base_params = match &lf.params {
+        Some(p) => Some(read_yaml(p)?),
+        None => None,
+    };
+    let run_dir = Path::new(&lf.runs_dir).join(&lf.run_id);
+    let mut nodes = Vec::new();
+    let mut names = std::collections::BTreeSet::new();
+    for (i, item) in lf.launch.iter().enumerate() {
+        let n = &item.node;
+        let node_err = |message: String| LaunchError::Node {
+            file: file.to_string(),
+            index: i,
+            message,
+        };
+        if let Some(pkg) = &n.pkg {
+            if pkg != "empower" {
+                return Err(node_err(format!("pkg {pkg:?}: only `empower` nodes can be launched")));
+            }
+        }
+        let kind = NodeKind::parse(&n.exec).ok_or_else(|| {
+            node_err(format!(
+                "exec {:?}: expected one of env, reward, learner, evaluator, recorder",
+                n.exec
+            ))
+        })?;
+        let name = n.name.clone().unwrap_or_else(|| n.exec.clone());
+        if !names.insert(name.clone()) {
+            return Err(node_err(format!("node name {name:?} is used twice")));
+        }
+        // Merge: /**, kind, name of the params file; then this entry.
+        let mut all = serde_yaml::Mapping::new();
+        let mut own = serde_yaml::Mapping::new();
+        if let Some((v, _)) = &base_params {
+            for key in ["/**", n.exec.as_str(), name.as_str()] {
+                for (k, val) in section(v, key) {
+                    all.insert(k, val);
+                }
+            }
+        }
+        for p in &n.param {
+            match p {
+                ParamEntry::Value { name, value } => {
+                    own.insert(name.as_str().into(), value.clone());
+                }
+                ParamEntry::From { from } => {
+                    let (v, _) = read_yaml(from)?;
+                    for key in ["/**", n.exec.as_str(), name.as_str()] {
+                        for (k, val) in section(&v, key) {
+                            own.insert(k, val);
+                        }
+                    }
+                }
+            }
+        }
+        for (k, v) in own {
+            all.insert(k, v);
+        }
+        all.insert("run_id".into(), lf.run_id.clone().into());
+        all.insert("run_dir".into(), run_dir.display().to_string().into());
+        all.insert(
+            "transport".into(),
+            serde_yaml::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
+        );
+        let mut doc = serde_yaml::Mapping::new();
+        let mut sec = serde_yaml::Mapping::new();
+        sec.insert("ros__parameters".into(), serde_yaml::Value::Mapping(all));
+        doc.insert(name.as_str().into(), serde_yaml::Value::Mapping(sec));
+        let params_yaml =
+            serde_yaml::to_string(&serde_yaml::Value::Mapping(doc)).map_err(|e| node_err(e.to_string()))?;
+        let origin = match &base_params {
+            Some((_, f)) => format!("{f} + {file} (node {name})"),
+            None => format!("{file} (node {name})"),
+        };
+        let params = NodeParams::parse(&params_yaml, &origin, &n.exec, &name)?;
+        nodes.push(PlannedNode {
+            kind,
+            name,
+            params,
+            params_yaml,
+            respawn: n.respawn,
+            respawn_delay: n.respawn_delay.max(0.0),
+        });
+    }
+    if !nodes.iter().any(|n| n.kind == NodeKind::Learner) {
+        return Err(LaunchError::Parse {
+            file: file.to_string(),
+            message: "a run needs a learner node".into(),
+        });
+    }
+    Ok(Plan {
+        file: lf,
+        run_dir,
+        nodes,
+    })
+}

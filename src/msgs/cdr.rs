@@ -1,0 +1,257 @@
+//! OMG CDR (XCDR1, little endian) as ROS 2 puts it on the wire: a 4-byte
+//! encapsulation header `00 01 00 00`, then the fields in order, each
+//! primitive aligned to its size (relative to the end of the header),
+//! strings as u32 length (incl. NUL) + bytes + NUL, sequences as u32 count
+//! + elements. Reading never panics: every length is checked.
+
+/// CDR_LE encapsulation header.
+pub const ENCAPSULATION_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum CdrError {
+    #[error("{ty}: message is {len} bytes, shorter than the 4-byte CDR header")]
+    NoHeader { ty: &'static str, len: usize },
+    #[error("{ty}: encapsulation {found:02x?} is not CDR little-endian (00 01)")]
+    Encapsulation { ty: &'static str, found: [u8; 2] },
+    #[error("{ty}.{field}: truncated at byte {at} (needs {need} more, {left} left)")]
+    Truncated {
+        ty: &'static str,
+        field: &'static str,
+        at: usize,
+        need: usize,
+        left: usize,
+    },
+    #[error("{ty}.{field}: {what}")]
+    Invalid {
+        ty: &'static str,
+        field: &'static str,
+        what: String,
+    },
+    #[error("{ty}: {extra} bytes after the last field")]
+    Trailing { ty: &'static str, extra: usize },
+}
+
+/// Serialises into a byte buffer (header included).
+#[derive(Debug, Default)]
+pub struct CdrWriter {
+    pub buf: Vec<u8>,
+}
+
+impl CdrWriter {
+    pub fn new() -> CdrWriter {
+        let mut buf = Vec::with_capacity(256);
+        buf.extend_from_slice(&ENCAPSULATION_LE);
+        CdrWriter { buf }
+    }
+
+    fn align(&mut self, n: usize) {
+        let pos = self.buf.len() - 4;
+        let pad = (n - pos % n) % n;
+        self.buf.resize(self.buf.len() + pad, 0);
+    }
+
+    pub fn put_bytes_aligned(&mut self, align: usize, bytes: &[u8]) {
+        self.align(align);
+        self.buf.extend_from_slice(bytes);
+    }
+
+    pub fn put_u32(&mut self, v: u32) {
+        self.put_bytes_aligned(4, &v.to_le_bytes());
+    }
+}
+
+/// Deserialises from a byte buffer (header included).
+#[derive(Debug)]
+pub struct CdrReader<'a> {
+    data: &'a [u8],
+    pos: usize,
+    /// Message type and field being read, for errors.
+    pub ty: &'static str,
+    pub field: &'static str,
+}
+
+impl<'a> CdrReader<'a> {
+    pub fn new(data: &'a [u8], ty: &'static str) -> Result<CdrReader<'a>, CdrError> {
+        if data.len() < 4 {
+            return Err(CdrError::NoHeader {
+                ty,
+                len: data.len(),
+            });
+        }
+        if data[0..2] != ENCAPSULATION_LE[0..2] {
+            return Err(CdrError::Encapsulation {
+                ty,
+                found: [data[0], data[1]],
+            });
+        }
+        Ok(CdrReader {
+            data,
+            pos: 4,
+            ty,
+            field: "",
+        })
+    }
+
+    fn truncated(&self, need: usize) -> CdrError {
+        CdrError::Truncated {
+            ty: self.ty,
+            field: self.field,
+            at: self.pos,
+            need,
+            left: self.data.len() - self.pos,
+        }
+    }
+
+    pub fn invalid(&self, what: String) -> CdrError {
+        CdrError::Invalid {
+            ty: self.ty,
+            field: self.field,
+            what,
+        }
+    }
+
+    /// `n` bytes after aligning to `align`.
+    pub fn take_aligned(&mut self, align: usize, n: usize) -> Result<&'a [u8], CdrError> {
+        let rel = self.pos - 4;
+        let pad = (align - rel % align) % align;
+        let need = pad.checked_add(n).ok_or_else(|| self.truncated(usize::MAX))?;
+        if self.data.len() - self.pos < need {
+            return Err(self.truncated(need));
+        }
+        self.pos += pad;
+        let s = &self.data[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+
+    pub fn get_u32(&mut self) -> Result<u32, CdrError> {
+        let b = self.take_aligned(4, 4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// A sequence length, checked against the bytes left (each element
+    /// takes at least `min_size` bytes) so a corrupt count cannot allocate.
+    pub fn get_len(&mut self, min_size: usize) -> Result<usize, CdrError> {
+        let n = self.get_u32()? as usize;
+        let left = self.data.len() - self.pos;
+        if n.saturating_mul(min_size) > left {
+            return Err(self.invalid(format!(
+                "sequence of {n} elements does not fit in the {left} bytes left"
+            )));
+        }
+        Ok(n)
+    }
+
+    /// Errors unless every byte was read (allowing ≤ 3 bytes of padding).
+    pub fn finish(&self) -> Result<(), CdrError> {
+        let extra = self.data.len() - self.pos;
+        if extra > 3 {
+            return Err(CdrError::Trailing { ty: self.ty, extra });
+        }
+        Ok(())
+    }
+}
+
+/// A value with a CDR encoding.
+pub trait Cdr: Sized {
+    fn write(&self, w: &mut CdrWriter);
+    fn read(r: &mut CdrReader) -> Result<Self, CdrError>;
+    /// Smallest encoding (for sequence-length sanity checks).
+    const MIN_SIZE: usize = 1;
+    /// Sequences of this type; primitives override with one bulk copy.
+    fn write_seq(items: &[Self], w: &mut CdrWriter) {
+        w.put_u32(items.len() as u32);
+        items.iter().for_each(|x| x.write(w));
+    }
+    fn read_seq(r: &mut CdrReader) -> Result<Vec<Self>, CdrError> {
+        let n = r.get_len(Self::MIN_SIZE)?;
+        (0..n).map(|_| Self::read(r)).collect()
+    }
+}
+
+macro_rules! primitive {
+    ($t:ty, $n:expr) => {
+        impl Cdr for $t {
+            const MIN_SIZE: usize = $n;
+            fn write(&self, w: &mut CdrWriter) {
+                w.put_bytes_aligned($n, &self.to_le_bytes());
+            }
+            fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
+                let b = r.take_aligned($n, $n)?;
+                Ok(<$t>::from_le_bytes(b.try_into().expect("length checked")))
+            }
+            fn write_seq(items: &[Self], w: &mut CdrWriter) {
+                w.put_u32(items.len() as u32);
+                // Like Fast-CDR, an empty sequence adds no padding.
+                if items.is_empty() {
+                    return;
+                }
+                w.align($n);
+                w.buf.reserve(items.len() * $n);
+                for x in items {
+                    w.buf.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+            fn read_seq(r: &mut CdrReader) -> Result<Vec<Self>, CdrError> {
+                let n = r.get_len($n)?;
+                if n == 0 {
+                    return Ok(Vec::new());
+                }
+                let b = r.take_aligned($n, n * $n)?;
+                Ok(b.chunks_exact($n)
+                    .map(|c| <$t>::from_le_bytes(c.try_into().expect("chunk size")))
+                    .collect())
+            }
+        }
+    };
+}
+
+primitive!(u8, 1);
+primitive!(i32, 4);
+primitive!(u32, 4);
+primitive!(u64, 8);
+primitive!(f32, 4);
+primitive!(f64, 8);
+
+impl Cdr for bool {
+    fn write(&self, w: &mut CdrWriter) {
+        w.buf.push(*self as u8);
+    }
+    fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
+        match r.take_aligned(1, 1)?[0] {
+            0 => Ok(false),
+            1 => Ok(true),
+            b => Err(r.invalid(format!("bool byte {b} is neither 0 nor 1"))),
+        }
+    }
+}
+
+impl Cdr for String {
+    const MIN_SIZE: usize = 5;
+    fn write(&self, w: &mut CdrWriter) {
+        w.put_u32(self.len() as u32 + 1);
+        w.buf.extend_from_slice(self.as_bytes());
+        w.buf.push(0);
+    }
+    fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
+        let n = r.get_len(1)?;
+        if n == 0 {
+            return Err(r.invalid("string length 0 (must count its NUL)".into()));
+        }
+        let b = r.take_aligned(1, n)?;
+        if b[n - 1] != 0 {
+            return Err(r.invalid("string is not NUL-terminated".into()));
+        }
+        String::from_utf8(b[..n - 1].to_vec()).map_err(|e| r.invalid(format!("string: {e}")))
+    }
+}
+
+impl<T: Cdr> Cdr for Vec<T> {
+    const MIN_SIZE: usize = 4;
+    fn write(&self, w: &mut CdrWriter) {
+        T::write_seq(self, w);
+    }
+    fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
+        T::read_seq(r)
+    }
+}

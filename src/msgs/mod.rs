@@ -1,0 +1,368 @@
+//! The `empower_msgs` ROS 2 interface package (`msg/`) as Rust structs with
+//! their CDR encoding. Field order and names follow the `.msg` files, which
+//! are embedded for MCAP schemas; a test checks the two agree.
+
+pub mod cdr;
+
+pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
+use serde::{Deserialize, Serialize};
+
+/// A ROS 2 message of this package.
+pub trait Message: Cdr + Clone + std::fmt::Debug + PartialEq + Send + 'static {
+    /// Type name, e.g. `PolicyWeights`.
+    const NAME: &'static str;
+    /// The `.msg` file.
+    const MSG_TEXT: &'static str;
+    /// Nested types as (ROS name, `.msg` text), in the order rosbag2 lists them.
+    const DEPS: &'static [(&'static str, &'static str)];
+
+    fn header(&self) -> &MsgHeader;
+    fn header_mut(&mut self) -> &mut MsgHeader;
+
+    /// CDR bytes, encapsulation header included.
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.write(&mut w);
+        w.buf
+    }
+
+    /// Decodes and checks that nothing is left over.
+    fn decode(bytes: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(bytes, Self::NAME)?;
+        let m = Self::read(&mut r)?;
+        r.finish()?;
+        Ok(m)
+    }
+
+    /// `empower_msgs/msg/<Name>` (rosbag2, MCAP schema name).
+    fn ros_type() -> String {
+        format!("{PACKAGE}/msg/{}", Self::NAME)
+    }
+
+    /// `empower_msgs::msg::dds_::<Name>_` (the DDS type name).
+    fn dds_type() -> String {
+        format!("{PACKAGE}::msg::dds_::{}_", Self::NAME)
+    }
+
+    /// The `ros2msg` schema text as rosbag2 writes it: the message, then
+    /// each dependency after a separator line and `MSG: <type>`.
+    fn schema_text() -> String {
+        let mut s = Self::MSG_TEXT.to_string();
+        for (name, text) in Self::DEPS {
+            s.push_str(&format!("\n{}\nMSG: {name}\n{text}", "=".repeat(80)));
+        }
+        s
+    }
+}
+
+pub const PACKAGE: &str = "empower_msgs";
+
+/// `builtin_interfaces/Time`.
+pub const TIME_MSG: &str = "# Time since the Unix epoch.\nint32 sec\nuint32 nanosec\n";
+const HEADER_DEP: (&str, &str) = ("empower_msgs/MsgHeader", include_str!("../../msg/msg/MsgHeader.msg"));
+const TIME_DEP: (&str, &str) = ("builtin_interfaces/Time", TIME_MSG);
+const SHAPE_DEP: (&str, &str) = ("empower_msgs/LayerShape", include_str!("../../msg/msg/LayerShape.msg"));
+
+/// Defines a message struct, its CDR impl and (optionally) `Message`.
+macro_rules! cdr_struct {
+    ($(#[$m:meta])* $name:ident { $($(#[$fm:meta])* $field:ident : $ty:ty),* $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+        pub struct $name {
+            $($(#[$fm])* pub $field: $ty,)*
+        }
+
+        impl Cdr for $name {
+            fn write(&self, w: &mut CdrWriter) {
+                $(self.$field.write(w);)*
+            }
+            fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
+                Ok($name {
+                    $($field: {
+                        r.field = stringify!($field);
+                        <$ty>::read(r)?
+                    },)*
+                })
+            }
+        }
+    };
+}
+
+macro_rules! message {
+    ($name:ident, $file:literal, [$($dep:expr),*]) => {
+        impl Message for $name {
+            const NAME: &'static str = stringify!($name);
+            const MSG_TEXT: &'static str = include_str!(concat!("../../msg/msg/", $file));
+            const DEPS: &'static [(&'static str, &'static str)] = &[$($dep),*];
+            fn header(&self) -> &MsgHeader {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut MsgHeader {
+                &mut self.header
+            }
+        }
+    };
+}
+
+cdr_struct!(
+    /// `builtin_interfaces/Time`.
+    Time { sec: i32, nanosec: u32 }
+);
+
+impl Time {
+    pub fn now() -> Time {
+        let d = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        Time {
+            sec: d.as_secs() as i32,
+            nanosec: d.subsec_nanos(),
+        }
+    }
+    pub fn nanos(&self) -> u64 {
+        (self.sec.max(0) as u64) * 1_000_000_000 + self.nanosec as u64
+    }
+}
+
+cdr_struct!(
+    /// `empower_msgs/MsgHeader`: stamp, run id, publisher, sequence number.
+    MsgHeader { stamp: Time, run_id: String, publisher: String, seq: u64 }
+);
+
+cdr_struct!(
+    /// `empower_msgs/LayerShape`.
+    LayerShape { rows: u32, cols: u32 }
+);
+
+cdr_struct!(
+    /// `empower_msgs/GridMap`.
+    GridMap {
+        header: MsgHeader,
+        name: String,
+        rows: u32,
+        cols: u32,
+        walls: Vec<u8>,
+        slip: f64,
+        start_row: i32,
+        start_col: i32,
+    }
+);
+message!(GridMap, "GridMap.msg", [HEADER_DEP, TIME_DEP]);
+
+cdr_struct!(
+    /// `empower_msgs/EmpowermentMap`.
+    EmpowermentMap {
+        header: MsgHeader,
+        map_name: String,
+        slip: f64,
+        units: String,
+        kind: u8,
+        horizon: u32,
+        lambda: f64,
+        cell_rows: Vec<u32>,
+        cell_cols: Vec<u32>,
+        values: Vec<f64>,
+        lower: Vec<f64>,
+        upper: Vec<f64>,
+        reward: Vec<f64>,
+    }
+);
+message!(EmpowermentMap, "EmpowermentMap.msg", [HEADER_DEP, TIME_DEP]);
+
+impl EmpowermentMap {
+    pub const KIND_N_STEP: u8 = 0;
+    pub const KIND_DISCOUNTED: u8 = 1;
+}
+
+cdr_struct!(
+    /// `empower_msgs/TransitionBatch`: time-major experience of one worker.
+    TransitionBatch {
+        header: MsgHeader,
+        worker_id: u32,
+        policy_version: u64,
+        env_steps: u64,
+        phase: String,
+        num_envs: u32,
+        steps: u32,
+        reward_kind: u8,
+        states: Vec<u32>,
+        goals: Vec<i32>,
+        actions: Vec<u8>,
+        rewards: Vec<f32>,
+        dones: Vec<bool>,
+        next_states: Vec<u32>,
+        last_states: Vec<u32>,
+        last_goals: Vec<i32>,
+        episode_returns: Vec<f64>,
+    }
+);
+message!(TransitionBatch, "TransitionBatch.msg", [HEADER_DEP, TIME_DEP]);
+
+impl TransitionBatch {
+    pub const REWARD_RAW: u8 = 0;
+    pub const REWARD_INTRINSIC: u8 = 1;
+    pub const REWARD_EXTRINSIC: u8 = 2;
+
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+
+    /// Checks that every per-transition array has num_envs × steps entries.
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.num_envs as usize * self.steps as usize;
+        let lens = [
+            ("states", self.states.len()),
+            ("goals", self.goals.len()),
+            ("actions", self.actions.len()),
+            ("rewards", self.rewards.len()),
+            ("dones", self.dones.len()),
+            ("next_states", self.next_states.len()),
+        ];
+        for (name, len) in lens {
+            if len != n {
+                return Err(format!(
+                    "TransitionBatch.{name}: {len} entries, num_envs × steps = {n}"
+                ));
+            }
+        }
+        for (name, len) in [
+            ("last_states", self.last_states.len()),
+            ("last_goals", self.last_goals.len()),
+        ] {
+            if len != self.num_envs as usize {
+                return Err(format!(
+                    "TransitionBatch.{name}: {len} entries, num_envs = {}",
+                    self.num_envs
+                ));
+            }
+        }
+        if let Some(&a) = self.actions.iter().find(|&&a| a >= 5) {
+            return Err(format!("TransitionBatch.actions: action {a} is not in 0..5"));
+        }
+        Ok(())
+    }
+}
+
+cdr_struct!(
+    /// `empower_msgs/PolicyWeights`: flat parameters with their shapes.
+    PolicyWeights {
+        header: MsgHeader,
+        policy_version: u64,
+        env_steps: u64,
+        phase_env_steps: u64,
+        algorithm: String,
+        phase: String,
+        shapes: Vec<LayerShape>,
+        data: Vec<f32>,
+        checksum: u64,
+    }
+);
+message!(PolicyWeights, "PolicyWeights.msg", [HEADER_DEP, TIME_DEP, SHAPE_DEP]);
+
+cdr_struct!(
+    /// `empower_msgs/EvalResult`.
+    EvalResult {
+        header: MsgHeader,
+        policy_version: u64,
+        env_steps: u64,
+        phase_env_steps: u64,
+        phase: String,
+        episodes: u32,
+        mean_return: f64,
+        optimal_return: f64,
+        fraction_of_optimal: f64,
+        success_rate: f64,
+        episode_length: f64,
+    }
+);
+message!(EvalResult, "EvalResult.msg", [HEADER_DEP, TIME_DEP]);
+
+cdr_struct!(
+    /// `empower_msgs/TrainStats`.
+    TrainStats {
+        header: MsgHeader,
+        policy_version: u64,
+        env_steps: u64,
+        phase_env_steps: u64,
+        phase: String,
+        transitions: u32,
+        policy_loss: f32,
+        value_loss: f32,
+        entropy: f32,
+        env_steps_per_sec: f64,
+        mean_episode_return: f64,
+    }
+);
+message!(TrainStats, "TrainStats.msg", [HEADER_DEP, TIME_DEP]);
+
+impl PolicyWeights {
+    /// Builds the message from network parameters (checksum computed).
+    pub fn from_params(p: &crate::nn::Params) -> PolicyWeights {
+        PolicyWeights {
+            shapes: p
+                .shapes
+                .0
+                .iter()
+                .map(|&(r, c)| LayerShape {
+                    rows: r as u32,
+                    cols: c as u32,
+                })
+                .collect(),
+            data: p.data.clone(),
+            checksum: p.checksum(),
+            ..Default::default()
+        }
+    }
+
+    /// The parameters, if the checksum and the data length agree with the
+    /// shapes; the error says which check failed.
+    pub fn to_params(&self) -> Result<crate::nn::Params, String> {
+        let shapes = crate::nn::Shapes(
+            self.shapes
+                .iter()
+                .map(|s| (s.rows as usize, s.cols as usize))
+                .collect(),
+        );
+        if shapes.len() != self.data.len() {
+            return Err(format!(
+                "PolicyWeights v{}: shapes {shapes} need {} values, data has {}",
+                self.policy_version,
+                shapes.len(),
+                self.data.len()
+            ));
+        }
+        let p = crate::nn::Params {
+            shapes,
+            data: self.data.clone(),
+        };
+        if p.checksum() != self.checksum {
+            return Err(format!(
+                "PolicyWeights v{}: checksum {:#018x} does not match the data ({:#018x})",
+                self.policy_version,
+                self.checksum,
+                p.checksum()
+            ));
+        }
+        Ok(p)
+    }
+}
+
+/// Every message type: (ROS type, schema text) for recorders and `bag`.
+pub fn all_schemas() -> Vec<(String, String)> {
+    fn one<M: Message>() -> (String, String) {
+        (M::ros_type(), M::schema_text())
+    }
+    vec![
+        one::<GridMap>(),
+        one::<EmpowermentMap>(),
+        one::<TransitionBatch>(),
+        one::<PolicyWeights>(),
+        one::<EvalResult>(),
+        one::<TrainStats>(),
+    ]
+}

@@ -1,0 +1,91 @@
+//! env node: N environment copies acting with the newest policy received;
+//! exactly one batch per weights message, so the learner's on-policy
+//! updates see only data of the version they sent.
+
+use super::convert::batch_from_rollout;
+use super::{NodeCtx, DONE};
+use crate::experiment::run::on_policy_agent;
+use crate::msgs::{PolicyWeights, Time, TransitionBatch};
+use crate::rl::env::{Task, VecEnv};
+use crate::rl::train::OnPolicy;
+use crate::transport::{Publisher, Subscriber};
+use anyhow::Result;
+use std::sync::Arc;
+use std::time::Duration;
+
+pub fn run(ctx: &NodeCtx) -> Result<()> {
+    let run = &ctx.params.run;
+    let wid = ctx.params.node.worker_id;
+    let world = ctx.world()?;
+    let goal = ctx.goal(&world)?;
+    let t = ctx.transport.as_ref();
+    let topics = ctx.topics();
+    let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
+    let mut out = Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
+    let seed = run.seed ^ (0x5EED_0000 + wid as u64 * 7919);
+    let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
+    let mut last: Option<(u64, Time)> = None;
+    let mut steps = 0u64;
+    ctx.log(format!("worker {wid}: waiting for weights on {}", topics.policy().name));
+    while !ctx.stopped() {
+        let Some(mut w) = policy.recv_timeout(Duration::from_millis(100))? else {
+            continue;
+        };
+        // Keep-last semantics everywhere: act on the newest only.
+        while let Some(newer) = policy.try_recv()? {
+            w = newer;
+        }
+        if w.phase == DONE {
+            ctx.log("run done");
+            break;
+        }
+        // Each weights message is acted on once (a restarted learner may
+        // reuse version numbers, never stamps).
+        let key = (w.policy_version, w.header.stamp.clone());
+        if last.as_ref() == Some(&key) {
+            continue;
+        }
+        let params = match w.to_params() {
+            Ok(p) => p,
+            Err(e) => {
+                ctx.log(format!("rejected weights: {e}"));
+                continue;
+            }
+        };
+        if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
+            let Some(agent) = on_policy_agent(
+                run.algorithm,
+                &run.reinforce,
+                &run.actor_critic,
+                &run.ppo,
+                &world,
+                seed,
+            ) else {
+                anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
+            };
+            let intrinsic = w.phase == "pretrain";
+            // Rewards are the reward node's business: raw batches carry 0.
+            let task = Task {
+                goal: (!intrinsic).then_some(goal),
+                reward: vec![0.0; world.num_states()],
+            };
+            let env = VecEnv::with_tasks(world.clone(), Arc::new(vec![task]), run.env.clone(), seed ^ steps);
+            ctx.log(format!("phase {}: {} envs", w.phase, run.env.num_envs));
+            state = Some((w.phase.clone(), agent, env));
+        }
+        let (phase, agent, env) = state.as_mut().expect("set above");
+        if let Err(e) = agent.import_policy(&params) {
+            ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
+            continue;
+        }
+        let ro = agent.collect(env);
+        steps += ro.len() as u64;
+        let mut b = batch_from_rollout(&ro, wid);
+        b.policy_version = w.policy_version;
+        b.env_steps = steps;
+        b.phase = phase.clone();
+        out.publish(&mut b)?;
+        last = Some(key);
+    }
+    Ok(())
+}

@@ -1,0 +1,153 @@
+//! The nodes of a run (SPEC §2.6), each a thin adapter over the core:
+//! env → reward → learner → env/evaluator, and a recorder of every topic.
+//! A node is a function of its parameters, a transport and a stop flag, so
+//! the same code runs as a process (`empower run <kind>`) or as a thread
+//! (the `local` transport).
+
+pub mod convert;
+pub mod env;
+pub mod evaluator;
+pub mod learner;
+pub mod params;
+pub mod recorder;
+pub mod reward;
+
+use crate::gridworld::{GridMap, Gridworld};
+use crate::transport::local::LocalTransport;
+use crate::transport::topics::Topics;
+use crate::transport::Transport;
+use anyhow::{Context, Result};
+use params::{NodeParams, TransportKind, TransportParams};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// What kind of node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeKind {
+    Env,
+    Reward,
+    Learner,
+    Evaluator,
+    Recorder,
+}
+
+impl NodeKind {
+    pub const ALL: [NodeKind; 5] = [
+        NodeKind::Env,
+        NodeKind::Reward,
+        NodeKind::Learner,
+        NodeKind::Evaluator,
+        NodeKind::Recorder,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NodeKind::Env => "env",
+            NodeKind::Reward => "reward",
+            NodeKind::Learner => "learner",
+            NodeKind::Evaluator => "evaluator",
+            NodeKind::Recorder => "recorder",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<NodeKind> {
+        NodeKind::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+/// A running node's world.
+pub struct NodeCtx {
+    /// Node name (e.g. `env_0`).
+    pub name: String,
+    pub params: NodeParams,
+    pub transport: Arc<dyn Transport>,
+    pub stop: Arc<AtomicBool>,
+    pub started: Instant,
+    /// Log lines go here if set (threads of the local transport), else stderr.
+    pub log_file: Option<Arc<std::sync::Mutex<std::fs::File>>>,
+}
+
+impl NodeCtx {
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    pub fn topics(&self) -> Topics {
+        Topics::new(&self.params.run.transport.namespace)
+    }
+
+    /// One log line on stderr (the launcher sends it to the node's file).
+    pub fn log(&self, msg: impl std::fmt::Display) {
+        let line = format!(
+            "[{:9.3}] {}: {msg}",
+            self.started.elapsed().as_secs_f64(),
+            self.name
+        );
+        match &self.log_file {
+            Some(f) => {
+                if let Ok(mut f) = f.lock() {
+                    use std::io::Write;
+                    let _ = writeln!(f, "{line}");
+                }
+            }
+            None => eprintln!("{line}"),
+        }
+    }
+
+    pub fn world(&self) -> Result<Gridworld> {
+        let run = &self.params.run;
+        let map = GridMap::load(&run.map).with_context(|| format!("map {}", run.map))?;
+        Ok(Gridworld::new(map, run.slip)?)
+    }
+
+    /// The goal state, or an error naming the cell.
+    pub fn goal(&self, world: &Gridworld) -> Result<usize> {
+        let [r, c] = self.params.run.goal;
+        world
+            .state_of(r, c)
+            .with_context(|| format!("goal [{r}, {c}] is not a free cell of map {}", world.map.name))
+    }
+}
+
+/// The transport a node process uses (`local` is for threads: pass the bus).
+pub fn make_transport(
+    p: &TransportParams,
+    node_name: &str,
+    local: Option<&LocalTransport>,
+) -> Result<Arc<dyn Transport>> {
+    Ok(match p.kind {
+        TransportKind::Local => Arc::new(
+            local
+                .cloned()
+                .context("the local transport runs nodes as threads of one process (use `empower launch`)")?,
+        ),
+        TransportKind::Iceoryx2 => Arc::new(
+            crate::transport::iceoryx2::Iceoryx2Transport::new(node_name)
+                .context("iceoryx2 transport")?,
+        ),
+        TransportKind::Ros2 => {
+            let cfg = crate::transport::ros2::Ros2Config {
+                domain_id: p.domain_id,
+                localhost_only: p.localhost_only,
+                node_name: node_name.to_string(),
+                node_namespace: p.namespace.clone(),
+            };
+            Arc::new(crate::transport::ros2::Ros2Transport::new(&cfg).context("ros2 transport")?)
+        }
+    })
+}
+
+/// Runs a node to completion (or until `ctx.stop`).
+pub fn run(kind: NodeKind, ctx: &NodeCtx) -> Result<()> {
+    match kind {
+        NodeKind::Env => env::run(ctx),
+        NodeKind::Reward => reward::run(ctx),
+        NodeKind::Learner => learner::run(ctx),
+        NodeKind::Evaluator => evaluator::run(ctx),
+        NodeKind::Recorder => recorder::run(ctx),
+    }
+}
+
+/// Weights messages with this phase end the run.
+pub const DONE: &str = "done";

@@ -1,0 +1,357 @@
+//! Node parameters in ROS 2 params-file form:
+//!
+//! ```yaml
+//! /**:                 # every node
+//!   ros__parameters: {run_id: quickstart, map: four_rooms, ...}
+//! env:                 # nodes of this kind (or a node's own name)
+//!   ros__parameters: {num_workers: 2}
+//! ```
+//!
+//! Sections merge in the order `/**`, kind, name. Unknown keys are errors
+//! naming the key, the file and the valid keys.
+
+use crate::experiment::config::{Algorithm, Empowerment};
+use crate::rl::actor_critic::ActorCriticConfig;
+use crate::rl::dqn::DqnConfig;
+use crate::rl::env::EnvConfig;
+use crate::rl::ppo::PpoConfig;
+use crate::rl::reinforce::ReinforceConfig;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    #[error("{file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("{file}: node {node}: unknown key `{key}`; valid keys: {valid}")]
+    UnknownKey {
+        file: String,
+        node: String,
+        key: String,
+        valid: String,
+    },
+    #[error("{file}: node {node}: {key}: {message}")]
+    Invalid {
+        file: String,
+        node: String,
+        key: String,
+        message: String,
+    },
+}
+
+/// How the nodes of a run talk (the launch file's `transport:`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TransportParams {
+    /// `local` (threads of one process), `iceoryx2` (processes, shared
+    /// memory; the default) or `ros2` (DDS).
+    pub kind: TransportKind,
+    /// Topic namespace, so two runs can share a domain.
+    pub namespace: String,
+    /// DDS domain id (ros2).
+    pub domain_id: u16,
+    /// Restrict DDS to 127.0.0.1 (ros2; default on).
+    pub localhost_only: bool,
+}
+
+impl Default for TransportParams {
+    fn default() -> Self {
+        TransportParams {
+            kind: TransportKind::Iceoryx2,
+            namespace: "/empower".into(),
+            domain_id: 0,
+            localhost_only: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TransportKind {
+    Local,
+    Iceoryx2,
+    Ros2,
+}
+
+/// One training phase of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Phase {
+    /// Label in messages, tables and plots. The phase named `pretrain`
+    /// trains on the intrinsic (empowerment) reward, every other phase on
+    /// the goal reward.
+    pub name: String,
+    /// Environment steps of this phase.
+    pub steps: u64,
+    /// Initial weights: `random`, or the final weights of a named phase.
+    #[serde(default = "random")]
+    pub init: String,
+}
+
+fn random() -> String {
+    "random".into()
+}
+
+impl Phase {
+    pub fn intrinsic(&self) -> bool {
+        self.name == "pretrain"
+    }
+}
+
+/// What every node of a run shares (the `/**` section).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunParams {
+    /// Identifies the run in every message header.
+    pub run_id: String,
+    /// Folder for logs, checkpoints and the bag (the launcher sets it).
+    pub run_dir: String,
+    pub transport: TransportParams,
+    /// Map name or file.
+    pub map: String,
+    pub slip: f64,
+    pub algorithm: Algorithm,
+    /// Fine-tuning goal [row, col].
+    pub goal: [usize; 2],
+    /// Pre-training reward: `discounted` or a horizon.
+    pub empowerment: Empowerment,
+    /// Discounted-empowerment λ and H.
+    pub lambda: f64,
+    #[serde(rename = "H")]
+    pub h: usize,
+    pub phases: Vec<Phase>,
+    /// Seed of the learner (workers add their id).
+    pub seed: u64,
+    /// Env copies per worker, episode length, start cell.
+    pub env: EnvConfig,
+    /// Number of env worker processes the learner expects per update.
+    pub num_workers: usize,
+    pub eval_every: u64,
+    pub eval_episodes: usize,
+    pub eval_deterministic: bool,
+    pub reinforce: ReinforceConfig,
+    pub actor_critic: ActorCriticConfig,
+    pub ppo: PpoConfig,
+    pub dqn: DqnConfig,
+}
+
+impl Default for RunParams {
+    fn default() -> Self {
+        RunParams {
+            run_id: "run".into(),
+            run_dir: "runs/run".into(),
+            transport: TransportParams::default(),
+            map: "four_rooms".into(),
+            slip: 0.0,
+            algorithm: Algorithm::Reinforce,
+            goal: [1, 1],
+            empowerment: Empowerment::Discounted,
+            lambda: 0.95,
+            h: 32,
+            phases: vec![
+                Phase {
+                    name: "pretrain".into(),
+                    steps: 1_000_000,
+                    init: random(),
+                },
+                Phase {
+                    name: "finetune".into(),
+                    steps: 400_000,
+                    init: "pretrain".into(),
+                },
+                Phase {
+                    name: "scratch".into(),
+                    steps: 400_000,
+                    init: random(),
+                },
+            ],
+            seed: 0,
+            env: EnvConfig::default(),
+            num_workers: 1,
+            eval_every: 25_000,
+            eval_episodes: 5,
+            eval_deterministic: true,
+            reinforce: ReinforceConfig::default(),
+            actor_critic: ActorCriticConfig::default(),
+            ppo: PpoConfig::default(),
+            dqn: DqnConfig::default(),
+        }
+    }
+}
+
+/// Per-kind settings (each kind's own section).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeSpecific {
+    /// env: this worker's id (seeds and logs differ per worker).
+    pub worker_id: u32,
+    /// learner: checkpoint every this many updates (0 = never).
+    pub checkpoint_every: u64,
+    /// learner: after the first batch of an update, wait at most this long
+    /// for the other workers' batches, then train on what arrived.
+    pub worker_timeout_ms: u64,
+    /// recorder: also record every n-th weights message (0 = only those an
+    /// evaluation used).
+    pub weights_every: u64,
+    /// learner: at evaluation points wait this long for the evaluator's
+    /// result (0 = do not wait; evaluations may then skip versions).
+    pub eval_timeout_ms: u64,
+    /// recorder: bag file (default `<run_dir>/run.mcap`).
+    pub bag: String,
+}
+
+impl Default for NodeSpecific {
+    fn default() -> Self {
+        NodeSpecific {
+            worker_id: 0,
+            checkpoint_every: 100,
+            worker_timeout_ms: 2000,
+            weights_every: 0,
+            eval_timeout_ms: 60_000,
+            bag: String::new(),
+        }
+    }
+}
+
+/// Everything a node reads.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeParams {
+    pub run: RunParams,
+    pub node: NodeSpecific,
+}
+
+fn keys<T: Serialize + Default>() -> Vec<String> {
+    match serde_yaml::to_value(T::default()) {
+        Ok(serde_yaml::Value::Mapping(m)) => m
+            .keys()
+            .filter_map(|k| k.as_str().map(str::to_string))
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+fn from_map<T: DeserializeOwned>(
+    m: serde_yaml::Mapping,
+    file: &str,
+) -> Result<T, ParamsError> {
+    serde_yaml::from_value(serde_yaml::Value::Mapping(m)).map_err(|e| ParamsError::Parse {
+        file: file.to_string(),
+        message: e.to_string(),
+    })
+}
+
+impl NodeParams {
+    pub fn load(path: &Path, kind: &str, name: &str) -> Result<NodeParams, ParamsError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ParamsError::Parse {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        NodeParams::parse(&text, &file, kind, name)
+    }
+
+    /// Merges the sections for node `name` of kind `kind` and validates.
+    pub fn parse(text: &str, file: &str, kind: &str, name: &str) -> Result<NodeParams, ParamsError> {
+        let parse_err = |message: String| ParamsError::Parse {
+            file: file.to_string(),
+            message,
+        };
+        let doc: serde_yaml::Value =
+            serde_yaml::from_str(text).map_err(|e| parse_err(e.to_string()))?;
+        let top = doc
+            .as_mapping()
+            .ok_or_else(|| parse_err("expected a mapping of node names to sections".into()))?;
+        let mut merged = serde_yaml::Mapping::new();
+        for section in ["/**", kind, name] {
+            let Some(v) = top.get(section) else { continue };
+            let inner = v
+                .as_mapping()
+                .and_then(|m| {
+                    if m.len() == 1 {
+                        m.get("ros__parameters")
+                    } else {
+                        None
+                    }
+                })
+                .ok_or_else(|| {
+                    parse_err(format!(
+                        "section `{section}`: expected exactly one key, `ros__parameters`"
+                    ))
+                })?;
+            let inner = match inner {
+                serde_yaml::Value::Null => serde_yaml::Mapping::new(),
+                serde_yaml::Value::Mapping(m) => m.clone(),
+                _ => return Err(parse_err(format!("section `{section}`: ros__parameters must be a mapping"))),
+            };
+            for (k, v) in inner {
+                merged.insert(k, v);
+            }
+        }
+        let run_keys = keys::<RunParams>();
+        let node_keys = keys::<NodeSpecific>();
+        let (mut run_map, mut node_map) = (serde_yaml::Mapping::new(), serde_yaml::Mapping::new());
+        for (k, v) in merged {
+            let ks = k.as_str().unwrap_or_default().to_string();
+            if run_keys.contains(&ks) {
+                run_map.insert(k, v);
+            } else if node_keys.contains(&ks) {
+                node_map.insert(k, v);
+            } else {
+                let mut valid: Vec<String> = run_keys.iter().chain(&node_keys).cloned().collect();
+                valid.sort();
+                return Err(ParamsError::UnknownKey {
+                    file: file.to_string(),
+                    node: name.to_string(),
+                    key: ks,
+                    valid: valid.join(", "),
+                });
+            }
+        }
+        let p = NodeParams {
+            run: from_map(run_map, file)?,
+            node: from_map(node_map, file)?,
+        };
+        p.validate(file, name)?;
+        Ok(p)
+    }
+
+    fn validate(&self, file: &str, node: &str) -> Result<(), ParamsError> {
+        let bad = |key: &str, message: String| {
+            Err(ParamsError::Invalid {
+                file: file.to_string(),
+                node: node.to_string(),
+                key: key.to_string(),
+                message,
+            })
+        };
+        let r = &self.run;
+        if r.phases.is_empty() {
+            return bad("phases", "needs at least one phase".into());
+        }
+        for (i, p) in r.phases.iter().enumerate() {
+            if p.name == "done" {
+                return bad(&format!("phases[{i}].name"), "`done` is reserved".into());
+            }
+            if p.init != "random" && !r.phases[..i].iter().any(|q| q.name == p.init) {
+                return bad(
+                    &format!("phases[{i}].init"),
+                    format!("`{}` is neither `random` nor an earlier phase", p.init),
+                );
+            }
+        }
+        if r.num_workers == 0 {
+            return bad("num_workers", "must be ≥ 1".into());
+        }
+        if r.env.num_envs == 0 || r.env.episode_length == 0 {
+            return bad("env", "num_envs and episode_length must be ≥ 1".into());
+        }
+        if matches!(r.algorithm, Algorithm::Dqn | Algorithm::DqnMlp) {
+            return bad(
+                "algorithm",
+                "the node pipeline runs the on-policy learners (reinforce, reinforce_baseline, actor_critic, ppo, ppo_mlp); DQN runs in `empower experiment`".into(),
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,102 @@
+//! Topic names and QoS (SPEC §2.4): a namespace prefix (default `/empower`)
+//! so two runs can share a domain.
+
+/// Delivery guarantees of a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Late joiners receive the last message (reliable, transient-local,
+    /// keep-last 1 on both ends).
+    pub latched: bool,
+    /// Messages a slow subscriber may queue before the oldest are dropped
+    /// (reliable backends block the publisher instead where they can).
+    pub depth: usize,
+}
+
+impl Qos {
+    pub const STREAM: Qos = Qos {
+        latched: false,
+        depth: 1024,
+    };
+    pub const LATCHED: Qos = Qos {
+        latched: true,
+        depth: 1,
+    };
+}
+
+/// A topic: full name (e.g. `/empower/policy`), ROS type and QoS.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Topic {
+    pub name: String,
+    /// `empower_msgs/msg/<Type>`.
+    pub ros_type: String,
+    pub qos: Qos,
+}
+
+/// The topics of one run under a namespace.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Topics {
+    pub namespace: String,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            namespace: "/empower".into(),
+        }
+    }
+}
+
+impl Topics {
+    pub fn new(namespace: &str) -> Topics {
+        let ns = namespace.trim_end_matches('/');
+        let ns = if ns.starts_with('/') {
+            ns.to_string()
+        } else {
+            format!("/{ns}")
+        };
+        Topics { namespace: ns }
+    }
+
+    fn topic<M: crate::msgs::Message>(&self, rel: &str, qos: Qos) -> Topic {
+        Topic {
+            name: format!("{}/{rel}", self.namespace),
+            ros_type: M::ros_type(),
+            qos,
+        }
+    }
+
+    pub fn grid_map(&self) -> Topic {
+        self.topic::<crate::msgs::GridMap>("grid_map", Qos::LATCHED)
+    }
+    pub fn empowerment_map(&self) -> Topic {
+        self.topic::<crate::msgs::EmpowermentMap>("empowerment_map", Qos::LATCHED)
+    }
+    pub fn transitions_raw(&self) -> Topic {
+        self.topic::<crate::msgs::TransitionBatch>("transitions/raw", Qos::STREAM)
+    }
+    pub fn transitions_rewarded(&self) -> Topic {
+        self.topic::<crate::msgs::TransitionBatch>("transitions/rewarded", Qos::STREAM)
+    }
+    pub fn policy(&self) -> Topic {
+        self.topic::<crate::msgs::PolicyWeights>("policy", Qos::LATCHED)
+    }
+    pub fn eval(&self) -> Topic {
+        self.topic::<crate::msgs::EvalResult>("eval", Qos::STREAM)
+    }
+    pub fn stats(&self) -> Topic {
+        self.topic::<crate::msgs::TrainStats>("stats", Qos::STREAM)
+    }
+
+    /// Every topic of a run (what the recorder subscribes to).
+    pub fn all(&self) -> Vec<Topic> {
+        vec![
+            self.grid_map(),
+            self.empowerment_map(),
+            self.transitions_raw(),
+            self.transitions_rewarded(),
+            self.policy(),
+            self.eval(),
+            self.stats(),
+        ]
+    }
+}

@@ -1,0 +1,226 @@
+//! empower_msgs: CDR bytes against a hand-derived layout, round trips,
+//! malformed input, and agreement with the `.msg` files.
+
+use empower::msgs::*;
+
+fn weights() -> PolicyWeights {
+    PolicyWeights {
+        header: MsgHeader {
+            stamp: Time { sec: 1, nanosec: 2 },
+            run_id: "r".into(),
+            publisher: "l".into(),
+            seq: 3,
+        },
+        policy_version: 4,
+        env_steps: 5,
+        phase_env_steps: 6,
+        algorithm: "ab".into(),
+        phase: String::new(),
+        shapes: vec![LayerShape { rows: 2, cols: 3 }],
+        data: vec![1.0, -2.0],
+        checksum: 0x0102_0304_0506_0708,
+    }
+}
+
+#[test]
+fn policy_weights_bytes_match_hand_derived_cdr() {
+    #[rustfmt::skip]
+    let want: Vec<u8> = vec![
+        0x00, 0x01, 0x00, 0x00,             // CDR_LE encapsulation
+        1, 0, 0, 0,                         //  0 stamp.sec
+        2, 0, 0, 0,                         //  4 stamp.nanosec
+        2, 0, 0, 0, b'r', 0,                //  8 run_id (len incl. NUL)
+        0, 0,                               // 14 pad to 4
+        2, 0, 0, 0, b'l', 0,                // 16 publisher
+        0, 0,                               // 22 pad to 8
+        3, 0, 0, 0, 0, 0, 0, 0,             // 24 seq
+        4, 0, 0, 0, 0, 0, 0, 0,             // 32 policy_version
+        5, 0, 0, 0, 0, 0, 0, 0,             // 40 env_steps
+        6, 0, 0, 0, 0, 0, 0, 0,             // 48 phase_env_steps
+        3, 0, 0, 0, b'a', b'b', 0,          // 56 algorithm
+        0,                                  // 63 pad
+        1, 0, 0, 0, 0,                      // 64 phase ""
+        0, 0, 0,                            // 69 pad
+        1, 0, 0, 0,                         // 72 shapes: 1 element
+        2, 0, 0, 0, 3, 0, 0, 0,             // 76 rows, cols
+        2, 0, 0, 0,                         // 84 data: 2 floats
+        0x00, 0x00, 0x80, 0x3f,             // 88 1.0f32
+        0x00, 0x00, 0x00, 0xc0,             // 92 -2.0f32
+        8, 7, 6, 5, 4, 3, 2, 1,             // 96 checksum
+    ];
+    let bytes = weights().encode();
+    assert_eq!(bytes, want);
+    assert_eq!(PolicyWeights::decode(&bytes).unwrap(), weights());
+}
+
+#[test]
+fn empty_sequences_add_no_padding() {
+    // An empty float64[] is just its count: the next uint8 follows directly.
+    let mut m = EmpowermentMap::default();
+    m.units = "b".into();
+    let bytes = m.encode();
+    let back = EmpowermentMap::decode(&bytes).unwrap();
+    assert_eq!(back, m);
+}
+
+fn samples() -> Vec<Vec<u8>> {
+    let mut b = TransitionBatch {
+        num_envs: 2,
+        steps: 2,
+        states: vec![1, 2, 3, 4],
+        goals: vec![-1, 7, -1, 7],
+        actions: vec![0, 1, 2, 4],
+        rewards: vec![0.5, 0.25, 0.0, 1.0],
+        dones: vec![false, true, false, true],
+        next_states: vec![2, 3, 4, 5],
+        last_states: vec![1, 1],
+        last_goals: vec![-1, 3],
+        episode_returns: vec![1.5],
+        phase: "pretrain".into(),
+        ..Default::default()
+    };
+    b.header.run_id = "run".into();
+    assert!(b.validate().is_ok());
+    let g = GridMap {
+        name: "x".into(),
+        rows: 1,
+        cols: 3,
+        walls: vec![1, 0, 1],
+        slip: 0.2,
+        start_row: -1,
+        start_col: -1,
+        ..Default::default()
+    };
+    let e = EvalResult {
+        mean_return: 3.5,
+        success_rate: f64::NAN,
+        ..Default::default()
+    };
+    let t = TrainStats {
+        entropy: 1.2,
+        ..Default::default()
+    };
+    let mut em = EmpowermentMap::default();
+    em.values = vec![1.0, 2.0];
+    em.kind = EmpowermentMap::KIND_DISCOUNTED;
+    vec![
+        b.encode(),
+        g.encode(),
+        e.encode(),
+        t.encode(),
+        em.encode(),
+        weights().encode(),
+    ]
+}
+
+#[test]
+fn every_message_round_trips() {
+    let s = samples();
+    let b = TransitionBatch::decode(&s[0]).unwrap();
+    assert_eq!(b.encode(), s[0]);
+    assert_eq!(b.goals, vec![-1, 7, -1, 7]);
+    assert_eq!(GridMap::decode(&s[1]).unwrap().encode(), s[1]);
+    // NaN != NaN, so compare bytes.
+    assert_eq!(EvalResult::decode(&s[2]).unwrap().encode(), s[2]);
+    assert_eq!(TrainStats::decode(&s[3]).unwrap().encode(), s[3]);
+    assert_eq!(EmpowermentMap::decode(&s[4]).unwrap().encode(), s[4]);
+}
+
+#[test]
+fn truncated_or_corrupt_messages_are_errors_not_panics() {
+    let s = samples();
+    for (k, bytes) in s.iter().enumerate() {
+        for len in 0..bytes.len() - 3 {
+            let r = match k {
+                0 => TransitionBatch::decode(&bytes[..len]).map(|_| ()),
+                1 => GridMap::decode(&bytes[..len]).map(|_| ()),
+                2 => EvalResult::decode(&bytes[..len]).map(|_| ()),
+                3 => TrainStats::decode(&bytes[..len]).map(|_| ()),
+                4 => EmpowermentMap::decode(&bytes[..len]).map(|_| ()),
+                _ => PolicyWeights::decode(&bytes[..len]).map(|_| ()),
+            };
+            assert!(r.is_err(), "message {k} truncated to {len} bytes decoded");
+        }
+    }
+    // A sequence count far beyond the message: an error naming the field.
+    let mut w = weights().encode();
+    w[4 + 84..4 + 88].copy_from_slice(&u32::MAX.to_le_bytes());
+    let e = PolicyWeights::decode(&w).unwrap_err().to_string();
+    assert!(e.contains("PolicyWeights.data"), "{e}");
+    // Big-endian encapsulation is refused.
+    let mut w = weights().encode();
+    w[1] = 0;
+    assert!(PolicyWeights::decode(&w).is_err());
+    // Trailing garbage (an oversized message) is refused.
+    let mut w = weights().encode();
+    w.extend_from_slice(&[0; 16]);
+    let e = PolicyWeights::decode(&w).unwrap_err().to_string();
+    assert!(e.contains("after the last field"), "{e}");
+    // Another type's bytes: error, not panic.
+    assert!(PolicyWeights::decode(&s[0]).is_err());
+}
+
+#[test]
+fn weights_shape_and_checksum_are_checked() {
+    let p = empower::nn::Params {
+        shapes: empower::nn::Shapes(vec![(2, 2), (1, 2)]),
+        data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+    };
+    let w = PolicyWeights::from_params(&p);
+    assert_eq!(w.to_params().unwrap(), p);
+    let mut bad = w.clone();
+    bad.data[0] = 9.0;
+    assert!(bad.to_params().unwrap_err().contains("checksum"));
+    let mut bad = w.clone();
+    bad.shapes[0].rows = 3;
+    assert!(bad.to_params().unwrap_err().contains("need"));
+}
+
+/// Field names and order of each `.msg` file (constants and comments skipped).
+fn msg_fields(text: &str) -> Vec<String> {
+    text.lines()
+        .map(|l| l.split('#').next().unwrap().trim())
+        .filter(|l| !l.is_empty() && !l.contains('='))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect()
+}
+
+fn struct_fields<T: serde::Serialize>(v: &T) -> Vec<String> {
+    match serde_json::to_value(v).unwrap() {
+        serde_json::Value::Object(m) => m.keys().cloned().collect(),
+        _ => panic!("not a struct"),
+    }
+}
+
+#[test]
+fn structs_match_the_msg_files() {
+    assert_eq!(
+        msg_fields(PolicyWeights::MSG_TEXT),
+        struct_fields(&PolicyWeights::default())
+    );
+    assert_eq!(
+        msg_fields(TransitionBatch::MSG_TEXT),
+        struct_fields(&TransitionBatch::default())
+    );
+    assert_eq!(msg_fields(GridMap::MSG_TEXT), struct_fields(&GridMap::default()));
+    assert_eq!(
+        msg_fields(EmpowermentMap::MSG_TEXT),
+        struct_fields(&EmpowermentMap::default())
+    );
+    assert_eq!(
+        msg_fields(EvalResult::MSG_TEXT),
+        struct_fields(&EvalResult::default())
+    );
+    assert_eq!(
+        msg_fields(TrainStats::MSG_TEXT),
+        struct_fields(&TrainStats::default())
+    );
+    let hdr = include_str!("../msg/msg/MsgHeader.msg");
+    assert_eq!(msg_fields(hdr), struct_fields(&MsgHeader::default()));
+    // Schema text as rosbag2 writes it, dependencies after separators.
+    let s = PolicyWeights::schema_text();
+    assert!(s.starts_with(PolicyWeights::MSG_TEXT));
+    assert!(s.contains(&format!("{}\nMSG: empower_msgs/LayerShape\n", "=".repeat(80))));
+    assert_eq!(PolicyWeights::ros_type(), "empower_msgs/msg/PolicyWeights");
+    assert_eq!(PolicyWeights::dds_type(), "empower_msgs::msg::dds_::PolicyWeights_");
+}
