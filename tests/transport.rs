@@ -18,6 +18,14 @@ fn topic(ns: &str, name: &str, qos: Qos) -> Topic {
     }
 }
 
+/// A CDR-shaped payload (encapsulation header + body): what every backend
+/// carries. Bodies here are multiples of 4 bytes, since DDS pads to that.
+fn cdr(body: &[u8]) -> Vec<u8> {
+    let mut v = vec![0, 1, 0, 0];
+    v.extend_from_slice(body);
+    v
+}
+
 /// Gives discovery-based backends time to match endpoints.
 fn settle(t: &dyn Transport) {
     if t.name() == "ros2" {
@@ -54,12 +62,12 @@ pub fn ordering(t: &dyn Transport, ns: &str) {
     settle(t);
     let r = reader(sub, 500);
     for i in 0u32..500 {
-        publ.publish(&i.to_le_bytes()).unwrap();
+        publ.publish(&cdr(&i.to_le_bytes())).unwrap();
     }
     let got = r.join().unwrap();
-    assert_eq!(got.len(), 500, "every message arrives");
+    assert_eq!(got.len(), 500, "every message arrives ({} did)", got.len());
     for (i, m) in got.iter().enumerate() {
-        assert_eq!(m, &(i as u32).to_le_bytes(), "in order");
+        assert_eq!(m, &cdr(&(i as u32).to_le_bytes()), "in order");
     }
 }
 
@@ -70,12 +78,12 @@ pub fn latched_late_joiner(t: &dyn Transport, ns: &str) {
     let _early = t.subscriber(&tp).unwrap();
     settle(t);
     for i in 0u8..3 {
-        publ.publish(&[i; 16]).unwrap();
+        publ.publish(&cdr(&[i; 16])).unwrap();
     }
     std::thread::sleep(Duration::from_millis(100));
     let mut late = t.subscriber(&tp).unwrap();
     let m = late.recv_timeout(WAIT).unwrap().expect("late joiner gets the last message");
-    assert_eq!(m, [2u8; 16], "keep-last 1: only the newest");
+    assert_eq!(m, cdr(&[2u8; 16]), "keep-last 1: only the newest");
     assert!(late.recv_timeout(Duration::from_millis(300)).unwrap().is_none());
 }
 
@@ -86,10 +94,10 @@ pub fn large_payloads(t: &dyn Transport, ns: &str) {
     settle(t);
     let _ = sub.recv_timeout(Duration::from_millis(10));
     for (k, size) in [1usize << 10, 5 << 20, 100, 6 << 20].into_iter().enumerate() {
-        let data: Vec<u8> = (0..size).map(|i| (i * 31 + k) as u8).collect();
+        let data = cdr(&(0..size).map(|i| (i * 31 + k) as u8).collect::<Vec<u8>>());
         publ.publish(&data).unwrap();
         let m = sub.recv_timeout(WAIT * 2).unwrap().expect("large message arrives");
-        assert_eq!(m.len(), size);
+        assert_eq!(m.len(), size + 4);
         assert!(m == data, "payload of {size} bytes intact");
     }
 }
@@ -100,12 +108,12 @@ pub fn many_subscribers(t: &dyn Transport, ns: &str) {
     let mut publ = t.publisher(&tp).unwrap();
     settle(t);
     let readers: Vec<_> = subs.into_iter().map(|s| reader(s, 50)).collect();
-    for i in 0u16..50 {
-        publ.publish(&i.to_le_bytes()).unwrap();
+    for i in 0u32..50 {
+        publ.publish(&cdr(&i.to_le_bytes())).unwrap();
     }
     for r in readers {
         let got = r.join().unwrap();
-        let want: Vec<Vec<u8>> = (0u16..50).map(|i| i.to_le_bytes().to_vec()).collect();
+        let want: Vec<Vec<u8>> = (0u32..50).map(|i| cdr(&i.to_le_bytes())).collect();
         assert_eq!(got, want, "every subscriber gets every message, in order");
     }
 }

@@ -37,7 +37,9 @@ pub enum TransportError {
 /// ~17 MB; the limit guards receivers against absurd allocations).
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
-/// Publishes raw (CDR) bytes on one topic.
+/// Publishes raw bytes on one topic: a CDR message, i.e. the 4-byte
+/// encapsulation header and the body (DDS may pad the body to a multiple
+/// of 4 bytes; decoders accept up to 3 trailing bytes).
 pub trait RawPublisher: Send {
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError>;
 }

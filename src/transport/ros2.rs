@@ -104,8 +104,12 @@ fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
     }
 }
 
+/// Writers and readers live on two participants: RustDDS does not match
+/// endpoints within one participant, and nodes of one process (and the
+/// launcher watching them) must hear each other.
 pub struct Ros2Transport {
     dp: DomainParticipant,
+    dp_readers: DomainParticipant,
     publisher: rustdds::Publisher,
     subscriber: rustdds::Subscriber,
     /// Keeps the process visible in the ROS 2 graph.
@@ -113,7 +117,7 @@ pub struct Ros2Transport {
 }
 
 /// Reliable; latched = transient-local keep-last 1 (the writer keeps at
-/// most 2 samples so large weights cannot pile up), streams keep-last `depth`.
+/// most 1 sample so large weights cannot pile up), streams keep-last `depth`.
 fn qos(topic: &Topic) -> QosPolicies {
     let reliable = policy::Reliability::Reliable {
         max_blocking_time: rustdds::Duration::from_millis(2000),
@@ -124,9 +128,9 @@ fn qos(topic: &Topic) -> QosPolicies {
             .durability(policy::Durability::TransientLocal)
             .history(policy::History::KeepLast { depth: 1 })
             .resource_limits(policy::ResourceLimits {
-                max_samples: 2,
+                max_samples: 1,
                 max_instances: 1,
-                max_samples_per_instance: 2,
+                max_samples_per_instance: 1,
             })
             .build()
     } else {
@@ -151,14 +155,18 @@ fn dds_type(ros_type: &str) -> String {
 
 impl Ros2Transport {
     pub fn new(cfg: &Ros2Config) -> Result<Ros2Transport, TransportError> {
-        let mut b = DomainParticipantBuilder::new(cfg.domain_id);
-        if cfg.localhost_only {
-            b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
-        }
-        let dp = b.build().map_err(|e| err("participant", e))?;
+        let participant = || {
+            let mut b = DomainParticipantBuilder::new(cfg.domain_id);
+            if cfg.localhost_only {
+                b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
+            }
+            b.build().map_err(|e| err("participant", e))
+        };
+        let dp = participant()?;
+        let dp_readers = participant()?;
         let base = QosPolicyBuilder::new().build();
         let publisher = dp.create_publisher(&base).map_err(|e| err("publisher", e))?;
-        let subscriber = dp
+        let subscriber = dp_readers
             .create_subscriber(&base)
             .map_err(|e| err("subscriber", e))?;
         // The graph announcement is a courtesy; transport works without it.
@@ -176,14 +184,16 @@ impl Ros2Transport {
             });
         Ok(Ros2Transport {
             dp,
+            dp_readers,
             publisher,
             subscriber,
             _node: Mutex::new(node),
         })
     }
 
-    fn dds_topic(&self, topic: &Topic) -> Result<rustdds::Topic, TransportError> {
-        self.dp
+    fn dds_topic(&self, topic: &Topic, readers: bool) -> Result<rustdds::Topic, TransportError> {
+        let dp = if readers { &self.dp_readers } else { &self.dp };
+        dp
             .create_topic(
                 format!("rt{}", topic.name),
                 dds_type(&topic.ros_type),
@@ -223,6 +233,9 @@ struct Ros2Subscriber {
     poll: Poll,
     events: Events,
     topic: String,
+    /// RustDDS replays a transient-local writer's whole history to a late
+    /// joiner; keep-last 1 is enforced here by returning the newest.
+    latched: bool,
 }
 
 impl Ros2Subscriber {
@@ -241,12 +254,39 @@ impl Ros2Subscriber {
     }
 }
 
+impl Ros2Subscriber {
+    /// After one sample of a latched topic: whatever else arrives in the
+    /// same burst, returning the newest.
+    fn newest(&mut self, mut m: Vec<u8>) -> Result<Vec<u8>, TransportError> {
+        loop {
+            let mut more = false;
+            while let Some(n) = self.take()? {
+                m = n;
+                more = true;
+            }
+            if !more {
+                self.poll
+                    .poll(&mut self.events, Some(Duration::from_millis(20)))
+                    .map_err(|e| err(&self.topic, e))?;
+                self.reader.drain_read_notifications();
+                match self.take()? {
+                    Some(n) => m = n,
+                    None => return Ok(m),
+                }
+            }
+        }
+    }
+}
+
 impl RawSubscriber for Ros2Subscriber {
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             self.reader.drain_read_notifications();
             if let Some(m) = self.take()? {
+                if self.latched {
+                    return self.newest(m).map(Some);
+                }
                 return Ok(Some(m));
             }
             let left = deadline.saturating_duration_since(Instant::now());
@@ -267,7 +307,7 @@ impl Transport for Ros2Transport {
     }
 
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError> {
-        let t = self.dds_topic(topic)?;
+        let t = self.dds_topic(topic, false)?;
         let writer = self
             .publisher
             .create_datawriter_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
@@ -279,7 +319,7 @@ impl Transport for Ros2Transport {
     }
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
-        let t = self.dds_topic(topic)?;
+        let t = self.dds_topic(topic, true)?;
         let reader = self
             .subscriber
             .create_simple_datareader_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
@@ -292,6 +332,7 @@ impl Transport for Ros2Transport {
             poll,
             events: Events::with_capacity(8),
             topic: topic.name.clone(),
+            latched: topic.qos.latched,
         }))
     }
 }
