@@ -236,7 +236,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                 }
             }
         }
-        std::thread::sleep(Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(20));
     }
     while let Some(e) = evals.try_recv()? {
         all_evals.push(e);

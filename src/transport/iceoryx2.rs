@@ -25,9 +25,9 @@ type S = ipc_threadsafe::Service;
 const MAX_PUBLISHERS: usize = 16;
 const MAX_SUBSCRIBERS: usize = 8;
 const MAX_NODES: usize = 32;
-/// Per-subscriber queue of stream topics; a full queue blocks the
-/// publisher (reliable), so this bounds memory, not delivery.
-const STREAM_BUFFER: usize = 8;
+/// Per-subscriber queue cap; a full queue blocks the publisher (reliable),
+/// so this bounds memory, not delivery.
+const MAX_BUFFER: usize = 256;
 
 fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
     TransportError::Backend {
@@ -77,7 +77,11 @@ impl Iceoryx2Transport {
     > {
         let name = ServiceName::new(&topic.name).map_err(|e| err(&topic.name, e))?;
         let node = self.node.lock().map_err(|_| TransportError::Closed)?;
-        let buffer = if topic.qos.latched { 1 } else { STREAM_BUFFER };
+        let buffer = if topic.qos.latched {
+            1
+        } else {
+            topic.qos.depth.clamp(1, MAX_BUFFER)
+        };
         let ps = node
             .service_builder(&name)
             .publish_subscribe::<[u8]>()
@@ -237,7 +241,11 @@ impl Transport for Iceoryx2Transport {
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
         let (ps, ev) = self.services(topic)?;
-        let buffer = if topic.qos.latched { 1 } else { STREAM_BUFFER };
+        let buffer = if topic.qos.latched {
+            1
+        } else {
+            topic.qos.depth.clamp(1, MAX_BUFFER)
+        };
         let subscriber = ps
             .subscriber_builder()
             .buffer_size(buffer)

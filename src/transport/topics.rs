@@ -13,9 +13,17 @@ pub struct Qos {
 }
 
 impl Qos {
+    /// Data every consumer must see (transitions): a reader more than
+    /// `depth` behind makes the publisher wait.
     pub const STREAM: Qos = Qos {
         latched: false,
-        depth: 1024,
+        depth: 8,
+    };
+    /// Small messages watched by monitors that poll (stats, evaluations):
+    /// deep queues, so a slow viewer never stalls training.
+    pub const MONITOR: Qos = Qos {
+        latched: false,
+        depth: 256,
     };
     pub const LATCHED: Qos = Qos {
         latched: true,
@@ -81,10 +89,10 @@ impl Topics {
         self.topic::<crate::msgs::PolicyWeights>("policy", Qos::LATCHED)
     }
     pub fn eval(&self) -> Topic {
-        self.topic::<crate::msgs::EvalResult>("eval", Qos::STREAM)
+        self.topic::<crate::msgs::EvalResult>("eval", Qos::MONITOR)
     }
     pub fn stats(&self) -> Topic {
-        self.topic::<crate::msgs::TrainStats>("stats", Qos::STREAM)
+        self.topic::<crate::msgs::TrainStats>("stats", Qos::MONITOR)
     }
 
     /// Every topic of a run (what the recorder subscribes to).
