@@ -171,7 +171,9 @@ pub fn plan_text(text: &str, file: &str, base: &Path) -> Result<Plan, LaunchErro
         };
         if let Some(pkg) = &n.pkg {
             if pkg != "empower" {
-                return Err(node_err(format!("pkg {pkg:?}: only `empower` nodes can be launched")));
+                return Err(node_err(format!(
+                    "pkg {pkg:?}: only `empower` nodes can be launched"
+                )));
             }
         }
         let kind = NodeKind::parse(&n.exec).ok_or_else(|| {
@@ -222,8 +224,8 @@ pub fn plan_text(text: &str, file: &str, base: &Path) -> Result<Plan, LaunchErro
         let mut sec = serde_yaml::Mapping::new();
         sec.insert("ros__parameters".into(), serde_yaml::Value::Mapping(all));
         doc.insert(name.as_str().into(), serde_yaml::Value::Mapping(sec));
-        let params_yaml =
-            serde_yaml::to_string(&serde_yaml::Value::Mapping(doc)).map_err(|e| node_err(e.to_string()))?;
+        let params_yaml = serde_yaml::to_string(&serde_yaml::Value::Mapping(doc))
+            .map_err(|e| node_err(e.to_string()))?;
         let origin = match &base_params {
             Some((_, f)) => format!("{f} + {file} (node {name})"),
             None => format!("{file} (node {name})"),

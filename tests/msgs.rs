@@ -56,8 +56,10 @@ fn policy_weights_bytes_match_hand_derived_cdr() {
 #[test]
 fn empty_sequences_add_no_padding() {
     // An empty float64[] is just its count: the next uint8 follows directly.
-    let mut m = EmpowermentMap::default();
-    m.units = "b".into();
+    let m = EmpowermentMap {
+        units: "b".into(),
+        ..Default::default()
+    };
     let bytes = m.encode();
     let back = EmpowermentMap::decode(&bytes).unwrap();
     assert_eq!(back, m);
@@ -100,9 +102,11 @@ fn samples() -> Vec<Vec<u8>> {
         entropy: 1.2,
         ..Default::default()
     };
-    let mut em = EmpowermentMap::default();
-    em.values = vec![1.0, 2.0];
-    em.kind = EmpowermentMap::KIND_DISCOUNTED;
+    let em = EmpowermentMap {
+        values: vec![1.0, 2.0],
+        kind: EmpowermentMap::KIND_DISCOUNTED,
+        ..Default::default()
+    };
     vec![
         b.encode(),
         g.encode(),
@@ -202,7 +206,10 @@ fn structs_match_the_msg_files() {
         msg_fields(TransitionBatch::MSG_TEXT),
         struct_fields(&TransitionBatch::default())
     );
-    assert_eq!(msg_fields(GridMap::MSG_TEXT), struct_fields(&GridMap::default()));
+    assert_eq!(
+        msg_fields(GridMap::MSG_TEXT),
+        struct_fields(&GridMap::default())
+    );
     assert_eq!(
         msg_fields(EmpowermentMap::MSG_TEXT),
         struct_fields(&EmpowermentMap::default())
@@ -220,7 +227,13 @@ fn structs_match_the_msg_files() {
     // Schema text as rosbag2 writes it, dependencies after separators.
     let s = PolicyWeights::schema_text();
     assert!(s.starts_with(PolicyWeights::MSG_TEXT));
-    assert!(s.contains(&format!("{}\nMSG: empower_msgs/LayerShape\n", "=".repeat(80))));
+    assert!(s.contains(&format!(
+        "{}\nMSG: empower_msgs/LayerShape\n",
+        "=".repeat(80)
+    )));
     assert_eq!(PolicyWeights::ros_type(), "empower_msgs/msg/PolicyWeights");
-    assert_eq!(PolicyWeights::dds_type(), "empower_msgs::msg::dds_::PolicyWeights_");
+    assert_eq!(
+        PolicyWeights::dds_type(),
+        "empower_msgs::msg::dds_::PolicyWeights_"
+    );
 }

@@ -50,7 +50,10 @@ fn reader(
             }
         }
         // Nothing beyond what was sent.
-        assert!(sub.recv_timeout(Duration::from_millis(50)).unwrap().is_none());
+        assert!(sub
+            .recv_timeout(Duration::from_millis(50))
+            .unwrap()
+            .is_none());
         got
     })
 }
@@ -82,9 +85,15 @@ pub fn latched_late_joiner(t: &dyn Transport, ns: &str) {
     }
     std::thread::sleep(Duration::from_millis(100));
     let mut late = t.subscriber(&tp).unwrap();
-    let m = late.recv_timeout(WAIT).unwrap().expect("late joiner gets the last message");
+    let m = late
+        .recv_timeout(WAIT)
+        .unwrap()
+        .expect("late joiner gets the last message");
     assert_eq!(m, cdr(&[2u8; 16]), "keep-last 1: only the newest");
-    assert!(late.recv_timeout(Duration::from_millis(300)).unwrap().is_none());
+    assert!(late
+        .recv_timeout(Duration::from_millis(300))
+        .unwrap()
+        .is_none());
 }
 
 pub fn large_payloads(t: &dyn Transport, ns: &str) {
@@ -93,10 +102,16 @@ pub fn large_payloads(t: &dyn Transport, ns: &str) {
     let mut publ = t.publisher(&tp).unwrap();
     settle(t);
     let _ = sub.recv_timeout(Duration::from_millis(10));
-    for (k, size) in [1usize << 10, 5 << 20, 100, 6 << 20].into_iter().enumerate() {
+    for (k, size) in [1usize << 10, 5 << 20, 100, 6 << 20]
+        .into_iter()
+        .enumerate()
+    {
         let data = cdr(&(0..size).map(|i| (i * 31 + k) as u8).collect::<Vec<u8>>());
         publ.publish(&data).unwrap();
-        let m = sub.recv_timeout(WAIT * 2).unwrap().expect("large message arrives");
+        let m = sub
+            .recv_timeout(WAIT * 2)
+            .unwrap()
+            .expect("large message arrives");
         assert_eq!(m.len(), size + 4);
         assert!(m == data, "payload of {size} bytes intact");
     }
@@ -127,7 +142,10 @@ pub fn typed_messages_and_bad_input(t: &dyn Transport, ns: &str) {
     let mut raw = t.publisher(&tp).unwrap();
     let mut publ = Publisher::<PolicyWeights>::new(t, tp, "run-1", "learner").unwrap();
     settle(t);
-    assert!(sub.recv_timeout(Duration::from_millis(10)).unwrap().is_none());
+    assert!(sub
+        .recv_timeout(Duration::from_millis(10))
+        .unwrap()
+        .is_none());
     // Garbage, then a truncated message, then a good one.
     raw.publish(b"not cdr").unwrap();
     let mut good = PolicyWeights {
@@ -137,7 +155,10 @@ pub fn typed_messages_and_bad_input(t: &dyn Transport, ns: &str) {
     let bytes = good.encode();
     raw.publish(&bytes[..bytes.len() / 2]).unwrap();
     publ.publish(&mut good).unwrap();
-    let m = sub.recv_timeout(WAIT).unwrap().expect("the good message survives");
+    let m = sub
+        .recv_timeout(WAIT)
+        .unwrap()
+        .expect("the good message survives");
     assert_eq!(m.data, good.data);
     assert_eq!(m.header.run_id, "run-1");
     assert_eq!(m.header.publisher, "learner");

@@ -115,7 +115,13 @@ impl BagWriter {
     }
 
     /// Appends one message (`publish_time` from its header stamp).
-    pub fn write(&mut self, topic: &str, log_time: u64, publish_time: u64, data: &[u8]) -> Result<(), BagError> {
+    pub fn write(
+        &mut self,
+        topic: &str,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), BagError> {
         let ch = self
             .channels
             .get_mut(topic)
@@ -253,7 +259,9 @@ pub fn info(messages: &[BagMessage]) -> (Vec<TopicInfo>, f64) {
         t0 = t0.min(m.log_time);
         t1 = t1.max(m.log_time);
         if let Some(h) = peek_header(&m.data) {
-            seqs.entry((m.topic.clone(), h.publisher)).or_default().push(h.seq);
+            seqs.entry((m.topic.clone(), h.publisher))
+                .or_default()
+                .push(h.seq);
         }
     }
     for ((topic, publisher), mut s) in seqs {

@@ -78,8 +78,13 @@ pub fn run(a: BagArgs) -> Result<()> {
                 bail!("{}: no EvalResult messages", a.file.display());
             }
             let out = a.out.unwrap_or_else(|| a.file.with_extension("png"));
-            line_chart("evaluation return / optimal", "environment steps of the phase", "return / optimal", &series)
-                .write_png(&out)?;
+            line_chart(
+                "evaluation return / optimal",
+                "environment steps of the phase",
+                "return / optimal",
+                &series,
+            )
+            .write_png(&out)?;
             println!("{}", out.display());
         }
         "export" => {

@@ -56,7 +56,12 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         for n in &mut plan.nodes {
             n.params.run.run_dir = d.display().to_string();
             n.params_yaml = n.params_yaml.replace(
-                &format!("run_dir: {}", Path::new(&plan.file.runs_dir).join(&plan.file.run_id).display()),
+                &format!(
+                    "run_dir: {}",
+                    Path::new(&plan.file.runs_dir)
+                        .join(&plan.file.run_id)
+                        .display()
+                ),
                 &format!("run_dir: {}", d.display()),
             );
         }
@@ -147,10 +152,19 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         if let Some(b) = &bar {
             let steps = last_stats.as_ref().map_or(0, |s| s.env_steps);
             b.set_position(steps);
-            let phase = last_stats.as_ref().map_or("starting".into(), |s| s.phase.clone());
+            let phase = last_stats
+                .as_ref()
+                .map_or("starting".into(), |s| s.phase.clone());
             let ev = all_evals
                 .last()
-                .map(|e| format!(" | eval {}: return {:.2} ({:.0}% of optimal)", e.phase, e.mean_return, e.fraction_of_optimal * 100.0))
+                .map(|e| {
+                    format!(
+                        " | eval {}: return {:.2} ({:.0}% of optimal)",
+                        e.phase,
+                        e.mean_return,
+                        e.fraction_of_optimal * 100.0
+                    )
+                })
                 .unwrap_or_default();
             b.set_message(format!("{phase}{ev}"));
         }
@@ -198,10 +212,8 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                         }
                     } else if !ok && !finished && r.node.kind == NodeKind::Learner {
                         // Without a learner nothing can progress.
-                        let msg = format!(
-                            "learner failed (see {}); stopping the run",
-                            r.log.display()
-                        );
+                        let msg =
+                            format!("learner failed (see {}); stopping the run", r.log.display());
                         match &bar {
                             Some(b) => b.println(msg),
                             None => println!("{msg}"),
@@ -252,12 +264,20 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     println!(
         "run {} {} in {:.1} s{}",
         plan.file.run_id,
-        if learner_done_at.is_some() { "finished" } else { "stopped" },
+        if learner_done_at.is_some() {
+            "finished"
+        } else {
+            "stopped"
+        },
         t0.elapsed().as_secs_f64(),
         if failed.is_empty() {
             String::new()
         } else {
-            format!("; nodes that failed: {} (logs in {})", failed.join(", "), run_dir.join("logs").display())
+            format!(
+                "; nodes that failed: {} (logs in {})",
+                failed.join(", "),
+                run_dir.join("logs").display()
+            )
         }
     );
     summary(&plan, &all_evals)?;
@@ -408,7 +428,11 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
     }
     let bag = plan.run_dir.join("run.mcap");
     if bag.exists() {
-        println!("bag: {} (empower bag info {})", bag.display(), bag.display());
+        println!(
+            "bag: {} (empower bag info {})",
+            bag.display(),
+            bag.display()
+        );
     }
     Ok(())
 }

@@ -305,7 +305,7 @@ fn iterate(
             mu = (mu * 0.5).max(1.0);
         }
         // Set aside inputs whose mass has collapsed.
-        if *iterations % 8 == 0 && active.len() > 1 {
+        if (*iterations).is_multiple_of(8) && active.len() > 1 {
             let thresh = 1e-14;
             let before = active.len();
             active.retain(|&x| p[x as usize] > thresh);

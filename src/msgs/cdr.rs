@@ -114,7 +114,9 @@ impl<'a> CdrReader<'a> {
     pub fn take_aligned(&mut self, align: usize, n: usize) -> Result<&'a [u8], CdrError> {
         let rel = self.pos - 4;
         let pad = (align - rel % align) % align;
-        let need = pad.checked_add(n).ok_or_else(|| self.truncated(usize::MAX))?;
+        let need = pad
+            .checked_add(n)
+            .ok_or_else(|| self.truncated(usize::MAX))?;
         if self.data.len() - self.pos < need {
             return Err(self.truncated(need));
         }

@@ -59,9 +59,15 @@ pub const PACKAGE: &str = "empower_msgs";
 
 /// `builtin_interfaces/Time`.
 pub const TIME_MSG: &str = "# Time since the Unix epoch.\nint32 sec\nuint32 nanosec\n";
-const HEADER_DEP: (&str, &str) = ("empower_msgs/MsgHeader", include_str!("../../msg/msg/MsgHeader.msg"));
+const HEADER_DEP: (&str, &str) = (
+    "empower_msgs/MsgHeader",
+    include_str!("../../msg/msg/MsgHeader.msg"),
+);
 const TIME_DEP: (&str, &str) = ("builtin_interfaces/Time", TIME_MSG);
-const SHAPE_DEP: (&str, &str) = ("empower_msgs/LayerShape", include_str!("../../msg/msg/LayerShape.msg"));
+const SHAPE_DEP: (&str, &str) = (
+    "empower_msgs/LayerShape",
+    include_str!("../../msg/msg/LayerShape.msg"),
+);
 
 /// Defines a message struct, its CDR impl and (optionally) `Message`.
 macro_rules! cdr_struct {
@@ -196,7 +202,11 @@ cdr_struct!(
         episode_returns: Vec<f64>,
     }
 );
-message!(TransitionBatch, "TransitionBatch.msg", [HEADER_DEP, TIME_DEP]);
+message!(
+    TransitionBatch,
+    "TransitionBatch.msg",
+    [HEADER_DEP, TIME_DEP]
+);
 
 impl TransitionBatch {
     pub const REWARD_RAW: u8 = 0;
@@ -242,7 +252,9 @@ impl TransitionBatch {
             }
         }
         if let Some(&a) = self.actions.iter().find(|&&a| a >= 5) {
-            return Err(format!("TransitionBatch.actions: action {a} is not in 0..5"));
+            return Err(format!(
+                "TransitionBatch.actions: action {a} is not in 0..5"
+            ));
         }
         Ok(())
     }
@@ -262,7 +274,11 @@ cdr_struct!(
         checksum: u64,
     }
 );
-message!(PolicyWeights, "PolicyWeights.msg", [HEADER_DEP, TIME_DEP, SHAPE_DEP]);
+message!(
+    PolicyWeights,
+    "PolicyWeights.msg",
+    [HEADER_DEP, TIME_DEP, SHAPE_DEP]
+);
 
 cdr_struct!(
     /// `empower_msgs/EvalResult`.

@@ -77,7 +77,9 @@ impl Conv2d {
         }
         let mut cols = std::mem::take(&mut self.cols);
         let (data, xs) = (cols.as_mut_slice(), x.as_slice());
-        self.for_each_tap(b, |ci, xi| data[ci..ci + b].copy_from_slice(&xs[xi..xi + b]));
+        self.for_each_tap(b, |ci, xi| {
+            data[ci..ci + b].copy_from_slice(&xs[xi..xi + b])
+        });
         self.cols = cols;
     }
 
@@ -118,7 +120,11 @@ impl Conv2d {
             y = Mat::zeros(b * p, self.out_ch);
         }
         gemm(1.0, View::of(&self.cols), View::of(&self.w), 0.0, &mut y);
-        for (oc, col) in y.as_mut_slice().chunks_exact_mut((b * p).max(1)).enumerate() {
+        for (oc, col) in y
+            .as_mut_slice()
+            .chunks_exact_mut((b * p).max(1))
+            .enumerate()
+        {
             let bias = self.b[(0, oc)];
             col.iter_mut().for_each(|v| *v += bias);
         }

@@ -35,7 +35,10 @@ pub fn batch_from_rollout(ro: &Rollout, worker_id: u32) -> TransitionBatch {
 /// Joins batches of equal length into one time-major rollout over all
 /// their envs (worker after worker within each time step). States must be
 /// below `n_states`.
-pub fn rollout_from_batches(batches: &[TransitionBatch], n_states: usize) -> Result<Rollout, String> {
+pub fn rollout_from_batches(
+    batches: &[TransitionBatch],
+    n_states: usize,
+) -> Result<Rollout, String> {
     let Some(first) = batches.first() else {
         return Err("no batches".into());
     };
@@ -70,17 +73,23 @@ pub fn rollout_from_batches(batches: &[TransitionBatch], n_states: usize) -> Res
         for b in batches {
             let e = b.num_envs as usize;
             let r = t * e..(t + 1) * e;
-            ro.obs.extend(b.states[r.clone()].iter().map(|&s| s as usize));
-            ro.goals.extend(b.goals[r.clone()].iter().map(|&g| goal_opt(g)));
-            ro.actions.extend(b.actions[r.clone()].iter().map(|&a| a as usize));
+            ro.obs
+                .extend(b.states[r.clone()].iter().map(|&s| s as usize));
+            ro.goals
+                .extend(b.goals[r.clone()].iter().map(|&g| goal_opt(g)));
+            ro.actions
+                .extend(b.actions[r.clone()].iter().map(|&a| a as usize));
             ro.rewards.extend_from_slice(&b.rewards[r.clone()]);
             ro.dones.extend_from_slice(&b.dones[r.clone()]);
-            ro.next_obs.extend(b.next_states[r].iter().map(|&s| s as usize));
+            ro.next_obs
+                .extend(b.next_states[r].iter().map(|&s| s as usize));
         }
     }
     for b in batches {
-        ro.last_obs.extend(b.last_states.iter().map(|&s| s as usize));
-        ro.last_goals.extend(b.last_goals.iter().map(|&g| goal_opt(g)));
+        ro.last_obs
+            .extend(b.last_states.iter().map(|&s| s as usize));
+        ro.last_goals
+            .extend(b.last_goals.iter().map(|&g| goal_opt(g)));
         ro.episode_returns.extend_from_slice(&b.episode_returns);
     }
     Ok(ro)

@@ -21,12 +21,16 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let t = ctx.transport.as_ref();
     let topics = ctx.topics();
     let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
-    let mut out = Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
+    let mut out =
+        Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
     let seed = run.seed ^ (0x5EED_0000 + wid as u64 * 7919);
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
-    ctx.log(format!("worker {wid}: waiting for weights on {}", topics.policy().name));
+    ctx.log(format!(
+        "worker {wid}: waiting for weights on {}",
+        topics.policy().name
+    ));
     while !ctx.stopped() {
         let Some(mut w) = policy.recv_timeout(Duration::from_millis(100))? else {
             continue;
@@ -69,7 +73,12 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                 goal: (!intrinsic).then_some(goal),
                 reward: vec![0.0; world.num_states()],
             };
-            let env = VecEnv::with_tasks(world.clone(), Arc::new(vec![task]), run.env.clone(), seed ^ steps);
+            let env = VecEnv::with_tasks(
+                world.clone(),
+                Arc::new(vec![task]),
+                run.env.clone(),
+                seed ^ steps,
+            );
             ctx.log(format!("phase {}: {} envs", w.phase, run.env.num_envs));
             state = Some((w.phase.clone(), agent, env));
         }

@@ -73,7 +73,12 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                 goal: (!phase.intrinsic()).then_some(goal),
                 reward,
             };
-            let env = VecEnv::with_tasks(world.clone(), Arc::new(vec![task]), run.env.clone(), run.seed ^ 0xE7A1);
+            let env = VecEnv::with_tasks(
+                world.clone(),
+                Arc::new(vec![task]),
+                run.env.clone(),
+                run.seed ^ 0xE7A1,
+            );
             let agent = on_policy_agent(
                 run.algorithm,
                 &run.reinforce,

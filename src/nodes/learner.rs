@@ -41,11 +41,15 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 fn read_weights(path: &Path) -> Result<Params> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let w = PolicyWeights::decode(&bytes).with_context(|| format!("decoding {}", path.display()))?;
+    let w =
+        PolicyWeights::decode(&bytes).with_context(|| format!("decoding {}", path.display()))?;
     w.to_params()
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("checking {}", path.display()))
 }
+
+/// A loaded checkpoint: state, current weights, finished phases' weights.
+type Loaded = (CheckpointState, Params, HashMap<String, Params>);
 
 struct Checkpoints {
     dir: PathBuf,
@@ -54,8 +58,14 @@ struct Checkpoints {
 impl Checkpoints {
     fn save(&self, st: &CheckpointState, current: &Params) -> Result<()> {
         std::fs::create_dir_all(&self.dir)?;
-        write_atomic(&self.dir.join("current.cdr"), &PolicyWeights::from_params(current).encode())?;
-        write_atomic(&self.dir.join("state.json"), serde_json::to_string_pretty(st)?.as_bytes())
+        write_atomic(
+            &self.dir.join("current.cdr"),
+            &PolicyWeights::from_params(current).encode(),
+        )?;
+        write_atomic(
+            &self.dir.join("state.json"),
+            serde_json::to_string_pretty(st)?.as_bytes(),
+        )
     }
 
     fn save_final(&self, phase: &str, p: &Params) -> Result<()> {
@@ -66,7 +76,7 @@ impl Checkpoints {
         )
     }
 
-    fn load(&self) -> Result<Option<(CheckpointState, Params, HashMap<String, Params>)>> {
+    fn load(&self) -> Result<Option<Loaded>> {
         let state = self.dir.join("state.json");
         if !state.exists() {
             return Ok(None);
@@ -93,7 +103,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let n_states = world.num_states();
     let t = ctx.transport.as_ref();
     let topics = ctx.topics();
-    let mut weights_pub = Publisher::<PolicyWeights>::new(t, topics.policy(), &run.run_id, &ctx.name)?;
+    let mut weights_pub =
+        Publisher::<PolicyWeights>::new(t, topics.policy(), &run.run_id, &ctx.name)?;
     let mut stats_pub = Publisher::<TrainStats>::new(t, topics.stats(), &run.run_id, &ctx.name)?;
     let mut batches = Subscriber::<TransitionBatch>::new(t, topics.transitions_rewarded())?;
     let mut evals = Subscriber::<EvalResult>::new(t, topics.eval())?;
@@ -131,13 +142,16 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         if let Some(p) = resume.take() {
             agent.import_policy(&p).map_err(anyhow::Error::msg)?;
         } else if phase.init != "random" {
-            let p = finals
-                .get(&phase.init)
-                .with_context(|| format!("phase {}: no final weights of {}", phase.name, phase.init))?;
+            let p = finals.get(&phase.init).with_context(|| {
+                format!("phase {}: no final weights of {}", phase.name, phase.init)
+            })?;
             agent.import_policy(p).map_err(anyhow::Error::msg)?;
             st.phase_steps = 0;
         }
-        ctx.log(format!("phase {} ({} steps, init {})", phase.name, phase.steps, phase.init));
+        ctx.log(format!(
+            "phase {} ({} steps, init {})",
+            phase.name, phase.steps, phase.init
+        ));
         let mut next_eval = (st.phase_steps / run.eval_every.max(1)) * run.eval_every;
         if st.phase_steps > 0 {
             next_eval += run.eval_every;
@@ -190,7 +204,9 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                     Some(_) => stale += 1,
                     None => {
                         if first_at.is_none() && last_log.elapsed() > Duration::from_secs(10) {
-                            ctx.log(format!("update v{version}: no batch for 10 s, still waiting"));
+                            ctx.log(format!(
+                                "update v{version}: no batch for 10 s, still waiting"
+                            ));
                             last_log = Instant::now();
                             // Re-publish in case a worker missed it.
                             weights_pub.publish(&mut w)?;
@@ -256,7 +272,9 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         }
     }
     if stale > 0 {
-        ctx.log(format!("dropped {stale} stale batches (other policy versions)"));
+        ctx.log(format!(
+            "dropped {stale} stale batches (other policy versions)"
+        ));
     }
     if !ctx.stopped() {
         st.version += 1;
@@ -268,7 +286,10 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         done.env_steps = st.total_steps;
         done.phase = DONE.into();
         weights_pub.publish(&mut done)?;
-        ctx.log(format!("done: {} updates, {} env steps", st.updates, st.total_steps));
+        ctx.log(format!(
+            "done: {} updates, {} env steps",
+            st.updates, st.total_steps
+        ));
         // Let latched subscribers pick it up before this process goes.
         std::thread::sleep(Duration::from_millis(500));
     }
@@ -289,7 +310,9 @@ fn wait_for_eval(
     while !ctx.stopped() {
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
-            ctx.log(format!("no evaluation of v{version} within {timeout_ms} ms; going on"));
+            ctx.log(format!(
+                "no evaluation of v{version} within {timeout_ms} ms; going on"
+            ));
             return Ok(());
         }
         if let Some(e) = evals.recv_timeout(left.min(Duration::from_millis(100)))? {

@@ -104,9 +104,12 @@ impl NodeCtx {
     /// The goal state, or an error naming the cell.
     pub fn goal(&self, world: &Gridworld) -> Result<usize> {
         let [r, c] = self.params.run.goal;
-        world
-            .state_of(r, c)
-            .with_context(|| format!("goal [{r}, {c}] is not a free cell of map {}", world.map.name))
+        world.state_of(r, c).with_context(|| {
+            format!(
+                "goal [{r}, {c}] is not a free cell of map {}",
+                world.map.name
+            )
+        })
     }
 }
 
@@ -117,11 +120,9 @@ pub fn make_transport(
     local: Option<&LocalTransport>,
 ) -> Result<Arc<dyn Transport>> {
     Ok(match p.kind {
-        TransportKind::Local => Arc::new(
-            local
-                .cloned()
-                .context("the local transport runs nodes as threads of one process (use `empower launch`)")?,
-        ),
+        TransportKind::Local => Arc::new(local.cloned().context(
+            "the local transport runs nodes as threads of one process (use `empower launch`)",
+        )?),
         TransportKind::Iceoryx2 => Arc::new(
             crate::transport::iceoryx2::Iceoryx2Transport::new(node_name)
                 .context("iceoryx2 transport")?,

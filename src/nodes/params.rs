@@ -231,10 +231,7 @@ fn keys<T: Serialize + Default>() -> Vec<String> {
     }
 }
 
-fn from_map<T: DeserializeOwned>(
-    m: serde_yaml::Mapping,
-    file: &str,
-) -> Result<T, ParamsError> {
+fn from_map<T: DeserializeOwned>(m: serde_yaml::Mapping, file: &str) -> Result<T, ParamsError> {
     serde_yaml::from_value(serde_yaml::Value::Mapping(m)).map_err(|e| ParamsError::Parse {
         file: file.to_string(),
         message: e.to_string(),
@@ -252,7 +249,12 @@ impl NodeParams {
     }
 
     /// Merges the sections for node `name` of kind `kind` and validates.
-    pub fn parse(text: &str, file: &str, kind: &str, name: &str) -> Result<NodeParams, ParamsError> {
+    pub fn parse(
+        text: &str,
+        file: &str,
+        kind: &str,
+        name: &str,
+    ) -> Result<NodeParams, ParamsError> {
         let parse_err = |message: String| ParamsError::Parse {
             file: file.to_string(),
             message,
@@ -282,7 +284,11 @@ impl NodeParams {
             let inner = match inner {
                 serde_yaml::Value::Null => serde_yaml::Mapping::new(),
                 serde_yaml::Value::Mapping(m) => m.clone(),
-                _ => return Err(parse_err(format!("section `{section}`: ros__parameters must be a mapping"))),
+                _ => {
+                    return Err(parse_err(format!(
+                        "section `{section}`: ros__parameters must be a mapping"
+                    )))
+                }
             };
             for (k, v) in inner {
                 merged.insert(k, v);

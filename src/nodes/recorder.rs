@@ -5,7 +5,7 @@
 
 use super::{NodeCtx, DONE};
 use crate::bag::{peek_header, BagWriter};
-use crate::msgs::{all_schemas, Cdr, CdrReader, Message, MsgHeader, PolicyWeights};
+use crate::msgs::{all_schemas, Cdr, CdrReader, MsgHeader};
 use crate::transport::RawSubscriber;
 use anyhow::{Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
@@ -19,6 +19,17 @@ fn version_of(data: &[u8]) -> Option<(MsgHeader, u64)> {
     let h = MsgHeader::read(&mut r).ok()?;
     let v = u64::read(&mut r).ok()?;
     Some((h, v))
+}
+
+/// The phase of a weights message (after header, 3 counters, algorithm).
+fn phase_of(data: &[u8]) -> Option<String> {
+    let mut r = CdrReader::new(data, "PolicyWeights").ok()?;
+    MsgHeader::read(&mut r).ok()?;
+    for _ in 0..3 {
+        u64::read(&mut r).ok()?;
+    }
+    String::read(&mut r).ok()?;
+    String::read(&mut r).ok()
 }
 
 fn now_ns() -> u64 {
@@ -39,11 +50,33 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     };
     let mut subs: Vec<(String, Box<dyn RawSubscriber>)> = Vec::new();
     for t in &all {
-        subs.push((t.name.clone(), ctx.transport.subscriber(t)?));
+        let mut t = t.clone();
+        if t.qos.latched {
+            // Queue a few latched messages: weights must not be overwritten
+            // before the recorder has seen them.
+            t.qos.depth = 16;
+        }
+        subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
     }
-    let mut bag = BagWriter::create(&path, &all, &all_schemas())
+    let bag = BagWriter::create(&path, &all, &all_schemas())
         .with_context(|| format!("creating bag {}", path.display()))?;
-    ctx.log(format!("recording {} topics to {}", all.len(), path.display()));
+    // Compression and disk writes happen on their own thread so that
+    // receiving never falls behind (latched weights would be overwritten).
+    let (tx, rx) = std::sync::mpsc::channel::<(String, u64, u64, Vec<u8>)>();
+    let writer = std::thread::spawn(move || -> Result<()> {
+        let mut bag = bag;
+        for (topic, log_time, publish_time, data) in rx {
+            bag.write(&topic, log_time, publish_time, &data)?;
+        }
+        bag.finish()?;
+        Ok(())
+    });
+    let mut bag = Sink { tx };
+    ctx.log(format!(
+        "recording {} topics to {}",
+        all.len(),
+        path.display()
+    ));
     let policy = topics.policy().name;
     let eval = topics.eval().name;
     // Weights waiting for an evaluation: version → (log time, bytes).
@@ -67,11 +100,12 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                         continue;
                     };
                     weights_seen += 1;
-                    let is_done = PolicyWeights::decode(&data).is_ok_and(|w| w.phase == DONE);
+                    let is_done = phase_of(&data).is_some_and(|p| p == DONE);
                     if is_done {
                         done_at.get_or_insert_with(Instant::now);
                     }
-                    let decimated = node.weights_every > 0 && weights_seen % node.weights_every == 0;
+                    let decimated =
+                        node.weights_every > 0 && weights_seen.is_multiple_of(node.weights_every);
                     if is_done || decimated || evaluated.contains(&v) {
                         if written.insert(v) {
                             bag.write(name, log_time, publish_time, &data)?;
@@ -109,7 +143,33 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    bag.finish()?;
+    let missed = evaluated.iter().filter(|v| !written.contains(v)).count();
+    ctx.log(format!(
+        "saw {weights_seen} weights messages, recorded {}{}",
+        written.len(),
+        if missed > 0 {
+            format!("; the weights of {missed} evaluated versions never arrived (overwritten before this node read them)")
+        } else {
+            String::new()
+        }
+    ));
+    drop(bag);
+    writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
     ctx.log(format!("bag closed: {}", path.display()));
     Ok(())
+}
+
+/// The receive loop's end of the writer thread.
+struct Sink {
+    tx: std::sync::mpsc::Sender<(String, u64, u64, Vec<u8>)>,
+}
+
+impl Sink {
+    fn write(&mut self, topic: &str, log_time: u64, publish_time: u64, data: &[u8]) -> Result<()> {
+        self.tx
+            .send((topic.to_string(), log_time, publish_time, data.to_vec()))
+            .map_err(|_| anyhow::anyhow!("bag writer stopped"))
+    }
 }

@@ -23,8 +23,12 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut emp_pub =
         Publisher::<EmpowermentMap>::new(t, topics.empowerment_map(), &run.run_id, &ctx.name)?;
     let mut raw = Subscriber::<TransitionBatch>::new(t, topics.transitions_raw())?;
-    let mut out =
-        Publisher::<TransitionBatch>::new(t, topics.transitions_rewarded(), &run.run_id, &ctx.name)?;
+    let mut out = Publisher::<TransitionBatch>::new(
+        t,
+        topics.transitions_rewarded(),
+        &run.run_id,
+        &ctx.name,
+    )?;
     let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
 
     let t0 = Instant::now();
@@ -77,12 +81,18 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         .states
         .iter()
         .map(|s| match run.empowerment {
-            Empowerment::Discounted => s.discounted.clone(),
-            Empowerment::Horizon(n) => s.horizons.get(&n).cloned(),
+            Empowerment::Discounted => s.discounted,
+            Empowerment::Horizon(n) => s.horizons.get(&n).copied(),
         })
         .collect();
-    let lower = intervals.iter().map(|i| i.as_ref().map_or(f64::NAN, |i| i.lower)).collect();
-    let upper = intervals.iter().map(|i| i.as_ref().map_or(f64::NAN, |i| i.upper)).collect();
+    let lower = intervals
+        .iter()
+        .map(|i| i.as_ref().map_or(f64::NAN, |i| i.lower))
+        .collect();
+    let upper = intervals
+        .iter()
+        .map(|i| i.as_ref().map_or(f64::NAN, |i| i.upper))
+        .collect();
     emp_pub.publish(&mut EmpowermentMap {
         map_name: map.name.clone(),
         slip: run.slip,
@@ -119,7 +129,11 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             ctx.log(format!("dropped a batch from worker {}: {e}", b.worker_id));
             continue;
         }
-        if let Some(&s) = b.next_states.iter().find(|&&s| s as usize >= world.num_states()) {
+        if let Some(&s) = b
+            .next_states
+            .iter()
+            .find(|&&s| s as usize >= world.num_states())
+        {
             ctx.log(format!(
                 "dropped a batch from worker {}: state {s} is not on the map",
                 b.worker_id

@@ -19,6 +19,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 type S = ipc_threadsafe::Service;
+type PubSub = ::iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, [u8], ()>;
+type Events = ::iceoryx2::service::port_factory::event::PortFactory<S>;
 
 /// Service limits; identical in every process (iceoryx2 requires opening
 /// with the settings the creator used).
@@ -28,6 +30,8 @@ const MAX_NODES: usize = 32;
 /// Per-subscriber queue cap; a full queue blocks the publisher (reliable),
 /// so this bounds memory, not delivery.
 const MAX_BUFFER: usize = 256;
+/// Latched topics: readers normally keep 1, a recorder may ask for more.
+const LATCHED_MAX_BUFFER: usize = 16;
 
 fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
     TransportError::Backend {
@@ -65,20 +69,11 @@ impl Iceoryx2Transport {
         })
     }
 
-    fn services(
-        &self,
-        topic: &Topic,
-    ) -> Result<
-        (
-            ::iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, [u8], ()>,
-            ::iceoryx2::service::port_factory::event::PortFactory<S>,
-        ),
-        TransportError,
-    > {
+    fn services(&self, topic: &Topic) -> Result<(PubSub, Events), TransportError> {
         let name = ServiceName::new(&topic.name).map_err(|e| err(&topic.name, e))?;
         let node = self.node.lock().map_err(|_| TransportError::Closed)?;
         let buffer = if topic.qos.latched {
-            1
+            LATCHED_MAX_BUFFER
         } else {
             topic.qos.depth.clamp(1, MAX_BUFFER)
         };
@@ -242,7 +237,7 @@ impl Transport for Iceoryx2Transport {
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
         let (ps, ev) = self.services(topic)?;
         let buffer = if topic.qos.latched {
-            1
+            topic.qos.depth.clamp(1, LATCHED_MAX_BUFFER)
         } else {
             topic.qos.depth.clamp(1, MAX_BUFFER)
         };

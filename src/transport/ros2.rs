@@ -126,7 +126,9 @@ fn qos(topic: &Topic) -> QosPolicies {
         QosPolicyBuilder::new()
             .reliability(reliable)
             .durability(policy::Durability::TransientLocal)
-            .history(policy::History::KeepLast { depth: 1 })
+            .history(policy::History::KeepLast {
+                depth: topic.qos.depth.max(1) as i32,
+            })
             .resource_limits(policy::ResourceLimits {
                 max_samples: 1,
                 max_instances: 1,
@@ -165,7 +167,9 @@ impl Ros2Transport {
         let dp = participant()?;
         let dp_readers = participant()?;
         let base = QosPolicyBuilder::new().build();
-        let publisher = dp.create_publisher(&base).map_err(|e| err("publisher", e))?;
+        let publisher = dp
+            .create_publisher(&base)
+            .map_err(|e| err("publisher", e))?;
         let subscriber = dp_readers
             .create_subscriber(&base)
             .map_err(|e| err("subscriber", e))?;
@@ -193,14 +197,13 @@ impl Ros2Transport {
 
     fn dds_topic(&self, topic: &Topic, readers: bool) -> Result<rustdds::Topic, TransportError> {
         let dp = if readers { &self.dp_readers } else { &self.dp };
-        dp
-            .create_topic(
-                format!("rt{}", topic.name),
-                dds_type(&topic.ros_type),
-                &qos(topic),
-                TopicKind::NoKey,
-            )
-            .map_err(|e| err(&topic.name, e))
+        dp.create_topic(
+            format!("rt{}", topic.name),
+            dds_type(&topic.ros_type),
+            &qos(topic),
+            TopicKind::NoKey,
+        )
+        .map_err(|e| err(&topic.name, e))
     }
 }
 
@@ -332,7 +335,7 @@ impl Transport for Ros2Transport {
             poll,
             events: Events::with_capacity(8),
             topic: topic.name.clone(),
-            latched: topic.qos.latched,
+            latched: topic.qos.latched && topic.qos.depth <= 1,
         }))
     }
 }

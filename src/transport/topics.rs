@@ -7,8 +7,9 @@ pub struct Qos {
     /// Late joiners receive the last message (reliable, transient-local,
     /// keep-last 1 on both ends).
     pub latched: bool,
-    /// Messages a slow subscriber may queue before the oldest are dropped
-    /// (reliable backends block the publisher instead where they can).
+    /// Messages a subscriber may queue: for streams, beyond it the publisher
+    /// waits (reliable); for latched topics 1 (the newest only), or a few
+    /// for a recorder that must not miss any.
     pub depth: usize,
 }
 

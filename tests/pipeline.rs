@@ -1,0 +1,292 @@
+//! The node pipeline end to end: multi-process launches over iceoryx2 and
+//! ros2 (localhost-only) run a tiny pre-train → fine-tune, and the bag
+//! holds every topic with the expected counts, no sequence gaps, and
+//! messages that decode back into the structs. Plus bad input: unknown
+//! keys, and weights that must be rejected while the node keeps running.
+
+use empower::bag::{info, read_bag};
+use empower::msgs::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const PARAMS: &str = r#"
+/**:
+  ros__parameters:
+    map: four_rooms
+    algorithm: reinforce
+    goal: [11, 11]
+    seed: 3
+    phases:
+      - {name: pretrain, steps: 4096}
+      - {name: finetune, steps: 2048, init: pretrain}
+    env: {num_envs: 4, episode_length: 8, use_map_start: true}
+    reinforce: {hidden: [16, 16], steps_per_update: 8}
+    eval_every: 1024
+    eval_episodes: 3
+learner:
+  ros__parameters:
+    checkpoint_every: 16
+"#;
+
+fn launch_file(dir: &Path, transport: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("params.yaml"), PARAMS).unwrap();
+    let text = format!(
+        "run_id: tiny\nruns_dir: {}\ntransport: {transport}\nparams: params.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+        dir.join("runs").display()
+    );
+    let f = dir.join("launch.yaml");
+    std::fs::write(&f, text).unwrap();
+    f
+}
+
+fn check_bag(bag: &Path, ns: &str) {
+    let (msgs, truncated) = read_bag(bag).unwrap();
+    assert!(truncated.is_none(), "bag complete: {truncated:?}");
+    let (topics, _) = info(&msgs);
+    let count = |t: &str| {
+        let t = t.replacen("/empower", ns, 1);
+        topics.iter().find(|i| i.topic == t).map_or(0, |i| i.count)
+    };
+    let policy = format!("{ns}/policy");
+    // 4096 + 2048 steps at 32 per update.
+    assert_eq!(count("/empower/stats"), 192);
+    // Evaluations at 0, 1024, …, 4096 and 0, 1024, 2048.
+    assert_eq!(count("/empower/eval"), 8);
+    assert_eq!(count("/empower/grid_map"), 1);
+    assert_eq!(count("/empower/empowerment_map"), 1);
+    // One batch per weights message; each phase's last weights may or may
+    // not be acted on before the next phase's arrive.
+    let raw = count("/empower/transitions/raw");
+    assert!((192..=194).contains(&raw), "raw batches {raw}");
+    assert_eq!(count("/empower/transitions/rewarded"), raw);
+    // Every evaluated version's weights, plus the final `done`.
+    assert_eq!(count("/empower/policy"), 9);
+    for t in &topics {
+        if t.topic != policy {
+            assert_eq!(t.gaps, 0, "sequence gaps on {}", t.topic);
+        }
+    }
+    // Everything decodes, and carries the run id.
+    for m in &msgs {
+        let run_id = match m.ros_type.as_str() {
+            "empower_msgs/msg/PolicyWeights" => {
+                PolicyWeights::decode(&m.data).unwrap().header.run_id
+            }
+            "empower_msgs/msg/TransitionBatch" => {
+                let b = TransitionBatch::decode(&m.data).unwrap();
+                b.validate().unwrap();
+                b.header.run_id
+            }
+            "empower_msgs/msg/EvalResult" => EvalResult::decode(&m.data).unwrap().header.run_id,
+            "empower_msgs/msg/TrainStats" => TrainStats::decode(&m.data).unwrap().header.run_id,
+            "empower_msgs/msg/GridMap" => GridMap::decode(&m.data).unwrap().header.run_id,
+            "empower_msgs/msg/EmpowermentMap" => {
+                EmpowermentMap::decode(&m.data).unwrap().header.run_id
+            }
+            other => panic!("unexpected type {other}"),
+        };
+        assert_eq!(run_id, "tiny");
+    }
+    // Rewarded batches carry the reward kind of their phase.
+    for m in msgs
+        .iter()
+        .filter(|m| m.topic == format!("{ns}/transitions/rewarded"))
+    {
+        let b = TransitionBatch::decode(&m.data).unwrap();
+        let want = if b.phase == "pretrain" {
+            TransitionBatch::REWARD_INTRINSIC
+        } else {
+            TransitionBatch::REWARD_EXTRINSIC
+        };
+        assert_eq!(b.reward_kind, want);
+    }
+}
+
+fn run_launch(transport: &str, ns: &str, tag: &str) {
+    let dir = std::env::temp_dir().join(format!("empower_pipeline_{tag}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let f = launch_file(&dir, transport);
+    let out = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["launch", "--quiet"])
+        .arg(&f)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let logs: String = std::fs::read_dir(dir.join("runs/tiny/logs"))
+        .map(|d| {
+            d.flatten()
+                .map(|e| std::fs::read_to_string(e.path()).unwrap_or_default())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "launch failed:\n{stdout}\n{}\n{logs}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("finished"), "{stdout}");
+    check_bag(&dir.join("runs/tiny/run.mcap"), ns);
+    // The launcher drew the learning curves.
+    assert!(dir.join("runs/tiny/curves.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn multi_process_launch_over_iceoryx2() {
+    run_launch("{kind: iceoryx2, namespace: /tiny_iox}", "/tiny_iox", "iox");
+}
+
+#[test]
+fn multi_process_launch_over_ros2_localhost() {
+    run_launch(
+        "{kind: ros2, namespace: /tiny_ros2, domain_id: 91, localhost_only: true}",
+        "/tiny_ros2",
+        "ros2",
+    );
+}
+
+#[test]
+fn in_process_launch_over_local_threads() {
+    run_launch(
+        "{kind: local, namespace: /tiny_local}",
+        "/tiny_local",
+        "local",
+    );
+}
+
+#[test]
+fn unknown_keys_are_named() {
+    use empower::nodes::params::NodeParams;
+    let e = NodeParams::parse(
+        "/**:\n  ros__parameters: {map: small, colour: red}\n",
+        "p.yaml",
+        "env",
+        "env_0",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("`colour`") && e.contains("p.yaml") && e.contains("valid keys"),
+        "{e}"
+    );
+    assert!(e.contains("num_workers"), "lists the valid keys: {e}");
+    // A node section without ros__parameters.
+    let e = NodeParams::parse("env: {map: small}\n", "p.yaml", "env", "env")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ros__parameters"), "{e}");
+    // Launch files.
+    let dir = std::env::temp_dir().join(format!("empower_keys_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("params.yaml"), PARAMS).unwrap();
+    let e = empower::launch::plan_text(
+        "run_id: x\nparams: params.yaml\nlaunch:\n  - node: {exec: learner, respwan: true}\n",
+        "l.yaml",
+        &dir,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("respwan") && e.contains("l.yaml"), "{e}");
+    let e = empower::launch::plan_text("run_id: x\nlanuch: []\n", "l.yaml", &dir)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("lanuch"), "{e}");
+    let e = empower::launch::plan_text(
+        "run_id: x\nparams: params.yaml\nlaunch:\n  - node: {exec: learner, param: [{name: gaol, value: [1, 1]}]}\n",
+        "l.yaml",
+        &dir,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("`gaol`"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn env_node_rejects_bad_weights_and_keeps_running() {
+    use empower::nodes::params::NodeParams;
+    use empower::nodes::{env, NodeCtx};
+    use empower::transport::local::LocalTransport;
+    use empower::transport::topics::Topics;
+    use empower::transport::{Publisher, Subscriber, Transport};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+    let bus = LocalTransport::new();
+    let mut params = NodeParams::parse(PARAMS, "p.yaml", "env", "env_0").unwrap();
+    params.run.transport.kind = empower::nodes::params::TransportKind::Local;
+    let ctx = NodeCtx {
+        name: "env_0".into(),
+        params: params.clone(),
+        transport: Arc::new(bus.clone()),
+        stop: Arc::new(AtomicBool::new(false)),
+        started: Instant::now(),
+        log_file: None,
+    };
+    let topics = Topics::default();
+    let mut batches = Subscriber::<TransitionBatch>::new(&bus, topics.transitions_raw()).unwrap();
+    let mut weights =
+        Publisher::<PolicyWeights>::new(&bus, topics.policy(), "tiny", "test").unwrap();
+    let mut raw = bus.publisher(&topics.policy()).unwrap();
+    let stop = ctx.stop.clone();
+    let h = std::thread::spawn(move || env::run(&ctx));
+    // The right architecture, from an agent like the env's own.
+    let world = empower::gridworld::Gridworld::new(
+        empower::gridworld::GridMap::load("four_rooms").unwrap(),
+        0.0,
+    )
+    .unwrap();
+    let agent = empower::experiment::run::on_policy_agent(
+        params.run.algorithm,
+        &params.run.reinforce,
+        &params.run.actor_critic,
+        &params.run.ppo,
+        &world,
+        1,
+    )
+    .unwrap();
+    let good = PolicyWeights::from_params(&agent.export_policy());
+    let send = |w: &PolicyWeights, v: u64, p: &mut Publisher<PolicyWeights>| {
+        let mut w = w.clone();
+        w.policy_version = v;
+        w.phase = "pretrain".into();
+        p.publish(&mut w).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // Wrong checksum, wrong shapes, truncated bytes, garbage.
+    let mut bad = good.clone();
+    bad.checksum ^= 1;
+    send(&bad, 1, &mut weights);
+    let mut bad = good.clone();
+    bad.shapes[0].rows += 1;
+    send(&bad, 2, &mut weights);
+    let mut shapes_bad = PolicyWeights::from_params(&empower::nn::Params {
+        shapes: empower::nn::Shapes(vec![(3, 3)]),
+        data: vec![0.0; 9],
+    });
+    shapes_bad.phase = "pretrain".into();
+    send(&shapes_bad, 3, &mut weights);
+    let bytes = good.encode();
+    raw.publish(&bytes[..bytes.len() - 100]).unwrap();
+    raw.publish(b"\x00\x01\x00\x00garbage").unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        batches.try_recv().unwrap().is_none(),
+        "no batch from bad weights"
+    );
+    // The node is alive: good weights give exactly one batch of that version.
+    send(&good, 4, &mut weights);
+    let b = batches
+        .recv_timeout(Duration::from_secs(5))
+        .unwrap()
+        .expect("a batch");
+    assert_eq!(b.policy_version, 4);
+    assert_eq!(b.len(), 4 * 8);
+    assert!(batches
+        .recv_timeout(Duration::from_millis(200))
+        .unwrap()
+        .is_none());
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    h.join().unwrap().unwrap();
+}
