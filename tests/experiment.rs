@@ -13,10 +13,15 @@ fn shipped_experiments_parse_and_plan() {
             let cfg = ExperimentConfig::parse(&text, p.to_str().unwrap())
                 .unwrap_or_else(|e| panic!("{e}"));
             let (_, goals, jobs) = plan(&cfg, Shard::ALL).unwrap();
-            assert_eq!(
-                jobs.len(),
-                cfg.seeds.len() * cfg.variants.len() * goals.len()
-            );
+            // PPO/DQN on RGB: one run per seed and variant, goals drawn
+            // per episode; otherwise one run per goal.
+            let per_run = if cfg.algorithm.random_goals() {
+                assert!(jobs.iter().all(|j| j.goal.is_none()));
+                1
+            } else {
+                goals.len()
+            };
+            assert_eq!(jobs.len(), cfg.seeds.len() * cfg.variants.len() * per_run);
             if p.to_str().unwrap().contains("reduced") {
                 assert!(
                     cfg.reduction.is_some(),
@@ -27,7 +32,7 @@ fn shipped_experiments_parse_and_plan() {
             n += 1;
         }
     }
-    assert!(n >= 12);
+    assert!(n >= 16);
 }
 
 const BASE: &str = "name: t\nmap: small\nalgorithm: reinforce\nseeds: [0]\nvariants: [{name: s, pretrain: none}]\ngoals: 2\npretrain_steps: 10\nfinetune_steps: 10\n";
@@ -138,6 +143,22 @@ fn every_algorithm_runs_a_tiny_sweep() {
             ExperimentConfig::parse(&text, "tiny.yaml").unwrap_or_else(|e| panic!("{algo}: {e}"));
         let rows = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
         assert_eq!(rows.len(), 2 * 2 * 3, "{algo}");
+    }
+    // PPO and DQN on RGB: one run per variant, goals drawn per episode,
+    // written without a goal cell.
+    for algo in ["ppo", "dqn"] {
+        let cnn = "cnn: {pixels_per_cell: 2, hidden: 16, layers: [[4, 3, 1], [4, 3, 1], [4, 3, 1]]}";
+        let text = BASE
+            .replace("algorithm: reinforce", &format!("algorithm: {algo}"))
+            .replace("variants: [{name: s, pretrain: none}]", "variants: [{name: s, pretrain: none}, {name: m, pretrain: maximising, empowerment: discounted}]")
+            .replace("pretrain_steps: 10", "pretrain_steps: 256\nH: 4\nenv: {num_envs: 4}")
+            .replace("finetune_steps: 10", &format!("finetune_steps: 256\neval_every: 128\nppo: {{epochs: 1, steps_per_update: 16, {cnn}}}\ndqn: {{{cnn}}}"));
+        let cfg =
+            ExperimentConfig::parse(&text, "tiny.yaml").unwrap_or_else(|e| panic!("{algo}: {e}"));
+        let rows = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
+        assert_eq!(rows.len(), 2 * 3, "{algo}");
+        assert!(rows.iter().all(|r| r.goal.is_none()));
+        assert!(rows.iter().all(|r| r.eval.success_rate.is_finite()));
     }
     let bad = BASE
         .replace("algorithm: reinforce", "algorithm: dqn_mlp")
