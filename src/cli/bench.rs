@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// What to measure: empowerment (default), learn, rgb (the CNN part of learn).
+    /// What to measure: empowerment (default), learn, rgb (the CNN part of
+    /// learn), transport, pipeline.
     pub what: Vec<String>,
     /// Map to measure on.
     #[arg(long, default_value = "paper")]
@@ -27,6 +28,9 @@ pub struct BenchArgs {
     /// Skip the long stochastic E_λ run.
     #[arg(long)]
     pub skip_discounted: bool,
+    /// Environment steps of each `bench pipeline` run.
+    #[arg(long, default_value_t = 500_000)]
+    pub steps: u64,
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
@@ -41,7 +45,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
             "learn" => bench_learn(&a)?,
             // Only the CNN part of `learn`, on --map.
             "rgb" => bench_rgb(&Gridworld::new(GridMap::load(&a.map)?, 0.0)?)?,
-            other => bail!("unknown bench {other:?}: expected empowerment, learn or rgb"),
+            "transport" => super::bench_middleware::bench_transport()?,
+            "pipeline" => super::bench_middleware::bench_pipeline(a.steps)?,
+            other => bail!(
+                "unknown bench {other:?}: expected empowerment, learn, rgb, transport or pipeline"
+            ),
         }
     }
     Ok(())

@@ -2,6 +2,7 @@
 
 mod bag;
 mod bench;
+mod bench_middleware;
 mod experiment;
 mod launch;
 mod map;

@@ -189,9 +189,18 @@ macro_rules! primitive {
                     return;
                 }
                 w.align($n);
-                w.buf.reserve(items.len() * $n);
-                for x in items {
-                    w.buf.extend_from_slice(&x.to_le_bytes());
+                if cfg!(target_endian = "little") {
+                    // SAFETY: a plain numeric slice viewed as its bytes
+                    // (no padding; u8 has no alignment requirement).
+                    let bytes = unsafe {
+                        std::slice::from_raw_parts(items.as_ptr() as *const u8, items.len() * $n)
+                    };
+                    w.buf.extend_from_slice(bytes);
+                } else {
+                    w.buf.reserve(items.len() * $n);
+                    for x in items {
+                        w.buf.extend_from_slice(&x.to_le_bytes());
+                    }
                 }
             }
             fn read_seq(r: &mut CdrReader) -> Result<Vec<Self>, CdrError> {
@@ -200,6 +209,15 @@ macro_rules! primitive {
                     return Ok(Vec::new());
                 }
                 let b = r.take_aligned($n, n * $n)?;
+                if cfg!(target_endian = "little") {
+                    let mut v: Vec<$t> = vec![<$t>::default(); n];
+                    // SAFETY: every bit pattern is a valid value of these
+                    // numeric types; the lengths match (n · size bytes).
+                    unsafe {
+                        std::ptr::copy_nonoverlapping(b.as_ptr(), v.as_mut_ptr() as *mut u8, n * $n);
+                    }
+                    return Ok(v);
+                }
                 Ok(b.chunks_exact($n)
                     .map(|c| <$t>::from_le_bytes(c.try_into().expect("chunk size")))
                     .collect())

@@ -136,11 +136,13 @@ fn qos(topic: &Topic) -> QosPolicies {
             })
             .build()
     } else {
+        // Reliable streams must not evict unacknowledged samples while
+        // repairs are pending: keep a deep history on both ends.
         QosPolicyBuilder::new()
             .reliability(reliable)
             .durability(policy::Durability::Volatile)
             .history(policy::History::KeepLast {
-                depth: topic.qos.depth as i32,
+                depth: (topic.qos.depth.max(1024)) as i32,
             })
             .build()
     }
@@ -158,7 +160,12 @@ fn dds_type(ros_type: &str) -> String {
 impl Ros2Transport {
     pub fn new(cfg: &Ros2Config) -> Result<Ros2Transport, TransportError> {
         let participant = || {
-            let mut b = DomainParticipantBuilder::new(cfg.domain_id);
+            // Large socket buffers: a 1 MB sample is ~4000 DDS fragments,
+            // and a dropped burst costs 200 ms NACK rounds (the kernel caps
+            // these at net.core.{r,w}mem_max; .ci/run raises them).
+            let mut b = DomainParticipantBuilder::new(cfg.domain_id)
+                .socket_send_buffer_size(32 << 20)
+                .socket_receive_buffer_size(32 << 20);
             if cfg.localhost_only {
                 b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
             }

@@ -1,0 +1,256 @@
+//! `empower bench transport` and `empower bench pipeline`.
+
+use anyhow::{bail, Context, Result};
+use empower::msgs::{Message, PolicyWeights, TransitionBatch};
+use empower::nodes::params::{TransportKind, TransportParams};
+use empower::nodes::make_transport;
+use empower::transport::local::LocalTransport;
+use empower::transport::topics::Topics;
+use empower::transport::{Publisher, Subscriber, Transport};
+use std::path::Path;
+use std::process::Command;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn transport(kind: TransportKind, name: &str, local: &LocalTransport, domain: u16) -> Result<Arc<dyn Transport>> {
+    let p = TransportParams {
+        kind,
+        namespace: format!("/bench_{}", std::process::id()),
+        domain_id: domain,
+        localhost_only: true,
+    };
+    make_transport(&p, name, Some(local))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Each backend: TransitionBatch throughput to one subscriber, and the
+/// latency of a 1 MB PolicyWeights broadcast to two subscribers (from the
+/// publish call until both have decoded it). Subscribers run on their own
+/// threads with their own transport instance (iceoryx2 node, DDS
+/// participants), so data crosses shared memory or UDP loopback as it
+/// would between processes.
+pub fn bench_transport() -> Result<()> {
+    println!("== bench transport: subscribers on their own threads and transport instances; ros2 localhost-only");
+    for (i, kind) in [TransportKind::Local, TransportKind::Iceoryx2, TransportKind::Ros2]
+        .into_iter()
+        .enumerate()
+    {
+        let local = LocalTransport::new();
+        let domain = 60 + i as u16;
+        let tp = transport(kind, "bench_pub", &local, domain)?;
+        let topics = Topics::new(&format!("/bench_{}", std::process::id()));
+        let settle = || {
+            std::thread::sleep(Duration::from_millis(if kind == TransportKind::Ros2 { 2000 } else { 100 }))
+        };
+        // Throughput: paper-sized batches (16 envs × 32 steps).
+        let n = 512usize;
+        let batch = TransitionBatch {
+            num_envs: 16,
+            steps: 32,
+            states: vec![7; n],
+            goals: vec![-1; n],
+            actions: vec![1; n],
+            rewards: vec![0.5; n],
+            dones: vec![false; n],
+            next_states: vec![8; n],
+            last_states: vec![1; 16],
+            last_goals: vec![-1; 16],
+            phase: "pretrain".into(),
+            ..Default::default()
+        };
+        let size = batch.encode().len();
+        let count = if kind == TransportKind::Ros2 { 500 } else { 5000 };
+        let sub_t = transport(kind, "bench_sub", &local, domain)?;
+        let mut sub = Subscriber::<TransitionBatch>::new(sub_t.as_ref(), topics.transitions_raw())?;
+        let mut publ = Publisher::<TransitionBatch>::new(tp.as_ref(), topics.transitions_raw(), "bench", "bench")?;
+        let _ = sub.recv_timeout(Duration::from_millis(10))?;
+        settle();
+        let reader = std::thread::spawn(move || -> Result<(usize, Instant)> {
+            let mut got = 0;
+            while got < count {
+                match sub.recv_timeout(Duration::from_secs(10))? {
+                    Some(_) => got += 1,
+                    None => break,
+                }
+            }
+            Ok((got, Instant::now()))
+        });
+        let t0 = Instant::now();
+        for _ in 0..count {
+            publ.publish(&mut batch.clone())?;
+        }
+        let (got, end) = reader.join().map_err(|_| anyhow::anyhow!("reader panicked"))??;
+        let secs = (end - t0).as_secs_f64();
+        let lost = count - got;
+        // Latency: 1 MB weights to two subscribers.
+        let weights = PolicyWeights::from_params(&empower::nn::Params {
+            shapes: empower::nn::Shapes(vec![(512, 512)]),
+            data: (0..512 * 512).map(|i| i as f32).collect(),
+        });
+        let mut subs = Vec::new();
+        for k in 0..2 {
+            let t = transport(kind, &format!("bench_w{k}"), &local, domain)?;
+            let mut s = Subscriber::<PolicyWeights>::new(t.as_ref(), topics.policy())?;
+            let _ = s.recv_timeout(Duration::from_millis(10))?;
+            subs.push((t, s));
+        }
+        let mut wpub = Publisher::<PolicyWeights>::new(tp.as_ref(), topics.policy(), "bench", "bench")?;
+        settle();
+        let rounds = if kind == TransportKind::Ros2 { 30 } else { 100 };
+        let (tx, rx) = std::sync::mpsc::channel::<(usize, u64, Instant)>();
+        let mut handles = Vec::new();
+        for (k, (t, mut s)) in subs.into_iter().enumerate() {
+            let tx = tx.clone();
+            handles.push(std::thread::spawn(move || {
+                let _keep = t;
+                let mut seen = 0;
+                while seen < rounds {
+                    match s.recv_timeout(Duration::from_secs(10)) {
+                        Ok(Some(w)) => {
+                            seen += 1;
+                            let _ = tx.send((k, w.policy_version, Instant::now()));
+                            if w.policy_version + 1 >= rounds as u64 {
+                                break;
+                            }
+                        }
+                        _ => break,
+                    }
+                }
+            }));
+        }
+        drop(tx);
+        let mut lat = Vec::new();
+        for v in 0..rounds as u64 {
+            let mut w = weights.clone();
+            w.policy_version = v;
+            let start = Instant::now();
+            wpub.publish(&mut w)?;
+            // Both subscribers must have it before the next round.
+            let mut done = [false; 2];
+            let deadline = start + Duration::from_secs(10);
+            while !(done[0] && done[1]) {
+                let left = deadline.saturating_duration_since(Instant::now());
+                match rx.recv_timeout(left) {
+                    Ok((k, ver, at)) if ver == v => {
+                        done[k] = true;
+                        if done[0] && done[1] {
+                            lat.push((at - start).as_secs_f64() * 1e3);
+                        }
+                    }
+                    Ok(_) => {}
+                    Err(_) => break,
+                }
+            }
+            if !(done[0] && done[1]) {
+                break;
+            }
+        }
+        for h in handles {
+            let _ = h.join();
+        }
+        let lat_txt = if lat.is_empty() {
+            "no round completed".to_string()
+        } else {
+            let mut sorted = lat.clone();
+            sorted.sort_by(f64::total_cmp);
+            format!(
+                "median {:.3} ms, p90 {:.3} ms over {} rounds",
+                median(lat.clone()),
+                sorted[sorted.len() * 9 / 10],
+                lat.len()
+            )
+        };
+        println!(
+            "{:<9} TransitionBatch ({size} B): {:>8.0} msg/s = {:>7.1} MB/s{} | 1 MB PolicyWeights to 2 subscribers: {lat_txt}",
+            tp.name(),
+            got as f64 / secs,
+            got as f64 * size as f64 / secs / 1e6,
+            if lost > 0 {
+                format!(" ({lost} of {count} not received)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(())
+}
+
+/// REINFORCE at the paper's settings (map `paper`, 16 envs, MLP 2×256) as
+/// the node pipeline: in-process threads (local), processes over iceoryx2
+/// without and with the recorder. Rate = env steps / learner wall time.
+pub fn bench_pipeline(steps: u64) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("empower_bench_pipeline_{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let params = format!(
+        "/**:\n  ros__parameters:\n    map: paper\n    algorithm: reinforce\n    goal: [1, 1]\n    phases: [{{name: pretrain, steps: {steps}}}]\n    eval_every: {steps}\n"
+    );
+    std::fs::write(dir.join("params.yaml"), params)?;
+    println!("== bench pipeline: REINFORCE, map paper (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps");
+    let mut base = None;
+    for (label, kind, recorder) in [
+        ("in-process (local threads)", "local", true),
+        ("iceoryx2 processes, no recorder", "iceoryx2", false),
+        ("iceoryx2 processes + recorder", "iceoryx2", true),
+    ] {
+        let mut nodes = String::new();
+        if recorder {
+            nodes.push_str("  - node: {exec: recorder}\n");
+        }
+        nodes.push_str("  - node: {exec: reward}\n  - node: {exec: evaluator}\n  - node: {exec: env, name: env_0}\n  - node: {exec: learner}\n");
+        let run_id = format!("bench_{kind}_{recorder}");
+        let text = format!(
+            "run_id: {run_id}\nruns_dir: {}\ntransport: {{kind: {kind}, namespace: /bench_pipeline_{}}}\nparams: params.yaml\nlaunch:\n{nodes}",
+            dir.join("runs").display(),
+            std::process::id()
+        );
+        let f = dir.join(format!("{run_id}.yaml"));
+        std::fs::write(&f, text)?;
+        let out = Command::new(std::env::current_exe()?)
+            .args(["launch", "--quiet"])
+            .arg(&f)
+            .output()
+            .context("running the launcher")?;
+        if !out.status.success() {
+            bail!("{label}: launch failed: {}", String::from_utf8_lossy(&out.stdout));
+        }
+        let log = dir.join("runs").join(&run_id).join("logs").join("learner.log");
+        let rate = learner_rate(&log)?;
+        let rel = match base {
+            None => {
+                base = Some(rate);
+                String::new()
+            }
+            Some(b) => format!("  ({:.0}% of in-process)", 100.0 * rate / b),
+        };
+        println!("{label:<34} {rate:>9.0} env-steps/s{rel}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// Env steps per second between the learner's phase start and `done`.
+fn learner_rate(log: &Path) -> Result<f64> {
+    let text = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
+    let time = |l: &str| -> Option<f64> { l.trim_start_matches('[').split(']').next()?.trim().parse().ok() };
+    let start = text
+        .lines()
+        .find(|l| l.contains("learner: phase"))
+        .and_then(time)
+        .context("no phase start in learner log")?;
+    let done = text
+        .lines()
+        .find(|l| l.contains("learner: done"))
+        .context("no `done` in learner log")?;
+    let t = time(done).context("bad log time")?;
+    let steps: f64 = done
+        .split(" updates, ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .context("no step count")?;
+    Ok(steps / (t - start).max(1e-9))
+}
