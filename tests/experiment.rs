@@ -147,7 +147,8 @@ fn every_algorithm_runs_a_tiny_sweep() {
     // PPO and DQN on RGB: one run per variant, goals drawn per episode,
     // written without a goal cell.
     for algo in ["ppo", "dqn"] {
-        let cnn = "cnn: {pixels_per_cell: 2, hidden: 16, layers: [[4, 3, 1], [4, 3, 1], [4, 3, 1]]}";
+        let cnn =
+            "cnn: {pixels_per_cell: 2, hidden: 16, layers: [[4, 3, 1], [4, 3, 1], [4, 3, 1]]}";
         let text = BASE
             .replace("algorithm: reinforce", &format!("algorithm: {algo}"))
             .replace("variants: [{name: s, pretrain: none}]", "variants: [{name: s, pretrain: none}, {name: m, pretrain: maximising, empowerment: discounted}]")

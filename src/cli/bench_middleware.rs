@@ -2,8 +2,8 @@
 
 use anyhow::{bail, Context, Result};
 use empower::msgs::{Message, PolicyWeights, TransitionBatch};
-use empower::nodes::params::{TransportKind, TransportParams};
 use empower::nodes::make_transport;
+use empower::nodes::params::{TransportKind, TransportParams};
 use empower::transport::local::LocalTransport;
 use empower::transport::topics::Topics;
 use empower::transport::{Publisher, Subscriber, Transport};
@@ -12,7 +12,12 @@ use std::process::Command;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn transport(kind: TransportKind, name: &str, local: &LocalTransport, domain: u16) -> Result<Arc<dyn Transport>> {
+fn transport(
+    kind: TransportKind,
+    name: &str,
+    local: &LocalTransport,
+    domain: u16,
+) -> Result<Arc<dyn Transport>> {
     let p = TransportParams {
         kind,
         namespace: format!("/bench_{}", std::process::id()),
@@ -35,16 +40,24 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// would between processes.
 pub fn bench_transport() -> Result<()> {
     println!("== bench transport: subscribers on their own threads and transport instances; ros2 localhost-only");
-    for (i, kind) in [TransportKind::Local, TransportKind::Iceoryx2, TransportKind::Ros2]
-        .into_iter()
-        .enumerate()
+    for (i, kind) in [
+        TransportKind::Local,
+        TransportKind::Iceoryx2,
+        TransportKind::Ros2,
+    ]
+    .into_iter()
+    .enumerate()
     {
         let local = LocalTransport::new();
         let domain = 60 + i as u16;
         let tp = transport(kind, "bench_pub", &local, domain)?;
         let topics = Topics::new(&format!("/bench_{}", std::process::id()));
         let settle = || {
-            std::thread::sleep(Duration::from_millis(if kind == TransportKind::Ros2 { 2000 } else { 100 }))
+            std::thread::sleep(Duration::from_millis(if kind == TransportKind::Ros2 {
+                2000
+            } else {
+                100
+            }))
         };
         // Throughput: paper-sized batches (16 envs × 32 steps).
         let n = 512usize;
@@ -63,10 +76,19 @@ pub fn bench_transport() -> Result<()> {
             ..Default::default()
         };
         let size = batch.encode().len();
-        let count = if kind == TransportKind::Ros2 { 500 } else { 5000 };
+        let count = if kind == TransportKind::Ros2 {
+            500
+        } else {
+            5000
+        };
         let sub_t = transport(kind, "bench_sub", &local, domain)?;
         let mut sub = Subscriber::<TransitionBatch>::new(sub_t.as_ref(), topics.transitions_raw())?;
-        let mut publ = Publisher::<TransitionBatch>::new(tp.as_ref(), topics.transitions_raw(), "bench", "bench")?;
+        let mut publ = Publisher::<TransitionBatch>::new(
+            tp.as_ref(),
+            topics.transitions_raw(),
+            "bench",
+            "bench",
+        )?;
         let _ = sub.recv_timeout(Duration::from_millis(10))?;
         settle();
         let reader = std::thread::spawn(move || -> Result<(usize, Instant)> {
@@ -83,7 +105,9 @@ pub fn bench_transport() -> Result<()> {
         for _ in 0..count {
             publ.publish(&mut batch.clone())?;
         }
-        let (got, end) = reader.join().map_err(|_| anyhow::anyhow!("reader panicked"))??;
+        let (got, end) = reader
+            .join()
+            .map_err(|_| anyhow::anyhow!("reader panicked"))??;
         let secs = (end - t0).as_secs_f64();
         let lost = count - got;
         // Latency: 1 MB weights to two subscribers.
@@ -98,7 +122,8 @@ pub fn bench_transport() -> Result<()> {
             let _ = s.recv_timeout(Duration::from_millis(10))?;
             subs.push((t, s));
         }
-        let mut wpub = Publisher::<PolicyWeights>::new(tp.as_ref(), topics.policy(), "bench", "bench")?;
+        let mut wpub =
+            Publisher::<PolicyWeights>::new(tp.as_ref(), topics.policy(), "bench", "bench")?;
         settle();
         let rounds = if kind == TransportKind::Ros2 { 30 } else { 100 };
         let (tx, rx) = std::sync::mpsc::channel::<(usize, u64, Instant)>();
@@ -215,9 +240,16 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
             .output()
             .context("running the launcher")?;
         if !out.status.success() {
-            bail!("{label}: launch failed: {}", String::from_utf8_lossy(&out.stdout));
+            bail!(
+                "{label}: launch failed: {}",
+                String::from_utf8_lossy(&out.stdout)
+            );
         }
-        let log = dir.join("runs").join(&run_id).join("logs").join("learner.log");
+        let log = dir
+            .join("runs")
+            .join(&run_id)
+            .join("logs")
+            .join("learner.log");
         let rate = learner_rate(&log)?;
         let rel = match base {
             None => {
@@ -234,8 +266,16 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
 
 /// Env steps per second between the learner's phase start and `done`.
 fn learner_rate(log: &Path) -> Result<f64> {
-    let text = std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
-    let time = |l: &str| -> Option<f64> { l.trim_start_matches('[').split(']').next()?.trim().parse().ok() };
+    let text =
+        std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
+    let time = |l: &str| -> Option<f64> {
+        l.trim_start_matches('[')
+            .split(']')
+            .next()?
+            .trim()
+            .parse()
+            .ok()
+    };
     let start = text
         .lines()
         .find(|l| l.contains("learner: phase"))

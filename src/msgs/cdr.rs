@@ -214,7 +214,11 @@ macro_rules! primitive {
                     // SAFETY: every bit pattern is a valid value of these
                     // numeric types; the lengths match (n · size bytes).
                     unsafe {
-                        std::ptr::copy_nonoverlapping(b.as_ptr(), v.as_mut_ptr() as *mut u8, n * $n);
+                        std::ptr::copy_nonoverlapping(
+                            b.as_ptr(),
+                            v.as_mut_ptr() as *mut u8,
+                            n * $n,
+                        );
                     }
                     return Ok(v);
                 }

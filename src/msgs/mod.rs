@@ -382,3 +382,29 @@ pub fn all_schemas() -> Vec<(String, String)> {
         one::<TrainStats>(),
     ]
 }
+
+/// The leading fields of a PolicyWeights message, read without decoding
+/// (or copying) its arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightsHead {
+    pub header: MsgHeader,
+    pub policy_version: u64,
+    pub env_steps: u64,
+    pub phase_env_steps: u64,
+    pub algorithm: String,
+    pub phase: String,
+}
+
+impl WeightsHead {
+    pub fn peek(bytes: &[u8]) -> Option<WeightsHead> {
+        let mut r = CdrReader::new(bytes, "PolicyWeights").ok()?;
+        Some(WeightsHead {
+            header: MsgHeader::read(&mut r).ok()?,
+            policy_version: u64::read(&mut r).ok()?,
+            env_steps: u64::read(&mut r).ok()?,
+            phase_env_steps: u64::read(&mut r).ok()?,
+            algorithm: String::read(&mut r).ok()?,
+            phase: String::read(&mut r).ok()?,
+        })
+    }
+}

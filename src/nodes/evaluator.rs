@@ -6,7 +6,7 @@
 use super::{NodeCtx, DONE};
 use crate::experiment::run::on_policy_agent;
 use crate::gridworld::rewards::{goal_reward, GoalReward};
-use crate::msgs::{EmpowermentMap, EvalResult, PolicyWeights, Time};
+use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::train::{evaluate_agent, EvalSpec, OnPolicy};
 use crate::transport::{Publisher, Subscriber};
@@ -20,7 +20,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let goal = ctx.goal(&world)?;
     let t = ctx.transport.as_ref();
     let topics = ctx.topics();
-    let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
+    // Weights are decoded only at evaluation points.
+    let mut policy = t.subscriber(&topics.policy())?;
     let mut emp = Subscriber::<EmpowermentMap>::new(t, topics.empowerment_map())?;
     let mut out = Publisher::<EvalResult>::new(t, topics.eval(), &run.run_id, &ctx.name)?;
     let mut intrinsic: Option<Vec<f64>> = None;
@@ -29,12 +30,19 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut last: Option<(u64, Time)> = None;
     let every = run.eval_every.max(1);
     while !ctx.stopped() {
-        let Some(mut w) = policy.recv_timeout(Duration::from_millis(100))? else {
+        let Some(mut bytes) = policy.recv_timeout(Duration::from_millis(100))? else {
             continue;
         };
         while let Some(newer) = policy.try_recv()? {
-            w = newer;
+            bytes = newer;
         }
+        let Some(w) = WeightsHead::peek(&bytes) else {
+            ctx.log(format!(
+                "dropped a malformed weights message of {} bytes",
+                bytes.len()
+            ));
+            continue;
+        };
         if w.phase == DONE {
             break;
         }
@@ -94,10 +102,13 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         if !due(*next) {
             continue;
         }
-        let params = match w.to_params() {
+        let params = match PolicyWeights::decode(&bytes)
+            .map_err(|e| e.to_string())
+            .and_then(|full| full.to_params())
+        {
             Ok(p) => p,
             Err(e) => {
-                ctx.log(format!("rejected weights: {e}"));
+                ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
                 continue;
             }
         };

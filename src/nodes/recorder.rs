@@ -5,7 +5,7 @@
 
 use super::{NodeCtx, DONE};
 use crate::bag::{peek_header, BagWriter};
-use crate::msgs::{all_schemas, Cdr, CdrReader, MsgHeader};
+use crate::msgs::{all_schemas, Cdr, CdrReader, MsgHeader, WeightsHead};
 use crate::transport::RawSubscriber;
 use anyhow::{Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
@@ -19,17 +19,6 @@ fn version_of(data: &[u8]) -> Option<(MsgHeader, u64)> {
     let h = MsgHeader::read(&mut r).ok()?;
     let v = u64::read(&mut r).ok()?;
     Some((h, v))
-}
-
-/// The phase of a weights message (after header, 3 counters, algorithm).
-fn phase_of(data: &[u8]) -> Option<String> {
-    let mut r = CdrReader::new(data, "PolicyWeights").ok()?;
-    MsgHeader::read(&mut r).ok()?;
-    for _ in 0..3 {
-        u64::read(&mut r).ok()?;
-    }
-    String::read(&mut r).ok()?;
-    String::read(&mut r).ok()
 }
 
 fn now_ns() -> u64 {
@@ -100,7 +89,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                         continue;
                     };
                     weights_seen += 1;
-                    let is_done = phase_of(&data).is_some_and(|p| p == DONE);
+                    let is_done = WeightsHead::peek(&data).is_some_and(|h| h.phase == DONE);
                     if is_done {
                         done_at.get_or_insert_with(Instant::now);
                     }

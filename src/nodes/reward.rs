@@ -7,7 +7,7 @@ use super::{NodeCtx, DONE};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::experiment::config::Empowerment;
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
-use crate::msgs::{EmpowermentMap, GridMap, PolicyWeights, TransitionBatch};
+use crate::msgs::{EmpowermentMap, GridMap, TransitionBatch, WeightsHead};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::collections::HashMap;
@@ -29,7 +29,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         &run.run_id,
         &ctx.name,
     )?;
-    let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
+    // Only the phase matters here: peek, do not decode the weights.
+    let mut policy = t.subscriber(&topics.policy())?;
 
     let t0 = Instant::now();
     let (horizons, discounted, kind, horizon) = match run.empowerment {
@@ -113,8 +114,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut running: HashMap<u32, (String, Vec<f64>)> = HashMap::new();
     let mut done_since: Option<Instant> = None;
     while !ctx.stopped() {
-        if let Some(w) = policy.try_recv()? {
-            if w.phase == DONE {
+        while let Some(bytes) = policy.try_recv()? {
+            if WeightsHead::peek(&bytes).is_some_and(|h| h.phase == DONE) {
                 done_since.get_or_insert_with(Instant::now);
             }
         }
