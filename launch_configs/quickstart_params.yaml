@@ -22,7 +22,8 @@
     env: {num_envs: 16, episode_length: 32, use_map_start: true}
     num_workers: 1
     eval_every: 25000
-    eval_episodes: 5
+    # More episodes than the paper's 5, for smoother curves (evaluation is cheap).
+    eval_episodes: 25
 learner:
   ros__parameters:
     checkpoint_every: 200

@@ -290,3 +290,85 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     h.join().unwrap().unwrap();
 }
+
+#[test]
+fn a_restarted_learner_resumes_from_its_checkpoint() {
+    use empower::nodes::params::{NodeParams, TransportKind};
+    use empower::nodes::{env, learner, reward, NodeCtx};
+    use empower::transport::local::LocalTransport;
+    use empower::transport::topics::Topics;
+    use empower::transport::Subscriber;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+    let dir = std::env::temp_dir().join(format!("empower_resume_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let bus = LocalTransport::new();
+    let ctx = |kind: &str, name: &str, stop: &Arc<AtomicBool>| {
+        let mut p = NodeParams::parse(PARAMS, "p.yaml", kind, name).unwrap();
+        p.run.transport.kind = TransportKind::Local;
+        p.run.run_dir = dir.display().to_string();
+        p.node.eval_timeout_ms = 0; // no evaluator in this test
+        NodeCtx {
+            name: name.into(),
+            params: p,
+            transport: Arc::new(bus.clone()),
+            stop: stop.clone(),
+            started: Instant::now(),
+            log_file: None,
+        }
+    };
+    let mut stats = Subscriber::<TrainStats>::new(&bus, Topics::default().stats()).unwrap();
+    let others = Arc::new(AtomicBool::new(false));
+    let (r, e) = (
+        ctx("reward", "reward", &others),
+        ctx("env", "env_0", &others),
+    );
+    let hr = std::thread::spawn(move || reward::run(&r));
+    let he = std::thread::spawn(move || env::run(&e));
+    let stop1 = Arc::new(AtomicBool::new(false));
+    let l1 = ctx("learner", "learner", &stop1);
+    let h1 = std::thread::spawn(move || learner::run(&l1));
+    // Let it pass 2048 steps, then stop it (a crash, as far as the run is
+    // concerned: no `done` is published).
+    loop {
+        let s = stats
+            .recv_timeout(Duration::from_secs(10))
+            .unwrap()
+            .expect("stats");
+        if s.env_steps >= 2048 {
+            break;
+        }
+    }
+    stop1.store(true, Ordering::Relaxed);
+    h1.join().unwrap().unwrap();
+    while stats
+        .recv_timeout(Duration::from_millis(200))
+        .unwrap()
+        .is_some()
+    {}
+    let stop2 = Arc::new(AtomicBool::new(false));
+    let l2 = ctx("learner", "learner", &stop2);
+    let h2 = std::thread::spawn(move || learner::run(&l2));
+    let first = stats
+        .recv_timeout(Duration::from_secs(10))
+        .unwrap()
+        .expect("stats after restart");
+    // Checkpoints every 16 updates of 32 steps: resumed at a multiple of 512.
+    assert!(
+        first.env_steps > 512,
+        "resumed, not restarted: {}",
+        first.env_steps
+    );
+    assert_eq!(first.env_steps % 512, 32, "one update after a checkpoint");
+    let mut last = first;
+    while let Some(s) = stats.recv_timeout(Duration::from_secs(5)).unwrap() {
+        last = s;
+    }
+    assert_eq!(last.env_steps, 4096 + 2048, "the run completes");
+    assert_eq!(last.phase, "finetune");
+    h2.join().unwrap().unwrap();
+    he.join().unwrap().unwrap();
+    hr.join().unwrap().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}

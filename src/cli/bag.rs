@@ -18,6 +18,16 @@ pub struct BagArgs {
     /// Output file (plot: PNG, export: CSV of evaluations).
     #[arg(long, short)]
     pub out: Option<PathBuf>,
+    /// play: speed relative to the recording (2 = twice as fast; 0 = as
+    /// fast as possible).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// play: transport to publish on (iceoryx2 or ros2).
+    #[arg(long, default_value = "iceoryx2")]
+    pub transport: String,
+    /// play: DDS domain (ros2; always localhost-only).
+    #[arg(long, default_value_t = 0)]
+    pub domain_id: u16,
 }
 
 pub fn run(a: BagArgs) -> Result<()> {
@@ -109,7 +119,78 @@ pub fn run(a: BagArgs) -> Result<()> {
                 None => print!("{s}"),
             }
         }
-        other => bail!("unknown bag action {other:?}: expected info, plot or export"),
+        "play" => play(&a, &msgs)?,
+        other => bail!("unknown bag action {other:?}: expected info, plot, export or play"),
     }
+    Ok(())
+}
+
+/// Re-publishes every message, unchanged, on its topic at the recorded
+/// pace (scaled by `--rate`).
+fn play(a: &BagArgs, msgs: &[empower::bag::BagMessage]) -> Result<()> {
+    use empower::nodes::make_transport;
+    use empower::nodes::params::{TransportKind, TransportParams};
+    use empower::transport::topics::{Qos, Topic};
+    use std::time::{Duration, Instant};
+    let kind = match a.transport.as_str() {
+        "iceoryx2" => TransportKind::Iceoryx2,
+        "ros2" => TransportKind::Ros2,
+        other => bail!("--transport {other:?}: expected iceoryx2 or ros2"),
+    };
+    if !(a.rate >= 0.0 && a.rate.is_finite()) {
+        bail!("--rate {}: expected a speed ≥ 0", a.rate);
+    }
+    let t = make_transport(
+        &TransportParams {
+            kind,
+            domain_id: a.domain_id,
+            localhost_only: true,
+            ..Default::default()
+        },
+        "bag_player",
+        None,
+    )?;
+    let mut order: Vec<&empower::bag::BagMessage> = msgs.iter().collect();
+    order.sort_by_key(|m| m.log_time);
+    let Some(first) = order.first() else {
+        bail!("{}: no messages", a.file.display());
+    };
+    let t0 = first.log_time;
+    let began = Instant::now();
+    let mut pubs: BTreeMap<String, Box<dyn empower::transport::RawPublisher>> = BTreeMap::new();
+    // Give subscribers a moment to match (DDS discovery).
+    let start = Instant::now()
+        + Duration::from_millis(if kind == TransportKind::Ros2 {
+            1500
+        } else {
+            100
+        });
+    for m in &order {
+        if !pubs.contains_key(&m.topic) {
+            let latched = ["/policy", "/grid_map", "/empowerment_map"]
+                .iter()
+                .any(|s| m.topic.ends_with(s));
+            let topic = Topic {
+                name: m.topic.clone(),
+                ros_type: m.ros_type.clone(),
+                qos: if latched { Qos::LATCHED } else { Qos::STREAM },
+            };
+            pubs.insert(m.topic.clone(), t.publisher(&topic)?);
+        }
+        if a.rate > 0.0 {
+            let at = start + Duration::from_secs_f64((m.log_time - t0) as f64 / 1e9 / a.rate);
+            std::thread::sleep(at.saturating_duration_since(Instant::now()));
+        }
+        pubs.get_mut(&m.topic)
+            .expect("inserted above")
+            .publish(&m.data)?;
+    }
+    println!(
+        "played {} messages on {} topics in {:.2} s over {}",
+        order.len(),
+        pubs.len(),
+        began.elapsed().as_secs_f64(),
+        t.name()
+    );
     Ok(())
 }

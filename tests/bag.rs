@@ -1,0 +1,111 @@
+//! Bags: what the recorder writes is readable, and a recorder killed
+//! mid-run leaves a file readable up to its last flushed chunk.
+
+use empower::bag::{info, read_bag, BagWriter};
+use empower::msgs::{all_schemas, EvalResult, Message, MsgHeader};
+use empower::transport::topics::Topics;
+
+fn eval(seq: u64) -> Vec<u8> {
+    EvalResult {
+        header: MsgHeader {
+            publisher: "evaluator".into(),
+            seq,
+            ..Default::default()
+        },
+        mean_return: seq as f64,
+        ..Default::default()
+    }
+    .encode()
+}
+
+#[test]
+fn a_finished_bag_round_trips() {
+    let path = std::env::temp_dir().join(format!("empower_bag_ok_{}.mcap", std::process::id()));
+    let topics = Topics::default();
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    for i in 0..100 {
+        w.write(&topics.eval().name, 1000 + i, 1000 + i, &eval(i))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let (msgs, truncated) = read_bag(&path).unwrap();
+    assert!(truncated.is_none());
+    assert_eq!(msgs.len(), 100);
+    assert_eq!(msgs[0].ros_type, "empower_msgs/msg/EvalResult");
+    for (i, m) in msgs.iter().enumerate() {
+        assert_eq!(EvalResult::decode(&m.data).unwrap().mean_return, i as f64);
+    }
+    let (topics_info, dur) = info(&msgs);
+    assert_eq!(topics_info.len(), 1);
+    assert_eq!(topics_info[0].gaps, 0);
+    assert!((dur - 99e-9).abs() < 1e-12);
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn a_killed_recorder_leaves_a_readable_bag() {
+    let path = std::env::temp_dir().join(format!("empower_bag_kill_{}.mcap", std::process::id()));
+    let topics = Topics::default();
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    for i in 0..50 {
+        w.write(&topics.eval().name, i, i, &eval(i)).unwrap();
+    }
+    w.flush().unwrap();
+    for i in 50..80 {
+        w.write(&topics.eval().name, i, i, &eval(i)).unwrap();
+    }
+    // No finish, no destructor: what a SIGKILL leaves behind.
+    std::mem::forget(w);
+    let (msgs, truncated) = read_bag(&path).unwrap();
+    assert!(truncated.is_some(), "the reader says the file ends early");
+    assert!(
+        msgs.len() >= 50,
+        "everything up to the last flush: {}",
+        msgs.len()
+    );
+    for (i, m) in msgs.iter().enumerate() {
+        assert_eq!(EvalResult::decode(&m.data).unwrap().header.seq, i as u64);
+    }
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn bag_play_republishes_every_message_in_order() {
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    use empower::transport::topics::Topics;
+    use empower::transport::{Subscriber, Transport};
+    use std::time::Duration;
+    let ns = format!("/play_{}", std::process::id());
+    let topics = Topics::new(&ns);
+    let path = std::env::temp_dir().join(format!("empower_bag_play_{}.mcap", std::process::id()));
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    for i in 0..20 {
+        w.write(&topics.eval().name, i * 1000, i * 1000, &eval(i))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let t = Iceoryx2Transport::new("bag_play_test").unwrap();
+    let mut sub = Subscriber::<EvalResult>::new(&t as &dyn Transport, topics.eval()).unwrap();
+    let _ = sub.recv_timeout(Duration::from_millis(10)).unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "play"])
+        .arg(&path)
+        .args(["--rate", "0.5"])
+        .spawn()
+        .unwrap();
+    let mut got = Vec::new();
+    while got.len() < 20 {
+        match sub.recv_timeout(Duration::from_secs(10)).unwrap() {
+            Some(m) => got.push(m.header.seq),
+            None => break,
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    assert_eq!(
+        got,
+        (0..20).collect::<Vec<u64>>(),
+        "every message, in order, unchanged"
+    );
+    let _ = std::fs::remove_file(&path);
+}
