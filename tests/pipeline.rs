@@ -372,3 +372,52 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     hr.join().unwrap().unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn dqn_workers_stream_into_the_learners_replay() {
+    let dir = std::env::temp_dir().join(format!("empower_pipeline_dqn_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let params = r#"
+/**:
+  ros__parameters:
+    map: four_rooms
+    algorithm: dqn_mlp
+    goal: [11, 11]
+    phases:
+      - {name: pretrain, steps: 2048}
+      - {name: finetune, steps: 1024, init: pretrain}
+    env: {num_envs: 2, episode_length: 8}
+    dqn: {hidden: [16], seed_steps: 64, eps_decay_steps: 1000}
+    eval_every: 512
+    eval_episodes: 3
+"#;
+    std::fs::write(dir.join("params.yaml"), params).unwrap();
+    let text = format!(
+        "run_id: tiny\nruns_dir: {}\ntransport: {{kind: iceoryx2, namespace: /tiny_dqn}}\nparams: params.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0, param: [{{name: worker_id, value: 0}}]}}\n  - node: {{exec: env, name: env_1, param: [{{name: worker_id, value: 1}}]}}\n  - node: {{exec: learner}}\n",
+        dir.join("runs").display()
+    );
+    let f = dir.join("launch.yaml");
+    std::fs::write(&f, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["launch", "--quiet"])
+        .arg(&f)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let (msgs, _) = read_bag(&dir.join("runs/tiny/run.mcap")).unwrap();
+    let (topics, _) = info(&msgs);
+    let count = |t: &str| topics.iter().find(|i| i.topic == t).map_or(0, |i| i.count);
+    // 16 transitions per batch: the learner used exactly its budget.
+    assert_eq!(count("/tiny_dqn/stats"), (2048 + 1024) / 16);
+    assert_eq!(count("/tiny_dqn/eval"), 5 + 3);
+    // Both workers contributed (off-policy: any version, this phase).
+    let workers: std::collections::BTreeSet<u32> = msgs
+        .iter()
+        .filter(|m| m.topic == "/tiny_dqn/transitions/rewarded")
+        .map(|m| TransitionBatch::decode(&m.data).unwrap().worker_id)
+        .collect();
+    assert_eq!(workers.len(), 2, "{workers:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

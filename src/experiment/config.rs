@@ -32,6 +32,10 @@ impl Algorithm {
     pub fn random_goals(self) -> bool {
         matches!(self, Algorithm::Ppo | Algorithm::Dqn)
     }
+
+    pub fn is_dqn(self) -> bool {
+        matches!(self, Algorithm::Dqn | Algorithm::DqnMlp)
+    }
 }
 
 /// How a variant is pre-trained.

@@ -14,6 +14,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    if ctx.params.run.algorithm.is_dqn() {
+        return run_dqn(ctx);
+    }
     let run = &ctx.params.run;
     let wid = ctx.params.node.worker_id;
     let world = ctx.world()?;
@@ -95,6 +98,106 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         b.phase = phase.clone();
         out.publish(&mut b)?;
         last = Some(key);
+    }
+    Ok(())
+}
+
+/// DQN workers act ε-greedily with the newest Q-network they have and keep
+/// streaming batches (one episode length per batch) without waiting for new
+/// weights; a full learner queue slows them down (reliable stream).
+fn run_dqn(ctx: &NodeCtx) -> Result<()> {
+    let run = &ctx.params.run;
+    let wid = ctx.params.node.worker_id;
+    let world = ctx.world()?;
+    let goal = ctx.goal(&world)?;
+    let t = ctx.transport.as_ref();
+    let topics = ctx.topics();
+    let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
+    let mut out =
+        Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
+    let seed = run.seed ^ (0x5EED_0000 + wid as u64 * 7919);
+    let mut dqn = super::make_dqn(run, &world, seed);
+    let mut current: Option<(String, u64, VecEnv)> = None;
+    let mut last: Option<(u64, Time)> = None;
+    let mut steps = 0u64;
+    let n = run.env.num_envs;
+    while !ctx.stopped() {
+        // Block for the first weights; afterwards only look for newer ones.
+        let wait = if current.is_some() {
+            Duration::ZERO
+        } else {
+            Duration::from_millis(100)
+        };
+        let mut newest = policy.recv_timeout(wait)?;
+        while let Some(w) = policy.try_recv()? {
+            newest = Some(w);
+        }
+        if let Some(w) = newest {
+            if w.phase == DONE {
+                ctx.log("run done");
+                break;
+            }
+            let key = (w.policy_version, w.header.stamp.clone());
+            if last.as_ref() != Some(&key) {
+                last = Some(key);
+                match w
+                    .to_params()
+                    .and_then(|p| dqn.import_q(&p).map_err(|e| e.to_string()))
+                {
+                    Ok(()) => {
+                        dqn.set_steps(w.phase_env_steps as usize);
+                        if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
+                            let intrinsic = w.phase == "pretrain";
+                            let task = Task {
+                                goal: (!intrinsic).then_some(goal),
+                                reward: vec![0.0; world.num_states()],
+                            };
+                            let env = VecEnv::with_tasks(
+                                world.clone(),
+                                Arc::new(vec![task]),
+                                run.env.clone(),
+                                seed ^ steps,
+                            );
+                            ctx.log(format!("phase {}: {n} envs (DQN actor)", w.phase));
+                            current = Some((w.phase.clone(), w.policy_version, env));
+                        } else if let Some(c) = current.as_mut() {
+                            c.1 = w.policy_version;
+                        }
+                    }
+                    Err(e) => ctx.log(format!("rejected weights v{}: {e}", w.policy_version)),
+                }
+            }
+        }
+        let Some((phase, version, env)) = current.as_mut() else {
+            continue;
+        };
+        let mut ro = crate::rl::rollout::Rollout {
+            n_envs: n,
+            ..Default::default()
+        };
+        let mut so = crate::rl::env::StepOut::default();
+        for _ in 0..run.env.episode_length {
+            let goals = env.goals();
+            let states = env.states.clone();
+            let actions = dqn.act(&states, &goals);
+            env.step(&actions, &mut so);
+            dqn.set_steps(dqn.steps() + n);
+            ro.obs.extend_from_slice(&states);
+            ro.goals.extend_from_slice(&goals);
+            ro.actions.extend_from_slice(&actions);
+            ro.rewards.extend(so.rewards.iter().map(|&r| r as f32));
+            ro.dones.extend_from_slice(&so.dones);
+            ro.next_obs.extend_from_slice(&so.next_states);
+            ro.episode_returns.extend_from_slice(&so.finished_returns);
+        }
+        ro.last_obs = env.states.clone();
+        ro.last_goals = env.goals();
+        steps += ro.len() as u64;
+        let mut b = batch_from_rollout(&ro, wid);
+        b.policy_version = *version;
+        b.env_steps = steps;
+        b.phase = phase.clone();
+        out.publish(&mut b)?;
     }
     Ok(())
 }

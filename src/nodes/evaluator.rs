@@ -26,7 +26,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut out = Publisher::<EvalResult>::new(t, topics.eval(), &run.run_id, &ctx.name)?;
     let mut intrinsic: Option<Vec<f64>> = None;
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
-    let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv, u64)> = None;
+    let mut state: Option<(String, Agent, VecEnv, u64)> = None;
     let mut last: Option<(u64, Time)> = None;
     let every = run.eval_every.max(1);
     while !ctx.stopped() {
@@ -87,15 +87,21 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                 run.env.clone(),
                 run.seed ^ 0xE7A1,
             );
-            let agent = on_policy_agent(
-                run.algorithm,
-                &run.reinforce,
-                &run.actor_critic,
-                &run.ppo,
-                &world,
-                run.seed,
-            )
-            .ok_or_else(|| anyhow::anyhow!("no on-policy agent for {:?}", run.algorithm))?;
+            let agent = if run.algorithm.is_dqn() {
+                Agent::Dqn(Box::new(super::make_dqn(run, &world, run.seed)))
+            } else {
+                Agent::OnPolicy(
+                    on_policy_agent(
+                        run.algorithm,
+                        &run.reinforce,
+                        &run.actor_critic,
+                        &run.ppo,
+                        &world,
+                        run.seed,
+                    )
+                    .ok_or_else(|| anyhow::anyhow!("no on-policy agent for {:?}", run.algorithm))?,
+                )
+            };
             state = Some((w.phase.clone(), agent, env, 0));
         }
         let (_, agent, env, next) = state.as_mut().expect("set above");
@@ -112,7 +118,11 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                 continue;
             }
         };
-        if let Err(e) = agent.import_policy(&params) {
+        let imported = match agent {
+            Agent::OnPolicy(a) => a.import_policy(&params),
+            Agent::Dqn(d) => d.import_q(&params),
+        };
+        if let Err(e) = imported {
             ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
             continue;
         }
@@ -122,7 +132,13 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             deterministic: run.eval_deterministic,
             seed: run.seed ^ w.phase_env_steps,
         };
-        let r = evaluate_agent(agent.as_mut(), env, &spec, spec.seed, w.phase_env_steps);
+        let r = match agent {
+            Agent::OnPolicy(a) => {
+                evaluate_agent(a.as_mut(), env, &spec, spec.seed, w.phase_env_steps)
+            }
+            // DQN is evaluated greedily (SPEC §1.3).
+            Agent::Dqn(d) => d.evaluate(env, spec.episodes, spec.seed, w.phase_env_steps),
+        };
         while *next <= w.phase_env_steps {
             *next += every;
         }
@@ -141,4 +157,10 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         })?;
     }
     Ok(())
+}
+
+/// What the evaluator runs: an on-policy policy or a greedy Q-network.
+enum Agent {
+    OnPolicy(Box<dyn OnPolicy + Send>),
+    Dqn(Box<crate::rl::dqn::Dqn>),
 }

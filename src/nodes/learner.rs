@@ -97,6 +97,9 @@ impl Checkpoints {
 }
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    if ctx.params.run.algorithm.is_dqn() {
+        return super::learner_dqn::run(ctx);
+    }
     let run = &ctx.params.run;
     let node = &ctx.params.node;
     let world = ctx.world()?;
@@ -297,7 +300,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
 }
 
 /// Waits for the evaluator's result of `version` (0 ms = do not wait).
-fn wait_for_eval(
+pub(super) fn wait_for_eval(
     ctx: &NodeCtx,
     evals: &mut Subscriber<EvalResult>,
     version: u64,

@@ -8,6 +8,7 @@ pub mod convert;
 pub mod env;
 pub mod evaluator;
 pub mod learner;
+pub mod learner_dqn;
 pub mod params;
 pub mod recorder;
 pub mod reward;
@@ -152,3 +153,12 @@ pub fn run(kind: NodeKind, ctx: &NodeCtx) -> Result<()> {
 
 /// Weights messages with this phase end the run.
 pub const DONE: &str = "done";
+
+/// A DQN of the run's configuration (one-hot MLP or RGB CNN).
+pub fn make_dqn(run: &params::RunParams, world: &Gridworld, seed: u64) -> crate::rl::dqn::Dqn {
+    use crate::experiment::config::Algorithm;
+    match run.algorithm {
+        Algorithm::Dqn => crate::rl::dqn::Dqn::new_cnn(run.dqn.clone(), world, seed),
+        _ => crate::rl::dqn::Dqn::new(run.dqn.clone(), world.num_states(), seed),
+    }
+}

@@ -11,6 +11,7 @@
 //! naming the key, the file and the valid keys.
 
 use crate::experiment::config::{Algorithm, Empowerment};
+
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
@@ -351,12 +352,6 @@ impl NodeParams {
         }
         if r.env.num_envs == 0 || r.env.episode_length == 0 {
             return bad("env", "num_envs and episode_length must be ≥ 1".into());
-        }
-        if matches!(r.algorithm, Algorithm::Dqn | Algorithm::DqnMlp) {
-            return bad(
-                "algorithm",
-                "the node pipeline runs the on-policy learners (reinforce, reinforce_baseline, actor_critic, ppo, ppo_mlp); DQN runs in `empower experiment`".into(),
-            );
         }
         Ok(())
     }

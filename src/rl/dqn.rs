@@ -271,20 +271,18 @@ impl Dqn {
         (0..states.len()).map(|i| argmax(&q, i)).collect()
     }
 
-    /// One vectorised environment step (ε-greedy), stored in the replay
-    /// buffer, with training and target updates on schedule.
-    pub fn step(&mut self, env: &mut VecEnv, out: &mut StepOut) {
-        let states = env.states.clone();
-        let goals = env.goals();
+    /// ε-greedy actions for a batch of observations at the current step
+    /// count (uniformly random during the seed steps).
+    pub fn act(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<usize> {
         let eps = self.epsilon();
         let explore = self.steps < self.cfg.seed_steps;
         // Skip the forward pass while every action is random anyway.
         let greedy = if explore || eps >= 1.0 {
             vec![0; states.len()]
         } else {
-            self.greedy(&states, &goals)
+            self.greedy(states, goals)
         };
-        let actions: Vec<usize> = greedy
+        greedy
             .iter()
             .map(|&g| {
                 if explore || self.rng.uniform() < eps {
@@ -293,20 +291,28 @@ impl Dqn {
                     g
                 }
             })
-            .collect();
-        env.step(&actions, out);
-        for i in 0..states.len() {
+            .collect()
+    }
+
+    /// Environment steps seen (drives ε, training and target schedules).
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Sets the step count (an actor follows its learner's ε schedule).
+    pub fn set_steps(&mut self, steps: usize) {
+        self.steps = steps;
+    }
+
+    /// Stores transitions (one per env of a vectorised step) and trains and
+    /// updates the target on schedule.
+    pub fn observe(&mut self, tr: &[(usize, Option<usize>, usize, f32, usize)]) {
+        for &(s, g, a, r, s2) in tr {
             // The time limit is not terminal (the state has no clock).
-            self.replay.push(
-                states[i],
-                goals[i],
-                actions[i],
-                out.rewards[i] as f32,
-                out.next_states[i],
-            );
+            self.replay.push(s, g, a, r, s2);
         }
         let before = self.steps;
-        self.steps += states.len();
+        self.steps += tr.len();
         let now = self.steps;
         // How many multiples of `every` this step passed (N envs advance N).
         let crossed = |every: usize| match (now.checked_div(every), before.checked_div(every)) {
@@ -327,6 +333,26 @@ impl Dqn {
                 }
             }
         }
+    }
+
+    /// One vectorised environment step: act, step, observe.
+    pub fn step(&mut self, env: &mut VecEnv, out: &mut StepOut) {
+        let states = env.states.clone();
+        let goals = env.goals();
+        let actions = self.act(&states, &goals);
+        env.step(&actions, out);
+        let tr: Vec<_> = (0..states.len())
+            .map(|i| {
+                (
+                    states[i],
+                    goals[i],
+                    actions[i],
+                    out.rewards[i] as f32,
+                    out.next_states[i],
+                )
+            })
+            .collect();
+        self.observe(&tr);
     }
 
     /// One gradient step on a uniform minibatch: Huber(Q(s,a) − y),
