@@ -1,14 +1,14 @@
 # Deterministic grid, DQN on RGB with the Nature CNN: pre-trained vs scratch (Figure 5), reduced to finish on a 2-core machine.
 name: fig5_dqn_reduced
 description: "Deterministic grid, DQN (Nature CNN on RGB, goal drawn per episode): pre-trained vs scratch (Figure 5)"
-reduction: "four_rooms (104 cells, 13x13 px) instead of the 835-cell paper map; 3 seeds instead of 6; 100k pre-training and 150k fine-tuning steps instead of 1M / 1.25M; all other settings are the paper's"
+reduction: "four_rooms (104 cells, 13x13 px) instead of the 835-cell paper map; 3 seeds instead of 6; 200k pre-training and 300k fine-tuning steps instead of 1M / 1.25M; all other settings are the paper's"
 slip: 0.0
 algorithm: dqn
 map: four_rooms
 seeds: [0, 1, 2]
 goals: all
-pretrain_steps: 100000
-finetune_steps: 150000
+pretrain_steps: 200000
+finetune_steps: 300000
 eval_every: 25000
 eval_episodes: 25
 env: {num_envs: 1}

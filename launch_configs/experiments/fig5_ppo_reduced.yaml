@@ -1,14 +1,14 @@
 # Deterministic grid, PPO on RGB with the Nature CNN: pre-trained vs scratch (Figure 5), reduced to finish on a 2-core machine.
 name: fig5_ppo_reduced
 description: "Deterministic grid, PPO (Nature CNN on RGB, goal drawn per episode): pre-trained vs scratch (Figure 5)"
-reduction: "four_rooms (104 cells, 13x13 px) instead of the 835-cell paper map; 3 seeds instead of 6; 150k pre-training and 250k fine-tuning steps instead of 1M / 1.25M; all other settings are the paper's"
+reduction: "four_rooms (104 cells, 13x13 px) instead of the 835-cell paper map; 3 seeds instead of 6; 250k pre-training and 400k fine-tuning steps instead of 1M / 1.25M; all other settings are the paper's"
 slip: 0.0
 algorithm: ppo
 map: four_rooms
 seeds: [0, 1, 2]
 goals: all
-pretrain_steps: 150000
-finetune_steps: 250000
+pretrain_steps: 250000
+finetune_steps: 400000
 eval_every: 25000
 eval_episodes: 25
 env: {num_envs: 4}
