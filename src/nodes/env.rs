@@ -5,8 +5,10 @@
 use super::convert::batch_from_rollout;
 use super::{NodeCtx, DONE};
 use crate::experiment::run::on_policy_agent;
+use crate::gridworld::Gridworld;
 use crate::msgs::{PolicyWeights, Time, TransitionBatch};
 use crate::rl::env::{Task, VecEnv};
+use crate::rl::rollout::collect;
 use crate::rl::train::OnPolicy;
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
@@ -70,19 +72,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             ) else {
                 anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
             };
-            let intrinsic = w.phase == "pretrain";
-            // Rewards are the reward node's business: raw batches carry 0.
-            let task = Task {
-                goal: (!intrinsic).then_some(goal),
-                reward: vec![0.0; world.num_states()],
-            };
-            let env = VecEnv::with_tasks(
-                world.clone(),
-                Arc::new(vec![task]),
-                run.env.clone(),
-                seed ^ steps,
-            );
-            ctx.log(format!("phase {}: {} envs", w.phase, run.env.num_envs));
+            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ steps);
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
@@ -117,10 +107,10 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
         Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
     let seed = run.seed ^ (0x5EED_0000 + wid as u64 * 7919);
     let mut dqn = super::make_dqn(run, &world, seed);
+    let mut rng = crate::nn::Rng::new(seed ^ 0xD0);
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
-    let n = run.env.num_envs;
     while !ctx.stopped() {
         // Block for the first weights; afterwards only look for newer ones.
         let wait = if current.is_some() {
@@ -147,18 +137,7 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
                     Ok(()) => {
                         dqn.set_steps(w.phase_env_steps as usize);
                         if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
-                            let intrinsic = w.phase == "pretrain";
-                            let task = Task {
-                                goal: (!intrinsic).then_some(goal),
-                                reward: vec![0.0; world.num_states()],
-                            };
-                            let env = VecEnv::with_tasks(
-                                world.clone(),
-                                Arc::new(vec![task]),
-                                run.env.clone(),
-                                seed ^ steps,
-                            );
-                            ctx.log(format!("phase {}: {n} envs (DQN actor)", w.phase));
+                            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ steps);
                             current = Some((w.phase.clone(), w.policy_version, env));
                         } else if let Some(c) = current.as_mut() {
                             c.1 = w.policy_version;
@@ -171,27 +150,16 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
         let Some((phase, version, env)) = current.as_mut() else {
             continue;
         };
-        let mut ro = crate::rl::rollout::Rollout {
-            n_envs: n,
-            ..Default::default()
-        };
-        let mut so = crate::rl::env::StepOut::default();
-        for _ in 0..run.env.episode_length {
-            let goals = env.goals();
-            let states = env.states.clone();
-            let actions = dqn.act(&states, &goals);
-            env.step(&actions, &mut so);
-            dqn.set_steps(dqn.steps() + n);
-            ro.obs.extend_from_slice(&states);
-            ro.goals.extend_from_slice(&goals);
-            ro.actions.extend_from_slice(&actions);
-            ro.rewards.extend(so.rewards.iter().map(|&r| r as f32));
-            ro.dones.extend_from_slice(&so.dones);
-            ro.next_obs.extend_from_slice(&so.next_states);
-            ro.episode_returns.extend_from_slice(&so.finished_returns);
-        }
-        ro.last_obs = env.states.clone();
-        ro.last_goals = env.goals();
+        // ε-greedy choices as one-hot distributions: the shared rollout
+        // collector then records exactly those actions.
+        let ro = collect(env, run.env.episode_length, &mut rng, |states, goals| {
+            let actions = dqn.act(states, goals);
+            dqn.set_steps(dqn.steps() + states.len());
+            actions
+                .into_iter()
+                .map(|a| std::array::from_fn(|k| if k == a { 1.0 } else { 0.0 }))
+                .collect()
+        });
         steps += ro.len() as u64;
         let mut b = batch_from_rollout(&ro, wid);
         b.policy_version = *version;
@@ -200,4 +168,16 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
         out.publish(&mut b)?;
     }
     Ok(())
+}
+
+/// A fresh env for a phase. Rewards are the reward node's business (raw
+/// batches carry 0); the goal is shown only after pre-training.
+fn phase_env(ctx: &NodeCtx, world: &Gridworld, goal: usize, phase: &str, seed: u64) -> VecEnv {
+    let run = &ctx.params.run;
+    let task = Task {
+        goal: (phase != "pretrain").then_some(goal),
+        reward: vec![0.0; world.num_states()],
+    };
+    ctx.log(format!("phase {phase}: {} envs", run.env.num_envs));
+    VecEnv::with_tasks(world.clone(), Arc::new(vec![task]), run.env.clone(), seed)
 }

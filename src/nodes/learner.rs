@@ -13,7 +13,7 @@ use crate::experiment::run::on_policy_agent;
 use crate::msgs::{EvalResult, Message, PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
 use crate::rl::train::OnPolicy;
-use crate::transport::{Publisher, Subscriber};
+use crate::transport::Subscriber;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -104,13 +104,12 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let node = &ctx.params.node;
     let world = ctx.world()?;
     let n_states = world.num_states();
-    let t = ctx.transport.as_ref();
-    let topics = ctx.topics();
-    let mut weights_pub =
-        Publisher::<PolicyWeights>::new(t, topics.policy(), &run.run_id, &ctx.name)?;
-    let mut stats_pub = Publisher::<TrainStats>::new(t, topics.stats(), &run.run_id, &ctx.name)?;
-    let mut batches = Subscriber::<TransitionBatch>::new(t, topics.transitions_rewarded())?;
-    let mut evals = Subscriber::<EvalResult>::new(t, topics.eval())?;
+    let super::LearnerPorts {
+        weights: mut weights_pub,
+        stats: mut stats_pub,
+        mut batches,
+        mut evals,
+    } = super::LearnerPorts::open(ctx)?;
     let ck = Checkpoints {
         dir: Path::new(&run.run_dir).join("checkpoints"),
     };

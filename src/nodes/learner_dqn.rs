@@ -9,9 +9,8 @@
 
 use super::learner::wait_for_eval;
 use super::{make_dqn, NodeCtx, DONE};
-use crate::msgs::{EvalResult, PolicyWeights, TrainStats, TransitionBatch};
+use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
-use crate::transport::{Publisher, Subscriber};
 use anyhow::{Context, Result};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -21,13 +20,12 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let node = &ctx.params.node;
     let world = ctx.world()?;
     let n_states = world.num_states();
-    let t = ctx.transport.as_ref();
-    let topics = ctx.topics();
-    let mut weights_pub =
-        Publisher::<PolicyWeights>::new(t, topics.policy(), &run.run_id, &ctx.name)?;
-    let mut stats_pub = Publisher::<TrainStats>::new(t, topics.stats(), &run.run_id, &ctx.name)?;
-    let mut batches = Subscriber::<TransitionBatch>::new(t, topics.transitions_rewarded())?;
-    let mut evals = Subscriber::<EvalResult>::new(t, topics.eval())?;
+    let super::LearnerPorts {
+        weights: mut weights_pub,
+        stats: mut stats_pub,
+        mut batches,
+        mut evals,
+    } = super::LearnerPorts::open(ctx)?;
     if node.checkpoint_every > 0 {
         ctx.log("DQN: checkpoints are not written (the replay buffer would have to be saved too)");
     }

@@ -162,3 +162,24 @@ pub fn make_dqn(run: &params::RunParams, world: &Gridworld, seed: u64) -> crate:
         _ => crate::rl::dqn::Dqn::new(run.dqn.clone(), world.num_states(), seed),
     }
 }
+
+/// What a learner publishes and reads.
+pub struct LearnerPorts {
+    pub weights: crate::transport::Publisher<crate::msgs::PolicyWeights>,
+    pub stats: crate::transport::Publisher<crate::msgs::TrainStats>,
+    pub batches: crate::transport::Subscriber<crate::msgs::TransitionBatch>,
+    pub evals: crate::transport::Subscriber<crate::msgs::EvalResult>,
+}
+
+impl LearnerPorts {
+    pub fn open(ctx: &NodeCtx) -> Result<LearnerPorts> {
+        use crate::transport::{Publisher, Subscriber};
+        let (t, topics, run) = (ctx.transport.as_ref(), ctx.topics(), &ctx.params.run);
+        Ok(LearnerPorts {
+            weights: Publisher::new(t, topics.policy(), &run.run_id, &ctx.name)?,
+            stats: Publisher::new(t, topics.stats(), &run.run_id, &ctx.name)?,
+            batches: Subscriber::new(t, topics.transitions_rewarded())?,
+            evals: Subscriber::new(t, topics.eval())?,
+        })
+    }
+}

@@ -7,7 +7,7 @@
 //! sample without waiting for the next publication. Resources of killed
 //! processes are removed when a transport is created.
 
-use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, MAX_MESSAGE_BYTES};
+use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
 use ::iceoryx2::port::listener::Listener;
 use ::iceoryx2::port::notifier::Notifier;
 use ::iceoryx2::port::publisher::Publisher as IoxPublisher;
@@ -116,13 +116,7 @@ struct Ice2Publisher {
 
 impl RawPublisher for Ice2Publisher {
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        if bytes.len() > MAX_MESSAGE_BYTES {
-            return Err(TransportError::TooLarge {
-                topic: self.topic.clone(),
-                size: bytes.len(),
-                max: MAX_MESSAGE_BYTES,
-            });
-        }
+        super::check_size(&self.topic, bytes)?;
         {
             let p = self
                 .shared

@@ -2,7 +2,7 @@
 //! hands each subscriber a shared reference to the bytes (one copy at
 //! receive time); latched topics keep their last message for late joiners.
 
-use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, MAX_MESSAGE_BYTES};
+use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
 use std::collections::HashMap;
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
@@ -33,13 +33,7 @@ struct LocalPublisher {
 
 impl RawPublisher for LocalPublisher {
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        if bytes.len() > MAX_MESSAGE_BYTES {
-            return Err(TransportError::TooLarge {
-                topic: self.topic.name.clone(),
-                size: bytes.len(),
-                max: MAX_MESSAGE_BYTES,
-            });
-        }
+        super::check_size(&self.topic.name, bytes)?;
         let msg = Arc::new(bytes.to_vec());
         let mut topics = self.bus.topics.lock().map_err(|_| TransportError::Closed)?;
         let st = topics.entry(self.topic.name.clone()).or_default();

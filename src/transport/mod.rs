@@ -61,3 +61,15 @@ pub trait Transport: Send + Sync {
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError>;
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError>;
 }
+
+/// Refuses messages above [`MAX_MESSAGE_BYTES`] (every backend calls this).
+pub fn check_size(topic: &str, bytes: &[u8]) -> Result<(), TransportError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(TransportError::TooLarge {
+            topic: topic.to_string(),
+            size: bytes.len(),
+            max: MAX_MESSAGE_BYTES,
+        });
+    }
+    Ok(())
+}

@@ -7,7 +7,7 @@
 //! participant advertises 127.0.0.1 only and discovers same-host peers by
 //! unicast, so nothing leaves the machine.
 
-use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, MAX_MESSAGE_BYTES};
+use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
 use rustdds::mio::{Events, Poll, PollOpt, Ready, Token};
 use rustdds::no_key::{
     DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter, SimpleDataReader,
@@ -221,13 +221,7 @@ struct Ros2Publisher {
 
 impl RawPublisher for Ros2Publisher {
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        if bytes.len() > MAX_MESSAGE_BYTES {
-            return Err(TransportError::TooLarge {
-                topic: self.topic.clone(),
-                size: bytes.len(),
-                max: MAX_MESSAGE_BYTES,
-            });
-        }
+        super::check_size(&self.topic, bytes)?;
         if bytes.len() < 4 {
             return Err(err(&self.topic, "message shorter than its CDR header"));
         }
