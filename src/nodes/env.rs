@@ -20,21 +20,20 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         return run_dqn(ctx);
     }
     let run = &ctx.params.run;
-    let wid = ctx.params.node.worker_id;
-    let world = ctx.world()?;
-    let goal = ctx.goal(&world)?;
-    let t = ctx.transport.as_ref();
-    let topics = ctx.topics();
-    let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
-    let mut out =
-        Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
-    let seed = run.seed ^ (0x5EED_0000 + wid as u64 * 7919);
+    let Worker {
+        wid,
+        world,
+        goal,
+        mut policy,
+        mut out,
+        seed,
+    } = Worker::open(ctx)?;
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
     ctx.log(format!(
         "worker {wid}: waiting for weights on {}",
-        topics.policy().name
+        ctx.topics().policy().name
     ));
     while !ctx.stopped() {
         let Some(mut w) = policy.recv_timeout(Duration::from_millis(100))? else {
@@ -97,15 +96,14 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
 /// weights; a full learner queue slows them down (reliable stream).
 fn run_dqn(ctx: &NodeCtx) -> Result<()> {
     let run = &ctx.params.run;
-    let wid = ctx.params.node.worker_id;
-    let world = ctx.world()?;
-    let goal = ctx.goal(&world)?;
-    let t = ctx.transport.as_ref();
-    let topics = ctx.topics();
-    let mut policy = Subscriber::<PolicyWeights>::new(t, topics.policy())?;
-    let mut out =
-        Publisher::<TransitionBatch>::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
-    let seed = run.seed ^ (0x5EED_0000 + wid as u64 * 7919);
+    let Worker {
+        wid,
+        world,
+        goal,
+        mut policy,
+        mut out,
+        seed,
+    } = Worker::open(ctx)?;
     let mut dqn = super::make_dqn(run, &world, seed);
     let mut rng = crate::nn::Rng::new(seed ^ 0xD0);
     let mut current: Option<(String, u64, VecEnv)> = None;
@@ -180,4 +178,32 @@ fn phase_env(ctx: &NodeCtx, world: &Gridworld, goal: usize, phase: &str, seed: u
     };
     ctx.log(format!("phase {phase}: {} envs", run.env.num_envs));
     VecEnv::with_tasks(world.clone(), Arc::new(vec![task]), run.env.clone(), seed)
+}
+
+/// What both kinds of worker start from.
+struct Worker {
+    wid: u32,
+    world: Gridworld,
+    goal: usize,
+    policy: Subscriber<PolicyWeights>,
+    out: Publisher<TransitionBatch>,
+    seed: u64,
+}
+
+impl Worker {
+    fn open(ctx: &NodeCtx) -> Result<Worker> {
+        let run = &ctx.params.run;
+        let wid = ctx.params.node.worker_id;
+        let world = ctx.world()?;
+        let goal = ctx.goal(&world)?;
+        let (t, topics) = (ctx.transport.as_ref(), ctx.topics());
+        Ok(Worker {
+            wid,
+            goal,
+            world,
+            policy: Subscriber::new(t, topics.policy())?,
+            out: Publisher::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?,
+            seed: run.seed ^ (0x5EED_0000 + wid as u64 * 7919),
+        })
+    }
 }
