@@ -127,17 +127,28 @@ fn section(v: &serde_yaml::Value, key: &str) -> serde_yaml::Mapping {
 }
 
 /// Parses and validates a launch file; every node's parameters are
-/// checked (unknown keys are errors naming them).
-pub fn plan(path: &Path) -> Result<Plan, LaunchError> {
+/// checked (unknown keys are errors naming them). `run_dir` overrides the
+/// file's `<runs_dir>/<run_id>`.
+pub fn plan(path: &Path, run_dir: Option<&Path>) -> Result<Plan, LaunchError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| LaunchError::Parse {
         file: file.clone(),
         message: e.to_string(),
     })?;
-    plan_text(&text, &file, path.parent().unwrap_or(Path::new(".")))
+    plan_text(
+        &text,
+        &file,
+        path.parent().unwrap_or(Path::new(".")),
+        run_dir,
+    )
 }
 
-pub fn plan_text(text: &str, file: &str, base: &Path) -> Result<Plan, LaunchError> {
+pub fn plan_text(
+    text: &str,
+    file: &str,
+    base: &Path,
+    run_dir: Option<&Path>,
+) -> Result<Plan, LaunchError> {
     let lf: LaunchFile = serde_yaml::from_str(text).map_err(|e| LaunchError::Parse {
         file: file.to_string(),
         message: e.to_string(),
@@ -159,7 +170,9 @@ pub fn plan_text(text: &str, file: &str, base: &Path) -> Result<Plan, LaunchErro
         Some(p) => Some(read_yaml(p)?),
         None => None,
     };
-    let run_dir = Path::new(&lf.runs_dir).join(&lf.run_id);
+    let run_dir = run_dir
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| Path::new(&lf.runs_dir).join(&lf.run_id));
     let mut nodes = Vec::new();
     let mut names = std::collections::BTreeSet::new();
     for (i, item) in lf.launch.iter().enumerate() {

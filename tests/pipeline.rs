@@ -184,11 +184,12 @@ fn unknown_keys_are_named() {
         "run_id: x\nparams: params.yaml\nlaunch:\n  - node: {exec: learner, respwan: true}\n",
         "l.yaml",
         &dir,
+        None,
     )
     .unwrap_err()
     .to_string();
     assert!(e.contains("respwan") && e.contains("l.yaml"), "{e}");
-    let e = empower::launch::plan_text("run_id: x\nlanuch: []\n", "l.yaml", &dir)
+    let e = empower::launch::plan_text("run_id: x\nlanuch: []\n", "l.yaml", &dir, None)
         .unwrap_err()
         .to_string();
     assert!(e.contains("lanuch"), "{e}");
@@ -196,6 +197,7 @@ fn unknown_keys_are_named() {
         "run_id: x\nparams: params.yaml\nlaunch:\n  - node: {exec: learner, param: [{name: gaol, value: [1, 1]}]}\n",
         "l.yaml",
         &dir,
+        None,
     )
     .unwrap_err()
     .to_string();

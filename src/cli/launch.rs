@@ -50,22 +50,7 @@ struct Running {
 }
 
 pub fn run(a: LaunchArgs) -> Result<()> {
-    let mut plan = plan(&a.file)?;
-    if let Some(d) = &a.run_dir {
-        plan.run_dir = d.clone();
-        for n in &mut plan.nodes {
-            n.params.run.run_dir = d.display().to_string();
-            n.params_yaml = n.params_yaml.replace(
-                &format!(
-                    "run_dir: {}",
-                    Path::new(&plan.file.runs_dir)
-                        .join(&plan.file.run_id)
-                        .display()
-                ),
-                &format!("run_dir: {}", d.display()),
-            );
-        }
-    }
+    let plan = plan(&a.file, a.run_dir.as_deref())?;
     let run_dir = plan.run_dir.clone();
     std::fs::create_dir_all(run_dir.join("logs"))?;
     std::fs::create_dir_all(run_dir.join("params"))?;

@@ -33,6 +33,16 @@ const MAX_BUFFER: usize = 256;
 /// Latched topics: readers normally keep 1, a recorder may ask for more.
 const LATCHED_MAX_BUFFER: usize = 16;
 
+/// A subscriber's queue for this topic's QoS, within the service limits.
+fn queue_len(topic: &Topic) -> usize {
+    let max = if topic.qos.latched {
+        LATCHED_MAX_BUFFER
+    } else {
+        MAX_BUFFER
+    };
+    topic.qos.depth.clamp(1, max)
+}
+
 fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
     TransportError::Backend {
         backend: "iceoryx2",
@@ -72,10 +82,11 @@ impl Iceoryx2Transport {
     fn services(&self, topic: &Topic) -> Result<(PubSub, Events), TransportError> {
         let name = ServiceName::new(&topic.name).map_err(|e| err(&topic.name, e))?;
         let node = self.node.lock().map_err(|_| TransportError::Closed)?;
+        // The service admits the deepest queue any subscriber may ask for.
         let buffer = if topic.qos.latched {
             LATCHED_MAX_BUFFER
         } else {
-            topic.qos.depth.clamp(1, MAX_BUFFER)
+            queue_len(topic)
         };
         let ps = node
             .service_builder(&name)
@@ -230,11 +241,7 @@ impl Transport for Iceoryx2Transport {
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
         let (ps, ev) = self.services(topic)?;
-        let buffer = if topic.qos.latched {
-            topic.qos.depth.clamp(1, LATCHED_MAX_BUFFER)
-        } else {
-            topic.qos.depth.clamp(1, MAX_BUFFER)
-        };
+        let buffer = queue_len(topic);
         let subscriber = ps
             .subscriber_builder()
             .buffer_size(buffer)
