@@ -13,7 +13,7 @@ use crate::experiment::run::on_policy_agent;
 use crate::msgs::{EvalResult, Message, PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
 use crate::rl::train::OnPolicy;
-use crate::transport::Subscriber;
+use crate::transport::{Publisher, Subscriber};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -280,21 +280,31 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     }
     if !ctx.stopped() {
         st.version += 1;
-        let mut done = PolicyWeights::from_params(&Params {
-            shapes: crate::nn::Shapes(vec![]),
-            data: vec![],
-        });
-        done.policy_version = st.version;
-        done.env_steps = st.total_steps;
-        done.phase = DONE.into();
-        weights_pub.publish(&mut done)?;
         ctx.log(format!(
             "done: {} updates, {} env steps",
             st.updates, st.total_steps
         ));
-        // Let latched subscribers pick it up before this process goes.
-        std::thread::sleep(Duration::from_millis(500));
+        publish_done(&mut weights_pub, st.version, st.total_steps)?;
     }
+    Ok(())
+}
+
+/// Ends the run: an empty weights message of phase `done` (every node stops
+/// on it), then a pause so latched subscribers pick it up before we exit.
+pub(super) fn publish_done(
+    weights: &mut Publisher<PolicyWeights>,
+    version: u64,
+    env_steps: u64,
+) -> Result<()> {
+    let mut done = PolicyWeights::from_params(&Params {
+        shapes: crate::nn::Shapes(vec![]),
+        data: vec![],
+    });
+    done.policy_version = version;
+    done.env_steps = env_steps;
+    done.phase = DONE.into();
+    weights.publish(&mut done)?;
+    std::thread::sleep(Duration::from_millis(500));
     Ok(())
 }
 

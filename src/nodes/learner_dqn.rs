@@ -7,8 +7,8 @@
 //! (weights carry it). Evaluation points wait for the evaluator as for the
 //! on-policy learners. The replay buffer is not checkpointed.
 
-use super::learner::wait_for_eval;
-use super::{make_dqn, NodeCtx, DONE};
+use super::learner::{publish_done, wait_for_eval};
+use super::{make_dqn, NodeCtx};
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
 use anyhow::{Context, Result};
@@ -138,17 +138,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         finals.insert(phase.name.clone(), dqn.export_q());
     }
     if !ctx.stopped() {
-        version += 1;
-        let mut done = PolicyWeights::from_params(&Params {
-            shapes: crate::nn::Shapes(vec![]),
-            data: vec![],
-        });
-        done.policy_version = version;
-        done.env_steps = total;
-        done.phase = DONE.into();
-        weights_pub.publish(&mut done)?;
         ctx.log(format!("done: {total} env steps"));
-        std::thread::sleep(Duration::from_millis(500));
+        publish_done(&mut weights_pub, version + 1, total)?;
     }
     Ok(())
 }
