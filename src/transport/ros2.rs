@@ -8,7 +8,7 @@
 //! unicast, so nothing leaves the machine.
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
-use rustdds::mio::{Events, Poll, PollOpt, Ready, Token};
+use mio::{Events, Interest, Poll, Token};
 use rustdds::no_key::{
     DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter, SimpleDataReader,
 };
@@ -240,6 +240,9 @@ struct Ros2Subscriber {
     /// RustDDS replays a transient-local writer's whole history to a late
     /// joiner; keep-last 1 is enforced here by returning the newest.
     latched: bool,
+    /// Nothing received yet: the first sample of a latched topic may be the
+    /// head of such a replay, so only then is the rest of the burst awaited.
+    first: bool,
 }
 
 impl Ros2Subscriber {
@@ -259,16 +262,22 @@ impl Ros2Subscriber {
 }
 
 impl Ros2Subscriber {
-    /// After one sample of a latched topic: whatever else arrives in the
-    /// same burst, returning the newest.
+    /// After one sample of a latched topic: whatever else is already there
+    /// (and, for the first sample, whatever else arrives in the same
+    /// replay burst), returning the newest.
     fn newest(&mut self, mut m: Vec<u8>) -> Result<Vec<u8>, TransportError> {
+        let wait = std::mem::replace(&mut self.first, false);
         loop {
             let mut more = false;
+            self.reader.drain_read_notifications();
             while let Some(n) = self.take()? {
                 m = n;
                 more = true;
             }
             if !more {
+                if !wait {
+                    return Ok(m);
+                }
                 self.poll
                     .poll(&mut self.events, Some(Duration::from_millis(20)))
                     .map_err(|e| err(&self.topic, e))?;
@@ -328,8 +337,10 @@ impl Transport for Ros2Transport {
             .subscriber
             .create_simple_datareader_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
             .map_err(|e| err(&topic.name, e))?;
+        let mut reader = reader;
         let poll = Poll::new().map_err(|e| err(&topic.name, e))?;
-        poll.register(&reader, Token(0), Ready::readable(), PollOpt::edge())
+        poll.registry()
+            .register(&mut reader, Token(0), Interest::READABLE)
             .map_err(|e| err(&topic.name, e))?;
         Ok(Box::new(Ros2Subscriber {
             reader,
@@ -337,6 +348,7 @@ impl Transport for Ros2Transport {
             events: Events::with_capacity(8),
             topic: topic.name.clone(),
             latched: topic.qos.latched && topic.qos.depth <= 1,
+            first: true,
         }))
     }
 }
