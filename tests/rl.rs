@@ -382,3 +382,73 @@ fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
     );
     assert!(other.import_policy(&w).is_err());
 }
+
+/// The state-by-state network (lazy rows, sparse kernels, gradients summed
+/// by state) against the batch Mlp, whose backward is checked against
+/// finite differences: same outputs and same parameter gradients, for
+/// ReLU and tanh, with 0, 1 and 3 hidden layers (widths that exercise the
+/// kernels' 64-, 8- and 1-column paths), on a batch with repeated states.
+#[test]
+fn state_net_matches_the_batch_mlp() {
+    use empower::nn::categorical::log_softmax;
+    use empower::nn::{Activation, Input, Mat, MlpCache, Rng};
+    use empower::rl::state_net::StateNet;
+    let n_states = 37;
+    let states: Vec<usize> = (0..90).map(|i| (i * 17 + i / 7) % n_states).collect();
+    for act in [Activation::Relu, Activation::Tanh] {
+        for hidden in [vec![], vec![72], vec![130, 64, 9]] {
+            for outputs in [5usize, 1] {
+                let mut net = StateNet::new(n_states, &hidden, outputs, act, 0.5, &mut Rng::new(3));
+                // Non-zero biases so that every term is exercised.
+                for l in &mut net.mlp.layers {
+                    l.b.iter_mut()
+                        .enumerate()
+                        .for_each(|(j, b)| *b = 0.1 * ((j % 5) as f32 - 2.0));
+                }
+                net.invalidate();
+                let mut mlp = net.mlp.clone();
+                let mut cache = MlpCache::default();
+                let want = mlp.forward(Input::OneHot(&states), &mut cache).clone();
+                let tol = |a: f32, b: f32| (a - b).abs() <= 1e-4 * (1.0 + b.abs());
+                let got = if outputs == 5 {
+                    let mut lp = Mat::zeros(0, 0);
+                    log_softmax(&want, &mut lp);
+                    let g = net.log_probs_of(&states);
+                    assert!(
+                        g.iter().zip(lp.iter()).all(|(&a, &b)| tol(a, b)),
+                        "{act:?} {hidden:?}"
+                    );
+                    net.outputs().clone()
+                } else {
+                    let v = net.values(&states);
+                    assert!(v.iter().zip(want.iter()).all(|(&a, &b)| tol(a, b)));
+                    net.outputs().clone()
+                };
+                for (i, &s) in states.iter().enumerate() {
+                    for j in 0..outputs {
+                        assert!(tol(got[(s, j)], want[(i, j)]), "{act:?} {hidden:?} output");
+                    }
+                }
+                let dout = Mat::from_fn(states.len(), outputs, |i, j| {
+                    ((i * 31 + j * 7) % 11) as f32 / 11.0 - 0.5
+                });
+                mlp.zero_grad();
+                mlp.backward(Input::OneHot(&states), &mut cache, &dout);
+                net.backward(&states, &dout);
+                for (l, (a, b)) in net.mlp.layers.iter().zip(&mlp.layers).enumerate() {
+                    let scale = b.gw.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
+                    for (x, y) in
+                        a.gw.iter()
+                            .zip(b.gw.iter())
+                            .chain(a.gb.iter().zip(b.gb.iter()))
+                    {
+                        assert!(
+                            (x - y).abs() <= 1e-4 * scale,
+                            "{act:?} {hidden:?} layer {l}: {x} vs {y}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

@@ -46,23 +46,28 @@ impl Adam {
         {
             let (p, g) = (p.as_mut_slice(), g.as_slice());
             let (m, v) = (m.as_mut_slice(), v.as_mut_slice());
-            // Plain indexed loop over equal-length slices: auto-vectorises.
-            #[allow(clippy::needless_range_loop)]
-            let n = p.len();
-            let (g, m, v) = (&g[..n], &mut m[..n], &mut v[..n]);
-            for i in 0..n {
-                let gi = g[i];
-                let mi = b1 * m[i] + (1.0 - b1) * gi;
-                let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
-                // Moments of rarely-touched rows (one-hot inputs) decay
-                // geometrically into subnormals, which are ~100× slower on
-                // x86; flush them to zero (|m| < 1e-30 moves p by < 1e-26).
-                let mi = if mi.abs() < 1e-30 { 0.0 } else { mi };
-                let vi = if vi < 1e-35 { 0.0 } else { vi };
-                m[i] = mi;
-                v[i] = vi;
-                p[i] -= step * mi / (vi.sqrt() + eps);
-            }
+            adam_update(p, g, m, v, step, b1, b2, eps);
         }
+    }
+}
+
+/// One Adam step of a slice; `step` and `eps` carry the bias corrections.
+#[allow(clippy::too_many_arguments)]
+fn adam_update(p: &mut [F], g: &[F], m: &mut [F], v: &mut [F], step: F, b1: F, b2: F, eps: F) {
+    let n = p.len();
+    let (g, m, v) = (&g[..n], &mut m[..n], &mut v[..n]);
+    // Plain indexed loop over equal-length slices: auto-vectorises.
+    for i in 0..n {
+        let gi = g[i];
+        let mi = b1 * m[i] + (1.0 - b1) * gi;
+        let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
+        // Moments of rarely-touched rows (one-hot inputs) decay
+        // geometrically into subnormals, which are ~100× slower on
+        // x86; flush them to zero (|m| < 1e-30 moves p by < 1e-26).
+        let mi = if mi.abs() < 1e-30 { 0.0 } else { mi };
+        let vi = if vi < 1e-35 { 0.0 } else { vi };
+        m[i] = mi;
+        v[i] = vi;
+        p[i] -= step * mi / (vi.sqrt() + eps);
     }
 }

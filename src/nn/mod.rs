@@ -11,6 +11,7 @@ pub mod linear;
 pub mod mlp;
 pub mod params;
 pub mod rng;
+pub mod rows;
 
 pub use adam::Adam;
 pub use linear::Linear;

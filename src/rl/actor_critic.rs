@@ -91,12 +91,12 @@ impl ActorCritic {
     /// limit (partial-episode bootstrapping, Pardo et al. 2018).
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
         let n = ro.len();
-        let mut adv = vec![0.0; n];
-        let mut targets = vec![0.0; n];
-        for k in 0..n {
-            targets[k] = ro.rewards[k] + self.cfg.gamma * self.critic.value(ro.next_obs[k]);
-            adv[k] = targets[k] - self.critic.value(ro.obs[k]);
-        }
+        let v = self.critic.values(&ro.obs);
+        let v_next = self.critic.values(&ro.next_obs);
+        let targets: Vec<F> = (0..n)
+            .map(|k| ro.rewards[k] + self.cfg.gamma * v_next[k])
+            .collect();
+        let adv: Vec<F> = targets.iter().zip(&v).map(|(t, v)| t - v).collect();
         let value_loss = self.critic.value_regression(&ro.obs, &targets);
         self.optimiser_time += self.critic.apply(&mut self.copt, self.cfg.max_grad_norm);
         let (policy_loss, entropy) =

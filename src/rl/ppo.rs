@@ -125,10 +125,7 @@ impl MlpNets {
 
 impl PpoNets for MlpNets {
     fn infer(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
-        let lp = self.actor.log_probs();
-        let logp = Mat::from_fn(s.len(), 5, |i, j| lp[(s[i], j)]);
-        let v = s.iter().map(|&x| self.critic.value(x)).collect();
-        (logp, v)
+        (self.actor.log_probs_of(s), self.critic.values(s))
     }
     fn forward(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
         let logits = self

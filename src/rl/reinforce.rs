@@ -107,15 +107,15 @@ impl Reinforce {
         // Monte-Carlo returns; episodes cut by the rollout end bootstrap from
         // the baseline (or 0 without one).
         let last: Vec<F> = match &mut self.baseline {
-            Some(b) => ro.last_obs.iter().map(|&s| b.value(s)).collect(),
+            Some(b) => b.values(&ro.last_obs),
             None => vec![0.0; ro.n_envs],
         };
         let returns = discounted_returns(&ro.rewards, &ro.dones, &last, self.cfg.gamma, ro.n_envs);
         let mut adv = returns.clone();
         let mut value_loss = 0.0;
         if let Some(b) = &mut self.baseline {
-            for (a, &s) in adv.iter_mut().zip(&ro.obs) {
-                *a -= b.value(s);
+            for (a, v) in adv.iter_mut().zip(b.values(&ro.obs)) {
+                *a -= v;
             }
             value_loss = b.value_regression(&ro.obs, &returns);
             self.optimiser_time += b.apply(&mut self.vopt, self.cfg.max_grad_norm);

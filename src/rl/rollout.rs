@@ -69,18 +69,17 @@ pub fn collect(
 }
 
 /// A rollout with a policy network's current action distribution; returns
-/// it with the time spent stepping (the policy table's forward pass is
-/// counted by the network itself).
+/// it with the time spent stepping (the forward passes of the states it
+/// visits are counted by the network itself).
 pub fn sample_rollout(
     policy: &mut StateNet,
     env: &mut VecEnv,
     steps: usize,
     rng: &mut Rng,
 ) -> (Rollout, Duration) {
-    let table = policy.prob_table();
     let t = Instant::now();
-    let ro = collect(env, steps, rng, |s, _| {
-        s.iter().map(|&s| table[s]).collect()
-    });
-    (ro, t.elapsed())
+    let before = policy.forward_time;
+    let ro = collect(env, steps, rng, |s, _| policy.probs(s));
+    let forward = policy.forward_time - before;
+    (ro, t.elapsed().saturating_sub(forward))
 }
