@@ -4,7 +4,22 @@ mod cli;
 
 use clap::Parser;
 
+/// Weights messages are ~1 MB and arrive every few milliseconds. glibc
+/// serves blocks that large with fresh mmaps (or trims them back to the
+/// kernel when freed), so every message cost ~800 page faults (~1.5 ms a
+/// policy update in a node process); keep such blocks on the heap instead.
+fn keep_large_allocations() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator tunables; called before any
+    // thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
+}
+
 fn main() {
+    keep_large_allocations();
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
         eprintln!("error: {e:#}");

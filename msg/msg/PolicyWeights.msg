@@ -13,5 +13,6 @@ string phase
 # Architecture: one shape per tensor, in order; data is their concatenation.
 LayerShape[] shapes
 float32[] data
-# FNV-1a over the little-endian bytes of data; receivers reject a mismatch.
+# XXH64 (seed 0) of the little-endian bytes of data; receivers reject a
+# mismatch.
 uint64 checksum

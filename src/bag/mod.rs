@@ -72,6 +72,8 @@ impl BagWriter {
         let file = File::create(path).map_err(|e| io_err(&p, e))?;
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // Level 1: a live recorder must stay cheap (~2x faster than 3).
+            .compression_level(1)
             .compression_threads(0)
             .chunk_size(Some(4 << 20))
             .profile("ros2")

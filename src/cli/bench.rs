@@ -232,7 +232,7 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
     )?;
     let reward = normalised(&em.discounted_values().expect("discounted computed"));
     println!(
-        "== bench learn: map '{}' ({n} cells, one-hot), 16 envs, MLP 2x256, 32 steps/env per update (512 transitions), pre-training on E_λ; {} threads",
+        "== bench learn: map '{}' ({n} cells, one-hot), 16 envs, MLP 2x256, 32 steps/env per update (512 transitions), pre-training on E_λ; {} threads (the time split sums the threads of parallel phases)",
         world.map.name,
         rayon::current_num_threads()
     );
@@ -266,11 +266,13 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
             per(after.forward, before.forward),
             per(after.backward, before.backward),
             per(after.optimiser, before.optimiser),
-            secs * 1e3 / updates as f64
+            // Phases that run on both cores at once count both cores' time.
+            (secs * 1e3 / updates as f64
                 - per(after.rollout, before.rollout)
                 - per(after.forward, before.forward)
                 - per(after.backward, before.backward)
-                - per(after.optimiser, before.optimiser),
+                - per(after.optimiser, before.optimiser))
+                .max(0.0),
         );
     };
     let mut r = Reinforce::new(ReinforceConfig::default(), n, 1);

@@ -319,6 +319,12 @@ message!(TrainStats, "TrainStats.msg", [HEADER_DEP, TIME_DEP]);
 impl PolicyWeights {
     /// Builds the message from network parameters (checksum computed).
     pub fn from_params(p: &crate::nn::Params) -> PolicyWeights {
+        PolicyWeights::from_owned_params(p.clone())
+    }
+
+    /// As [`Self::from_params`], moving the data instead of copying it (a
+    /// weights message is ~1 MB and on every policy update's critical path).
+    pub fn from_owned_params(p: crate::nn::Params) -> PolicyWeights {
         PolicyWeights {
             shapes: p
                 .shapes
@@ -329,8 +335,8 @@ impl PolicyWeights {
                     cols: c as u32,
                 })
                 .collect(),
-            data: p.data.clone(),
             checksum: p.checksum(),
+            data: p.data,
             ..Default::default()
         }
     }
@@ -338,12 +344,33 @@ impl PolicyWeights {
     /// The parameters, if the checksum and the data length agree with the
     /// shapes; the error says which check failed.
     pub fn to_params(&self) -> Result<crate::nn::Params, String> {
-        let shapes = crate::nn::Shapes(
+        self.check()?;
+        Ok(crate::nn::Params {
+            shapes: self.shape_list(),
+            data: self.data.clone(),
+        })
+    }
+
+    /// As [`Self::to_params`], moving the data out (left empty).
+    pub fn take_params(&mut self) -> Result<crate::nn::Params, String> {
+        self.check()?;
+        Ok(crate::nn::Params {
+            shapes: self.shape_list(),
+            data: std::mem::take(&mut self.data),
+        })
+    }
+
+    fn shape_list(&self) -> crate::nn::Shapes {
+        crate::nn::Shapes(
             self.shapes
                 .iter()
                 .map(|s| (s.rows as usize, s.cols as usize))
                 .collect(),
-        );
+        )
+    }
+
+    fn check(&self) -> Result<(), String> {
+        let shapes = self.shape_list();
         if shapes.len() != self.data.len() {
             return Err(format!(
                 "PolicyWeights v{}: shapes {shapes} need {} values, data has {}",
@@ -352,19 +379,14 @@ impl PolicyWeights {
                 self.data.len()
             ));
         }
-        let p = crate::nn::Params {
-            shapes,
-            data: self.data.clone(),
-        };
-        if p.checksum() != self.checksum {
+        let sum = crate::nn::Params::checksum_of(&self.data);
+        if sum != self.checksum {
             return Err(format!(
-                "PolicyWeights v{}: checksum {:#018x} does not match the data ({:#018x})",
-                self.policy_version,
-                self.checksum,
-                p.checksum()
+                "PolicyWeights v{}: checksum {:#018x} does not match the data ({sum:#018x})",
+                self.policy_version, self.checksum,
             ));
         }
-        Ok(p)
+        Ok(())
     }
 }
 

@@ -12,6 +12,7 @@ pub mod mlp;
 pub mod params;
 pub mod rng;
 pub mod rows;
+pub mod xxh64;
 
 pub use adam::Adam;
 pub use linear::Linear;

@@ -29,16 +29,23 @@ pub struct Params {
 }
 
 impl Params {
-    /// FNV-1a over the bit patterns: a cheap integrity check.
+    /// XXH64 (seed 0) of the data's little-endian bytes.
     pub fn checksum(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for v in &self.data {
-            for b in v.to_bits().to_le_bytes() {
-                h ^= b as u64;
-                h = h.wrapping_mul(0x100_0000_01b3);
-            }
+        Params::checksum_of(&self.data)
+    }
+
+    /// XXH64 (seed 0) of the little-endian bytes of `data`.
+    pub fn checksum_of(data: &[F]) -> u64 {
+        if cfg!(target_endian = "little") {
+            // SAFETY: f32 has no padding and any byte may be read; on a
+            // little-endian machine these are the wire bytes.
+            let bytes =
+                unsafe { std::slice::from_raw_parts(data.as_ptr().cast::<u8>(), data.len() * 4) };
+            super::xxh64::xxh64(bytes)
+        } else {
+            let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+            super::xxh64::xxh64(&bytes)
         }
-        h
     }
 }
 

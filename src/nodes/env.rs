@@ -53,7 +53,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         if last.as_ref() == Some(&key) {
             continue;
         }
-        let params = match w.to_params() {
+        let params = match w.take_params() {
             Ok(p) => p,
             Err(e) => {
                 ctx.log(format!("rejected weights: {e}"));

@@ -110,7 +110,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         }
         let params = match PolicyWeights::decode(&bytes)
             .map_err(|e| e.to_string())
-            .and_then(|full| full.to_params())
+            .and_then(|mut full| full.take_params())
         {
             Ok(p) => p,
             Err(e) => {

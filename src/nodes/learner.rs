@@ -163,7 +163,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         loop {
             st.version += 1;
             let version = st.version;
-            let mut w = PolicyWeights::from_params(&agent.export_policy());
+            let mut w = PolicyWeights::from_owned_params(agent.export_policy());
             w.policy_version = version;
             w.env_steps = st.total_steps;
             w.phase_env_steps = st.phase_steps;

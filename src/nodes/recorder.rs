@@ -28,6 +28,16 @@ fn now_ns() -> u64 {
 }
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    // Recording is background work: the nodes on the training loop's
+    // critical path get the cores first. Not the idle class: under full
+    // load that starves the recorder outright (and its full queues then
+    // stall the publishers). Linux applies nice per thread; the writer
+    // thread inherits it, the other nodes' threads keep theirs.
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority only changes the calling thread's nice value.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+    }
     let run = &ctx.params.run;
     let node = &ctx.params.node;
     let topics = ctx.topics();
@@ -44,6 +54,10 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             // Queue a few latched messages: weights must not be overwritten
             // before the recorder has seen them.
             t.qos.depth = 16;
+        } else {
+            // Deep stream queues ride out the moments the idle-class
+            // recorder does not get a core, without blocking publishers.
+            t.qos.depth = t.qos.depth.max(64);
         }
         subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
     }
@@ -51,16 +65,19 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         .with_context(|| format!("creating bag {}", path.display()))?;
     // Compression and disk writes happen on their own thread so that
     // receiving never falls behind (latched weights would be overwritten).
-    let (tx, rx) = std::sync::mpsc::channel::<(String, u64, u64, Vec<u8>)>();
+    let (tx, rx) = std::sync::mpsc::channel::<Vec<Record>>();
     let writer = std::thread::spawn(move || -> Result<()> {
         let mut bag = bag;
-        for (topic, log_time, publish_time, data) in rx {
+        for (topic, log_time, publish_time, data) in rx.into_iter().flatten() {
             bag.write(&topic, log_time, publish_time, &data)?;
         }
         bag.finish()?;
         Ok(())
     });
-    let mut bag = Sink { tx };
+    let mut bag = Sink {
+        tx,
+        batch: Vec::new(),
+    };
     ctx.log(format!(
         "recording {} topics to {}",
         all.len(),
@@ -75,10 +92,20 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut weights_seen = 0u64;
     let mut done_at: Option<Instant> = None;
     let mut quiet_since = Instant::now();
+    // When idle, block on the busiest stream (raw transitions arrive every
+    // update) instead of waking every millisecond to poll all topics; a
+    // message it delivers is held for the next round.
+    let raw = topics.transitions_raw().name;
+    let waiter = subs.iter().position(|(n, _)| *n == raw);
+    let mut held: Option<(usize, Vec<u8>)> = None;
     while !ctx.stopped() {
         let mut any = false;
-        for (name, sub) in subs.iter_mut() {
-            while let Some(data) = sub.try_recv()? {
+        for (i, (name, sub)) in subs.iter_mut().enumerate() {
+            let mut first = held.take_if(|(j, _)| *j == i).map(|(_, d)| d);
+            while let Some(data) = match first.take() {
+                Some(d) => Some(d),
+                None => sub.try_recv()?,
+            } {
                 any = true;
                 let log_time = now_ns();
                 let publish_time = peek_header(&data).map_or(log_time, |h| h.stamp.nanos());
@@ -122,6 +149,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                 bag.write(name, log_time, publish_time, &data)?;
             }
         }
+        bag.flush()?;
         if any {
             quiet_since = Instant::now();
         } else {
@@ -129,7 +157,14 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             if done_at.is_some() && quiet_since.elapsed() > Duration::from_millis(1500) {
                 break;
             }
-            std::thread::sleep(Duration::from_millis(1));
+            match waiter {
+                Some(w) => {
+                    if let Some(d) = subs[w].1.recv_timeout(Duration::from_millis(2))? {
+                        held = Some((w, d));
+                    }
+                }
+                None => std::thread::sleep(Duration::from_millis(1)),
+            }
         }
     }
     let missed = evaluated.iter().filter(|v| !written.contains(v)).count();
@@ -142,6 +177,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             String::new()
         }
     ));
+    bag.flush()?;
     drop(bag);
     writer
         .join()
@@ -151,14 +187,28 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
 }
 
 /// The receive loop's end of the writer thread.
+type Record = (String, u64, u64, Vec<u8>);
+
+/// Messages for the writer thread, handed over once per polling round so
+/// that the writer wakes once per round, not once per message.
 struct Sink {
-    tx: std::sync::mpsc::Sender<(String, u64, u64, Vec<u8>)>,
+    tx: std::sync::mpsc::Sender<Vec<Record>>,
+    batch: Vec<Record>,
 }
 
 impl Sink {
     fn write(&mut self, topic: &str, log_time: u64, publish_time: u64, data: &[u8]) -> Result<()> {
+        self.batch
+            .push((topic.to_string(), log_time, publish_time, data.to_vec()));
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        if self.batch.is_empty() {
+            return Ok(());
+        }
         self.tx
-            .send((topic.to_string(), log_time, publish_time, data.to_vec()))
+            .send(std::mem::take(&mut self.batch))
             .map_err(|_| anyhow::anyhow!("bag writer stopped"))
     }
 }

@@ -97,12 +97,27 @@ impl ActorCritic {
             .map(|k| ro.rewards[k] + self.cfg.gamma * v_next[k])
             .collect();
         let adv: Vec<F> = targets.iter().zip(&v).map(|(t, v)| t - v).collect();
-        let value_loss = self.critic.value_regression(&ro.obs, &targets);
-        self.optimiser_time += self.critic.apply(&mut self.copt, self.cfg.max_grad_norm);
-        let (policy_loss, entropy) =
-            self.actor
-                .policy_gradient(&ro.obs, &ro.actions, &adv, self.cfg.entropy_coef);
-        self.optimiser_time += self.actor.apply(&mut self.aopt, self.cfg.max_grad_norm);
+        // Critic and actor updates are independent given the advantages:
+        // one per core.
+        let clip = self.cfg.max_grad_norm;
+        let (critic, copt, actor, aopt) = (
+            &mut self.critic,
+            &mut self.copt,
+            &mut self.actor,
+            &mut self.aopt,
+        );
+        let beta = self.cfg.entropy_coef;
+        let ((value_loss, ct), ((policy_loss, entropy), at)) = rayon::join(
+            || {
+                let l = critic.value_regression(&ro.obs, &targets);
+                (l, critic.apply(copt, clip))
+            },
+            || {
+                let l = actor.policy_gradient(&ro.obs, &ro.actions, &adv, beta);
+                (l, actor.apply(aopt, clip))
+            },
+        );
+        self.optimiser_time += ct + at;
         Metrics {
             policy_loss,
             value_loss,

@@ -112,21 +112,35 @@ impl Reinforce {
         };
         let returns = discounted_returns(&ro.rewards, &ro.dones, &last, self.cfg.gamma, ro.n_envs);
         let mut adv = returns.clone();
-        let mut value_loss = 0.0;
         if let Some(b) = &mut self.baseline {
             for (a, v) in adv.iter_mut().zip(b.values(&ro.obs)) {
                 *a -= v;
             }
-            value_loss = b.value_regression(&ro.obs, &returns);
-            self.optimiser_time += b.apply(&mut self.vopt, self.cfg.max_grad_norm);
         }
         if self.cfg.normalize_advantages {
             normalize(&mut adv);
         }
-        let (policy_loss, entropy) =
-            self.policy
-                .policy_gradient(&ro.obs, &ro.actions, &adv, self.cfg.entropy_coef);
-        self.optimiser_time += self.policy.apply(&mut self.opt, self.cfg.max_grad_norm);
+        // Baseline and policy updates are independent given the
+        // advantages: one per core.
+        let clip = self.cfg.max_grad_norm;
+        let beta = self.cfg.entropy_coef;
+        let (policy, opt, vopt) = (&mut self.policy, &mut self.opt, &mut self.vopt);
+        let mut policy_step = || {
+            let l = policy.policy_gradient(&ro.obs, &ro.actions, &adv, beta);
+            (l, policy.apply(opt, clip))
+        };
+        let (value, ((policy_loss, entropy), pt)) = match self.baseline.as_mut() {
+            None => (None, policy_step()),
+            Some(b) => rayon::join(
+                || {
+                    let l = b.value_regression(&ro.obs, &returns);
+                    Some((l, b.apply(vopt, clip)))
+                },
+                policy_step,
+            ),
+        };
+        let (value_loss, vt) = value.unwrap_or((0.0, Duration::ZERO));
+        self.optimiser_time += pt + vt;
         Metrics {
             policy_loss,
             value_loss,

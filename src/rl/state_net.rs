@@ -14,9 +14,10 @@ use crate::nn::{clip_grad_norm, Activation, Adam, Mat, Mlp, Rng, F};
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
-/// Below this many missing rows, computing them on one thread is cheaper
-/// than handing work to the pool.
-const PARALLEL_ROWS: usize = 48;
+/// Work (multiply-adds) below which a pass stays on the calling thread:
+/// handing small nets' passes to the pool costs more than it saves, and
+/// keeps every node process's pool threads spinning.
+const PARALLEL_WORK: usize = 1 << 21;
 
 #[derive(Debug, Clone)]
 pub struct StateNet {
@@ -129,7 +130,11 @@ impl StateNet {
         self.refresh_wrows();
         let stride = self.stride;
         let (mlp, wrows) = (&self.mlp, &self.wrows);
-        if missing.len() < PARALLEL_ROWS {
+        let row_work: usize = mlp.layers[1..]
+            .iter()
+            .map(|l| l.inputs() * l.outputs())
+            .sum();
+        if missing.len() < 8 || missing.len() * row_work < PARALLEL_WORK {
             let mut scratch = Scratch::default();
             for &s in &missing {
                 let row = &mut self.rows[s * stride..(s + 1) * stride];
@@ -490,10 +495,16 @@ fn backward_rows(
         let wr = &wrows[l - 1];
         let dzr = &dz;
         let gw = lin.gw.as_mut_slice();
-        let ((), next) = rayon::join(
-            || weight_grad(wi, wo, &hs, dzr, gw),
-            || input_grad(wi, wo, act, &hs, wr, dzr),
-        );
+        let next = if m * wi * wo >= PARALLEL_WORK {
+            rayon::join(
+                || weight_grad(wi, wo, &hs, dzr, gw, true),
+                || input_grad(wi, wo, act, &hs, wr, dzr, true),
+            )
+            .1
+        } else {
+            weight_grad(wi, wo, &hs, dzr, gw, false);
+            input_grad(wi, wo, act, &hs, wr, dzr, false)
+        };
         dz = next;
         width = wi;
     }
@@ -502,7 +513,7 @@ fn backward_rows(
 /// gW[:, j] += Σ_i dz_i[j] h_i over the samples with dz_i[j] ≠ 0, straight
 /// into the column-major gradient (`gw`, wi × wo): each output column is
 /// one contiguous accumulator.
-fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
+fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F], parallel: bool) {
     let m = hs.len();
     let mut h = Vec::with_capacity(m * wi);
     for r in hs {
@@ -530,40 +541,54 @@ fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
         }
     }
     let per = wo.div_ceil(8).max(1);
-    gw.par_chunks_mut(wi * per)
-        .enumerate()
-        .for_each(|(c, block)| {
-            for (dj, acc) in block.chunks_exact_mut(wi).enumerate() {
-                let j = c * per + dj;
-                let (a, b) = (start[j], fill[j]);
-                axpy_rows(&who[a..b], &val[a..b], &h, wi, acc);
-            }
-        });
+    let block = |(c, block): (usize, &mut [F])| {
+        for (dj, acc) in block.chunks_exact_mut(wi).enumerate() {
+            let j = c * per + dj;
+            let (a, b) = (start[j], fill[j]);
+            axpy_rows(&who[a..b], &val[a..b], &h, wi, acc);
+        }
+    };
+    if parallel {
+        gw.par_chunks_mut(wi * per).enumerate().for_each(block);
+    } else {
+        gw.chunks_mut(wi * per).enumerate().for_each(block);
+    }
 }
 
 /// dz_prev_i[k] = f'(h_i[k]) · (W[k, :] · dz_i), only where f' ≠ 0.
-fn input_grad(wi: usize, wo: usize, act: Activation, hs: &[&[F]], wr: &[F], dz: &[F]) -> Vec<F> {
+fn input_grad(
+    wi: usize,
+    wo: usize,
+    act: Activation,
+    hs: &[&[F]],
+    wr: &[F],
+    dz: &[F],
+    parallel: bool,
+) -> Vec<F> {
     let m = hs.len();
     let mut next = vec![0.0; m * wi];
     let per = m.div_ceil(8).max(1);
-    next.par_chunks_mut(per * wi)
-        .enumerate()
-        .for_each(|(c, block)| {
-            let mut ks = vec![0u32; wi];
-            let mut d = vec![0.0; wi];
-            for (di, dst) in block.chunks_exact_mut(wi).enumerate() {
-                let i = c * per + di;
-                let hi = hs[i];
-                let mut n = 0;
-                for (k, &h) in hi.iter().enumerate() {
-                    ks[n] = k as u32;
-                    n += usize::from(act_grad(act, h) != 0.0);
-                }
-                dot_rows(&ks[..n], wr, wo, &dz[i * wo..(i + 1) * wo], &mut d[..n]);
-                for (&k, &v) in ks[..n].iter().zip(&d[..n]) {
-                    dst[k as usize] = v * act_grad(act, hi[k as usize]);
-                }
+    let block = |(c, block): (usize, &mut [F])| {
+        let mut ks = vec![0u32; wi];
+        let mut d = vec![0.0; wi];
+        for (di, dst) in block.chunks_exact_mut(wi).enumerate() {
+            let i = c * per + di;
+            let hi = hs[i];
+            let mut n = 0;
+            for (k, &h) in hi.iter().enumerate() {
+                ks[n] = k as u32;
+                n += usize::from(act_grad(act, h) != 0.0);
             }
-        });
+            dot_rows(&ks[..n], wr, wo, &dz[i * wo..(i + 1) * wo], &mut d[..n]);
+            for (&k, &v) in ks[..n].iter().zip(&d[..n]) {
+                dst[k as usize] = v * act_grad(act, hi[k as usize]);
+            }
+        }
+    };
+    if parallel {
+        next.par_chunks_mut(per * wi).enumerate().for_each(block);
+    } else {
+        next.chunks_mut(per * wi).enumerate().for_each(block);
+    }
     next
 }

@@ -217,6 +217,7 @@ impl Ros2Transport {
 struct Ros2Publisher {
     writer: DataWriter<RawCdr, RawAdapter>,
     topic: String,
+    last_write: Option<Instant>,
 }
 
 impl RawPublisher for Ros2Publisher {
@@ -226,9 +227,27 @@ impl RawPublisher for Ros2Publisher {
             return Err(err(&self.topic, "message shorter than its CDR header"));
         }
         let payload = rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]);
+        self.last_write = Some(Instant::now());
         self.writer
             .write(RawCdr(payload), None)
             .map_err(|e| err(&self.topic, e))
+    }
+}
+
+impl Drop for Ros2Publisher {
+    /// A node that exits right after its last publish would take samples
+    /// with it: once a writer is gone, readers drop what they have not yet
+    /// taken from it (the last evaluation of a run went missing from the
+    /// bag now and then). Keep the writer for a second after its last
+    /// sample, and until its readers acknowledged (bounded).
+    fn drop(&mut self) {
+        let _ = self
+            .writer
+            .wait_for_acknowledgments(std::time::Duration::from_millis(2000));
+        if let Some(t) = self.last_write {
+            let linger = Duration::from_millis(1000);
+            std::thread::sleep(linger.saturating_sub(t.elapsed()));
+        }
     }
 }
 
@@ -328,6 +347,7 @@ impl Transport for Ros2Transport {
         Ok(Box::new(Ros2Publisher {
             writer,
             topic: topic.name.clone(),
+            last_write: None,
         }))
     }
 
