@@ -3,7 +3,7 @@
 //! evaluation episodes (SPEC §1.3) and publishes the result. Pre-training
 //! is evaluated on the intrinsic reward, every other phase on the goal.
 
-use super::{NodeCtx, DONE};
+use super::{EvalSchedule, NodeCtx, DONE};
 use crate::experiment::run::on_policy_agent;
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
@@ -26,7 +26,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut out = Publisher::<EvalResult>::new(t, topics.eval(), &run.run_id, &ctx.name)?;
     let mut intrinsic: Option<Vec<f64>> = None;
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
-    let mut state: Option<(String, Agent, VecEnv, u64)> = None;
+    let mut state: Option<(String, Agent, VecEnv)> = None;
+    let mut schedule = EvalSchedule::new(run.eval_every);
     let mut last: Option<(u64, Time)> = None;
     let every = run.eval_every.max(1);
     while !ctx.stopped() {
@@ -55,11 +56,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             ctx.log(format!("weights of unknown phase {:?} ignored", w.phase));
             continue;
         };
-        let due = |next: u64| w.phase_env_steps >= next || w.phase_env_steps >= phase.steps;
-        if let Some((p, _, _, next)) = &state {
-            if p == &w.phase && !due(*next) {
-                continue;
-            }
+        if !schedule.due(&w.phase, w.phase_env_steps, phase.steps) {
+            continue;
         }
         if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
             let reward = if phase.intrinsic() {
@@ -102,12 +100,9 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                     .ok_or_else(|| anyhow::anyhow!("no on-policy agent for {:?}", run.algorithm))?,
                 )
             };
-            state = Some((w.phase.clone(), agent, env, 0));
+            state = Some((w.phase.clone(), agent, env));
         }
-        let (_, agent, env, next) = state.as_mut().expect("set above");
-        if !due(*next) {
-            continue;
-        }
+        let (_, agent, env) = state.as_mut().expect("set above");
         let params = match PolicyWeights::decode(&bytes)
             .map_err(|e| e.to_string())
             .and_then(|mut full| full.take_params())
@@ -139,9 +134,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             // DQN is evaluated greedily (SPEC §1.3).
             Agent::Dqn(d) => d.evaluate(env, spec.episodes, spec.seed, w.phase_env_steps),
         };
-        while *next <= w.phase_env_steps {
-            *next += every;
-        }
+        schedule.done(w.phase_env_steps);
         out.publish(&mut EvalResult {
             policy_version: w.policy_version,
             env_steps: w.env_steps,

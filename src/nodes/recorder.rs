@@ -3,11 +3,12 @@
 //! (plus every `weights_every`-th, if set); they wait in a small buffer
 //! until the evaluation that names their version arrives.
 
-use super::{NodeCtx, DONE};
+use super::{EvalSchedule, NodeCtx, DONE};
 use crate::bag::{peek_header, BagWriter};
 use crate::msgs::{all_schemas, Cdr, CdrReader, MsgHeader, WeightsHead};
 use crate::transport::RawSubscriber;
 use anyhow::{Context, Result};
+use std::cell::Cell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -89,7 +90,6 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut pending: BTreeMap<u64, (u64, Vec<u8>)> = BTreeMap::new();
     let mut written: BTreeSet<u64> = BTreeSet::new();
     let mut evaluated: BTreeSet<u64> = BTreeSet::new();
-    let mut weights_seen = 0u64;
     let mut done_at: Option<Instant> = None;
     let mut quiet_since = Instant::now();
     // When idle, block on the busiest stream (raw transitions arrive every
@@ -98,14 +98,51 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let raw = topics.transitions_raw().name;
     let waiter = subs.iter().position(|(n, _)| *n == raw);
     let mut held: Option<(usize, Vec<u8>)> = None;
+    // Weights are looked at in place and copied only if kept: `done`, every
+    // `weights_every`-th, and those the evaluator will evaluate (the same
+    // schedule it follows). Copying every 1 MB message cost the pipeline
+    // several percent.
+    let mut schedule = EvalSchedule::new(run.eval_every);
+    let decimated = Cell::new(false);
+    let weights_seen = Cell::new(0u64);
+    let mut keep = |b: &[u8]| -> bool {
+        weights_seen.set(weights_seen.get() + 1);
+        let every = node.weights_every;
+        decimated.set(every > 0 && weights_seen.get().is_multiple_of(every));
+        let Some(h) = WeightsHead::peek(b) else {
+            return true;
+        };
+        let total = run
+            .phases
+            .iter()
+            .find(|p| p.name == h.phase)
+            .map(|p| p.steps);
+        let scheduled = match total {
+            Some(t) => schedule.take(&h.phase, h.phase_env_steps, t),
+            None => true,
+        };
+        h.phase == DONE || decimated.get() || scheduled
+    };
     while !ctx.stopped() {
         let mut any = false;
         for (i, (name, sub)) in subs.iter_mut().enumerate() {
             let mut first = held.take_if(|(j, _)| *j == i).map(|(_, d)| d);
-            while let Some(data) = match first.take() {
-                Some(d) => Some(d),
-                None => sub.try_recv()?,
-            } {
+            loop {
+                let data = match first.take() {
+                    Some(d) => d,
+                    None if *name == policy => match sub.try_recv_if(&mut keep)? {
+                        None => break,
+                        Some(None) => {
+                            any = true;
+                            continue;
+                        }
+                        Some(Some(d)) => d,
+                    },
+                    None => match sub.try_recv()? {
+                        None => break,
+                        Some(d) => d,
+                    },
+                };
                 any = true;
                 let log_time = now_ns();
                 let publish_time = peek_header(&data).map_or(log_time, |h| h.stamp.nanos());
@@ -115,14 +152,11 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                         bag.write(name, log_time, publish_time, &data)?;
                         continue;
                     };
-                    weights_seen += 1;
                     let is_done = WeightsHead::peek(&data).is_some_and(|h| h.phase == DONE);
                     if is_done {
                         done_at.get_or_insert_with(Instant::now);
                     }
-                    let decimated =
-                        node.weights_every > 0 && weights_seen.is_multiple_of(node.weights_every);
-                    if is_done || decimated || evaluated.contains(&v) {
+                    if is_done || decimated.get() || evaluated.contains(&v) {
                         if written.insert(v) {
                             bag.write(name, log_time, publish_time, &data)?;
                         }
@@ -169,7 +203,8 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     }
     let missed = evaluated.iter().filter(|v| !written.contains(v)).count();
     ctx.log(format!(
-        "saw {weights_seen} weights messages, recorded {}{}",
+        "saw {} weights messages, recorded {}{}",
+        weights_seen.get(),
         written.len(),
         if missed > 0 {
             format!("; the weights of {missed} evaluated versions never arrived (overwritten before this node read them)")

@@ -169,6 +169,19 @@ impl Ice2Subscriber {
 }
 
 impl RawSubscriber for Ice2Subscriber {
+    fn try_recv_if(
+        &mut self,
+        want: &mut dyn FnMut(&[u8]) -> bool,
+    ) -> Result<Option<Option<Vec<u8>>>, TransportError> {
+        match self.subscriber.receive().map_err(|e| err(&self.topic, e))? {
+            Some(sample) => {
+                let bytes = sample.payload();
+                Ok(Some(want(bytes).then(|| bytes.to_vec())))
+            }
+            None => Ok(None),
+        }
+    }
+
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {

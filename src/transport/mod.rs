@@ -52,6 +52,15 @@ pub trait RawSubscriber: Send {
     fn try_recv(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
         self.recv_timeout(Duration::ZERO)
     }
+    /// The next message if one is waiting, copied out only if `want`
+    /// accepts its bytes (`Some(None)`: one was there and was skipped).
+    /// Lets a recorder look at each 1 MB weights message in place.
+    fn try_recv_if(
+        &mut self,
+        want: &mut dyn FnMut(&[u8]) -> bool,
+    ) -> Result<Option<Option<Vec<u8>>>, TransportError> {
+        Ok(self.try_recv()?.map(|m| want(&m).then_some(m)))
+    }
 }
 
 /// A way for nodes to talk: creates publishers and subscribers by topic.
