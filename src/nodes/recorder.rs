@@ -1,7 +1,8 @@
 //! recorder node: every topic into one MCAP bag, the bytes exactly as they
 //! travelled. Weights are large, so only those an evaluation used are kept
-//! (plus every `weights_every`-th, if set); they wait in a small buffer
-//! until the evaluation that names their version arrives.
+//! (plus every `weights_every`-th, if set): the recorder follows the
+//! evaluator's schedule to copy only those, and they wait in a small
+//! buffer until the evaluation that names their version arrives.
 
 use super::{EvalSchedule, NodeCtx, DONE};
 use crate::bag::{peek_header, BagWriter};
