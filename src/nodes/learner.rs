@@ -184,6 +184,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             let mut got: BTreeMap<u32, TransitionBatch> = BTreeMap::new();
             let mut first_at: Option<Instant> = None;
             let mut last_log = Instant::now();
+            let mut last_nudge = Instant::now();
             while got.len() < run.num_workers && !ctx.stopped() {
                 let wait = match first_at {
                     Some(f) => worker_timeout.saturating_sub(f.elapsed()),
@@ -205,13 +206,20 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
                     }
                     Some(_) => stale += 1,
                     None => {
+                        // Nothing yet: re-publish (a new stamp, so workers act
+                        // again) in case a worker missed the weights or its
+                        // batch was lost, e.g. sent before the reward node
+                        // subscribed.
+                        let nudge = worker_timeout.max(Duration::from_millis(500));
+                        if first_at.is_none() && last_nudge.elapsed() > nudge {
+                            weights_pub.publish(&mut w)?;
+                            last_nudge = Instant::now();
+                        }
                         if first_at.is_none() && last_log.elapsed() > Duration::from_secs(10) {
                             ctx.log(format!(
                                 "update v{version}: no batch for 10 s, still waiting"
                             ));
                             last_log = Instant::now();
-                            // Re-publish in case a worker missed it.
-                            weights_pub.publish(&mut w)?;
                         }
                     }
                 }

@@ -30,16 +30,6 @@ fn now_ns() -> u64 {
 }
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
-    // Recording is background work: the nodes on the training loop's
-    // critical path get the cores first. Not the idle class: under full
-    // load that starves the recorder outright (and its full queues then
-    // stall the publishers). Linux applies nice per thread; the writer
-    // thread inherits it, the other nodes' threads keep theirs.
-    #[cfg(target_os = "linux")]
-    // SAFETY: setpriority only changes the calling thread's nice value.
-    unsafe {
-        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
-    }
     let run = &ctx.params.run;
     let node = &ctx.params.node;
     let topics = ctx.topics();
@@ -69,6 +59,15 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     // receiving never falls behind (latched weights would be overwritten).
     let (tx, rx) = std::sync::mpsc::channel::<Vec<Record>>();
     let writer = std::thread::spawn(move || -> Result<()> {
+        // Compression is background work: the training loop's nodes get
+        // the cores first. Only this thread: the receiving loop must keep
+        // up, or latched weights are overwritten before it sees them.
+        // (Linux applies nice per thread.)
+        #[cfg(target_os = "linux")]
+        // SAFETY: setpriority only changes the calling thread's nice value.
+        unsafe {
+            libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+        }
         let mut bag = bag;
         for (topic, log_time, publish_time, data) in rx.into_iter().flatten() {
             bag.write(&topic, log_time, publish_time, &data)?;
@@ -93,12 +92,6 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut evaluated: BTreeSet<u64> = BTreeSet::new();
     let mut done_at: Option<Instant> = None;
     let mut quiet_since = Instant::now();
-    // When idle, block on the busiest stream (raw transitions arrive every
-    // update) instead of waking every millisecond to poll all topics; a
-    // message it delivers is held for the next round.
-    let raw = topics.transitions_raw().name;
-    let waiter = subs.iter().position(|(n, _)| *n == raw);
-    let mut held: Option<(usize, Vec<u8>)> = None;
     // Weights are looked at in place and copied only if kept: `done`, every
     // `weights_every`-th, and those the evaluator will evaluate (the same
     // schedule it follows). Copying every 1 MB message cost the pipeline
@@ -126,23 +119,21 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     };
     while !ctx.stopped() {
         let mut any = false;
-        for (i, (name, sub)) in subs.iter_mut().enumerate() {
-            let mut first = held.take_if(|(j, _)| *j == i).map(|(_, d)| d);
+        for (name, sub) in subs.iter_mut() {
             loop {
-                let data = match first.take() {
-                    Some(d) => d,
-                    None if *name == policy => match sub.try_recv_if(&mut keep)? {
-                        None => break,
-                        Some(None) => {
-                            any = true;
-                            continue;
-                        }
-                        Some(Some(d)) => d,
-                    },
-                    None => match sub.try_recv()? {
-                        None => break,
-                        Some(d) => d,
-                    },
+                let next = if *name == policy {
+                    sub.try_recv_if(&mut keep)?
+                } else {
+                    sub.try_recv()?.map(Some)
+                };
+                let data = match next {
+                    None => break,
+                    Some(None) => {
+                        // Weights looked at and not kept.
+                        any = true;
+                        continue;
+                    }
+                    Some(Some(d)) => d,
                 };
                 any = true;
                 let log_time = now_ns();
@@ -192,14 +183,11 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             if done_at.is_some() && quiet_since.elapsed() > Duration::from_millis(1500) {
                 break;
             }
-            match waiter {
-                Some(w) => {
-                    if let Some(d) = subs[w].1.recv_timeout(Duration::from_millis(2))? {
-                        held = Some((w, d));
-                    }
-                }
-                None => std::thread::sleep(Duration::from_millis(1)),
-            }
+            // Polling, not blocking on a busy topic: a recorder woken by
+            // every transition batch competes with the reward node for the
+            // core the moment that batch is on the critical path (measured:
+            // ~10 % of the pipeline's rate).
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
     let missed = evaluated.iter().filter(|v| !written.contains(v)).count();

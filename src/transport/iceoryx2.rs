@@ -123,6 +123,7 @@ struct Ice2Publisher {
     shared: Arc<Shared>,
     notifier: Notifier<S>,
     topic: String,
+    last_write: Option<Instant>,
 }
 
 impl RawPublisher for Ice2Publisher {
@@ -142,14 +143,23 @@ impl RawPublisher for Ice2Publisher {
             let sample = sample.write_from_slice(bytes);
             sample.send().map_err(|e| err(&self.topic, e))?;
         }
+        self.last_write = Some(Instant::now());
         self.notifier.notify().map_err(|e| err(&self.topic, e))?;
         Ok(())
     }
 }
 
 impl Drop for Ice2Publisher {
+    /// Samples a subscriber has not yet taken go with their publisher, so
+    /// a node that exits right after its last publish (a short run's final
+    /// evaluations) could leave slower readers, such as the launcher's
+    /// summary, without them: keep the publisher for a second after its
+    /// last sample.
     fn drop(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.last_write {
+            std::thread::sleep(Duration::from_millis(1000).saturating_sub(t.elapsed()));
+        }
     }
 }
 
@@ -249,6 +259,7 @@ impl Transport for Iceoryx2Transport {
             shared,
             notifier,
             topic: topic.name.clone(),
+            last_write: None,
         }))
     }
 
