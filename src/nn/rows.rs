@@ -20,13 +20,20 @@ fn check_rows(rows: &[u32], m: &[F], w: usize) {
     assert!(max * w <= m.len(), "row index past the matrix");
 }
 
+/// Whether the CPU has what the `x86` fast paths are compiled for
+/// (`target_feature(enable = "avx2,fma")`); detection is cached by std.
+#[cfg(target_arch = "x86_64")]
+fn simd() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
 /// acc[j] += Σ_t vals[t] · m[rows[t]·w + j] for j < acc.len() ≤ w.
 pub fn axpy_rows(rows: &[u32], vals: &[F], m: &[F], w: usize, acc: &mut [F]) {
     assert_eq!(rows.len(), vals.len());
     assert!(acc.len() <= w);
     check_rows(rows, m, w);
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if simd() {
         // SAFETY: the CPU supports the features; indices were checked.
         unsafe { x86::axpy_rows(rows, vals, m, w, acc) };
         return;
@@ -50,7 +57,7 @@ pub fn dot_rows(rows: &[u32], m: &[F], w: usize, x: &[F], out: &mut [F]) {
     assert!(x.len() <= w);
     check_rows(rows, m, w);
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if simd() {
         // SAFETY: the CPU supports the features; indices were checked.
         unsafe { x86::dot_rows(rows, m, w, x, out) };
         return;

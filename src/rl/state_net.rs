@@ -135,7 +135,7 @@ impl StateNet {
             .map(|l| l.inputs() * l.outputs())
             .sum();
         if missing.len() < 8 || missing.len() * row_work < PARALLEL_WORK {
-            let mut scratch = Scratch::default();
+            let mut scratch = Scratch::new(mlp);
             for &s in &missing {
                 let row = &mut self.rows[s * stride..(s + 1) * stride];
                 forward_row(mlp, wrows, s, row, &mut scratch);
@@ -147,7 +147,7 @@ impl StateNet {
             let done: Vec<Vec<F>> = missing
                 .par_chunks(chunk)
                 .map(|part| {
-                    let mut scratch = Scratch::default();
+                    let mut scratch = Scratch::new(mlp);
                     let mut out = vec![0.0; part.len() * stride];
                     for (&s, row) in part.iter().zip(out.chunks_exact_mut(stride)) {
                         forward_row(mlp, wrows, s, row, &mut scratch);
@@ -316,11 +316,23 @@ impl StateNet {
     }
 }
 
-/// Reused buffers of one forward row.
-#[derive(Default)]
+/// Reused buffers of one pass's forward rows, and the row layout
+/// (hidden-layer offsets, output offset), computed once per pass.
 struct Scratch {
     idx: Vec<u32>,
     val: Vec<F>,
+    layout: (Vec<usize>, usize),
+}
+
+impl Scratch {
+    fn new(mlp: &Mlp) -> Scratch {
+        let (hid, out_at, _) = layout(mlp);
+        Scratch {
+            idx: Vec::new(),
+            val: Vec::new(),
+            layout: (hid, out_at),
+        }
+    }
 }
 
 fn activate(act: Activation, h: &mut [F]) {
@@ -332,22 +344,22 @@ fn activate(act: Activation, h: &mut [F]) {
 
 /// The nonzero entries of `h` (the only inputs that contribute). Branch
 /// free: whether a ReLU output is zero is a coin flip to the predictor.
-fn nonzeros(h: &[F], s: &mut Scratch) {
-    s.idx.resize(h.len(), 0);
-    s.val.resize(h.len(), 0.0);
+fn nonzeros(h: &[F], idx: &mut Vec<u32>, val: &mut Vec<F>) {
+    idx.resize(h.len(), 0);
+    val.resize(h.len(), 0.0);
     let mut n = 0;
     for (k, &v) in h.iter().enumerate() {
-        s.idx[n] = k as u32;
-        s.val[n] = v;
+        idx[n] = k as u32;
+        val[n] = v;
         n += usize::from(v != 0.0);
     }
-    s.idx.truncate(n);
-    s.val.truncate(n);
+    idx.truncate(n);
+    val.truncate(n);
 }
 
 /// One state's activations, outputs and log-softmax into `row`.
 fn forward_row(mlp: &Mlp, wrows: &[Vec<F>], s: usize, row: &mut [F], sc: &mut Scratch) {
-    let (hid, out_at, _) = layout(mlp);
+    let (hid, out_at) = (&sc.layout.0, sc.layout.1);
     let layers = &mlp.layers;
     let last = layers.len() - 1;
     let n_out = mlp.outputs();
@@ -369,7 +381,7 @@ fn forward_row(mlp: &Mlp, wrows: &[Vec<F>], s: usize, row: &mut [F], sc: &mut Sc
         let (wi, wo) = (lin.inputs(), lin.outputs());
         let (prev, cur) = row.split_at_mut(hid[l]);
         let h = &prev[hid[l - 1]..hid[l - 1] + wi];
-        nonzeros(h, sc);
+        nonzeros(h, &mut sc.idx, &mut sc.val);
         let z = &mut cur[..wo];
         z.copy_from_slice(lin.b.as_slice());
         axpy_rows(&sc.idx, &sc.val, &wrows[l - 1], wo, z);
