@@ -400,13 +400,13 @@ fn state_net_matches_the_batch_mlp() {
             for outputs in [5usize, 1] {
                 let mut net = StateNet::new(n_states, &hidden, outputs, act, 0.5, &mut Rng::new(3));
                 // Non-zero biases so that every term is exercised.
-                for l in &mut net.mlp.layers {
+                let mut mlp = net.to_mlp();
+                for l in &mut mlp.layers {
                     l.b.iter_mut()
                         .enumerate()
                         .for_each(|(j, b)| *b = 0.1 * ((j % 5) as f32 - 2.0));
                 }
-                net.invalidate();
-                let mut mlp = net.mlp.clone();
+                net.load_mlp(&mlp).unwrap();
                 let mut cache = MlpCache::default();
                 let want = mlp.forward(Input::OneHot(&states), &mut cache).clone();
                 let tol = |a: f32, b: f32| (a - b).abs() <= 1e-4 * (1.0 + b.abs());
@@ -435,7 +435,8 @@ fn state_net_matches_the_batch_mlp() {
                 mlp.zero_grad();
                 mlp.backward(Input::OneHot(&states), &mut cache, &dout);
                 net.backward(&states, &dout);
-                for (l, (a, b)) in net.mlp.layers.iter().zip(&mlp.layers).enumerate() {
+                let got = net.to_mlp();
+                for (l, (a, b)) in got.layers.iter().zip(&mlp.layers).enumerate() {
                     let scale = b.gw.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
                     for (x, y) in
                         a.gw.iter()

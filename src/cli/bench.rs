@@ -31,6 +31,10 @@ pub struct BenchArgs {
     /// Environment steps of each `bench pipeline` run.
     #[arg(long, default_value_t = 500_000)]
     pub steps: u64,
+    /// `bench learn`: measure only these learners (comma-separated:
+    /// reinforce, reinforce+baseline, actor-critic, ppo, dqn, rgb).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
@@ -42,7 +46,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     for w in &what {
         match w.as_str() {
             "empowerment" => bench_empowerment(&a)?,
-            "learn" => bench_learn(&a)?,
+            "learn" => rayon::scope(|_| bench_learn(&a))?,
             // Only the CNN part of `learn`, on --map.
             "rgb" => bench_rgb(&Gridworld::new(GridMap::load(&a.map)?, 0.0)?)?,
             "transport" => super::bench_middleware::bench_transport()?,
@@ -236,6 +240,21 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
         world.map.name,
         rayon::current_num_threads()
     );
+    let known = [
+        "reinforce",
+        "reinforce+baseline",
+        "actor-critic",
+        "ppo",
+        "dqn",
+        "rgb",
+    ];
+    if let Some(bad) = a.only.iter().find(|o| !known.contains(&o.as_str())) {
+        bail!(
+            "--only: unknown learner {bad:?}: expected one of {}",
+            known.join(", ")
+        );
+    }
+    let wanted = |name: &str| a.only.is_empty() || a.only.iter().any(|o| o == name);
     let updates = (a.runs.max(1) * 30).max(100);
     let run = |name: &str, agent: &mut dyn OnPolicy, num_envs: usize, updates: usize| {
         let env_cfg = EnvConfig {
@@ -275,23 +294,35 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
                 .max(0.0),
         );
     };
-    let mut r = Reinforce::new(ReinforceConfig::default(), n, 1);
-    run("reinforce", &mut r, 16, updates);
-    let mut rb = Reinforce::new(
-        ReinforceConfig {
+    if wanted("reinforce") {
+        let mut r = Reinforce::new(ReinforceConfig::default(), n, 1);
+        run("reinforce", &mut r, 16, updates);
+    }
+    if wanted("reinforce+baseline") {
+        let cfg = ReinforceConfig {
             baseline: true,
             ..Default::default()
-        },
-        n,
-        1,
-    );
-    run("reinforce+baseline", &mut rb, 16, updates);
-    let mut ac = ActorCritic::new(ActorCriticConfig::default(), n, 1);
-    run("actor-critic", &mut ac, 16, updates);
-    println!("PPO, paper settings with the one-hot MLP (64x64, SB3 default) instead of the CNN: 4 envs, 1024 transitions/update, 10 epochs x minibatch 64:");
-    let mut ppo = Ppo::new(PpoConfig::default(), n, 1);
-    run("ppo (one-hot MLP)", &mut ppo, 4, (updates / 10).max(10));
+        };
+        run(
+            "reinforce+baseline",
+            &mut Reinforce::new(cfg, n, 1),
+            16,
+            updates,
+        );
+    }
+    if wanted("actor-critic") {
+        let mut ac = ActorCritic::new(ActorCriticConfig::default(), n, 1);
+        run("actor-critic", &mut ac, 16, updates);
+    }
+    if wanted("ppo") {
+        println!("PPO, paper settings with the one-hot MLP (64x64, SB3 default) instead of the CNN: 4 envs, 1024 transitions/update, 10 epochs x minibatch 64:");
+        let mut ppo = Ppo::new(PpoConfig::default(), n, 1);
+        run("ppo (one-hot MLP)", &mut ppo, 4, (updates / 10).max(10));
+    }
     for gs in [1usize, 10] {
+        if !wanted("dqn") {
+            break;
+        }
         let mut dqn = Dqn::new(
             DqnConfig {
                 gradient_steps: gs,
@@ -324,6 +355,9 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
             format!("dqn ({gs} grad step)"),
             steps as f64 / t.elapsed().as_secs_f64()
         );
+    }
+    if !wanted("rgb") {
+        return Ok(());
     }
     bench_rgb(&world)?;
     if world.map.name != "four_rooms" {

@@ -309,7 +309,7 @@ pub fn run_experiment(
                         &mut Rng::new(seed ^ 0xBC),
                     );
                     clone_policy(&mut net, target, &cfg.bc, seed);
-                    Some(net.mlp.export())
+                    Some(net.export())
                 }
             };
             ((seed, vi), weights)

@@ -40,15 +40,41 @@ impl Adam {
         let bc2 = 1.0 - self.beta2.powi(self.t);
         let step = self.lr * bc2.sqrt() / bc1;
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps * bc2.sqrt());
+        // Large nets, called inside the pool (where a join is cheap): both
+        // cores, each streaming its own chunks. Elementwise, so the result
+        // is the same either way.
+        const CHUNK: usize = 1 << 15;
+        let mut parts = Vec::new();
         for ((p, g), (m, v)) in params
             .iter_mut()
             .zip(self.m.iter_mut().zip(self.v.iter_mut()))
         {
             let (p, g) = (p.as_mut_slice(), g.as_slice());
             let (m, v) = (m.as_mut_slice(), v.as_mut_slice());
-            adam_update(p, g, m, v, step, b1, b2, eps);
+            let chunks = p.chunks_mut(CHUNK).zip(g.chunks(CHUNK));
+            let moments = m.chunks_mut(CHUNK).zip(v.chunks_mut(CHUNK));
+            parts.extend(
+                chunks
+                    .zip(moments)
+                    .map(|((p, g), (m, v))| Part { p, g, m, v }),
+            );
+        }
+        let one = |q: Part| adam_update(q.p, q.g, q.m, q.v, step, b1, b2, eps);
+        if parts.len() >= 4 && rayon::current_thread_index().is_some() {
+            use rayon::prelude::*;
+            parts.into_par_iter().for_each(one);
+        } else {
+            parts.into_iter().for_each(one);
         }
     }
+}
+
+/// A slice of one tensor with its gradient and moments.
+struct Part<'a> {
+    p: &'a mut [F],
+    g: &'a [F],
+    m: &'a mut [F],
+    v: &'a mut [F],
 }
 
 /// One Adam step of a slice; `step` and `eps` carry the bias corrections.

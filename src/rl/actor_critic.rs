@@ -136,12 +136,10 @@ impl ActorCritic {
     }
 
     pub fn export_policy(&self) -> Params {
-        self.actor.mlp.export()
+        self.actor.export()
     }
 
     pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
-        self.actor.mlp.import(p)?;
-        self.actor.invalidate();
-        Ok(())
+        self.actor.import(p)
     }
 }

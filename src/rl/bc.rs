@@ -45,7 +45,7 @@ pub fn clone_policy(net: &mut StateNet, target: &[[f64; 5]], cfg: &BcConfig, see
         let logp = Mat::from_fn(cfg.batch, 5, |i, j| lp[(states[i], j)]);
         pg_entropy_grad(&logp, &actions, &ones, 0.0, &mut dlogits);
         net.backward(&states, &dlogits);
-        opt.step(&mut net.mlp.params_mut());
+        opt.step(&mut net.params_mut());
         net.invalidate();
     }
     mean_kl(net, target)

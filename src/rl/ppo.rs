@@ -12,9 +12,7 @@ use super::state_net::StateNet;
 use super::{Metrics, Timings};
 use crate::gridworld::Gridworld;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
-use crate::nn::{
-    clip_grad_norm, Activation, Adam, Input, Mat, MlpCache, ParamError, Params, Rng, F,
-};
+use crate::nn::{clip_grad_norm, Activation, Adam, Mat, ParamError, Params, Rng, F};
 use crate::rl::env::VecEnv;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
@@ -108,8 +106,6 @@ pub trait PpoNets: Send {
 pub struct MlpNets {
     pub actor: StateNet,
     pub critic: StateNet,
-    acache: MlpCache,
-    ccache: MlpCache,
 }
 
 impl MlpNets {
@@ -117,8 +113,6 @@ impl MlpNets {
         MlpNets {
             actor: StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, rng),
             critic: StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, rng),
-            acache: MlpCache::default(),
-            ccache: MlpCache::default(),
         }
     }
 }
@@ -128,28 +122,16 @@ impl PpoNets for MlpNets {
         (self.actor.log_probs_of(s), self.critic.values(s))
     }
     fn forward(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
-        let logits = self
-            .actor
-            .mlp
-            .forward(Input::OneHot(s), &mut self.acache)
-            .clone();
-        let v = self.critic.mlp.forward(Input::OneHot(s), &mut self.ccache);
-        (logits, v.as_slice().to_vec())
+        (self.actor.outputs_of(s), self.critic.values(s))
     }
     fn backward(&mut self, s: &[usize], dlogits: &Mat, dvalues: &[F]) {
-        self.actor.mlp.zero_grad();
-        self.actor
-            .mlp
-            .backward(Input::OneHot(s), &mut self.acache, dlogits);
-        self.critic.mlp.zero_grad();
-        let dv = Mat::from_column_slice(dvalues.len(), 1, dvalues);
+        self.actor.backward(s, dlogits);
         self.critic
-            .mlp
-            .backward(Input::OneHot(s), &mut self.ccache, &dv);
+            .backward(s, &Mat::from_column_slice(dvalues.len(), 1, dvalues));
     }
     fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
-        let mut v = self.actor.mlp.params_mut();
-        v.extend(self.critic.mlp.params_mut());
+        let mut v = self.actor.params_mut();
+        v.extend(self.critic.params_mut());
         v
     }
     fn changed(&mut self) {
@@ -160,22 +142,22 @@ impl PpoNets for MlpNets {
         Some(self.actor.prob_table())
     }
     fn export_policy(&self) -> Params {
-        self.actor.mlp.export()
+        self.actor.export()
     }
     fn export_all(&self) -> Params {
-        self.actor.mlp.export().concat(&self.critic.mlp.export())
+        self.actor.export().concat(&self.critic.export())
     }
     fn import(&mut self, p: &Params, with_critic: bool) -> Result<(), ParamError> {
-        let n = self.actor.mlp.tensors().len();
+        let n = self.actor.num_tensors();
         let r = match p.split_at(n) {
             Some((a, c)) if !c.shapes.0.is_empty() => {
-                self.actor.mlp.import(&a)?;
+                self.actor.import(&a)?;
                 if with_critic {
-                    self.critic.mlp.import(&c)?;
+                    self.critic.import(&c)?;
                 }
                 Ok(())
             }
-            _ => self.actor.mlp.import(p),
+            _ => self.actor.import(p),
         };
         self.changed();
         r
@@ -409,12 +391,12 @@ impl Ppo {
                     clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
                 }
                 self.opt.step(&mut self.nets.params_mut());
+                self.nets.changed();
                 self.optimiser_time += t.elapsed();
                 count += 1;
             }
         }
         self.minibatch_time += t0.elapsed();
-        self.nets.changed();
         let c = count.max(1) as F;
         Metrics {
             policy_loss: pl / c,

@@ -164,12 +164,10 @@ impl Reinforce {
     }
 
     pub fn export_policy(&self) -> Params {
-        self.policy.mlp.export()
+        self.policy.export()
     }
 
     pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
-        self.policy.mlp.import(p)?;
-        self.policy.invalidate();
-        Ok(())
+        self.policy.import(p)
     }
 }

@@ -10,18 +10,29 @@
 
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::rows::{axpy_rows, dot_rows};
-use crate::nn::{clip_grad_norm, Activation, Adam, Mat, Mlp, Rng, F};
-use rayon::prelude::*;
+use crate::nn::{clip_grad_norm, Activation, Adam, Linear, Mat, Mlp, ParamError, Params, Rng, F};
 use std::time::{Duration, Instant};
 
-/// Work (multiply-adds) below which a pass stays on the calling thread:
-/// handing small nets' passes to the pool costs more than it saves, and
-/// keeps every node process's pool threads spinning.
-const PARALLEL_WORK: usize = 1 << 21;
+/// Whether a pass of `work` multiply-adds is worth splitting over the
+/// cores. Inside the pool a join is cheap (a few µs), so two 256×256 rows
+/// already are; from outside it (node threads) a join wakes the pool and
+/// keeps its threads spinning, and only big passes pay for that.
+fn worth_splitting(work: usize) -> bool {
+    if rayon::current_thread_index().is_some() {
+        work >= 1 << 17
+    } else {
+        work >= 1 << 21
+    }
+}
 
 #[derive(Debug, Clone)]
 pub struct StateNet {
-    pub mlp: Mlp,
+    /// The weights, in the layout the row kernels read: the first layer and
+    /// the hidden ones hold Wᵀ (so one state's, or one input's, weights are
+    /// a contiguous row), the output layer holds W as [`Mlp`] does (one
+    /// output's weights contiguous). Gradients share the layout; Adam is
+    /// elementwise, so it does not care. [`Self::to_mlp`] converts.
+    net: Mlp,
     n_states: usize,
     /// Weight version; a state's cached row is valid when its stamp equals it.
     version: u64,
@@ -29,28 +40,49 @@ pub struct StateNet {
     /// Per state: [h_0 | h_1 | … | outputs | log-softmax of outputs].
     rows: Vec<F>,
     stride: usize,
-    /// Row-major copies of the hidden→hidden weights (version `wrows_at`).
-    wrows: Vec<Vec<F>>,
-    wrows_at: u64,
     /// Full-table matrices for [`Self::log_probs`] (version `tables_at`).
     logp: Mat,
     outs: Mat,
     tables_at: u64,
+    /// Reused buffer of the rows another thread computes.
+    spare: Vec<F>,
     /// Time spent in forward / backward passes (for `bench learn`).
     pub forward_time: Duration,
     pub backward_time: Duration,
 }
 
+/// Whether layer `l` of `n` is stored transposed (see [`StateNet::net`]).
+fn transposed(l: usize, n: usize) -> bool {
+    l == 0 || l + 1 < n
+}
+
+/// Layer sizes (inputs, outputs), whatever the storage.
+fn dims(l: &Linear, transposed: bool) -> (usize, usize) {
+    if transposed {
+        (l.w.ncols(), l.w.nrows())
+    } else {
+        (l.w.nrows(), l.w.ncols())
+    }
+}
+
 /// Offsets of one state's row: hidden layer l at `hid[l]..hid[l]+width`.
-fn layout(mlp: &Mlp) -> (Vec<usize>, usize, usize) {
+/// (`net` in storage layout.)
+fn layout(net: &Mlp) -> (Vec<usize>, usize, usize) {
+    let n = net.layers.len();
     let mut hid = Vec::new();
     let mut off = 0;
-    for l in &mlp.layers[..mlp.layers.len() - 1] {
+    for (l, lin) in net.layers[..n - 1].iter().enumerate() {
         hid.push(off);
-        off += l.outputs();
+        off += dims(lin, transposed(l, n)).1;
     }
     let out = off;
-    (hid, out, out + 2 * mlp.outputs())
+    (hid, out, out + 2 * out_dim(net))
+}
+
+/// Number of outputs of a storage-layout net.
+fn out_dim(net: &Mlp) -> usize {
+    let n = net.layers.len();
+    dims(&net.layers[n - 1], transposed(n - 1, n)).1
 }
 
 impl StateNet {
@@ -65,53 +97,79 @@ impl StateNet {
         let mut sizes = vec![n_states];
         sizes.extend_from_slice(hidden);
         sizes.push(outputs);
-        let mlp = Mlp::new(&sizes, act, out_gain, rng);
-        let (_, _, stride) = layout(&mlp);
+        let net = convert(&Mlp::new(&sizes, act, out_gain, rng));
+        let (_, _, stride) = layout(&net);
         StateNet {
-            mlp,
+            net,
             n_states,
             version: 1,
             stamp: vec![0; n_states],
             rows: vec![0.0; n_states * stride],
             stride,
-            wrows: Vec::new(),
-            wrows_at: 0,
             logp: Mat::zeros(0, 0),
             outs: Mat::zeros(0, 0),
             tables_at: 0,
+            spare: Vec::new(),
             forward_time: Duration::ZERO,
             backward_time: Duration::ZERO,
         }
     }
 
     fn n_out(&self) -> usize {
-        self.mlp.outputs()
+        out_dim(&self.net)
+    }
+
+    /// The network in [`Mlp`]'s layout (weights and gradients).
+    pub fn to_mlp(&self) -> Mlp {
+        convert(&self.net)
+    }
+
+    /// Takes the weights of `mlp` (same sizes); stale rows are dropped.
+    pub fn load_mlp(&mut self, mlp: &Mlp) -> Result<(), ParamError> {
+        self.import(&mlp.export())
+    }
+
+    /// Weights in [`Mlp`]'s layout and tensor order (the wire format).
+    pub fn export(&self) -> Params {
+        let n = self.net.layers.len();
+        let mut owned = Vec::new();
+        for (l, lin) in self.net.layers.iter().enumerate() {
+            owned.push(if transposed(l, n) {
+                lin.w.transpose()
+            } else {
+                lin.w.clone()
+            });
+        }
+        let mut tensors = Vec::new();
+        for (w, lin) in owned.iter().zip(&self.net.layers) {
+            tensors.push(w);
+            tensors.push(&lin.b);
+        }
+        Params::from_tensors(&tensors)
+    }
+
+    /// Loads [`Self::export`]-layout weights; the shapes must match exactly.
+    pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
+        let mut mlp = self.to_mlp();
+        mlp.import(p)?;
+        self.net = convert(&mlp);
+        self.invalidate();
+        Ok(())
+    }
+
+    /// Number of weight and bias tensors.
+    pub fn num_tensors(&self) -> usize {
+        2 * self.net.layers.len()
+    }
+
+    /// (value, grad) pairs in the storage layout, for an optimiser.
+    pub fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
+        self.net.params_mut()
     }
 
     /// Marks every cached row stale after the weights changed.
     pub fn invalidate(&mut self) {
         self.version += 1;
-    }
-
-    fn refresh_wrows(&mut self) {
-        if self.wrows_at == self.version {
-            return;
-        }
-        let layers = &self.mlp.layers;
-        self.wrows
-            .resize(layers.len().saturating_sub(2), Vec::new());
-        for (l, dst) in self.wrows.iter_mut().enumerate() {
-            let lin = &layers[l + 1];
-            let (wi, wo) = (lin.inputs(), lin.outputs());
-            let src = lin.w.as_slice();
-            dst.resize(wi * wo, 0.0);
-            for (k, row) in dst.chunks_exact_mut(wo).enumerate() {
-                for (j, v) in row.iter_mut().enumerate() {
-                    *v = src[k + j * wi];
-                }
-            }
-        }
-        self.wrows_at = self.version;
     }
 
     /// Computes the rows of `states` not cached for this version.
@@ -127,39 +185,41 @@ impl StateNet {
             return;
         }
         let t = Instant::now();
-        self.refresh_wrows();
         let stride = self.stride;
-        let (mlp, wrows) = (&self.mlp, &self.wrows);
-        let row_work: usize = mlp.layers[1..]
-            .iter()
-            .map(|l| l.inputs() * l.outputs())
-            .sum();
-        if missing.len() < 8 || missing.len() * row_work < PARALLEL_WORK {
+        let mlp = &self.net;
+        let row_work: usize = mlp.layers[1..].iter().map(|l| l.w.len()).sum();
+        if missing.len() < 2 || !worth_splitting(missing.len() * row_work) {
             let mut scratch = Scratch::new(mlp);
             for &s in &missing {
                 let row = &mut self.rows[s * stride..(s + 1) * stride];
-                forward_row(mlp, wrows, s, row, &mut scratch);
+                forward_row(mlp, s, row, &mut scratch);
             }
         } else {
-            let chunk = missing
-                .len()
-                .div_ceil(rayon::current_num_threads().clamp(1, 8));
-            let done: Vec<Vec<F>> = missing
-                .par_chunks(chunk)
-                .map(|part| {
+            // This thread fills the first half in place, another the second
+            // into a buffer copied in after.
+            let (mine, theirs) = missing.split_at(missing.len() / 2);
+            let rows = &mut self.rows;
+            let mut buf = std::mem::take(&mut self.spare);
+            buf.resize(theirs.len() * stride, 0.0);
+            rayon::join(
+                || {
                     let mut scratch = Scratch::new(mlp);
-                    let mut out = vec![0.0; part.len() * stride];
-                    for (&s, row) in part.iter().zip(out.chunks_exact_mut(stride)) {
-                        forward_row(mlp, wrows, s, row, &mut scratch);
+                    for &s in mine {
+                        let row = &mut rows[s * stride..(s + 1) * stride];
+                        forward_row(mlp, s, row, &mut scratch);
                     }
-                    out
-                })
-                .collect();
-            for (part, out) in missing.chunks(chunk).zip(&done) {
-                for (&s, row) in part.iter().zip(out.chunks_exact(stride)) {
-                    self.rows[s * stride..(s + 1) * stride].copy_from_slice(row);
-                }
+                },
+                || {
+                    let mut scratch = Scratch::new(mlp);
+                    for (&s, row) in theirs.iter().zip(buf.chunks_exact_mut(stride)) {
+                        forward_row(mlp, s, row, &mut scratch);
+                    }
+                },
+            );
+            for (&s, row) in theirs.iter().zip(buf.chunks_exact(stride)) {
+                self.rows[s * stride..(s + 1) * stride].copy_from_slice(row);
             }
+            self.spare = buf;
         }
         self.forward_time += t.elapsed();
     }
@@ -197,6 +257,14 @@ impl StateNet {
     pub fn prob_table(&mut self) -> Vec<[F; 5]> {
         let all: Vec<usize> = (0..self.n_states).collect();
         self.probs(&all)
+    }
+
+    /// Raw network outputs of each of `states` (rows of a matrix).
+    pub fn outputs_of(&mut self, states: &[usize]) -> Mat {
+        self.ensure(states);
+        let n = self.n_out();
+        let at = self.stride - 2 * n;
+        Mat::from_fn(states.len(), n, |i, j| self.row(states[i])[at + j])
     }
 
     /// Scalar outputs (value nets) of each of `states`.
@@ -241,7 +309,6 @@ impl StateNet {
     /// `states`), summed by state; zeroes the gradients first.
     pub fn backward(&mut self, states: &[usize], dout: &Mat) {
         self.ensure(states);
-        self.refresh_wrows();
         let t = Instant::now();
         let n_out = self.n_out();
         let mut slot = vec![u32::MAX; self.n_states];
@@ -260,15 +327,8 @@ impl StateNet {
                 g[at + j] += dout[(i, j)];
             }
         }
-        self.mlp.zero_grad();
-        backward_rows(
-            &mut self.mlp,
-            &self.wrows,
-            &self.rows,
-            self.stride,
-            &uniq,
-            g,
-        );
+        self.net.zero_grad();
+        backward_rows(&mut self.net, &self.rows, self.stride, &uniq, g);
         self.backward_time += t.elapsed();
     }
 
@@ -306,14 +366,28 @@ impl StateNet {
     pub fn apply(&mut self, opt: &mut Adam, max_grad_norm: Option<F>) -> Duration {
         if let Some(c) = max_grad_norm {
             let mut grads: Vec<&mut Mat> =
-                self.mlp.params_mut().into_iter().map(|(_, g)| g).collect();
+                self.net.params_mut().into_iter().map(|(_, g)| g).collect();
             clip_grad_norm(&mut grads, c);
         }
         let t = Instant::now();
-        opt.step(&mut self.mlp.params_mut());
+        opt.step(&mut self.net.params_mut());
         self.invalidate();
         t.elapsed()
     }
+}
+
+/// Transposes the weights (and gradients) of the layers stored transposed:
+/// Mlp layout ↔ storage layout (the map is its own inverse).
+fn convert(mlp: &Mlp) -> Mlp {
+    let n = mlp.layers.len();
+    let mut out = mlp.clone();
+    for (l, lin) in out.layers.iter_mut().enumerate() {
+        if transposed(l, n) {
+            lin.w = lin.w.transpose();
+            lin.gw = lin.gw.transpose();
+        }
+    }
+    out
 }
 
 /// Reused buffers of one pass's forward rows, and the row layout
@@ -358,19 +432,19 @@ fn nonzeros(h: &[F], idx: &mut Vec<u32>, val: &mut Vec<F>) {
 }
 
 /// One state's activations, outputs and log-softmax into `row`.
-fn forward_row(mlp: &Mlp, wrows: &[Vec<F>], s: usize, row: &mut [F], sc: &mut Scratch) {
+fn forward_row(mlp: &Mlp, s: usize, row: &mut [F], sc: &mut Scratch) {
     let (hid, out_at) = (&sc.layout.0, sc.layout.1);
     let layers = &mlp.layers;
     let last = layers.len() - 1;
-    let n_out = mlp.outputs();
-    // Layer 0: a gather of the state's row of W0 (column-major, strided).
+    let n_out = out_dim(mlp);
+    // Layer 0: the state's (contiguous) row of W0, plus the bias.
     let first = &layers[0];
-    let n_in = first.inputs();
+    let (_, width0) = dims(first, true);
     let (w0, b0) = (first.w.as_slice(), first.b.as_slice());
-    let width0 = first.outputs();
     let dst0 = if last == 0 { out_at } else { hid[0] };
-    for (k, v) in row[dst0..dst0 + width0].iter_mut().enumerate() {
-        *v = w0[s + k * n_in] + b0[k];
+    let w0s = &w0[s * width0..(s + 1) * width0];
+    for ((v, &w), &b) in row[dst0..dst0 + width0].iter_mut().zip(w0s).zip(b0) {
+        *v = w + b;
     }
     if last > 0 {
         activate(mlp.act, &mut row[dst0..dst0 + width0]);
@@ -378,13 +452,13 @@ fn forward_row(mlp: &Mlp, wrows: &[Vec<F>], s: usize, row: &mut [F], sc: &mut Sc
     // Hidden → hidden: z = b + Σ_{h_k ≠ 0} h_k W[k, :].
     for l in 1..last {
         let lin = &layers[l];
-        let (wi, wo) = (lin.inputs(), lin.outputs());
+        let (wi, wo) = dims(lin, true);
         let (prev, cur) = row.split_at_mut(hid[l]);
         let h = &prev[hid[l - 1]..hid[l - 1] + wi];
         nonzeros(h, &mut sc.idx, &mut sc.val);
         let z = &mut cur[..wo];
         z.copy_from_slice(lin.b.as_slice());
-        axpy_rows(&sc.idx, &sc.val, &wrows[l - 1], wo, z);
+        axpy_rows(&sc.idx, &sc.val, lin.w.as_slice(), wo, z);
         activate(mlp.act, z);
     }
     // Output layer: one dot product per (few) output.
@@ -429,57 +503,46 @@ fn act_grad(act: Activation, h: F) -> F {
 
 /// Accumulates parameter gradients for output gradients `g` (row-major,
 /// one row per state of `uniq`), reading the cached activations.
-fn backward_rows(
-    mlp: &mut Mlp,
-    wrows: &[Vec<F>],
-    rows: &[F],
-    stride: usize,
-    uniq: &[usize],
-    g: Vec<F>,
-) {
-    let (hid, _, _) = layout(mlp);
-    let act = mlp.act;
-    let last = mlp.layers.len() - 1;
+fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Vec<F>) {
+    let (hid, _, _) = layout(net);
+    let act = net.act;
+    let n = net.layers.len();
+    let last = n - 1;
     let m = uniq.len();
     let row: Vec<&[F]> = uniq
         .iter()
         .map(|&s| &rows[s * stride..(s + 1) * stride])
         .collect();
-    let n_out = mlp.outputs();
     // dz: gradient w.r.t. the pre-activation of the layer being processed.
     let mut dz = g;
-    let mut width = n_out;
     for l in (0..=last).rev() {
-        let lin = &mut mlp.layers[l];
-        let (wi, wo) = (lin.inputs(), lin.outputs());
-        debug_assert_eq!(wo, width);
+        let lin = &mut net.layers[l];
+        let (wi, wo) = dims(lin, transposed(l, n));
+        debug_assert_eq!(dz.len(), m * wo);
         for d in dz.chunks_exact(wo) {
             for (gb, &v) in lin.gb.as_mut_slice().iter_mut().zip(d) {
                 *gb += v;
             }
         }
         if l == 0 {
-            // One-hot input: gW0[s, :] += dz_s. Column by column, so the
-            // column written and the dz lines read both stay in L1.
+            // One-hot input: gW0[s, :] += dz_s, a contiguous row.
             let gw = lin.gw.as_mut_slice();
-            for (k, col) in gw.chunks_exact_mut(wi).enumerate() {
-                for (i, &s) in uniq.iter().enumerate() {
-                    col[s] += dz[i * wo + k];
+            for (&s, d) in uniq.iter().zip(dz.chunks_exact(wo)) {
+                for (g, &v) in gw[s * wo..(s + 1) * wo].iter_mut().zip(d) {
+                    *g += v;
                 }
             }
             break;
         }
         let h_at = hid[l - 1];
         let hs: Vec<&[F]> = row.iter().map(|r| &r[h_at..h_at + wi]).collect();
-        let h = |i: usize| hs[i];
         if l == last {
-            // Few outputs: plain loops.
+            // Few outputs, W stored as in Mlp (output j's column contiguous).
             let gw = lin.gw.as_mut_slice();
-            for i in 0..m {
-                let (hi, d) = (h(i), &dz[i * wo..(i + 1) * wo]);
+            for (hi, d) in hs.iter().zip(dz.chunks_exact(wo)) {
                 for (j, &dj) in d.iter().enumerate() {
                     if dj != 0.0 {
-                        for (g, &x) in gw[j * wi..(j + 1) * wi].iter_mut().zip(hi) {
+                        for (g, &x) in gw[j * wi..(j + 1) * wi].iter_mut().zip(*hi) {
                             *g += dj * x;
                         }
                     }
@@ -487,120 +550,93 @@ fn backward_rows(
             }
             let w = lin.w.as_slice();
             let mut next = vec![0.0; m * wi];
-            for i in 0..m {
-                let (hi, d) = (h(i), &dz[i * wo..(i + 1) * wo]);
-                let dst = &mut next[i * wi..(i + 1) * wi];
+            for ((hi, d), dst) in hs
+                .iter()
+                .zip(dz.chunks_exact(wo))
+                .zip(next.chunks_exact_mut(wi))
+            {
                 for (j, &dj) in d.iter().enumerate() {
                     for (o, &x) in dst.iter_mut().zip(&w[j * wi..(j + 1) * wi]) {
                         *o += dj * x;
                     }
                 }
-                for (o, &x) in dst.iter_mut().zip(hi) {
+                for (o, &x) in dst.iter_mut().zip(*hi) {
                     *o *= act_grad(act, x);
                 }
             }
             dz = next;
-            width = wi;
             continue;
         }
-        // Hidden → hidden, both halves on the pool.
-        let wr = &wrows[l - 1];
+        // Hidden → hidden (Wᵀ stored: input k's weights contiguous), the
+        // weight and the input gradient on one core each.
+        let (w, gw) = (lin.w.as_slice(), lin.gw.as_mut_slice());
         let dzr = &dz;
-        let gw = lin.gw.as_mut_slice();
-        let next = if m * wi * wo >= PARALLEL_WORK {
+        let next = if worth_splitting(m * wi * wo) {
             rayon::join(
-                || weight_grad(wi, wo, &hs, dzr, gw, true),
-                || input_grad(wi, wo, act, &hs, wr, dzr, true),
+                || weight_grad(wi, wo, &hs, dzr, gw),
+                || input_grad(wi, wo, act, &hs, w, dzr),
             )
             .1
         } else {
-            weight_grad(wi, wo, &hs, dzr, gw, false);
-            input_grad(wi, wo, act, &hs, wr, dzr, false)
+            weight_grad(wi, wo, &hs, dzr, gw);
+            input_grad(wi, wo, act, &hs, w, dzr)
         };
         dz = next;
-        width = wi;
     }
 }
 
-/// gW[:, j] += Σ_i dz_i[j] h_i over the samples with dz_i[j] ≠ 0, straight
-/// into the column-major gradient (`gw`, wi × wo): each output column is
-/// one contiguous accumulator.
-fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F], parallel: bool) {
-    let m = hs.len();
-    let mut h = Vec::with_capacity(m * wi);
-    for r in hs {
-        h.extend_from_slice(r);
-    }
-    // Columns of dz as (sample, value) lists, built branch free: each
-    // column has one spare slot that absorbs the writes of zero entries.
-    let mut start = vec![0usize; wo + 1];
-    for d in dz.chunks_exact(wo) {
-        for (c, &v) in start[1..].iter_mut().zip(d) {
+/// gWᵀ[k, :] += Σ_i h_i[k] dz_i over the samples with h_i[k] ≠ 0, straight
+/// into the stored gradient (`gw`, input k's row contiguous): each row is
+/// one accumulator.
+fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
+    // Inputs' (sample, value) lists, built branch free: each list has one
+    // spare slot that absorbs the writes of zero entries.
+    let mut start = vec![0usize; wi + 1];
+    for h in hs {
+        for (c, &v) in start[1..].iter_mut().zip(*h) {
             *c += usize::from(v != 0.0);
         }
     }
-    for j in 0..wo {
-        start[j + 1] += start[j] + 1;
+    for k in 0..wi {
+        start[k + 1] += start[k] + 1;
     }
     let mut fill = start.clone();
-    let mut who = vec![0u32; start[wo]];
-    let mut val = vec![0.0; start[wo]];
-    for (i, d) in dz.chunks_exact(wo).enumerate() {
-        for (f, &v) in fill[..wo].iter_mut().zip(d) {
+    let mut who = vec![0u32; start[wi]];
+    let mut val = vec![0.0; start[wi]];
+    for (i, h) in hs.iter().enumerate() {
+        for (f, &v) in fill[..wi].iter_mut().zip(*h) {
             who[*f] = i as u32;
             val[*f] = v;
             *f += usize::from(v != 0.0);
         }
     }
-    let per = wo.div_ceil(8).max(1);
-    let block = |(c, block): (usize, &mut [F])| {
-        for (dj, acc) in block.chunks_exact_mut(wi).enumerate() {
-            let j = c * per + dj;
-            let (a, b) = (start[j], fill[j]);
-            axpy_rows(&who[a..b], &val[a..b], &h, wi, acc);
-        }
-    };
-    if parallel {
-        gw.par_chunks_mut(wi * per).enumerate().for_each(block);
-    } else {
-        gw.chunks_mut(wi * per).enumerate().for_each(block);
+    for (k, acc) in gw.chunks_exact_mut(wo).enumerate() {
+        let (a, b) = (start[k], fill[k]);
+        axpy_rows(&who[a..b], &val[a..b], dz, wo, acc);
     }
 }
 
-/// dz_prev_i[k] = f'(h_i[k]) · (W[k, :] · dz_i), only where f' ≠ 0.
-fn input_grad(
-    wi: usize,
-    wo: usize,
-    act: Activation,
-    hs: &[&[F]],
-    wr: &[F],
-    dz: &[F],
-    parallel: bool,
-) -> Vec<F> {
+/// dz_prev_i[k] = f'(h_i[k]) · (W[k, :] · dz_i), only where f' ≠ 0 (`w`:
+/// input k's weights contiguous).
+fn input_grad(wi: usize, wo: usize, act: Activation, hs: &[&[F]], w: &[F], dz: &[F]) -> Vec<F> {
     let m = hs.len();
     let mut next = vec![0.0; m * wi];
-    let per = m.div_ceil(8).max(1);
-    let block = |(c, block): (usize, &mut [F])| {
-        let mut ks = vec![0u32; wi];
-        let mut d = vec![0.0; wi];
-        for (di, dst) in block.chunks_exact_mut(wi).enumerate() {
-            let i = c * per + di;
-            let hi = hs[i];
-            let mut n = 0;
-            for (k, &h) in hi.iter().enumerate() {
-                ks[n] = k as u32;
-                n += usize::from(act_grad(act, h) != 0.0);
-            }
-            dot_rows(&ks[..n], wr, wo, &dz[i * wo..(i + 1) * wo], &mut d[..n]);
-            for (&k, &v) in ks[..n].iter().zip(&d[..n]) {
-                dst[k as usize] = v * act_grad(act, hi[k as usize]);
-            }
+    let mut ks = vec![0u32; wi];
+    let mut d = vec![0.0; wi];
+    for ((hi, dst), dzi) in hs
+        .iter()
+        .zip(next.chunks_exact_mut(wi))
+        .zip(dz.chunks_exact(wo))
+    {
+        let mut n = 0;
+        for (k, &h) in hi.iter().enumerate() {
+            ks[n] = k as u32;
+            n += usize::from(act_grad(act, h) != 0.0);
         }
-    };
-    if parallel {
-        next.par_chunks_mut(per * wi).enumerate().for_each(block);
-    } else {
-        next.chunks_mut(per * wi).enumerate().for_each(block);
+        dot_rows(&ks[..n], w, wo, dzi, &mut d[..n]);
+        for (&k, &v) in ks[..n].iter().zip(&d[..n]) {
+            dst[k as usize] = v * act_grad(act, hi[k as usize]);
+        }
     }
     next
 }
