@@ -28,6 +28,16 @@ impl Adam {
 
     /// One update of every (value, grad) pair, in a fixed order.
     pub fn step(&mut self, params: &mut [(&mut Mat, &mut Mat)]) {
+        self.update(params, false);
+    }
+
+    /// [`Self::step`], and zeroes the gradients on the way (saving the
+    /// caller a separate pass over them before the next backward).
+    pub fn step_and_clear(&mut self, params: &mut [(&mut Mat, &mut Mat)]) {
+        self.update(params, true);
+    }
+
+    fn update(&mut self, params: &mut [(&mut Mat, &mut Mat)], clear: bool) {
         if self.m.is_empty() {
             self.m = params
                 .iter()
@@ -49,9 +59,9 @@ impl Adam {
             .iter_mut()
             .zip(self.m.iter_mut().zip(self.v.iter_mut()))
         {
-            let (p, g) = (p.as_mut_slice(), g.as_slice());
+            let (p, g) = (p.as_mut_slice(), g.as_mut_slice());
             let (m, v) = (m.as_mut_slice(), v.as_mut_slice());
-            let chunks = p.chunks_mut(CHUNK).zip(g.chunks(CHUNK));
+            let chunks = p.chunks_mut(CHUNK).zip(g.chunks_mut(CHUNK));
             let moments = m.chunks_mut(CHUNK).zip(v.chunks_mut(CHUNK));
             parts.extend(
                 chunks
@@ -59,7 +69,12 @@ impl Adam {
                     .map(|((p, g), (m, v))| Part { p, g, m, v }),
             );
         }
-        let one = |q: Part| adam_update(q.p, q.g, q.m, q.v, step, b1, b2, eps);
+        let one = |q: Part| {
+            adam_update(q.p, q.g, q.m, q.v, step, b1, b2, eps);
+            if clear {
+                q.g.fill(0.0);
+            }
+        };
         if parts.len() >= 4 && rayon::current_thread_index().is_some() {
             use rayon::prelude::*;
             parts.into_par_iter().for_each(one);
@@ -72,7 +87,7 @@ impl Adam {
 /// A slice of one tensor with its gradient and moments.
 struct Part<'a> {
     p: &'a mut [F],
-    g: &'a [F],
+    g: &'a mut [F],
     m: &'a mut [F],
     v: &'a mut [F],
 }

@@ -78,6 +78,7 @@ impl ActorCritic {
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
         let (ro, t) = sample_rollout(
             &mut self.actor,
+            Some(&mut self.critic),
             env,
             self.cfg.steps_per_update,
             &mut self.rng,

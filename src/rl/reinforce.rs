@@ -93,6 +93,7 @@ impl Reinforce {
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
         let (ro, t) = sample_rollout(
             &mut self.policy,
+            self.baseline.as_mut(),
             env,
             self.cfg.steps_per_update,
             &mut self.rng,

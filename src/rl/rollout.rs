@@ -70,16 +70,22 @@ pub fn collect(
 
 /// A rollout with a policy network's current action distribution; returns
 /// it with the time spent stepping (the forward passes of the states it
-/// visits are counted by the network itself).
+/// visits are counted by the network itself). A `companion` net (a critic
+/// or baseline the update will evaluate on the same states) computes its
+/// rows of each step's states alongside, on the other core.
 pub fn sample_rollout(
     policy: &mut StateNet,
+    mut companion: Option<&mut StateNet>,
     env: &mut VecEnv,
     steps: usize,
     rng: &mut Rng,
 ) -> (Rollout, Duration) {
     let t = Instant::now();
     let before = policy.forward_time;
-    let ro = collect(env, steps, rng, |s, _| policy.probs(s));
+    let ro = collect(env, steps, rng, |s, _| match companion.as_deref_mut() {
+        Some(c) => rayon::join(|| policy.probs(s), || c.prefetch(s)).0,
+        None => policy.probs(s),
+    });
     let forward = policy.forward_time - before;
     (ro, t.elapsed().saturating_sub(forward))
 }

@@ -44,6 +44,8 @@ pub struct StateNet {
     logp: Mat,
     outs: Mat,
     tables_at: u64,
+    /// Whether every gradient is known to be zero (after `apply`).
+    grads_clear: bool,
     /// Reused buffer of the rows another thread computes.
     spare: Vec<F>,
     /// Time spent in forward / backward passes (for `bench learn`).
@@ -109,6 +111,7 @@ impl StateNet {
             logp: Mat::zeros(0, 0),
             outs: Mat::zeros(0, 0),
             tables_at: 0,
+            grads_clear: true,
             spare: Vec::new(),
             forward_time: Duration::ZERO,
             backward_time: Duration::ZERO,
@@ -164,12 +167,18 @@ impl StateNet {
 
     /// (value, grad) pairs in the storage layout, for an optimiser.
     pub fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
+        self.grads_clear = false;
         self.net.params_mut()
     }
 
     /// Marks every cached row stale after the weights changed.
     pub fn invalidate(&mut self) {
         self.version += 1;
+    }
+
+    /// Computes (and caches) the rows of `states` ahead of their use.
+    pub fn prefetch(&mut self, states: &[usize]) {
+        self.ensure(states);
     }
 
     /// Computes the rows of `states` not cached for this version.
@@ -327,7 +336,10 @@ impl StateNet {
                 g[at + j] += dout[(i, j)];
             }
         }
-        self.net.zero_grad();
+        if !self.grads_clear {
+            self.net.zero_grad();
+        }
+        self.grads_clear = false;
         backward_rows(&mut self.net, &self.rows, self.stride, &uniq, g);
         self.backward_time += t.elapsed();
     }
@@ -370,7 +382,8 @@ impl StateNet {
             clip_grad_norm(&mut grads, c);
         }
         let t = Instant::now();
-        opt.step(&mut self.net.params_mut());
+        opt.step_and_clear(&mut self.net.params_mut());
+        self.grads_clear = true;
         self.invalidate();
         t.elapsed()
     }
@@ -537,74 +550,99 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
         let h_at = hid[l - 1];
         let hs: Vec<&[F]> = row.iter().map(|r| &r[h_at..h_at + wi]).collect();
         if l == last {
-            // Few outputs, W stored as in Mlp (output j's column contiguous).
-            let gw = lin.gw.as_mut_slice();
-            for (hi, d) in hs.iter().zip(dz.chunks_exact(wo)) {
-                for (j, &dj) in d.iter().enumerate() {
-                    if dj != 0.0 {
-                        for (g, &x) in gw[j * wi..(j + 1) * wi].iter_mut().zip(*hi) {
-                            *g += dj * x;
+            // Few outputs, W stored as in Mlp (output j's column contiguous):
+            // the weight and the input gradient, one core each.
+            let (w, gw) = (lin.w.as_slice(), lin.gw.as_mut_slice());
+            let mut next = vec![0.0; m * wi];
+            let dzr = &dz;
+            let mut weights = || {
+                for (hi, d) in hs.iter().zip(dzr.chunks_exact(wo)) {
+                    for (j, &dj) in d.iter().enumerate() {
+                        if dj != 0.0 {
+                            for (g, &x) in gw[j * wi..(j + 1) * wi].iter_mut().zip(*hi) {
+                                *g += dj * x;
+                            }
                         }
                     }
                 }
-            }
-            let w = lin.w.as_slice();
-            let mut next = vec![0.0; m * wi];
-            for ((hi, d), dst) in hs
-                .iter()
-                .zip(dz.chunks_exact(wo))
-                .zip(next.chunks_exact_mut(wi))
-            {
-                for (j, &dj) in d.iter().enumerate() {
-                    for (o, &x) in dst.iter_mut().zip(&w[j * wi..(j + 1) * wi]) {
-                        *o += dj * x;
+            };
+            let mut inputs = || {
+                let rows = hs.iter().zip(dzr.chunks_exact(wo));
+                for ((hi, d), dst) in rows.zip(next.chunks_exact_mut(wi)) {
+                    for (j, &dj) in d.iter().enumerate() {
+                        for (o, &x) in dst.iter_mut().zip(&w[j * wi..(j + 1) * wi]) {
+                            *o += dj * x;
+                        }
+                    }
+                    for (o, &x) in dst.iter_mut().zip(*hi) {
+                        *o *= act_grad(act, x);
                     }
                 }
-                for (o, &x) in dst.iter_mut().zip(*hi) {
-                    *o *= act_grad(act, x);
-                }
+            };
+            if worth_splitting(2 * m * wi * wo) {
+                rayon::join(&mut weights, &mut inputs);
+            } else {
+                weights();
+                inputs();
             }
             dz = next;
             continue;
         }
-        // Hidden → hidden (Wᵀ stored: input k's weights contiguous), the
-        // weight and the input gradient on one core each.
+        // Hidden → hidden (Wᵀ stored: input k's weights contiguous). Four
+        // quarters: the weight gradient's rows k and the input gradient's
+        // samples, each in halves, so both cores get equal work.
         let (w, gw) = (lin.w.as_slice(), lin.gw.as_mut_slice());
-        let dzr = &dz;
-        let next = if worth_splitting(m * wi * wo) {
+        let mut next = vec![0.0; m * wi];
+        if worth_splitting(m * wi * wo) {
+            let (kh, ih) = (wi / 2, m / 2);
+            let (gw_lo, gw_hi) = gw.split_at_mut(kh * wo);
+            let (n_lo, n_hi) = next.split_at_mut(ih * wi);
+            let (dz_lo, dz_hi) = dz.split_at(ih * wo);
+            let (h_lo, h_hi) = hs.split_at(ih);
+            let dz = &dz;
             rayon::join(
-                || weight_grad(wi, wo, &hs, dzr, gw),
-                || input_grad(wi, wo, act, &hs, w, dzr),
-            )
-            .1
+                || {
+                    rayon::join(
+                        || weight_grad(0, wo, &hs, dz, gw_lo),
+                        || input_grad(wo, act, h_lo, w, dz_lo, n_lo),
+                    )
+                },
+                || {
+                    rayon::join(
+                        || weight_grad(kh, wo, &hs, dz, gw_hi),
+                        || input_grad(wo, act, h_hi, w, dz_hi, n_hi),
+                    )
+                },
+            );
         } else {
-            weight_grad(wi, wo, &hs, dzr, gw);
-            input_grad(wi, wo, act, &hs, w, dzr)
-        };
+            weight_grad(0, wo, &hs, &dz, gw);
+            input_grad(wo, act, &hs, w, &dz, &mut next);
+        }
         dz = next;
     }
 }
 
-/// gWᵀ[k, :] += Σ_i h_i[k] dz_i over the samples with h_i[k] ≠ 0, straight
-/// into the stored gradient (`gw`, input k's row contiguous): each row is
-/// one accumulator.
-fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
+/// gWᵀ[k, :] += Σ_i h_i[k] dz_i over the samples with h_i[k] ≠ 0, for the
+/// rows k0.. of `gw` (input k's row contiguous), straight into the stored
+/// gradient: each row is one accumulator.
+fn weight_grad(k0: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
+    let nk = gw.len() / wo;
     // Inputs' (sample, value) lists, built branch free: each list has one
     // spare slot that absorbs the writes of zero entries.
-    let mut start = vec![0usize; wi + 1];
+    let mut start = vec![0usize; nk + 1];
     for h in hs {
-        for (c, &v) in start[1..].iter_mut().zip(*h) {
+        for (c, &v) in start[1..].iter_mut().zip(&h[k0..k0 + nk]) {
             *c += usize::from(v != 0.0);
         }
     }
-    for k in 0..wi {
+    for k in 0..nk {
         start[k + 1] += start[k] + 1;
     }
     let mut fill = start.clone();
-    let mut who = vec![0u32; start[wi]];
-    let mut val = vec![0.0; start[wi]];
+    let mut who = vec![0u32; start[nk]];
+    let mut val = vec![0.0; start[nk]];
     for (i, h) in hs.iter().enumerate() {
-        for (f, &v) in fill[..wi].iter_mut().zip(*h) {
+        for (f, &v) in fill[..nk].iter_mut().zip(&h[k0..k0 + nk]) {
             who[*f] = i as u32;
             val[*f] = v;
             *f += usize::from(v != 0.0);
@@ -617,15 +655,14 @@ fn weight_grad(wi: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
 }
 
 /// dz_prev_i[k] = f'(h_i[k]) · (W[k, :] · dz_i), only where f' ≠ 0 (`w`:
-/// input k's weights contiguous).
-fn input_grad(wi: usize, wo: usize, act: Activation, hs: &[&[F]], w: &[F], dz: &[F]) -> Vec<F> {
-    let m = hs.len();
-    let mut next = vec![0.0; m * wi];
+/// input k's weights contiguous), into `next` (zeroed, a row per sample).
+fn input_grad(wo: usize, act: Activation, hs: &[&[F]], w: &[F], dz: &[F], next: &mut [F]) {
+    let wi = hs.first().map_or(0, |h| h.len());
     let mut ks = vec![0u32; wi];
     let mut d = vec![0.0; wi];
     for ((hi, dst), dzi) in hs
         .iter()
-        .zip(next.chunks_exact_mut(wi))
+        .zip(next.chunks_exact_mut(wi.max(1)))
         .zip(dz.chunks_exact(wo))
     {
         let mut n = 0;
@@ -638,5 +675,4 @@ fn input_grad(wi: usize, wo: usize, act: Activation, hs: &[&[F]], w: &[F], dz: &
             dst[k as usize] = v * act_grad(act, hi[k as usize]);
         }
     }
-    next
 }
