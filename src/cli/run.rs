@@ -38,6 +38,14 @@ pub fn run(a: RunArgs) -> Result<()> {
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
             .context("installing the signal handler")?;
     }
+    if kind == NodeKind::Learner {
+        // The learner's update is on the pipeline's critical path: make this
+        // thread a pool worker so that the nets' two-core splits apply.
+        rayon::ThreadPoolBuilder::new()
+            .use_current_thread()
+            .build_global()
+            .context("starting the thread pool")?;
+    }
     let transport = make_transport(&params.run.transport, &name, None)?;
     let ctx = NodeCtx {
         name,

@@ -10,7 +10,9 @@
 
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::rows::{axpy_rows, dot_rows};
-use crate::nn::{clip_grad_norm, Activation, Adam, Linear, Mat, Mlp, ParamError, Params, Rng, F};
+use crate::nn::{
+    clip_grad_norm, Activation, Adam, Linear, Mat, Mlp, ParamError, Params, Rng, Shapes, F,
+};
 use std::time::{Duration, Instant};
 
 /// Whether a pass of `work` multiply-adds is worth splitting over the
@@ -132,30 +134,70 @@ impl StateNet {
         self.import(&mlp.export())
     }
 
+    /// Shapes in [`Mlp`]'s layout and tensor order (the wire format).
+    fn wire_shapes(&self) -> Shapes {
+        let n = self.net.layers.len();
+        let mut v = Vec::new();
+        for (l, lin) in self.net.layers.iter().enumerate() {
+            v.push(dims(lin, transposed(l, n)));
+            v.push(lin.b.shape());
+        }
+        Shapes(v)
+    }
+
     /// Weights in [`Mlp`]'s layout and tensor order (the wire format).
     pub fn export(&self) -> Params {
         let n = self.net.layers.len();
-        let mut owned = Vec::new();
+        let shapes = self.wire_shapes();
+        let mut data = vec![0.0; shapes.len()];
+        let mut off = 0;
         for (l, lin) in self.net.layers.iter().enumerate() {
-            owned.push(if transposed(l, n) {
-                lin.w.transpose()
+            let (w, b) = (lin.w.as_slice(), lin.b.as_slice());
+            let dst = &mut data[off..off + w.len()];
+            if transposed(l, n) {
+                // Stored out × in; the wire holds in × out (column-major).
+                transpose_into(w, lin.w.nrows(), lin.w.ncols(), dst);
             } else {
-                lin.w.clone()
-            });
+                dst.copy_from_slice(w);
+            }
+            off += w.len();
+            data[off..off + b.len()].copy_from_slice(b);
+            off += b.len();
         }
-        let mut tensors = Vec::new();
-        for (w, lin) in owned.iter().zip(&self.net.layers) {
-            tensors.push(w);
-            tensors.push(&lin.b);
-        }
-        Params::from_tensors(&tensors)
+        Params { shapes, data }
     }
 
     /// Loads [`Self::export`]-layout weights; the shapes must match exactly.
     pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
-        let mut mlp = self.to_mlp();
-        mlp.import(p)?;
-        self.net = convert(&mlp);
+        let mine = self.wire_shapes();
+        if mine != p.shapes {
+            return Err(ParamError::ShapeMismatch {
+                expected: mine.to_string(),
+                found: p.shapes.to_string(),
+            });
+        }
+        if p.data.len() != mine.len() {
+            return Err(ParamError::Length {
+                expected: mine.len(),
+                found: p.data.len(),
+            });
+        }
+        let n = self.net.layers.len();
+        let mut off = 0;
+        for (l, lin) in self.net.layers.iter_mut().enumerate() {
+            let (r, c) = lin.w.shape();
+            let src = &p.data[off..off + r * c];
+            if transposed(l, n) {
+                // The wire's in × out is c × r here.
+                transpose_into(src, c, r, lin.w.as_mut_slice());
+            } else {
+                lin.w.as_mut_slice().copy_from_slice(src);
+            }
+            off += r * c;
+            let nb = lin.b.len();
+            lin.b.as_mut_slice().copy_from_slice(&p.data[off..off + nb]);
+            off += nb;
+        }
         self.invalidate();
         Ok(())
     }
@@ -386,6 +428,22 @@ impl StateNet {
         self.grads_clear = true;
         self.invalidate();
         t.elapsed()
+    }
+}
+
+/// `dst` (cols × rows, column-major) = transpose of `src` (rows × cols,
+/// column-major), in blocks that keep both sides' lines in cache.
+fn transpose_into(src: &[F], rows: usize, cols: usize, dst: &mut [F]) {
+    const B: usize = 16;
+    assert!(src.len() == rows * cols && dst.len() == rows * cols);
+    for c0 in (0..cols).step_by(B) {
+        for r0 in (0..rows).step_by(B) {
+            for c in c0..(c0 + B).min(cols) {
+                for r in r0..(r0 + B).min(rows) {
+                    dst[c + r * cols] = src[r + c * rows];
+                }
+            }
+        }
     }
 }
 
