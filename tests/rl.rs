@@ -453,3 +453,32 @@ fn state_net_matches_the_batch_mlp() {
         }
     }
 }
+
+/// StateNet's direct wire export/import (blocked transposes of its stored
+/// layout) agree bit for bit with the plain Mlp's, and a shape mismatch is
+/// refused without touching the weights.
+#[test]
+fn state_net_wire_format_is_the_mlps() {
+    use empower::nn::{Activation, Rng};
+    use empower::rl::state_net::StateNet;
+    // Sizes that are not multiples of the transpose block.
+    let mut a = StateNet::new(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(4));
+    let p = a.export();
+    let q = a.to_mlp().export();
+    assert_eq!(p.shapes, q.shapes);
+    assert!(p
+        .data
+        .iter()
+        .zip(&q.data)
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    let mut b = StateNet::new(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(5));
+    assert_ne!(b.export().data, p.data);
+    b.import(&p).unwrap();
+    assert_eq!(b.export().data, p.data);
+    assert_eq!(b.probs(&[0, 36]), a.probs(&[0, 36]));
+    let mut c = StateNet::new(37, &[20, 32], 5, Activation::Relu, 0.5, &mut Rng::new(6));
+    let before = c.export();
+    let err = c.import(&p).unwrap_err().to_string();
+    assert!(err.contains("32") && err.contains("33"), "{err}");
+    assert_eq!(c.export().data, before.data);
+}
