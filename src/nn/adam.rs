@@ -50,8 +50,8 @@ impl Adam {
         let bc2 = 1.0 - self.beta2.powi(self.t);
         let step = self.lr * bc2.sqrt() / bc1;
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps * bc2.sqrt());
-        // Large nets, called inside the pool (where a join is cheap): both
-        // cores, each streaming its own chunks. Elementwise, so the result
+        // Nets of 64k+ parameters, called inside the pool (where a join is
+        // cheap): both cores, each streaming its own chunks. Elementwise, so the result
         // is the same either way.
         const CHUNK: usize = 1 << 15;
         let mut parts = Vec::new();
@@ -75,7 +75,8 @@ impl Adam {
                 q.g.fill(0.0);
             }
         };
-        if parts.len() >= 4 && rayon::current_thread_index().is_some() {
+        let total: usize = parts.iter().map(|q| q.p.len()).sum();
+        if total >= 1 << 16 && rayon::current_thread_index().is_some() {
             use rayon::prelude::*;
             parts.into_par_iter().for_each(one);
         } else {
