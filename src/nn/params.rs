@@ -73,7 +73,19 @@ impl Params {
     /// Copies into tensors of exactly these shapes, or says what differs.
     pub fn load_into(&self, mut tensors: Vec<&mut super::Mat>) -> Result<(), ParamError> {
         let mine = Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect());
-        if mine != self.shapes {
+        self.check_shapes(&mine)?;
+        let mut off = 0;
+        for m in tensors.iter_mut() {
+            let n = m.len();
+            m.as_mut_slice().copy_from_slice(&self.data[off..off + n]);
+            off += n;
+        }
+        Ok(())
+    }
+
+    /// Whether these parameters fit a receiver of shapes `mine` exactly.
+    pub fn check_shapes(&self, mine: &Shapes) -> Result<(), ParamError> {
+        if *mine != self.shapes {
             return Err(ParamError::ShapeMismatch {
                 expected: mine.to_string(),
                 found: self.shapes.to_string(),
@@ -84,12 +96,6 @@ impl Params {
                 expected: mine.len(),
                 found: self.data.len(),
             });
-        }
-        let mut off = 0;
-        for m in tensors.iter_mut() {
-            let n = m.len();
-            m.as_mut_slice().copy_from_slice(&self.data[off..off + n]);
-            off += n;
         }
         Ok(())
     }

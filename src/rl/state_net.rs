@@ -169,19 +169,7 @@ impl StateNet {
 
     /// Loads [`Self::export`]-layout weights; the shapes must match exactly.
     pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
-        let mine = self.wire_shapes();
-        if mine != p.shapes {
-            return Err(ParamError::ShapeMismatch {
-                expected: mine.to_string(),
-                found: p.shapes.to_string(),
-            });
-        }
-        if p.data.len() != mine.len() {
-            return Err(ParamError::Length {
-                expected: mine.len(),
-                found: p.data.len(),
-            });
-        }
+        p.check_shapes(&self.wire_shapes())?;
         let n = self.net.layers.len();
         let mut off = 0;
         for (l, lin) in self.net.layers.iter_mut().enumerate() {
