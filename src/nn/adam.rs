@@ -51,8 +51,8 @@ impl Adam {
         let step = self.lr * bc2.sqrt() / bc1;
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps * bc2.sqrt());
         // Nets of 64k+ parameters, called inside the pool (where a join is
-        // cheap): both cores, each streaming its own chunks. Elementwise, so the result
-        // is the same either way.
+        // cheap): both cores, each streaming its own chunks. Elementwise,
+        // so the result is the same either way.
         const CHUNK: usize = 1 << 15;
         let mut parts = Vec::new();
         for ((p, g), (m, v)) in params

@@ -72,7 +72,8 @@ pub fn collect(
 /// it with the time spent stepping (the forward passes of the states it
 /// visits are counted by the network itself). A `companion` net (a critic
 /// or baseline the update will evaluate on the same states) computes its
-/// rows of each step's states alongside, on the other core.
+/// rows of each step's states alongside, on the other core, when called
+/// inside the rayon pool.
 pub fn sample_rollout(
     policy: &mut StateNet,
     mut companion: Option<&mut StateNet>,
@@ -82,6 +83,11 @@ pub fn sample_rollout(
 ) -> (Rollout, Duration) {
     let t = Instant::now();
     let before = policy.forward_time;
+    // Only inside the pool, where a join is cheap; elsewhere the update
+    // computes the companion's rows itself.
+    if rayon::current_thread_index().is_none() {
+        companion = None;
+    }
     let ro = collect(env, steps, rng, |s, _| match companion.as_deref_mut() {
         Some(c) => rayon::join(|| policy.probs(s), || c.prefetch(s)).0,
         None => policy.probs(s),
