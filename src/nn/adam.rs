@@ -76,7 +76,7 @@ impl Adam {
             }
         };
         let total: usize = parts.iter().map(|q| q.p.len()).sum();
-        if total >= 1 << 16 && rayon::current_thread_index().is_some() {
+        if total >= 1 << 16 && super::in_pool() {
             use rayon::prelude::*;
             parts.into_par_iter().for_each(one);
         } else {

@@ -25,6 +25,13 @@ pub type F = f32;
 /// A dense column-major matrix (nalgebra).
 pub type Mat = nalgebra::DMatrix<F>;
 
+/// Whether the caller runs on a rayon pool thread, where a join costs a few
+/// µs (work stealing); from any other thread it is a cold hand-off that
+/// wakes the pool, worth it only for big passes.
+pub fn in_pool() -> bool {
+    rayon::current_thread_index().is_some()
+}
+
 /// A strided read-only view of a matrix (for transposes without copies).
 #[derive(Debug, Clone, Copy)]
 pub struct View<'a> {

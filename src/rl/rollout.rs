@@ -85,7 +85,7 @@ pub fn sample_rollout(
     let before = policy.forward_time;
     // Only inside the pool, where a join is cheap; elsewhere the update
     // computes the companion's rows itself.
-    if rayon::current_thread_index().is_none() {
+    if !crate::nn::in_pool() {
         companion = None;
     }
     let ro = collect(env, steps, rng, |s, _| match companion.as_deref_mut() {

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 /// already are; from outside it (node threads) a join wakes the pool and
 /// keeps its threads spinning, and only big passes pay for that.
 fn worth_splitting(work: usize) -> bool {
-    if rayon::current_thread_index().is_some() {
+    if crate::nn::in_pool() {
         work >= 1 << 17
     } else {
         work >= 1 << 21
