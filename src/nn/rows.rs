@@ -13,11 +13,17 @@
 
 use super::F;
 
-/// Panics unless every row index addresses a whole row of `m`: the one
-/// check that makes the unchecked loads of the fast paths sound.
-fn check_rows(rows: &[u32], m: &[F], w: usize) {
-    let max = rows.iter().copied().max().map_or(0, |r| r as usize + 1);
-    assert!(max * w <= m.len(), "row index past the matrix");
+/// Panics unless the first `used` entries of every addressed row lie in
+/// `m`: the one check that makes the unchecked loads of the fast paths
+/// sound. (Only `used ≤ w` are read, so `m` may be a strided view ending
+/// mid-row, e.g. one field of a table of records.)
+fn check_rows(rows: &[u32], m: &[F], w: usize, used: usize) {
+    if let Some(max) = rows.iter().copied().max() {
+        assert!(
+            max as usize * w + used <= m.len(),
+            "row index past the matrix"
+        );
+    }
 }
 
 /// Whether the CPU has what the `x86` fast paths are compiled for
@@ -31,7 +37,7 @@ fn simd() -> bool {
 pub fn axpy_rows(rows: &[u32], vals: &[F], m: &[F], w: usize, acc: &mut [F]) {
     assert_eq!(rows.len(), vals.len());
     assert!(acc.len() <= w);
-    check_rows(rows, m, w);
+    check_rows(rows, m, w, acc.len());
     #[cfg(target_arch = "x86_64")]
     if simd() {
         // SAFETY: the CPU supports the features; indices were checked.
@@ -55,7 +61,7 @@ fn axpy_rows_portable(rows: &[u32], vals: &[F], m: &[F], w: usize, acc: &mut [F]
 pub fn dot_rows(rows: &[u32], m: &[F], w: usize, x: &[F], out: &mut [F]) {
     assert_eq!(rows.len(), out.len());
     assert!(x.len() <= w);
-    check_rows(rows, m, w);
+    check_rows(rows, m, w, x.len());
     #[cfg(target_arch = "x86_64")]
     if simd() {
         // SAFETY: the CPU supports the features; indices were checked.
@@ -90,10 +96,12 @@ mod x86 {
             for (t, (&row, &v)) in rows.iter().zip(vals).enumerate() {
                 let p = base.add(row as usize * w + c);
                 // The rows are scattered: fetch the next one's block early.
+                // (Wrapping: the block may run past the last row's end; a
+                // prefetch never faults.)
                 if let Some(&next) = rows.get(t + PREFETCH) {
-                    let q = base.add(next as usize * w + c) as *const i8;
+                    let q = base.wrapping_add(next as usize * w + c) as *const i8;
                     for line in 0..4 {
-                        _mm_prefetch::<_MM_HINT_T0>(q.add(64 * line));
+                        _mm_prefetch::<_MM_HINT_T0>(q.wrapping_add(64 * line));
                     }
                 }
                 let v = _mm256_set1_ps(v);
@@ -218,6 +226,35 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// Rows of a strided view that ends mid-row (the last row is short).
+    #[test]
+    fn a_view_may_end_mid_row() {
+        let (stride, at, used) = (80usize, 8usize, 64usize);
+        let table = matrix(5, stride);
+        let view = &table[at..];
+        let rows = [4u32, 1, 4];
+        let vals = [1.5, -0.5, 0.25];
+        let mut acc = vec![0.0; used];
+        axpy_rows(&rows, &vals, view, stride, &mut acc);
+        let x: Vec<F> = (0..used).map(|j| j as F / 64.0).collect();
+        let mut dots = vec![0.0; 3];
+        dot_rows(&rows, view, stride, &x, &mut dots);
+        for j in 0..used {
+            let want: F = rows
+                .iter()
+                .zip(&vals)
+                .map(|(&r, &v)| v * table[r as usize * stride + at + j])
+                .sum();
+            assert!((acc[j] - want).abs() <= 1e-4 * (1.0 + want.abs()));
+        }
+        for (t, &r) in rows.iter().enumerate() {
+            let want: F = (0..used)
+                .map(|j| table[r as usize * stride + at + j] * x[j])
+                .sum();
+            assert!((dots[t] - want).abs() <= 1e-4 * (1.0 + want.abs()));
         }
     }
 

@@ -596,30 +596,34 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
         let h_at = hid[l - 1];
         let hs: Vec<&[F]> = row.iter().map(|r| &r[h_at..h_at + wi]).collect();
         if l == last {
-            // Few outputs, W stored as in Mlp (output j's column contiguous):
-            // the weight and the input gradient, one core each.
+            // Few outputs, W stored as in Mlp (output j's weights
+            // contiguous): the weight and the input gradient, one core each,
+            // both on the row kernels.
             let (w, gw) = (lin.w.as_slice(), lin.gw.as_mut_slice());
             let mut next = vec![0.0; m * wi];
             let dzr = &dz;
+            // gW[j, :] += Σ_i dz_ij h_i, reading each h_i in the row cache
+            // (a strided view: state s's h at s·stride + h_at).
             let mut weights = || {
-                for (hi, d) in hs.iter().zip(dzr.chunks_exact(wo)) {
-                    for (j, &dj) in d.iter().enumerate() {
-                        if dj != 0.0 {
-                            for (g, &x) in gw[j * wi..(j + 1) * wi].iter_mut().zip(*hi) {
-                                *g += dj * x;
-                            }
+                let (mut idx, mut val) = (Vec::with_capacity(m), Vec::with_capacity(m));
+                for (j, acc) in gw.chunks_exact_mut(wi).enumerate() {
+                    idx.clear();
+                    val.clear();
+                    for (&s, d) in uniq.iter().zip(dzr.chunks_exact(wo)) {
+                        if d[j] != 0.0 {
+                            idx.push(s as u32);
+                            val.push(d[j]);
                         }
                     }
+                    axpy_rows(&idx, &val, &rows[h_at..], stride, acc);
                 }
             };
+            // dz_prev_i = f'(h_i) ⊙ Σ_j dz_ij W[j, :].
             let mut inputs = || {
-                let rows = hs.iter().zip(dzr.chunks_exact(wo));
-                for ((hi, d), dst) in rows.zip(next.chunks_exact_mut(wi)) {
-                    for (j, &dj) in d.iter().enumerate() {
-                        for (o, &x) in dst.iter_mut().zip(&w[j * wi..(j + 1) * wi]) {
-                            *o += dj * x;
-                        }
-                    }
+                let outs: Vec<u32> = (0..wo as u32).collect();
+                let samples = hs.iter().zip(dzr.chunks_exact(wo));
+                for ((hi, d), dst) in samples.zip(next.chunks_exact_mut(wi)) {
+                    axpy_rows(&outs, d, w, wi, dst);
                     for (o, &x) in dst.iter_mut().zip(*hi) {
                         *o *= act_grad(act, x);
                     }
