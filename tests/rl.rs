@@ -429,24 +429,30 @@ fn state_net_matches_the_batch_mlp() {
                         assert!(tol(got[(s, j)], want[(i, j)]), "{act:?} {hidden:?} output");
                     }
                 }
-                let dout = Mat::from_fn(states.len(), outputs, |i, j| {
-                    ((i * 31 + j * 7) % 11) as f32 / 11.0 - 0.5
-                });
-                mlp.zero_grad();
-                mlp.backward(Input::OneHot(&states), &mut cache, &dout);
-                net.backward(&states, &dout);
-                let got = net.to_mlp();
-                for (l, (a, b)) in got.layers.iter().zip(&mlp.layers).enumerate() {
-                    let scale = b.gw.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
-                    for (x, y) in
-                        a.gw.iter()
-                            .zip(b.gw.iter())
-                            .chain(a.gb.iter().zip(b.gb.iter()))
-                    {
-                        assert!(
-                            (x - y).abs() <= 1e-4 * scale,
-                            "{act:?} {hidden:?} layer {l}: {x} vs {y}"
-                        );
+                // A second, smaller batch: the backward's reused buffers
+                // must not leak the first one's values.
+                for batch in [&states[..], &states[7..30]] {
+                    let dout = Mat::from_fn(batch.len(), outputs, |i, j| {
+                        ((i * 31 + j * 7) % 11) as f32 / 11.0 - 0.5
+                    });
+                    mlp.zero_grad();
+                    mlp.forward(Input::OneHot(batch), &mut cache);
+                    mlp.backward(Input::OneHot(batch), &mut cache, &dout);
+                    net.backward(batch, &dout);
+                    let got = net.to_mlp();
+                    for (l, (a, b)) in got.layers.iter().zip(&mlp.layers).enumerate() {
+                        let scale = b.gw.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
+                        for (x, y) in
+                            a.gw.iter()
+                                .zip(b.gw.iter())
+                                .chain(a.gb.iter().zip(b.gb.iter()))
+                        {
+                            assert!(
+                                (x - y).abs() <= 1e-4 * scale,
+                                "{act:?} {hidden:?} batch {} layer {l}: {x} vs {y}",
+                                batch.len()
+                            );
+                        }
                     }
                 }
             }

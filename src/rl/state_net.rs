@@ -50,6 +50,8 @@ pub struct StateNet {
     grads_clear: bool,
     /// Reused buffer of the rows another thread computes.
     spare: Vec<F>,
+    /// Reused per-layer gradient buffers of the backward pass.
+    bufs: [Vec<F>; 2],
     /// Time spent in forward / backward passes (for `bench learn`).
     pub forward_time: Duration,
     pub backward_time: Duration,
@@ -115,6 +117,7 @@ impl StateNet {
             tables_at: 0,
             grads_clear: true,
             spare: Vec::new(),
+            bufs: [Vec::new(), Vec::new()],
             forward_time: Duration::ZERO,
             backward_time: Duration::ZERO,
         }
@@ -359,7 +362,9 @@ impl StateNet {
             }
         }
         // Row-major per distinct state.
-        let mut g = vec![0.0; uniq.len() * n_out];
+        let g = &mut self.bufs[0];
+        g.clear();
+        g.resize(uniq.len() * n_out, 0.0);
         for (i, &s) in states.iter().enumerate() {
             let at = slot[s] as usize * n_out;
             for j in 0..n_out {
@@ -370,7 +375,13 @@ impl StateNet {
             self.net.zero_grad();
         }
         self.grads_clear = false;
-        backward_rows(&mut self.net, &self.rows, self.stride, &uniq, g);
+        backward_rows(
+            &mut self.net,
+            &self.rows,
+            self.stride,
+            &uniq,
+            &mut self.bufs,
+        );
         self.backward_time += t.elapsed();
     }
 
@@ -560,9 +571,11 @@ fn act_grad(act: Activation, h: F) -> F {
     }
 }
 
-/// Accumulates parameter gradients for output gradients `g` (row-major,
-/// one row per state of `uniq`), reading the cached activations.
-fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Vec<F>) {
+/// Accumulates parameter gradients for output gradients `bufs[0]`
+/// (row-major, one row per state of `uniq`), reading the cached
+/// activations; `bufs` are the layers' gradient buffers, reused (every
+/// consumer overwrites what it reads).
+fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], bufs: &mut [Vec<F>; 2]) {
     let (hid, _, _) = layout(net);
     let act = net.act;
     let n = net.layers.len();
@@ -572,17 +585,18 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
         .iter()
         .map(|&s| &rows[s * stride..(s + 1) * stride])
         .collect();
-    // dz: gradient w.r.t. the pre-activation of the layer being processed.
-    let mut dz = g;
+    let every: Vec<u32> = (0..m as u32).collect();
+    let ones = vec![1.0; m];
     for l in (0..=last).rev() {
+        // dz: gradient w.r.t. the pre-activation of the layer being
+        // processed; next: the layer below's, filled here.
+        let (cur, below) = bufs.split_at_mut(1);
+        let (dz, next) = (&cur[0], &mut below[0]);
         let lin = &mut net.layers[l];
         let (wi, wo) = dims(lin, transposed(l, n));
         debug_assert_eq!(dz.len(), m * wo);
-        for d in dz.chunks_exact(wo) {
-            for (gb, &v) in lin.gb.as_mut_slice().iter_mut().zip(d) {
-                *gb += v;
-            }
-        }
+        // gb += Σ_i dz_i (in sample order, as a plain sum would).
+        axpy_rows(&every, &ones, dz, wo, lin.gb.as_mut_slice());
         if l == 0 {
             // One-hot input: gW0[s, :] += dz_s, a contiguous row.
             let gw = lin.gw.as_mut_slice();
@@ -600,8 +614,8 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
             // contiguous): the weight and the input gradient, one core each,
             // both on the row kernels.
             let (w, gw) = (lin.w.as_slice(), lin.gw.as_mut_slice());
-            let mut next = vec![0.0; m * wi];
-            let dzr = &dz;
+            next.resize(m * wi, 0.0);
+            let dzr = dz;
             // gW[j, :] += Σ_i dz_ij h_i, reading each h_i in the row cache
             // (a strided view: state s's h at s·stride + h_at).
             let mut weights = || {
@@ -623,6 +637,7 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
                 let outs: Vec<u32> = (0..wo as u32).collect();
                 let samples = hs.iter().zip(dzr.chunks_exact(wo));
                 for ((hi, d), dst) in samples.zip(next.chunks_exact_mut(wi)) {
+                    dst.fill(0.0);
                     axpy_rows(&outs, d, w, wi, dst);
                     for (o, &x) in dst.iter_mut().zip(*hi) {
                         *o *= act_grad(act, x);
@@ -635,21 +650,20 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
                 weights();
                 inputs();
             }
-            dz = next;
+            bufs.swap(0, 1);
             continue;
         }
         // Hidden → hidden (Wᵀ stored: input k's weights contiguous). Four
         // quarters: the weight gradient's rows k and the input gradient's
         // samples, each in halves, so both cores get equal work.
         let (w, gw) = (lin.w.as_slice(), lin.gw.as_mut_slice());
-        let mut next = vec![0.0; m * wi];
+        next.resize(m * wi, 0.0);
         if worth_splitting(m * wi * wo) {
             let (kh, ih) = (wi / 2, m / 2);
             let (gw_lo, gw_hi) = gw.split_at_mut(kh * wo);
             let (n_lo, n_hi) = next.split_at_mut(ih * wi);
             let (dz_lo, dz_hi) = dz.split_at(ih * wo);
             let (h_lo, h_hi) = hs.split_at(ih);
-            let dz = &dz;
             rayon::join(
                 || {
                     rayon::join(
@@ -665,10 +679,10 @@ fn backward_rows(net: &mut Mlp, rows: &[F], stride: usize, uniq: &[usize], g: Ve
                 },
             );
         } else {
-            weight_grad(0, wo, &hs, &dz, gw);
-            input_grad(wo, act, &hs, w, &dz, &mut next);
+            weight_grad(0, wo, &hs, dz, gw);
+            input_grad(wo, act, &hs, w, dz, next);
         }
-        dz = next;
+        bufs.swap(0, 1);
     }
 }
 
@@ -705,7 +719,8 @@ fn weight_grad(k0: usize, wo: usize, hs: &[&[F]], dz: &[F], gw: &mut [F]) {
 }
 
 /// dz_prev_i[k] = f'(h_i[k]) · (W[k, :] · dz_i), only where f' ≠ 0 (`w`:
-/// input k's weights contiguous), into `next` (zeroed, a row per sample).
+/// input k's weights contiguous), into `next` (a row per sample, all of it
+/// written).
 fn input_grad(wo: usize, act: Activation, hs: &[&[F]], w: &[F], dz: &[F], next: &mut [F]) {
     let wi = hs.first().map_or(0, |h| h.len());
     let mut ks = vec![0u32; wi];
@@ -721,6 +736,7 @@ fn input_grad(wo: usize, act: Activation, hs: &[&[F]], w: &[F], dz: &[F], next: 
             n += usize::from(act_grad(act, h) != 0.0);
         }
         dot_rows(&ks[..n], w, wo, dzi, &mut d[..n]);
+        dst.fill(0.0);
         for (&k, &v) in ks[..n].iter().zip(&d[..n]) {
             dst[k as usize] = v * act_grad(act, hi[k as usize]);
         }
