@@ -82,16 +82,22 @@ pub fn sample_rollout(
     rng: &mut Rng,
 ) -> (Rollout, Duration) {
     let t = Instant::now();
-    let before = policy.forward_time;
     // Only inside the pool, where a join is cheap; elsewhere the update
     // computes the companion's rows itself.
     if !crate::nn::in_pool() {
         companion = None;
     }
-    let ro = collect(env, steps, rng, |s, _| match companion.as_deref_mut() {
-        Some(c) => rayon::join(|| policy.probs(s), || c.prefetch(s)).0,
-        None => policy.probs(s),
+    // Wall time of the forward passes, whether the two nets' ran side by
+    // side or (a one-thread pool) one after the other.
+    let mut forward = Duration::ZERO;
+    let ro = collect(env, steps, rng, |s, _| {
+        let f = Instant::now();
+        let p = match companion.as_deref_mut() {
+            Some(c) => rayon::join(|| policy.probs(s), || c.prefetch(s)).0,
+            None => policy.probs(s),
+        };
+        forward += f.elapsed();
+        p
     });
-    let forward = policy.forward_time - before;
     (ro, t.elapsed().saturating_sub(forward))
 }
