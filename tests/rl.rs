@@ -418,6 +418,11 @@ fn state_net_matches_the_batch_mlp() {
                         g.iter().zip(lp.iter()).all(|(&a, &b)| tol(a, b)),
                         "{act:?} {hidden:?}"
                     );
+                    for (i, p) in net.probs(&states).iter().enumerate() {
+                        for (j, &p) in p.iter().enumerate() {
+                            assert!(tol(p, lp[(i, j)].exp()), "{act:?} {hidden:?} probs");
+                        }
+                    }
                     net.outputs().clone()
                 } else {
                     let v = net.values(&states);

@@ -41,12 +41,17 @@ pub fn pg_entropy_grad(
     }
     let inv = 1.0 / b as F;
     let (mut loss, mut ent) = (0.0, 0.0);
+    // Each row's probabilities, exponentiated once for the entropy and the
+    // gradient both (the same values `entropy` computes).
+    let mut p = vec![0.0; k];
     for i in 0..b {
-        let h = entropy(logp, i);
+        for (j, p) in p.iter_mut().enumerate() {
+            *p = logp[(i, j)].exp();
+        }
+        let h: F = (0..k).map(|j| -p[j] * logp[(i, j)]).sum();
         ent += h;
         loss -= weights[i] * logp[(i, actions[i])];
-        for j in 0..k {
-            let p = logp[(i, j)].exp();
+        for (j, &p) in p.iter().enumerate() {
             let ind = if j == actions[i] { 1.0 } else { 0.0 };
             dlogits[(i, j)] = inv * (-weights[i] * (ind - p) + beta * p * (logp[(i, j)] + h));
         }

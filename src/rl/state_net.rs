@@ -39,7 +39,7 @@ pub struct StateNet {
     /// Weight version; a state's cached row is valid when its stamp equals it.
     version: u64,
     stamp: Vec<u64>,
-    /// Per state: [h_0 | h_1 | … | outputs | log-softmax of outputs].
+    /// Per state: [h_0 | h_1 | … | outputs | log-softmax | softmax].
     rows: Vec<F>,
     stride: usize,
     /// Full-table matrices for [`Self::log_probs`] (version `tables_at`).
@@ -82,7 +82,7 @@ fn layout(net: &Mlp) -> (Vec<usize>, usize, usize) {
         off += dims(lin, transposed(l, n)).1;
     }
     let out = off;
-    (hid, out, out + 2 * out_dim(net))
+    (hid, out, out + 3 * out_dim(net))
 }
 
 /// Number of outputs of a storage-layout net.
@@ -273,17 +273,18 @@ impl StateNet {
     /// Log-probabilities of state `s` (policy nets; the row must be cached).
     fn logp_row(&self, s: usize) -> &[F] {
         let n = self.n_out();
-        &self.row(s)[self.stride - n..]
+        &self.row(s)[self.stride - 2 * n..self.stride - n]
     }
 
     /// Action probabilities of each of `states` (policy nets).
     pub fn probs(&mut self, states: &[usize]) -> Vec<[F; 5]> {
         self.ensure(states);
+        let n = self.n_out();
         states
             .iter()
             .map(|&s| {
-                let lp = self.logp_row(s);
-                std::array::from_fn(|a| lp[a].exp())
+                let p = &self.row(s)[self.stride - n..];
+                std::array::from_fn(|a| p[a])
             })
             .collect()
     }
@@ -305,7 +306,7 @@ impl StateNet {
     pub fn outputs_of(&mut self, states: &[usize]) -> Mat {
         self.ensure(states);
         let n = self.n_out();
-        let at = self.stride - 2 * n;
+        let at = self.stride - 3 * n;
         Mat::from_fn(states.len(), n, |i, j| self.row(states[i])[at + j])
     }
 
@@ -313,7 +314,7 @@ impl StateNet {
     pub fn values(&mut self, states: &[usize]) -> Vec<F> {
         self.ensure(states);
         let n = self.n_out();
-        let at = self.stride - 2 * n;
+        let at = self.stride - 3 * n;
         states.iter().map(|&s| self.row(s)[at]).collect()
     }
 
@@ -329,7 +330,7 @@ impl StateNet {
         let all: Vec<usize> = (0..self.n_states).collect();
         self.ensure(&all);
         let n = self.n_out();
-        let (at, lp_at) = (self.stride - 2 * n, self.stride - n);
+        let (at, lp_at) = (self.stride - 3 * n, self.stride - 2 * n);
         self.outs = Mat::from_fn(self.n_states, n, |s, j| self.row(s)[at + j]);
         self.logp = Mat::from_fn(self.n_states, n, |s, j| self.row(s)[lp_at + j]);
         self.tables_at = self.version;
@@ -545,15 +546,21 @@ fn forward_row(mlp: &Mlp, s: usize, row: &mut [F], sc: &mut Scratch) {
             *o += b;
         }
     }
-    let (outs, logp) = row[out_at..].split_at_mut(n_out);
+    let (outs, rest) = row[out_at..].split_at_mut(n_out);
+    let (logp, probs) = rest.split_at_mut(n_out);
     if n_out > 1 {
         let m = outs.iter().copied().fold(F::NEG_INFINITY, F::max);
         let lse = outs.iter().map(|v| (v - m).exp()).sum::<F>().ln() + m;
         for (l, &o) in logp.iter_mut().zip(outs.iter()) {
             *l = o - lse;
         }
+        // Once per state here, not once per env step in the rollout.
+        for (p, &l) in probs.iter_mut().zip(logp.iter()) {
+            *p = l.exp();
+        }
     } else {
         logp.copy_from_slice(outs);
+        probs.copy_from_slice(outs);
     }
 }
 
