@@ -18,13 +18,6 @@ pub fn log_softmax(logits: &Mat, out: &mut Mat) {
     }
 }
 
-/// Entropy of each row of a log-probability matrix.
-pub fn entropy(logp: &Mat, i: usize) -> F {
-    (0..logp.ncols())
-        .map(|j| -logp[(i, j)].exp() * logp[(i, j)])
-        .sum()
-}
-
 /// Gradient w.r.t. logits of
 /// L = (1/B) Σ_i [ −w_i log π(a_i|s_i) − β H(π(·|s_i)) ].
 /// Returns (policy loss, mean entropy).
@@ -41,20 +34,38 @@ pub fn pg_entropy_grad(
     }
     let inv = 1.0 / b as F;
     let (mut loss, mut ent) = (0.0, 0.0);
-    // Each row's probabilities, exponentiated once for the entropy and the
-    // gradient both (the same values `entropy` computes).
-    let mut p = vec![0.0; k];
+    let (mut lp, mut p, mut d) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
     for i in 0..b {
-        for (j, p) in p.iter_mut().enumerate() {
-            *p = logp[(i, j)].exp();
+        for j in 0..k {
+            lp[j] = logp[(i, j)];
+            p[j] = lp[j].exp();
         }
-        let h: F = (0..k).map(|j| -p[j] * logp[(i, j)]).sum();
+        let (l, h) = pg_entropy_row(&lp, &p, actions[i], weights[i], beta, inv, &mut d);
+        loss += l;
         ent += h;
-        loss -= weights[i] * logp[(i, actions[i])];
-        for (j, &p) in p.iter().enumerate() {
-            let ind = if j == actions[i] { 1.0 } else { 0.0 };
-            dlogits[(i, j)] = inv * (-weights[i] * (ind - p) + beta * p * (logp[(i, j)] + h));
+        for (j, &d) in d.iter().enumerate() {
+            dlogits[(i, j)] = d;
         }
     }
     (loss * inv, ent * inv)
+}
+
+/// One row of [`pg_entropy_grad`], from the row's log-probabilities and
+/// probabilities (callers that keep both skip the exponentials): writes
+/// dL/dlogits into `d`, returns (−w log π(a), H).
+pub fn pg_entropy_row(
+    logp: &[F],
+    p: &[F],
+    action: usize,
+    weight: F,
+    beta: F,
+    inv: F,
+    d: &mut [F],
+) -> (F, F) {
+    let h: F = p.iter().zip(logp).map(|(&p, &l)| -p * l).sum();
+    for (j, ((d, &p), &l)) in d.iter_mut().zip(p).zip(logp).enumerate() {
+        let ind = if j == action { 1.0 } else { 0.0 };
+        *d = inv * (-weight * (ind - p) + beta * p * (l + h));
+    }
+    (-weight * logp[action], h)
 }

@@ -8,7 +8,7 @@
 //! computation; the row kernels ([`crate::nn::rows`]) also skip the zeros a
 //! ReLU leaves, which a dense gemm cannot.
 
-use crate::nn::categorical::pg_entropy_grad;
+use crate::nn::categorical::pg_entropy_row;
 use crate::nn::rows::{axpy_rows, dot_rows};
 use crate::nn::{
     clip_grad_norm, Activation, Adam, Linear, Mat, Mlp, ParamError, Params, Rng, Shapes, F,
@@ -395,11 +395,24 @@ impl StateNet {
         weights: &[F],
         beta: F,
     ) -> (F, F) {
-        let logp = self.log_probs_of(obs);
-        let mut dlogits = Mat::zeros(obs.len(), 5);
-        let out = pg_entropy_grad(&logp, actions, weights, beta, &mut dlogits);
+        // Straight from each state's cached log-softmax and softmax.
+        self.ensure(obs);
+        let (b, n) = (obs.len(), self.n_out());
+        let inv = 1.0 / b as F;
+        let mut dlogits = Mat::zeros(b, n);
+        let (mut loss, mut ent) = (0.0, 0.0);
+        let mut d = vec![0.0; n];
+        for (i, &s) in obs.iter().enumerate() {
+            let (logp, p) = self.row(s)[self.stride - 2 * n..].split_at(n);
+            let (l, h) = pg_entropy_row(logp, p, actions[i], weights[i], beta, inv, &mut d);
+            loss += l;
+            ent += h;
+            for (j, &d) in d.iter().enumerate() {
+                dlogits[(i, j)] = d;
+            }
+        }
         self.backward(obs, &dlogits);
-        out
+        (loss * inv, ent * inv)
     }
 
     /// Value-regression backward for L = mean ½(V(s) − target)²; returns L.
