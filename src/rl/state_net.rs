@@ -57,6 +57,15 @@ pub struct StateNet {
     pub backward_time: Duration,
 }
 
+/// The fields after a state's hidden activations, in row order (see
+/// [`StateNet::rows`]).
+#[derive(Clone, Copy)]
+enum Tail {
+    Outputs = 0,
+    LogProbs = 1,
+    Probs = 2,
+}
+
 /// Whether layer `l` of `n` is stored transposed (see [`StateNet::net`]).
 fn transposed(l: usize, n: usize) -> bool {
     l == 0 || l + 1 < n
@@ -270,20 +279,20 @@ impl StateNet {
         &self.rows[s * self.stride..(s + 1) * self.stride]
     }
 
-    /// Log-probabilities of state `s` (policy nets; the row must be cached).
-    fn logp_row(&self, s: usize) -> &[F] {
+    /// One field of state `s`'s cached row tail (the row must be cached).
+    fn tail(&self, s: usize, field: Tail) -> &[F] {
         let n = self.n_out();
-        &self.row(s)[self.stride - 2 * n..self.stride - n]
+        let at = self.stride - (3 - field as usize) * n;
+        &self.row(s)[at..at + n]
     }
 
     /// Action probabilities of each of `states` (policy nets).
     pub fn probs(&mut self, states: &[usize]) -> Vec<[F; 5]> {
         self.ensure(states);
-        let n = self.n_out();
         states
             .iter()
             .map(|&s| {
-                let p = &self.row(s)[self.stride - n..];
+                let p = self.tail(s, Tail::Probs);
                 std::array::from_fn(|a| p[a])
             })
             .collect()
@@ -293,7 +302,9 @@ impl StateNet {
     pub fn log_probs_of(&mut self, states: &[usize]) -> Mat {
         self.ensure(states);
         let n = self.n_out();
-        Mat::from_fn(states.len(), n, |i, j| self.logp_row(states[i])[j])
+        Mat::from_fn(states.len(), n, |i, j| {
+            self.tail(states[i], Tail::LogProbs)[j]
+        })
     }
 
     /// Action probabilities for every state (policy nets).
@@ -306,16 +317,18 @@ impl StateNet {
     pub fn outputs_of(&mut self, states: &[usize]) -> Mat {
         self.ensure(states);
         let n = self.n_out();
-        let at = self.stride - 3 * n;
-        Mat::from_fn(states.len(), n, |i, j| self.row(states[i])[at + j])
+        Mat::from_fn(states.len(), n, |i, j| {
+            self.tail(states[i], Tail::Outputs)[j]
+        })
     }
 
     /// Scalar outputs (value nets) of each of `states`.
     pub fn values(&mut self, states: &[usize]) -> Vec<F> {
         self.ensure(states);
-        let n = self.n_out();
-        let at = self.stride - 3 * n;
-        states.iter().map(|&s| self.row(s)[at]).collect()
+        states
+            .iter()
+            .map(|&s| self.tail(s, Tail::Outputs)[0])
+            .collect()
     }
 
     /// Scalar output (value nets) of one state.
@@ -330,9 +343,8 @@ impl StateNet {
         let all: Vec<usize> = (0..self.n_states).collect();
         self.ensure(&all);
         let n = self.n_out();
-        let (at, lp_at) = (self.stride - 3 * n, self.stride - 2 * n);
-        self.outs = Mat::from_fn(self.n_states, n, |s, j| self.row(s)[at + j]);
-        self.logp = Mat::from_fn(self.n_states, n, |s, j| self.row(s)[lp_at + j]);
+        self.outs = Mat::from_fn(self.n_states, n, |s, j| self.tail(s, Tail::Outputs)[j]);
+        self.logp = Mat::from_fn(self.n_states, n, |s, j| self.tail(s, Tail::LogProbs)[j]);
         self.tables_at = self.version;
     }
 
@@ -403,7 +415,7 @@ impl StateNet {
         let (mut loss, mut ent) = (0.0, 0.0);
         let mut d = vec![0.0; n];
         for (i, &s) in obs.iter().enumerate() {
-            let (logp, p) = self.row(s)[self.stride - 2 * n..].split_at(n);
+            let (logp, p) = (self.tail(s, Tail::LogProbs), self.tail(s, Tail::Probs));
             let (l, h) = pg_entropy_row(logp, p, actions[i], weights[i], beta, inv, &mut d);
             loss += l;
             ent += h;
