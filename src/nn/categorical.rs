@@ -29,43 +29,41 @@ pub fn pg_entropy_grad(
     dlogits: &mut Mat,
 ) -> (F, F) {
     let (b, k) = logp.shape();
+    pg_entropy_grad_by(b, k, actions, weights, beta, dlogits, |i, lp, p| {
+        for j in 0..k {
+            lp[j] = logp[(i, j)];
+            p[j] = lp[j].exp();
+        }
+    })
+}
+
+/// [`pg_entropy_grad`] for `b` samples of `k` actions whose rows
+/// `row(i, logp, p)` fills with log-probabilities and probabilities (callers
+/// that keep both skip the exponentials).
+pub fn pg_entropy_grad_by(
+    b: usize,
+    k: usize,
+    actions: &[usize],
+    weights: &[F],
+    beta: F,
+    dlogits: &mut Mat,
+    mut row: impl FnMut(usize, &mut [F], &mut [F]),
+) -> (F, F) {
     if dlogits.shape() != (b, k) {
         *dlogits = Mat::zeros(b, k);
     }
     let inv = 1.0 / b as F;
     let (mut loss, mut ent) = (0.0, 0.0);
-    let (mut lp, mut p, mut d) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+    let (mut lp, mut p) = (vec![0.0; k], vec![0.0; k]);
     for i in 0..b {
-        for j in 0..k {
-            lp[j] = logp[(i, j)];
-            p[j] = lp[j].exp();
-        }
-        let (l, h) = pg_entropy_row(&lp, &p, actions[i], weights[i], beta, inv, &mut d);
-        loss += l;
+        row(i, &mut lp, &mut p);
+        let h: F = p.iter().zip(&lp).map(|(&p, &l)| -p * l).sum();
         ent += h;
-        for (j, &d) in d.iter().enumerate() {
-            dlogits[(i, j)] = d;
+        loss -= weights[i] * lp[actions[i]];
+        for (j, (&p, &l)) in p.iter().zip(&lp).enumerate() {
+            let ind = if j == actions[i] { 1.0 } else { 0.0 };
+            dlogits[(i, j)] = inv * (-weights[i] * (ind - p) + beta * p * (l + h));
         }
     }
     (loss * inv, ent * inv)
-}
-
-/// One row of [`pg_entropy_grad`], from the row's log-probabilities and
-/// probabilities (callers that keep both skip the exponentials): writes
-/// dL/dlogits into `d`, returns (−w log π(a), H).
-pub fn pg_entropy_row(
-    logp: &[F],
-    p: &[F],
-    action: usize,
-    weight: F,
-    beta: F,
-    inv: F,
-    d: &mut [F],
-) -> (F, F) {
-    let h: F = p.iter().zip(logp).map(|(&p, &l)| -p * l).sum();
-    for (j, ((d, &p), &l)) in d.iter_mut().zip(p).zip(logp).enumerate() {
-        let ind = if j == action { 1.0 } else { 0.0 };
-        *d = inv * (-weight * (ind - p) + beta * p * (l + h));
-    }
-    (-weight * logp[action], h)
 }

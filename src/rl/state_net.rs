@@ -8,7 +8,7 @@
 //! computation; the row kernels ([`crate::nn::rows`]) also skip the zeros a
 //! ReLU leaves, which a dense gemm cannot.
 
-use crate::nn::categorical::pg_entropy_row;
+use crate::nn::categorical::pg_entropy_grad_by;
 use crate::nn::rows::{axpy_rows, dot_rows};
 use crate::nn::{
     clip_grad_norm, Activation, Adam, Linear, Mat, Mlp, ParamError, Params, Rng, Shapes, F,
@@ -409,22 +409,21 @@ impl StateNet {
     ) -> (F, F) {
         // Straight from each state's cached log-softmax and softmax.
         self.ensure(obs);
-        let (b, n) = (obs.len(), self.n_out());
-        let inv = 1.0 / b as F;
-        let mut dlogits = Mat::zeros(b, n);
-        let (mut loss, mut ent) = (0.0, 0.0);
-        let mut d = vec![0.0; n];
-        for (i, &s) in obs.iter().enumerate() {
-            let (logp, p) = (self.tail(s, Tail::LogProbs), self.tail(s, Tail::Probs));
-            let (l, h) = pg_entropy_row(logp, p, actions[i], weights[i], beta, inv, &mut d);
-            loss += l;
-            ent += h;
-            for (j, &d) in d.iter().enumerate() {
-                dlogits[(i, j)] = d;
-            }
-        }
+        let mut dlogits = Mat::zeros(0, 0);
+        let out = pg_entropy_grad_by(
+            obs.len(),
+            self.n_out(),
+            actions,
+            weights,
+            beta,
+            &mut dlogits,
+            |i, lp, p| {
+                lp.copy_from_slice(self.tail(obs[i], Tail::LogProbs));
+                p.copy_from_slice(self.tail(obs[i], Tail::Probs));
+            },
+        );
         self.backward(obs, &dlogits);
-        (loss * inv, ent * inv)
+        out
     }
 
     /// Value-regression backward for L = mean ½(V(s) − target)²; returns L.
