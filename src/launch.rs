@@ -32,6 +32,13 @@ pub enum LaunchError {
     },
     #[error(transparent)]
     Params(#[from] ParamsError),
+    /// A well-formed file that cannot run (checked before anything starts).
+    #[error("{file}: {key}: {message}")]
+    Invalid {
+        file: String,
+        key: String,
+        message: String,
+    },
 }
 
 /// A `param:` entry.
@@ -67,10 +74,17 @@ pub struct NodeEntry {
     /// Seconds before a respawn.
     #[serde(default = "one")]
     pub respawn_delay: f64,
+    /// Respawns allowed before the node's death fails the run.
+    #[serde(default = "five")]
+    pub respawn_max: u32,
 }
 
 fn one() -> f64 {
     1.0
+}
+
+fn five() -> u32 {
+    5
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -109,6 +123,7 @@ pub struct PlannedNode {
     pub params_yaml: String,
     pub respawn: bool,
     pub respawn_delay: f64,
+    pub respawn_max: u32,
 }
 
 #[derive(Debug, Clone)]
@@ -173,6 +188,21 @@ pub fn plan_text(
     let run_dir = run_dir
         .map(Path::to_path_buf)
         .unwrap_or_else(|| Path::new(&lf.runs_dir).join(&lf.run_id));
+    // The run's graph (name → kind), given to every node.
+    let mut graph = serde_yaml::Mapping::new();
+    for (i, item) in lf.launch.iter().enumerate() {
+        let n = &item.node;
+        if let Some(kind) = NodeKind::parse(&n.exec) {
+            let name = n.name.clone().unwrap_or_else(|| n.exec.clone());
+            if graph.insert(name.as_str().into(), kind.name().into()).is_some() {
+                return Err(LaunchError::Node {
+                    file: file.to_string(),
+                    index: i,
+                    message: format!("node name {name:?} is used twice"),
+                });
+            }
+        }
+    }
     let mut nodes = Vec::new();
     let mut names = std::collections::BTreeSet::new();
     for (i, item) in lf.launch.iter().enumerate() {
@@ -229,6 +259,8 @@ pub fn plan_text(
         }
         all.insert("run_id".into(), lf.run_id.clone().into());
         all.insert("run_dir".into(), run_dir.display().to_string().into());
+        all.insert("nodes".into(), serde_yaml::Value::Mapping(graph.clone()));
+        all.insert("supervised".into(), true.into());
         all.insert(
             "transport".into(),
             serde_yaml::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
@@ -251,17 +283,149 @@ pub fn plan_text(
             params_yaml,
             respawn: n.respawn,
             respawn_delay: n.respawn_delay.max(0.0),
+            respawn_max: n.respawn_max,
         });
     }
-    if !nodes.iter().any(|n| n.kind == NodeKind::Learner) {
-        return Err(LaunchError::Parse {
-            file: file.to_string(),
-            message: "a run needs a learner node".into(),
-        });
-    }
-    Ok(Plan {
+    let plan = Plan {
         file: lf,
         run_dir,
         nodes,
-    })
+    };
+    validate(&plan, file)?;
+    Ok(plan)
+}
+
+/// Whether `s` is a plain name: letters, digits, `_`, `-`, `.`, not `.`
+/// or `..` (run ids name folders).
+pub fn plain_name(s: &str) -> bool {
+    !s.is_empty()
+        && s != "."
+        && s != ".."
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+}
+
+/// What must hold before any node starts: a file that fails here is
+/// refused with the key and what was expected.
+pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
+    let bad = |key: &str, message: String| LaunchError::Invalid {
+        file: file.to_string(),
+        key: key.to_string(),
+        message,
+    };
+    if !plain_name(&plan.file.run_id) {
+        return Err(bad(
+            "run_id",
+            format!(
+                "{:?} must be a plain name (letters, digits, `_`, `-`, `.`; no `/`, not `..`)",
+                plan.file.run_id
+            ),
+        ));
+    }
+    for kind in [
+        NodeKind::Learner,
+        NodeKind::Env,
+        NodeKind::Reward,
+        NodeKind::Evaluator,
+    ] {
+        let n = plan.nodes.iter().filter(|n| n.kind == kind).count();
+        if n == 0 {
+            return Err(bad(
+                "launch",
+                format!("a run needs a {} node (exec: {})", kind.name(), kind.name()),
+            ));
+        }
+        if n > 1 && kind != NodeKind::Env {
+            return Err(bad(
+                "launch",
+                format!("a run has exactly one {} node, this file has {n}", kind.name()),
+            ));
+        }
+    }
+    // Every node must see the same run.
+    let first = &plan.nodes[0];
+    for n in &plan.nodes[1..] {
+        if n.params.run != first.params.run {
+            let a = serde_json::to_value(&first.params.run).unwrap_or_default();
+            let b = serde_json::to_value(&n.params.run).unwrap_or_default();
+            let key = match (a.as_object(), b.as_object()) {
+                (Some(a), Some(b)) => a
+                    .iter()
+                    .find(|(k, v)| b.get(*k) != Some(v))
+                    .map(|(k, _)| k.clone())
+                    .unwrap_or_default(),
+                _ => String::new(),
+            };
+            return Err(bad(
+                &key,
+                format!(
+                    "node {} has a different value than node {}: run parameters must be the same for every node (set them in `/**`)",
+                    n.name, first.name
+                ),
+            ));
+        }
+    }
+    let run = &first.params.run;
+    let map = crate::gridworld::GridMap::load(&run.map).map_err(|e| bad("map", e.to_string()))?;
+    if !(0.0..=1.0).contains(&run.slip) || run.slip.is_nan() {
+        return Err(bad("slip", format!("expected a probability in [0, 1], got {}", run.slip)));
+    }
+    let world = crate::gridworld::Gridworld::new(map, run.slip).map_err(|e| bad("slip", e.to_string()))?;
+    let [r, c] = run.goal;
+    if world.state_of(r, c).is_none() {
+        return Err(bad(
+            "goal",
+            format!(
+                "[{r}, {c}] is not a free cell of map {} ({} rows × {} columns)",
+                run.map, world.map.rows, world.map.cols
+            ),
+        ));
+    }
+    if !(run.lambda > 0.0 && run.lambda <= 1.0) {
+        return Err(bad("lambda", format!("expected a value in (0, 1], got {}", run.lambda)));
+    }
+    if run.h == 0 {
+        return Err(bad("H", "expected a horizon ≥ 1".into()));
+    }
+    if let crate::experiment::config::Empowerment::Horizon(0) = run.empowerment {
+        return Err(bad("empowerment", "expected `discounted` or a horizon ≥ 1".into()));
+    }
+    for (i, p) in run.phases.iter().enumerate() {
+        if p.steps == 0 {
+            return Err(bad(&format!("phases[{i}].steps"), "expected ≥ 1".into()));
+        }
+    }
+    if run.eval_every == 0 || run.eval_episodes == 0 {
+        return Err(bad("eval_every", "eval_every and eval_episodes must be ≥ 1".into()));
+    }
+    let envs: Vec<&PlannedNode> = plan.nodes.iter().filter(|n| n.kind == NodeKind::Env).collect();
+    if envs.len() != run.num_workers {
+        return Err(bad(
+            "num_workers",
+            format!(
+                "is {} but the file launches {} env node(s) ({})",
+                run.num_workers,
+                envs.len(),
+                envs.iter().map(|n| n.name.as_str()).collect::<Vec<_>>().join(", ")
+            ),
+        ));
+    }
+    let mut ids = std::collections::BTreeMap::new();
+    for n in &envs {
+        let id = n.params.node.worker_id;
+        if let Some(other) = ids.insert(id, n.name.clone()) {
+            return Err(bad(
+                "worker_id",
+                format!("{id} is used by both {other} and {} (each env node needs its own)", n.name),
+            ));
+        }
+    }
+    if run.algorithm.random_goals() {
+        let cnn = match run.algorithm {
+            crate::experiment::config::Algorithm::Ppo => &run.ppo.cnn,
+            _ => &run.dqn.cnn,
+        };
+        cnn.layers_for(&world).map_err(|e| bad("cnn", e))?;
+    }
+    Ok(())
 }

@@ -22,7 +22,17 @@ fn main() {
     keep_large_allocations();
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
+        match e.downcast_ref::<cli::Exit>() {
+            Some(x) => {
+                if !x.message.is_empty() {
+                    eprintln!("error: {}", x.message);
+                }
+                std::process::exit(x.code);
+            }
+            None => {
+                eprintln!("error: {e:#}");
+                std::process::exit(1);
+            }
+        }
     }
 }

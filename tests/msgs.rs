@@ -16,6 +16,7 @@ fn weights() -> PolicyWeights {
         phase_env_steps: 6,
         algorithm: "ab".into(),
         phase: String::new(),
+        evaluate: true,
         shapes: vec![LayerShape { rows: 2, cols: 3 }],
         data: vec![1.0, -2.0],
         checksum: 0x0102_0304_0506_0708,
@@ -40,7 +41,8 @@ fn policy_weights_bytes_match_hand_derived_cdr() {
         3, 0, 0, 0, b'a', b'b', 0,          // 56 algorithm
         0,                                  // 63 pad
         1, 0, 0, 0, 0,                      // 64 phase ""
-        0, 0, 0,                            // 69 pad
+        1,                                  // 69 evaluate
+        0, 0,                               // 70 pad
         1, 0, 0, 0,                         // 72 shapes: 1 element
         2, 0, 0, 0, 3, 0, 0, 0,             // 76 rows, cols
         2, 0, 0, 0,                         // 84 data: 2 floats
@@ -236,4 +238,69 @@ fn structs_match_the_msg_files() {
         PolicyWeights::dds_type(),
         "empower_msgs::msg::dds_::PolicyWeights_"
     );
+}
+
+/// Python 3 keywords (incl. soft ones the generators reject) and C++
+/// keywords / alternative tokens: a field named like one breaks the stock
+/// rosidl generators (`self.lambda = …` is a SyntaxError).
+const KEYWORDS: &[&str] = &[
+    // Python
+    "False", "None", "True", "and", "as", "assert", "async", "await", "break", "class",
+    "continue", "def", "del", "elif", "else", "except", "finally", "for", "from", "global",
+    "if", "import", "in", "is", "lambda", "nonlocal", "not", "or", "pass", "raise", "return",
+    "try", "while", "with", "yield", "match", "case", "print", "exec",
+    // C++
+    "alignas", "alignof", "and_eq", "asm", "auto", "bitand", "bitor", "bool", "catch", "char",
+    "char8_t", "char16_t", "char32_t", "compl", "concept", "const", "consteval", "constexpr",
+    "constinit", "const_cast", "co_await", "co_return", "co_yield", "decltype", "default",
+    "delete", "do", "double", "dynamic_cast", "enum", "explicit", "export", "extern", "float",
+    "friend", "goto", "inline", "int", "long", "mutable", "namespace", "new", "noexcept",
+    "not_eq", "nullptr", "operator", "or_eq", "private", "protected", "public", "register",
+    "reinterpret_cast", "requires", "short", "signed", "sizeof", "static", "static_assert",
+    "static_cast", "struct", "switch", "template", "this", "thread_local", "throw", "typedef",
+    "typeid", "typename", "union", "unsigned", "using", "virtual", "void", "volatile",
+    "wchar_t", "xor", "xor_eq",
+];
+
+/// Every field and constant of every `.msg` file in `msg/msg/` is
+/// snake_case (constants UPPER_CASE) and no keyword of Python or C++.
+#[test]
+fn no_msg_field_is_a_keyword() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/msg/msg");
+    let mut checked = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().is_none_or(|x| x != "msg") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        for line in text.lines() {
+            let line = line.split('#').next().unwrap().trim();
+            let Some(name) = line.split_whitespace().nth(1) else {
+                continue;
+            };
+            let (name, constant) = match name.split_once('=') {
+                Some((n, _)) => (n, true),
+                None => (name, false),
+            };
+            assert!(
+                !KEYWORDS.contains(&name) && !KEYWORDS.contains(&name.to_lowercase().as_str()),
+                "{}: field `{name}` is a Python or C++ keyword",
+                path.display()
+            );
+            let ok = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+                && name.chars().all(|c| {
+                    c == '_'
+                        || c.is_ascii_digit()
+                        || if constant {
+                            c.is_ascii_uppercase()
+                        } else {
+                            c.is_ascii_lowercase()
+                        }
+                });
+            assert!(ok, "{}: `{name}` is not snake_case", path.display());
+            checked += 1;
+        }
+    }
+    assert!(checked > 50, "read the .msg files ({checked} names)");
 }

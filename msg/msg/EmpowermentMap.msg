@@ -8,10 +8,12 @@ string map_name
 float64 slip
 # "bits" or "nats".
 string units
-# KIND_N_STEP (horizon = n) or KIND_DISCOUNTED (horizon = H, with lambda).
+# KIND_N_STEP (horizon = n) or KIND_DISCOUNTED (horizon = H, with discount).
 uint8 kind
 uint32 horizon
-float64 lambda
+# The lambda of discounted empowerment, sum over k of lambda^k E_(k+1)
+# ("lambda" itself is a Python keyword, so the field is named discount).
+float64 discount
 # Free cells in state order.
 uint32[] cell_rows
 uint32[] cell_cols

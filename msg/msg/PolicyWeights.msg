@@ -8,8 +8,11 @@ uint64 env_steps
 uint64 phase_env_steps
 # "reinforce", "actor_critic", "ppo", ...
 string algorithm
-# "pretrain" or "finetune".
+# "pretrain", "finetune", ...; "done" ends the run (no shapes, no data).
 string phase
+# The learner asks for an evaluation of these weights (an evaluation point
+# of the phase); the evaluator answers with an EvalResult of this version.
+bool evaluate
 # Architecture: one shape per tensor, in order; data is their concatenation.
 LayerShape[] shapes
 float32[] data

@@ -5,7 +5,6 @@
 //! seconds, so a killed recorder leaves a file readable up to its last
 //! complete chunk; the reader reports where such a file ends.
 
-use crate::msgs::{Cdr, CdrReader, MsgHeader};
 use crate::transport::topics::Topic;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -60,16 +59,43 @@ fn io_err(path: &str, e: impl std::fmt::Display) -> BagError {
 
 impl BagWriter {
     /// A bag for these topics; `schemas` maps ROS types to schema text.
+    /// Replaces a file of that name (tools that write a new bag on request);
+    /// a recorder uses [`Self::create_new`].
     pub fn create(
         path: &Path,
         topics: &[Topic],
         schemas: &[(String, String)],
     ) -> Result<BagWriter, BagError> {
+        Self::open(path, topics, schemas, false)
+    }
+
+    /// As [`Self::create`], but refuses to replace an existing file: a
+    /// recording is never destroyed by another.
+    pub fn create_new(
+        path: &Path,
+        topics: &[Topic],
+        schemas: &[(String, String)],
+    ) -> Result<BagWriter, BagError> {
+        Self::open(path, topics, schemas, true)
+    }
+
+    fn open(
+        path: &Path,
+        topics: &[Topic],
+        schemas: &[(String, String)],
+        new: bool,
+    ) -> Result<BagWriter, BagError> {
         let p = path.display().to_string();
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| io_err(&p, e))?;
         }
-        let file = File::create(path).map_err(|e| io_err(&p, e))?;
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .create_new(new)
+            .truncate(!new)
+            .open(path)
+            .map_err(|e| io_err(&p, e))?;
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // Level 1: a live recorder must stay cheap (~2x faster than 3).
@@ -227,11 +253,7 @@ pub fn read_bag(path: &Path) -> Result<(Vec<BagMessage>, Option<String>), BagErr
     Ok((out, truncated))
 }
 
-/// The header every empower message starts with.
-pub fn peek_header(data: &[u8]) -> Option<MsgHeader> {
-    let mut r = CdrReader::new(data, "message").ok()?;
-    MsgHeader::read(&mut r).ok()
-}
+pub use crate::transport::typed::peek_header;
 
 /// Per-topic figures of a bag.
 #[derive(Debug, Clone, Default, PartialEq)]

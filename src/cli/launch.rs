@@ -1,25 +1,34 @@
-//! `empower launch FILE`: starts every node of a launch file (processes,
-//! or threads for the `local` transport), shows one progress bar for the
-//! run, forwards Ctrl-C, respawns nodes marked `respawn: true`, and ends
-//! with a summary table and the learning-curve PNG.
+//! `empower launch FILE`: validates the launch file, refuses to reuse a run
+//! folder or a namespace that a live run holds, starts every node
+//! (processes, or threads for the `local` transport), supervises them
+//! (`nodes::supervisor`: respawn, fail fast, signals), shows one progress
+//! bar with the nodes' states, and ends with a summary table and the
+//! learning-curve PNG.
+//!
+//! The event loop is tokio's (current-thread): child exits, SIGINT /
+//! SIGTERM, timers, and the run's topics (read by a thread that waits on
+//! the transport and forwards what arrives).
 
 use anyhow::{Context, Result};
 use clap::Args;
 use empower::launch::{plan, Plan, PlannedNode};
-use empower::msgs::{EvalResult, TrainStats};
+use empower::msgs::{DiagnosticArray, EvalResult, TrainStats};
+use empower::nodes::learner::{resume_params, Checkpoints};
 use empower::nodes::params::TransportKind;
+use empower::nodes::runtime::{keys, NodeState, RunKey};
+use empower::nodes::supervisor::{Action, Event, Exit, Outcome, Spec, Supervisor};
 use empower::nodes::{self, make_transport, NodeCtx, NodeKind};
 use empower::plot::{line_chart, Series};
 use empower::transport::local::LocalTransport;
 use empower::transport::topics::Topics;
-use empower::transport::{Subscriber, Transport};
+use empower::transport::{Filter, Subscriber, Transport};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use tokio::sync::mpsc::{unbounded_channel, UnboundedSender};
 
 #[derive(Args, Debug)]
 pub struct LaunchArgs {
@@ -31,86 +40,421 @@ pub struct LaunchArgs {
     /// Run folder (default: <runs_dir>/<run_id> from the file).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
+    /// Continue the run in an existing run folder from its checkpoint (its
+    /// parameters must match the file's).
+    #[arg(long, conflicts_with = "overwrite")]
+    pub resume: bool,
+    /// Delete an existing run folder (bag, checkpoints, logs) and start over.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
-/// Where a node runs.
-enum Handle {
-    Process(Child),
-    Thread(std::thread::JoinHandle<Result<()>>),
-    Exited(bool),
-}
-
-struct Running {
-    node: PlannedNode,
-    handle: Handle,
-    params_file: PathBuf,
-    log: PathBuf,
-    restarts: u32,
-    died_at: Option<Instant>,
-}
+/// Grace between asking nodes to stop and killing them.
+const GRACE: Duration = Duration::from_secs(3);
 
 pub fn run(a: LaunchArgs) -> Result<()> {
-    let plan = plan(&a.file, a.run_dir.as_deref())?;
+    let plan = plan(&a.file, a.run_dir.as_deref()).map_err(|e| super::refuse(e.to_string()))?;
     let run_dir = plan.run_dir.clone();
+    check_run_folder(&plan, &a)?;
+    let _lock = NamespaceLock::take(&plan)?;
     std::fs::create_dir_all(run_dir.join("logs"))?;
     std::fs::create_dir_all(run_dir.join("params"))?;
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let s = stop.clone();
-        ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
-            .context("installing the Ctrl-C handler")?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the launcher's event loop")?;
+    let outcome = rt.block_on(supervise(&plan, a.quiet))?;
+    match outcome {
+        Outcome::Finished => Ok(()),
+        Outcome::Failed { node, reason } => Err(super::Exit {
+            code: 1,
+            message: format!("run {} failed: node {node}: {reason}", plan.file.run_id),
+        }
+        .into()),
+        o @ Outcome::Interrupted { .. } => Err(super::Exit {
+            code: o.exit_code(),
+            message: format!("run {} interrupted", plan.file.run_id),
+        }
+        .into()),
     }
+}
+
+/// A run folder that holds an earlier run is never reused silently.
+fn check_run_folder(plan: &Plan, a: &LaunchArgs) -> Result<()> {
+    let dir = &plan.run_dir;
+    let used = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
+    let ck = Checkpoints::of_run(dir);
+    if a.resume {
+        let learner = plan
+            .nodes
+            .iter()
+            .find(|n| n.kind == NodeKind::Learner)
+            .context("plan has a learner")?;
+        let Some(st) = ck.state().map_err(|e| super::refuse(format!("{e:#}")))? else {
+            return Err(super::refuse(format!(
+                "--resume: {} has no checkpoint to resume from",
+                ck.dir.display()
+            )));
+        };
+        if st.run_finished {
+            return Err(super::refuse(format!(
+                "--resume: run {} in {} has already finished",
+                plan.file.run_id,
+                dir.display()
+            )));
+        }
+        let want = resume_params(&learner.params.run);
+        if st.params != want {
+            let diff = differing_keys(&st.params, &want);
+            return Err(super::refuse(format!(
+                "--resume: the checkpoint in {} was made with other parameters ({}); use --overwrite to start over",
+                ck.dir.display(),
+                diff.join(", ")
+            )));
+        }
+        return Ok(());
+    }
+    if used {
+        if a.overwrite {
+            std::fs::remove_dir_all(dir)
+                .with_context(|| format!("--overwrite: removing {}", dir.display()))?;
+            return Ok(());
+        }
+        let bags: Vec<String> = std::fs::read_dir(dir)
+            .map(|d| {
+                d.flatten()
+                    .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+                    .map(|e| {
+                        let mb = e.metadata().map_or(0, |m| m.len()) as f64 / 1e6;
+                        format!("{} ({mb:.1} MB)", e.file_name().to_string_lossy())
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        return Err(super::refuse(format!(
+            "run folder {} already holds a run{}; pass --resume to continue it or --overwrite to replace it",
+            dir.display(),
+            if bags.is_empty() {
+                String::new()
+            } else {
+                format!(" (bag {})", bags.join(", "))
+            }
+        )));
+    }
+    Ok(())
+}
+
+fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    match (a.as_object(), b.as_object()) {
+        (Some(a), Some(b)) => a
+            .keys()
+            .chain(b.keys())
+            .filter(|k| a.get(*k) != b.get(*k))
+            .cloned()
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect(),
+        _ => vec!["(all)".into()],
+    }
+}
+
+/// A host-wide lock per namespace, held for the run: a second launch onto
+/// the same namespace is refused naming the run that holds it. (flock:
+/// released by the kernel when the launcher dies.)
+struct NamespaceLock {
+    _file: std::fs::File,
+}
+
+impl NamespaceLock {
+    fn take(plan: &Plan) -> Result<NamespaceLock> {
+        use std::io::{Read, Seek, Write};
+        use std::os::fd::AsRawFd;
+        let t = &plan.file.transport;
+        let dir = std::env::temp_dir().join(format!("empower-{}", unsafe { libc::getuid() }));
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let ns: String = Topics::new(&t.namespace)
+            .namespace
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .collect();
+        let domain = if t.kind == TransportKind::Ros2 {
+            format!("ros2-{}", t.domain_id)
+        } else {
+            "host".into()
+        };
+        let path = dir.join(format!("{domain}{ns}.lock"));
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        // SAFETY: flock on a descriptor we own.
+        let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if r != 0 {
+            let mut holder = String::new();
+            let _ = f.read_to_string(&mut holder);
+            return Err(super::refuse(format!(
+                "namespace {} is in use by a live run ({}); give this run another `transport: {{namespace: …}}`",
+                t.namespace,
+                holder.trim()
+            )));
+        }
+        let _ = f.set_len(0);
+        let _ = f.rewind();
+        let _ = write!(
+            f,
+            "run {} (pid {}, folder {})",
+            plan.file.run_id,
+            std::process::id(),
+            plan.run_dir.display()
+        );
+        Ok(NamespaceLock { _file: f })
+    }
+}
+
+/// What the launcher's event loop hears.
+enum Input {
+    Exited(String, Exit),
+    Status(DiagnosticArray),
+    Stats(TrainStats),
+    Eval(EvalResult),
+}
+
+/// A started node.
+enum Handle {
+    Process(u32),
+    Thread {
+        stop: Arc<AtomicBool>,
+        transport: Arc<dyn Transport>,
+    },
+}
+
+struct Launcher<'a> {
+    plan: &'a Plan,
+    kind: TransportKind,
+    local: LocalTransport,
+    tx: UnboundedSender<Input>,
+    handles: BTreeMap<String, Handle>,
+    /// How many times each node was started (a log file per incarnation is
+    /// not needed: logs append).
+    params_files: BTreeMap<String, PathBuf>,
+}
+
+impl Launcher<'_> {
+    fn node(&self, name: &str) -> Option<&PlannedNode> {
+        self.plan.nodes.iter().find(|n| n.name == name)
+    }
+
+    fn log_path(&self, name: &str) -> PathBuf {
+        self.plan.run_dir.join("logs").join(format!("{name}.log"))
+    }
+
+    fn start(&mut self, name: &str) -> Result<()> {
+        let n = self.node(name).context("unknown node")?.clone();
+        let params_file = self.params_files[name].clone();
+        let log = self.log_path(name);
+        if self.kind == TransportKind::Local {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&log)
+                .with_context(|| format!("opening {}", log.display()))?;
+            let stop = Arc::new(AtomicBool::new(false));
+            let transport = make_transport(&n.params.run.transport, &n.name, Some(&self.local))?;
+            let ctx = NodeCtx {
+                name: n.name.clone(),
+                params: n.params.clone(),
+                transport: transport.clone(),
+                stop: stop.clone(),
+                started: Instant::now(),
+                log_file: Some(Arc::new(Mutex::new(file))),
+            };
+            let (k, tx, nm) = (n.kind, self.tx.clone(), n.name.clone());
+            std::thread::Builder::new()
+                .name(n.name.clone())
+                .spawn(move || {
+                    let r = nodes::run(k, &ctx);
+                    if let Err(e) = &r {
+                        ctx.log(format!("error: {e:#}"));
+                    }
+                    let code = if r.is_ok() { 0 } else { 1 };
+                    let _ = tx.send(Input::Exited(nm, Exit::Code(code)));
+                })?;
+            self.handles
+                .insert(n.name.clone(), Handle::Thread { stop, transport });
+            return Ok(());
+        }
+        let out = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .with_context(|| format!("opening {}", log.display()))?;
+        let exe = std::env::current_exe().context("locating the empower binary")?;
+        let mut cmd = tokio::process::Command::new(exe);
+        cmd.arg("run")
+            .arg(n.kind.name())
+            .arg("--params")
+            .arg(&params_file)
+            .arg("--name")
+            .arg(&n.name)
+            .stdin(std::process::Stdio::null())
+            .stdout(out.try_clone()?)
+            .stderr(out);
+        let parent = std::process::id();
+        // SAFETY: between fork and exec only async-signal-safe calls: a
+        // node must not outlive a launcher killed with SIGKILL.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                if libc::getppid() as u32 != parent {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("starting node {}", n.name))?;
+        let pid = child.id().unwrap_or(0);
+        let (tx, nm) = (self.tx.clone(), n.name.clone());
+        tokio::spawn(async move {
+            let st = child.wait().await;
+            let exit = match st {
+                Ok(s) => {
+                    use std::os::unix::process::ExitStatusExt;
+                    match (s.code(), s.signal()) {
+                        (Some(c), _) => Exit::Code(c),
+                        (None, Some(sig)) => Exit::Signal(sig),
+                        _ => Exit::Code(-1),
+                    }
+                }
+                Err(_) => Exit::Code(-1),
+            };
+            let _ = tx.send(Input::Exited(nm, exit));
+        });
+        self.handles.insert(n.name.clone(), Handle::Process(pid));
+        Ok(())
+    }
+
+    fn signal(&self, name: &str, sig: i32) {
+        match self.handles.get(name) {
+            Some(Handle::Process(pid)) if *pid > 0 => {
+                // SAFETY: kill(2) on the pid of a child we started.
+                unsafe {
+                    libc::kill(*pid as libc::pid_t, sig);
+                }
+            }
+            Some(Handle::Thread { stop, transport }) => {
+                stop.store(true, Ordering::Relaxed);
+                transport.close();
+                transport.waker().wake();
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The last line of a node's log that looks like an error.
+fn last_error_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find(|l| l.contains("error") || l.contains("panicked"))
+        .map(|l| l.trim().to_string())
+}
+
+async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     let kind = plan.file.transport.kind;
-    let local = LocalTransport::new();
-    let transport: Arc<dyn Transport> =
-        make_transport(&plan.file.transport, "launcher", Some(&local))?;
-    let topics = Topics::new(&plan.file.transport.namespace);
-    let mut stats = Subscriber::<TrainStats>::new(transport.as_ref(), topics.stats())?;
-    let mut evals = Subscriber::<EvalResult>::new(transport.as_ref(), topics.eval())?;
-    let learner_params = plan
+    let run_id = plan.file.run_id.clone();
+    let learner = plan
         .nodes
         .iter()
         .find(|n| n.kind == NodeKind::Learner)
-        .map(|n| n.params.run.clone())
-        .expect("plan has a learner");
+        .context("plan has a learner")?;
+    let learner_params = learner.params.run.clone();
     let total: u64 = learner_params.phases.iter().map(|p| p.steps).sum();
     println!(
-        "launch {}: run {} over {:?}, {} nodes, {} phases ({} env steps); run folder {}",
-        a.file.display(),
-        plan.file.run_id,
+        "launch: run {} over {:?}, {} nodes, {} phases ({} env steps); run folder {}",
+        run_id,
         kind,
         plan.nodes.len(),
         learner_params.phases.len(),
         total,
-        run_dir.display()
+        plan.run_dir.display()
     );
-    let mut running: Vec<Running> = Vec::new();
-    // Recorder and reward first, so nothing is missed; the learner last.
-    let mut order: Vec<PlannedNode> = plan.nodes.clone();
-    order.sort_by_key(|n| match n.kind {
-        NodeKind::Recorder => 0,
-        NodeKind::Reward => 1,
-        NodeKind::Evaluator => 2,
-        NodeKind::Env => 3,
-        NodeKind::Learner => 4,
-    });
-    for n in order {
-        let params_file = run_dir.join("params").join(format!("{}.yaml", n.name));
-        std::fs::write(&params_file, &n.params_yaml)?;
-        let log = run_dir.join("logs").join(format!("{}.log", n.name));
-        let handle = start(&n, &params_file, &log, kind, &local, &stop)?;
-        running.push(Running {
-            node: n,
-            handle,
-            params_file,
-            log,
-            restarts: 0,
-            died_at: None,
-        });
-        // The recorder must be subscribed before data flows.
-        std::thread::sleep(Duration::from_millis(100));
+    let local = LocalTransport::new();
+    let transport: Arc<dyn Transport> = make_transport(&plan.file.transport, "launcher", Some(&local))?;
+    let topics = Topics::new(&plan.file.transport.namespace);
+    let (tx, mut rx) = unbounded_channel::<Input>();
+    // The topics, read by a thread that waits on the transport.
+    let reader_stop = Arc::new(AtomicBool::new(false));
+    let reader = {
+        let t = transport.clone();
+        let mut stats = Subscriber::<TrainStats>::filtered(
+            t.as_ref(),
+            topics.stats(),
+            Filter::from(&run_id, [learner.name.clone()]),
+        )?;
+        let evaluators = plan
+            .nodes
+            .iter()
+            .filter(|n| n.kind == NodeKind::Evaluator)
+            .map(|n| n.name.clone());
+        let mut evals =
+            Subscriber::<EvalResult>::filtered(t.as_ref(), topics.eval(), Filter::from(&run_id, evaluators))?;
+        let mut diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
+        let (tx, stop) = (tx.clone(), reader_stop.clone());
+        std::thread::Builder::new()
+            .name("launcher-topics".into())
+            .spawn(move || -> Result<()> {
+                while !stop.load(Ordering::Relaxed) {
+                    let mut any = false;
+                    while let Some(m) = stats.try_recv()? {
+                        any = true;
+                        let _ = tx.send(Input::Stats(m));
+                    }
+                    while let Some(m) = evals.try_recv()? {
+                        any = true;
+                        let _ = tx.send(Input::Eval(m));
+                    }
+                    while let Some(m) = diag.try_recv()? {
+                        any = true;
+                        let _ = tx.send(Input::Status(m));
+                    }
+                    if !any {
+                        t.wait(Duration::from_secs(1))?;
+                    }
+                }
+                Ok(())
+            })?
+    };
+    let mut l = Launcher {
+        plan,
+        kind,
+        local,
+        tx: tx.clone(),
+        handles: BTreeMap::new(),
+        params_files: BTreeMap::new(),
+    };
+    for n in &plan.nodes {
+        let f = plan.run_dir.join("params").join(format!("{}.yaml", n.name));
+        std::fs::write(&f, &n.params_yaml).with_context(|| format!("writing {}", f.display()))?;
+        l.params_files.insert(n.name.clone(), f);
     }
-    let bar = (!a.quiet).then(|| {
+    let specs = plan
+        .nodes
+        .iter()
+        .map(|n| Spec {
+            name: n.name.clone(),
+            respawn: n.respawn,
+            respawn_delay: Duration::from_secs_f64(n.respawn_delay),
+            max_restarts: n.respawn_max,
+        })
+        .collect();
+    let (mut sup, first) = Supervisor::new(specs, GRACE);
+    let bar = (!quiet).then(|| {
         let b = ProgressBar::new(total.max(1));
         b.set_style(
             ProgressStyle::with_template(
@@ -120,19 +464,44 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         );
         b
     });
+    let say = |line: &str| match &bar {
+        Some(b) => b.println(line),
+        None => println!("{line}"),
+    };
+    let key = RunKey {
+        run_id: run_id.clone(),
+        namespace: topics.namespace.clone(),
+    };
+    let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut all_evals: Vec<EvalResult> = Vec::new();
     let mut last_stats: Option<TrainStats> = None;
-    let mut learner_done_at: Option<Instant> = None;
-    let mut interrupted = false;
-    let mut interrupted_at: Option<Instant> = None;
-    let mut stragglers_stopped = false;
+    let mut states: BTreeMap<String, NodeState> = BTreeMap::new();
+    let mut failed_node: Option<String> = None;
     let t0 = Instant::now();
+    let mut pending = first;
     loop {
-        while let Some(s) = stats.try_recv()? {
-            last_stats = Some(s);
+        for act in std::mem::take(&mut pending) {
+            match act {
+                Action::Start(n) => {
+                    if let Err(e) = l.start(&n) {
+                        say(&format!("could not start {n}: {e:#}"));
+                        pending.extend(sup.handle(
+                            Instant::now(),
+                            Event::Exited {
+                                node: n,
+                                status: Exit::Code(-1),
+                            },
+                        ));
+                    }
+                }
+                Action::Stop(n) => l.signal(&n, libc::SIGTERM),
+                Action::Kill(n) => l.signal(&n, libc::SIGKILL),
+                Action::Say(s) => say(&s),
+            }
         }
-        while let Some(e) = evals.try_recv()? {
-            all_evals.push(e);
+        if sup.outcome().is_some() {
+            break;
         }
         if let Some(b) = &bar {
             let steps = last_stats.as_ref().map_or(0, |s| s.env_steps);
@@ -151,210 +520,96 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                     )
                 })
                 .unwrap_or_default();
-            b.set_message(format!("{phase}{ev}"));
+            b.set_message(format!("{phase}{ev} | {}", node_summary(plan, &states)));
         }
-        if stop.load(Ordering::Relaxed) && !interrupted && !stragglers_stopped {
-            interrupted = true;
-            if let Some(b) = &bar {
-                b.println("interrupted: stopping every node (the bag is being closed)");
+        let deadline = sup.next_deadline();
+        let sleep = async {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(tokio::time::Instant::from_std(d)).await,
+                None => std::future::pending::<()>().await,
             }
-            for r in &mut running {
-                terminate(&mut r.handle);
-            }
-        }
-        if stragglers_stopped {
-            // Threads watch the shared flag.
-            stop.store(true, Ordering::Relaxed);
-        }
-        // Reap, respawn.
-        let mut all_exited = true;
-        for r in &mut running {
-            let status = poll(&mut r.handle);
-            match status {
-                None => all_exited = false,
-                Some(ok) => {
-                    if r.node.kind == NodeKind::Learner && ok && learner_done_at.is_none() {
-                        learner_done_at = Some(Instant::now());
+        };
+        let ev = tokio::select! {
+            Some(i) = rx.recv() => match i {
+                Input::Exited(node, status) => {
+                    if !status.success() && failed_node.is_none() {
+                        failed_node = Some(node.clone());
                     }
-                    let finished = learner_done_at.is_some() || interrupted;
-                    if !ok && r.node.respawn && !finished {
-                        let died = *r.died_at.get_or_insert_with(Instant::now);
-                        all_exited = false;
-                        if died.elapsed().as_secs_f64() >= r.node.respawn_delay {
-                            r.restarts += 1;
-                            let msg = format!(
-                                "node {} died; respawning (restart {}), log {}",
-                                r.node.name,
-                                r.restarts,
-                                r.log.display()
-                            );
-                            match &bar {
-                                Some(b) => b.println(msg),
-                                None => println!("{msg}"),
+                    Some(Event::Exited { node, status })
+                }
+                Input::Status(a) => {
+                    let mut evs = Vec::new();
+                    for s in a.status.iter().filter(|s| key.owns(s)) {
+                        let (Some(node), Some(st)) = (s.get(keys::NODE), s.get(keys::STATE).and_then(NodeState::parse)) else { continue };
+                        if states.insert(node.to_string(), st) != Some(st) {
+                            if st == NodeState::Failed {
+                                say(&format!("node {node} {}", s.message));
                             }
-                            r.handle = start(&r.node, &r.params_file, &r.log, kind, &local, &stop)?;
-                            r.died_at = None;
+                            evs.push(Event::State { node: node.to_string(), state: st, message: s.message.trim_start_matches("failed: ").to_string() });
                         }
-                    } else if !ok && !finished && r.node.kind == NodeKind::Learner {
-                        // Without a learner nothing can progress.
-                        let msg =
-                            format!("learner failed (see {}); stopping the run", r.log.display());
-                        match &bar {
-                            Some(b) => b.println(msg),
-                            None => println!("{msg}"),
-                        }
-                        stop.store(true, Ordering::Relaxed);
                     }
-                }
-            }
-        }
-        if all_exited {
-            break;
-        }
-        // Stragglers after the learner finished: ask them to stop.
-        if let Some(d) = learner_done_at {
-            if d.elapsed() > Duration::from_secs(20) && interrupted_at.is_none() {
-                interrupted = true;
-                interrupted_at = Some(Instant::now());
-                stragglers_stopped = true;
-                for r in &mut running {
-                    terminate(&mut r.handle);
-                }
-            }
-        }
-        if interrupted {
-            let at = *interrupted_at.get_or_insert_with(Instant::now);
-            if at.elapsed() > Duration::from_secs(15) {
-                // Last resort after a grace period.
-                for r in &mut running {
-                    if let Handle::Process(c) = &mut r.handle {
-                        let _ = c.kill();
+                    for e in evs {
+                        pending.extend(sup.handle(Instant::now(), e));
                     }
+                    None
                 }
+                Input::Stats(s) => { last_stats = Some(s); None }
+                Input::Eval(e) => { all_evals.push(e); None }
+            },
+            _ = sigint.recv() => Some(Event::Signal(libc::SIGINT)),
+            _ = sigterm.recv() => Some(Event::Signal(libc::SIGTERM)),
+            _ = sleep => Some(Event::Tick),
+        };
+        if let Some(ev) = ev {
+            if let Event::Exited { node, .. } = &ev {
+                states.remove(node);
             }
+            pending.extend(sup.handle(Instant::now(), ev));
         }
-        std::thread::sleep(Duration::from_millis(20));
     }
-    while let Some(e) = evals.try_recv()? {
-        all_evals.push(e);
+    reader_stop.store(true, Ordering::Relaxed);
+    transport.waker().wake();
+    let _ = reader.join();
+    // Evaluations that arrived with the last messages.
+    while let Ok(i) = rx.try_recv() {
+        if let Input::Eval(e) = i {
+            all_evals.push(e);
+        }
     }
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let failed: Vec<&str> = running
-        .iter()
-        .filter(|r| matches!(r.handle, Handle::Exited(false)))
-        .map(|r| r.node.name.as_str())
-        .collect();
+    let outcome = sup.outcome().cloned().unwrap_or(Outcome::Finished);
     println!(
-        "run {} {} in {:.1} s{}",
-        plan.file.run_id,
-        if learner_done_at.is_some() {
-            "finished"
-        } else {
-            "stopped"
+        "run {} {} in {:.1} s",
+        run_id,
+        match &outcome {
+            Outcome::Finished => "finished".to_string(),
+            Outcome::Failed { node, .. } => format!("FAILED (node {node})"),
+            Outcome::Interrupted { signal } => format!("interrupted (signal {signal})"),
         },
-        t0.elapsed().as_secs_f64(),
-        if failed.is_empty() {
-            String::new()
-        } else {
-            format!(
-                "; nodes that failed: {} (logs in {})",
-                failed.join(", "),
-                run_dir.join("logs").display()
-            )
-        }
+        t0.elapsed().as_secs_f64()
     );
-    summary(&plan, &all_evals)?;
-    if !failed.is_empty() && learner_done_at.is_some() {
-        anyhow::bail!("nodes failed: {}", failed.join(", "));
-    }
-    Ok(())
-}
-
-fn start(
-    n: &PlannedNode,
-    params_file: &Path,
-    log: &Path,
-    kind: TransportKind,
-    local: &LocalTransport,
-    stop: &Arc<AtomicBool>,
-) -> Result<Handle> {
-    if kind == TransportKind::Local {
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(log)
-            .with_context(|| format!("opening {}", log.display()))?;
-        let ctx = NodeCtx {
-            name: n.name.clone(),
-            params: n.params.clone(),
-            transport: Arc::new(local.clone()),
-            stop: stop.clone(),
-            started: Instant::now(),
-            log_file: Some(Arc::new(Mutex::new(file))),
-        };
-        let k = n.kind;
-        let h = std::thread::Builder::new()
-            .name(n.name.clone())
-            .spawn(move || {
-                let r = nodes::run(k, &ctx);
-                if let Err(e) = &r {
-                    ctx.log(format!("error: {e:#}"));
-                }
-                r
-            })?;
-        return Ok(Handle::Thread(h));
-    }
-    let out = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(log)
-        .with_context(|| format!("opening {}", log.display()))?;
-    let exe = std::env::current_exe().context("locating the empower binary")?;
-    let child = Command::new(exe)
-        .arg("run")
-        .arg(n.kind.name())
-        .arg("--params")
-        .arg(params_file)
-        .arg("--name")
-        .arg(&n.name)
-        .stdin(Stdio::null())
-        .stdout(out.try_clone()?)
-        .stderr(out)
-        .spawn()
-        .with_context(|| format!("starting node {}", n.name))?;
-    Ok(Handle::Process(child))
-}
-
-/// Some(success) once the node has exited.
-fn poll(h: &mut Handle) -> Option<bool> {
-    let done = match h {
-        Handle::Exited(ok) => return Some(*ok),
-        Handle::Process(c) => match c.try_wait() {
-            Ok(Some(s)) => Some(s.success()),
-            Ok(None) => None,
-            Err(_) => Some(false),
-        },
-        Handle::Thread(t) => t.is_finished().then_some(true),
-    };
-    let ok = done?;
-    let ok = match std::mem::replace(h, Handle::Exited(ok)) {
-        Handle::Thread(t) => matches!(t.join(), Ok(Ok(()))),
-        _ => ok,
-    };
-    *h = Handle::Exited(ok);
-    Some(ok)
-}
-
-/// Asks a node to stop (SIGTERM; threads watch the shared stop flag).
-fn terminate(h: &mut Handle) {
-    if let Handle::Process(c) = h {
-        // SAFETY: plain kill(2) on our own child's pid.
-        unsafe {
-            libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
+    if let Outcome::Failed { node, .. } = &outcome {
+        let log = l.log_path(node);
+        if let Some(line) = last_error_line(&log) {
+            println!("{node}: {line}");
         }
+        println!("logs: {}", plan.run_dir.join("logs").display());
     }
+    summary(plan, &all_evals)?;
+    Ok(outcome)
+}
+
+/// `6 running` / `4 running, 1 starting, 1 failed`.
+fn node_summary(plan: &Plan, states: &BTreeMap<String, NodeState>) -> String {
+    let mut by: BTreeMap<&str, usize> = BTreeMap::new();
+    for n in &plan.nodes {
+        let s = states.get(&n.name).map_or("starting", |s| s.as_str());
+        *by.entry(s).or_default() += 1;
+    }
+    let parts: Vec<String> = by.iter().map(|(s, n)| format!("{n} {s}")).collect();
+    format!("nodes: {}", parts.join(", "))
 }
 
 /// Table per phase and the learning curves.
@@ -379,7 +634,10 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
             println!("{name:<14} {:>6}", 0);
             continue;
         };
-        v.sort_by_key(|e| e.phase_env_steps);
+        // One result per evaluation point (a re-issued version is evaluated
+        // at the same point).
+        v.sort_by_key(|e| (e.phase_env_steps, e.policy_version));
+        v.dedup_by_key(|e| e.phase_env_steps);
         let last = v.last().expect("non-empty");
         let auc = v.iter().map(|e| e.fraction_of_optimal).sum::<f64>() / v.len() as f64;
         println!(
@@ -411,8 +669,16 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
         .write_png(&png)?;
         println!("learning curves: {}", png.display());
     }
-    let bag = plan.run_dir.join("run.mcap");
-    if bag.exists() {
+    let mut bags: Vec<PathBuf> = std::fs::read_dir(&plan.run_dir)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    bags.sort();
+    for bag in bags {
         println!(
             "bag: {} (empower bag info {})",
             bag.display(),

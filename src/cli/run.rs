@@ -30,14 +30,10 @@ pub fn run(a: RunArgs) -> Result<()> {
         )
     })?;
     let name = a.name.unwrap_or_else(|| a.node.clone());
-    let params = NodeParams::load(&a.params, kind.name(), &name)?;
+    let params = NodeParams::load(&a.params, kind.name(), &name)
+        .map_err(|e| super::refuse(e.to_string()))?;
+    super::init_logging();
     let stop = Arc::new(AtomicBool::new(false));
-    {
-        let s = stop.clone();
-        // SIGINT and SIGTERM: finish cleanly (the recorder closes its bag).
-        ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
-            .context("installing the signal handler")?;
-    }
     if kind == NodeKind::Learner {
         // The learner's update is on the pipeline's critical path: make this
         // thread a pool worker so that the nets' two-core splits apply.
@@ -47,6 +43,17 @@ pub fn run(a: RunArgs) -> Result<()> {
             .context("starting the thread pool")?;
     }
     let transport = make_transport(&params.run.transport, &name, None)?;
+    {
+        // SIGINT and SIGTERM: stop cleanly (the recorder closes its bag);
+        // the event loop wakes and blocked publishers give up.
+        let (s, t) = (stop.clone(), transport.clone());
+        ctrlc::set_handler(move || {
+            s.store(true, Ordering::Relaxed);
+            t.close();
+            t.waker().wake();
+        })
+        .context("installing the signal handler")?;
+    }
     let ctx = NodeCtx {
         name,
         params,

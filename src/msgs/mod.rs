@@ -5,19 +5,36 @@
 pub mod cdr;
 
 pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
+pub use ros::{DiagnosticArray, DiagnosticStatus, KeyValue, StdHeader};
 use serde::{Deserialize, Serialize};
 
 /// A ROS 2 message of this package.
 pub trait Message: Cdr + Clone + std::fmt::Debug + PartialEq + Send + 'static {
     /// Type name, e.g. `PolicyWeights`.
     const NAME: &'static str;
+    /// Interface package (`empower_msgs`, or a standard one).
+    const PACKAGE: &'static str = PACKAGE;
     /// The `.msg` file.
     const MSG_TEXT: &'static str;
     /// Nested types as (ROS name, `.msg` text), in the order rosbag2 lists them.
     const DEPS: &'static [(&'static str, &'static str)];
+    /// Whether the message starts with a [`MsgHeader`].
+    const HAS_HEADER: bool = false;
 
-    fn header(&self) -> &MsgHeader;
-    fn header_mut(&mut self) -> &mut MsgHeader;
+    /// The run header (every `empower_msgs` message starts with one; the
+    /// standard messages have none).
+    fn header(&self) -> Option<&MsgHeader> {
+        None
+    }
+    fn header_mut(&mut self) -> Option<&mut MsgHeader> {
+        None
+    }
+    /// Sets the publication time (of a standard header, where there is one).
+    fn set_stamp(&mut self, stamp: Time) {
+        if let Some(h) = self.header_mut() {
+            h.stamp = stamp;
+        }
+    }
 
     /// CDR bytes, encapsulation header included.
     fn encode(&self) -> Vec<u8> {
@@ -36,12 +53,12 @@ pub trait Message: Cdr + Clone + std::fmt::Debug + PartialEq + Send + 'static {
 
     /// `empower_msgs/msg/<Name>` (rosbag2, MCAP schema name).
     fn ros_type() -> String {
-        format!("{PACKAGE}/msg/{}", Self::NAME)
+        format!("{}/msg/{}", Self::PACKAGE, Self::NAME)
     }
 
     /// `empower_msgs::msg::dds_::<Name>_` (the DDS type name).
     fn dds_type() -> String {
-        format!("{PACKAGE}::msg::dds_::{}_", Self::NAME)
+        format!("{}::msg::dds_::{}_", Self::PACKAGE, Self::NAME)
     }
 
     /// The `ros2msg` schema text as rosbag2 writes it: the message, then
@@ -100,15 +117,18 @@ macro_rules! message {
             const NAME: &'static str = stringify!($name);
             const MSG_TEXT: &'static str = include_str!(concat!("../../msg/msg/", $file));
             const DEPS: &'static [(&'static str, &'static str)] = &[$($dep),*];
-            fn header(&self) -> &MsgHeader {
-                &self.header
+            const HAS_HEADER: bool = true;
+            fn header(&self) -> Option<&MsgHeader> {
+                Some(&self.header)
             }
-            fn header_mut(&mut self) -> &mut MsgHeader {
-                &mut self.header
+            fn header_mut(&mut self) -> Option<&mut MsgHeader> {
+                Some(&mut self.header)
             }
         }
     };
 }
+
+pub mod ros;
 
 cdr_struct!(
     /// `builtin_interfaces/Time`.
@@ -164,7 +184,7 @@ cdr_struct!(
         units: String,
         kind: u8,
         horizon: u32,
-        lambda: f64,
+        discount: f64,
         cell_rows: Vec<u32>,
         cell_cols: Vec<u32>,
         values: Vec<f64>,
@@ -269,6 +289,7 @@ cdr_struct!(
         phase_env_steps: u64,
         algorithm: String,
         phase: String,
+        evaluate: bool,
         shapes: Vec<LayerShape>,
         data: Vec<f32>,
         checksum: u64,
@@ -402,6 +423,7 @@ pub fn all_schemas() -> Vec<(String, String)> {
         one::<PolicyWeights>(),
         one::<EvalResult>(),
         one::<TrainStats>(),
+        one::<DiagnosticArray>(),
     ]
 }
 
@@ -415,6 +437,7 @@ pub struct WeightsHead {
     pub phase_env_steps: u64,
     pub algorithm: String,
     pub phase: String,
+    pub evaluate: bool,
 }
 
 impl WeightsHead {
@@ -427,6 +450,7 @@ impl WeightsHead {
             phase_env_steps: u64::read(&mut r).ok()?,
             algorithm: String::read(&mut r).ok()?,
             phase: String::read(&mut r).ok()?,
+            evaluate: bool::read(&mut r).ok()?,
         })
     }
 }

@@ -1,9 +1,11 @@
 //! env node: N environment copies acting with the newest policy received;
-//! exactly one batch per weights message, so the learner's on-policy
-//! updates see only data of the version they sent.
+//! exactly one batch per weights version, so the learner's on-policy
+//! updates see only data of the version they sent. Weights are accepted
+//! from the run's learner only; `done` ends the node's work.
 
 use super::convert::batch_from_rollout;
-use super::{NodeCtx, DONE};
+use super::runtime::{NodeState, Runtime};
+use super::{NodeCtx, NodeKind, DONE};
 use crate::experiment::run::on_policy_agent;
 use crate::gridworld::Gridworld;
 use crate::msgs::{PolicyWeights, Time, TransitionBatch};
@@ -13,12 +15,27 @@ use crate::rl::train::OnPolicy;
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::sync::Arc;
-use std::time::Duration;
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
-    if ctx.params.run.algorithm.is_dqn() {
-        return run_dqn(ctx);
+    let mut rt = Runtime::start(ctx, NodeKind::Env)?;
+    let r = if ctx.params.run.algorithm.is_dqn() {
+        run_dqn(ctx, &mut rt)
+    } else {
+        run_on_policy(ctx, &mut rt)
+    };
+    rt.conclude(ctx, r)
+}
+
+/// The newest weights waiting, if any (keep-last: older ones are skipped).
+fn newest(policy: &mut Subscriber<PolicyWeights>) -> Result<Option<PolicyWeights>> {
+    let mut w = None;
+    while let Some(n) = policy.try_recv()? {
+        w = Some(n);
     }
+    Ok(w)
+}
+
+fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let Worker {
         wid,
@@ -27,7 +44,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         mut policy,
         mut out,
         seed,
-    } = Worker::open(ctx)?;
+    } = Worker::open(ctx, rt)?;
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
@@ -35,20 +52,21 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         "worker {wid}: waiting for weights on {}",
         ctx.topics().policy().name
     ));
-    while !ctx.stopped() {
-        let Some(mut w) = policy.recv_timeout(Duration::from_millis(100))? else {
+    loop {
+        let Some(mut w) = newest(&mut policy)? else {
+            if rt.stopped() {
+                return Ok(());
+            }
+            rt.wait(None)?;
             continue;
         };
-        // Keep-last semantics everywhere: act on the newest only.
-        while let Some(newer) = policy.try_recv()? {
-            w = newer;
-        }
+        rt.dropped("policy", policy.rejected());
         if w.phase == DONE {
             ctx.log("run done");
             break;
         }
-        // Each weights message is acted on once (a restarted learner may
-        // reuse version numbers, never stamps).
+        // Each weights message is acted on once (versions are never reused
+        // by a learner; the stamp guards against a foreign replay).
         let key = (w.policy_version, w.header.stamp.clone());
         if last.as_ref() == Some(&key) {
             continue;
@@ -79,6 +97,9 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
             continue;
         }
+        if rt.state() != NodeState::Running {
+            rt.set_state(NodeState::Running, "");
+        }
         let ro = agent.collect(env);
         steps += ro.len() as u64;
         let mut b = batch_from_rollout(&ro, wid);
@@ -88,13 +109,14 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         out.publish(&mut b)?;
         last = Some(key);
     }
+    rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
 }
 
 /// DQN workers act ε-greedily with the newest Q-network they have and keep
 /// streaming batches (one episode length per batch) without waiting for new
 /// weights; a full learner queue slows them down (reliable stream).
-fn run_dqn(ctx: &NodeCtx) -> Result<()> {
+fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let Worker {
         wid,
@@ -103,22 +125,21 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
         mut policy,
         mut out,
         seed,
-    } = Worker::open(ctx)?;
+    } = Worker::open(ctx, rt)?;
     let mut dqn = super::make_dqn(run, &world, seed);
     let mut rng = crate::nn::Rng::new(seed ^ 0xD0);
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
-    while !ctx.stopped() {
-        // Block for the first weights; afterwards only look for newer ones.
-        let wait = if current.is_some() {
-            Duration::ZERO
-        } else {
-            Duration::from_millis(100)
-        };
-        let mut newest = policy.recv_timeout(wait)?;
-        while let Some(w) = policy.try_recv()? {
-            newest = Some(w);
+    loop {
+        if rt.stopped() {
+            return Ok(());
+        }
+        // Wait for the first weights; afterwards only look for newer ones.
+        let newest = newest(&mut policy)?;
+        if newest.is_none() && current.is_none() {
+            rt.wait(None)?;
+            continue;
         }
         if let Some(w) = newest {
             if w.phase == DONE {
@@ -148,6 +169,12 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
         let Some((phase, version, env)) = current.as_mut() else {
             continue;
         };
+        if rt.state() != NodeState::Running {
+            rt.set_state(NodeState::Running, "");
+        }
+        // Statuses of peers are read between batches (no wait: DQN
+        // workers stream).
+        rt.poll_peers()?;
         // ε-greedy choices as one-hot distributions: the shared rollout
         // collector then records exactly those actions.
         let ro = collect(env, run.env.episode_length, &mut rng, |states, goals| {
@@ -165,6 +192,7 @@ fn run_dqn(ctx: &NodeCtx) -> Result<()> {
         b.phase = phase.clone();
         out.publish(&mut b)?;
     }
+    rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
 }
 
@@ -191,18 +219,28 @@ struct Worker {
 }
 
 impl Worker {
-    fn open(ctx: &NodeCtx) -> Result<Worker> {
+    /// Opens the endpoints and reports `ready` once the raw stream reaches
+    /// the reward node (and recorder).
+    fn open(ctx: &NodeCtx, rt: &mut Runtime) -> Result<Worker> {
         let run = &ctx.params.run;
         let wid = ctx.params.node.worker_id;
         let world = ctx.world()?;
         let goal = ctx.goal(&world)?;
         let (t, topics) = (ctx.transport.as_ref(), ctx.topics());
+        let policy = Subscriber::filtered(t, topics.policy(), ctx.filter(&[NodeKind::Learner]))?;
+        let mut out = Publisher::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
+        rt.await_matched(&mut [(
+            "transitions/raw",
+            &mut || out.matched(),
+            ctx.consumers(&[NodeKind::Reward, NodeKind::Recorder]),
+        )])?;
+        rt.set_state(NodeState::Ready, "");
         Ok(Worker {
             wid,
             goal,
             world,
-            policy: Subscriber::new(t, topics.policy())?,
-            out: Publisher::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?,
+            policy,
+            out,
             seed: run.seed ^ (0x5EED_0000 + wid as u64 * 7919),
         })
     }

@@ -1,9 +1,11 @@
-//! evaluator node: on weights at an evaluation point of their phase (step
-//! 0, every `eval_every` steps, the phase's last weights) runs the
-//! evaluation episodes (SPEC §1.3) and publishes the result. Pre-training
-//! is evaluated on the intrinsic reward, every other phase on the goal.
+//! evaluator node: on weights the learner marked `evaluate` (step 0, every
+//! `eval_every` steps, the phase's last weights) runs the evaluation
+//! episodes (SPEC §1.3) and publishes the result, once per version.
+//! Pre-training is evaluated on the intrinsic reward, every other phase on
+//! the goal.
 
-use super::{EvalSchedule, NodeCtx, DONE};
+use super::runtime::{NodeState, Runtime};
+use super::{NodeCtx, NodeKind, DONE};
 use crate::experiment::run::on_policy_agent;
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
@@ -12,9 +14,14 @@ use crate::rl::train::{evaluate_agent, EvalSpec, OnPolicy};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::sync::Arc;
-use std::time::Duration;
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    let mut rt = Runtime::start(ctx, NodeKind::Evaluator)?;
+    let r = serve(ctx, &mut rt);
+    rt.conclude(ctx, r)
+}
+
+fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let world = ctx.world()?;
     let goal = ctx.goal(&world)?;
@@ -22,51 +29,76 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let topics = ctx.topics();
     // Weights are decoded only at evaluation points.
     let mut policy = t.subscriber(&topics.policy())?;
-    let mut emp = Subscriber::<EmpowermentMap>::new(t, topics.empowerment_map())?;
+    let learners = ctx.filter(&[NodeKind::Learner]);
+    let mut emp = Subscriber::<EmpowermentMap>::filtered(
+        t,
+        topics.empowerment_map(),
+        ctx.filter(&[NodeKind::Reward]),
+    )?;
     let mut out = Publisher::<EvalResult>::new(t, topics.eval(), &run.run_id, &ctx.name)?;
+    rt.await_matched(&mut [(
+        "eval",
+        &mut || out.matched(),
+        ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
+    )])?;
+    rt.set_state(NodeState::Ready, "");
     let mut intrinsic: Option<Vec<f64>> = None;
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
     let mut state: Option<(String, Agent, VecEnv)> = None;
-    let mut schedule = EvalSchedule::new(run.eval_every);
     let mut last: Option<(u64, Time)> = None;
     let every = run.eval_every.max(1);
-    while !ctx.stopped() {
-        let Some(mut bytes) = policy.recv_timeout(Duration::from_millis(100))? else {
+    // A request waiting for the empowerment map.
+    let mut held: Option<Vec<u8>> = None;
+    let mut foreign = 0u64;
+    loop {
+        if let Some(m) = emp.try_recv()? {
+            intrinsic = Some(m.reward);
+        }
+        let mut newest = None;
+        while let Some(b) = policy.try_recv()? {
+            match WeightsHead::peek(&b) {
+                Some(h) if learners.reject(&h.header).is_none() => newest = Some(b),
+                _ => foreign += 1,
+            }
+        }
+        rt.dropped("policy", foreign);
+        let Some(bytes) = newest.or_else(|| held.take()) else {
+            if rt.stopped() {
+                return Ok(());
+            }
+            rt.wait(None)?;
             continue;
         };
-        while let Some(newer) = policy.try_recv()? {
-            bytes = newer;
-        }
         let Some(w) = WeightsHead::peek(&bytes) else {
-            ctx.log(format!(
-                "dropped a malformed weights message of {} bytes",
-                bytes.len()
-            ));
             continue;
         };
         if w.phase == DONE {
             break;
         }
         let key = (w.policy_version, w.header.stamp.clone());
-        if last.as_ref() == Some(&key) {
+        if !w.evaluate || last.as_ref() == Some(&key) {
+            continue;
+        }
+        let Some(phase) = run.phases.iter().find(|p| p.name == w.phase) else {
+            ctx.log(format!("weights of unknown phase {:?} ignored", w.phase));
+            last = Some(key);
+            continue;
+        };
+        if phase.intrinsic() && intrinsic.is_none() {
+            // The reward node publishes the map once, latched: wait for it.
+            held = Some(bytes);
+            if rt.stopped() {
+                return Ok(());
+            }
+            rt.wait(None)?;
             continue;
         }
         last = Some(key);
-        let Some(phase) = run.phases.iter().find(|p| p.name == w.phase) else {
-            ctx.log(format!("weights of unknown phase {:?} ignored", w.phase));
-            continue;
-        };
-        if !schedule.due(&w.phase, w.phase_env_steps, phase.steps) {
-            continue;
+        if rt.state() == NodeState::Ready {
+            rt.set_state(NodeState::Running, "");
         }
         if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
             let reward = if phase.intrinsic() {
-                // The reward node publishes the map once, latched.
-                while intrinsic.is_none() && !ctx.stopped() {
-                    if let Some(m) = emp.recv_timeout(Duration::from_millis(200))? {
-                        intrinsic = Some(m.reward);
-                    }
-                }
                 intrinsic.clone().unwrap_or_default()
             } else {
                 extrinsic.clone()
@@ -134,7 +166,6 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             // DQN is evaluated greedily (SPEC §1.3).
             Agent::Dqn(d) => d.evaluate(env, spec.episodes, spec.seed, w.phase_env_steps),
         };
-        schedule.done(w.phase_env_steps);
         out.publish(&mut EvalResult {
             policy_version: w.policy_version,
             env_steps: w.env_steps,
@@ -149,6 +180,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             ..Default::default()
         })?;
     }
+    rt.published(&[("eval", out.published())], true);
     Ok(())
 }
 

@@ -4,11 +4,13 @@
 //! steps, target updates on schedule), then fresh weights go out. Batches
 //! of any policy version are used — that is what off-policy means — but
 //! only those of the current phase. ε follows the learner's step count
-//! (weights carry it). Evaluation points wait for the evaluator as for the
-//! on-policy learners. The replay buffer is not checkpointed.
+//! (weights carry it). Readiness, evaluation points and the end of the run
+//! work as for the on-policy learners. The replay buffer is not
+//! checkpointed.
 
-use super::learner::{publish_done, wait_for_eval};
-use super::{make_dqn, NodeCtx};
+use super::learner::{await_eval, publish_done, Peers};
+use super::runtime::{NodeState, Runtime};
+use super::{make_dqn, EvalSchedule, NodeCtx, NodeKind};
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
 use anyhow::{Context, Result};
@@ -16,6 +18,12 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    let mut rt = Runtime::start(ctx, NodeKind::Learner)?;
+    let r = train(ctx, &mut rt);
+    rt.conclude(ctx, r)
+}
+
+fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let node = &ctx.params.node;
     let world = ctx.world()?;
@@ -29,11 +37,19 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     if node.checkpoint_every > 0 {
         ctx.log("DQN: checkpoints are not written (the replay buffer would have to be saved too)");
     }
+    rt.await_matched(&mut [(
+        "stats",
+        &mut || stats_pub.matched(),
+        ctx.consumers(&[NodeKind::Recorder]),
+    )])?;
+    rt.set_state(NodeState::Ready, "");
+    let mut peers = Peers::new(ctx);
+    peers.await_ready(ctx, rt)?;
+    rt.set_state(NodeState::Running, "");
     let mut finals: HashMap<String, Params> = HashMap::new();
     let (mut version, mut total) = (0u64, 0u64);
-    let every = run.eval_every.max(1);
     for (pi, phase) in run.phases.iter().enumerate() {
-        if ctx.stopped() {
+        if rt.stopped() {
             break;
         }
         let mut dqn = make_dqn(run, &world, run.seed.wrapping_add(pi as u64 * 1_000_003));
@@ -48,7 +64,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             phase.name, phase.steps, phase.init
         ));
         let mut steps = 0u64;
-        let mut next_eval = 0u64;
+        let mut schedule = EvalSchedule::new(run.eval_every);
         let mut window = (Instant::now(), 0u64);
         let mut rate = 0.0;
         loop {
@@ -59,25 +75,36 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             w.phase_env_steps = steps;
             w.algorithm = format!("{:?}", run.algorithm);
             w.phase = phase.name.clone();
+            w.evaluate = schedule.take(&phase.name, steps, phase.steps);
             weights_pub.publish(&mut w)?;
-            if steps >= next_eval || steps >= phase.steps {
-                wait_for_eval(ctx, &mut evals, version, node.eval_timeout_ms)?;
-                while next_eval <= steps {
-                    next_eval += every;
+            if w.evaluate {
+                let first = w.policy_version;
+                let reissue = || {
+                    version += 1;
+                    w.policy_version = version;
+                    weights_pub.publish(&mut w)?;
+                    Ok(version)
+                };
+                if await_eval(ctx, rt, &mut peers, &mut evals, reissue, first)?.is_none() {
+                    return Ok(());
                 }
             }
-            if steps >= phase.steps || ctx.stopped() {
+            if steps >= phase.steps || rt.stopped() {
                 break;
             }
             // The next batch of this phase, from any worker and version.
             let b = loop {
-                if ctx.stopped() {
+                if let Some(b) = batches.try_recv()? {
+                    if b.phase == phase.name {
+                        break Some(b);
+                    }
+                    continue;
+                }
+                if rt.stopped() {
                     break None;
                 }
-                match batches.recv_timeout(Duration::from_millis(100))? {
-                    Some(b) if b.phase == phase.name => break Some(b),
-                    _ => continue,
-                }
+                rt.wait(None)?;
+                peers.check_failed(rt)?;
             };
             let Some(b) = b else { break };
             if let Err(e) = b.validate() {
@@ -137,9 +164,22 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         }
         finals.insert(phase.name.clone(), dqn.export_q());
     }
-    if !ctx.stopped() {
-        ctx.log(format!("done: {total} env steps"));
-        publish_done(&mut weights_pub, version + 1, total)?;
+    if rt.stopped() {
+        return Ok(());
     }
-    Ok(())
+    ctx.log(format!("done: {total} env steps"));
+    publish_done(&mut weights_pub, version + 1, total)?;
+    rt.published(
+        &[
+            ("policy", weights_pub.published()),
+            ("stats", stats_pub.published()),
+        ],
+        true,
+    );
+    rt.dropped("transitions/rewarded", batches.rejected());
+    peers.await_finished(ctx, rt, &mut || {
+        while batches.try_recv()?.is_some() {}
+        while evals.try_recv()?.is_some() {}
+        Ok(())
+    })
 }

@@ -1,8 +1,9 @@
-//! The nodes of a run (SPEC §2.6), each a thin adapter over the core:
-//! env → reward → learner → env/evaluator, and a recorder of every topic.
-//! A node is a function of its parameters, a transport and a stop flag, so
-//! the same code runs as a process (`empower run <kind>`) or as a thread
-//! (the `local` transport).
+//! The nodes of a run (SPEC §2.6): env → reward → learner → env/evaluator,
+//! and a recorder of every topic. A node is a function of its parameters,
+//! its own transport and a stop flag, so the same code runs as a process
+//! (`empower run <kind>`) or as a thread (the `local` transport). Each is
+//! one event loop over [`runtime::Runtime`], which also carries the run's
+//! lifecycle on `/diagnostics`.
 
 pub mod convert;
 pub mod env;
@@ -12,19 +13,23 @@ pub mod learner_dqn;
 pub mod params;
 pub mod recorder;
 pub mod reward;
+pub mod runtime;
+pub mod supervisor;
 
 use crate::gridworld::{GridMap, Gridworld};
 use crate::transport::local::LocalTransport;
 use crate::transport::topics::Topics;
-use crate::transport::Transport;
+use crate::transport::{Filter, Transport};
 use anyhow::{Context, Result};
 use params::{NodeParams, TransportKind, TransportParams};
+use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
 /// What kind of node.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum NodeKind {
     Env,
     Reward,
@@ -62,6 +67,7 @@ pub struct NodeCtx {
     /// Node name (e.g. `env_0`).
     pub name: String,
     pub params: NodeParams,
+    /// This node's own transport (its subscribers wake its event loop).
     pub transport: Arc<dyn Transport>,
     pub stop: Arc<AtomicBool>,
     pub started: Instant,
@@ -72,6 +78,14 @@ pub struct NodeCtx {
 impl NodeCtx {
     pub fn stopped(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Asks the node to stop: its event loop wakes, its blocked publishers
+    /// give up.
+    pub fn request_stop(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+        self.transport.close();
+        self.transport.waker().wake();
     }
 
     pub fn topics(&self) -> Topics {
@@ -112,6 +126,34 @@ impl NodeCtx {
             )
         })
     }
+
+    /// The run graph's nodes of these kinds.
+    pub fn nodes_of(&self, kinds: &[NodeKind]) -> Vec<String> {
+        self.params
+            .run
+            .nodes
+            .iter()
+            .filter(|(_, k)| kinds.contains(k))
+            .map(|(n, _)| n.clone())
+            .collect()
+    }
+
+    /// What a subscriber accepts: this run's messages, from nodes of these
+    /// kinds (any name if the run graph is not given).
+    pub fn filter(&self, from: &[NodeKind]) -> Filter {
+        let run_id = &self.params.run.run_id;
+        if self.params.run.nodes.is_empty() {
+            Filter::run(run_id)
+        } else {
+            Filter::from(run_id, self.nodes_of(from))
+        }
+    }
+
+    /// How many subscribers a stream publisher must reach before this node
+    /// is ready: the graph's nodes of the consuming kinds (0 without one).
+    pub fn consumers(&self, kinds: &[NodeKind]) -> usize {
+        self.nodes_of(kinds).len()
+    }
 }
 
 /// The transport a node process uses (`local` is for threads: pass the bus).
@@ -121,9 +163,13 @@ pub fn make_transport(
     local: Option<&LocalTransport>,
 ) -> Result<Arc<dyn Transport>> {
     Ok(match p.kind {
-        TransportKind::Local => Arc::new(local.cloned().context(
-            "the local transport runs nodes as threads of one process (use `empower launch`)",
-        )?),
+        TransportKind::Local => Arc::new(
+            local
+                .context(
+                    "the local transport runs nodes as threads of one process (use `empower launch`)",
+                )?
+                .handle(),
+        ),
         TransportKind::Iceoryx2 => Arc::new(
             crate::transport::iceoryx2::Iceoryx2Transport::new(node_name)
                 .context("iceoryx2 transport")?,
@@ -225,8 +271,12 @@ impl LearnerPorts {
         Ok(LearnerPorts {
             weights: Publisher::new(t, topics.policy(), &run.run_id, &ctx.name)?,
             stats: Publisher::new(t, topics.stats(), &run.run_id, &ctx.name)?,
-            batches: Subscriber::new(t, topics.transitions_rewarded())?,
-            evals: Subscriber::new(t, topics.eval())?,
+            batches: Subscriber::filtered(
+                t,
+                topics.transitions_rewarded(),
+                ctx.filter(&[NodeKind::Reward]),
+            )?,
+            evals: Subscriber::filtered(t, topics.eval(), ctx.filter(&[NodeKind::Evaluator]))?,
         })
     }
 }

@@ -17,7 +17,9 @@ use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
+use super::NodeKind;
 use serde::de::DeserializeOwned;
+use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -131,6 +133,16 @@ pub struct RunParams {
     pub eval_every: u64,
     pub eval_episodes: usize,
     pub eval_deterministic: bool,
+    /// The run's nodes by name (the launcher fills it in): who must be
+    /// ready before step 0, who may publish on which topic, who must
+    /// finish before the run ends. Empty: nodes of any name are accepted
+    /// and the learner waits for one reward, one evaluator and
+    /// `num_workers` env nodes.
+    pub nodes: BTreeMap<String, NodeKind>,
+    /// Started by a launcher: after finishing, a node waits to be stopped
+    /// (so the launcher reads everything first) instead of exiting when
+    /// the learner finished.
+    pub supervised: bool,
     pub reinforce: ReinforceConfig,
     pub actor_critic: ActorCriticConfig,
     pub ppo: PpoConfig,
@@ -173,6 +185,8 @@ impl Default for RunParams {
             eval_every: 25_000,
             eval_episodes: 5,
             eval_deterministic: true,
+            nodes: BTreeMap::new(),
+            supervised: false,
             reinforce: ReinforceConfig::default(),
             actor_critic: ActorCriticConfig::default(),
             ppo: PpoConfig::default(),
@@ -192,12 +206,13 @@ pub struct NodeSpecific {
     /// learner: after the first batch of an update, wait at most this long
     /// for the other workers' batches, then train on what arrived.
     pub worker_timeout_ms: u64,
+    /// learner: a node of the run's graph that is silent (no status) or
+    /// failed for this long fails the run (a launcher normally respawns or
+    /// stops it sooner).
+    pub peer_timeout_ms: u64,
     /// recorder: also record every n-th weights message (0 = only those an
     /// evaluation used).
     pub weights_every: u64,
-    /// learner: at evaluation points wait this long for the evaluator's
-    /// result (0 = do not wait; evaluations may then skip versions).
-    pub eval_timeout_ms: u64,
     /// recorder: bag file (default `<run_dir>/run.mcap`).
     pub bag: String,
 }
@@ -208,8 +223,8 @@ impl Default for NodeSpecific {
             worker_id: 0,
             checkpoint_every: 100,
             worker_timeout_ms: 2000,
+            peer_timeout_ms: 30_000,
             weights_every: 0,
-            eval_timeout_ms: 60_000,
             bag: String::new(),
         }
     }

@@ -1,27 +1,24 @@
-//! recorder node: every topic into one MCAP bag, the bytes exactly as they
-//! travelled. Weights are large, so only those an evaluation used are kept
-//! (plus every `weights_every`-th, if set): the recorder follows the
-//! evaluator's schedule to copy only those, and they wait in a small
-//! buffer until the evaluation that names their version arrives.
+//! recorder node: every topic of the run into one MCAP bag, the bytes
+//! exactly as they travelled, plus the run's statuses from `/diagnostics`.
+//! Weights are large, so only those the learner marked for evaluation, the
+//! final `done` and every `weights_every`-th are kept (looked at in place,
+//! copied only if kept). Messages of other runs are not recorded.
+//!
+//! The bag never replaces a file: if `run.mcap` exists (a resumed run, a
+//! respawned recorder), the next free `run.<k>.mcap` is used. After `done`
+//! the recorder waits until every node's final counts have arrived, then
+//! closes the bag and reports `finished`.
 
-use super::{EvalSchedule, NodeCtx, DONE};
-use crate::bag::{peek_header, BagWriter};
-use crate::msgs::{all_schemas, Cdr, CdrReader, MsgHeader, WeightsHead};
-use crate::transport::RawSubscriber;
+use super::runtime::{NodeState, Runtime};
+use super::{NodeCtx, NodeKind, DONE};
+use crate::bag::BagWriter;
+use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
+use crate::transport::topics::Topics;
+use crate::transport::typed::peek_header;
+use crate::transport::{Filter, RawSubscriber};
 use anyhow::{Context, Result};
-use std::cell::Cell;
-use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
-use std::time::{Duration, Instant};
-
-/// (header, policy_version, phase) of a weights or eval message without
-/// decoding its arrays: both start header, version, env_steps, phase_env_steps.
-fn version_of(data: &[u8]) -> Option<(MsgHeader, u64)> {
-    let mut r = CdrReader::new(data, "message").ok()?;
-    let h = MsgHeader::read(&mut r).ok()?;
-    let v = u64::read(&mut r).ok()?;
-    Some((h, v))
-}
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -29,13 +26,35 @@ fn now_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// `dir/run.mcap`, or the first `dir/run.<k>.mcap` that does not exist.
+pub fn free_bag_path(dir: &Path) -> PathBuf {
+    let first = dir.join("run.mcap");
+    if !first.exists() {
+        return first;
+    }
+    (1..)
+        .map(|k| dir.join(format!("run.{k}.mcap")))
+        .find(|p| !p.exists())
+        .expect("some index is free")
+}
+
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    let mut rt = Runtime::start(ctx, NodeKind::Recorder)?;
+    let r = record(ctx, &mut rt);
+    rt.conclude(ctx, r)
+}
+
+/// The stream topics whose counts a drain checks (relative names).
+const COUNTED: [&str; 4] = ["transitions/raw", "transitions/rewarded", "eval", "stats"];
+
+fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let node = &ctx.params.node;
     let topics = ctx.topics();
-    let all = topics.all();
+    let mut all = topics.all();
+    all.push(Topics::diagnostics());
     let path = if node.bag.is_empty() {
-        PathBuf::from(&run.run_dir).join("run.mcap")
+        free_bag_path(Path::new(&run.run_dir))
     } else {
         PathBuf::from(&node.bag)
     };
@@ -46,23 +65,21 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
             // Queue a few latched messages: weights must not be overwritten
             // before the recorder has seen them.
             t.qos.depth = 16;
-        } else {
-            // Deep stream queues ride out the moments the idle-class
-            // recorder does not get a core, without blocking publishers.
+        } else if !t.qos.lossy {
+            // Deep stream queues ride out a busy moment without blocking
+            // publishers.
             t.qos.depth = t.qos.depth.max(64);
         }
         subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
     }
-    let bag = BagWriter::create(&path, &all, &all_schemas())
+    let bag = BagWriter::create_new(&path, &all, &all_schemas())
         .with_context(|| format!("creating bag {}", path.display()))?;
     // Compression and disk writes happen on their own thread so that
     // receiving never falls behind (latched weights would be overwritten).
     let (tx, rx) = std::sync::mpsc::channel::<Vec<Record>>();
     let writer = std::thread::spawn(move || -> Result<()> {
         // Compression is background work: the training loop's nodes get
-        // the cores first. Only this thread: the receiving loop must keep
-        // up, or latched weights are overwritten before it sees them.
-        // (Linux applies nice per thread.)
+        // the cores first. Only this thread (Linux applies nice per thread).
         #[cfg(target_os = "linux")]
         // SAFETY: setpriority only changes the calling thread's nice value.
         unsafe {
@@ -79,127 +96,104 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         tx,
         batch: Vec::new(),
     };
+    rt.set_state(NodeState::Ready, "");
     ctx.log(format!(
         "recording {} topics to {}",
         all.len(),
         path.display()
     ));
     let policy = topics.policy().name;
-    let eval = topics.eval().name;
-    // Weights waiting for an evaluation: version → (log time, bytes).
-    let mut pending: BTreeMap<u64, (u64, Vec<u8>)> = BTreeMap::new();
-    let mut written: BTreeSet<u64> = BTreeSet::new();
-    let mut evaluated: BTreeSet<u64> = BTreeSet::new();
-    let mut done_at: Option<Instant> = None;
-    let mut quiet_since = Instant::now();
-    // Weights are looked at in place and copied only if kept: `done`, every
-    // `weights_every`-th, and those the evaluator will evaluate (the same
-    // schedule it follows). Copying every 1 MB message cost the pipeline
-    // several percent.
-    let mut schedule = EvalSchedule::new(run.eval_every);
-    let decimated = Cell::new(false);
-    let weights_seen = Cell::new(0u64);
-    let mut keep = |b: &[u8]| -> bool {
-        weights_seen.set(weights_seen.get() + 1);
-        let every = node.weights_every;
-        decimated.set(every > 0 && weights_seen.get().is_multiple_of(every));
-        let Some(h) = WeightsHead::peek(b) else {
-            return true;
-        };
-        let total = run
-            .phases
-            .iter()
-            .find(|p| p.name == h.phase)
-            .map(|p| p.steps);
-        let scheduled = match total {
-            Some(t) => schedule.take(&h.phase, h.phase_env_steps, t),
-            None => true,
-        };
-        h.phase == DONE || decimated.get() || scheduled
-    };
-    while !ctx.stopped() {
+    let run_filter = Filter::run(&run.run_id);
+    // Received per (relative topic, publisher), to drain exactly.
+    let mut received: BTreeMap<(String, String), u64> = BTreeMap::new();
+    let mut other_runs = 0u64;
+    let mut weights_seen = 0u64;
+    let mut weights_kept = 0u64;
+    let mut done = false;
+    loop {
         let mut any = false;
         for (name, sub) in subs.iter_mut() {
             loop {
-                let next = if *name == policy {
-                    sub.try_recv_if(&mut keep)?
-                } else {
-                    sub.try_recv()?.map(Some)
-                };
-                let data = match next {
-                    None => break,
-                    Some(None) => {
-                        // Weights looked at and not kept.
-                        any = true;
-                        continue;
-                    }
-                    Some(Some(d)) => d,
-                };
-                any = true;
-                let log_time = now_ns();
-                let publish_time = peek_header(&data).map_or(log_time, |h| h.stamp.nanos());
-                if *name == policy {
-                    let Some((_, v)) = version_of(&data) else {
-                        ctx.log("unreadable weights message recorded as is");
-                        bag.write(name, log_time, publish_time, &data)?;
-                        continue;
-                    };
-                    let is_done = WeightsHead::peek(&data).is_some_and(|h| h.phase == DONE);
-                    if is_done {
-                        done_at.get_or_insert_with(Instant::now);
-                    }
-                    if is_done || decimated.get() || evaluated.contains(&v) {
-                        if written.insert(v) {
-                            bag.write(name, log_time, publish_time, &data)?;
+                let mut kept: Option<Vec<u8>> = None;
+                let is_policy = *name == policy;
+                let got = sub.try_recv_with(&mut |b: &[u8]| {
+                    // Weights are looked at in place, copied only if kept.
+                    let keep = if is_policy {
+                        weights_seen += 1;
+                        match WeightsHead::peek(b) {
+                            Some(h) => {
+                                let every = node.weights_every;
+                                h.evaluate
+                                    || h.phase == DONE
+                                    || (every > 0 && weights_seen.is_multiple_of(every))
+                            }
+                            None => true,
                         }
                     } else {
-                        pending.insert(v, (log_time, data));
-                        // Weights older than the newest 64 will not be evaluated.
-                        while pending.len() > 64 {
-                            pending.pop_first();
-                        }
+                        true
+                    };
+                    if keep {
+                        kept = Some(b.to_vec());
                     }
-                    continue;
+                })?;
+                if !got {
+                    break;
                 }
-                if *name == eval {
-                    if let Some((_, v)) = version_of(&data) {
-                        evaluated.insert(v);
-                        if let Some((t, w)) = pending.remove(&v) {
-                            if written.insert(v) {
-                                let pt = peek_header(&w).map_or(t, |h| h.stamp.nanos());
-                                bag.write(&policy, t, pt, &w)?;
+                any = true;
+                let Some(data) = kept else { continue };
+                let log_time = now_ns();
+                let publish_time;
+                if name == crate::transport::topics::DIAGNOSTICS {
+                    // Only this run's statuses.
+                    let Ok(a) = DiagnosticArray::decode(&data) else {
+                        continue;
+                    };
+                    if !a.status.iter().any(|s| rt.key.owns(s)) {
+                        continue;
+                    }
+                    publish_time = a.header.stamp.nanos();
+                } else {
+                    match peek_header(&data) {
+                        Some(h) => {
+                            if run_filter.reject(&h).is_some() {
+                                other_runs += 1;
+                                continue;
+                            }
+                            publish_time = h.stamp.nanos();
+                            let rel = topics.relative(name).to_string();
+                            *received.entry((rel, h.publisher.clone())).or_default() += 1;
+                            if is_policy {
+                                weights_kept += 1;
+                                if WeightsHead::peek(&data).is_some_and(|w| w.phase == DONE) {
+                                    done = true;
+                                }
                             }
                         }
+                        None => {
+                            ctx.log(format!("unreadable message on {name} recorded as is"));
+                            publish_time = log_time;
+                        }
                     }
                 }
-                bag.write(name, log_time, publish_time, &data)?;
+                bag.write(name, log_time, publish_time, data);
             }
         }
         bag.flush()?;
-        if any {
-            quiet_since = Instant::now();
-        } else {
-            // After the run ends, keep recording until the topics go quiet.
-            if done_at.is_some() && quiet_since.elapsed() > Duration::from_millis(1500) {
+        rt.dropped("other runs", other_runs);
+        if done && drained(ctx, rt, &received) {
+            break;
+        }
+        if !any {
+            if rt.stopped() {
                 break;
             }
-            // Polling, not blocking on a busy topic: a recorder woken by
-            // every transition batch competes with the reward node for the
-            // core the moment that batch is on the critical path (measured:
-            // ~10 % of the pipeline's rate).
-            std::thread::sleep(Duration::from_millis(1));
+            rt.wait(None)?;
+        } else {
+            rt.poll_peers()?;
         }
     }
-    let missed = evaluated.iter().filter(|v| !written.contains(v)).count();
     ctx.log(format!(
-        "saw {} weights messages, recorded {}{}",
-        weights_seen.get(),
-        written.len(),
-        if missed > 0 {
-            format!("; the weights of {missed} evaluated versions never arrived (overwritten before this node read them)")
-        } else {
-            String::new()
-        }
+        "saw {weights_seen} weights messages, recorded {weights_kept}; {other_runs} messages of other runs not recorded"
     ));
     bag.flush()?;
     drop(bag);
@@ -210,21 +204,46 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     Ok(())
 }
 
+/// Every other node has announced its final counts (or is gone), and every
+/// counted stream message it published has been recorded.
+fn drained(ctx: &NodeCtx, rt: &Runtime, received: &BTreeMap<(String, String), u64>) -> bool {
+    let mut names = ctx.nodes_of(&NodeKind::ALL);
+    if names.is_empty() {
+        names = rt.peers.keys().cloned().collect();
+    }
+    names.iter().filter(|n| **n != ctx.name).all(|n| {
+        if rt.peer_lost(n) {
+            return true;
+        }
+        let Some(p) = rt.peers.get(n) else {
+            return true;
+        };
+        p.final_counts
+            && COUNTED.iter().all(|t| {
+                let want = p.published.get(*t).copied().unwrap_or(0);
+                received
+                    .get(&(t.to_string(), n.clone()))
+                    .copied()
+                    .unwrap_or(0)
+                    >= want
+            })
+    })
+}
+
 /// The receive loop's end of the writer thread.
 type Record = (String, u64, u64, Vec<u8>);
 
-/// Messages for the writer thread, handed over once per polling round so
-/// that the writer wakes once per round, not once per message.
+/// Messages for the writer thread, handed over once per round so that the
+/// writer wakes once per round, not once per message.
 struct Sink {
     tx: std::sync::mpsc::Sender<Vec<Record>>,
     batch: Vec<Record>,
 }
 
 impl Sink {
-    fn write(&mut self, topic: &str, log_time: u64, publish_time: u64, data: &[u8]) -> Result<()> {
+    fn write(&mut self, topic: &str, log_time: u64, publish_time: u64, data: Vec<u8>) {
         self.batch
-            .push((topic.to_string(), log_time, publish_time, data.to_vec()));
-        Ok(())
+            .push((topic.to_string(), log_time, publish_time, data));
     }
 
     fn flush(&mut self) -> Result<()> {

@@ -2,18 +2,27 @@
 //! the grid map), then rewrites each raw batch with the intrinsic reward
 //! (phase `pretrain`) or the goal reward (every other phase) of the state
 //! each transition reached, and recomputes the finished episodes' returns.
+//! After `done` it forwards what the env workers published before they
+//! finished (their final counts say how much), then finishes.
 
-use super::{NodeCtx, DONE};
+use super::runtime::{NodeState, Runtime};
+use super::{NodeCtx, NodeKind, DONE};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::experiment::config::Empowerment;
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
 use crate::msgs::{EmpowermentMap, GridMap, TransitionBatch, WeightsHead};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
-use std::collections::HashMap;
-use std::time::{Duration, Instant};
+use std::collections::{BTreeMap, HashMap};
+use std::time::Instant;
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
+    let mut rt = Runtime::start(ctx, NodeKind::Reward)?;
+    let r = serve(ctx, &mut rt);
+    rt.conclude(ctx, r)
+}
+
+fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let world = ctx.world()?;
     let goal = ctx.goal(&world)?;
@@ -22,7 +31,11 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut grid_pub = Publisher::<GridMap>::new(t, topics.grid_map(), &run.run_id, &ctx.name)?;
     let mut emp_pub =
         Publisher::<EmpowermentMap>::new(t, topics.empowerment_map(), &run.run_id, &ctx.name)?;
-    let mut raw = Subscriber::<TransitionBatch>::new(t, topics.transitions_raw())?;
+    let mut raw = Subscriber::<TransitionBatch>::filtered(
+        t,
+        topics.transitions_raw(),
+        ctx.filter(&[NodeKind::Env]),
+    )?;
     let mut out = Publisher::<TransitionBatch>::new(
         t,
         topics.transitions_rewarded(),
@@ -31,6 +44,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     )?;
     // Only the phase matters here: peek, do not decode the weights.
     let mut policy = t.subscriber(&topics.policy())?;
+    let learners = ctx.filter(&[NodeKind::Learner]);
 
     let t0 = Instant::now();
     let (horizons, discounted, kind, horizon) = match run.empowerment {
@@ -100,7 +114,7 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         units: "bits".into(),
         kind,
         horizon: horizon as u32,
-        lambda: run.lambda,
+        discount: run.lambda,
         cell_rows: world.cells.iter().map(|c| c.0 as u32).collect(),
         cell_cols: world.cells.iter().map(|c| c.1 as u32).collect(),
         values: values.clone(),
@@ -110,22 +124,41 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         ..Default::default()
     })?;
 
+    rt.await_matched(&mut [(
+        "transitions/rewarded",
+        &mut || out.matched(),
+        ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
+    )])?;
+    rt.set_state(NodeState::Ready, "");
+
     // Running episode returns per (worker, env), reset with the phase.
     let mut running: HashMap<u32, (String, Vec<f64>)> = HashMap::new();
-    let mut done_since: Option<Instant> = None;
-    while !ctx.stopped() {
+    // Batches received per env node (to drain exactly what they sent).
+    let mut from: BTreeMap<String, u64> = BTreeMap::new();
+    let mut done = false;
+    loop {
         while let Some(bytes) = policy.try_recv()? {
-            if WeightsHead::peek(&bytes).is_some_and(|h| h.phase == DONE) {
-                done_since.get_or_insert_with(Instant::now);
+            if let Some(h) = WeightsHead::peek(&bytes) {
+                if learners.reject(&h.header).is_none() && h.phase == DONE {
+                    done = true;
+                }
             }
         }
-        let Some(mut b) = raw.recv_timeout(Duration::from_millis(50))? else {
-            // Forward stragglers for a moment after the run ends.
-            if done_since.is_some_and(|d| d.elapsed() > Duration::from_millis(500)) {
-                break;
+        if done && drained(ctx, rt, &from) {
+            break;
+        }
+        let Some(mut b) = raw.try_recv()? else {
+            rt.dropped("transitions/raw", raw.rejected());
+            if rt.stopped() {
+                return Ok(());
             }
+            rt.wait(None)?;
             continue;
         };
+        *from.entry(b.header.publisher.clone()).or_default() += 1;
+        if rt.state() == NodeState::Ready {
+            rt.set_state(NodeState::Running, "");
+        }
         if let Err(e) = b.validate() {
             ctx.log(format!("dropped a batch from worker {}: {e}", b.worker_id));
             continue;
@@ -167,5 +200,31 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         b.reward_kind = kind;
         out.publish(&mut b)?;
     }
+    rt.published(&[("transitions/rewarded", out.published())], true);
     Ok(())
+}
+
+/// After `done`: every env node (of the graph, or heard of) has finished
+/// and everything it published was received, or it is gone.
+fn drained(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> bool {
+    let mut envs = ctx.nodes_of(&[NodeKind::Env]);
+    if envs.is_empty() {
+        envs = rt
+            .peers
+            .iter()
+            .filter(|(_, p)| p.kind == Some(NodeKind::Env))
+            .map(|(n, _)| n.clone())
+            .collect();
+    }
+    envs.iter().all(|n| {
+        if rt.peer_lost(n) {
+            return true;
+        }
+        let Some(p) = rt.peers.get(n) else {
+            return true;
+        };
+        p.state == NodeState::Finished
+            && p.final_counts
+            && from.get(n).copied().unwrap_or(0) >= p.published.get("transitions/raw").copied().unwrap_or(0)
+    })
 }

@@ -1,21 +1,34 @@
 //! iceoryx2 transport: processes on one host exchange CDR bytes through
 //! shared memory, no daemon. Each topic is a publish-subscribe service of
 //! dynamically sized byte slices (power-of-two reallocation, so payloads
-//! grow to any size) plus an event service of the same name for wake-ups.
-//! Latched topics keep a history of 1; publishers refresh their
-//! connections from a background thread so a late joiner gets the latched
-//! sample without waiting for the next publication. Resources of killed
-//! processes are removed when a transport is created.
+//! grow to any size) plus an event service of the same name whose
+//! notifications wake subscribers.
+//!
+//! * **Waiting** is poll(2) over the event listeners' file descriptors and
+//!   an eventfd for the [`Waker`]: one node thread waits on every input.
+//! * **Latched** topics keep a history of 1. iceoryx2 hands the history to
+//!   a subscriber when the publisher updates its connections, so a new
+//!   subscriber announces itself on the topic's `…/_connect` event service
+//!   and a thread of the publisher's (blocked on that listener, not
+//!   polling) connects it and wakes it.
+//! * **Backpressure**: streams are reliable (a full queue makes the
+//!   publisher retry); a subscriber whose process died is detected by
+//!   iceoryx2's node liveness, its resources removed, and its share of the
+//!   sample discarded, so a killed node never stalls the others. Closing the
+//!   transport ends any retry.
+//! * Resources of killed processes are removed when a transport is created.
 
-use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
+use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use ::iceoryx2::port::listener::Listener;
 use ::iceoryx2::port::notifier::Notifier;
 use ::iceoryx2::port::publisher::Publisher as IoxPublisher;
 use ::iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use ::iceoryx2::port::update_connections::UpdateConnections;
+use ::iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use ::iceoryx2::prelude::*;
+use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, Weak};
 use std::time::{Duration, Instant};
 
 type S = ipc_threadsafe::Service;
@@ -23,15 +36,30 @@ type PubSub = ::iceoryx2::service::port_factory::publish_subscribe::PortFactory<
 type Events = ::iceoryx2::service::port_factory::event::PortFactory<S>;
 
 /// Service limits; identical in every process (iceoryx2 requires opening
-/// with the settings the creator used).
+/// with the settings the creator used). `/diagnostics` is shared by every
+/// run on the host, so it admits more ports than a run's own topics.
 const MAX_PUBLISHERS: usize = 16;
-const MAX_SUBSCRIBERS: usize = 8;
-const MAX_NODES: usize = 32;
+const MAX_SUBSCRIBERS: usize = 16;
+const MAX_NODES: usize = 64;
+const SHARED_MAX_PORTS: usize = 64;
+const SHARED_MAX_NODES: usize = 128;
 /// Per-subscriber queue cap; a full queue blocks the publisher (reliable),
-/// so this bounds memory, not delivery.
-const MAX_BUFFER: usize = 256;
+/// so this bounds memory, not delivery. Every service admits it, so that
+/// the first process to open a topic does not limit the others.
+const MAX_BUFFER: usize = 64;
 /// Latched topics: readers normally keep 1, a recorder may ask for more.
 const LATCHED_MAX_BUFFER: usize = 16;
+/// How long a publisher retries on a full subscriber before it checks
+/// whether that subscriber's process is still alive.
+const LIVENESS_CHECK_AFTER: Duration = Duration::from_millis(200);
+
+fn limits(topic: &Topic) -> (usize, usize, usize) {
+    if topic.name == super::topics::DIAGNOSTICS {
+        (SHARED_MAX_PORTS, SHARED_MAX_PORTS, SHARED_MAX_NODES)
+    } else {
+        (MAX_PUBLISHERS, MAX_SUBSCRIBERS, MAX_NODES)
+    }
+}
 
 /// A subscriber's queue for this topic's QoS, within the service limits.
 fn queue_len(topic: &Topic) -> usize {
@@ -51,22 +79,56 @@ fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
     }
 }
 
+/// An eventfd: the waker's half of poll(2).
+struct EventFd(RawFd);
+
+impl EventFd {
+    fn new() -> Result<EventFd, TransportError> {
+        // SAFETY: plain eventfd(2); the descriptor is owned by the struct.
+        let fd = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
+        if fd < 0 {
+            return Err(err("waker", std::io::Error::last_os_error()));
+        }
+        Ok(EventFd(fd))
+    }
+    fn raise(&self) {
+        let one: u64 = 1;
+        // SAFETY: writes 8 bytes from a live u64 to our own descriptor.
+        unsafe {
+            libc::write(self.0, (&one as *const u64).cast(), 8);
+        }
+    }
+    fn clear(&self) {
+        let mut v: u64 = 0;
+        // SAFETY: reads 8 bytes into a live u64 (non-blocking descriptor).
+        unsafe {
+            libc::read(self.0, (&mut v as *mut u64).cast(), 8);
+        }
+    }
+}
+
+impl Drop for EventFd {
+    fn drop(&mut self) {
+        // SAFETY: closes the descriptor this struct owns.
+        unsafe {
+            libc::close(self.0);
+        }
+    }
+}
+
 pub struct Iceoryx2Transport {
     node: Mutex<Node<S>>,
+    /// Every live subscriber's listener (poll set of `wait`).
+    listeners: Mutex<Vec<Weak<Listener<S>>>>,
+    waker: Arc<EventFd>,
+    closing: Arc<AtomicBool>,
 }
 
 impl Iceoryx2Transport {
     /// A node named `name` (ASCII); cleans up after dead processes first.
     pub fn new(name: &str) -> Result<Iceoryx2Transport, TransportError> {
         set_log_level(LogLevel::Error);
-        let cfg = Config::global_config();
-        // Best effort: a killed process leaves its shared memory behind.
-        let _ = Node::<S>::list(cfg, |state| {
-            if let NodeState::Dead(view) = state {
-                let _ = view.try_remove_stale_resources();
-            }
-            CallbackProgression::Continue
-        });
+        remove_dead_nodes();
         let node_name = NodeName::new(name).map_err(|e| err(name, e))?;
         let node = NodeBuilder::new()
             .name(&node_name)
@@ -76,66 +138,141 @@ impl Iceoryx2Transport {
             .map_err(|e| err(name, e))?;
         Ok(Iceoryx2Transport {
             node: Mutex::new(node),
+            listeners: Mutex::new(Vec::new()),
+            waker: Arc::new(EventFd::new()?),
+            closing: Arc::new(AtomicBool::new(false)),
         })
     }
 
-    fn services(&self, topic: &Topic) -> Result<(PubSub, Events), TransportError> {
-        let name = ServiceName::new(&topic.name).map_err(|e| err(&topic.name, e))?;
+    fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+        ServiceName::new(name).map_err(|e| err(name, e))
+    }
+
+    fn pubsub(&self, topic: &Topic) -> Result<PubSub, TransportError> {
+        let name = Self::service_name(&topic.name)?;
         let node = self.node.lock().map_err(|_| TransportError::Closed)?;
+        let (pubs, subs, nodes) = limits(topic);
         // The service admits the deepest queue any subscriber may ask for.
         let buffer = if topic.qos.latched {
             LATCHED_MAX_BUFFER
         } else {
-            queue_len(topic)
+            MAX_BUFFER
         };
-        let ps = node
-            .service_builder(&name)
+        node.service_builder(&name)
             .publish_subscribe::<[u8]>()
-            .max_publishers(MAX_PUBLISHERS)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
+            .max_publishers(pubs)
+            .max_subscribers(subs)
+            .max_nodes(nodes)
             .subscriber_max_buffer_size(buffer)
             .history_size(if topic.qos.latched { 1 } else { 0 })
             .subscriber_max_borrowed_samples(1)
             // Stream topics are reliable: a full queue makes the publisher
-            // wait; latched ones overwrite (keep-last 1).
-            .enable_safe_overflow(topic.qos.latched)
+            // wait; latched and lossy ones overwrite (keep-last).
+            .enable_safe_overflow(topic.qos.keep_last())
             .open_or_create()
-            .map_err(|e| err(&topic.name, e))?;
-        let ev = node
-            .service_builder(&name)
+            .map_err(|e| err(&topic.name, e))
+    }
+
+    fn events(&self, topic: &Topic, name: &str) -> Result<Events, TransportError> {
+        let sname = Self::service_name(name)?;
+        let node = self.node.lock().map_err(|_| TransportError::Closed)?;
+        let (pubs, subs, nodes) = limits(topic);
+        node.service_builder(&sname)
             .event()
-            .max_notifiers(MAX_PUBLISHERS)
-            .max_listeners(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
+            .max_notifiers(pubs + subs)
+            .max_listeners(pubs + subs)
+            .max_nodes(nodes)
             .open_or_create()
-            .map_err(|e| err(&topic.name, e))?;
-        Ok((ps, ev))
+            .map_err(|e| err(&topic.name, e))
     }
 }
 
-struct Shared {
-    publisher: Mutex<IoxPublisher<S, [u8], ()>>,
-    stop: AtomicBool,
+/// Removes what processes that died without cleaning up left behind.
+fn remove_dead_nodes() {
+    let _ = Node::<S>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            let _ = view.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+}
+
+/// Whether the node owning subscriber port `receiver` of `ps` is alive
+/// (removing its resources if it is dead).
+fn receiver_alive(ps: &PubSub, receiver: u128) -> bool {
+    let mut node_id = None;
+    ps.dynamic_config().list_subscribers(|d| {
+        if d.subscriber_id.value() == receiver {
+            node_id = Some(d.node_id);
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    let Some(id) = node_id else {
+        return false;
+    };
+    match Node::<S>::state_of(Config::global_config(), id) {
+        Ok(Some(NodeState::Dead(view))) => {
+            let _ = view.try_remove_stale_resources();
+            false
+        }
+        Ok(None) => false,
+        _ => true,
+    }
 }
 
 struct Ice2Publisher {
-    shared: Arc<Shared>,
+    publisher: Arc<Mutex<IoxPublisher<S, [u8], ()>>>,
     notifier: Notifier<S>,
+    ps: PubSub,
     topic: String,
-    last_write: Option<Instant>,
+    /// Latched: the thread that connects announced subscribers.
+    connector: Option<Connector>,
+}
+
+/// Wakes and joins a latched publisher's connector thread.
+struct Connector {
+    stop: Arc<AtomicBool>,
+    poke: Notifier<S>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for Ice2Publisher {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.connector {
+            c.stop.store(true, Ordering::Relaxed);
+            let _ = c.poke.notify();
+            if let Some(t) = c.thread.take() {
+                let _ = t.join();
+            }
+        }
+    }
 }
 
 impl RawPublisher for Ice2Publisher {
-    fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        super::check_size(&self.topic, bytes)?;
+    fn publish_with(
+        &mut self,
+        len: usize,
+        fill: &mut dyn FnMut(&mut [u8]),
+    ) -> Result<(), TransportError> {
+        super::check_size(&self.topic, len)?;
         {
-            let p = self
-                .shared
-                .publisher
-                .lock()
-                .map_err(|_| TransportError::Closed)?;
+            let p = self.publisher.lock().map_err(|_| TransportError::Closed)?;
             // Subscribers that joined since the last call get connected.
+            p.update_connections().map_err(|e| err(&self.topic, e))?;
+            let mut sample = p.loan_slice(len).map_err(|e| err(&self.topic, e))?;
+            fill(sample.payload_mut());
+            sample.send().map_err(|e| err(&self.topic, e))?;
+        }
+        self.notifier.notify().map_err(|e| err(&self.topic, e))?;
+        Ok(())
+    }
+
+    fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
+        super::check_size(&self.topic, bytes.len())?;
+        {
+            let p = self.publisher.lock().map_err(|_| TransportError::Closed)?;
             p.update_connections().map_err(|e| err(&self.topic, e))?;
             let sample = p
                 .loan_slice_uninit(bytes.len())
@@ -143,71 +280,64 @@ impl RawPublisher for Ice2Publisher {
             let sample = sample.write_from_slice(bytes);
             sample.send().map_err(|e| err(&self.topic, e))?;
         }
-        self.last_write = Some(Instant::now());
         self.notifier.notify().map_err(|e| err(&self.topic, e))?;
         Ok(())
     }
-}
 
-impl Drop for Ice2Publisher {
-    /// Samples a subscriber has not yet taken go with their publisher, so
-    /// a node that exits right after its last publish (a short run's final
-    /// evaluations) could leave slower readers, such as the launcher's
-    /// summary, without them: keep the publisher for a second after its
-    /// last sample.
-    fn drop(&mut self) {
-        self.shared.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.last_write {
-            std::thread::sleep(Duration::from_millis(1000).saturating_sub(t.elapsed()));
+    fn matched(&mut self) -> usize {
+        if let Ok(p) = self.publisher.lock() {
+            let _ = p.update_connections();
         }
+        self.ps.dynamic_config().number_of_subscribers()
     }
 }
 
 struct Ice2Subscriber {
     subscriber: IoxSubscriber<S, [u8], ()>,
-    listener: Listener<S>,
+    listener: Arc<Listener<S>>,
+    ps: PubSub,
     topic: String,
 }
 
-impl Ice2Subscriber {
-    fn take(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
+impl RawSubscriber for Ice2Subscriber {
+    fn try_recv(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
         match self.subscriber.receive().map_err(|e| err(&self.topic, e))? {
             Some(sample) => Ok(Some(sample.payload().to_vec())),
             None => Ok(None),
         }
     }
-}
 
-impl RawSubscriber for Ice2Subscriber {
-    fn try_recv_if(
-        &mut self,
-        want: &mut dyn FnMut(&[u8]) -> bool,
-    ) -> Result<Option<Option<Vec<u8>>>, TransportError> {
+    fn try_recv_with(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, TransportError> {
         match self.subscriber.receive().map_err(|e| err(&self.topic, e))? {
             Some(sample) => {
-                let bytes = sample.payload();
-                Ok(Some(want(bytes).then(|| bytes.to_vec())))
+                f(sample.payload());
+                Ok(true)
             }
-            None => Ok(None),
+            None => Ok(false),
         }
     }
 
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(m) = self.take()? {
+            if let Some(m) = self.try_recv()? {
                 return Ok(Some(m));
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Ok(None);
             }
-            // Wake on a notification, or re-check now and then (a latched
-            // sample delivered by a connection update sends no event).
+            // Whole milliseconds: iceoryx2 0.10's listener never returns
+            // from a wait shorter than about a microsecond.
+            let ms = super::timeout_ms(left) as u64;
             self.listener
-                .timed_wait(|_| {}, left.min(Duration::from_millis(20)))
+                .timed_wait(|_| {}, Duration::from_millis(ms))
                 .map_err(|e| err(&self.topic, e))?;
         }
+    }
+
+    fn matched(&mut self) -> usize {
+        self.ps.dynamic_config().number_of_publishers()
     }
 }
 
@@ -217,16 +347,43 @@ impl Transport for Iceoryx2Transport {
     }
 
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError> {
-        let (ps, ev) = self.services(topic)?;
+        let ps = self.pubsub(topic)?;
+        let ev = self.events(topic, &topic.name)?;
+        let closing = self.closing.clone();
+        let handler_ps = self.pubsub(topic)?;
+        let last_check = Mutex::new(Instant::now() - LIVENESS_CHECK_AFTER);
         let publisher = ps
             .publisher_builder()
             .initial_max_slice_len(4096)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(1)
-            .backpressure_strategy(if topic.qos.latched {
+            .backpressure_strategy(if topic.qos.keep_last() {
                 BackpressureStrategy::DiscardData
             } else {
                 BackpressureStrategy::RetryUntilDelivered
+            })
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if closing.load(Ordering::Relaxed) {
+                    return BackpressureAction::DiscardData;
+                }
+                if info.elapsed_time < LIVENESS_CHECK_AFTER {
+                    return BackpressureAction::Retry;
+                }
+                // A full queue for a while: is its reader still alive?
+                // (Checked at most every LIVENESS_CHECK_AFTER.)
+                let Ok(mut last) = last_check.lock() else {
+                    return BackpressureAction::Retry;
+                };
+                if last.elapsed() < LIVENESS_CHECK_AFTER {
+                    std::thread::yield_now();
+                    return BackpressureAction::Retry;
+                }
+                *last = Instant::now();
+                if receiver_alive(&handler_ps, info.receiver_port_id) {
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardData
+                }
             })
             .create()
             .map_err(|e| err(&topic.name, e))?;
@@ -237,52 +394,151 @@ impl Transport for Iceoryx2Transport {
         publisher
             .update_connections()
             .map_err(|e| err(&topic.name, e))?;
-        let shared = Arc::new(Shared {
-            publisher: Mutex::new(publisher),
-            stop: AtomicBool::new(false),
-        });
-        // iceoryx2 has no background threads: connect late joiners (and
-        // deliver the latched history) from ours.
-        let bg = shared.clone();
-        std::thread::Builder::new()
-            .name("iox2-connect".into())
-            .spawn(move || {
-                while !bg.stop.load(Ordering::Relaxed) {
-                    if let Ok(p) = bg.publisher.lock() {
-                        let _ = p.update_connections();
+        let publisher = Arc::new(Mutex::new(publisher));
+        let connector = if topic.qos.latched {
+            let cev = self.events(topic, &format!("{}/_connect", topic.name))?;
+            let listener = cev
+                .listener_builder()
+                .create()
+                .map_err(|e| err(&topic.name, e))?;
+            let poke = cev
+                .notifier_builder()
+                .create()
+                .map_err(|e| err(&topic.name, e))?;
+            let wake = ev
+                .notifier_builder()
+                .create()
+                .map_err(|e| err(&topic.name, e))?;
+            let stop = Arc::new(AtomicBool::new(false));
+            let (p, s) = (publisher.clone(), stop.clone());
+            let thread = std::thread::Builder::new()
+                .name("iox2-connect".into())
+                .spawn(move || {
+                    // Blocks until a subscriber announces itself (or the
+                    // publisher goes); the timeout only bounds each wait.
+                    while !s.load(Ordering::Relaxed) {
+                        match listener.timed_wait(|_| {}, Duration::from_secs(5)) {
+                            Ok(0) => continue,
+                            Ok(_) => {}
+                            Err(_) => break,
+                        }
+                        if let Ok(p) = p.lock() {
+                            let _ = p.update_connections();
+                        }
+                        let _ = wake.notify();
                     }
-                    std::thread::sleep(Duration::from_millis(10));
-                }
+                })
+                .map_err(|e| err(&topic.name, e))?;
+            Some(Connector {
+                stop,
+                poke,
+                thread: Some(thread),
             })
-            .map_err(|e| err(&topic.name, e))?;
+        } else {
+            None
+        };
         Ok(Box::new(Ice2Publisher {
-            shared,
+            publisher,
             notifier,
+            ps,
             topic: topic.name.clone(),
-            last_write: None,
+            connector,
         }))
     }
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
-        let (ps, ev) = self.services(topic)?;
-        let buffer = queue_len(topic);
+        let ps = self.pubsub(topic)?;
+        let ev = self.events(topic, &topic.name)?;
         let subscriber = ps
             .subscriber_builder()
-            .buffer_size(buffer)
+            .buffer_size(queue_len(topic))
             .history_request(if topic.qos.latched { 1 } else { 0 })
             .create()
             .map_err(|e| err(&topic.name, e))?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| err(&topic.name, e))?;
+        let listener = Arc::new(
+            ev.listener_builder()
+                .create()
+                .map_err(|e| err(&topic.name, e))?,
+        );
         subscriber
             .update_connections()
             .map_err(|e| err(&topic.name, e))?;
+        if topic.qos.latched {
+            // Ask the publishers to connect us (and hand us the history).
+            let cev = self.events(topic, &format!("{}/_connect", topic.name))?;
+            let n = cev
+                .notifier_builder()
+                .create()
+                .map_err(|e| err(&topic.name, e))?;
+            let _ = n.notify();
+        }
+        if let Ok(mut l) = self.listeners.lock() {
+            l.retain(|w| w.strong_count() > 0);
+            l.push(Arc::downgrade(&listener));
+        }
         Ok(Box::new(Ice2Subscriber {
             subscriber,
             listener,
+            ps,
             topic: topic.name.clone(),
         }))
+    }
+
+    fn wait(&self, timeout: Duration) -> Result<(), TransportError> {
+        let listeners: Vec<Arc<Listener<S>>> = self
+            .listeners
+            .lock()
+            .map_err(|_| TransportError::Closed)?
+            .iter()
+            .filter_map(Weak::upgrade)
+            .collect();
+        let mut fds: Vec<libc::pollfd> = Vec::with_capacity(listeners.len() + 1);
+        fds.push(libc::pollfd {
+            fd: self.waker.0,
+            events: libc::POLLIN,
+            revents: 0,
+        });
+        for l in &listeners {
+            fds.push(libc::pollfd {
+                // SAFETY: the listener outlives this call (held above).
+                fd: unsafe { l.file_descriptor().native_handle() },
+                events: libc::POLLIN,
+                revents: 0,
+            });
+        }
+        // SAFETY: poll(2) over a live, correctly sized array.
+        let r = unsafe {
+            libc::poll(
+                fds.as_mut_ptr(),
+                fds.len() as libc::nfds_t,
+                super::timeout_ms(timeout),
+            )
+        };
+        if r < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(err("wait", e));
+            }
+        }
+        // Consume what woke us; the caller then looks at every subscriber.
+        if fds[0].revents != 0 {
+            self.waker.clear();
+        }
+        for (l, p) in listeners.iter().zip(&fds[1..]) {
+            if p.revents != 0 {
+                let _ = l.try_wait(|_| {});
+            }
+        }
+        Ok(())
+    }
+
+    fn waker(&self) -> Waker {
+        let w = self.waker.clone();
+        Waker::new(move || w.raise())
+    }
+
+    fn close(&self) {
+        self.closing.store(true, Ordering::Relaxed);
+        self.waker.raise();
     }
 }

@@ -2,7 +2,31 @@
 //! process), `iceoryx2` (processes on one host, shared memory) and `ros2`
 //! (ros2-client over RustDDS). Every backend carries the same CDR bytes;
 //! typed publishers and subscribers on top fill in headers, number
-//! messages and decode, logging (never panicking on) bad input.
+//! messages, decode, and drop (counting) what is malformed or not of this
+//! run.
+//!
+//! # The contract every backend keeps (tested by `tests/transport.rs`)
+//!
+//! * **Per publisher, in order.** A subscriber sees one publisher's
+//!   messages in publication order.
+//! * **Streams** ([`Qos::STREAM`], [`Qos::MONITOR`]): reliable. A
+//!   subscriber queues up to `depth` messages; when it is full the
+//!   publisher waits for it (backpressure), except that a subscriber whose
+//!   process is dead is dropped instead of waited for (iceoryx2 at once,
+//!   from its node liveness; ros2 when DDS discovery drops the reader's
+//!   participant). [`Transport::close`] ends such a wait.
+//! * **Latched** ([`Qos::LATCHED`]): keep-last 1 on both ends. A late
+//!   joiner receives the newest message; a reader that falls behind sees
+//!   the newest only (a recorder may ask for a deeper queue).
+//! * **Matching.** [`RawPublisher::matched`] counts the subscribers a
+//!   message published now would reach; [`RawSubscriber::matched`] the
+//!   publishers it hears. On `local` and `iceoryx2` an endpoint is matched
+//!   as soon as it exists; on `ros2` once discovery paired them.
+//! * **Waiting.** [`Transport::wait`] blocks until any subscriber created by
+//!   this transport may have a message, the [`Waker`] fires, or the timeout
+//!   passes; a node's event loop waits on all its inputs at once with it.
+//! * **Size.** Messages above [`MAX_MESSAGE_BYTES`] are refused with
+//!   [`TransportError::TooLarge`] on every backend.
 
 pub mod iceoryx2;
 pub mod local;
@@ -10,10 +34,11 @@ pub mod ros2;
 pub mod topics;
 pub mod typed;
 
-use std::time::Duration;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 pub use topics::{Qos, Topic};
-pub use typed::{Publisher, Subscriber};
+pub use typed::{Filter, Publisher, Subscriber};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
@@ -37,48 +62,122 @@ pub enum TransportError {
 /// ~17 MB; the limit guards receivers against absurd allocations).
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
+/// Interrupts a [`Transport::wait`] from any thread (a signal handler's
+/// thread, a heartbeat, a test).
+#[derive(Clone)]
+pub struct Waker(Arc<dyn Fn() + Send + Sync>);
+
+impl Waker {
+    pub fn new(f: impl Fn() + Send + Sync + 'static) -> Waker {
+        Waker(Arc::new(f))
+    }
+    pub fn wake(&self) {
+        (self.0)()
+    }
+}
+
+impl std::fmt::Debug for Waker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Waker")
+    }
+}
+
 /// Publishes raw bytes on one topic: a CDR message, i.e. the 4-byte
 /// encapsulation header and the body (DDS may pad the body to a multiple
 /// of 4 bytes; decoders accept up to 3 trailing bytes).
 pub trait RawPublisher: Send {
+    /// Sends one message. On a full reliable subscriber it waits for room
+    /// while that subscriber's process lives (a dead one is dropped); it
+    /// gives up with [`TransportError::Closed`] once the transport closes.
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError>;
+
+    /// Sends one message of `len` bytes written by `fill` straight into the
+    /// transport's memory (iceoryx2: the loaned shared-memory sample, so a
+    /// 1 MB message is written once and never copied).
+    fn publish_with(
+        &mut self,
+        len: usize,
+        fill: &mut dyn FnMut(&mut [u8]),
+    ) -> Result<(), TransportError> {
+        let mut buf = vec![0u8; len];
+        fill(&mut buf);
+        self.publish(&buf)
+    }
+
+    /// Subscribers a message published now would reach.
+    fn matched(&mut self) -> usize;
 }
 
 /// Receives raw bytes from one topic, in publication order per publisher.
 pub trait RawSubscriber: Send {
-    /// The next message, waiting at most `timeout`; `None` on timeout.
-    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
     /// The next message if one is waiting.
-    fn try_recv(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
-        self.recv_timeout(Duration::ZERO)
+    fn try_recv(&mut self) -> Result<Option<Vec<u8>>, TransportError>;
+
+    /// The next message if one is waiting, handed to `f` in place (no copy
+    /// on iceoryx2). `Ok(false)`: nothing was waiting.
+    fn try_recv_with(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, TransportError> {
+        Ok(match self.try_recv()? {
+            Some(m) => {
+                f(&m);
+                true
+            }
+            None => false,
+        })
     }
-    /// The next message if one is waiting, copied out only if `want`
-    /// accepts its bytes (`Some(None)`: one was there and was skipped).
-    /// Lets a recorder look at each 1 MB weights message in place.
-    fn try_recv_if(
-        &mut self,
-        want: &mut dyn FnMut(&[u8]) -> bool,
-    ) -> Result<Option<Option<Vec<u8>>>, TransportError> {
-        Ok(self.try_recv()?.map(|m| want(&m).then_some(m)))
-    }
+
+    /// The next message, waiting at most `timeout` (this subscriber only;
+    /// an event loop over several inputs uses [`Transport::wait`]).
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
+
+    /// Publishers this subscriber hears.
+    fn matched(&mut self) -> usize;
 }
 
 /// A way for nodes to talk: creates publishers and subscribers by topic.
+/// One instance belongs to one node (its subscribers wake its `wait`).
 pub trait Transport: Send + Sync {
     /// Backend name (`local`, `iceoryx2`, `ros2`).
     fn name(&self) -> &'static str;
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError>;
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError>;
+    /// Blocks until a subscriber of this transport may have a message, the
+    /// waker fires, or `timeout` passes (spurious returns are allowed: the
+    /// caller looks at its subscribers after every return).
+    fn wait(&self, timeout: Duration) -> Result<(), TransportError>;
+    /// Interrupts `wait` from another thread.
+    fn waker(&self) -> Waker;
+    /// Ends every wait for room of this transport's publishers (the node
+    /// is stopping): they return [`TransportError::Closed`].
+    fn close(&self);
 }
 
 /// Refuses messages above [`MAX_MESSAGE_BYTES`] (every backend calls this).
-pub fn check_size(topic: &str, bytes: &[u8]) -> Result<(), TransportError> {
-    if bytes.len() > MAX_MESSAGE_BYTES {
+pub fn check_size(topic: &str, bytes: usize) -> Result<(), TransportError> {
+    if bytes > MAX_MESSAGE_BYTES {
         return Err(TransportError::TooLarge {
             topic: topic.to_string(),
-            size: bytes.len(),
+            size: bytes,
             max: MAX_MESSAGE_BYTES,
         });
     }
     Ok(())
+}
+
+/// A `wait` timeout as a poll(2)-style millisecond count, rounded up so that
+/// a positive leftover never becomes a busy `0` (nor, on iceoryx2, a
+/// sub-microsecond wait, which its listener never returns from).
+pub fn timeout_ms(timeout: Duration) -> i32 {
+    if timeout.is_zero() {
+        return 0;
+    }
+    let ms = timeout.as_nanos().div_ceil(1_000_000);
+    ms.min(i32::MAX as u128) as i32
+}
+
+/// Waits on one subscriber alone until `deadline` (tests, tools).
+pub fn recv_until(
+    sub: &mut dyn RawSubscriber,
+    deadline: Instant,
+) -> Result<Option<Vec<u8>>, TransportError> {
+    sub.recv_timeout(deadline.saturating_duration_since(Instant::now()))
 }

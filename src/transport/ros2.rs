@@ -6,15 +6,25 @@
 //! process in the ROS 2 graph. Localhost-only is the default: the
 //! participant advertises 127.0.0.1 only and discovers same-host peers by
 //! unicast, so nothing leaves the machine.
+//!
+//! Every reader of a transport is registered with one mio `Poll` (plus a
+//! mio `Waker`), so a node waits on all its inputs at once. RustDDS's
+//! reliable writers apply backpressure: a write waits while a matched
+//! reader has not acknowledged (a reader whose process died stays matched
+//! until its participant's lease, 50 s for RustDDS peers, runs out); such
+//! a write is retried, never treated as a failure, until the transport
+//! closes.
 
-use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
+use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use mio::{Events, Interest, Poll, Token};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 use rustdds::no_key::{
     DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter, SimpleDataReader,
 };
 use rustdds::{
-    policy, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
-    RepresentationIdentifier, TopicKind,
+    policy, DataReaderStatus, DataWriterStatus, DomainParticipant, DomainParticipantBuilder,
+    QosPolicies, QosPolicyBuilder, RepresentationIdentifier, StatusEvented, TopicKind,
 };
 use std::convert::Infallible;
 use std::net::Ipv4Addr;
@@ -104,6 +114,40 @@ fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
     }
 }
 
+/// The poll set every reader of a transport is registered with.
+struct Reactor {
+    poll: Mutex<(Poll, Events)>,
+    registry: mio::Registry,
+    waker: Arc<mio::Waker>,
+    next_token: AtomicUsize,
+}
+
+const WAKE_TOKEN: Token = Token(usize::MAX);
+
+impl Reactor {
+    fn new() -> Result<Reactor, TransportError> {
+        let poll = Poll::new().map_err(|e| err("poll", e))?;
+        let registry = poll.registry().try_clone().map_err(|e| err("poll", e))?;
+        let waker = Arc::new(mio::Waker::new(poll.registry(), WAKE_TOKEN).map_err(|e| err("poll", e))?);
+        Ok(Reactor {
+            poll: Mutex::new((poll, Events::with_capacity(64))),
+            registry,
+            waker,
+            next_token: AtomicUsize::new(0),
+        })
+    }
+
+    fn wait(&self, timeout: Duration) -> Result<(), TransportError> {
+        let mut g = self.poll.lock().map_err(|_| TransportError::Closed)?;
+        let (poll, events) = &mut *g;
+        match poll.poll(events, Some(timeout)) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => Ok(()),
+            Err(e) => Err(err("poll", e)),
+        }
+    }
+}
+
 /// Writers and readers live on two participants: RustDDS does not match
 /// endpoints within one participant, and nodes of one process (and the
 /// launcher watching them) must hear each other.
@@ -112,15 +156,21 @@ pub struct Ros2Transport {
     dp_readers: DomainParticipant,
     publisher: rustdds::Publisher,
     subscriber: rustdds::Subscriber,
+    reactor: Arc<Reactor>,
+    closing: Arc<AtomicBool>,
     /// Keeps the process visible in the ROS 2 graph.
     _node: Mutex<Option<ros2_client::dds::Node>>,
 }
 
-/// Reliable; latched = transient-local keep-last 1 (the writer keeps at
-/// most 1 sample so large weights cannot pile up), streams keep-last `depth`.
+/// Reliable everywhere. Latched = transient-local keep-last 1 (a late
+/// joiner gets the newest sample); streams keep a deep history on both
+/// ends, so that unacknowledged samples are not evicted while repairs are
+/// pending (the writer's history depth is also RustDDS's send window).
 fn qos(topic: &Topic) -> QosPolicies {
     let reliable = policy::Reliability::Reliable {
-        max_blocking_time: rustdds::Duration::from_millis(2000),
+        // Short: a write that cannot be admitted returns, and is retried
+        // by us while the transport is open.
+        max_blocking_time: rustdds::Duration::from_millis(100),
     };
     if topic.qos.latched {
         QosPolicyBuilder::new()
@@ -129,15 +179,11 @@ fn qos(topic: &Topic) -> QosPolicies {
             .history(policy::History::KeepLast {
                 depth: topic.qos.depth.max(1) as i32,
             })
-            .resource_limits(policy::ResourceLimits {
-                max_samples: 1,
-                max_instances: 1,
-                max_samples_per_instance: 1,
-            })
             .build()
     } else {
-        // Reliable streams must not evict unacknowledged samples while
-        // repairs are pending: keep a deep history on both ends.
+        // Lossy topics too: RustDDS's reliable writers never overwrite an
+        // unacknowledged sample, so the deep window only has to outlast a
+        // dead reader's lease for a 1 Hz status stream.
         QosPolicyBuilder::new()
             .reliability(reliable)
             .durability(policy::Durability::Volatile)
@@ -198,6 +244,8 @@ impl Ros2Transport {
             dp_readers,
             publisher,
             subscriber,
+            reactor: Arc::new(Reactor::new()?),
+            closing: Arc::new(AtomicBool::new(false)),
             _node: Mutex::new(node),
         })
     }
@@ -217,51 +265,49 @@ impl Ros2Transport {
 struct Ros2Publisher {
     writer: DataWriter<RawCdr, RawAdapter>,
     topic: String,
-    last_write: Option<Instant>,
+    matched: i32,
+    closing: Arc<AtomicBool>,
 }
 
 impl RawPublisher for Ros2Publisher {
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        super::check_size(&self.topic, bytes)?;
+        super::check_size(&self.topic, bytes.len())?;
         if bytes.len() < 4 {
             return Err(err(&self.topic, "message shorter than its CDR header"));
         }
-        let payload = rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]);
-        self.last_write = Some(Instant::now());
-        self.writer
-            .write(RawCdr(payload), None)
-            .map_err(|e| err(&self.topic, e))
-    }
-}
-
-impl Drop for Ros2Publisher {
-    /// A node that exits right after its last publish would take samples
-    /// with it: once a writer is gone, readers drop what they have not yet
-    /// taken from it (the last evaluation of a run went missing from the
-    /// bag now and then). Keep the writer for a second after its last
-    /// sample, and until its readers acknowledged (bounded).
-    fn drop(&mut self) {
-        let _ = self
-            .writer
-            .wait_for_acknowledgments(std::time::Duration::from_millis(2000));
-        if let Some(t) = self.last_write {
-            let linger = Duration::from_millis(1000);
-            std::thread::sleep(linger.saturating_sub(t.elapsed()));
+        let mut payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
+        loop {
+            match self.writer.write(payload, None) {
+                Ok(()) => return Ok(()),
+                // Backpressure (a reader has not acknowledged yet): retry.
+                Err(rustdds::dds::WriteError::WouldBlock { data }) => {
+                    if self.closing.load(Ordering::Relaxed) {
+                        return Err(TransportError::Closed);
+                    }
+                    payload = data;
+                }
+                Err(e) => return Err(err(&self.topic, e)),
+            }
         }
+    }
+
+    fn matched(&mut self) -> usize {
+        while let Some(s) = self.writer.try_recv_status() {
+            if let DataWriterStatus::PublicationMatched { current, .. } = s {
+                self.matched = current.count();
+            }
+        }
+        self.matched.max(0) as usize
     }
 }
 
 struct Ros2Subscriber {
     reader: SimpleDataReader<RawCdr, RawAdapter>,
-    poll: Poll,
-    events: Events,
+    reactor: Arc<Reactor>,
     topic: String,
-    /// RustDDS replays a transient-local writer's whole history to a late
-    /// joiner; keep-last 1 is enforced here by returning the newest.
+    /// Keep-last 1: of what is waiting, only the newest is returned.
     latched: bool,
-    /// Nothing received yet: the first sample of a latched topic may be the
-    /// head of such a replay, so only then is the rest of the burst awaited.
-    first: bool,
+    matched: i32,
 }
 
 impl Ros2Subscriber {
@@ -280,56 +326,47 @@ impl Ros2Subscriber {
     }
 }
 
-impl Ros2Subscriber {
-    /// After one sample of a latched topic: whatever else is already there
-    /// (and, for the first sample, whatever else arrives in the same
-    /// replay burst), returning the newest.
-    fn newest(&mut self, mut m: Vec<u8>) -> Result<Vec<u8>, TransportError> {
-        let wait = std::mem::replace(&mut self.first, false);
-        loop {
-            let mut more = false;
-            self.reader.drain_read_notifications();
-            while let Some(n) = self.take()? {
-                m = n;
-                more = true;
-            }
-            if !more {
-                if !wait {
-                    return Ok(m);
-                }
-                self.poll
-                    .poll(&mut self.events, Some(Duration::from_millis(20)))
-                    .map_err(|e| err(&self.topic, e))?;
-                self.reader.drain_read_notifications();
-                match self.take()? {
-                    Some(n) => m = n,
-                    None => return Ok(m),
-                }
-            }
-        }
+impl Drop for Ros2Subscriber {
+    fn drop(&mut self) {
+        let _ = self.reactor.registry.deregister(&mut self.reader);
     }
 }
 
 impl RawSubscriber for Ros2Subscriber {
+    fn try_recv(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
+        self.reader.drain_read_notifications();
+        let Some(mut m) = self.take()? else {
+            return Ok(None);
+        };
+        if self.latched {
+            while let Some(n) = self.take()? {
+                m = n;
+            }
+        }
+        Ok(Some(m))
+    }
+
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
-            self.reader.drain_read_notifications();
-            if let Some(m) = self.take()? {
-                if self.latched {
-                    return self.newest(m).map(Some);
-                }
+            if let Some(m) = self.try_recv()? {
                 return Ok(Some(m));
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Ok(None);
             }
-            // Edge-triggered readiness: bounded waits re-check regardless.
-            self.poll
-                .poll(&mut self.events, Some(left.min(Duration::from_millis(20))))
-                .map_err(|e| err(&self.topic, e))?;
+            self.reactor.wait(left)?;
         }
+    }
+
+    fn matched(&mut self) -> usize {
+        while let Some(s) = self.reader.try_recv_status() {
+            if let DataReaderStatus::SubscriptionMatched { current, .. } = s {
+                self.matched = current.count();
+            }
+        }
+        self.matched.max(0) as usize
     }
 }
 
@@ -347,28 +384,44 @@ impl Transport for Ros2Transport {
         Ok(Box::new(Ros2Publisher {
             writer,
             topic: topic.name.clone(),
-            last_write: None,
+            matched: 0,
+            closing: self.closing.clone(),
         }))
     }
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
         let t = self.dds_topic(topic, true)?;
-        let reader = self
+        let mut reader = self
             .subscriber
             .create_simple_datareader_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
             .map_err(|e| err(&topic.name, e))?;
-        let mut reader = reader;
-        let poll = Poll::new().map_err(|e| err(&topic.name, e))?;
-        poll.registry()
-            .register(&mut reader, Token(0), Interest::READABLE)
+        let token = Token(self.reactor.next_token.fetch_add(1, Ordering::Relaxed));
+        self.reactor
+            .registry
+            .register(&mut reader, token, Interest::READABLE)
             .map_err(|e| err(&topic.name, e))?;
         Ok(Box::new(Ros2Subscriber {
             reader,
-            poll,
-            events: Events::with_capacity(8),
+            reactor: self.reactor.clone(),
             topic: topic.name.clone(),
             latched: topic.qos.latched && topic.qos.depth <= 1,
-            first: true,
+            matched: 0,
         }))
+    }
+
+    fn wait(&self, timeout: Duration) -> Result<(), TransportError> {
+        self.reactor.wait(timeout)
+    }
+
+    fn waker(&self) -> Waker {
+        let w = self.reactor.waker.clone();
+        Waker::new(move || {
+            let _ = w.wake();
+        })
+    }
+
+    fn close(&self) {
+        self.closing.store(true, Ordering::Relaxed);
+        let _ = self.reactor.waker.wake();
     }
 }

@@ -7,6 +7,9 @@ pub struct Qos {
     /// Late joiners receive the last message (reliable, transient-local,
     /// keep-last 1 on both ends).
     pub latched: bool,
+    /// A full subscriber queue drops its oldest message instead of making
+    /// the publisher wait (latched topics always do).
+    pub lossy: bool,
     /// Messages a subscriber may queue: for streams, beyond it the publisher
     /// waits (reliable); for latched topics 1 (the newest only), or a few
     /// for a recorder that must not miss any.
@@ -14,23 +17,44 @@ pub struct Qos {
 }
 
 impl Qos {
+    /// Whether a full queue overwrites instead of blocking.
+    pub fn keep_last(&self) -> bool {
+        self.latched || self.lossy
+    }
+}
+
+impl Qos {
     /// Data every consumer must see (transitions): a reader more than
     /// `depth` behind makes the publisher wait.
     pub const STREAM: Qos = Qos {
         latched: false,
+        lossy: false,
         depth: 8,
     };
     /// Small messages watched by monitors that poll (stats, evaluations):
     /// deep queues, so a slow viewer never stalls training.
     pub const MONITOR: Qos = Qos {
         latched: false,
+        lossy: false,
         depth: 256,
     };
     pub const LATCHED: Qos = Qos {
         latched: true,
+        lossy: true,
         depth: 1,
     };
+    /// Node states (`/diagnostics`), repeated every second: a slow or
+    /// stuck reader loses old ones and never blocks a publisher.
+    pub const STATUS: Qos = Qos {
+        latched: false,
+        lossy: true,
+        depth: 64,
+    };
 }
+
+/// The ROS 2 diagnostics topic: shared by every run (statuses carry their
+/// run id and namespace), not under a run's namespace.
+pub const DIAGNOSTICS: &str = "/diagnostics";
 
 /// A topic: full name (e.g. `/empower/policy`), ROS type and QoS.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -94,6 +118,22 @@ impl Topics {
     }
     pub fn stats(&self) -> Topic {
         self.topic::<crate::msgs::TrainStats>("stats", Qos::MONITOR)
+    }
+
+    /// Node states of every run (`diagnostic_msgs/DiagnosticArray`).
+    pub fn diagnostics() -> Topic {
+        Topic {
+            name: DIAGNOSTICS.into(),
+            ros_type: <crate::msgs::DiagnosticArray as crate::msgs::Message>::ros_type(),
+            qos: Qos::STATUS,
+        }
+    }
+
+    /// A topic's name relative to the namespace (`transitions/raw`).
+    pub fn relative<'a>(&self, name: &'a str) -> &'a str {
+        name.strip_prefix(self.namespace.as_str())
+            .and_then(|r| r.strip_prefix('/'))
+            .unwrap_or(name)
     }
 
     /// Every topic of a run (what the recorder subscribes to).

@@ -1,9 +1,12 @@
 //! Typed publishers and subscribers over any backend: headers (stamp, run
-//! id, publisher, gap-free sequence numbers) on the way out, decoding on the
-//! way in. A malformed message is logged with its topic and skipped.
+//! id, publisher, gap-free sequence numbers) on the way out; on the way in,
+//! decoding and the run's isolation check. A malformed message, or one of
+//! another run or from a publisher that may not publish on the topic, is
+//! dropped and counted (and logged once per kind and topic), never acted on.
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
-use crate::msgs::{Message, Time};
+use crate::msgs::{Cdr, CdrReader, Message, MsgHeader, Time};
+use std::collections::BTreeSet;
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
@@ -35,77 +38,246 @@ impl<M: Message> Publisher<M> {
 
     /// Stamps, numbers and publishes; returns the encoded size.
     pub fn publish(&mut self, msg: &mut M) -> Result<usize, TransportError> {
-        let h = msg.header_mut();
-        h.stamp = Time::now();
-        h.run_id.clone_from(&self.run_id);
-        h.publisher.clone_from(&self.node);
-        h.seq = self.seq;
+        msg.set_stamp(Time::now());
+        if let Some(h) = msg.header_mut() {
+            h.run_id.clone_from(&self.run_id);
+            h.publisher.clone_from(&self.node);
+            h.seq = self.seq;
+        }
         let bytes = msg.encode();
         self.raw.publish(&bytes)?;
         self.seq += 1;
         Ok(bytes.len())
     }
 
-    /// Publishes bytes recorded earlier, unchanged (bag play).
-    pub fn publish_raw(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        self.raw.publish(bytes)
+    /// Messages published so far (the next sequence number).
+    pub fn published(&self) -> u64 {
+        self.seq
     }
+
+    /// Subscribers a message published now would reach.
+    pub fn matched(&mut self) -> usize {
+        self.raw.matched()
+    }
+}
+
+/// Which messages a subscriber accepts: those of one run, and optionally
+/// only from some publishers (node names).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Filter {
+    /// Accept only this run's messages (`None`: any run).
+    pub run_id: Option<String>,
+    /// Accept only these publishers (`None`: any).
+    pub publishers: Option<BTreeSet<String>>,
+}
+
+impl Filter {
+    /// Everything (tools, bag play).
+    pub fn any() -> Filter {
+        Filter::default()
+    }
+
+    /// This run's messages, from any publisher.
+    pub fn run(run_id: &str) -> Filter {
+        Filter {
+            run_id: Some(run_id.to_string()),
+            publishers: None,
+        }
+    }
+
+    /// This run's messages from these publishers only.
+    pub fn from(run_id: &str, publishers: impl IntoIterator<Item = String>) -> Filter {
+        Filter {
+            run_id: Some(run_id.to_string()),
+            publishers: Some(publishers.into_iter().collect()),
+        }
+    }
+
+    /// Why a message with this header is not accepted, if it is not.
+    pub fn reject(&self, h: &MsgHeader) -> Option<Dropped> {
+        if self.run_id.as_ref().is_some_and(|r| *r != h.run_id) {
+            return Some(Dropped::OtherRun);
+        }
+        if self
+            .publishers
+            .as_ref()
+            .is_some_and(|p| !p.contains(&h.publisher))
+        {
+            return Some(Dropped::Publisher);
+        }
+        None
+    }
+}
+
+/// Why a received message was dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dropped {
+    Malformed,
+    OtherRun,
+    Publisher,
+}
+
+/// Messages a subscriber dropped, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DropCounts {
+    pub malformed: u64,
+    pub other_run: u64,
+    pub publisher: u64,
+}
+
+impl DropCounts {
+    pub fn total(&self) -> u64 {
+        self.malformed + self.other_run + self.publisher
+    }
+    pub fn add(&mut self, o: &DropCounts) {
+        self.malformed += o.malformed;
+        self.other_run += o.other_run;
+        self.publisher += o.publisher;
+    }
+}
+
+/// The run header at the start of a message, read without decoding the rest.
+pub fn peek_header(bytes: &[u8]) -> Option<MsgHeader> {
+    let mut r = CdrReader::new(bytes, "message").ok()?;
+    MsgHeader::read(&mut r).ok()
 }
 
 pub struct Subscriber<M: Message> {
     raw: Box<dyn RawSubscriber>,
     pub topic: Topic,
-    /// Messages that failed to decode (each was logged).
-    pub rejected: u64,
+    pub filter: Filter,
+    /// Dropped messages by reason (each kind logged once).
+    pub dropped: DropCounts,
+    /// Messages accepted.
+    pub received: u64,
     _m: PhantomData<M>,
 }
 
 impl<M: Message> Subscriber<M> {
+    /// A subscriber that accepts every well-formed message.
     pub fn new(t: &dyn Transport, topic: Topic) -> Result<Subscriber<M>, TransportError> {
+        Subscriber::filtered(t, topic, Filter::any())
+    }
+
+    pub fn filtered(
+        t: &dyn Transport,
+        topic: Topic,
+        filter: Filter,
+    ) -> Result<Subscriber<M>, TransportError> {
         Ok(Subscriber {
             raw: t.subscriber(&topic)?,
             topic,
-            rejected: 0,
+            filter,
+            dropped: DropCounts::default(),
+            received: 0,
             _m: PhantomData,
         })
     }
 
-    /// The next well-formed message within `timeout`.
-    pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<M>, TransportError> {
-        let deadline = Instant::now() + timeout;
+    /// Messages dropped so far (malformed, other runs, other publishers).
+    pub fn rejected(&self) -> u64 {
+        self.dropped.total()
+    }
+
+    /// The next acceptable message if one is waiting (dropping the others);
+    /// decoded in place where the backend allows it (iceoryx2).
+    pub fn try_recv(&mut self) -> Result<Option<M>, TransportError> {
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let Some(bytes) = self.raw.recv_timeout(left)? else {
+            let mut out = None;
+            let (filter, dropped, name) = (&self.filter, &mut self.dropped, &self.topic.name);
+            let got = self
+                .raw
+                .try_recv_with(&mut |b| out = accept::<M>(b, filter, dropped, name))?;
+            if !got {
                 return Ok(None);
-            };
-            match M::decode(&bytes) {
-                Ok(m) => return Ok(Some(m)),
-                Err(e) => {
-                    self.rejected += 1;
-                    eprintln!(
-                        "warning: {}: dropped a malformed {} of {} bytes: {e}",
-                        self.topic.name,
-                        M::NAME,
-                        bytes.len()
-                    );
-                    if left.is_zero() {
-                        return Ok(None);
-                    }
-                }
+            }
+            if let Some(m) = out {
+                self.received += 1;
+                return Ok(Some(m));
             }
         }
     }
 
-    pub fn try_recv(&mut self) -> Result<Option<M>, TransportError> {
-        self.recv_timeout(Duration::ZERO)
+    /// The next acceptable message within `timeout`.
+    pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<M>, TransportError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.try_recv()? {
+                return Ok(Some(m));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            match self.raw.recv_timeout(left)? {
+                Some(b) => {
+                    if let Some(m) = accept::<M>(&b, &self.filter, &mut self.dropped, &self.topic.name)
+                    {
+                        self.received += 1;
+                        return Ok(Some(m));
+                    }
+                }
+                None => return Ok(None),
+            }
+        }
     }
 
-    /// Everything waiting now.
-    pub fn drain(&mut self) -> Result<Vec<M>, TransportError> {
-        let mut v = Vec::new();
-        while let Some(m) = self.try_recv()? {
-            v.push(m);
+    /// Raw access for peeking without decoding (recorder, evaluator).
+    pub fn raw(&mut self) -> &mut dyn RawSubscriber {
+        self.raw.as_mut()
+    }
+
+    /// Publishers this subscriber hears.
+    pub fn matched(&mut self) -> usize {
+        self.raw.matched()
+    }
+}
+
+/// Counts a dropped message (logging the first of each kind per topic).
+fn note<M: Message>(dropped: &mut DropCounts, topic: &str, why: Dropped, detail: String) {
+    let (n, what) = match why {
+        Dropped::Malformed => (&mut dropped.malformed, "malformed"),
+        Dropped::OtherRun => (&mut dropped.other_run, "of another run"),
+        Dropped::Publisher => (&mut dropped.publisher, "from an unexpected publisher"),
+    };
+    *n += 1;
+    if *n == 1 {
+        tracing::warn!(
+            "{topic}: dropped a {} {what} ({detail}); further ones are only counted",
+            M::NAME
+        );
+    }
+}
+
+/// Decodes and checks one message's bytes.
+fn accept<M: Message>(
+    bytes: &[u8],
+    filter: &Filter,
+    dropped: &mut DropCounts,
+    topic: &str,
+) -> Option<M> {
+    // The header is checked before a (possibly 1 MB) body is decoded.
+    if M::HAS_HEADER && *filter != Filter::any() {
+        match peek_header(bytes) {
+            Some(h) => {
+                if let Some(why) = filter.reject(&h) {
+                    let d = format!("run {:?}, publisher {:?}", h.run_id, h.publisher);
+                    note::<M>(dropped, topic, why, d);
+                    return None;
+                }
+            }
+            None => {
+                let d = format!("{} bytes, no header", bytes.len());
+                note::<M>(dropped, topic, Dropped::Malformed, d);
+                return None;
+            }
         }
-        Ok(v)
+    }
+    match M::decode(bytes) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            note::<M>(dropped, topic, Dropped::Malformed, format!("{} bytes: {e}", bytes.len()));
+            None
+        }
     }
 }

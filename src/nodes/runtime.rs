@@ -1,0 +1,555 @@
+//! The node runtime: one event loop per node over its transport, and the
+//! run's lifecycle on the wire.
+//!
+//! * **Event loop.** [`Runtime::wait`] blocks on every input of the node at
+//!   once (the transport's poll set), a deadline the node chooses, and its
+//!   stop signal; after each return the node looks at its subscribers.
+//!   Nothing sleeps to coordinate. The compute (rollouts, updates,
+//!   evaluations) runs synchronously on the node's thread, between waits.
+//! * **Lifecycle.** Every node announces its state — `starting`, `ready`,
+//!   `running`, `finished`, `failed` (with the reason) — on `/diagnostics`
+//!   as `diagnostic_msgs/DiagnosticArray`, at once on every change and every
+//!   [`HEARTBEAT`] from a thread of its own (so a long computation does not
+//!   look like a dead node). The status carries the run id, namespace, node
+//!   kind, an incarnation (pid and start time: a respawned node is a new
+//!   incarnation), what it has published per topic, and what it dropped.
+//! * **Peers.** Each node reads the others' statuses of the same run and
+//!   namespace: who is ready, who finished, who restarted, who went silent
+//!   for [`PEER_TIMEOUT`].
+//!
+//! The run's protocol on top (SPEC §2.6): step 0 waits until every node of
+//! the run's graph is ready with its stream publishers matched; the learner
+//! announces the end (`done` on the policy topic); each node drains what it
+//! holds and reports `finished` with its final publication counts; once all
+//! have, the learner reports `finished` too. Under a launcher
+//! (`supervised`) nodes then wait to be stopped; alone, a node exits once
+//! the learner finished (or went silent).
+
+use super::{NodeCtx, NodeKind};
+use crate::msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use crate::transport::topics::Topics;
+use crate::transport::{Publisher, Subscriber, TransportError};
+use anyhow::Result;
+use std::collections::BTreeMap;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// How often a node repeats its status.
+pub const HEARTBEAT: Duration = Duration::from_millis(1000);
+/// A peer not heard from for this long is considered gone.
+pub const PEER_TIMEOUT: Duration = Duration::from_millis(3500);
+/// While a node waits for its publishers to be matched.
+const MATCH_RECHECK: Duration = Duration::from_millis(10);
+
+/// A node's lifecycle state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum NodeState {
+    Starting,
+    Ready,
+    Running,
+    Finished,
+    Failed,
+}
+
+impl NodeState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NodeState::Starting => "starting",
+            NodeState::Ready => "ready",
+            NodeState::Running => "running",
+            NodeState::Finished => "finished",
+            NodeState::Failed => "failed",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<NodeState> {
+        [
+            NodeState::Starting,
+            NodeState::Ready,
+            NodeState::Running,
+            NodeState::Finished,
+            NodeState::Failed,
+        ]
+        .into_iter()
+        .find(|k| k.as_str() == s)
+    }
+
+    /// Ready or later (and not failed).
+    pub fn is_up(self) -> bool {
+        matches!(
+            self,
+            NodeState::Ready | NodeState::Running | NodeState::Finished
+        )
+    }
+}
+
+/// What a node announces.
+#[derive(Debug, Clone)]
+struct Status {
+    state: NodeState,
+    message: String,
+    /// Messages published per topic (relative name); `final_counts` once
+    /// the node will publish no more data.
+    published: BTreeMap<String, u64>,
+    final_counts: bool,
+    /// Dropped input: (topic, count).
+    dropped: BTreeMap<String, u64>,
+    /// Bumped on every change, so the heartbeat thread publishes at once.
+    version: u64,
+    exit: bool,
+}
+
+/// A peer's last status.
+#[derive(Debug, Clone)]
+pub struct Peer {
+    pub kind: Option<NodeKind>,
+    pub state: NodeState,
+    pub message: String,
+    pub incarnation: String,
+    pub last_seen: Instant,
+    pub published: BTreeMap<String, u64>,
+    pub final_counts: bool,
+    pub dropped: u64,
+}
+
+/// Something that changed about a peer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PeerEvent {
+    /// First heard of, or changed state.
+    State(String, NodeState),
+    /// A new incarnation (the node was restarted).
+    Restarted(String),
+}
+
+/// The status line a node publishes, and the keys of its values.
+pub mod keys {
+    pub const RUN_ID: &str = "run_id";
+    pub const NAMESPACE: &str = "namespace";
+    pub const NODE: &str = "node";
+    pub const KIND: &str = "kind";
+    pub const STATE: &str = "state";
+    pub const INCARNATION: &str = "incarnation";
+    pub const PUBLISHED: &str = "published";
+    pub const FINAL: &str = "final";
+    pub const DROPPED: &str = "dropped";
+    pub const PID: &str = "pid";
+}
+
+/// Parses `a=1;b=2`.
+fn parse_counts(s: &str) -> BTreeMap<String, u64> {
+    s.split(';')
+        .filter_map(|kv| {
+            let (k, v) = kv.split_once('=')?;
+            Some((k.to_string(), v.parse().ok()?))
+        })
+        .collect()
+}
+
+fn format_counts(m: &BTreeMap<String, u64>) -> String {
+    m.iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(";")
+}
+
+/// Identity of one run on the wire.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunKey {
+    pub run_id: String,
+    pub namespace: String,
+}
+
+impl RunKey {
+    /// Whether a status belongs to this run.
+    pub fn owns(&self, s: &DiagnosticStatus) -> bool {
+        s.get(keys::RUN_ID) == Some(self.run_id.as_str())
+            && s.get(keys::NAMESPACE) == Some(self.namespace.as_str())
+    }
+}
+
+/// Builds one node's DiagnosticStatus.
+fn status_msg(
+    key: &RunKey,
+    node: &str,
+    kind: NodeKind,
+    incarnation: &str,
+    st: &Status,
+) -> DiagnosticStatus {
+    let level = match st.state {
+        NodeState::Failed => DiagnosticStatus::ERROR,
+        _ => DiagnosticStatus::OK,
+    };
+    let message = if st.message.is_empty() {
+        st.state.as_str().to_string()
+    } else {
+        format!("{}: {}", st.state.as_str(), st.message)
+    };
+    let kv = |k: &str, v: String| KeyValue {
+        key: k.to_string(),
+        value: v,
+    };
+    DiagnosticStatus {
+        level,
+        name: format!("{}/{node}", key.namespace.trim_end_matches('/')),
+        message,
+        hardware_id: hostname(),
+        values: vec![
+            kv(keys::RUN_ID, key.run_id.clone()),
+            kv(keys::NAMESPACE, key.namespace.clone()),
+            kv(keys::NODE, node.to_string()),
+            kv(keys::KIND, kind.name().to_string()),
+            kv(keys::STATE, st.state.as_str().to_string()),
+            kv(keys::INCARNATION, incarnation.to_string()),
+            kv(keys::PID, std::process::id().to_string()),
+            kv(keys::PUBLISHED, format_counts(&st.published)),
+            kv(keys::FINAL, st.final_counts.to_string()),
+            kv(keys::DROPPED, format_counts(&st.dropped)),
+        ],
+    }
+}
+
+fn hostname() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: gethostname writes at most buf.len() bytes into buf.
+    let r = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
+    if r != 0 {
+        return String::new();
+    }
+    let n = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    String::from_utf8_lossy(&buf[..n]).into_owned()
+}
+
+/// The heartbeat thread's shared state.
+type Shared = Arc<(Mutex<Status>, Condvar)>;
+
+/// A node's side of the lifecycle: its status (published by a heartbeat
+/// thread), its peers, its event loop.
+pub struct Runtime {
+    pub name: String,
+    pub kind: NodeKind,
+    pub key: RunKey,
+    shared: Shared,
+    heartbeat: Option<std::thread::JoinHandle<()>>,
+    diag: Subscriber<DiagnosticArray>,
+    pub peers: BTreeMap<String, Peer>,
+    transport: Arc<dyn crate::transport::Transport>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    started: Instant,
+}
+
+impl Runtime {
+    /// Starts announcing `starting` and listening to the run's peers.
+    pub fn start(ctx: &NodeCtx, kind: NodeKind) -> Result<Runtime> {
+        let run = &ctx.params.run;
+        let topics = ctx.topics();
+        let key = RunKey {
+            run_id: run.run_id.clone(),
+            namespace: topics.namespace.clone(),
+        };
+        let t = ctx.transport.clone();
+        let diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
+        let mut publ =
+            Publisher::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics(), &run.run_id, &ctx.name)?;
+        let incarnation = format!(
+            "{}-{}",
+            std::process::id(),
+            SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos())
+        );
+        let shared: Shared = Arc::new((
+            Mutex::new(Status {
+                state: NodeState::Starting,
+                message: String::new(),
+                published: BTreeMap::new(),
+                final_counts: false,
+                dropped: BTreeMap::new(),
+                version: 0,
+                exit: false,
+            }),
+            Condvar::new(),
+        ));
+        let (sh, k, node) = (shared.clone(), key.clone(), ctx.name.clone());
+        let heartbeat = std::thread::Builder::new()
+            .name(format!("{}-heartbeat", ctx.name))
+            .spawn(move || {
+                let (lock, cv) = &*sh;
+                let Ok(mut st) = lock.lock() else { return };
+                loop {
+                    let mut msg = DiagnosticArray {
+                        status: vec![status_msg(&k, &node, kind, &incarnation, &st)],
+                        ..Default::default()
+                    };
+                    let seen = st.version;
+                    let exit = st.exit;
+                    drop(st);
+                    if let Err(e) = publ.publish(&mut msg) {
+                        if !matches!(e, TransportError::Closed) {
+                            tracing::warn!("{node}: /diagnostics: {e}");
+                        }
+                    }
+                    if exit {
+                        return;
+                    }
+                    let Ok(g) = lock.lock() else { return };
+                    // A timer, not coordination: wakes on any change.
+                    let Ok((g, _)) =
+                        cv.wait_timeout_while(g, HEARTBEAT, |s| s.version == seen && !s.exit)
+                    else {
+                        return;
+                    };
+                    st = g;
+                }
+            })?;
+        Ok(Runtime {
+            name: ctx.name.clone(),
+            kind,
+            key,
+            shared,
+            heartbeat: Some(heartbeat),
+            diag,
+            peers: BTreeMap::new(),
+            transport: t,
+            stop: ctx.stop.clone(),
+            started: Instant::now(),
+        })
+    }
+
+    fn update(&self, f: impl FnOnce(&mut Status)) {
+        let (lock, cv) = &*self.shared;
+        if let Ok(mut st) = lock.lock() {
+            f(&mut st);
+            st.version += 1;
+            cv.notify_all();
+        }
+    }
+
+    /// Announces a new state (and reason).
+    pub fn set_state(&self, state: NodeState, message: impl Into<String>) {
+        let message = message.into();
+        self.update(|s| {
+            s.state = state;
+            s.message = message;
+        });
+    }
+
+    pub fn state(&self) -> NodeState {
+        self.shared.0.lock().map_or(NodeState::Failed, |s| s.state)
+    }
+
+    /// Records how many messages this node published on `topic` (relative
+    /// name, e.g. `transitions/raw`); `final_counts`: it will publish no more.
+    pub fn published(&self, counts: &[(&str, u64)], final_counts: bool) {
+        self.update(|s| {
+            for (t, n) in counts {
+                s.published.insert(t.to_string(), *n);
+            }
+            s.final_counts |= final_counts;
+        });
+    }
+
+    /// Records dropped input on `topic`.
+    pub fn dropped(&self, topic: &str, n: u64) {
+        let changed = self
+            .shared
+            .0
+            .lock()
+            .map(|s| s.dropped.get(topic).copied().unwrap_or(0) != n)
+            .unwrap_or(false);
+        if changed {
+            self.update(|s| {
+                s.dropped.insert(topic.to_string(), n);
+            });
+        }
+    }
+
+    /// Whether the node was asked to stop (signal, launcher, test).
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Seconds since the node started (log lines).
+    pub fn elapsed(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// Waits for any input, the stop signal, or `until` (at most a
+    /// heartbeat, so that peers' silence is noticed); then reads the peers'
+    /// statuses and returns what changed about them.
+    pub fn wait(&mut self, until: Option<Instant>) -> Result<Vec<PeerEvent>> {
+        if !self.stopped() {
+            let cap = Instant::now() + HEARTBEAT;
+            let until = until.map_or(cap, |u| u.min(cap));
+            let left = until.saturating_duration_since(Instant::now());
+            if !left.is_zero() {
+                self.transport.wait(left)?;
+            }
+        }
+        self.poll_peers()
+    }
+
+    /// Reads the peers' statuses that arrived (without waiting).
+    pub fn poll_peers(&mut self) -> Result<Vec<PeerEvent>> {
+        let mut events = Vec::new();
+        while let Some(a) = self.diag.try_recv()? {
+            for s in &a.status {
+                if !self.key.owns(s) {
+                    continue;
+                }
+                let Some(name) = s.get(keys::NODE) else {
+                    continue;
+                };
+                if name == self.name {
+                    continue;
+                }
+                let Some(state) = s.get(keys::STATE).and_then(NodeState::parse) else {
+                    continue;
+                };
+                let inc = s.get(keys::INCARNATION).unwrap_or_default().to_string();
+                let peer = Peer {
+                    kind: s.get(keys::KIND).and_then(NodeKind::parse),
+                    state,
+                    message: s.message.clone(),
+                    incarnation: inc.clone(),
+                    last_seen: Instant::now(),
+                    published: parse_counts(s.get(keys::PUBLISHED).unwrap_or_default()),
+                    final_counts: s.get(keys::FINAL) == Some("true"),
+                    dropped: parse_counts(s.get(keys::DROPPED).unwrap_or_default())
+                        .values()
+                        .sum(),
+                };
+                match self.peers.insert(name.to_string(), peer) {
+                    None => events.push(PeerEvent::State(name.to_string(), state)),
+                    Some(old) => {
+                        if old.incarnation != inc {
+                            events.push(PeerEvent::Restarted(name.to_string()));
+                            events.push(PeerEvent::State(name.to_string(), state));
+                        } else if old.state != state {
+                            events.push(PeerEvent::State(name.to_string(), state));
+                        }
+                    }
+                }
+            }
+        }
+        Ok(events)
+    }
+
+    /// A peer heard from within [`PEER_TIMEOUT`], in a state at or past `s`.
+    pub fn peer_is(&self, name: &str, s: NodeState) -> bool {
+        self.peers
+            .get(name)
+            .is_some_and(|p| p.last_seen.elapsed() < PEER_TIMEOUT && p.state >= s && p.state != NodeState::Failed)
+    }
+
+    /// A peer that has not been heard from for [`PEER_TIMEOUT`] (or never).
+    pub fn peer_lost(&self, name: &str) -> bool {
+        self.peers
+            .get(name)
+            .is_none_or(|p| p.last_seen.elapsed() >= PEER_TIMEOUT)
+    }
+
+    /// Waits until each publisher reaches its expected number of
+    /// subscribers (`(label, matched, expected)`): a stream message sent
+    /// before that would be lost on discovery-based transports.
+    pub fn await_matched(
+        &mut self,
+        checks: &mut [(&str, &mut dyn FnMut() -> usize, usize)],
+    ) -> Result<()> {
+        let t0 = Instant::now();
+        let mut logged = false;
+        loop {
+            let missing: Vec<String> = checks
+                .iter_mut()
+                .filter_map(|(n, f, want)| {
+                    let m = f();
+                    (m < *want).then(|| format!("{n} ({m} of {want} subscribers)"))
+                })
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if self.stopped() {
+                anyhow::bail!("stopped while matching {}", missing.join(", "));
+            }
+            if !logged && t0.elapsed() > Duration::from_secs(10) {
+                tracing::info!("{}: still matching {}", self.name, missing.join(", "));
+                logged = true;
+            }
+            // Matches come from DDS discovery, which does not wake the
+            // poll set: look again shortly (only while starting).
+            self.wait(Some(Instant::now() + MATCH_RECHECK))?;
+        }
+    }
+
+    /// Ends a node's run: on success it reports `finished` and waits to be
+    /// released (see the module docs); on an error it reports `failed` with
+    /// the reason and returns the error.
+    pub fn conclude(&mut self, ctx: &NodeCtx, r: Result<()>) -> Result<()> {
+        match r {
+            Ok(()) => {
+                if !self.stopped() {
+                    self.set_state(NodeState::Finished, "");
+                    self.await_release(ctx)?;
+                }
+                self.shutdown();
+                Ok(())
+            }
+            // Asked to stop while waiting: not a failure of this node.
+            Err(e) if self.stopped() => {
+                tracing::info!("{}: stopped ({e:#})", self.name);
+                self.shutdown();
+                Ok(())
+            }
+            Err(e) => {
+                self.set_state(NodeState::Failed, format!("{e:#}"));
+                self.shutdown();
+                Err(e)
+            }
+        }
+    }
+
+    /// A finished node's last wait: supervised, until stopped; alone, until
+    /// the learner finished (the learner: until the others are gone).
+    fn await_release(&mut self, ctx: &NodeCtx) -> Result<()> {
+        let supervised = ctx.params.run.supervised;
+        loop {
+            if self.stopped() {
+                return Ok(());
+            }
+            if !supervised {
+                let learners: Vec<&String> = self
+                    .peers
+                    .iter()
+                    .filter(|(_, p)| p.kind == Some(NodeKind::Learner))
+                    .map(|(n, _)| n)
+                    .collect();
+                let released = if self.kind == NodeKind::Learner {
+                    self.peers.keys().all(|n| self.peer_lost(n))
+                } else {
+                    learners
+                        .iter()
+                        .all(|n| self.peer_is(n, NodeState::Finished) || self.peer_lost(n))
+                };
+                if released {
+                    return Ok(());
+                }
+            }
+            self.wait(None)?;
+        }
+    }
+
+    /// Ends the heartbeat with a last status.
+    pub fn shutdown(&mut self) {
+        self.update(|s| s.exit = true);
+        if let Some(h) = self.heartbeat.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+impl Drop for Runtime {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
