@@ -194,7 +194,10 @@ pub fn plan_text(
         let n = &item.node;
         if let Some(kind) = NodeKind::parse(&n.exec) {
             let name = n.name.clone().unwrap_or_else(|| n.exec.clone());
-            if graph.insert(name.as_str().into(), kind.name().into()).is_some() {
+            if graph
+                .insert(name.as_str().into(), kind.name().into())
+                .is_some()
+            {
                 return Err(LaunchError::Node {
                     file: file.to_string(),
                     index: i,
@@ -338,7 +341,10 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
         if n > 1 && kind != NodeKind::Env {
             return Err(bad(
                 "launch",
-                format!("a run has exactly one {} node, this file has {n}", kind.name()),
+                format!(
+                    "a run has exactly one {} node, this file has {n}",
+                    kind.name()
+                ),
             ));
         }
     }
@@ -368,9 +374,13 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     let run = &first.params.run;
     let map = crate::gridworld::GridMap::load(&run.map).map_err(|e| bad("map", e.to_string()))?;
     if !(0.0..=1.0).contains(&run.slip) || run.slip.is_nan() {
-        return Err(bad("slip", format!("expected a probability in [0, 1], got {}", run.slip)));
+        return Err(bad(
+            "slip",
+            format!("expected a probability in [0, 1], got {}", run.slip),
+        ));
     }
-    let world = crate::gridworld::Gridworld::new(map, run.slip).map_err(|e| bad("slip", e.to_string()))?;
+    let world =
+        crate::gridworld::Gridworld::new(map, run.slip).map_err(|e| bad("slip", e.to_string()))?;
     let [r, c] = run.goal;
     if world.state_of(r, c).is_none() {
         return Err(bad(
@@ -382,13 +392,19 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
         ));
     }
     if !(run.lambda > 0.0 && run.lambda <= 1.0) {
-        return Err(bad("lambda", format!("expected a value in (0, 1], got {}", run.lambda)));
+        return Err(bad(
+            "lambda",
+            format!("expected a value in (0, 1], got {}", run.lambda),
+        ));
     }
     if run.h == 0 {
         return Err(bad("H", "expected a horizon ≥ 1".into()));
     }
     if let crate::experiment::config::Empowerment::Horizon(0) = run.empowerment {
-        return Err(bad("empowerment", "expected `discounted` or a horizon ≥ 1".into()));
+        return Err(bad(
+            "empowerment",
+            "expected `discounted` or a horizon ≥ 1".into(),
+        ));
     }
     for (i, p) in run.phases.iter().enumerate() {
         if p.steps == 0 {
@@ -396,9 +412,16 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
         }
     }
     if run.eval_every == 0 || run.eval_episodes == 0 {
-        return Err(bad("eval_every", "eval_every and eval_episodes must be ≥ 1".into()));
+        return Err(bad(
+            "eval_every",
+            "eval_every and eval_episodes must be ≥ 1".into(),
+        ));
     }
-    let envs: Vec<&PlannedNode> = plan.nodes.iter().filter(|n| n.kind == NodeKind::Env).collect();
+    let envs: Vec<&PlannedNode> = plan
+        .nodes
+        .iter()
+        .filter(|n| n.kind == NodeKind::Env)
+        .collect();
     if envs.len() != run.num_workers {
         return Err(bad(
             "num_workers",
@@ -406,7 +429,10 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
                 "is {} but the file launches {} env node(s) ({})",
                 run.num_workers,
                 envs.len(),
-                envs.iter().map(|n| n.name.as_str()).collect::<Vec<_>>().join(", ")
+                envs.iter()
+                    .map(|n| n.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
         ));
     }
@@ -416,7 +442,10 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
         if let Some(other) = ids.insert(id, n.name.clone()) {
             return Err(bad(
                 "worker_id",
-                format!("{id} is used by both {other} and {} (each env node needs its own)", n.name),
+                format!(
+                    "{id} is used by both {other} and {} (each env node needs its own)",
+                    n.name
+                ),
             ));
         }
     }

@@ -84,9 +84,37 @@ fn check_bag(bag: &Path, ns: &str) {
             "empower_msgs/msg/EmpowermentMap" => {
                 EmpowermentMap::decode(&m.data).unwrap().header.run_id
             }
+            "diagnostic_msgs/msg/DiagnosticArray" => {
+                let a = DiagnosticArray::decode(&m.data).unwrap();
+                let s = a.status.iter().find(|s| s.get("run_id") == Some("tiny"));
+                s.expect("only this run's statuses")
+                    .get("run_id")
+                    .unwrap()
+                    .to_string()
+            }
             other => panic!("unexpected type {other}"),
         };
         assert_eq!(run_id, "tiny");
+    }
+    // The lifecycle is on the wire: every node's statuses, each working
+    // node seen running.
+    let mut states: std::collections::BTreeMap<String, std::collections::BTreeSet<String>> =
+        Default::default();
+    for m in msgs.iter().filter(|m| m.topic == "/diagnostics") {
+        for st in DiagnosticArray::decode(&m.data).unwrap().status {
+            states
+                .entry(st.get("node").unwrap().to_string())
+                .or_default()
+                .insert(st.get("state").unwrap().to_string());
+        }
+    }
+    let names: Vec<&str> = states.keys().map(|s| s.as_str()).collect();
+    assert_eq!(
+        names,
+        ["env_0", "evaluator", "learner", "recorder", "reward"]
+    );
+    for n in ["env_0", "evaluator", "learner", "reward"] {
+        assert!(states[n].contains("running"), "{n}: {:?}", states[n]);
     }
     // Rewarded batches carry the reward kind of their phase.
     for m in msgs
@@ -221,15 +249,18 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     let ctx = NodeCtx {
         name: "env_0".into(),
         params: params.clone(),
-        transport: Arc::new(bus.clone()),
+        transport: Arc::new(bus.handle()),
         stop: Arc::new(AtomicBool::new(false)),
         started: Instant::now(),
         log_file: None,
     };
     let topics = Topics::default();
     let mut batches = Subscriber::<TransitionBatch>::new(&bus, topics.transitions_raw()).unwrap();
+    let run_id = params.run.run_id.clone();
     let mut weights =
-        Publisher::<PolicyWeights>::new(&bus, topics.policy(), "tiny", "test").unwrap();
+        Publisher::<PolicyWeights>::new(&bus, topics.policy(), &run_id, "learner").unwrap();
+    let mut foreign =
+        Publisher::<PolicyWeights>::new(&bus, topics.policy(), "another_run", "learner").unwrap();
     let mut raw = bus.publisher(&topics.policy()).unwrap();
     let stop = ctx.stop.clone();
     let h = std::thread::spawn(move || env::run(&ctx));
@@ -271,11 +302,20 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     send(&shapes_bad, 3, &mut weights);
     let bytes = good.encode();
     raw.publish(&bytes[..bytes.len() - 100]).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
     raw.publish(b"\x00\x01\x00\x00garbage").unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    // Good weights of another run, and a `done` of another run.
+    send(&good, 5, &mut foreign);
+    let mut done = PolicyWeights {
+        phase: "done".into(),
+        ..Default::default()
+    };
+    foreign.publish(&mut done).unwrap();
     std::thread::sleep(Duration::from_millis(100));
     assert!(
         batches.try_recv().unwrap().is_none(),
-        "no batch from bad weights"
+        "no batch from bad or foreign weights"
     );
     // The node is alive: good weights give exactly one batch of that version.
     send(&good, 4, &mut weights);
@@ -296,7 +336,7 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
 #[test]
 fn a_restarted_learner_resumes_from_its_checkpoint() {
     use empower::nodes::params::{NodeParams, TransportKind};
-    use empower::nodes::{env, learner, reward, NodeCtx};
+    use empower::nodes::{env, learner, reward, NodeCtx, NodeKind};
     use empower::transport::local::LocalTransport;
     use empower::transport::topics::Topics;
     use empower::transport::Subscriber;
@@ -310,11 +350,19 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
         let mut p = NodeParams::parse(PARAMS, "p.yaml", kind, name).unwrap();
         p.run.transport.kind = TransportKind::Local;
         p.run.run_dir = dir.display().to_string();
-        p.node.eval_timeout_ms = 0; // no evaluator in this test
+        // No evaluator in this run's graph: the learner does not wait for one.
+        p.run.nodes = [
+            ("reward", NodeKind::Reward),
+            ("env_0", NodeKind::Env),
+            ("learner", NodeKind::Learner),
+        ]
+        .into_iter()
+        .map(|(n, k)| (n.to_string(), k))
+        .collect();
         NodeCtx {
             name: name.into(),
             params: p,
-            transport: Arc::new(bus.clone()),
+            transport: Arc::new(bus.handle()),
             stop: stop.clone(),
             started: Instant::now(),
             log_file: None,
@@ -391,6 +439,7 @@ fn dqn_workers_stream_into_the_learners_replay() {
       - {name: finetune, steps: 1024, init: pretrain}
     env: {num_envs: 2, episode_length: 8}
     dqn: {hidden: [16], seed_steps: 64, eps_decay_steps: 1000}
+    num_workers: 2
     eval_every: 512
     eval_episodes: 3
 "#;
@@ -407,7 +456,11 @@ fn dqn_workers_stream_into_the_learners_replay() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}");
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (msgs, _) = read_bag(&dir.join("runs/tiny/run.mcap")).unwrap();
     let (topics, _) = info(&msgs);
     let count = |t: &str| topics.iter().find(|i| i.topic == t).map_or(0, |i| i.count);

@@ -1,14 +1,24 @@
-//! One conformance suite, generic over the transport trait, run against
-//! every backend: ordering, latched late joiners, large payloads, many
-//! subscribers, and typed decoding that survives malformed messages.
+//! The transport contract (`empower::transport` module docs), one generic
+//! test per case, instantiated for every backend (the iceoryx2 style):
+//! ordering, latched late joiners (keep-last 1), large payloads, fan-out,
+//! matching, waiting on several inputs at once, a waker, in-place receive,
+//! the size limit, backpressure, closing, typed decoding that survives
+//! malformed input, and the run's isolation filter.
+//!
+//! Each case gets two transports, as two nodes would: one publishes, the
+//! other subscribes.
 
 use empower::msgs::{EvalResult, Message, PolicyWeights};
 use empower::transport::local::LocalTransport;
 use empower::transport::topics::{Qos, Topic};
-use empower::transport::{Publisher, Subscriber, Transport};
-use std::time::Duration;
+use empower::transport::{
+    Filter, Publisher, RawPublisher, RawSubscriber, Subscriber, Transport, TransportError,
+    MAX_MESSAGE_BYTES,
+};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
-const WAIT: Duration = Duration::from_secs(5);
+const WAIT: Duration = Duration::from_secs(10);
 
 fn topic(ns: &str, name: &str, qos: Qos) -> Topic {
     Topic {
@@ -26,21 +36,40 @@ fn cdr(body: &[u8]) -> Vec<u8> {
     v
 }
 
-/// Gives discovery-based backends time to match endpoints.
-fn settle(t: &dyn Transport) {
-    if t.name() == "ros2" {
-        std::thread::sleep(Duration::from_millis(1500));
+/// Waits until the publisher reaches `n` subscribers (discovery on ros2).
+fn matched(p: &mut dyn RawPublisher, n: usize) {
+    let t0 = Instant::now();
+    while p.matched() < n {
+        assert!(
+            t0.elapsed() < WAIT,
+            "publisher matched {} of {n}",
+            p.matched()
+        );
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
-/// A subscriber draining on its own thread (reliable backends may make a
-/// publisher wait for a slow reader, as a real pipeline would).
-fn reader(
-    mut sub: Box<dyn empower::transport::RawSubscriber>,
-    n: usize,
-) -> std::thread::JoinHandle<Vec<Vec<u8>>> {
-    // Connect before the publisher starts (iceoryx2 connects on receive).
-    let _ = sub.recv_timeout(Duration::from_millis(10));
+/// Waits until the subscriber is connected to `n` publishers.
+fn connected(s: &mut dyn RawSubscriber, n: usize) {
+    let t0 = Instant::now();
+    while s.matched() < n {
+        assert!(
+            t0.elapsed() < WAIT,
+            "subscriber matched {} of {n}",
+            s.matched()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Both ends of one subscription matched.
+fn pair_matched(p: &mut dyn RawPublisher, s: &mut dyn RawSubscriber) {
+    matched(p, 1);
+    connected(s, 1);
+}
+
+/// A subscriber draining on its own thread.
+fn reader(mut sub: Box<dyn RawSubscriber>, n: usize) -> std::thread::JoinHandle<Vec<Vec<u8>>> {
     std::thread::spawn(move || {
         let mut got = Vec::new();
         while got.len() < n {
@@ -50,19 +79,24 @@ fn reader(
             }
         }
         // Nothing beyond what was sent.
-        assert!(sub
-            .recv_timeout(Duration::from_millis(50))
-            .unwrap()
-            .is_none());
+        let extra = sub.recv_timeout(Duration::from_millis(50)).unwrap();
+        assert!(
+            extra.is_none(),
+            "extra message {extra:?} after {}",
+            got.len()
+        );
         got
     })
 }
 
-pub fn ordering(t: &dyn Transport, ns: &str) {
+/// Two nodes' transports of one backend.
+type Pair = (Arc<dyn Transport>, Arc<dyn Transport>);
+
+pub fn ordering(t: Pair, ns: &str) {
     let tp = topic(ns, "ordering", Qos::STREAM);
-    let sub = t.subscriber(&tp).unwrap();
-    let mut publ = t.publisher(&tp).unwrap();
-    settle(t);
+    let mut sub = t.1.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    pair_matched(publ.as_mut(), sub.as_mut());
     let r = reader(sub, 500);
     for i in 0u32..500 {
         publ.publish(&cdr(&i.to_le_bytes())).unwrap();
@@ -74,17 +108,24 @@ pub fn ordering(t: &dyn Transport, ns: &str) {
     }
 }
 
-pub fn latched_late_joiner(t: &dyn Transport, ns: &str) {
+pub fn latched_late_joiner(t: Pair, ns: &str) {
     let tp = topic(ns, "latched", Qos::LATCHED);
-    let mut publ = t.publisher(&tp).unwrap();
-    // An early subscriber keeps the topic alive on backends that need one.
-    let _early = t.subscriber(&tp).unwrap();
-    settle(t);
+    let mut publ = t.0.publisher(&tp).unwrap();
+    let mut early = t.1.subscriber(&tp).unwrap();
+    matched(publ.as_mut(), 1);
     for i in 0u8..3 {
         publ.publish(&cdr(&[i; 16])).unwrap();
     }
-    std::thread::sleep(Duration::from_millis(100));
-    let mut late = t.subscriber(&tp).unwrap();
+    // Keep-last 1: a reader that did not keep up sees the newest only.
+    let deadline = Instant::now() + WAIT;
+    let mut last = None;
+    while last != Some(cdr(&[2u8; 16])) && Instant::now() < deadline {
+        if let Some(m) = early.recv_timeout(Duration::from_millis(100)).unwrap() {
+            last = Some(m);
+        }
+    }
+    assert_eq!(last, Some(cdr(&[2u8; 16])));
+    let mut late = t.1.subscriber(&tp).unwrap();
     let m = late
         .recv_timeout(WAIT)
         .unwrap()
@@ -96,12 +137,11 @@ pub fn latched_late_joiner(t: &dyn Transport, ns: &str) {
         .is_none());
 }
 
-pub fn large_payloads(t: &dyn Transport, ns: &str) {
+pub fn large_payloads(t: Pair, ns: &str) {
     let tp = topic(ns, "large", Qos::STREAM);
-    let mut sub = t.subscriber(&tp).unwrap();
-    let mut publ = t.publisher(&tp).unwrap();
-    settle(t);
-    let _ = sub.recv_timeout(Duration::from_millis(10));
+    let mut sub = t.1.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    pair_matched(publ.as_mut(), sub.as_mut());
     for (k, size) in [1usize << 10, 5 << 20, 100, 6 << 20]
         .into_iter()
         .enumerate()
@@ -117,11 +157,14 @@ pub fn large_payloads(t: &dyn Transport, ns: &str) {
     }
 }
 
-pub fn many_subscribers(t: &dyn Transport, ns: &str) {
+pub fn many_subscribers(t: Pair, ns: &str) {
     let tp = topic(ns, "fanout", Qos::STREAM);
-    let subs: Vec<_> = (0..5).map(|_| t.subscriber(&tp).unwrap()).collect();
-    let mut publ = t.publisher(&tp).unwrap();
-    settle(t);
+    let mut subs: Vec<_> = (0..5).map(|_| t.1.subscriber(&tp).unwrap()).collect();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    matched(publ.as_mut(), 5);
+    for s in subs.iter_mut() {
+        connected(s.as_mut(), 1);
+    }
     let readers: Vec<_> = subs.into_iter().map(|s| reader(s, 50)).collect();
     for i in 0u32..50 {
         publ.publish(&cdr(&i.to_le_bytes())).unwrap();
@@ -133,21 +176,192 @@ pub fn many_subscribers(t: &dyn Transport, ns: &str) {
     }
 }
 
-pub fn typed_messages_and_bad_input(t: &dyn Transport, ns: &str) {
+/// Matching counts both ways, and a publisher with nobody to reach counts 0.
+pub fn matching(t: Pair, ns: &str) {
+    let tp = topic(ns, "matching", Qos::STREAM);
+    let mut publ = t.0.publisher(&tp).unwrap();
+    assert_eq!(publ.matched(), 0, "no subscriber yet");
+    let mut a = t.1.subscriber(&tp).unwrap();
+    let b = t.1.subscriber(&tp).unwrap();
+    matched(publ.as_mut(), 2);
+    let t0 = Instant::now();
+    while a.matched() < 1 {
+        assert!(t0.elapsed() < WAIT, "subscriber hears the publisher");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    drop(b);
+    let t0 = Instant::now();
+    while publ.matched() > 1 {
+        assert!(t0.elapsed() < WAIT * 3, "a dropped subscriber is unmatched");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `wait` returns when any of the node's subscribers has a message, and
+/// when the waker fires; not otherwise.
+pub fn wait_on_several_inputs(t: Pair, ns: &str) {
+    let (ta, tb) = (
+        topic(ns, "wait_a", Qos::STREAM),
+        topic(ns, "wait_b", Qos::STREAM),
+    );
+    let mut sa = t.1.subscriber(&ta).unwrap();
+    let mut sb = t.1.subscriber(&tb).unwrap();
+    let mut pa = t.0.publisher(&ta).unwrap();
+    let mut pb = t.0.publisher(&tb).unwrap();
+    pair_matched(pa.as_mut(), sa.as_mut());
+    pair_matched(pb.as_mut(), sb.as_mut());
+    // Drain anything spurious first (discovery may wake the poll set).
+    t.1.wait(Duration::from_millis(50)).unwrap();
+    for (p, s, which) in [(&mut pb, &mut sb, "b"), (&mut pa, &mut sa, "a")] {
+        let t0 = Instant::now();
+        p.publish(&cdr(which.as_bytes().repeat(4).as_slice()))
+            .unwrap();
+        let deadline = t0 + WAIT;
+        let got = loop {
+            if let Some(m) = s.try_recv().unwrap() {
+                break m;
+            }
+            assert!(Instant::now() < deadline, "input {which} woke the node");
+            t.1.wait(WAIT).unwrap();
+        };
+        assert_eq!(got, cdr(which.as_bytes().repeat(4).as_slice()));
+        assert!(t0.elapsed() < WAIT, "woken by the message, not the timeout");
+    }
+    // The waker, from another thread.
+    let w = t.1.waker();
+    let h = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(100));
+        w.wake();
+    });
+    let t0 = Instant::now();
+    t.1.wait(Duration::from_secs(30)).unwrap();
+    assert!(
+        t0.elapsed() < Duration::from_secs(20),
+        "the waker ends a wait"
+    );
+    h.join().unwrap();
+    // Nothing pending: a short wait times out empty-handed.
+    t.1.wait(Duration::from_millis(10)).unwrap();
+    assert!(sa.try_recv().unwrap().is_none() && sb.try_recv().unwrap().is_none());
+}
+
+/// In-place receive hands the exact bytes, once.
+pub fn receive_in_place(t: Pair, ns: &str) {
+    let tp = topic(ns, "in_place", Qos::STREAM);
+    let mut sub = t.1.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    pair_matched(publ.as_mut(), sub.as_mut());
+    let data = cdr(&[7u8; 4096]);
+    publ.publish_with(data.len(), &mut |buf| buf.copy_from_slice(&data))
+        .unwrap();
+    let deadline = Instant::now() + WAIT;
+    let mut seen = None;
+    while seen.is_none() {
+        assert!(Instant::now() < deadline, "message arrives");
+        let got = sub.try_recv_with(&mut |b| seen = Some(b.to_vec())).unwrap();
+        if !got {
+            t.1.wait(Duration::from_millis(100)).unwrap();
+        }
+    }
+    assert_eq!(seen.unwrap(), data);
+    assert!(!sub.try_recv_with(&mut |_| panic!("only once")).unwrap());
+}
+
+pub fn too_large(t: Pair, ns: &str) {
+    let tp = topic(ns, "too_large", Qos::STREAM);
+    let mut publ = t.0.publisher(&tp).unwrap();
+    let big = vec![0u8; MAX_MESSAGE_BYTES + 1];
+    match publ.publish(&big) {
+        Err(TransportError::TooLarge { size, max, .. }) => {
+            assert_eq!((size, max), (MAX_MESSAGE_BYTES + 1, MAX_MESSAGE_BYTES));
+        }
+        r => panic!("expected TooLarge, got {r:?}"),
+    }
+    let e = publ
+        .publish_with(MAX_MESSAGE_BYTES + 1, &mut |_| panic!("not filled"))
+        .unwrap_err();
+    assert!(matches!(e, TransportError::TooLarge { .. }), "{e}");
+}
+
+/// A reader that does not take makes the publisher wait once its queue is
+/// full (nothing is dropped), and taking lets it go on; closing the
+/// publisher's transport ends such a wait. (Shared-memory and in-process
+/// backends: DDS readers acknowledge on receipt, so on ros2 a non-taking
+/// reader's cache of `depth` samples is the bound instead; see
+/// `ros2_stream_depth`.)
+pub fn backpressure(t: Pair, ns: &str) {
+    let tp = topic(ns, "backpressure", Qos::STREAM);
+    let mut sub = t.1.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    pair_matched(publ.as_mut(), sub.as_mut());
+    let n = Qos::STREAM.depth as u32 * 3;
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    let h = std::thread::spawn(move || {
+        for i in 0..n {
+            publ.publish(&cdr(&i.to_le_bytes())).unwrap();
+            done_tx.send(i).unwrap();
+        }
+        publ
+    });
+    // The publisher gets about `depth` messages ahead, then waits.
+    std::thread::sleep(Duration::from_millis(300));
+    let ahead = done_rx.try_iter().count() as u32;
+    assert!(
+        ahead < n && ahead >= Qos::STREAM.depth as u32 - 1,
+        "published {ahead} of {n} with nobody reading"
+    );
+    let mut got = Vec::new();
+    while got.len() < n as usize {
+        match sub.recv_timeout(WAIT).unwrap() {
+            Some(m) => got.push(m),
+            None => panic!("stalled after {} messages", got.len()),
+        }
+    }
+    for (i, m) in got.iter().enumerate() {
+        assert_eq!(m, &cdr(&(i as u32).to_le_bytes()), "none lost, in order");
+    }
+    let mut publ = h.join().unwrap();
+    // Closing ends a wait for room.
+    for i in 0..Qos::STREAM.depth as u32 {
+        publ.publish(&cdr(&i.to_le_bytes())).unwrap();
+    }
+    let t0 = t.0.clone();
+    let closer = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(200));
+        t0.close();
+    });
+    let mut r = Ok(());
+    for _ in 0..4 {
+        r = publ.publish(&cdr(&[9u8; 4]));
+        if r.is_err() {
+            break;
+        }
+    }
+    closer.join().unwrap();
+    // iceoryx2 discards the blocked sample for that subscriber on close
+    // (it cannot take back a partly delivered one); the others fail.
+    if t.0.name() != "iceoryx2" {
+        assert!(matches!(r, Err(TransportError::Closed)), "{r:?}");
+    }
+    drop(sub);
+}
+
+pub fn typed_messages_and_bad_input(t: Pair, ns: &str) {
     let tp = Topic {
         ros_type: PolicyWeights::ros_type(),
         ..topic(ns, "typed", Qos::STREAM)
     };
-    let mut sub = Subscriber::<PolicyWeights>::new(t, tp.clone()).unwrap();
-    let mut raw = t.publisher(&tp).unwrap();
-    let mut publ = Publisher::<PolicyWeights>::new(t, tp, "run-1", "learner").unwrap();
-    settle(t);
+    let mut sub = Subscriber::<PolicyWeights>::new(t.1.as_ref(), tp.clone()).unwrap();
+    let mut raw = t.0.publisher(&tp).unwrap();
+    let mut publ = Publisher::<PolicyWeights>::new(t.0.as_ref(), tp, "run-1", "learner").unwrap();
+    matched(raw.as_mut(), 1);
+    connected(sub.raw(), 2);
     assert!(sub
         .recv_timeout(Duration::from_millis(10))
         .unwrap()
         .is_none());
     // Garbage, then a truncated message, then a good one.
-    raw.publish(b"not cdr").unwrap();
+    raw.publish(&cdr(b"not cdr!")).unwrap();
     let mut good = PolicyWeights {
         data: vec![1.0; 1000],
         ..Default::default()
@@ -163,38 +377,176 @@ pub fn typed_messages_and_bad_input(t: &dyn Transport, ns: &str) {
     assert_eq!(m.header.run_id, "run-1");
     assert_eq!(m.header.publisher, "learner");
     assert_eq!(m.header.seq, 0);
-    assert_eq!(sub.rejected, 2);
+    assert_eq!(sub.dropped.malformed, 2);
+    assert_eq!(publ.published(), 1);
 }
 
-fn suite(t: &dyn Transport, ns: &str) {
-    ordering(t, ns);
-    latched_late_joiner(t, ns);
-    large_payloads(t, ns);
-    many_subscribers(t, ns);
-    typed_messages_and_bad_input(t, ns);
-}
-
-#[test]
-fn local_transport_conforms() {
-    suite(&LocalTransport::new(), "/test_local");
-}
-
-#[test]
-fn iceoryx2_transport_conforms() {
-    use empower::transport::iceoryx2::Iceoryx2Transport;
-    let t = Iceoryx2Transport::new(&format!("conformance_{}", std::process::id())).unwrap();
-    suite(&t, &format!("/test_iox_{}", std::process::id()));
-}
-
-#[test]
-fn ros2_transport_conforms_on_localhost() {
-    use empower::transport::ros2::{Ros2Config, Ros2Transport};
-    let t = Ros2Transport::new(&Ros2Config {
-        domain_id: 77,
-        localhost_only: true,
-        node_name: "conformance".into(),
-        node_namespace: "/".into(),
-    })
+/// A subscriber of one run drops (and counts) other runs' messages and
+/// those of publishers that may not publish on its topic.
+pub fn isolation(t: Pair, ns: &str) {
+    let tp = topic(ns, "isolation", Qos::STREAM);
+    let mut sub = Subscriber::<EvalResult>::filtered(
+        t.1.as_ref(),
+        tp.clone(),
+        Filter::from("mine", ["evaluator".to_string()]),
+    )
     .unwrap();
-    suite(&t, "/test_ros2");
+    let mut other_run =
+        Publisher::<EvalResult>::new(t.0.as_ref(), tp.clone(), "theirs", "evaluator").unwrap();
+    let mut impostor =
+        Publisher::<EvalResult>::new(t.0.as_ref(), tp.clone(), "mine", "env_0").unwrap();
+    let mut ours =
+        Publisher::<EvalResult>::new(t.0.as_ref(), tp.clone(), "mine", "evaluator").unwrap();
+    let mut probe = t.0.publisher(&tp).unwrap();
+    matched(probe.as_mut(), 1);
+    drop(probe);
+    connected(sub.raw(), 3);
+    let mut e = EvalResult {
+        policy_version: 1,
+        ..Default::default()
+    };
+    other_run.publish(&mut e).unwrap();
+    impostor.publish(&mut e).unwrap();
+    e.policy_version = 2;
+    ours.publish(&mut e).unwrap();
+    let m = sub.recv_timeout(WAIT).unwrap().expect("our run's message");
+    assert_eq!(m.policy_version, 2);
+    assert_eq!(m.header.run_id, "mine");
+    assert_eq!(sub.dropped.other_run, 1);
+    assert_eq!(sub.dropped.publisher, 1);
+    assert_eq!(sub.received, 1);
+}
+
+macro_rules! conformance {
+    ($backend:ident, $make:expr, [$($case:ident),* $(,)?]) => {
+        mod $backend {
+            $(
+                #[test]
+                fn $case() {
+                    let ns = format!("/conf_{}_{}_{}", stringify!($backend), stringify!($case), std::process::id());
+                    super::$case($make(stringify!($case)), &ns);
+                }
+            )*
+        }
+    };
+}
+
+fn local(_: &str) -> Pair {
+    let bus = LocalTransport::new();
+    (Arc::new(bus.handle()), Arc::new(bus.handle()))
+}
+
+fn iceoryx2(case: &str) -> Pair {
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    let mk = |side: &str| -> Arc<dyn Transport> {
+        Arc::new(
+            Iceoryx2Transport::new(&format!("conf_{case}_{side}_{}", std::process::id())).unwrap(),
+        )
+    };
+    (mk("pub"), mk("sub"))
+}
+
+fn ros2(case: &str) -> Pair {
+    use empower::transport::ros2::{Ros2Config, Ros2Transport};
+    // One domain per case: the cases run in parallel.
+    let domain = 100 + CASES.iter().position(|c| *c == case).unwrap_or(0) as u16;
+    let mk = |side: &str| -> Arc<dyn Transport> {
+        Arc::new(
+            Ros2Transport::new(&Ros2Config {
+                domain_id: domain,
+                localhost_only: true,
+                node_name: format!("conformance_{side}"),
+                node_namespace: "/".into(),
+            })
+            .unwrap(),
+        )
+    };
+    (mk("pub"), mk("sub"))
+}
+
+const CASES: &[&str] = &[
+    "ordering",
+    "latched_late_joiner",
+    "large_payloads",
+    "many_subscribers",
+    "matching",
+    "wait_on_several_inputs",
+    "receive_in_place",
+    "too_large",
+    "backpressure",
+    "typed_messages_and_bad_input",
+    "isolation",
+];
+
+conformance!(
+    local,
+    super::local,
+    [
+        ordering,
+        latched_late_joiner,
+        large_payloads,
+        many_subscribers,
+        matching,
+        wait_on_several_inputs,
+        receive_in_place,
+        too_large,
+        backpressure,
+        typed_messages_and_bad_input,
+        isolation,
+    ]
+);
+
+conformance!(
+    iceoryx2,
+    super::iceoryx2,
+    [
+        ordering,
+        latched_late_joiner,
+        large_payloads,
+        many_subscribers,
+        matching,
+        wait_on_several_inputs,
+        receive_in_place,
+        too_large,
+        backpressure,
+        typed_messages_and_bad_input,
+        isolation,
+    ]
+);
+
+conformance!(
+    ros2,
+    super::ros2,
+    [
+        ordering,
+        latched_late_joiner,
+        large_payloads,
+        many_subscribers,
+        matching,
+        wait_on_several_inputs,
+        receive_in_place,
+        too_large,
+        typed_messages_and_bad_input,
+        isolation,
+    ]
+);
+
+/// ros2's stream bound: a reader that does not take holds up to its cache
+/// depth without loss, however far the writer runs ahead.
+#[test]
+fn ros2_stream_depth() {
+    let t = ros2("backpressure");
+    let ns = format!("/conf_ros2_depth_{}", std::process::id());
+    let tp = topic(&ns, "depth", Qos::STREAM);
+    let mut sub = t.1.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    pair_matched(publ.as_mut(), sub.as_mut());
+    for i in 0u32..500 {
+        publ.publish(&cdr(&i.to_le_bytes())).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    for i in 0u32..500 {
+        let m = sub.recv_timeout(WAIT).unwrap().expect("held in the cache");
+        assert_eq!(m, cdr(&i.to_le_bytes()));
+    }
 }

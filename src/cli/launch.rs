@@ -385,7 +385,8 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
         plan.run_dir.display()
     );
     let local = LocalTransport::new();
-    let transport: Arc<dyn Transport> = make_transport(&plan.file.transport, "launcher", Some(&local))?;
+    let transport: Arc<dyn Transport> =
+        make_transport(&plan.file.transport, "launcher", Some(&local))?;
     let topics = Topics::new(&plan.file.transport.namespace);
     let (tx, mut rx) = unbounded_channel::<Input>();
     // The topics, read by a thread that waits on the transport.
@@ -402,8 +403,11 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
             .iter()
             .filter(|n| n.kind == NodeKind::Evaluator)
             .map(|n| n.name.clone());
-        let mut evals =
-            Subscriber::<EvalResult>::filtered(t.as_ref(), topics.eval(), Filter::from(&run_id, evaluators))?;
+        let mut evals = Subscriber::<EvalResult>::filtered(
+            t.as_ref(),
+            topics.eval(),
+            Filter::from(&run_id, evaluators),
+        )?;
         let mut diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
         let (tx, stop) = (tx.clone(), reader_stop.clone());
         std::thread::Builder::new()

@@ -16,7 +16,8 @@ string key\n\
 # A value to track over time.\n\
 string value\n";
 
-const STATUS_MSG: &str = "# This message holds the status of an individual component of the robot.\n\
+const STATUS_MSG: &str =
+    "# This message holds the status of an individual component of the robot.\n\
 \n\
 # Possible levels of operations.\n\
 byte OK=0\n\
@@ -35,7 +36,8 @@ string hardware_id\n\
 # An array of values associated with the status.\n\
 KeyValue[] values\n";
 
-const ARRAY_MSG: &str = "# This message is used to send diagnostic information about the state of the robot.\n\
+const ARRAY_MSG: &str =
+    "# This message is used to send diagnostic information about the state of the robot.\n\
 std_msgs/Header header # for timestamp\n\
 DiagnosticStatus[] status # an array of components being reported on\n";
 

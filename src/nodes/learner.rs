@@ -133,9 +133,9 @@ impl Checkpoints {
         }
         let text = std::fs::read_to_string(&state)
             .with_context(|| format!("reading {}", state.display()))?;
-        Ok(Some(serde_json::from_str(&text).with_context(|| {
-            format!("parsing {}", state.display())
-        })?))
+        Ok(Some(
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", state.display()))?,
+        ))
     }
 
     fn load(&self) -> Result<Option<Loaded>> {
@@ -179,6 +179,9 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
 pub(super) struct Peers {
     /// Every other node of the run's graph.
     pub required: Vec<String>,
+    /// The run has an evaluator to wait for at evaluation points (a graph
+    /// without one, e.g. a test, does not).
+    pub evaluated: bool,
     peer_timeout: Duration,
     /// Since when each peer has been missing (silent or failed).
     missing_since: BTreeMap<String, Instant>,
@@ -195,7 +198,10 @@ impl Peers {
             .filter(|n| **n != ctx.name)
             .cloned()
             .collect();
+        let run = &ctx.params.run;
         Peers {
+            evaluated: run.nodes.is_empty()
+                || run.nodes.values().any(|k| *k == NodeKind::Evaluator),
             required,
             peer_timeout: Duration::from_millis(ctx.params.node.peer_timeout_ms.max(1)),
             missing_since: BTreeMap::new(),
@@ -265,12 +271,22 @@ impl Peers {
     /// Fails if a required peer has been silent or failed for too long.
     pub fn check_failed(&mut self, rt: &Runtime) -> Result<()> {
         for n in &self.required {
-            let gone = rt.peers.get(n).is_some_and(|p| p.state == NodeState::Failed)
+            let gone = rt
+                .peers
+                .get(n)
+                .is_some_and(|p| p.state == NodeState::Failed)
                 || (rt.peers.contains_key(n) && rt.peer_lost(n));
             if gone {
-                let since = *self.missing_since.entry(n.clone()).or_insert_with(Instant::now);
+                let since = *self
+                    .missing_since
+                    .entry(n.clone())
+                    .or_insert_with(Instant::now);
                 if since.elapsed() >= self.peer_timeout {
-                    let why = rt.peers.get(n).map(|p| p.message.clone()).unwrap_or_default();
+                    let why = rt
+                        .peers
+                        .get(n)
+                        .map(|p| p.message.clone())
+                        .unwrap_or_default();
                     bail!(
                         "node {n} has been gone for {} ms ({why})",
                         self.peer_timeout.as_millis()
@@ -307,12 +323,14 @@ impl Peers {
                 .filter(|n| !rt.peer_is(n, NodeState::Finished) && !rt.peer_lost(n))
                 .collect();
             if open.is_empty() {
-                let lost: Vec<&String> =
-                    self.required.iter().filter(|n| rt.peer_lost(n)).collect();
+                let lost: Vec<&String> = self.required.iter().filter(|n| rt.peer_lost(n)).collect();
                 if !lost.is_empty() {
                     ctx.log(format!(
                         "ending without a final status from {}",
-                        lost.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+                        lost.iter()
+                            .map(|s| s.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     ));
                 }
                 return Ok(());
@@ -456,7 +474,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             let at = w.evaluate.then_some(st.phase_steps);
             let mut version = issue(&mut weights_pub, &mut w, &mut st, ck_on.then_some(&ck), at)?;
             // At an evaluation point: the evaluator's result of this version.
-            if w.evaluate {
+            if w.evaluate && peers.evaluated {
                 let ckr = ck_on.then_some(&ck);
                 let reissue = || issue(&mut weights_pub, &mut w, &mut st, ckr, at);
                 match await_eval(ctx, rt, &mut peers, &mut evals, reissue, version)? {
@@ -502,14 +520,19 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 let ev = rt.wait(first_at.map(|f| f + worker_timeout))?;
                 if let Some(n) = peers.restarted(&ev) {
                     // Its batch (or the reward node's copy) may be lost.
-                    ctx.log(format!("{n} restarted: re-issuing v{version} as v{}", st.version + 1));
+                    ctx.log(format!(
+                        "{n} restarted: re-issuing v{version} as v{}",
+                        st.version + 1
+                    ));
                     version = issue(&mut weights_pub, &mut w, &mut st, ck_on.then_some(&ck), at)?;
                     got.clear();
                     first_at = None;
                 }
                 peers.check_failed(rt)?;
                 if first_at.is_none() && log_wait.elapsed() > Duration::from_secs(10) {
-                    ctx.log(format!("update v{version}: no batch for 10 s, still waiting"));
+                    ctx.log(format!(
+                        "update v{version}: no batch for 10 s, still waiting"
+                    ));
                     log_wait = Instant::now();
                 }
             }
@@ -549,7 +572,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 mean_episode_return: mean_ret,
                 ..Default::default()
             })?;
-            if ck_on && st.updates % node.checkpoint_every == 0 {
+            if ck_on && st.updates.is_multiple_of(node.checkpoint_every) {
                 ck.save(&st, &agent.export_all())?;
             }
         }

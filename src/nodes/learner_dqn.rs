@@ -77,7 +77,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             w.phase = phase.name.clone();
             w.evaluate = schedule.take(&phase.name, steps, phase.steps);
             weights_pub.publish(&mut w)?;
-            if w.evaluate {
+            if w.evaluate && peers.evaluated {
                 let first = w.policy_version;
                 let reissue = || {
                     version += 1;

@@ -12,15 +12,15 @@
 
 use crate::experiment::config::{Algorithm, Empowerment};
 
+use super::NodeKind;
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
-use super::NodeKind;
 use serde::de::DeserializeOwned;
-use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]

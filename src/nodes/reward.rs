@@ -225,6 +225,7 @@ fn drained(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> bool {
         };
         p.state == NodeState::Finished
             && p.final_counts
-            && from.get(n).copied().unwrap_or(0) >= p.published.get("transitions/raw").copied().unwrap_or(0)
+            && from.get(n).copied().unwrap_or(0)
+                >= p.published.get("transitions/raw").copied().unwrap_or(0)
     })
 }

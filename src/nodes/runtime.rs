@@ -249,8 +249,12 @@ impl Runtime {
         };
         let t = ctx.transport.clone();
         let diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
-        let mut publ =
-            Publisher::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics(), &run.run_id, &ctx.name)?;
+        let mut publ = Publisher::<DiagnosticArray>::new(
+            t.as_ref(),
+            Topics::diagnostics(),
+            &run.run_id,
+            &ctx.name,
+        )?;
         let incarnation = format!(
             "{}-{}",
             std::process::id(),
@@ -437,9 +441,9 @@ impl Runtime {
 
     /// A peer heard from within [`PEER_TIMEOUT`], in a state at or past `s`.
     pub fn peer_is(&self, name: &str, s: NodeState) -> bool {
-        self.peers
-            .get(name)
-            .is_some_and(|p| p.last_seen.elapsed() < PEER_TIMEOUT && p.state >= s && p.state != NodeState::Failed)
+        self.peers.get(name).is_some_and(|p| {
+            p.last_seen.elapsed() < PEER_TIMEOUT && p.state >= s && p.state != NodeState::Failed
+        })
     }
 
     /// A peer that has not been heard from for [`PEER_TIMEOUT`] (or never).

@@ -53,8 +53,15 @@ impl std::fmt::Display for Exit {
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
-    Exited { node: String, status: Exit },
-    State { node: String, state: NodeState, message: String },
+    Exited {
+        node: String,
+        status: Exit,
+    },
+    State {
+        node: String,
+        state: NodeState,
+        message: String,
+    },
     Signal(i32),
     /// Time passed (respawn delays, the grace period).
     Tick,
@@ -108,7 +115,11 @@ struct Slot {
 enum Phase {
     Running,
     /// Stopping every node, then ending with this outcome.
-    Ending { outcome: Outcome, since: Instant, killed: bool },
+    Ending {
+        outcome: Outcome,
+        since: Instant,
+        killed: bool,
+    },
     Done(Outcome),
 }
 
@@ -122,7 +133,10 @@ pub struct Supervisor {
 impl Supervisor {
     /// A supervisor of these nodes, and the actions that start them all.
     pub fn new(specs: Vec<Spec>, grace: Duration) -> (Supervisor, Vec<Action>) {
-        let actions = specs.iter().map(|s| Action::Start(s.name.clone())).collect();
+        let actions = specs
+            .iter()
+            .map(|s| Action::Start(s.name.clone()))
+            .collect();
         let slots = specs
             .into_iter()
             .map(|spec| {
@@ -167,7 +181,11 @@ impl Supervisor {
                     _ => None,
                 })
                 .min(),
-            Phase::Ending { since, killed: false, .. } => Some(*since + self.grace),
+            Phase::Ending {
+                since,
+                killed: false,
+                ..
+            } => Some(*since + self.grace),
             _ => None,
         }
     }
@@ -199,7 +217,9 @@ impl Supervisor {
             }
         }
         if let Outcome::Failed { node, reason } = &outcome {
-            a.push(Action::Say(format!("node {node} failed: {reason}; stopping the run")));
+            a.push(Action::Say(format!(
+                "node {node} failed: {reason}; stopping the run"
+            )));
         }
         self.phase = Phase::Ending {
             outcome,
@@ -368,7 +388,10 @@ mod tests {
         let (_, a) = two();
         assert_eq!(
             a,
-            vec![Action::Start("env_0".into()), Action::Start("learner".into())]
+            vec![
+                Action::Start("env_0".into()),
+                Action::Start("learner".into())
+            ]
         );
     }
 
@@ -405,7 +428,9 @@ mod tests {
         );
         let a = s.handle(t, exited("learner", 1));
         assert_eq!(stops(&a), vec!["env_0"], "the others are stopped at once");
-        assert!(a.iter().any(|a| matches!(a, Action::Say(l) if l.contains("learner") && l.contains("no such map"))));
+        assert!(a.iter().any(
+            |a| matches!(a, Action::Say(l) if l.contains("learner") && l.contains("no such map"))
+        ));
         // Not respawned, even though env_0 could be.
         assert!(!a.iter().any(|a| matches!(a, Action::Start(_))));
         s.handle(t, exited("env_0", 0));
@@ -423,11 +448,21 @@ mod tests {
     fn a_respawnable_node_restarts_after_its_delay_until_its_limit() {
         let (mut s, _) = two();
         let t = Instant::now();
-        let a = s.handle(t, Event::Exited { node: "env_0".into(), status: Exit::Signal(9) });
-        assert!(a.iter().any(|a| matches!(a, Action::Say(l) if l.contains("respawning") && l.contains("signal 9"))));
+        let a = s.handle(
+            t,
+            Event::Exited {
+                node: "env_0".into(),
+                status: Exit::Signal(9),
+            },
+        );
+        assert!(a.iter().any(
+            |a| matches!(a, Action::Say(l) if l.contains("respawning") && l.contains("signal 9"))
+        ));
         assert!(stops(&a).is_empty(), "the run goes on");
         assert_eq!(s.next_deadline(), Some(t + Duration::from_secs(1)));
-        assert!(s.handle(t + Duration::from_millis(500), Event::Tick).is_empty());
+        assert!(s
+            .handle(t + Duration::from_millis(500), Event::Tick)
+            .is_empty());
         let a = s.handle(t + Duration::from_secs(1), Event::Tick);
         assert_eq!(a, vec![Action::Start("env_0".into())]);
         assert_eq!(s.restarts("env_0"), 1);
@@ -440,7 +475,9 @@ mod tests {
         let a = s.handle(t, exited("env_0", 1));
         assert_eq!(stops(&a), vec!["learner"]);
         s.handle(t, exited("learner", 0));
-        assert!(matches!(s.outcome(), Some(Outcome::Failed { node, reason }) if node == "env_0" && reason.contains("no restarts left")));
+        assert!(
+            matches!(s.outcome(), Some(Outcome::Failed { node, reason }) if node == "env_0" && reason.contains("no restarts left"))
+        );
     }
 
     #[test]
@@ -463,7 +500,13 @@ mod tests {
         // A second signal kills what is left.
         let a = s.handle(t, Event::Signal(2));
         assert_eq!(a, vec![Action::Kill("learner".into())]);
-        s.handle(t, Event::Exited { node: "learner".into(), status: Exit::Signal(9) });
+        s.handle(
+            t,
+            Event::Exited {
+                node: "learner".into(),
+                status: Exit::Signal(9),
+            },
+        );
         assert_eq!(s.outcome(), Some(&Outcome::Interrupted { signal: 15 }));
         assert_eq!(s.outcome().unwrap().exit_code(), 143);
     }
@@ -476,7 +519,10 @@ mod tests {
         assert_eq!(s.next_deadline(), Some(t + Duration::from_secs(3)));
         assert!(s.handle(t + Duration::from_secs(2), Event::Tick).is_empty());
         let a = s.handle(t + Duration::from_secs(3), Event::Tick);
-        assert!(a.contains(&Action::Kill("env_0".into())) && a.contains(&Action::Kill("learner".into())));
+        assert!(
+            a.contains(&Action::Kill("env_0".into()))
+                && a.contains(&Action::Kill("learner".into()))
+        );
         assert_eq!(s.next_deadline(), None);
         s.handle(t, exited("env_0", 137));
         s.handle(t, exited("learner", 137));

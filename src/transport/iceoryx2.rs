@@ -336,7 +336,10 @@ impl RawSubscriber for Ice2Subscriber {
         }
     }
 
+    /// Connects to publishers that appeared since the last call (as every
+    /// receive does), then counts them.
     fn matched(&mut self) -> usize {
+        let _ = self.subscriber.update_connections();
         self.ps.dynamic_config().number_of_publishers()
     }
 }
@@ -394,6 +397,10 @@ impl Transport for Iceoryx2Transport {
         publisher
             .update_connections()
             .map_err(|e| err(&topic.name, e))?;
+        // Wake the subscribers so that they connect to this publisher: a
+        // sample sent to one that has not connected yet is dropped once its
+        // queue is full (iceoryx2 does not wait for an absent receiver).
+        let _ = notifier.notify();
         let publisher = Arc::new(Mutex::new(publisher));
         let connector = if topic.qos.latched {
             let cev = self.events(topic, &format!("{}/_connect", topic.name))?;

@@ -45,6 +45,8 @@ struct Queue {
     msgs: Mutex<VecDeque<Arc<Vec<u8>>>>,
     /// Signalled when the subscriber takes a message (room for publishers).
     taken: Condvar,
+    /// Signalled when a message arrives (this subscriber's own waits).
+    arrived: Condvar,
     depth: usize,
     /// Latched: the newest replaces the oldest instead of waiting.
     keep_last: bool,
@@ -154,6 +156,7 @@ impl RawPublisher for LocalPublisher {
             }
             m.push_back(msg.clone());
             drop(m);
+            q.arrived.notify_all();
             q.node.raise();
         }
         Ok(())
@@ -165,7 +168,10 @@ impl RawPublisher for LocalPublisher {
             .lock()
             .map(|t| {
                 t.get(&self.topic.name).map_or(0, |st| {
-                    st.subscribers.iter().filter(|q| q.strong_count() > 0).count()
+                    st.subscribers
+                        .iter()
+                        .filter(|q| q.strong_count() > 0)
+                        .count()
                 })
             })
             .unwrap_or(0)
@@ -216,11 +222,12 @@ impl RawSubscriber for LocalSubscriber {
             if left.is_zero() {
                 return Ok(None);
             }
-            // Publishers notify `taken` only on room; wait on the node's
-            // signal instead, outside the queue lock.
-            drop(m);
-            self.queue.node.wait(left);
-            m = self.queue.msgs.lock().map_err(|_| TransportError::Closed)?;
+            m = self
+                .queue
+                .arrived
+                .wait_timeout(m, left)
+                .map_err(|_| TransportError::Closed)?
+                .0;
         }
     }
 
@@ -252,6 +259,7 @@ impl Transport for LocalTransport {
         let queue = Arc::new(Queue {
             msgs: Mutex::new(VecDeque::new()),
             taken: Condvar::new(),
+            arrived: Condvar::new(),
             depth: topic.qos.depth.max(1),
             keep_last: topic.qos.keep_last(),
             node: self.signal.clone(),

@@ -18,10 +18,13 @@
 //! * **Latched** ([`Qos::LATCHED`]): keep-last 1 on both ends. A late
 //!   joiner receives the newest message; a reader that falls behind sees
 //!   the newest only (a recorder may ask for a deeper queue).
-//! * **Matching.** [`RawPublisher::matched`] counts the subscribers a
-//!   message published now would reach; [`RawSubscriber::matched`] the
-//!   publishers it hears. On `local` and `iceoryx2` an endpoint is matched
-//!   as soon as it exists; on `ros2` once discovery paired them.
+//! * **Matching.** [`RawPublisher::matched`] counts the subscribers of the
+//!   topic the publisher knows of; [`RawSubscriber::matched`] the
+//!   publishers the subscriber is connected to (calling it connects to new
+//!   ones; so does every receive). A message is delivered once both sides
+//!   are matched (on `local` at once, on `iceoryx2` when the subscriber
+//!   connected, on `ros2` once discovery paired them); sent earlier, it
+//!   may be lost.
 //! * **Waiting.** [`Transport::wait`] blocks until any subscriber created by
 //!   this transport may have a message, the [`Waker`] fires, or the timeout
 //!   passes; a node's event loop waits on all its inputs at once with it.
@@ -99,6 +102,7 @@ pub trait RawPublisher: Send {
         len: usize,
         fill: &mut dyn FnMut(&mut [u8]),
     ) -> Result<(), TransportError> {
+        check_size("(publish_with)", len)?;
         let mut buf = vec![0u8; len];
         fill(&mut buf);
         self.publish(&buf)

@@ -17,17 +17,18 @@
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use mio::{Events, Interest, Poll, Token};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Arc;
 use rustdds::no_key::{
     DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter, SimpleDataReader,
 };
 use rustdds::{
-    policy, DataReaderStatus, DataWriterStatus, DomainParticipant, DomainParticipantBuilder,
-    QosPolicies, QosPolicyBuilder, RepresentationIdentifier, StatusEvented, TopicKind,
+    policy, DomainParticipant, DomainParticipantBuilder, DomainParticipantStatusEvent, QosPolicies,
+    QosPolicyBuilder, RTPSEntity, RepresentationIdentifier, StatusEvented, TopicKind, GUID,
 };
+use std::collections::{BTreeMap, BTreeSet};
 use std::convert::Infallible;
 use std::net::Ipv4Addr;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -117,6 +118,10 @@ fn err(topic: &str, e: impl std::fmt::Debug) -> TransportError {
 /// The poll set every reader of a transport is registered with.
 struct Reactor {
     poll: Mutex<(Poll, Events)>,
+    /// Bumped after every poll, so that threads that could not poll
+    /// themselves (another one held the poll set) look again too.
+    polls: Mutex<u64>,
+    polled: std::sync::Condvar,
     registry: mio::Registry,
     waker: Arc<mio::Waker>,
     next_token: AtomicUsize,
@@ -128,9 +133,12 @@ impl Reactor {
     fn new() -> Result<Reactor, TransportError> {
         let poll = Poll::new().map_err(|e| err("poll", e))?;
         let registry = poll.registry().try_clone().map_err(|e| err("poll", e))?;
-        let waker = Arc::new(mio::Waker::new(poll.registry(), WAKE_TOKEN).map_err(|e| err("poll", e))?);
+        let waker =
+            Arc::new(mio::Waker::new(poll.registry(), WAKE_TOKEN).map_err(|e| err("poll", e))?);
         Ok(Reactor {
             poll: Mutex::new((poll, Events::with_capacity(64))),
+            polls: Mutex::new(0),
+            polled: std::sync::Condvar::new(),
             registry,
             waker,
             next_token: AtomicUsize::new(0),
@@ -138,13 +146,77 @@ impl Reactor {
     }
 
     fn wait(&self, timeout: Duration) -> Result<(), TransportError> {
-        let mut g = self.poll.lock().map_err(|_| TransportError::Closed)?;
+        let mut g = match self.poll.try_lock() {
+            Ok(g) => g,
+            Err(std::sync::TryLockError::WouldBlock) => {
+                // Another thread polls: wake when it does.
+                let n = self.polls.lock().map_err(|_| TransportError::Closed)?;
+                let start = *n;
+                let _ = self
+                    .polled
+                    .wait_timeout_while(n, timeout, |n| *n == start)
+                    .map_err(|_| TransportError::Closed)?;
+                return Ok(());
+            }
+            Err(_) => return Err(TransportError::Closed),
+        };
         let (poll, events) = &mut *g;
-        match poll.poll(events, Some(timeout)) {
+        let r = match poll.poll(events, Some(timeout)) {
             Ok(()) => Ok(()),
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => Ok(()),
             Err(e) => Err(err("poll", e)),
+        };
+        drop(g);
+        if let Ok(mut n) = self.polls.lock() {
+            *n += 1;
+            self.polled.notify_all();
         }
+        r
+    }
+}
+
+/// Which remote endpoints each local endpoint is matched with, from the
+/// participants' status events (per-endpoint status channels hold only 4
+/// events and drop the rest).
+struct Matches {
+    listeners: [rustdds::DomainParticipantStatusListener; 2],
+    by_local: Mutex<BTreeMap<GUID, BTreeSet<GUID>>>,
+}
+
+impl Matches {
+    fn count(&self, local: GUID) -> usize {
+        let Ok(mut m) = self.by_local.lock() else {
+            return 0;
+        };
+        for l in &self.listeners {
+            while let Some(ev) = l.try_recv_status() {
+                match ev {
+                    DomainParticipantStatusEvent::RemoteReaderMatched {
+                        local_writer: a,
+                        remote_reader: b,
+                    }
+                    | DomainParticipantStatusEvent::RemoteWriterMatched {
+                        local_reader: a,
+                        remote_writer: b,
+                    } => {
+                        m.entry(a).or_default().insert(b);
+                    }
+                    DomainParticipantStatusEvent::ReaderLost { guid, .. }
+                    | DomainParticipantStatusEvent::WriterLost { guid, .. } => {
+                        for set in m.values_mut() {
+                            set.remove(&guid);
+                        }
+                    }
+                    DomainParticipantStatusEvent::ParticipantLost { id, .. } => {
+                        for set in m.values_mut() {
+                            set.retain(|g| g.prefix != id);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        m.get(&local).map_or(0, |s| s.len())
     }
 }
 
@@ -158,6 +230,7 @@ pub struct Ros2Transport {
     subscriber: rustdds::Subscriber,
     reactor: Arc<Reactor>,
     closing: Arc<AtomicBool>,
+    matches: Arc<Matches>,
     /// Keeps the process visible in the ROS 2 graph.
     _node: Mutex<Option<ros2_client::dds::Node>>,
 }
@@ -239,7 +312,12 @@ impl Ros2Transport {
                 )
                 .ok()
             });
+        let matches = Arc::new(Matches {
+            listeners: [dp.status_listener(), dp_readers.status_listener()],
+            by_local: Mutex::new(BTreeMap::new()),
+        });
         Ok(Ros2Transport {
+            matches,
             dp,
             dp_readers,
             publisher,
@@ -265,7 +343,7 @@ impl Ros2Transport {
 struct Ros2Publisher {
     writer: DataWriter<RawCdr, RawAdapter>,
     topic: String,
-    matched: i32,
+    matches: Arc<Matches>,
     closing: Arc<AtomicBool>,
 }
 
@@ -292,12 +370,7 @@ impl RawPublisher for Ros2Publisher {
     }
 
     fn matched(&mut self) -> usize {
-        while let Some(s) = self.writer.try_recv_status() {
-            if let DataWriterStatus::PublicationMatched { current, .. } = s {
-                self.matched = current.count();
-            }
-        }
-        self.matched.max(0) as usize
+        self.matches.count(self.writer.guid())
     }
 }
 
@@ -307,7 +380,7 @@ struct Ros2Subscriber {
     topic: String,
     /// Keep-last 1: of what is waiting, only the newest is returned.
     latched: bool,
-    matched: i32,
+    matches: Arc<Matches>,
 }
 
 impl Ros2Subscriber {
@@ -361,12 +434,7 @@ impl RawSubscriber for Ros2Subscriber {
     }
 
     fn matched(&mut self) -> usize {
-        while let Some(s) = self.reader.try_recv_status() {
-            if let DataReaderStatus::SubscriptionMatched { current, .. } = s {
-                self.matched = current.count();
-            }
-        }
-        self.matched.max(0) as usize
+        self.matches.count(self.reader.guid())
     }
 }
 
@@ -384,7 +452,7 @@ impl Transport for Ros2Transport {
         Ok(Box::new(Ros2Publisher {
             writer,
             topic: topic.name.clone(),
-            matched: 0,
+            matches: self.matches.clone(),
             closing: self.closing.clone(),
         }))
     }
@@ -405,7 +473,7 @@ impl Transport for Ros2Transport {
             reactor: self.reactor.clone(),
             topic: topic.name.clone(),
             latched: topic.qos.latched && topic.qos.depth <= 1,
-            matched: 0,
+            matches: self.matches.clone(),
         }))
     }
 

@@ -211,7 +211,8 @@ impl<M: Message> Subscriber<M> {
             }
             match self.raw.recv_timeout(left)? {
                 Some(b) => {
-                    if let Some(m) = accept::<M>(&b, &self.filter, &mut self.dropped, &self.topic.name)
+                    if let Some(m) =
+                        accept::<M>(&b, &self.filter, &mut self.dropped, &self.topic.name)
                     {
                         self.received += 1;
                         return Ok(Some(m));
@@ -276,7 +277,12 @@ fn accept<M: Message>(
     match M::decode(bytes) {
         Ok(m) => Some(m),
         Err(e) => {
-            note::<M>(dropped, topic, Dropped::Malformed, format!("{} bytes: {e}", bytes.len()));
+            note::<M>(
+                dropped,
+                topic,
+                Dropped::Malformed,
+                format!("{} bytes: {e}", bytes.len()),
+            );
             None
         }
     }
