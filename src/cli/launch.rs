@@ -96,13 +96,6 @@ fn check_run_folder(plan: &Plan, a: &LaunchArgs) -> Result<()> {
                 ck.dir.display()
             )));
         };
-        if st.run_finished {
-            return Err(super::refuse(format!(
-                "--resume: run {} in {} has already finished",
-                plan.file.run_id,
-                dir.display()
-            )));
-        }
         let want = resume_params(&learner.params.run);
         if st.params != want {
             let diff = differing_keys(&st.params, &want);
@@ -110,6 +103,13 @@ fn check_run_folder(plan: &Plan, a: &LaunchArgs) -> Result<()> {
                 "--resume: the checkpoint in {} was made with other parameters ({}); use --overwrite to start over",
                 ck.dir.display(),
                 diff.join(", ")
+            )));
+        }
+        if st.run_finished {
+            return Err(super::refuse(format!(
+                "--resume: run {} in {} has already finished",
+                plan.file.run_id,
+                dir.display()
             )));
         }
         return Ok(());

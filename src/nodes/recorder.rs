@@ -176,6 +176,9 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     }
                 }
                 bag.write(name, log_time, publish_time, data);
+                if rt.state() == NodeState::Ready && !name.starts_with("/diagnostics") {
+                    rt.set_state(NodeState::Running, "");
+                }
             }
         }
         bag.flush()?;

@@ -1,0 +1,579 @@
+//! `empower launch` as a user meets it beyond the happy path: files that
+//! cannot run are refused before anything starts (exit code 2, naming the
+//! file and key); a second run on a namespace in use is refused; runs on
+//! different namespaces keep their data apart; a foreign ROS 2 participant
+//! on the domain changes nothing; a node that dies fails the run fast, or
+//! is respawned and the run completes; a re-run never destroys a bag.
+
+use empower::bag::read_bag;
+use empower::msgs::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const PARAMS: &str = r#"
+/**:
+  ros__parameters:
+    map: four_rooms
+    algorithm: reinforce
+    goal: [11, 11]
+    seed: 3
+    phases:
+      - {name: pretrain, steps: 4096}
+      - {name: finetune, steps: 2048, init: pretrain}
+    env: {num_envs: 4, episode_length: 8, use_map_start: true}
+    reinforce: {hidden: [16, 16], steps_per_update: 8}
+    eval_every: 1024
+    eval_episodes: 3
+"#;
+
+const NODES: &str = "  - node: {exec: recorder}\n  - node: {exec: reward}\n  - node: {exec: evaluator}\n  - node: {exec: env, name: env_0}\n  - node: {exec: learner}\n";
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("empower_launch_{tag}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A launch file in `d` with these params, transport and nodes.
+fn launch_file(d: &Path, run_id: &str, params: &str, transport: &str, nodes: &str) -> PathBuf {
+    std::fs::write(d.join(format!("{run_id}_params.yaml")), params).unwrap();
+    let text = format!(
+        "run_id: {run_id}\nruns_dir: {}\ntransport: {transport}\nparams: {run_id}_params.yaml\nlaunch:\n{nodes}",
+        d.join("runs").display()
+    );
+    let f = d.join(format!("{run_id}.yaml"));
+    std::fs::write(&f, text).unwrap();
+    f
+}
+
+fn empower() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_empower"))
+}
+
+fn launch(f: &Path, extra: &[&str]) -> Output {
+    empower()
+        .args(["launch", "--quiet"])
+        .args(extra)
+        .arg(f)
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// Every semantic error is refused with exit code 2 before any process
+/// starts (no run folder is made), the message naming the key.
+#[test]
+fn bad_files_are_refused_before_anything_starts() {
+    let d = dir("refused");
+    let iox = "{kind: iceoryx2, namespace: /refused}";
+    let with =
+        |k: &str, v: &str| PARAMS.replace("    seed: 3\n", &format!("    seed: 3\n    {k}: {v}\n"));
+    let cases: Vec<(&str, String, String, &str)> = vec![
+        (
+            "goal_wall",
+            PARAMS.replace("goal: [11, 11]", "goal: [0, 0]"),
+            NODES.into(),
+            "goal",
+        ),
+        (
+            "goal_off",
+            PARAMS.replace("goal: [11, 11]", "goal: [40, 3]"),
+            NODES.into(),
+            "goal",
+        ),
+        (
+            "map",
+            PARAMS.replace("map: four_rooms", "map: nowhere"),
+            NODES.into(),
+            "map",
+        ),
+        ("slip_high", with("slip", "1.5"), NODES.into(), "slip"),
+        ("slip_neg", with("slip", "-0.5"), NODES.into(), "slip"),
+        ("lambda", with("lambda", "2"), NODES.into(), "lambda"),
+        (
+            "horizon",
+            with("empowerment", "0"),
+            NODES.into(),
+            "empowerment",
+        ),
+        (
+            "no_env",
+            PARAMS.into(),
+            NODES.replace("  - node: {exec: env, name: env_0}\n", ""),
+            "env node",
+        ),
+        (
+            "no_reward",
+            PARAMS.into(),
+            NODES.replace("  - node: {exec: reward}\n", ""),
+            "reward node",
+        ),
+        (
+            "no_evaluator",
+            PARAMS.into(),
+            NODES.replace("  - node: {exec: evaluator}\n", ""),
+            "evaluator node",
+        ),
+        (
+            "workers",
+            with("num_workers", "2"),
+            NODES.into(),
+            "num_workers",
+        ),
+        (
+            "worker_ids",
+            with("num_workers", "2"),
+            format!("{NODES}  - node: {{exec: env, name: env_1}}\n"),
+            "worker_id",
+        ),
+        (
+            "steps",
+            PARAMS.replace("steps: 2048", "steps: 0"),
+            NODES.into(),
+            "steps",
+        ),
+        (
+            "eval_every",
+            with("eval_every", "0"),
+            NODES.into(),
+            "eval_every",
+        ),
+    ];
+    for (tag, params, nodes, key) in cases {
+        let f = launch_file(&d, tag, &params, iox, &nodes);
+        let t0 = Instant::now();
+        let o = launch(&f, &[]);
+        let out = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{tag}: exit code\n{out}");
+        assert!(out.contains(key), "{tag}: names `{key}`:\n{out}");
+        assert!(
+            out.contains(&format!("{tag}.yaml")) || out.contains(&format!("{tag}_params.yaml")),
+            "{tag}: names the file:\n{out}"
+        );
+        assert!(!d.join("runs").join(tag).exists(), "{tag}: nothing started");
+        assert!(t0.elapsed() < Duration::from_secs(20), "{tag}: no hang");
+    }
+    // A run id that would escape the runs folder.
+    let f = launch_file(&d, "escape", PARAMS, iox, NODES);
+    let t = std::fs::read_to_string(&f)
+        .unwrap()
+        .replace("run_id: escape", "run_id: ../escaped");
+    std::fs::write(&f, t).unwrap();
+    let o = launch(&f, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("run_id"), "{}", text(&o));
+    assert!(!d.join("escaped").exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The summary table's lines (phase, evals, final return, …).
+fn summary(o: &Output) -> Vec<String> {
+    let s = String::from_utf8_lossy(&o.stdout).to_string();
+    s.lines()
+        .skip_while(|l| !l.starts_with("phase "))
+        .take(3)
+        .map(str::to_string)
+        .collect()
+}
+
+/// What a bag holds: (topic, run ids seen).
+fn bag_runs(bag: &Path) -> std::collections::BTreeSet<String> {
+    let (msgs, truncated) = read_bag(bag).unwrap();
+    assert!(truncated.is_none());
+    let mut runs: std::collections::BTreeSet<String> = msgs
+        .iter()
+        .filter(|m| m.topic != "/diagnostics")
+        .filter_map(|m| empower::bag::peek_header(&m.data).map(|h| h.run_id))
+        .collect();
+    for m in msgs.iter().filter(|m| m.topic == "/diagnostics") {
+        for s in DiagnosticArray::decode(&m.data).unwrap().status {
+            runs.insert(s.get("run_id").unwrap_or_default().to_string());
+        }
+    }
+    runs
+}
+
+/// Two runs at once: on one namespace the second is refused naming the
+/// first; on two namespaces both complete, each bag holding its own run.
+#[test]
+fn concurrent_runs_are_isolated() {
+    let d = dir("concurrent");
+    let long = PARAMS.replace("steps: 4096", "steps: 40960");
+    let a = launch_file(
+        &d,
+        "run_a",
+        &long,
+        "{kind: iceoryx2, namespace: /shared_ns}",
+        NODES,
+    );
+    let b = launch_file(
+        &d,
+        "run_b",
+        PARAMS,
+        "{kind: iceoryx2, namespace: /shared_ns}",
+        NODES,
+    );
+    let mut first = empower()
+        .args(["launch", "--quiet"])
+        .arg(&a)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The lock is taken before anything starts; wait until the run folder
+    // shows the first run is underway.
+    let t0 = Instant::now();
+    while !d.join("runs/run_a/params").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(20));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let o = launch(&b, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("run_a"),
+        "names the live run: {}",
+        text(&o)
+    );
+    assert!(!d.join("runs/run_b").exists());
+    // Another namespace: runs alongside and completes.
+    let c = launch_file(
+        &d,
+        "run_c",
+        PARAMS,
+        "{kind: iceoryx2, namespace: /other_ns}",
+        NODES,
+    );
+    let o = launch(&c, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let first = first.wait_with_output().unwrap();
+    assert!(first.status.success(), "{}", text(&first));
+    assert_eq!(
+        bag_runs(&d.join("runs/run_a/run.mcap")),
+        ["run_a".to_string()].into()
+    );
+    assert_eq!(
+        bag_runs(&d.join("runs/run_c/run.mcap")),
+        ["run_c".to_string()].into()
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Two runs with the same run id on different namespaces (one run folder
+/// each): statuses are matched by run id and namespace, so neither waits
+/// for, nor records, the other.
+#[test]
+fn same_run_id_on_two_namespaces() {
+    let d = dir("same_id");
+    let d1 = d.join("one");
+    let d2 = d.join("two");
+    std::fs::create_dir_all(&d1).unwrap();
+    std::fs::create_dir_all(&d2).unwrap();
+    let a = launch_file(
+        &d1,
+        "twin",
+        PARAMS,
+        "{kind: iceoryx2, namespace: /twin_a}",
+        NODES,
+    );
+    let b = launch_file(
+        &d2,
+        "twin",
+        PARAMS,
+        "{kind: iceoryx2, namespace: /twin_b}",
+        NODES,
+    );
+    let ha = empower()
+        .args(["launch", "--quiet"])
+        .arg(&a)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ob = launch(&b, &[]);
+    let oa = ha.wait_with_output().unwrap();
+    assert!(oa.status.success(), "{}", text(&oa));
+    assert!(ob.status.success(), "{}", text(&ob));
+    assert_eq!(summary(&oa), summary(&ob), "same seed, same results");
+    for (dd, ns) in [(&d1, "/twin_a"), (&d2, "/twin_b")] {
+        let (msgs, _) = read_bag(&dd.join("runs/twin/run.mcap")).unwrap();
+        assert!(msgs
+            .iter()
+            .filter(|m| m.topic != "/diagnostics")
+            .all(|m| m.topic.starts_with(ns)));
+        for m in msgs.iter().filter(|m| m.topic == "/diagnostics") {
+            let a = DiagnosticArray::decode(&m.data).unwrap();
+            assert!(a.status.iter().all(|s| s.get("namespace") == Some(ns)));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A ROS 2 participant already on the domain (an idle node, and one that
+/// listens to the run's topics) changes neither the run nor its results.
+#[test]
+fn a_foreign_ros2_participant_changes_nothing() {
+    use empower::transport::ros2::{Ros2Config, Ros2Transport};
+    use empower::transport::topics::Topics;
+    use empower::transport::{Subscriber, Transport};
+    let d = dir("foreign");
+    let tr = "{kind: ros2, namespace: /foreign, domain_id: 93, localhost_only: true}";
+    let clean = launch_file(&d, "clean", PARAMS, tr, NODES);
+    let o_clean = launch(&clean, &[]);
+    assert!(o_clean.status.success(), "{}", text(&o_clean));
+    let watcher = Ros2Transport::new(&Ros2Config {
+        domain_id: 93,
+        localhost_only: true,
+        node_name: "watcher".into(),
+        node_namespace: "/".into(),
+    })
+    .unwrap();
+    let _idle = Ros2Transport::new(&Ros2Config {
+        domain_id: 93,
+        localhost_only: true,
+        node_name: "idle".into(),
+        node_namespace: "/".into(),
+    })
+    .unwrap();
+    let topics = Topics::new("/foreign");
+    let mut w = Subscriber::<PolicyWeights>::new(&watcher, topics.policy()).unwrap();
+    let mut e = Subscriber::<EvalResult>::new(&watcher, topics.eval()).unwrap();
+    let mut s = Subscriber::<DiagnosticArray>::new(&watcher, Topics::diagnostics()).unwrap();
+    // The watcher reads while the run goes (DDS drops what a reader had not
+    // taken from a writer that is gone).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let st = stop.clone();
+    let h = std::thread::spawn(move || {
+        let (mut evals, mut statuses) = (0, 0);
+        while !st.load(std::sync::atomic::Ordering::Relaxed) {
+            while e.try_recv().unwrap().is_some() {
+                evals += 1;
+            }
+            while s.try_recv().unwrap().is_some() {
+                statuses += 1;
+            }
+            while w.try_recv().unwrap().is_some() {}
+            watcher.wait(Duration::from_millis(100)).unwrap();
+        }
+        (evals, statuses)
+    });
+    let busy = launch_file(&d, "busy", PARAMS, tr, NODES);
+    let o_busy = launch(&busy, &[]);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (evals, statuses) = h.join().unwrap();
+    assert!(o_busy.status.success(), "{}", text(&o_busy));
+    assert_eq!(summary(&o_clean), summary(&o_busy));
+    assert_eq!(summary(&o_busy).len(), 3);
+    // The watcher did see the run.
+    assert!(
+        evals > 0 && statuses > 0,
+        "the watcher heard the run: {evals} evaluations, {statuses} statuses"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The pid of a node of a run, from its status on /diagnostics.
+fn pid_of(ns: &str, node: &str) -> u32 {
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    use empower::transport::topics::Topics;
+    use empower::transport::{Subscriber, Transport};
+    let t = Iceoryx2Transport::new(&format!("probe_{}", std::process::id())).unwrap();
+    let mut s = Subscriber::<DiagnosticArray>::new(&t, Topics::diagnostics()).unwrap();
+    let t0 = Instant::now();
+    loop {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "{node} reports running"
+        );
+        while let Some(a) = s.try_recv().unwrap() {
+            for st in a.status {
+                if st.get("namespace") == Some(ns)
+                    && st.get("node") == Some(node)
+                    && st.get("state") == Some("running")
+                {
+                    return st.get("pid").unwrap().parse().unwrap();
+                }
+            }
+        }
+        t.wait(Duration::from_millis(200)).unwrap();
+    }
+}
+
+/// kill -9 of a node that is not respawned fails the run fast: every other
+/// node is stopped, the launcher names the node and exits non-zero.
+#[test]
+fn a_killed_node_fails_the_run_fast() {
+    let d = dir("killed");
+    let long = PARAMS.replace("steps: 4096", "steps: 4000000");
+    for node in ["env_0", "reward", "evaluator", "recorder"] {
+        let ns = format!("/killed_{node}");
+        let f = launch_file(
+            &d,
+            node,
+            &long,
+            &format!("{{kind: iceoryx2, namespace: {ns}}}"),
+            NODES,
+        );
+        let child = empower()
+            .args(["launch", "--quiet"])
+            .arg(&f)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let pid = pid_of(&ns, node);
+        let t0 = Instant::now();
+        // SAFETY: kill(2) on a node process this test's launcher started.
+        unsafe {
+            libc::kill(pid as libc::pid_t, libc::SIGKILL);
+        }
+        let o = child.wait_with_output().unwrap();
+        let took = t0.elapsed();
+        assert_eq!(o.status.code(), Some(1), "{node}: {}", text(&o));
+        assert!(
+            text(&o).contains(&format!("node {node}")),
+            "{node}: {}",
+            text(&o)
+        );
+        assert!(
+            took < Duration::from_secs(15),
+            "{node}: failed within {took:?}"
+        );
+        eprintln!(
+            "kill -9 {node}: launcher exited 1 after {:.2} s",
+            took.as_secs_f64()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// kill -9 of a respawned env worker: it restarts, rejoins, and the run
+/// completes with every evaluation point.
+#[test]
+fn a_killed_env_worker_is_respawned_and_the_run_completes() {
+    let d = dir("respawn");
+    let long = PARAMS
+        .replace("steps: 4096", "steps: 200000")
+        .replace("eval_every: 1024", "eval_every: 25000");
+    let ns = "/respawn_env";
+    let nodes = NODES.replace(
+        "{exec: env, name: env_0}",
+        "{exec: env, name: env_0, respawn: true, respawn_delay: 0.2}",
+    );
+    let f = launch_file(
+        &d,
+        "respawn",
+        &long,
+        &format!("{{kind: iceoryx2, namespace: {ns}}}"),
+        &nodes,
+    );
+    let child = empower()
+        .args(["launch", "--quiet"])
+        .arg(&f)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = pid_of(ns, "env_0");
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: kill(2) on a node process this test's launcher started.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("respawning"), "{}", text(&o));
+    let s = summary(&o);
+    // Evaluations at 0, 25k, …, 200k (9) and at 0 and 2048 (2), each once.
+    assert!(s[1].split_whitespace().nth(1) == Some("9"), "{s:?}");
+    assert!(s[2].split_whitespace().nth(1) == Some("2"), "{s:?}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A re-run in the same folder is refused and leaves the bag untouched;
+/// `--resume` of a finished run is refused; `--overwrite` starts over.
+#[test]
+fn a_rerun_never_destroys_a_bag() {
+    let d = dir("rerun");
+    let f = launch_file(
+        &d,
+        "again",
+        PARAMS,
+        "{kind: local, namespace: /again}",
+        NODES,
+    );
+    let o = launch(&f, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let bag = d.join("runs/again/run.mcap");
+    let before = std::fs::read(&bag).unwrap();
+    let o = launch(&f, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--resume") && text(&o).contains("--overwrite"));
+    let o = launch(&f, &["--resume"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("already finished"), "{}", text(&o));
+    // A changed map cannot resume either.
+    let changed = PARAMS
+        .replace("four_rooms", "open")
+        .replace("goal: [11, 11]", "goal: [5, 5]");
+    std::fs::write(d.join("changed_params.yaml"), changed).unwrap();
+    let g = d.join("changed.yaml");
+    std::fs::write(
+        &g,
+        std::fs::read_to_string(&f)
+            .unwrap()
+            .replace("again_params.yaml", "changed_params.yaml"),
+    )
+    .unwrap();
+    let o = launch(&g, &["--resume"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("map"), "names what differs: {}", text(&o));
+    assert_eq!(std::fs::read(&bag).unwrap(), before, "the bag is untouched");
+    let o = launch(&f, &["--overwrite"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(bag.exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// SIGTERM to the launcher: nodes stop, the bag is closed and readable,
+/// exit code 143.
+#[test]
+fn sigterm_stops_the_run_with_143_and_a_readable_bag() {
+    let d = dir("sigterm");
+    let long = PARAMS.replace("steps: 4096", "steps: 4000000");
+    let ns = "/sigterm_run";
+    let f = launch_file(
+        &d,
+        "term",
+        &long,
+        &format!("{{kind: iceoryx2, namespace: {ns}}}"),
+        NODES,
+    );
+    let child = empower()
+        .args(["launch", "--quiet"])
+        .arg(&f)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _ = pid_of(ns, "learner");
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: kill(2) on the launcher this test started.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(143), "{}", text(&o));
+    let (msgs, truncated) = read_bag(&d.join("runs/term/run.mcap")).unwrap();
+    assert!(truncated.is_none(), "closed properly: {truncated:?}");
+    assert!(msgs.iter().any(|m| m.topic.ends_with("/stats")));
+    let _ = std::fs::remove_dir_all(&d);
+}
