@@ -20,6 +20,13 @@ fn keep_large_allocations() {
 
 fn main() {
     keep_large_allocations();
+    // Like other command-line tools: a closed stdout (`| head`) ends the
+    // program quietly instead of a panic on the next print.
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of one signal at start-up.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
         match e.downcast_ref::<cli::Exit>() {

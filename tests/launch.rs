@@ -222,7 +222,7 @@ fn concurrent_runs_are_isolated() {
         "{kind: iceoryx2, namespace: /shared_ns}",
         NODES,
     );
-    let mut first = empower()
+    let first = empower()
         .args(["launch", "--quiet"])
         .arg(&a)
         .stdout(Stdio::piped())

@@ -252,8 +252,12 @@ pub fn receive_in_place(t: Pair, ns: &str) {
     let mut publ = t.0.publisher(&tp).unwrap();
     pair_matched(publ.as_mut(), sub.as_mut());
     let data = cdr(&[7u8; 4096]);
-    publ.publish_with(data.len(), &mut |buf| buf.copy_from_slice(&data))
-        .unwrap();
+    publ.publish_with(data.len(), &mut |buf| {
+        for (d, s) in buf.iter_mut().zip(&data) {
+            d.write(*s);
+        }
+    })
+    .unwrap();
     let deadline = Instant::now() + WAIT;
     let mut seen = None;
     while seen.is_none() {

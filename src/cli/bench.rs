@@ -59,6 +59,39 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// The in-process training loop of `bench learn` for REINFORCE (map `map`,
+/// 16 envs, MLP 2×256, pre-training on E_λ) over about `steps` env steps,
+/// inside the thread pool as `bench learn` runs it: env steps per second.
+pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<f64> {
+    let world = Gridworld::new(GridMap::load(map)?, 0.0)?;
+    let em = empowerment::compute(
+        &world,
+        &EmpowermentConfig {
+            horizons: vec![],
+            discounted: Some(Discount::default()),
+            ..Default::default()
+        },
+        None,
+    )?;
+    let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    rayon::scope(|_| {
+        let mut agent = Reinforce::new(ReinforceConfig::default(), world.num_states(), 1);
+        let mut env = VecEnv::new(world.clone(), reward, None, EnvConfig::default(), 1);
+        for _ in 0..5 {
+            let ro = agent.collect(&mut env);
+            agent.update(&ro);
+        }
+        let t = Instant::now();
+        let mut done = 0u64;
+        while done < steps {
+            let ro = agent.collect(&mut env);
+            agent.update(&ro);
+            done += ro.len() as u64;
+        }
+        Ok(done as f64 / t.elapsed().as_secs_f64())
+    })
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]

@@ -1,7 +1,7 @@
 //! `empower bench transport` and `empower bench pipeline`.
 
 use anyhow::{bail, Context, Result};
-use empower::msgs::{Message, PolicyWeights, TransitionBatch};
+use empower::msgs::{Message, PolicyWeights, TransitionBatch, WeightsView};
 use empower::nodes::make_transport;
 use empower::nodes::params::{TransportKind, TransportParams};
 use empower::transport::local::LocalTransport;
@@ -118,42 +118,60 @@ pub fn bench_transport() -> Result<()> {
         let mut subs = Vec::new();
         for k in 0..2 {
             let t = transport(kind, &format!("bench_w{k}"), &local, domain)?;
-            let mut s = Subscriber::<PolicyWeights>::new(t.as_ref(), topics.policy())?;
-            let _ = s.recv_timeout(Duration::from_millis(10))?;
+            let mut s = t.subscriber(&topics.policy())?;
+            let _ = s.try_recv()?;
             subs.push((t, s));
         }
         let mut wpub =
             Publisher::<PolicyWeights>::new(tp.as_ref(), topics.policy(), "bench", "bench")?;
         settle();
-        let rounds = if kind == TransportKind::Ros2 { 30 } else { 100 };
+        for (_, s) in subs.iter_mut() {
+            let _ = s.matched();
+        }
+        let rounds = if kind == TransportKind::Ros2 {
+            30
+        } else {
+            1000
+        };
         let (tx, rx) = std::sync::mpsc::channel::<(usize, u64, Instant)>();
         let mut handles = Vec::new();
         for (k, (t, mut s)) in subs.into_iter().enumerate() {
             let tx = tx.clone();
             handles.push(std::thread::spawn(move || {
-                let _keep = t;
-                let mut seen = 0;
-                while seen < rounds {
-                    match s.recv_timeout(Duration::from_secs(10)) {
-                        Ok(Some(w)) => {
-                            seen += 1;
-                            let _ = tx.send((k, w.policy_version, Instant::now()));
-                            if w.policy_version + 1 >= rounds as u64 {
-                                break;
-                            }
+                // Each message decoded in place (the data borrowed from the
+                // transport's buffer), as a node reads weights.
+                let deadline = Instant::now() + Duration::from_secs(30);
+                let mut last = None;
+                while Instant::now() < deadline && last.is_none_or(|v| v + 1 < rounds as u64) {
+                    let mut seen = None;
+                    let got = s.try_recv_with(&mut |b| {
+                        if let Ok(v) = WeightsView::parse(b) {
+                            seen = Some((v.head.policy_version, v.data.len()));
                         }
-                        _ => break,
+                    });
+                    match (got, seen) {
+                        (Ok(true), Some((v, _))) => {
+                            let _ = tx.send((k, v, Instant::now()));
+                            last = Some(v);
+                        }
+                        (Ok(true), None) => {}
+                        (Ok(false), _) => {
+                            let _ = t.wait(Duration::from_millis(100));
+                        }
+                        (Err(_), _) => break,
                     }
                 }
             }));
         }
         drop(tx);
         let mut lat = Vec::new();
+        let mut pub_times = Vec::new();
         for v in 0..rounds as u64 {
             let mut w = weights.clone();
             w.policy_version = v;
             let start = Instant::now();
             wpub.publish(&mut w)?;
+            pub_times.push(start.elapsed().as_secs_f64() * 1e3);
             // Both subscribers must have it before the next round.
             let mut done = [false; 2];
             let deadline = start + Duration::from_secs(10);
@@ -183,10 +201,11 @@ pub fn bench_transport() -> Result<()> {
             let mut sorted = lat.clone();
             sorted.sort_by(f64::total_cmp);
             format!(
-                "median {:.3} ms, p90 {:.3} ms over {} rounds",
+                "median {:.3} ms, p90 {:.3} ms over {} rounds (the publish call alone: median {:.3} ms)",
                 median(lat.clone()),
                 sorted[sorted.len() * 9 / 10],
-                lat.len()
+                lat.len(),
+                median(pub_times.clone())
             )
         };
         println!(
@@ -214,10 +233,17 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
         "/**:\n  ros__parameters:\n    map: paper\n    algorithm: reinforce\n    goal: [1, 1]\n    phases: [{{name: pretrain, steps: {steps}}}]\n    eval_every: {steps}\n"
     );
     std::fs::write(dir.join("params.yaml"), params)?;
-    println!("== bench pipeline: REINFORCE, map paper (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps");
-    let mut base = None;
+    println!("== bench pipeline: REINFORCE, map paper (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps; rate = env steps / learner wall time");
+    // The in-process training loop of `bench learn`, before and after the
+    // pipelines (the host's speed drifts: their mean is the reference).
+    let before = super::bench::reinforce_loop_rate("paper", steps)?;
+    println!(
+        "{:<34} {before:>9.0} env-steps/s",
+        "in-process training loop (before)"
+    );
+    let mut rates = Vec::new();
     for (label, kind, recorder) in [
-        ("in-process (local threads)", "local", true),
+        ("nodes as threads (local)", "local", true),
         ("iceoryx2 processes, no recorder", "iceoryx2", false),
         ("iceoryx2 processes + recorder", "iceoryx2", true),
     ] {
@@ -251,14 +277,20 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
             .join("logs")
             .join("learner.log");
         let rate = learner_rate(&log)?;
-        let rel = match base {
-            None => {
-                base = Some(rate);
-                String::new()
-            }
-            Some(b) => format!("  ({:.0}% of in-process)", 100.0 * rate / b),
-        };
-        println!("{label:<34} {rate:>9.0} env-steps/s{rel}");
+        println!("{label:<34} {rate:>9.0} env-steps/s");
+        rates.push((label, rate));
+    }
+    let after = super::bench::reinforce_loop_rate("paper", steps)?;
+    println!(
+        "{:<34} {after:>9.0} env-steps/s",
+        "in-process training loop (after)"
+    );
+    let base = (before + after) / 2.0;
+    for (label, rate) in rates {
+        println!(
+            "{label:<34} {:>8.0} % of the in-process training loop",
+            100.0 * rate / base
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

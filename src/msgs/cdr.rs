@@ -31,28 +31,125 @@ pub enum CdrError {
     Trailing { ty: &'static str, extra: usize },
 }
 
-/// Serialises into a byte buffer (header included).
-#[derive(Debug, Default)]
-pub struct CdrWriter {
-    pub buf: Vec<u8>,
+/// Where a [`CdrWriter`] puts its bytes.
+#[derive(Debug)]
+enum Out<'a> {
+    Vec(Vec<u8>),
+    /// A buffer sized with [`CdrWriter::counter`] first (e.g. a loaned
+    /// shared-memory sample), possibly uninitialised: written front to back,
+    /// every byte once; writes past its end are counted, not done.
+    Slice(&'a mut [std::mem::MaybeUninit<u8>]),
+    /// Only counts (the encoded size).
+    Count,
 }
 
-impl CdrWriter {
-    pub fn new() -> CdrWriter {
+/// Serialises into a byte buffer, a caller's slice, or nowhere (to size a
+/// message); the encapsulation header is included in every case.
+#[derive(Debug)]
+pub struct CdrWriter<'a> {
+    out: Out<'a>,
+    len: usize,
+}
+
+impl Default for CdrWriter<'static> {
+    fn default() -> Self {
+        CdrWriter::new()
+    }
+}
+
+impl CdrWriter<'static> {
+    /// Into a new vector.
+    pub fn new() -> CdrWriter<'static> {
         let mut buf = Vec::with_capacity(256);
         buf.extend_from_slice(&ENCAPSULATION_LE);
-        CdrWriter { buf }
+        CdrWriter {
+            out: Out::Vec(buf),
+            len: 4,
+        }
     }
 
-    fn align(&mut self, n: usize) {
-        let pos = self.buf.len() - 4;
+    /// Counts the encoded size without writing.
+    pub fn counter() -> CdrWriter<'static> {
+        CdrWriter {
+            out: Out::Count,
+            len: 4,
+        }
+    }
+
+    /// The bytes written (empty for a counter).
+    pub fn into_bytes(self) -> Vec<u8> {
+        match self.out {
+            Out::Vec(v) => v,
+            _ => Vec::new(),
+        }
+    }
+}
+
+impl<'a> CdrWriter<'a> {
+    /// Into `buf` (the header first); see [`Self::len`] for what fitted.
+    pub fn into_slice(buf: &'a mut [std::mem::MaybeUninit<u8>]) -> CdrWriter<'a> {
+        let mut w = CdrWriter {
+            out: Out::Slice(buf),
+            len: 0,
+        };
+        w.put(&ENCAPSULATION_LE);
+        w
+    }
+
+    /// Bytes produced so far, header included.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Appends raw bytes.
+    pub fn put(&mut self, bytes: &[u8]) {
+        match &mut self.out {
+            Out::Vec(v) => v.extend_from_slice(bytes),
+            Out::Slice(s) => {
+                if let Some(dst) = s.get_mut(self.len..self.len + bytes.len()) {
+                    // SAFETY: u8 and MaybeUninit<u8> have the same layout;
+                    // the ranges are equally long and do not overlap.
+                    unsafe {
+                        std::ptr::copy_nonoverlapping(
+                            bytes.as_ptr(),
+                            dst.as_mut_ptr().cast::<u8>(),
+                            bytes.len(),
+                        );
+                    }
+                }
+            }
+            Out::Count => {}
+        }
+        self.len += bytes.len();
+    }
+
+    fn zeros(&mut self, n: usize) {
+        match &mut self.out {
+            Out::Vec(v) => v.resize(v.len() + n, 0),
+            Out::Slice(s) => {
+                if let Some(dst) = s.get_mut(self.len..self.len + n) {
+                    dst.fill(std::mem::MaybeUninit::new(0));
+                }
+            }
+            Out::Count => {}
+        }
+        self.len += n;
+    }
+
+    /// Pads with zeros to a multiple of `n` (relative to the header's end).
+    pub fn align(&mut self, n: usize) {
+        let pos = self.len - 4;
         let pad = (n - pos % n) % n;
-        self.buf.resize(self.buf.len() + pad, 0);
+        self.zeros(pad);
     }
 
     pub fn put_bytes_aligned(&mut self, align: usize, bytes: &[u8]) {
         self.align(align);
-        self.buf.extend_from_slice(bytes);
+        self.put(bytes);
     }
 
     pub fn put_u32(&mut self, v: u32) {
@@ -195,11 +292,10 @@ macro_rules! primitive {
                     let bytes = unsafe {
                         std::slice::from_raw_parts(items.as_ptr() as *const u8, items.len() * $n)
                     };
-                    w.buf.extend_from_slice(bytes);
+                    w.put(bytes);
                 } else {
-                    w.buf.reserve(items.len() * $n);
                     for x in items {
-                        w.buf.extend_from_slice(&x.to_le_bytes());
+                        w.put(&x.to_le_bytes());
                     }
                 }
             }
@@ -239,7 +335,7 @@ primitive!(f64, 8);
 
 impl Cdr for bool {
     fn write(&self, w: &mut CdrWriter) {
-        w.buf.push(*self as u8);
+        w.put(&[*self as u8]);
     }
     fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
         match r.take_aligned(1, 1)?[0] {
@@ -254,8 +350,8 @@ impl Cdr for String {
     const MIN_SIZE: usize = 5;
     fn write(&self, w: &mut CdrWriter) {
         w.put_u32(self.len() as u32 + 1);
-        w.buf.extend_from_slice(self.as_bytes());
-        w.buf.push(0);
+        w.put(self.as_bytes());
+        w.put(&[0]);
     }
     fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
         let n = r.get_len(1)?;

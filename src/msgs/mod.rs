@@ -40,7 +40,28 @@ pub trait Message: Cdr + Clone + std::fmt::Debug + PartialEq + Send + 'static {
     fn encode(&self) -> Vec<u8> {
         let mut w = CdrWriter::new();
         self.write(&mut w);
-        w.buf
+        w.into_bytes()
+    }
+
+    /// The size of [`Self::encode`]'s output, without encoding.
+    fn encoded_len(&self) -> usize {
+        let mut w = CdrWriter::counter();
+        self.write(&mut w);
+        w.len()
+    }
+
+    /// Encodes into `buf`, which must be [`Self::encoded_len`] bytes long
+    /// (a loaned shared-memory sample: the message is written once, in
+    /// place). Every byte of `buf` is written; bytes past the message (if
+    /// `buf` is longer) are zeroed. Returns whether it fitted exactly.
+    fn encode_into(&self, buf: &mut [std::mem::MaybeUninit<u8>]) -> bool {
+        let mut w = CdrWriter::into_slice(buf);
+        self.write(&mut w);
+        let n = w.len();
+        if n < buf.len() {
+            buf[n..].fill(std::mem::MaybeUninit::new(0));
+        }
+        n == buf.len()
     }
 
     /// Decodes and checks that nothing is left over.
@@ -438,6 +459,96 @@ pub struct WeightsHead {
     pub algorithm: String,
     pub phase: String,
     pub evaluate: bool,
+}
+
+/// A PolicyWeights read in place: the flat data is borrowed from the
+/// message's bytes (a shared-memory sample on iceoryx2) instead of copied,
+/// wherever it is 4-byte aligned there (it always is in a CDR buffer that
+/// starts aligned).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightsView<'a> {
+    pub head: WeightsHead,
+    pub shapes: Vec<LayerShape>,
+    pub data: std::borrow::Cow<'a, [f32]>,
+    pub checksum: u64,
+}
+
+impl<'a> WeightsView<'a> {
+    pub fn parse(bytes: &'a [u8]) -> Result<WeightsView<'a>, CdrError> {
+        let mut r = CdrReader::new(bytes, "PolicyWeights")?;
+        let field = |r: &mut CdrReader<'a>, f: &'static str| r.field = f;
+        field(&mut r, "header");
+        let head = WeightsHead {
+            header: MsgHeader::read(&mut r)?,
+            policy_version: u64::read(&mut r)?,
+            env_steps: u64::read(&mut r)?,
+            phase_env_steps: u64::read(&mut r)?,
+            algorithm: String::read(&mut r)?,
+            phase: String::read(&mut r)?,
+            evaluate: bool::read(&mut r)?,
+        };
+        field(&mut r, "shapes");
+        let shapes = Vec::<LayerShape>::read(&mut r)?;
+        field(&mut r, "data");
+        let n = r.get_len(4)?;
+        let data = if n == 0 {
+            std::borrow::Cow::Borrowed(&[][..])
+        } else {
+            let b = r.take_aligned(4, n * 4)?;
+            if cfg!(target_endian = "little") && (b.as_ptr() as usize).is_multiple_of(4) {
+                // SAFETY: `b` is n·4 bytes, 4-byte aligned, and every bit
+                // pattern is an f32; on a little-endian host these are the
+                // wire values. The borrow ties the slice to `bytes`.
+                std::borrow::Cow::Borrowed(unsafe {
+                    std::slice::from_raw_parts(b.as_ptr().cast::<f32>(), n)
+                })
+            } else {
+                std::borrow::Cow::Owned(
+                    b.chunks_exact(4)
+                        .map(|c| f32::from_le_bytes(c.try_into().expect("chunk of 4")))
+                        .collect(),
+                )
+            }
+        };
+        field(&mut r, "checksum");
+        let checksum = u64::read(&mut r)?;
+        r.finish()?;
+        Ok(WeightsView {
+            head,
+            shapes,
+            data,
+            checksum,
+        })
+    }
+
+    /// Copies the parameters out, if the checksum and shapes agree.
+    pub fn to_params(&self) -> Result<crate::nn::Params, String> {
+        let shapes = crate::nn::Shapes(
+            self.shapes
+                .iter()
+                .map(|s| (s.rows as usize, s.cols as usize))
+                .collect(),
+        );
+        if shapes.len() != self.data.len() {
+            return Err(format!(
+                "PolicyWeights v{}: shapes {shapes} need {} values, data has {}",
+                self.head.policy_version,
+                shapes.len(),
+                self.data.len()
+            ));
+        }
+        let sum = crate::nn::Params::checksum_of(&self.data);
+        if sum != self.checksum {
+            return Err(format!(
+                "PolicyWeights v{}: checksum {:#018x} does not match the data ({sum:#018x})",
+                self.head.policy_version, self.checksum,
+            ));
+        }
+        Ok(crate::nn::Params {
+            shapes,
+            data: self.data.to_vec(),
+        })
+    }
 }
 
 impl WeightsHead {

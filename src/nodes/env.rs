@@ -15,6 +15,7 @@ use crate::rl::train::OnPolicy;
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut rt = Runtime::start(ctx, NodeKind::Env)?;
@@ -52,7 +53,11 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         "worker {wid}: waiting for weights on {}",
         ctx.topics().policy().name
     ));
+    // Where a worker's time goes, per batch (logged at the end).
+    let mut split = [Duration::ZERO; 4];
+    let mut batches = 0u32;
     loop {
+        let t0 = Instant::now();
         let Some(mut w) = newest(&mut policy)? else {
             if rt.stopped() {
                 return Ok(());
@@ -60,6 +65,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.wait(None)?;
             continue;
         };
+        split[0] += t0.elapsed();
         rt.dropped("policy", policy.rejected());
         if w.phase == DONE {
             ctx.log("run done");
@@ -93,6 +99,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
+        let t1 = Instant::now();
         if let Err(e) = agent.import_policy(&params) {
             ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
             continue;
@@ -100,14 +107,30 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if rt.state() != NodeState::Running {
             rt.set_state(NodeState::Running, "");
         }
+        let t2 = Instant::now();
         let ro = agent.collect(env);
+        let t3 = Instant::now();
         steps += ro.len() as u64;
         let mut b = batch_from_rollout(&ro, wid);
         b.policy_version = w.policy_version;
         b.env_steps = steps;
         b.phase = phase.clone();
         out.publish(&mut b)?;
+        split[1] += t2 - t1;
+        split[2] += t3 - t2;
+        split[3] += t3.elapsed();
+        batches += 1;
         last = Some(key);
+    }
+    if batches > 0 {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / batches as f64;
+        ctx.log(format!(
+            "per batch ({batches}): receive+decode weights {:.3} ms, import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
+            ms(split[0]),
+            ms(split[1]),
+            ms(split[2]),
+            ms(split[3])
+        ));
     }
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())

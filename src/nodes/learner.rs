@@ -49,11 +49,13 @@ pub struct CheckpointState {
     pub run_finished: bool,
 }
 
-/// Written on every publication: the newest version and the evaluation
-/// points already passed, so a restarted learner neither reuses a version
-/// nor evaluates a point twice.
+/// Written at evaluation points and every [`VERSION_LEASE`] versions: a
+/// bound on the versions already used and the evaluation points already
+/// passed, so a restarted learner neither reuses a version nor evaluates a
+/// point twice (writing it on every publication cost ~0.5 ms an update).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Progress {
+    /// No version at or above this has been published.
     pub version: u64,
     pub phase_index: usize,
     /// Phase steps of the newest evaluated weights of that phase.
@@ -359,21 +361,28 @@ fn weights_msg(
 }
 
 /// Publishes `w` as a new version.
+/// Versions reserved by one write of the progress file.
+const VERSION_LEASE: u64 = 1024;
+
+/// Publishes `w` as a new version (recording progress where needed).
 fn issue(
     pub_: &mut Publisher<PolicyWeights>,
     w: &mut PolicyWeights,
     st: &mut CheckpointState,
-    ck: Option<&Checkpoints>,
+    ck: Option<(&Checkpoints, &mut u64)>,
     evaluated: Option<u64>,
 ) -> Result<u64> {
     st.version += 1;
     w.policy_version = st.version;
-    if let Some(ck) = ck {
-        ck.save_progress(&Progress {
-            version: st.version,
-            phase_index: st.phase_index,
-            evaluated,
-        })?;
+    if let Some((ck, reserved)) = ck {
+        if evaluated.is_some() || st.version >= *reserved {
+            *reserved = st.version + VERSION_LEASE;
+            ck.save_progress(&Progress {
+                version: *reserved,
+                phase_index: st.phase_index,
+                evaluated,
+            })?;
+        }
     }
     pub_.publish(w)?;
     Ok(st.version)
@@ -399,6 +408,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut finals: HashMap<String, Params> = HashMap::new();
     let mut resume: Option<Params> = None;
     let mut evaluated: Option<u64> = None;
+    let mut reserved = 0u64;
     if ck_on {
         if let Some((s, current, f)) = ck.load()? {
             if s.params != st.params {
@@ -419,6 +429,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             // evaluation points passed after it repeated.
             if let Some(p) = ck.progress() {
                 st.version = st.version.max(p.version);
+                reserved = st.version;
                 if p.phase_index == st.phase_index {
                     evaluated = p.evaluated;
                 }
@@ -438,6 +449,9 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let workers = ctx.nodes_of(&[NodeKind::Env]);
     let mut stale = 0u64;
     let mut log_wait = Instant::now();
+    // Where the learner's time goes per update: export + publish, waiting
+    // for the batches, the update itself (logged at the end).
+    let mut split = [Duration::ZERO; 4];
     while st.phase_index < run.phases.len() && !rt.stopped() {
         let phase: &Phase = &run.phases[st.phase_index];
         let mut agent: Box<dyn OnPolicy + Send> = on_policy_agent(
@@ -469,14 +483,29 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let mut window = (Instant::now(), 0u64);
         let mut rate = 0.0;
         loop {
+            let t_pub = Instant::now();
             let mut w = weights_msg(agent.as_ref(), run, phase, &st);
+            split[3] += t_pub.elapsed();
             w.evaluate = schedule.take(&phase.name, st.phase_steps, phase.steps);
             let at = w.evaluate.then_some(st.phase_steps);
-            let mut version = issue(&mut weights_pub, &mut w, &mut st, ck_on.then_some(&ck), at)?;
+            let mut version = issue(
+                &mut weights_pub,
+                &mut w,
+                &mut st,
+                ck_on.then_some((&ck, &mut reserved)),
+                at,
+            )?;
             // At an evaluation point: the evaluator's result of this version.
             if w.evaluate && peers.evaluated {
-                let ckr = ck_on.then_some(&ck);
-                let reissue = || issue(&mut weights_pub, &mut w, &mut st, ckr, at);
+                let reissue = || {
+                    issue(
+                        &mut weights_pub,
+                        &mut w,
+                        &mut st,
+                        ck_on.then_some((&ck, &mut reserved)),
+                        at,
+                    )
+                };
                 match await_eval(ctx, rt, &mut peers, &mut evals, reissue, version)? {
                     Some(v) => version = v,
                     None => return Ok(()),
@@ -485,6 +514,8 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             if st.phase_steps >= phase.steps || rt.stopped() {
                 break;
             }
+            split[0] += t_pub.elapsed();
+            let t_wait = Instant::now();
             // This version's batches: one per live worker.
             let mut got: BTreeMap<u32, TransitionBatch> = BTreeMap::new();
             let mut first_at: Option<Instant> = None;
@@ -524,7 +555,13 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                         "{n} restarted: re-issuing v{version} as v{}",
                         st.version + 1
                     ));
-                    version = issue(&mut weights_pub, &mut w, &mut st, ck_on.then_some(&ck), at)?;
+                    version = issue(
+                        &mut weights_pub,
+                        &mut w,
+                        &mut st,
+                        ck_on.then_some((&ck, &mut reserved)),
+                        at,
+                    )?;
                     got.clear();
                     first_at = None;
                 }
@@ -545,7 +582,10 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     continue;
                 }
             };
+            let t_update = Instant::now();
+            split[1] += t_update - t_wait;
             let m = agent.update(&ro);
+            split[2] += t_update.elapsed();
             st.phase_steps += ro.len() as u64;
             st.total_steps += ro.len() as u64;
             st.updates += 1;
@@ -603,6 +643,16 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         "done: {} updates, {} env steps",
         st.updates, st.total_steps
     ));
+    if st.updates > 0 {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / st.updates as f64;
+        ctx.log(format!(
+            "per update: export+publish weights {:.3} ms (export {:.3}), wait for batches {:.3} ms, update {:.3} ms",
+            ms(split[0]),
+            ms(split[3]),
+            ms(split[1]),
+            ms(split[2])
+        ));
+    }
     st.version += 1;
     publish_done(&mut weights_pub, st.version, st.total_steps)?;
     rt.published(

@@ -2,15 +2,17 @@
 //! the grid map), then rewrites each raw batch with the intrinsic reward
 //! (phase `pretrain`) or the goal reward (every other phase) of the state
 //! each transition reached, and recomputes the finished episodes' returns.
-//! After `done` it forwards what the env workers published before they
+//! When the learner announces the end (its status carries final counts:
+//! the reward node does not read the 1 MB weights, which would wake it on
+//! every update), it forwards what the env workers published before they
 //! finished (their final counts say how much), then finishes.
 
 use super::runtime::{NodeState, Runtime};
-use super::{NodeCtx, NodeKind, DONE};
+use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::experiment::config::Empowerment;
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
-use crate::msgs::{EmpowermentMap, GridMap, TransitionBatch, WeightsHead};
+use crate::msgs::{EmpowermentMap, GridMap, TransitionBatch};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::collections::{BTreeMap, HashMap};
@@ -42,9 +44,6 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         &run.run_id,
         &ctx.name,
     )?;
-    // Only the phase matters here: peek, do not decode the weights.
-    let mut policy = t.subscriber(&topics.policy())?;
-    let learners = ctx.filter(&[NodeKind::Learner]);
 
     let t0 = Instant::now();
     let (horizons, discounted, kind, horizon) = match run.empowerment {
@@ -137,12 +136,11 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut from: BTreeMap<String, u64> = BTreeMap::new();
     let mut done = false;
     loop {
-        while let Some(bytes) = policy.try_recv()? {
-            if let Some(h) = WeightsHead::peek(&bytes) {
-                if learners.reject(&h.header).is_none() && h.phase == DONE {
-                    done = true;
-                }
-            }
+        if !done {
+            done = rt
+                .peers
+                .values()
+                .any(|p| p.kind == Some(NodeKind::Learner) && p.final_counts);
         }
         if done && drained(ctx, rt, &from) {
             break;

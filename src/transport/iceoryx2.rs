@@ -254,15 +254,17 @@ impl RawPublisher for Ice2Publisher {
     fn publish_with(
         &mut self,
         len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
+        fill: &mut dyn FnMut(&mut [std::mem::MaybeUninit<u8>]),
     ) -> Result<(), TransportError> {
         super::check_size(&self.topic, len)?;
         {
             let p = self.publisher.lock().map_err(|_| TransportError::Closed)?;
             // Subscribers that joined since the last call get connected.
             p.update_connections().map_err(|e| err(&self.topic, e))?;
-            let mut sample = p.loan_slice(len).map_err(|e| err(&self.topic, e))?;
+            let mut sample = p.loan_slice_uninit(len).map_err(|e| err(&self.topic, e))?;
             fill(sample.payload_mut());
+            // SAFETY: `fill` wrote every byte (the trait's contract).
+            let sample = unsafe { sample.assume_init() };
             sample.send().map_err(|e| err(&self.topic, e))?;
         }
         self.notifier.notify().map_err(|e| err(&self.topic, e))?;

@@ -96,15 +96,18 @@ pub trait RawPublisher: Send {
 
     /// Sends one message of `len` bytes written by `fill` straight into the
     /// transport's memory (iceoryx2: the loaned shared-memory sample, so a
-    /// 1 MB message is written once and never copied).
+    /// 1 MB message is written once and never copied). `fill` must write
+    /// every byte of the (uninitialised) buffer it is given.
     fn publish_with(
         &mut self,
         len: usize,
-        fill: &mut dyn FnMut(&mut [u8]),
+        fill: &mut dyn FnMut(&mut [std::mem::MaybeUninit<u8>]),
     ) -> Result<(), TransportError> {
         check_size("(publish_with)", len)?;
-        let mut buf = vec![0u8; len];
-        fill(&mut buf);
+        let mut buf: Vec<u8> = Vec::with_capacity(len);
+        fill(&mut buf.spare_capacity_mut()[..len]);
+        // SAFETY: `fill` initialised all `len` bytes (the contract above).
+        unsafe { buf.set_len(len) };
         self.publish(&buf)
     }
 

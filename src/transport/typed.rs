@@ -44,10 +44,14 @@ impl<M: Message> Publisher<M> {
             h.publisher.clone_from(&self.node);
             h.seq = self.seq;
         }
-        let bytes = msg.encode();
-        self.raw.publish(&bytes)?;
+        // Sized first, then written straight into the transport's memory.
+        let len = msg.encoded_len();
+        let m: &M = msg;
+        self.raw.publish_with(len, &mut |buf| {
+            m.encode_into(buf);
+        })?;
         self.seq += 1;
-        Ok(bytes.len())
+        Ok(len)
     }
 
     /// Messages published so far (the next sequence number).
