@@ -9,6 +9,66 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+const PARAMS: &str = r#"
+/**:
+  ros__parameters:
+    map: four_rooms
+    algorithm: reinforce
+    goal: [11, 11]
+    seed: 3
+    phases:
+      - {name: pretrain, steps: 4096}
+      - {name: finetune, steps: 2048, init: pretrain}
+    env: {num_envs: 4, episode_length: 8, use_map_start: true}
+    reinforce: {hidden: [16, 16], steps_per_update: 8}
+    eval_every: 1024
+    eval_episodes: 3
+"#;
+
+/// A recorded run's bag decodes message for message in the Python readers
+/// (mcap with mcap-ros2-support), the lifecycle statuses included.
+#[test]
+fn python_readers_decode_every_recorded_message() {
+    let Some(py) = venv_python() else {
+        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
+        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("empower_interop_bag_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("p.yaml"), PARAMS).unwrap();
+    let launch = format!(
+        "run_id: py\nruns_dir: {}\ntransport: {{kind: iceoryx2, namespace: /interop_py}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+        dir.join("runs").display()
+    );
+    std::fs::write(dir.join("l.yaml"), launch).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["launch", "--quiet"])
+        .arg(dir.join("l.yaml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let bag = dir.join("runs/py/run.mcap");
+    let o = Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_bag.py"))
+        .arg(&bag)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let theirs: std::collections::BTreeMap<String, u64> =
+        serde_json::from_slice(&o.stdout).unwrap();
+    let (msgs, truncated) = empower::bag::read_bag(&bag).unwrap();
+    assert!(truncated.is_none());
+    let mut ours = std::collections::BTreeMap::new();
+    for m in &msgs {
+        *ours.entry(m.topic.clone()).or_insert(0u64) += 1;
+    }
+    assert_eq!(theirs, ours, "every message decoded by the Python readers");
+    assert!(ours["/diagnostics"] > 0 && ours["/interop_py/eval"] == 8);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The venv's python, if the venv exists.
 pub fn venv_python() -> Option<PathBuf> {
     let venv = std::env::var_os("EMPOWER_VENV")
