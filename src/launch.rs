@@ -400,7 +400,7 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     if run.h == 0 {
         return Err(bad("H", "expected a horizon ≥ 1".into()));
     }
-    if let crate::experiment::config::Empowerment::Horizon(0) = run.empowerment {
+    if let crate::rl::agent::Empowerment::Horizon(0) = run.empowerment {
         return Err(bad(
             "empowerment",
             "expected `discounted` or a horizon ≥ 1".into(),
@@ -451,7 +451,7 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     }
     if run.algorithm.random_goals() {
         let cnn = match run.algorithm {
-            crate::experiment::config::Algorithm::Ppo => &run.ppo.cnn,
+            crate::rl::agent::Algorithm::Ppo => &run.ppo.cnn,
             _ => &run.dqn.cnn,
         };
         cnn.layers_for(&world).map_err(|e| bad("cnn", e))?;

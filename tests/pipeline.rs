@@ -270,15 +270,9 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
         0.0,
     )
     .unwrap();
-    let agent = empower::experiment::run::on_policy_agent(
-        params.run.algorithm,
-        &params.run.reinforce,
-        &params.run.actor_critic,
-        &params.run.ppo,
-        &world,
-        1,
-    )
-    .unwrap();
+    let agent =
+        empower::rl::agent::on_policy(params.run.algorithm, params.run.configs(), &world, 1)
+            .unwrap();
     let good = PolicyWeights::from_params(&agent.export_policy());
     let send = |w: &PolicyWeights, v: u64, p: &mut Publisher<PolicyWeights>| {
         let mut w = w.clone();

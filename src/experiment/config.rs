@@ -9,35 +9,6 @@ use crate::rl::reinforce::ReinforceConfig;
 use serde::{Deserialize, Serialize};
 
 /// Which learner (SPEC §1.4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Algorithm {
-    Reinforce,
-    ReinforceBaseline,
-    ActorCritic,
-    /// PPO with the Nature CNN on RGB, goals drawn per episode (the paper's).
-    Ppo,
-    /// DQN with the Nature CNN on RGB, goals drawn per episode (the paper's).
-    Dqn,
-    /// PPO with an MLP on one-hot states, one fine-tuning run per goal.
-    PpoMlp,
-    /// DQN with an MLP on one-hot states, one fine-tuning run per goal.
-    DqnMlp,
-}
-
-impl Algorithm {
-    /// RGB observations with the goal drawn in the image: one fine-tuning
-    /// run per seed and variant, a goal drawn uniformly from `goals` per
-    /// episode (SPEC §1.3).
-    pub fn random_goals(self) -> bool {
-        matches!(self, Algorithm::Ppo | Algorithm::Dqn)
-    }
-
-    pub fn is_dqn(self) -> bool {
-        matches!(self, Algorithm::Dqn | Algorithm::DqnMlp)
-    }
-}
-
 /// How a variant is pre-trained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -50,43 +21,7 @@ pub enum Pretrain {
     Achieving,
 }
 
-/// Which empowerment: an n-step horizon or the discounted sum. In YAML:
-/// `discounted` or a horizon number (`5`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(try_from = "EmpowermentSpec", into = "EmpowermentSpec")]
-pub enum Empowerment {
-    Discounted,
-    Horizon(usize),
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(untagged)]
-enum EmpowermentSpec {
-    Horizon(usize),
-    Named(String),
-}
-
-impl TryFrom<EmpowermentSpec> for Empowerment {
-    type Error = String;
-    fn try_from(s: EmpowermentSpec) -> Result<Self, String> {
-        match s {
-            EmpowermentSpec::Horizon(h) => Ok(Empowerment::Horizon(h)),
-            EmpowermentSpec::Named(n) if n == "discounted" => Ok(Empowerment::Discounted),
-            EmpowermentSpec::Named(n) => Err(format!(
-                "empowerment: expected `discounted` or a horizon number, got {n:?}"
-            )),
-        }
-    }
-}
-
-impl From<Empowerment> for EmpowermentSpec {
-    fn from(e: Empowerment) -> Self {
-        match e {
-            Empowerment::Discounted => EmpowermentSpec::Named("discounted".into()),
-            Empowerment::Horizon(h) => EmpowermentSpec::Horizon(h),
-        }
-    }
-}
+pub use crate::rl::agent::{Algorithm, Empowerment};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

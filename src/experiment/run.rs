@@ -7,15 +7,13 @@ use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
 use crate::gridworld::{GridMap, Gridworld, WorldError};
 use crate::nn::{Params, Rng};
-use crate::rl::actor_critic::ActorCritic;
+use crate::rl::agent::{Agent, Configs};
 use crate::rl::bc::clone_policy;
-use crate::rl::dqn::{train_dqn, Dqn};
+use crate::rl::dqn::train_dqn;
 use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
 use crate::rl::eval::EvalResult;
-use crate::rl::ppo::Ppo;
-use crate::rl::reinforce::Reinforce;
-use crate::rl::train::{train_on_policy, EvalSpec, OnPolicy};
+use crate::rl::train::{train_on_policy, EvalSpec};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -118,26 +116,12 @@ pub fn plan(
     Ok((world, goals, jobs))
 }
 
-/// The learner of a run: an on-policy agent or DQN.
-enum Learner {
-    OnPolicy(Box<dyn OnPolicy + Send>),
-    Dqn(Box<Dqn>),
-}
+/// The learner of a run: the agent, trained in process.
+struct Learner(Agent);
 
 impl Learner {
     fn new(cfg: &ExperimentConfig, world: &Gridworld, seed: u64) -> Learner {
-        match cfg.algorithm {
-            Algorithm::DqnMlp => Learner::Dqn(Box::new(Dqn::new(
-                cfg.dqn.clone(),
-                world.num_states(),
-                seed,
-            ))),
-            Algorithm::Dqn => Learner::Dqn(Box::new(Dqn::new_cnn(cfg.dqn.clone(), world, seed))),
-            a => Learner::OnPolicy(
-                on_policy_agent(a, &cfg.reinforce, &cfg.actor_critic, &cfg.ppo, world, seed)
-                    .expect("on-policy algorithm"),
-            ),
-        }
+        Learner(Agent::new(cfg.algorithm, configs(cfg), world, seed))
     }
 
     fn train(
@@ -148,15 +132,15 @@ impl Learner {
         spec: &EvalSpec,
         progress: &Progress,
     ) -> Vec<EvalResult> {
-        match self {
-            Learner::OnPolicy(a) => {
+        match &mut self.0 {
+            Agent::OnPolicy(a) => {
                 train_on_policy(a.as_mut(), env, eval_env, steps, spec, |m, _| {
                     progress
                         .env_steps
                         .fetch_add(m.transitions as u64, Ordering::Relaxed);
                 })
             }
-            Learner::Dqn(d) => {
+            Agent::OffPolicy(d) => {
                 let curve = train_dqn(d, env, eval_env, steps, spec);
                 progress.env_steps.fetch_add(steps, Ordering::Relaxed);
                 curve
@@ -165,53 +149,22 @@ impl Learner {
     }
 
     fn export(&self) -> Params {
-        match self {
-            Learner::OnPolicy(a) => a.export_all(),
-            Learner::Dqn(d) => d.export_q(),
-        }
+        self.0.export()
     }
 
     fn import(&mut self, p: &Params) -> Result<(), crate::nn::ParamError> {
-        match self {
-            Learner::OnPolicy(a) => a.import_policy(p),
-            Learner::Dqn(d) => d.import_q(p),
-        }
+        self.0.import(p)
     }
 }
 
-/// The on-policy learner of an algorithm (`None` for DQN).
-pub fn on_policy_agent(
-    algorithm: Algorithm,
-    reinforce: &crate::rl::reinforce::ReinforceConfig,
-    actor_critic: &crate::rl::actor_critic::ActorCriticConfig,
-    ppo: &crate::rl::ppo::PpoConfig,
-    world: &Gridworld,
-    seed: u64,
-) -> Option<Box<dyn OnPolicy + Send>> {
-    use crate::rl::reinforce::ReinforceConfig;
-    let n = world.num_states();
-    Some(match algorithm {
-        Algorithm::Reinforce => Box::new(Reinforce::new(
-            ReinforceConfig {
-                baseline: false,
-                ..reinforce.clone()
-            },
-            n,
-            seed,
-        )),
-        Algorithm::ReinforceBaseline => Box::new(Reinforce::new(
-            ReinforceConfig {
-                baseline: true,
-                ..reinforce.clone()
-            },
-            n,
-            seed,
-        )),
-        Algorithm::ActorCritic => Box::new(ActorCritic::new(actor_critic.clone(), n, seed)),
-        Algorithm::PpoMlp => Box::new(Ppo::new(ppo.clone(), n, seed)),
-        Algorithm::Ppo => Box::new(Ppo::new_cnn(ppo.clone(), world, seed)),
-        Algorithm::Dqn | Algorithm::DqnMlp => return None,
-    })
+/// The algorithm settings of an experiment file.
+fn configs(cfg: &ExperimentConfig) -> Configs<'_> {
+    Configs {
+        reinforce: &cfg.reinforce,
+        actor_critic: &cfg.actor_critic,
+        ppo: &cfg.ppo,
+        dqn: &cfg.dqn,
+    }
 }
 
 /// Progress counters shared with a UI.

@@ -6,9 +6,9 @@
 use super::convert::batch_from_rollout;
 use super::runtime::{NodeState, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
-use crate::experiment::run::on_policy_agent;
 use crate::gridworld::Gridworld;
 use crate::msgs::{PolicyWeights, Time, TransitionBatch};
+use crate::rl::agent::{self, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::rollout::collect;
 use crate::rl::train::OnPolicy;
@@ -85,14 +85,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             }
         };
         if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
-            let Some(agent) = on_policy_agent(
-                run.algorithm,
-                &run.reinforce,
-                &run.actor_critic,
-                &run.ppo,
-                &world,
-                seed,
-            ) else {
+            let Some(agent) = agent::on_policy(run.algorithm, run.configs(), &world, seed) else {
                 anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
             };
             let env = phase_env(ctx, &world, goal, &w.phase, seed ^ steps);
@@ -149,7 +142,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         mut out,
         seed,
     } = Worker::open(ctx, rt)?;
-    let mut dqn = super::make_dqn(run, &world, seed);
+    let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &world, seed);
     let mut rng = crate::nn::Rng::new(seed ^ 0xD0);
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
@@ -224,7 +217,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
 fn phase_env(ctx: &NodeCtx, world: &Gridworld, goal: usize, phase: &str, seed: u64) -> VecEnv {
     let run = &ctx.params.run;
     let task = Task {
-        goal: (phase != "pretrain").then_some(goal),
+        goal: (PhaseReward::of(phase) == PhaseReward::Goal).then_some(goal),
         reward: vec![0.0; world.num_states()],
     };
     ctx.log(format!("phase {phase}: {} envs", run.env.num_envs));

@@ -6,11 +6,11 @@
 
 use super::runtime::{NodeState, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
-use crate::experiment::run::on_policy_agent;
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
+use crate::rl::agent::{Agent, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
-use crate::rl::train::{evaluate_agent, EvalSpec, OnPolicy};
+use crate::rl::train::{evaluate_agent, EvalSpec};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::sync::Arc;
@@ -84,7 +84,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             last = Some(key);
             continue;
         };
-        if phase.intrinsic() && intrinsic.is_none() {
+        if phase.reward() == PhaseReward::Intrinsic && intrinsic.is_none() {
             // The reward node publishes the map once, latched: wait for it.
             held = Some(bytes);
             if rt.stopped() {
@@ -98,7 +98,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.set_state(NodeState::Running, "");
         }
         if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
-            let reward = if phase.intrinsic() {
+            let reward = if phase.reward() == PhaseReward::Intrinsic {
                 intrinsic.clone().unwrap_or_default()
             } else {
                 extrinsic.clone()
@@ -108,7 +108,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
             let task = Task {
-                goal: (!phase.intrinsic()).then_some(goal),
+                goal: (phase.reward() == PhaseReward::Goal).then_some(goal),
                 reward,
             };
             let env = VecEnv::with_tasks(
@@ -117,21 +117,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 run.env.clone(),
                 run.seed ^ 0xE7A1,
             );
-            let agent = if run.algorithm.is_dqn() {
-                Agent::Dqn(Box::new(super::make_dqn(run, &world, run.seed)))
-            } else {
-                Agent::OnPolicy(
-                    on_policy_agent(
-                        run.algorithm,
-                        &run.reinforce,
-                        &run.actor_critic,
-                        &run.ppo,
-                        &world,
-                        run.seed,
-                    )
-                    .ok_or_else(|| anyhow::anyhow!("no on-policy agent for {:?}", run.algorithm))?,
-                )
-            };
+            let agent = Agent::new(run.algorithm, run.configs(), &world, run.seed);
             state = Some((w.phase.clone(), agent, env));
         }
         let (_, agent, env) = state.as_mut().expect("set above");
@@ -147,7 +133,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         };
         let imported = match agent {
             Agent::OnPolicy(a) => a.import_policy(&params),
-            Agent::Dqn(d) => d.import_q(&params),
+            Agent::OffPolicy(d) => d.import_q(&params),
         };
         if let Err(e) = imported {
             ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
@@ -164,7 +150,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 evaluate_agent(a.as_mut(), env, &spec, spec.seed, w.phase_env_steps)
             }
             // DQN is evaluated greedily (SPEC §1.3).
-            Agent::Dqn(d) => d.evaluate(env, spec.episodes, spec.seed, w.phase_env_steps),
+            Agent::OffPolicy(d) => d.evaluate(env, spec.episodes, spec.seed, w.phase_env_steps),
         };
         out.publish(&mut EvalResult {
             policy_version: w.policy_version,
@@ -182,10 +168,4 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     }
     rt.published(&[("eval", out.published())], true);
     Ok(())
-}
-
-/// What the evaluator runs: an on-policy policy or a greedy Q-network.
-enum Agent {
-    OnPolicy(Box<dyn OnPolicy + Send>),
-    Dqn(Box<crate::rl::dqn::Dqn>),
 }

@@ -9,7 +9,6 @@ pub mod convert;
 pub mod env;
 pub mod evaluator;
 pub mod learner;
-pub mod learner_dqn;
 pub mod params;
 pub mod recorder;
 pub mod reward;
@@ -200,61 +199,7 @@ pub fn run(kind: NodeKind, ctx: &NodeCtx) -> Result<()> {
 /// Weights messages with this phase end the run.
 pub const DONE: &str = "done";
 
-/// When evaluations happen (SPEC §1.3): within each phase, the first
-/// weights at or past every multiple of `every` phase steps (step 0
-/// included) and the phase's last weights. The evaluator follows it; the
-/// recorder follows it to keep exactly the weights that get evaluated.
-#[derive(Debug, Clone)]
-pub struct EvalSchedule {
-    phase: Option<String>,
-    next: u64,
-    every: u64,
-}
-
-impl EvalSchedule {
-    pub fn new(every: u64) -> EvalSchedule {
-        EvalSchedule {
-            phase: None,
-            next: 0,
-            every: every.max(1),
-        }
-    }
-
-    /// Whether weights of `phase` at `steps` of its `total` are due;
-    /// restarts at a new phase.
-    pub fn due(&mut self, phase: &str, steps: u64, total: u64) -> bool {
-        if self.phase.as_deref() != Some(phase) {
-            self.phase = Some(phase.to_string());
-            self.next = 0;
-        }
-        steps >= self.next || steps >= total
-    }
-
-    /// Marks the evaluation at `steps` done.
-    pub fn done(&mut self, steps: u64) {
-        while self.next <= steps {
-            self.next += self.every;
-        }
-    }
-
-    /// [`Self::due`], and if so [`Self::done`].
-    pub fn take(&mut self, phase: &str, steps: u64, total: u64) -> bool {
-        let due = self.due(phase, steps, total);
-        if due {
-            self.done(steps);
-        }
-        due
-    }
-}
-
-/// A DQN of the run's configuration (one-hot MLP or RGB CNN).
-pub fn make_dqn(run: &params::RunParams, world: &Gridworld, seed: u64) -> crate::rl::dqn::Dqn {
-    use crate::experiment::config::Algorithm;
-    match run.algorithm {
-        Algorithm::Dqn => crate::rl::dqn::Dqn::new_cnn(run.dqn.clone(), world, seed),
-        _ => crate::rl::dqn::Dqn::new(run.dqn.clone(), world.num_states(), seed),
-    }
-}
+pub use crate::rl::agent::EvalSchedule;
 
 /// What a learner publishes and reads.
 pub struct LearnerPorts {
@@ -278,25 +223,5 @@ impl LearnerPorts {
             )?,
             evals: Subscriber::filtered(t, topics.eval(), ctx.filter(&[NodeKind::Evaluator]))?,
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::EvalSchedule;
-
-    /// Updates of 96 steps over a 1000-step phase, evaluating every 250:
-    /// the first weights at or past 0, 250, 500, 750 and the last (1056 is
-    /// past the end); a new phase starts again at 0.
-    #[test]
-    fn eval_schedule_picks_the_first_weights_past_each_point() {
-        let mut s = EvalSchedule::new(250);
-        let due: Vec<u64> = (0..12)
-            .map(|k| k * 96)
-            .filter(|&t| s.take("pretrain", t, 1000))
-            .collect();
-        assert_eq!(due, vec![0, 288, 576, 768, 1056]);
-        assert!(s.take("finetune", 0, 500));
-        assert!(!s.take("finetune", 96, 500));
     }
 }

@@ -10,7 +10,7 @@
 //! Sections merge in the order `/**`, kind, name. Unknown keys are errors
 //! naming the key, the file and the valid keys.
 
-use crate::experiment::config::{Algorithm, Empowerment};
+use crate::rl::agent::{Algorithm, Configs, Empowerment, PhaseReward};
 
 use super::NodeKind;
 use crate::rl::actor_critic::ActorCriticConfig;
@@ -97,8 +97,21 @@ fn random() -> String {
 }
 
 impl Phase {
-    pub fn intrinsic(&self) -> bool {
-        self.name == "pretrain"
+    /// What the phase trains on.
+    pub fn reward(&self) -> PhaseReward {
+        PhaseReward::of(&self.name)
+    }
+}
+
+impl RunParams {
+    /// The algorithms' settings, for the agent factory.
+    pub fn configs(&self) -> Configs<'_> {
+        Configs {
+            reinforce: &self.reinforce,
+            actor_critic: &self.actor_critic,
+            ppo: &self.ppo,
+            dqn: &self.dqn,
+        }
     }
 }
 

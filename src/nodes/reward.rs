@@ -10,9 +10,9 @@
 use super::runtime::{NodeState, Runtime};
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
-use crate::experiment::config::Empowerment;
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
 use crate::msgs::{EmpowermentMap, GridMap, TransitionBatch};
+use crate::rl::agent::{Empowerment, PhaseReward};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::collections::{BTreeMap, HashMap};
@@ -172,7 +172,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             ));
             continue;
         }
-        let (map_r, kind) = if b.phase == "pretrain" {
+        let (map_r, kind) = if PhaseReward::of(&b.phase) == PhaseReward::Intrinsic {
             (&intrinsic, TransitionBatch::REWARD_INTRINSIC)
         } else {
             (&extrinsic, TransitionBatch::REWARD_EXTRINSIC)

@@ -5,6 +5,7 @@
 //! evaluate given weights).
 
 pub mod actor_critic;
+pub mod agent;
 pub mod bc;
 pub mod dqn;
 pub mod env;

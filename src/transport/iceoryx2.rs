@@ -34,6 +34,7 @@ use std::time::{Duration, Instant};
 type S = ipc_threadsafe::Service;
 type PubSub = ::iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, [u8], ()>;
 type Events = ::iceoryx2::service::port_factory::event::PortFactory<S>;
+type IoxSub = IoxSubscriber<S, [u8], ()>;
 
 /// Service limits; identical in every process (iceoryx2 requires opening
 /// with the settings the creator used). `/diagnostics` is shared by every
@@ -118,8 +119,9 @@ impl Drop for EventFd {
 
 pub struct Iceoryx2Transport {
     node: Mutex<Node<S>>,
-    /// Every live subscriber's listener (poll set of `wait`).
-    listeners: Mutex<Vec<Weak<Listener<S>>>>,
+    /// Every live subscriber's listener (poll set of `wait`) and port (which
+    /// `wait` connects to publishers that appeared).
+    listeners: Mutex<Vec<(Weak<Listener<S>>, Weak<IoxSub>)>>,
     waker: Arc<EventFd>,
     closing: Arc<AtomicBool>,
 }
@@ -295,7 +297,7 @@ impl RawPublisher for Ice2Publisher {
 }
 
 struct Ice2Subscriber {
-    subscriber: IoxSubscriber<S, [u8], ()>,
+    subscriber: Arc<IoxSub>,
     listener: Arc<Listener<S>>,
     ps: PubSub,
     topic: String,
@@ -481,9 +483,10 @@ impl Transport for Iceoryx2Transport {
                 .map_err(|e| err(&topic.name, e))?;
             let _ = n.notify();
         }
+        let subscriber = Arc::new(subscriber);
         if let Ok(mut l) = self.listeners.lock() {
-            l.retain(|w| w.strong_count() > 0);
-            l.push(Arc::downgrade(&listener));
+            l.retain(|(w, _)| w.strong_count() > 0);
+            l.push((Arc::downgrade(&listener), Arc::downgrade(&subscriber)));
         }
         Ok(Box::new(Ice2Subscriber {
             subscriber,
@@ -494,13 +497,14 @@ impl Transport for Iceoryx2Transport {
     }
 
     fn wait(&self, timeout: Duration) -> Result<(), TransportError> {
-        let listeners: Vec<Arc<Listener<S>>> = self
+        let ports: Vec<(Arc<Listener<S>>, Arc<IoxSub>)> = self
             .listeners
             .lock()
             .map_err(|_| TransportError::Closed)?
             .iter()
-            .filter_map(Weak::upgrade)
+            .filter_map(|(l, s)| Some((l.upgrade()?, s.upgrade()?)))
             .collect();
+        let listeners: Vec<&Arc<Listener<S>>> = ports.iter().map(|(l, _)| l).collect();
         let mut fds: Vec<libc::pollfd> = Vec::with_capacity(listeners.len() + 1);
         fds.push(libc::pollfd {
             fd: self.waker.0,
@@ -533,9 +537,12 @@ impl Transport for Iceoryx2Transport {
         if fds[0].revents != 0 {
             self.waker.clear();
         }
-        for (l, p) in listeners.iter().zip(&fds[1..]) {
+        for ((l, s), p) in ports.iter().zip(&fds[1..]) {
             if p.revents != 0 {
                 let _ = l.try_wait(|_| {});
+                // A new publisher notifies once: connect to it now, so that
+                // what it sends is not dropped while this node is busy.
+                let _ = s.update_connections();
             }
         }
         Ok(())

@@ -29,7 +29,10 @@ impl Qos {
     pub const STREAM: Qos = Qos {
         latched: false,
         lossy: false,
-        depth: 8,
+        // Deep enough for a burst sent before an iceoryx2 subscriber has
+        // connected to a new publisher (iceoryx2 drops what does not fit
+        // then; a connected subscriber gets backpressure instead).
+        depth: 64,
     };
     /// Small messages watched by monitors that poll (stats, evaluations):
     /// deep queues, so a slow viewer never stalls training.

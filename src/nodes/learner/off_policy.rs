@@ -1,4 +1,4 @@
-//! learner node for DQN (off-policy): env workers act ε-greedily with the
+//! The off-policy learner (DQN): env workers act ε-greedily with the
 //! newest Q-network they have and stream transitions into this node's
 //! replay buffer; every batch is stored and trained on (train every 4
 //! steps, target updates on schedule), then fresh weights go out. Batches
@@ -8,11 +8,12 @@
 //! work as for the on-policy learners. The replay buffer is not
 //! checkpointed.
 
-use super::learner::{await_eval, publish_done, Peers};
-use super::runtime::{NodeState, Runtime};
-use super::{make_dqn, EvalSchedule, NodeCtx, NodeKind};
+use super::{await_eval, publish_done, Peers};
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
+use crate::nodes::runtime::{NodeState, Runtime};
+use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
+use crate::rl::agent;
 use anyhow::{Context, Result};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -28,12 +29,12 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let node = &ctx.params.node;
     let world = ctx.world()?;
     let n_states = world.num_states();
-    let super::LearnerPorts {
+    let crate::nodes::LearnerPorts {
         weights: mut weights_pub,
         stats: mut stats_pub,
         mut batches,
         mut evals,
-    } = super::LearnerPorts::open(ctx)?;
+    } = crate::nodes::LearnerPorts::open(ctx)?;
     if node.checkpoint_every > 0 {
         ctx.log("DQN: checkpoints are not written (the replay buffer would have to be saved too)");
     }
@@ -52,7 +53,12 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if rt.stopped() {
             break;
         }
-        let mut dqn = make_dqn(run, &world, run.seed.wrapping_add(pi as u64 * 1_000_003));
+        let mut dqn = agent::off_policy(
+            run.algorithm,
+            &run.dqn,
+            &world,
+            run.seed.wrapping_add(pi as u64 * 1_000_003),
+        );
         if phase.init != "random" {
             let p = finals.get(&phase.init).with_context(|| {
                 format!("phase {}: no final weights of {}", phase.name, phase.init)

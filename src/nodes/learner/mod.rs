@@ -1,0 +1,260 @@
+//! learner node: runs the phases in order and coordinates the run; the
+//! on-policy algorithms (`on_policy`) and DQN (`off_policy`) are its two
+//! modules, sharing readiness, restarts, evaluation waits and the end of
+//! the run (here) and checkpoints (`checkpoint`).
+//!
+//! * Step 0 waits until every node of the run's graph is ready.
+//! * Each update publishes weights (version v; `evaluate` set at the
+//!   phase's evaluation points), then, at an evaluation point, waits for
+//!   the evaluator's result of v, and gathers the batches of v (stale ones
+//!   are dropped: on-policy). After the first batch it waits at most
+//!   `worker_timeout_ms` for the other live workers.
+//! * A node of the graph that restarts while the learner waits for it
+//!   (its batch or evaluation may have died with it) gets the current
+//!   weights again as a new version. A node silent or failed for
+//!   `peer_timeout_ms` fails the run.
+//! * The end is announced with `done`; once every node reported
+//!   `finished`, so does the learner.
+//!
+//! Checkpoints every K updates; a restarted learner resumes from the last
+//! one without reusing version numbers or repeating evaluation points.
+
+mod checkpoint;
+mod off_policy;
+mod on_policy;
+
+pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
+
+use super::runtime::{NodeState, PeerEvent, Runtime};
+use super::{NodeCtx, NodeKind, DONE};
+use crate::msgs::{EvalResult, PolicyWeights};
+use crate::nn::Params;
+use crate::transport::{Publisher, Subscriber};
+use anyhow::{bail, Result};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+pub fn run(ctx: &NodeCtx) -> Result<()> {
+    if ctx.params.run.algorithm.is_dqn() {
+        return off_policy::run(ctx);
+    }
+    let mut rt = Runtime::start(ctx, NodeKind::Learner)?;
+    let r = on_policy::train(ctx, &mut rt);
+    rt.conclude(ctx, r)
+}
+
+/// The nodes the learner coordinates, and its waits on them.
+pub(crate) struct Peers {
+    /// Every other node of the run's graph.
+    pub required: Vec<String>,
+    /// The run has an evaluator to wait for at evaluation points (a graph
+    /// without one, e.g. a test, does not).
+    pub evaluated: bool,
+    peer_timeout: Duration,
+    /// Since when each peer has been missing (silent or failed).
+    missing_since: BTreeMap<String, Instant>,
+    last_log: Instant,
+}
+
+impl Peers {
+    pub fn new(ctx: &NodeCtx) -> Peers {
+        let required = ctx
+            .params
+            .run
+            .nodes
+            .keys()
+            .filter(|n| **n != ctx.name)
+            .cloned()
+            .collect();
+        let run = &ctx.params.run;
+        Peers {
+            evaluated: run.nodes.is_empty()
+                || run.nodes.values().any(|k| *k == NodeKind::Evaluator),
+            required,
+            peer_timeout: Duration::from_millis(ctx.params.node.peer_timeout_ms.max(1)),
+            missing_since: BTreeMap::new(),
+            last_log: Instant::now(),
+        }
+    }
+
+    /// Step 0: waits until every required node is ready (with the graph
+    /// unknown: one reward, one evaluator and `num_workers` env nodes).
+    pub fn await_ready(&mut self, ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
+        let t0 = Instant::now();
+        loop {
+            let missing = self.not_ready(ctx, rt);
+            if missing.is_empty() {
+                if self.required.is_empty() {
+                    // Learn the graph from who answered.
+                    self.required = rt.peers.keys().cloned().collect();
+                }
+                ctx.log(format!(
+                    "every node is ready after {:.2} s: {}",
+                    t0.elapsed().as_secs_f64(),
+                    self.required.join(", ")
+                ));
+                return Ok(());
+            }
+            if rt.stopped() {
+                bail!("stopped while waiting for {}", missing.join(", "));
+            }
+            self.check_failed(rt)?;
+            if self.last_log.elapsed() > Duration::from_secs(10) {
+                ctx.log(format!("waiting for {} to be ready", missing.join(", ")));
+                self.last_log = Instant::now();
+            }
+            rt.wait(None)?;
+        }
+    }
+
+    fn not_ready(&self, ctx: &NodeCtx, rt: &Runtime) -> Vec<String> {
+        if !self.required.is_empty() {
+            return self
+                .required
+                .iter()
+                .filter(|n| !rt.peer_is(n, NodeState::Ready))
+                .cloned()
+                .collect();
+        }
+        let count = |k: NodeKind| {
+            rt.peers
+                .iter()
+                .filter(|(n, p)| p.kind == Some(k) && rt.peer_is(n, NodeState::Ready))
+                .count()
+        };
+        let mut missing = Vec::new();
+        let want = [
+            (NodeKind::Reward, 1),
+            (NodeKind::Evaluator, 1),
+            (NodeKind::Env, ctx.params.run.num_workers),
+        ];
+        for (k, n) in want {
+            if count(k) < n {
+                missing.push(format!("{} {} node(s)", n - count(k), k.name()));
+            }
+        }
+        missing
+    }
+
+    /// Fails if a required peer has been silent or failed for too long.
+    pub fn check_failed(&mut self, rt: &Runtime) -> Result<()> {
+        for n in &self.required {
+            let gone = rt
+                .peers
+                .get(n)
+                .is_some_and(|p| p.state == NodeState::Failed)
+                || (rt.peers.contains_key(n) && rt.peer_lost(n));
+            if gone {
+                let since = *self
+                    .missing_since
+                    .entry(n.clone())
+                    .or_insert_with(Instant::now);
+                if since.elapsed() >= self.peer_timeout {
+                    let why = rt
+                        .peers
+                        .get(n)
+                        .map(|p| p.message.clone())
+                        .unwrap_or_default();
+                    bail!(
+                        "node {n} has been gone for {} ms ({why})",
+                        self.peer_timeout.as_millis()
+                    );
+                }
+            } else {
+                self.missing_since.remove(n);
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether an event means a required peer restarted.
+    pub fn restarted(&self, events: &[PeerEvent]) -> Option<String> {
+        events.iter().find_map(|e| match e {
+            PeerEvent::Restarted(n) if self.required.contains(n) => Some(n.clone()),
+            _ => None,
+        })
+    }
+
+    /// After `done`: waits until every required node finished (or is
+    /// gone), draining with `drain` meanwhile.
+    pub fn await_finished(
+        &mut self,
+        ctx: &NodeCtx,
+        rt: &mut Runtime,
+        drain: &mut dyn FnMut() -> Result<()>,
+    ) -> Result<()> {
+        loop {
+            drain()?;
+            let open: Vec<&String> = self
+                .required
+                .iter()
+                .filter(|n| !rt.peer_is(n, NodeState::Finished) && !rt.peer_lost(n))
+                .collect();
+            if open.is_empty() {
+                let lost: Vec<&String> = self.required.iter().filter(|n| rt.peer_lost(n)).collect();
+                if !lost.is_empty() {
+                    ctx.log(format!(
+                        "ending without a final status from {}",
+                        lost.iter()
+                            .map(|s| s.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ));
+                }
+                return Ok(());
+            }
+            if rt.stopped() {
+                return Ok(());
+            }
+            rt.wait(None)?;
+        }
+    }
+}
+
+/// Announces the end: an empty weights message of phase `done` (latched,
+/// so a node that starts late still sees it).
+pub(crate) fn publish_done(
+    weights: &mut Publisher<PolicyWeights>,
+    version: u64,
+    env_steps: u64,
+) -> Result<()> {
+    let mut done = PolicyWeights::from_params(&Params {
+        shapes: crate::nn::Shapes(vec![]),
+        data: vec![],
+    });
+    done.policy_version = version;
+    done.env_steps = env_steps;
+    done.phase = DONE.into();
+    weights.publish(&mut done)?;
+    Ok(())
+}
+
+/// Waits for the evaluator's result of `version`, re-issuing `w` when a
+/// required node restarts meanwhile. Returns the version finally evaluated.
+pub(crate) fn await_eval(
+    ctx: &NodeCtx,
+    rt: &mut Runtime,
+    peers: &mut Peers,
+    evals: &mut Subscriber<EvalResult>,
+    mut reissue: impl FnMut() -> Result<u64>,
+    mut version: u64,
+) -> Result<Option<u64>> {
+    loop {
+        while let Some(e) = evals.try_recv()? {
+            if e.policy_version == version {
+                return Ok(Some(version));
+            }
+        }
+        rt.dropped("eval", evals.rejected());
+        if rt.stopped() {
+            return Ok(None);
+        }
+        let ev = rt.wait(None)?;
+        if let Some(n) = peers.restarted(&ev) {
+            let v = reissue()?;
+            ctx.log(format!("{n} restarted: re-issued v{version} as v{v}"));
+            version = v;
+        }
+        peers.check_failed(rt)?;
+    }
+}

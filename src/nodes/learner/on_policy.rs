@@ -1,0 +1,350 @@
+//! The on-policy learners (REINFORCE ± baseline, actor-critic, PPO): one
+//! batch per live worker for each weights version, then an update.
+
+use super::{
+    await_eval, publish_done, resume_params, CheckpointState, Checkpoints, Peers, Progress,
+};
+use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
+use crate::nn::Params;
+use crate::nodes::convert::rollout_from_batches;
+use crate::nodes::params::Phase;
+use crate::nodes::runtime::{NodeState, Runtime};
+use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
+use crate::rl::agent;
+use crate::rl::train::OnPolicy;
+use crate::transport::Publisher;
+use anyhow::{bail, Context, Result};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// The weights message of one update (kept: it may have to be re-issued).
+fn weights_msg(
+    agent: &dyn OnPolicy,
+    run: &crate::nodes::params::RunParams,
+    phase: &Phase,
+    st: &CheckpointState,
+) -> PolicyWeights {
+    let mut w = PolicyWeights::from_owned_params(agent.export_policy());
+    w.env_steps = st.total_steps;
+    w.phase_env_steps = st.phase_steps;
+    w.algorithm = format!("{:?}", run.algorithm);
+    w.phase = phase.name.clone();
+    w
+}
+
+/// Publishes `w` as a new version.
+/// Versions reserved by one write of the progress file.
+const VERSION_LEASE: u64 = 1024;
+
+/// Publishes `w` as a new version (recording progress where needed).
+fn issue(
+    pub_: &mut Publisher<PolicyWeights>,
+    w: &mut PolicyWeights,
+    st: &mut CheckpointState,
+    ck: Option<(&Checkpoints, &mut u64)>,
+    evaluated: Option<u64>,
+) -> Result<u64> {
+    st.version += 1;
+    w.policy_version = st.version;
+    if let Some((ck, reserved)) = ck {
+        if evaluated.is_some() || st.version >= *reserved {
+            *reserved = st.version + VERSION_LEASE;
+            ck.save_progress(&Progress {
+                version: *reserved,
+                phase_index: st.phase_index,
+                evaluated,
+            })?;
+        }
+    }
+    pub_.publish(w)?;
+    Ok(st.version)
+}
+
+pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
+    let run = &ctx.params.run;
+    let node = &ctx.params.node;
+    let world = ctx.world()?;
+    let n_states = world.num_states();
+    let crate::nodes::LearnerPorts {
+        weights: mut weights_pub,
+        stats: mut stats_pub,
+        mut batches,
+        mut evals,
+    } = crate::nodes::LearnerPorts::open(ctx)?;
+    let ck = Checkpoints::of_run(Path::new(&run.run_dir));
+    let ck_on = node.checkpoint_every > 0;
+    let mut st = CheckpointState {
+        params: resume_params(run),
+        ..Default::default()
+    };
+    let mut finals: HashMap<String, Params> = HashMap::new();
+    let mut resume: Option<Params> = None;
+    let mut evaluated: Option<u64> = None;
+    let mut reserved = 0u64;
+    if ck_on {
+        if let Some((s, current, f)) = ck.load()? {
+            if s.params != st.params {
+                bail!(
+                    "checkpoint {} was made with other parameters; refusing to resume from it",
+                    ck.dir.display()
+                );
+            }
+            ctx.log(format!(
+                "resuming from checkpoint: phase {} at {} steps, version {}",
+                s.phase_index, s.phase_steps, s.version
+            ));
+            // At a phase boundary the next phase starts from its init.
+            resume = (s.phase_steps > 0).then_some(current);
+            st = s;
+            finals = f;
+            // Versions published after the checkpoint are never reused, nor
+            // evaluation points passed after it repeated.
+            if let Some(p) = ck.progress() {
+                st.version = st.version.max(p.version);
+                reserved = st.version;
+                if p.phase_index == st.phase_index {
+                    evaluated = p.evaluated;
+                }
+            }
+        }
+    }
+    rt.await_matched(&mut [(
+        "stats",
+        &mut || stats_pub.matched(),
+        ctx.consumers(&[NodeKind::Recorder]),
+    )])?;
+    rt.set_state(NodeState::Ready, "");
+    let mut peers = Peers::new(ctx);
+    peers.await_ready(ctx, rt)?;
+    rt.set_state(NodeState::Running, "");
+    let worker_timeout = Duration::from_millis(node.worker_timeout_ms.max(1));
+    let workers = ctx.nodes_of(&[NodeKind::Env]);
+    let mut stale = 0u64;
+    let mut log_wait = Instant::now();
+    // Where the learner's time goes per update: export + publish, waiting
+    // for the batches, the update itself (logged at the end).
+    let mut split = [Duration::ZERO; 4];
+    while st.phase_index < run.phases.len() && !rt.stopped() {
+        let phase: &Phase = &run.phases[st.phase_index];
+        let mut agent: Box<dyn OnPolicy + Send> = agent::on_policy(
+            run.algorithm,
+            run.configs(),
+            &world,
+            run.seed.wrapping_add(st.phase_index as u64 * 1_000_003),
+        )
+        .context("on-policy algorithm")?;
+        if let Some(p) = resume.take() {
+            agent.import_policy(&p).map_err(anyhow::Error::msg)?;
+        } else if phase.init != "random" {
+            let p = finals.get(&phase.init).with_context(|| {
+                format!("phase {}: no final weights of {}", phase.name, phase.init)
+            })?;
+            agent.import_policy(p).map_err(anyhow::Error::msg)?;
+            st.phase_steps = 0;
+        }
+        ctx.log(format!(
+            "phase {} ({} steps, init {})",
+            phase.name, phase.steps, phase.init
+        ));
+        let mut schedule = EvalSchedule::new(run.eval_every);
+        if let Some(e) = evaluated.take() {
+            schedule.done(e);
+        }
+        let mut window = (Instant::now(), 0u64);
+        let mut rate = 0.0;
+        loop {
+            let t_pub = Instant::now();
+            let mut w = weights_msg(agent.as_ref(), run, phase, &st);
+            split[3] += t_pub.elapsed();
+            w.evaluate = schedule.take(&phase.name, st.phase_steps, phase.steps);
+            let at = w.evaluate.then_some(st.phase_steps);
+            let mut version = issue(
+                &mut weights_pub,
+                &mut w,
+                &mut st,
+                ck_on.then_some((&ck, &mut reserved)),
+                at,
+            )?;
+            // At an evaluation point: the evaluator's result of this version.
+            if w.evaluate && peers.evaluated {
+                let reissue = || {
+                    issue(
+                        &mut weights_pub,
+                        &mut w,
+                        &mut st,
+                        ck_on.then_some((&ck, &mut reserved)),
+                        at,
+                    )
+                };
+                match await_eval(ctx, rt, &mut peers, &mut evals, reissue, version)? {
+                    Some(v) => version = v,
+                    None => return Ok(()),
+                }
+            }
+            if st.phase_steps >= phase.steps || rt.stopped() {
+                break;
+            }
+            split[0] += t_pub.elapsed();
+            let t_wait = Instant::now();
+            // This version's batches: one per live worker.
+            let mut got: BTreeMap<u32, TransitionBatch> = BTreeMap::new();
+            let mut first_at: Option<Instant> = None;
+            loop {
+                while let Some(b) = batches.try_recv()? {
+                    if b.policy_version == version && b.phase == phase.name {
+                        first_at.get_or_insert_with(Instant::now);
+                        got.insert(b.worker_id, b);
+                    } else {
+                        stale += 1;
+                    }
+                }
+                let live = if workers.is_empty() {
+                    run.num_workers
+                } else {
+                    workers.iter().filter(|n| !rt.peer_lost(n)).count().max(1)
+                };
+                if got.len() >= live.min(run.num_workers) {
+                    break;
+                }
+                if first_at.is_some_and(|f| f.elapsed() >= worker_timeout) {
+                    ctx.log(format!(
+                        "update v{version}: {} of {} workers answered within {} ms; training on those",
+                        got.len(),
+                        run.num_workers,
+                        worker_timeout.as_millis()
+                    ));
+                    break;
+                }
+                if rt.stopped() {
+                    return Ok(());
+                }
+                let ev = rt.wait(first_at.map(|f| f + worker_timeout))?;
+                if let Some(n) = peers.restarted(&ev) {
+                    // Its batch (or the reward node's copy) may be lost.
+                    ctx.log(format!(
+                        "{n} restarted: re-issuing v{version} as v{}",
+                        st.version + 1
+                    ));
+                    version = issue(
+                        &mut weights_pub,
+                        &mut w,
+                        &mut st,
+                        ck_on.then_some((&ck, &mut reserved)),
+                        at,
+                    )?;
+                    got.clear();
+                    first_at = None;
+                }
+                peers.check_failed(rt)?;
+                if first_at.is_none() && log_wait.elapsed() > Duration::from_secs(10) {
+                    ctx.log(format!(
+                        "update v{version}: no batch for 10 s, still waiting"
+                    ));
+                    log_wait = Instant::now();
+                }
+            }
+            rt.dropped("transitions/rewarded", batches.rejected());
+            let list: Vec<TransitionBatch> = got.into_values().collect();
+            let ro = match rollout_from_batches(&list, n_states) {
+                Ok(r) => r,
+                Err(e) => {
+                    ctx.log(format!("update v{version}: rejected batches: {e}"));
+                    continue;
+                }
+            };
+            let t_update = Instant::now();
+            split[1] += t_update - t_wait;
+            let m = agent.update(&ro);
+            split[2] += t_update.elapsed();
+            st.phase_steps += ro.len() as u64;
+            st.total_steps += ro.len() as u64;
+            st.updates += 1;
+            window.1 += ro.len() as u64;
+            if window.0.elapsed() > Duration::from_secs(1) {
+                rate = window.1 as f64 / window.0.elapsed().as_secs_f64();
+                window = (Instant::now(), 0);
+            }
+            let mean_ret = if ro.episode_returns.is_empty() {
+                f64::NAN
+            } else {
+                ro.episode_returns.iter().sum::<f64>() / ro.episode_returns.len() as f64
+            };
+            stats_pub.publish(&mut TrainStats {
+                policy_version: version,
+                env_steps: st.total_steps,
+                phase_env_steps: st.phase_steps,
+                phase: phase.name.clone(),
+                transitions: m.transitions as u32,
+                policy_loss: m.policy_loss,
+                value_loss: m.value_loss,
+                entropy: m.entropy,
+                env_steps_per_sec: rate,
+                mean_episode_return: mean_ret,
+                ..Default::default()
+            })?;
+            if ck_on && st.updates.is_multiple_of(node.checkpoint_every) {
+                ck.save(&st, &agent.export_all())?;
+            }
+        }
+        if rt.stopped() {
+            break;
+        }
+        let fin = agent.export_all();
+        if ck_on {
+            ck.save_final(&phase.name, &fin)?;
+        }
+        finals.insert(phase.name.clone(), fin);
+        st.finished.push(phase.name.clone());
+        st.phase_index += 1;
+        st.phase_steps = 0;
+        if ck_on && st.phase_index < run.phases.len() {
+            ck.save(&st, &finals[&phase.name])?;
+        }
+    }
+    if stale > 0 {
+        ctx.log(format!(
+            "dropped {stale} stale batches (other policy versions)"
+        ));
+    }
+    if rt.stopped() {
+        return Ok(());
+    }
+    ctx.log(format!(
+        "done: {} updates, {} env steps",
+        st.updates, st.total_steps
+    ));
+    if st.updates > 0 {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / st.updates as f64;
+        ctx.log(format!(
+            "per update: export+publish weights {:.3} ms (export {:.3}), wait for batches {:.3} ms, update {:.3} ms",
+            ms(split[0]),
+            ms(split[3]),
+            ms(split[1]),
+            ms(split[2])
+        ));
+    }
+    st.version += 1;
+    publish_done(&mut weights_pub, st.version, st.total_steps)?;
+    rt.published(
+        &[
+            ("policy", weights_pub.published()),
+            ("stats", stats_pub.published()),
+        ],
+        true,
+    );
+    if ck_on {
+        st.run_finished = true;
+        if let Some(last) = run.phases.last() {
+            if let Some(p) = finals.get(&last.name) {
+                ck.save(&st, p)?;
+            }
+        }
+    }
+    peers.await_finished(ctx, rt, &mut || {
+        while batches.try_recv()?.is_some() {}
+        while evals.try_recv()?.is_some() {}
+        Ok(())
+    })?;
+    Ok(())
+}
