@@ -35,6 +35,8 @@ type S = ipc_threadsafe::Service;
 type PubSub = ::iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, [u8], ()>;
 type Events = ::iceoryx2::service::port_factory::event::PortFactory<S>;
 type IoxSub = IoxSubscriber<S, [u8], ()>;
+/// A subscriber's wake-up and port, as `wait` holds them.
+type Port = (Weak<Listener<S>>, Weak<IoxSub>);
 
 /// Service limits; identical in every process (iceoryx2 requires opening
 /// with the settings the creator used). `/diagnostics` is shared by every
@@ -121,7 +123,7 @@ pub struct Iceoryx2Transport {
     node: Mutex<Node<S>>,
     /// Every live subscriber's listener (poll set of `wait`) and port (which
     /// `wait` connects to publishers that appeared).
-    listeners: Mutex<Vec<(Weak<Listener<S>>, Weak<IoxSub>)>>,
+    listeners: Mutex<Vec<Port>>,
     waker: Arc<EventFd>,
     closing: Arc<AtomicBool>,
 }
