@@ -306,15 +306,18 @@ macro_rules! primitive {
                 }
                 let b = r.take_aligned($n, n * $n)?;
                 if cfg!(target_endian = "little") {
-                    let mut v: Vec<$t> = vec![<$t>::default(); n];
+                    // Not zeroed first: a 1 MB weights message is copied once.
+                    let mut v: Vec<$t> = Vec::with_capacity(n);
                     // SAFETY: every bit pattern is a valid value of these
-                    // numeric types; the lengths match (n · size bytes).
+                    // numeric types; the copy fills all n · size bytes of
+                    // the reserved capacity before the length is set.
                     unsafe {
                         std::ptr::copy_nonoverlapping(
                             b.as_ptr(),
                             v.as_mut_ptr() as *mut u8,
                             n * $n,
                         );
+                        v.set_len(n);
                     }
                     return Ok(v);
                 }

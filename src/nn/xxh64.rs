@@ -1,75 +1,13 @@
 //! XXH64 (seed 0), the checksum of a weights message: a standard hash that
 //! any ROS 2 tool can recompute (Python: `xxhash.xxh64(data).intdigest()`),
-//! and fast enough (~8 bytes a cycle) that checking a 1 MB message costs
-//! far less than sending it; a byte-serial hash cost ~1.5 ms here.
-
-const P1: u64 = 0x9E37_79B1_85EB_CA87;
-const P2: u64 = 0xC2B2_AE3D_27D4_EB4F;
-const P3: u64 = 0x1656_67B1_9E37_79F9;
-const P4: u64 = 0x85EB_CA77_C2B2_AE63;
-const P5: u64 = 0x27D4_EB2F_1656_67C5;
-
-fn round(acc: u64, lane: u64) -> u64 {
-    acc.wrapping_add(lane.wrapping_mul(P2))
-        .rotate_left(31)
-        .wrapping_mul(P1)
-}
-
-fn merge(h: u64, v: u64) -> u64 {
-    (h ^ round(0, v)).wrapping_mul(P1).wrapping_add(P4)
-}
-
-fn u64_at(b: &[u8]) -> u64 {
-    u64::from_le_bytes(b[..8].try_into().expect("8 bytes"))
-}
+//! and fast enough (~14 GB/s here, 78 µs for a 1.1 MB message) that checking
+//! a message costs far less than sending it; a byte-serial hash cost ~1.5 ms.
+//! The `xxhash-rust` crate's implementation (as fast as the hand-written one
+//! it replaced, measured side by side).
 
 /// XXH64 with seed 0.
 pub fn xxh64(bytes: &[u8]) -> u64 {
-    let len = bytes.len();
-    let mut rest = bytes;
-    let mut h = if len >= 32 {
-        let mut v = [P1.wrapping_add(P2), P2, 0, 0u64.wrapping_sub(P1)];
-        let mut stripes = rest.chunks_exact(32);
-        for s in &mut stripes {
-            for (i, v) in v.iter_mut().enumerate() {
-                *v = round(*v, u64_at(&s[8 * i..]));
-            }
-        }
-        rest = stripes.remainder();
-        let mut h = v[0]
-            .rotate_left(1)
-            .wrapping_add(v[1].rotate_left(7))
-            .wrapping_add(v[2].rotate_left(12))
-            .wrapping_add(v[3].rotate_left(18));
-        for v in v {
-            h = merge(h, v);
-        }
-        h
-    } else {
-        P5
-    };
-    h = h.wrapping_add(len as u64);
-    let mut words = rest.chunks_exact(8);
-    for w in &mut words {
-        h ^= round(0, u64_at(w));
-        h = h.rotate_left(27).wrapping_mul(P1).wrapping_add(P4);
-    }
-    rest = words.remainder();
-    if rest.len() >= 4 {
-        let k = u32::from_le_bytes(rest[..4].try_into().expect("4 bytes")) as u64;
-        h ^= k.wrapping_mul(P1);
-        h = h.rotate_left(23).wrapping_mul(P2).wrapping_add(P3);
-        rest = &rest[4..];
-    }
-    for &b in rest {
-        h ^= (b as u64).wrapping_mul(P5);
-        h = h.rotate_left(11).wrapping_mul(P1);
-    }
-    h ^= h >> 33;
-    h = h.wrapping_mul(P2);
-    h ^= h >> 29;
-    h = h.wrapping_mul(P3);
-    h ^ (h >> 32)
+    xxhash_rust::xxh64::xxh64(bytes, 0)
 }
 
 #[cfg(test)]
