@@ -424,9 +424,17 @@ impl Runtime {
                         .sum(),
                 };
                 match self.peers.insert(name.to_string(), peer) {
-                    None => events.push(PeerEvent::State(name.to_string(), state)),
+                    None => {
+                        tracing::debug!("{}: peer {name} is {}", self.name, state.as_str());
+                        events.push(PeerEvent::State(name.to_string(), state))
+                    }
                     Some(old) => {
                         if old.incarnation != inc {
+                            tracing::info!(
+                                "{}: peer {name} restarted ({})",
+                                self.name,
+                                state.as_str()
+                            );
                             events.push(PeerEvent::Restarted(name.to_string()));
                             events.push(PeerEvent::State(name.to_string(), state));
                         } else if old.state != state {

@@ -225,6 +225,14 @@ impl EvalSchedule {
         steps >= self.next || steps >= total
     }
 
+    /// Continues a phase whose points up to `steps` were evaluated
+    /// already (a restarted learner).
+    pub fn resume(&mut self, phase: &str, steps: u64) {
+        self.phase = Some(phase.to_string());
+        self.next = 0;
+        self.done(steps);
+    }
+
     /// Marks the evaluation at `steps` done.
     pub fn done(&mut self, steps: u64) {
         while self.next <= steps {
@@ -259,5 +267,13 @@ mod tests {
         assert_eq!(due, vec![0, 288, 576, 768, 1056]);
         assert!(s.take("finetune", 0, 500));
         assert!(!s.take("finetune", 96, 500));
+        // A restart that had evaluated through 288 continues at 576.
+        let mut r = EvalSchedule::new(250);
+        r.resume("pretrain", 288);
+        let due: Vec<u64> = (2..12)
+            .map(|k| k * 96)
+            .filter(|&t| r.take("pretrain", t, 1000))
+            .collect();
+        assert_eq!(due, vec![576, 768, 1056]);
     }
 }

@@ -53,6 +53,8 @@ pub(crate) struct Peers {
     peer_timeout: Duration,
     /// Since when each peer has been missing (silent or failed).
     missing_since: BTreeMap<String, Instant>,
+    /// Peers that restarted and have not reported ready since.
+    restarting: std::collections::BTreeSet<String>,
     last_log: Instant,
 }
 
@@ -73,6 +75,7 @@ impl Peers {
             required,
             peer_timeout: Duration::from_millis(ctx.params.node.peer_timeout_ms.max(1)),
             missing_since: BTreeMap::new(),
+            restarting: Default::default(),
             last_log: Instant::now(),
         }
     }
@@ -167,12 +170,23 @@ impl Peers {
         Ok(())
     }
 
-    /// Whether an event means a required peer restarted.
-    pub fn restarted(&self, events: &[PeerEvent]) -> Option<String> {
-        events.iter().find_map(|e| match e {
-            PeerEvent::Restarted(n) if self.required.contains(n) => Some(n.clone()),
-            _ => None,
-        })
+    /// A required peer that restarted and is ready again (what it held may
+    /// have died with it: the current weights must go out again, now that
+    /// it can receive what they cause).
+    pub fn restarted(&mut self, events: &[PeerEvent]) -> Option<String> {
+        let mut back = None;
+        for e in events {
+            match e {
+                PeerEvent::Restarted(n) if self.required.contains(n) => {
+                    self.restarting.insert(n.clone());
+                }
+                PeerEvent::State(n, s) if s.is_up() && self.restarting.remove(n) => {
+                    back = Some(n.clone());
+                }
+                _ => {}
+            }
+        }
+        back
     }
 
     /// After `done`: waits until every required node finished (or is
@@ -252,7 +266,9 @@ pub(crate) fn await_eval(
         let ev = rt.wait(None)?;
         if let Some(n) = peers.restarted(&ev) {
             let v = reissue()?;
-            ctx.log(format!("{n} restarted: re-issued v{version} as v{v}"));
+            ctx.log(format!(
+                "{n} restarted and is ready: re-issued v{version} as v{v}"
+            ));
             version = v;
         }
         peers.check_failed(rt)?;

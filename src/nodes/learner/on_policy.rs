@@ -33,28 +33,35 @@ fn weights_msg(
     w
 }
 
-/// Publishes `w` as a new version.
 /// Versions reserved by one write of the progress file.
 const VERSION_LEASE: u64 = 1024;
 
-/// Publishes `w` as a new version (recording progress where needed).
+/// Publishes `w` as a new version, first recording progress where needed:
+/// at an evaluation point (`evaluated`: its phase steps), in a new phase,
+/// or when the reserved versions run out.
 fn issue(
     pub_: &mut Publisher<PolicyWeights>,
     w: &mut PolicyWeights,
     st: &mut CheckpointState,
-    ck: Option<(&Checkpoints, &mut u64)>,
+    ck: Option<(&Checkpoints, &mut Progress)>,
     evaluated: Option<u64>,
 ) -> Result<u64> {
     st.version += 1;
     w.policy_version = st.version;
-    if let Some((ck, reserved)) = ck {
-        if evaluated.is_some() || st.version >= *reserved {
-            *reserved = st.version + VERSION_LEASE;
-            ck.save_progress(&Progress {
-                version: *reserved,
-                phase_index: st.phase_index,
-                evaluated,
-            })?;
+    if let Some((ck, p)) = ck {
+        let mut write = st.version >= p.version;
+        if p.phase_index != st.phase_index {
+            p.phase_index = st.phase_index;
+            p.evaluated = None;
+            write = true;
+        }
+        if evaluated.is_some() {
+            p.evaluated = evaluated;
+            write = true;
+        }
+        if write {
+            p.version = st.version + VERSION_LEASE;
+            ck.save_progress(p)?;
         }
     }
     pub_.publish(w)?;
@@ -81,7 +88,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut finals: HashMap<String, Params> = HashMap::new();
     let mut resume: Option<Params> = None;
     let mut evaluated: Option<u64> = None;
-    let mut reserved = 0u64;
+    let mut reserved = Progress::default();
     if ck_on {
         if let Some((s, current, f)) = ck.load()? {
             if s.params != st.params {
@@ -102,10 +109,14 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             // evaluation points passed after it repeated.
             if let Some(p) = ck.progress() {
                 st.version = st.version.max(p.version);
-                reserved = st.version;
                 if p.phase_index == st.phase_index {
                     evaluated = p.evaluated;
                 }
+                // The next publication reserves versions anew.
+                reserved = Progress {
+                    version: st.version,
+                    ..p
+                };
             }
         }
     }
@@ -149,7 +160,8 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         ));
         let mut schedule = EvalSchedule::new(run.eval_every);
         if let Some(e) = evaluated.take() {
-            schedule.done(e);
+            // The points up to `e` were evaluated before the restart.
+            schedule.resume(&phase.name, e);
         }
         let mut window = (Instant::now(), 0u64);
         let mut rate = 0.0;
