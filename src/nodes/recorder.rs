@@ -104,7 +104,9 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     ));
     let policy = topics.policy().name;
     let run_filter = Filter::run(&run.run_id);
-    // Received per (relative topic, publisher), to drain exactly.
+    // The last sequence number (+ 1) received per (relative topic,
+    // publisher): drained once it is the last the publisher announced
+    // (also after a restart of either side).
     let mut received: BTreeMap<(String, String), u64> = BTreeMap::new();
     let mut other_runs = 0u64;
     let mut weights_seen = 0u64;
@@ -161,7 +163,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                             }
                             publish_time = h.stamp.nanos();
                             let rel = topics.relative(name).to_string();
-                            *received.entry((rel, h.publisher.clone())).or_default() += 1;
+                            received.insert((rel, h.publisher.clone()), h.seq + 1);
                             if is_policy {
                                 weights_kept += 1;
                                 if WeightsHead::peek(&data).is_some_and(|w| w.phase == DONE) {
@@ -207,8 +209,8 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     Ok(())
 }
 
-/// Every other node has announced its final counts (or is gone), and every
-/// counted stream message it published has been recorded.
+/// Every other node has announced its final counts (or is gone), and the
+/// last counted stream message it published has been recorded.
 fn drained(ctx: &NodeCtx, rt: &Runtime, received: &BTreeMap<(String, String), u64>) -> bool {
     let mut names = ctx.nodes_of(&NodeKind::ALL);
     if names.is_empty() {

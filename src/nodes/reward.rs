@@ -132,7 +132,9 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
 
     // Running episode returns per (worker, env), reset with the phase.
     let mut running: HashMap<u32, (String, Vec<f64>)> = HashMap::new();
-    // Batches received per env node (to drain exactly what they sent).
+    // The last sequence number received from each env node: drained once
+    // it is the last one the node says it published (counts would not do:
+    // after a restart of this node, what died with it was never received).
     let mut from: BTreeMap<String, u64> = BTreeMap::new();
     let mut done = false;
     loop {
@@ -153,7 +155,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.wait(None)?;
             continue;
         };
-        *from.entry(b.header.publisher.clone()).or_default() += 1;
+        from.insert(b.header.publisher.clone(), b.header.seq + 1);
         if rt.state() == NodeState::Ready {
             rt.set_state(NodeState::Running, "");
         }
@@ -203,7 +205,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
 }
 
 /// After `done`: every env node (of the graph, or heard of) has finished
-/// and everything it published was received, or it is gone.
+/// and its last message was received (`from`: last sequence number + 1),
+/// or it is gone.
 fn drained(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> bool {
     let mut envs = ctx.nodes_of(&[NodeKind::Env]);
     if envs.is_empty() {

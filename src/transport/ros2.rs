@@ -179,7 +179,7 @@ impl Reactor {
 /// participants' status events (per-endpoint status channels hold only 4
 /// events and drop the rest).
 struct Matches {
-    listeners: [rustdds::DomainParticipantStatusListener; 2],
+    listener: rustdds::DomainParticipantStatusListener,
     by_local: Mutex<BTreeMap<GUID, BTreeSet<GUID>>>,
 }
 
@@ -188,44 +188,44 @@ impl Matches {
         let Ok(mut m) = self.by_local.lock() else {
             return 0;
         };
-        for l in &self.listeners {
-            while let Some(ev) = l.try_recv_status() {
-                match ev {
-                    DomainParticipantStatusEvent::RemoteReaderMatched {
-                        local_writer: a,
-                        remote_reader: b,
-                    }
-                    | DomainParticipantStatusEvent::RemoteWriterMatched {
-                        local_reader: a,
-                        remote_writer: b,
-                    } => {
-                        m.entry(a).or_default().insert(b);
-                    }
-                    DomainParticipantStatusEvent::ReaderLost { guid, .. }
-                    | DomainParticipantStatusEvent::WriterLost { guid, .. } => {
-                        for set in m.values_mut() {
-                            set.remove(&guid);
-                        }
-                    }
-                    DomainParticipantStatusEvent::ParticipantLost { id, .. } => {
-                        for set in m.values_mut() {
-                            set.retain(|g| g.prefix != id);
-                        }
-                    }
-                    _ => {}
+        while let Some(ev) = self.listener.try_recv_status() {
+            match ev {
+                DomainParticipantStatusEvent::RemoteReaderMatched {
+                    local_writer: a,
+                    remote_reader: b,
                 }
+                | DomainParticipantStatusEvent::RemoteWriterMatched {
+                    local_reader: a,
+                    remote_writer: b,
+                } => {
+                    m.entry(a).or_default().insert(b);
+                }
+                DomainParticipantStatusEvent::ReaderLost { guid, .. }
+                | DomainParticipantStatusEvent::WriterLost { guid, .. } => {
+                    for set in m.values_mut() {
+                        set.remove(&guid);
+                    }
+                }
+                DomainParticipantStatusEvent::ParticipantLost { id, .. } => {
+                    for set in m.values_mut() {
+                        set.retain(|g| g.prefix != id);
+                    }
+                }
+                _ => {}
             }
         }
         m.get(&local).map_or(0, |s| s.len())
     }
 }
 
-/// Writers and readers live on two participants: RustDDS does not match
-/// endpoints within one participant, and nodes of one process (and the
-/// launcher watching them) must hear each other.
+/// One DDS participant per transport (per node process). RustDDS does not
+/// match endpoints within one participant, so a transport does not hear its
+/// own publications (no node needs to). One participant, not two: with
+/// `localhost_only`, same-host discovery probes 12 well-known participant
+/// slots per domain, so every participant counts (a run of 5 nodes and a
+/// launcher takes 6).
 pub struct Ros2Transport {
     dp: DomainParticipant,
-    dp_readers: DomainParticipant,
     publisher: rustdds::Publisher,
     subscriber: rustdds::Subscriber,
     reactor: Arc<Reactor>,
@@ -291,12 +291,11 @@ impl Ros2Transport {
             b.build().map_err(|e| err("participant", e))
         };
         let dp = participant()?;
-        let dp_readers = participant()?;
         let base = QosPolicyBuilder::new().build();
         let publisher = dp
             .create_publisher(&base)
             .map_err(|e| err("publisher", e))?;
-        let subscriber = dp_readers
+        let subscriber = dp
             .create_subscriber(&base)
             .map_err(|e| err("subscriber", e))?;
         // The graph announcement is a courtesy; transport works without it.
@@ -313,13 +312,12 @@ impl Ros2Transport {
                 .ok()
             });
         let matches = Arc::new(Matches {
-            listeners: [dp.status_listener(), dp_readers.status_listener()],
+            listener: dp.status_listener(),
             by_local: Mutex::new(BTreeMap::new()),
         });
         Ok(Ros2Transport {
             matches,
             dp,
-            dp_readers,
             publisher,
             subscriber,
             reactor: Arc::new(Reactor::new()?),
@@ -328,15 +326,15 @@ impl Ros2Transport {
         })
     }
 
-    fn dds_topic(&self, topic: &Topic, readers: bool) -> Result<rustdds::Topic, TransportError> {
-        let dp = if readers { &self.dp_readers } else { &self.dp };
-        dp.create_topic(
-            format!("rt{}", topic.name),
-            dds_type(&topic.ros_type),
-            &qos(topic),
-            TopicKind::NoKey,
-        )
-        .map_err(|e| err(&topic.name, e))
+    fn dds_topic(&self, topic: &Topic) -> Result<rustdds::Topic, TransportError> {
+        self.dp
+            .create_topic(
+                format!("rt{}", topic.name),
+                dds_type(&topic.ros_type),
+                &qos(topic),
+                TopicKind::NoKey,
+            )
+            .map_err(|e| err(&topic.name, e))
     }
 }
 
@@ -444,7 +442,7 @@ impl Transport for Ros2Transport {
     }
 
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError> {
-        let t = self.dds_topic(topic, false)?;
+        let t = self.dds_topic(topic)?;
         let writer = self
             .publisher
             .create_datawriter_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
@@ -458,7 +456,7 @@ impl Transport for Ros2Transport {
     }
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
-        let t = self.dds_topic(topic, true)?;
+        let t = self.dds_topic(topic)?;
         let mut reader = self
             .subscriber
             .create_simple_datareader_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))

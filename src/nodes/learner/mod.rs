@@ -53,8 +53,10 @@ pub(crate) struct Peers {
     peer_timeout: Duration,
     /// Since when each peer has been missing (silent or failed).
     missing_since: BTreeMap<String, Instant>,
-    /// Peers that restarted and have not reported ready since.
+    /// Reward nodes that restarted and have not been re-sent the weights.
     restarting: std::collections::BTreeSet<String>,
+    /// The graph's reward nodes (empty: any peer of kind reward).
+    reward_nodes: Vec<String>,
     last_log: Instant,
 }
 
@@ -76,6 +78,7 @@ impl Peers {
             peer_timeout: Duration::from_millis(ctx.params.node.peer_timeout_ms.max(1)),
             missing_since: BTreeMap::new(),
             restarting: Default::default(),
+            reward_nodes: ctx.nodes_of(&[NodeKind::Reward]),
             last_log: Instant::now(),
         }
     }
@@ -170,23 +173,37 @@ impl Peers {
         Ok(())
     }
 
-    /// A required peer that restarted and is ready again (what it held may
-    /// have died with it: the current weights must go out again, now that
-    /// it can receive what they cause).
-    pub fn restarted(&mut self, events: &[PeerEvent]) -> Option<String> {
-        let mut back = None;
+    /// Notes restarts of reward nodes (events of other peers are ignored).
+    pub fn note(&mut self, events: &[PeerEvent]) {
         for e in events {
-            match e {
-                PeerEvent::Restarted(n) if self.required.contains(n) => {
+            if let PeerEvent::Restarted(n) = e {
+                if self.reward_nodes.contains(n) || self.reward_nodes.is_empty() {
                     self.restarting.insert(n.clone());
                 }
-                PeerEvent::State(n, s) if s.is_up() && self.restarting.remove(n) => {
-                    back = Some(n.clone());
-                }
-                _ => {}
             }
         }
-        back
+    }
+
+    /// A reward node that restarted and is ready again: a raw batch sent to
+    /// it may have died with it, so the current weights must go out again
+    /// (as a new version), now that it can forward what they cause. Other
+    /// restarts need nothing: a new env or evaluator receives the latched
+    /// weights as it starts, and acts on them once.
+    pub fn reward_restarted(&mut self, rt: &Runtime, events: &[PeerEvent]) -> Option<String> {
+        self.note(events);
+        let back = self
+            .restarting
+            .iter()
+            .find(|n| {
+                rt.peer_is(n, NodeState::Ready)
+                    && rt
+                        .peers
+                        .get(*n)
+                        .is_some_and(|p| p.kind == Some(NodeKind::Reward))
+            })
+            .cloned()?;
+        self.restarting.remove(&back);
+        Some(back)
     }
 
     /// After `done`: waits until every required node finished (or is
@@ -243,34 +260,28 @@ pub(crate) fn publish_done(
     Ok(())
 }
 
-/// Waits for the evaluator's result of `version`, re-issuing `w` when a
-/// required node restarts meanwhile. Returns the version finally evaluated.
+/// Waits for the evaluator's result of `version`. A restarted evaluator
+/// needs nothing re-sent: the weights are latched, so it receives them (with
+/// `evaluate` set) as it starts. Returns `false` if stopped first.
 pub(crate) fn await_eval(
-    ctx: &NodeCtx,
     rt: &mut Runtime,
     peers: &mut Peers,
     evals: &mut Subscriber<EvalResult>,
-    mut reissue: impl FnMut() -> Result<u64>,
-    mut version: u64,
-) -> Result<Option<u64>> {
+    version: u64,
+) -> Result<bool> {
     loop {
         while let Some(e) = evals.try_recv()? {
             if e.policy_version == version {
-                return Ok(Some(version));
+                return Ok(true);
             }
         }
         rt.dropped("eval", evals.rejected());
         if rt.stopped() {
-            return Ok(None);
+            return Ok(false);
         }
         let ev = rt.wait(None)?;
-        if let Some(n) = peers.restarted(&ev) {
-            let v = reissue()?;
-            ctx.log(format!(
-                "{n} restarted and is ready: re-issued v{version} as v{v}"
-            ));
-            version = v;
-        }
+        // Restarts are noted (a reward node's matters to the next update).
+        peers.note(&ev);
         peers.check_failed(rt)?;
     }
 }

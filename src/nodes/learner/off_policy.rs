@@ -84,14 +84,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             w.evaluate = schedule.take(&phase.name, steps, phase.steps);
             weights_pub.publish(&mut w)?;
             if w.evaluate && peers.evaluated {
-                let first = w.policy_version;
-                let reissue = || {
-                    version += 1;
-                    w.policy_version = version;
-                    weights_pub.publish(&mut w)?;
-                    Ok(version)
-                };
-                if await_eval(ctx, rt, &mut peers, &mut evals, reissue, first)?.is_none() {
+                if !await_eval(rt, &mut peers, &mut evals, w.policy_version)? {
                     return Ok(());
                 }
             }

@@ -180,18 +180,8 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             )?;
             // At an evaluation point: the evaluator's result of this version.
             if w.evaluate && peers.evaluated {
-                let reissue = || {
-                    issue(
-                        &mut weights_pub,
-                        &mut w,
-                        &mut st,
-                        ck_on.then_some((&ck, &mut reserved)),
-                        at,
-                    )
-                };
-                match await_eval(ctx, rt, &mut peers, &mut evals, reissue, version)? {
-                    Some(v) => version = v,
-                    None => return Ok(()),
+                if !await_eval(rt, &mut peers, &mut evals, version)? {
+                    return Ok(());
                 }
             }
             if st.phase_steps >= phase.steps || rt.stopped() {
@@ -232,18 +222,20 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     return Ok(());
                 }
                 let ev = rt.wait(first_at.map(|f| f + worker_timeout))?;
-                if let Some(n) = peers.restarted(&ev) {
-                    // Its batch (or the reward node's copy) may be lost.
+                if let Some(n) = peers.reward_restarted(rt, &ev) {
+                    // A batch it held may have died with it. The evaluation
+                    // of these weights is done: the copy asks for none.
                     ctx.log(format!(
-                        "{n} restarted: re-issuing v{version} as v{}",
+                        "{n} restarted and is ready: re-issuing v{version} as v{}",
                         st.version + 1
                     ));
+                    w.evaluate = false;
                     version = issue(
                         &mut weights_pub,
                         &mut w,
                         &mut st,
                         ck_on.then_some((&ck, &mut reserved)),
-                        at,
+                        None,
                     )?;
                     got.clear();
                     first_at = None;
