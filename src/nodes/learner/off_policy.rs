@@ -83,10 +83,11 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             w.phase = phase.name.clone();
             w.evaluate = schedule.take(&phase.name, steps, phase.steps);
             weights_pub.publish(&mut w)?;
-            if w.evaluate && peers.evaluated {
-                if !await_eval(rt, &mut peers, &mut evals, w.policy_version)? {
-                    return Ok(());
-                }
+            if w.evaluate
+                && peers.evaluated
+                && !await_eval(rt, &mut peers, &mut evals, w.policy_version)?
+            {
+                return Ok(());
             }
             if steps >= phase.steps || rt.stopped() {
                 break;

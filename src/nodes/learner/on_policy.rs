@@ -179,10 +179,8 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 at,
             )?;
             // At an evaluation point: the evaluator's result of this version.
-            if w.evaluate && peers.evaluated {
-                if !await_eval(rt, &mut peers, &mut evals, version)? {
-                    return Ok(());
-                }
+            if w.evaluate && peers.evaluated && !await_eval(rt, &mut peers, &mut evals, version)? {
+                return Ok(());
             }
             if st.phase_steps >= phase.steps || rt.stopped() {
                 break;
