@@ -281,10 +281,17 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
         p.publish(&mut w).unwrap();
         std::thread::sleep(Duration::from_millis(100));
     };
-    // Wrong checksum, wrong shapes, truncated bytes, garbage.
+    // Wrong checksum, wrong shapes, non-finite values (with a checksum that
+    // matches them), truncated bytes, garbage.
     let mut bad = good.clone();
     bad.checksum ^= 1;
     send(&bad, 1, &mut weights);
+    for v in [f32::NAN, f32::INFINITY] {
+        let mut bad = good.clone();
+        bad.data[7] = v;
+        bad.checksum = empower::nn::Params::checksum_of(&bad.data);
+        send(&bad, 1, &mut weights);
+    }
     let mut bad = good.clone();
     bad.shapes[0].rows += 1;
     send(&bad, 2, &mut weights);

@@ -412,24 +412,43 @@ impl PolicyWeights {
     }
 
     fn check(&self) -> Result<(), String> {
-        let shapes = self.shape_list();
-        if shapes.len() != self.data.len() {
-            return Err(format!(
-                "PolicyWeights v{}: shapes {shapes} need {} values, data has {}",
-                self.policy_version,
-                shapes.len(),
-                self.data.len()
-            ));
-        }
-        let sum = crate::nn::Params::checksum_of(&self.data);
-        if sum != self.checksum {
-            return Err(format!(
-                "PolicyWeights v{}: checksum {:#018x} does not match the data ({sum:#018x})",
-                self.policy_version, self.checksum,
-            ));
-        }
-        Ok(())
+        check_weights(
+            self.policy_version,
+            &self.shape_list(),
+            &self.data,
+            self.checksum,
+        )
     }
+}
+
+/// What a receiver checks before it acts on weights: the data fits the
+/// layer shapes, matches its checksum, and every value is finite.
+fn check_weights(
+    version: u64,
+    shapes: &crate::nn::Shapes,
+    data: &[f32],
+    checksum: u64,
+) -> Result<(), String> {
+    if shapes.len() != data.len() {
+        return Err(format!(
+            "PolicyWeights v{version}: shapes {shapes} need {} values, data has {}",
+            shapes.len(),
+            data.len()
+        ));
+    }
+    let sum = crate::nn::Params::checksum_of(data);
+    if sum != checksum {
+        return Err(format!(
+            "PolicyWeights v{version}: checksum {checksum:#018x} does not match the data ({sum:#018x})"
+        ));
+    }
+    let bad = data.iter().filter(|x| !x.is_finite()).count();
+    if bad > 0 {
+        return Err(format!(
+            "PolicyWeights v{version}: {bad} values are not finite (NaN or ±inf)"
+        ));
+    }
+    Ok(())
 }
 
 /// Every message type: (ROS type, schema text) for recorders and `bag`.
@@ -529,21 +548,7 @@ impl<'a> WeightsView<'a> {
                 .map(|s| (s.rows as usize, s.cols as usize))
                 .collect(),
         );
-        if shapes.len() != self.data.len() {
-            return Err(format!(
-                "PolicyWeights v{}: shapes {shapes} need {} values, data has {}",
-                self.head.policy_version,
-                shapes.len(),
-                self.data.len()
-            ));
-        }
-        let sum = crate::nn::Params::checksum_of(&self.data);
-        if sum != self.checksum {
-            return Err(format!(
-                "PolicyWeights v{}: checksum {:#018x} does not match the data ({sum:#018x})",
-                self.head.policy_version, self.checksum,
-            ));
-        }
+        check_weights(self.head.policy_version, &shapes, &self.data, self.checksum)?;
         Ok(crate::nn::Params {
             shapes,
             data: self.data.to_vec(),

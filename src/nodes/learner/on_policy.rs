@@ -19,18 +19,28 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// The weights message of one update (kept: it may have to be re-issued).
+/// Weights that diverged to NaN or infinity fail the run here, clearly,
+/// rather than being rejected by every receiver.
 fn weights_msg(
     agent: &dyn OnPolicy,
     run: &crate::nodes::params::RunParams,
     phase: &Phase,
     st: &CheckpointState,
-) -> PolicyWeights {
+) -> Result<PolicyWeights> {
     let mut w = PolicyWeights::from_owned_params(agent.export_policy());
+    if let Some(i) = w.data.iter().position(|x| !x.is_finite()) {
+        bail!(
+            "phase {}: the policy's weights diverged at {} env steps (value {i} is {})",
+            phase.name,
+            st.total_steps,
+            w.data[i]
+        );
+    }
     w.env_steps = st.total_steps;
     w.phase_env_steps = st.phase_steps;
     w.algorithm = format!("{:?}", run.algorithm);
     w.phase = phase.name.clone();
-    w
+    Ok(w)
 }
 
 /// Versions reserved by one write of the progress file.
@@ -167,7 +177,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let mut rate = 0.0;
         loop {
             let t_pub = Instant::now();
-            let mut w = weights_msg(agent.as_ref(), run, phase, &st);
+            let mut w = weights_msg(agent.as_ref(), run, phase, &st)?;
             split[3] += t_pub.elapsed();
             w.evaluate = schedule.take(&phase.name, st.phase_steps, phase.steps);
             let at = w.evaluate.then_some(st.phase_steps);
