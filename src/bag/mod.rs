@@ -5,6 +5,10 @@
 //! seconds, so a killed recorder leaves a file readable up to its last
 //! complete chunk; the reader reports where such a file ends.
 
+pub mod reader;
+
+pub use reader::BagReader;
+
 use crate::transport::topics::Topic;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -220,37 +224,13 @@ pub struct BagMessage {
 }
 
 /// Every readable message; `Some(reason)` if the file ends early (a
-/// killed recorder): the messages before that point are all returned.
+/// killed recorder) or is damaged: the messages before that point are all
+/// returned. Reads as a stream ([`BagReader`]); the whole result is in
+/// memory, so tools that only count use the reader directly.
 pub fn read_bag(path: &Path) -> Result<(Vec<BagMessage>, Option<String>), BagError> {
-    let p = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| io_err(&p, e))?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| BagError::Format {
-        path: p.clone(),
-        message: e.to_string(),
-    })?;
-    let mut out = Vec::new();
-    let mut truncated = None;
-    for m in stream {
-        match m {
-            Ok(m) => out.push(BagMessage {
-                topic: m.channel.topic.clone(),
-                ros_type: m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default(),
-                log_time: m.log_time,
-                publish_time: m.publish_time,
-                data: m.data.into_owned(),
-            }),
-            Err(e) => {
-                truncated = Some(e.to_string());
-                break;
-            }
-        }
-    }
-    Ok((out, truncated))
+    let mut r = BagReader::open(path)?;
+    let out: Vec<BagMessage> = r.by_ref().collect();
+    Ok((out, r.stopped.take()))
 }
 
 pub use crate::transport::typed::peek_header;

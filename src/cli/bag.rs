@@ -28,6 +28,12 @@ pub struct BagArgs {
     /// play: DDS domain (ros2; always localhost-only).
     #[arg(long, default_value_t = 0)]
     pub domain_id: u16,
+    /// play: seconds the publishers stay after the last message. A
+    /// subscriber loses what it has not taken when its publisher goes
+    /// (iceoryx2 and DDS alike), and neither tells a publisher what its
+    /// subscribers took.
+    #[arg(long, default_value_t = 1.0)]
+    pub linger: f64,
 }
 
 pub fn run(a: BagArgs) -> Result<()> {
@@ -192,5 +198,8 @@ fn play(a: &BagArgs, msgs: &[empower::bag::BagMessage]) -> Result<()> {
         began.elapsed().as_secs_f64(),
         t.name()
     );
+    if a.linger > 0.0 && a.linger.is_finite() {
+        std::thread::sleep(Duration::from_secs_f64(a.linger));
+    }
     Ok(())
 }

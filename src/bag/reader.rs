@@ -1,0 +1,170 @@
+//! Streaming MCAP reading: messages one at a time, in file order, from a
+//! file read in pieces (bounded memory: the largest chunk, not the file).
+//!
+//! Nothing in a file is trusted before it is checked: a chunk is buffered
+//! and its CRC validated before any of its messages is yielded, and no
+//! record (compressed or decompressed) may be longer than
+//! [`record_limit`] — a damaged length field is an error, not a giant
+//! allocation. A file that ends early or is damaged yields everything before
+//! the damage, then reports where reading stopped.
+
+use super::{BagError, BagMessage};
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::Read;
+use std::path::Path;
+
+/// The longest record accepted, for a file of `file_len` bytes: our writer
+/// makes 4 MB chunks; zstd rarely compresses them more than 64×.
+pub fn record_limit(file_len: u64) -> usize {
+    (file_len.saturating_mul(64)).clamp(64 << 20, 1 << 30) as usize
+}
+
+/// Reads a bag's messages in order.
+pub struct BagReader {
+    file: File,
+    path: String,
+    reader: LinearReader,
+    schemas: HashMap<u16, String>,
+    channels: HashMap<u16, (String, String)>,
+    /// Why reading stopped early, once it did.
+    pub stopped: Option<String>,
+    /// Bytes fed to the parser so far.
+    pub offset: u64,
+    /// Messages on channels that were never declared.
+    pub orphans: u64,
+    finished: bool,
+}
+
+impl BagReader {
+    /// Opens `path`; an error if it is not an MCAP file.
+    pub fn open(path: &Path) -> Result<BagReader, BagError> {
+        let p = path.display().to_string();
+        let io = |e: std::io::Error| BagError::Io {
+            path: p.clone(),
+            message: e.to_string(),
+        };
+        let mut file = File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        let mut magic = [0u8; 8];
+        let n = file.read(&mut magic).map_err(io)?;
+        if n < 8 || magic != *mcap::MAGIC {
+            return Err(BagError::Format {
+                path: p,
+                message: "does not start with the MCAP magic bytes".into(),
+            });
+        }
+        let reader = LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_skip_start_magic(true)
+                .with_prevalidate_chunk_crcs(true)
+                .with_record_length_limit(record_limit(len)),
+        );
+        Ok(BagReader {
+            file,
+            path: p,
+            reader,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            stopped: None,
+            offset: 8,
+            orphans: 0,
+            finished: false,
+        })
+    }
+
+    /// The bag's path (for messages).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    fn stop(&mut self, why: String) -> Option<BagMessage> {
+        self.stopped = Some(format!(
+            "{}: reading stopped near byte {}: {why}",
+            self.path, self.offset
+        ));
+        self.finished = true;
+        None
+    }
+
+    /// The next message, or `None` at the end (see [`Self::stopped`]).
+    pub fn next_message(&mut self) -> Option<BagMessage> {
+        if self.finished {
+            return None;
+        }
+        loop {
+            let event = match self.reader.next_event() {
+                None => {
+                    self.finished = true;
+                    return None;
+                }
+                Some(Err(e)) => return self.stop(e.to_string()),
+                Some(Ok(e)) => e,
+            };
+            match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = self.reader.insert(need.clamp(1, 1 << 20));
+                    match self.file.read(buf) {
+                        Ok(0) => {
+                            self.reader.notify_read(0);
+                            // A file that ends without its footer (a killed
+                            // recorder): everything so far was yielded.
+                            return self.stop("the file ends early (no footer)".into());
+                        }
+                        Ok(n) => {
+                            self.offset += n as u64;
+                            self.reader.notify_read(n);
+                        }
+                        Err(e) => {
+                            self.reader.notify_read(0);
+                            return self.stop(e.to_string());
+                        }
+                    }
+                }
+                LinearReadEvent::Record { data, opcode } => {
+                    let record = match mcap::parse_record(opcode, data) {
+                        Ok(r) => r,
+                        Err(e) => return self.stop(format!("a damaged record: {e}")),
+                    };
+                    match record {
+                        Record::Schema { header, .. } => {
+                            self.schemas.insert(header.id, header.name);
+                        }
+                        Record::Channel(c) => {
+                            let ty = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                            self.channels.insert(c.id, (c.topic, ty));
+                        }
+                        Record::Message { header, data } => {
+                            let Some((topic, ros_type)) = self.channels.get(&header.channel_id)
+                            else {
+                                self.orphans += 1;
+                                continue;
+                            };
+                            return Some(BagMessage {
+                                topic: topic.clone(),
+                                ros_type: ros_type.clone(),
+                                log_time: header.log_time,
+                                publish_time: header.publish_time,
+                                data: data.into_owned(),
+                            });
+                        }
+                        Record::Footer(_) => {
+                            self.finished = true;
+                            return None;
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Iterator for BagReader {
+    type Item = BagMessage;
+    fn next(&mut self) -> Option<BagMessage> {
+        self.next_message()
+    }
+}
