@@ -9,7 +9,6 @@
 //! the damage, then reports where reading stopped.
 
 use super::{BagError, BagMessage};
-use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::HashMap;
 use std::fs::File;
@@ -123,43 +122,104 @@ impl BagReader {
                         }
                     }
                 }
-                LinearReadEvent::Record { data, opcode } => {
-                    let record = match mcap::parse_record(opcode, data) {
-                        Ok(r) => r,
-                        Err(e) => return self.stop(format!("a damaged record: {e}")),
-                    };
-                    match record {
-                        Record::Schema { header, .. } => {
-                            self.schemas.insert(header.id, header.name);
+                LinearReadEvent::Record { data, opcode } => match opcode {
+                    // The three records a reader of messages needs, parsed
+                    // here: the mcap crate's parser reserves whatever a
+                    // string's length field says before checking it.
+                    OP_SCHEMA => match parse_schema(data) {
+                        Some((id, name)) => {
+                            self.schemas.insert(id, name);
                         }
-                        Record::Channel(c) => {
-                            let ty = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                            self.channels.insert(c.id, (c.topic, ty));
+                        None => return self.stop("a damaged schema record".into()),
+                    },
+                    OP_CHANNEL => match parse_channel(data) {
+                        Some((id, schema, topic)) => {
+                            let ty = self.schemas.get(&schema).cloned().unwrap_or_default();
+                            self.channels.insert(id, (topic, ty));
                         }
-                        Record::Message { header, data } => {
-                            let Some((topic, ros_type)) = self.channels.get(&header.channel_id)
-                            else {
-                                self.orphans += 1;
-                                continue;
-                            };
-                            return Some(BagMessage {
-                                topic: topic.clone(),
-                                ros_type: ros_type.clone(),
-                                log_time: header.log_time,
-                                publish_time: header.publish_time,
-                                data: data.into_owned(),
-                            });
-                        }
-                        Record::Footer(_) => {
-                            self.finished = true;
-                            return None;
-                        }
-                        _ => {}
+                        None => return self.stop("a damaged channel record".into()),
+                    },
+                    OP_MESSAGE => {
+                        let Some((channel, log_time, publish_time, body)) = parse_message(data)
+                        else {
+                            return self.stop("a damaged message record".into());
+                        };
+                        let Some((topic, ros_type)) = self.channels.get(&channel) else {
+                            self.orphans += 1;
+                            continue;
+                        };
+                        return Some(BagMessage {
+                            topic: topic.clone(),
+                            ros_type: ros_type.clone(),
+                            log_time,
+                            publish_time,
+                            data: body.to_vec(),
+                        });
                     }
-                }
+                    OP_FOOTER => {
+                        self.finished = true;
+                        return None;
+                    }
+                    _ => {}
+                },
             }
         }
     }
+}
+
+const OP_FOOTER: u8 = 0x02;
+const OP_SCHEMA: u8 = 0x03;
+const OP_CHANNEL: u8 = 0x04;
+const OP_MESSAGE: u8 = 0x05;
+
+/// Little-endian fields of one record body, every length checked against
+/// what is left.
+struct Fields<'a>(&'a [u8]);
+
+impl<'a> Fields<'a> {
+    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        if n > self.0.len() {
+            return None;
+        }
+        let (a, b) = self.0.split_at(n);
+        self.0 = b;
+        Some(a)
+    }
+    fn u16(&mut self) -> Option<u16> {
+        Some(u16::from_le_bytes(self.take(2)?.try_into().ok()?))
+    }
+    fn u32(&mut self) -> Option<u32> {
+        Some(u32::from_le_bytes(self.take(4)?.try_into().ok()?))
+    }
+    fn u64(&mut self) -> Option<u64> {
+        Some(u64::from_le_bytes(self.take(8)?.try_into().ok()?))
+    }
+    fn string(&mut self) -> Option<String> {
+        let n = self.u32()? as usize;
+        String::from_utf8(self.take(n)?.to_vec()).ok()
+    }
+}
+
+/// Schema: id, name (and encoding, data, which we do not need).
+fn parse_schema(b: &[u8]) -> Option<(u16, String)> {
+    let mut f = Fields(b);
+    Some((f.u16()?, f.string()?))
+}
+
+/// Channel: id, schema id, topic (then encoding and metadata).
+fn parse_channel(b: &[u8]) -> Option<(u16, u16, String)> {
+    let mut f = Fields(b);
+    Some((f.u16()?, f.u16()?, f.string()?))
+}
+
+/// Message: channel, sequence, log time, publish time, then the data.
+fn parse_message(b: &[u8]) -> Option<(u16, u64, u64, &[u8])> {
+    let mut f = Fields(b);
+    let channel = f.u16()?;
+    let _sequence = f.u32()?;
+    let log_time = f.u64()?;
+    let publish_time = f.u64()?;
+    Some((channel, log_time, publish_time, f.0))
 }
 
 impl Iterator for BagReader {
