@@ -262,10 +262,24 @@ pub fn info(messages: &[BagMessage]) -> (Vec<TopicInfo>, f64) {
         e.bytes += m.data.len() as u64;
         t0 = t0.min(m.log_time);
         t1 = t1.max(m.log_time);
-        if let Some(h) = peek_header(&m.data) {
-            seqs.entry((m.topic.clone(), h.publisher))
-                .or_default()
-                .push(h.seq);
+        // Only our messages carry a run header with sequence numbers; the
+        // statuses name their node instead.
+        if m.ros_type.starts_with(crate::msgs::PACKAGE) {
+            if let Some(h) = peek_header(&m.data) {
+                seqs.entry((m.topic.clone(), h.publisher))
+                    .or_default()
+                    .push(h.seq);
+            }
+        } else if m.ros_type == <crate::msgs::DiagnosticArray as crate::msgs::Message>::ros_type() {
+            if let Ok(a) = <crate::msgs::DiagnosticArray as crate::msgs::Message>::decode(&m.data) {
+                for st in a.status {
+                    if let Some(n) = st.get("node") {
+                        if !e.publishers.iter().any(|p| p == n) {
+                            e.publishers.push(n.to_string());
+                        }
+                    }
+                }
+            }
         }
     }
     for ((topic, publisher), mut s) in seqs {
