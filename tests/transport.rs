@@ -421,6 +421,32 @@ pub fn isolation(t: Pair, ns: &str) {
     assert_eq!(sub.received, 1);
 }
 
+/// A node hears its own process's publications, as any other's: a stream
+/// and a latched topic, published and subscribed on one transport.
+pub fn own_process(t: Pair, ns: &str) {
+    let tp = topic(ns, "own_stream", Qos::STREAM);
+    let mut sub = t.0.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    matched(publ.as_mut(), 1);
+    connected(sub.as_mut(), 1);
+    for i in 0u32..20 {
+        publ.publish(&cdr(&i.to_le_bytes())).unwrap();
+    }
+    for i in 0u32..20 {
+        let m = sub.recv_timeout(WAIT).unwrap().expect("own message");
+        assert_eq!(m, cdr(&i.to_le_bytes()));
+    }
+    let tl = topic(ns, "own_latched", Qos::LATCHED);
+    let mut lp = t.0.publisher(&tl).unwrap();
+    lp.publish(&cdr(&[5u8; 8])).unwrap();
+    let mut late = t.0.subscriber(&tl).unwrap();
+    let m = late
+        .recv_timeout(WAIT)
+        .unwrap()
+        .expect("latched own message");
+    assert_eq!(m, cdr(&[5u8; 8]));
+}
+
 macro_rules! conformance {
     ($backend:ident, $make:expr, [$($case:ident),* $(,)?]) => {
         mod $backend {
@@ -480,6 +506,7 @@ const CASES: &[&str] = &[
     "backpressure",
     "typed_messages_and_bad_input",
     "isolation",
+    "own_process",
 ];
 
 conformance!(
@@ -497,6 +524,7 @@ conformance!(
         backpressure,
         typed_messages_and_bad_input,
         isolation,
+        own_process,
     ]
 );
 
@@ -515,6 +543,7 @@ conformance!(
         backpressure,
         typed_messages_and_bad_input,
         isolation,
+        own_process,
     ]
 );
 
@@ -532,6 +561,7 @@ conformance!(
         too_large,
         typed_messages_and_bad_input,
         isolation,
+        own_process,
     ]
 );
 

@@ -24,7 +24,7 @@ use rustdds::{
     policy, DomainParticipant, DomainParticipantBuilder, DomainParticipantStatusEvent, QosPolicies,
     QosPolicyBuilder, RTPSEntity, RepresentationIdentifier, StatusEvented, TopicKind, GUID,
 };
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::convert::Infallible;
 use std::net::Ipv4Addr;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -218,6 +218,85 @@ impl Matches {
     }
 }
 
+/// Publications of a transport's own publishers, handed to its own
+/// subscribers of the same topic in process (DDS does not match endpoints
+/// within one participant; the other backends deliver within a process too).
+#[derive(Default)]
+struct Loopback {
+    topics: Mutex<HashMap<String, LoopTopic>>,
+}
+
+type LoopQueue = Arc<Mutex<VecDeque<Vec<u8>>>>;
+
+#[derive(Default)]
+struct LoopTopic {
+    queues: Vec<std::sync::Weak<Mutex<VecDeque<Vec<u8>>>>>,
+    publishers: usize,
+    /// Latched topics: the newest, for a subscriber that comes later.
+    last: Option<Vec<u8>>,
+}
+
+impl Loopback {
+    fn deliver(&self, topic: &Topic, bytes: &[u8]) -> bool {
+        let Ok(mut t) = self.topics.lock() else {
+            return false;
+        };
+        let Some(st) = t.get_mut(&topic.name) else {
+            return false;
+        };
+        if topic.qos.latched {
+            st.last = Some(bytes.to_vec());
+        }
+        st.queues.retain(|q| q.strong_count() > 0);
+        let mut any = false;
+        for q in st.queues.iter().filter_map(|q| q.upgrade()) {
+            if let Ok(mut q) = q.lock() {
+                if topic.qos.keep_last() {
+                    while q.len() >= topic.qos.depth.max(1) {
+                        q.pop_front();
+                    }
+                }
+                q.push_back(bytes.to_vec());
+                any = true;
+            }
+        }
+        any
+    }
+
+    fn subscribe(&self, topic: &Topic) -> LoopQueue {
+        let q: LoopQueue = Arc::default();
+        if let Ok(mut t) = self.topics.lock() {
+            let st = t.entry(topic.name.clone()).or_default();
+            if let (true, Some(last), Ok(mut g)) = (topic.qos.latched, &st.last, q.lock()) {
+                g.push_back(last.clone());
+            }
+            st.queues.push(Arc::downgrade(&q));
+        }
+        q
+    }
+
+    fn subscribers(&self, topic: &str) -> usize {
+        self.topics.lock().map_or(0, |t| {
+            t.get(topic).map_or(0, |st| {
+                st.queues.iter().filter(|q| q.strong_count() > 0).count()
+            })
+        })
+    }
+
+    fn publishers(&self, topic: &str) -> usize {
+        self.topics
+            .lock()
+            .map_or(0, |t| t.get(topic).map_or(0, |st| st.publishers))
+    }
+
+    fn add_publisher(&self, topic: &str, delta: isize) {
+        if let Ok(mut t) = self.topics.lock() {
+            let st = t.entry(topic.to_string()).or_default();
+            st.publishers = st.publishers.saturating_add_signed(delta);
+        }
+    }
+}
+
 /// One DDS participant per transport (per node process). RustDDS does not
 /// match endpoints within one participant, so a transport does not hear its
 /// own publications (no node needs to). One participant, not two: with
@@ -231,6 +310,7 @@ pub struct Ros2Transport {
     reactor: Arc<Reactor>,
     closing: Arc<AtomicBool>,
     matches: Arc<Matches>,
+    loopback: Arc<Loopback>,
     /// Keeps the process visible in the ROS 2 graph.
     _node: Mutex<Option<ros2_client::dds::Node>>,
 }
@@ -317,6 +397,7 @@ impl Ros2Transport {
         });
         Ok(Ros2Transport {
             matches,
+            loopback: Arc::default(),
             dp,
             publisher,
             subscriber,
@@ -341,8 +422,17 @@ impl Ros2Transport {
 struct Ros2Publisher {
     writer: DataWriter<RawCdr, RawAdapter>,
     topic: String,
+    spec: Topic,
     matches: Arc<Matches>,
     closing: Arc<AtomicBool>,
+    loopback: Arc<Loopback>,
+    waker: Arc<mio::Waker>,
+}
+
+impl Drop for Ros2Publisher {
+    fn drop(&mut self) {
+        self.loopback.add_publisher(&self.topic, -1);
+    }
 }
 
 impl RawPublisher for Ros2Publisher {
@@ -350,6 +440,9 @@ impl RawPublisher for Ros2Publisher {
         super::check_size(&self.topic, bytes.len())?;
         if bytes.len() < 4 {
             return Err(err(&self.topic, "message shorter than its CDR header"));
+        }
+        if self.loopback.deliver(&self.spec, bytes) {
+            let _ = self.waker.wake();
         }
         let mut payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
         loop {
@@ -368,7 +461,7 @@ impl RawPublisher for Ros2Publisher {
     }
 
     fn matched(&mut self) -> usize {
-        self.matches.count(self.writer.guid())
+        self.matches.count(self.writer.guid()) + self.loopback.subscribers(&self.topic)
     }
 }
 
@@ -379,6 +472,9 @@ struct Ros2Subscriber {
     /// Keep-last 1: of what is waiting, only the newest is returned.
     latched: bool,
     matches: Arc<Matches>,
+    loopback: Arc<Loopback>,
+    /// This process's own publications on the topic.
+    local: LoopQueue,
 }
 
 impl Ros2Subscriber {
@@ -405,6 +501,9 @@ impl Drop for Ros2Subscriber {
 
 impl RawSubscriber for Ros2Subscriber {
     fn try_recv(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
+        if let Some(m) = self.local.lock().ok().and_then(|mut q| q.pop_front()) {
+            return Ok(Some(m));
+        }
         self.reader.drain_read_notifications();
         let Some(mut m) = self.take()? else {
             return Ok(None);
@@ -432,7 +531,7 @@ impl RawSubscriber for Ros2Subscriber {
     }
 
     fn matched(&mut self) -> usize {
-        self.matches.count(self.reader.guid())
+        self.matches.count(self.reader.guid()) + self.loopback.publishers(&self.topic)
     }
 }
 
@@ -447,11 +546,15 @@ impl Transport for Ros2Transport {
             .publisher
             .create_datawriter_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
             .map_err(|e| err(&topic.name, e))?;
+        self.loopback.add_publisher(&topic.name, 1);
         Ok(Box::new(Ros2Publisher {
             writer,
             topic: topic.name.clone(),
+            spec: topic.clone(),
             matches: self.matches.clone(),
             closing: self.closing.clone(),
+            loopback: self.loopback.clone(),
+            waker: self.reactor.waker.clone(),
         }))
     }
 
@@ -472,6 +575,8 @@ impl Transport for Ros2Transport {
             topic: topic.name.clone(),
             latched: topic.qos.latched && topic.qos.depth <= 1,
             matches: self.matches.clone(),
+            loopback: self.loopback.clone(),
+            local: self.loopback.subscribe(topic),
         }))
     }
 
