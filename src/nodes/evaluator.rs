@@ -4,7 +4,7 @@
 //! Pre-training is evaluated on the intrinsic reward, every other phase on
 //! the goal.
 
-use super::runtime::{NodeState, Runtime};
+use super::runtime::{keys, NodeState, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
@@ -50,6 +50,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // A request waiting for the empowerment map.
     let mut held: Option<Vec<u8>> = None;
     let mut foreign = 0u64;
+    let mut stale = 0u64;
     loop {
         if let Some(m) = emp.try_recv()? {
             intrinsic = Some(m.reward);
@@ -77,6 +78,29 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         let key = (w.policy_version, w.header.stamp.clone());
         if !w.evaluate || last.as_ref() == Some(&key) {
+            continue;
+        }
+        // Older than what the learner waits for: a replay (a DDS late
+        // joiner may be sent a writer's history), evaluated long ago.
+        let awaited = rt
+            .peers
+            .values()
+            .filter(|p| p.kind == Some(NodeKind::Learner))
+            .find_map(|p| p.values.get(keys::AWAITING_EVAL)?.parse::<u64>().ok());
+        if awaited.is_none() && !ctx.nodes_of(&[NodeKind::Learner]).is_empty() {
+            // Not heard from the learner yet (this evaluator just started):
+            // hold the weights until its status says which it waits for.
+            held = Some(bytes);
+            if rt.stopped() {
+                return Ok(());
+            }
+            rt.wait(None)?;
+            continue;
+        }
+        if awaited.is_some_and(|a| w.policy_version < a) {
+            last = Some(key);
+            stale += 1;
+            rt.dropped("policy (stale)", stale);
             continue;
         }
         let Some(phase) = run.phases.iter().find(|p| p.name == w.phase) else {

@@ -95,6 +95,8 @@ struct Status {
     final_counts: bool,
     /// Dropped input: (topic, count).
     dropped: BTreeMap<String, u64>,
+    /// Node-specific values (e.g. the learner's `awaiting_eval`).
+    extra: BTreeMap<String, String>,
     /// Bumped on every change, so the heartbeat thread publishes at once.
     version: u64,
     exit: bool,
@@ -111,6 +113,8 @@ pub struct Peer {
     pub published: BTreeMap<String, u64>,
     pub final_counts: bool,
     pub dropped: u64,
+    /// Every value of its status, by key.
+    pub values: BTreeMap<String, String>,
 }
 
 /// Something that changed about a peer.
@@ -134,6 +138,9 @@ pub mod keys {
     pub const FINAL: &str = "final";
     pub const DROPPED: &str = "dropped";
     pub const PID: &str = "pid";
+    /// The learner: the version whose evaluation it waits for (or waited
+    /// for last), set before those weights go out.
+    pub const AWAITING_EVAL: &str = "awaiting_eval";
 }
 
 /// Parses `a=1;b=2`.
@@ -205,7 +212,10 @@ fn status_msg(
             kv(keys::PUBLISHED, format_counts(&st.published)),
             kv(keys::FINAL, st.final_counts.to_string()),
             kv(keys::DROPPED, format_counts(&st.dropped)),
-        ],
+        ]
+        .into_iter()
+        .chain(st.extra.iter().map(|(k, v)| kv(k, v.clone())))
+        .collect(),
     }
 }
 
@@ -269,6 +279,7 @@ impl Runtime {
                 published: BTreeMap::new(),
                 final_counts: false,
                 dropped: BTreeMap::new(),
+                extra: BTreeMap::new(),
                 version: 0,
                 exit: false,
             }),
@@ -353,6 +364,14 @@ impl Runtime {
         });
     }
 
+    /// Sets a node-specific value of the status (published at once).
+    pub fn set_value(&self, key: &str, value: impl Into<String>) {
+        let value = value.into();
+        self.update(|s| {
+            s.extra.insert(key.to_string(), value);
+        });
+    }
+
     /// Records dropped input on `topic`.
     pub fn dropped(&self, topic: &str, n: u64) {
         let changed = self
@@ -422,6 +441,11 @@ impl Runtime {
                     dropped: parse_counts(s.get(keys::DROPPED).unwrap_or_default())
                         .values()
                         .sum(),
+                    values: s
+                        .values
+                        .iter()
+                        .map(|kv| (kv.key.clone(), kv.value.clone()))
+                        .collect(),
                 };
                 match self.peers.insert(name.to_string(), peer) {
                     None => {

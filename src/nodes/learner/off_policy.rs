@@ -11,7 +11,7 @@
 use super::{await_eval, publish_done, Peers};
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
-use crate::nodes::runtime::{NodeState, Runtime};
+use crate::nodes::runtime::{keys, NodeState, Runtime};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
 use anyhow::{Context, Result};
@@ -82,6 +82,9 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             w.algorithm = format!("{:?}", run.algorithm);
             w.phase = phase.name.clone();
             w.evaluate = schedule.take(&phase.name, steps, phase.steps);
+            if w.evaluate {
+                rt.set_value(keys::AWAITING_EVAL, version.to_string());
+            }
             weights_pub.publish(&mut w)?;
             if w.evaluate
                 && peers.evaluated

@@ -8,7 +8,7 @@ use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
 use crate::nodes::convert::rollout_from_batches;
 use crate::nodes::params::Phase;
-use crate::nodes::runtime::{NodeState, Runtime};
+use crate::nodes::runtime::{keys, NodeState, Runtime};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::train::OnPolicy;
@@ -181,6 +181,11 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             split[3] += t_pub.elapsed();
             w.evaluate = schedule.take(&phase.name, st.phase_steps, phase.steps);
             let at = w.evaluate.then_some(st.phase_steps);
+            if w.evaluate {
+                // Announced first, so that an evaluator can tell these
+                // weights from older ones a DDS late joiner is replayed.
+                rt.set_value(keys::AWAITING_EVAL, (st.version + 1).to_string());
+            }
             let mut version = issue(
                 &mut weights_pub,
                 &mut w,
