@@ -109,3 +109,72 @@ fn bag_play_republishes_every_message_in_order() {
     );
     let _ = std::fs::remove_file(&path);
 }
+
+/// `bag recover` makes a truncated bag whole: cut a bag of four flushed
+/// chunks at many points; each recovery is a complete file holding exactly
+/// the messages the truncated one still had, every one decoding, and the
+/// independent Python reader (when the venv is there) reads them all.
+#[test]
+fn recover_makes_truncated_bags_whole() {
+    use empower::bag::{is_complete, recover};
+    let dir = std::env::temp_dir().join(format!("empower_bag_recover_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let full = dir.join("full.mcap");
+    let topics = Topics::default();
+    let mut w = BagWriter::create(&full, &topics.all(), &all_schemas()).unwrap();
+    for i in 0..400u64 {
+        w.write(&topics.eval().name, i, i, &eval(i)).unwrap();
+        if i % 100 == 99 {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let bytes = std::fs::read(&full).unwrap();
+    let py = std::env::var_os("EMPOWER_VENV")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv"))
+        .join("bin/python");
+    let mut cuts = 0;
+    for k in 1..24 {
+        let cut = bytes.len() * k / 24;
+        let t = dir.join(format!("cut_{k}.mcap"));
+        std::fs::write(&t, &bytes[..cut]).unwrap();
+        let (before, stopped) = read_bag(&t).unwrap();
+        assert!(stopped.is_some(), "a cut file is incomplete");
+        let out = dir.join(format!("cut_{k}.recovered.mcap"));
+        let r = recover(&t, &out).unwrap();
+        assert!(
+            is_complete(&out).unwrap(),
+            "the recovered file ends properly"
+        );
+        let (after, stopped) = read_bag(&out).unwrap();
+        assert!(stopped.is_none());
+        assert_eq!(after.len(), before.len());
+        assert_eq!(r.messages as usize, before.len());
+        for (i, m) in after.iter().enumerate() {
+            assert_eq!(EvalResult::decode(&m.data).unwrap().header.seq, i as u64);
+        }
+        if py.exists() {
+            let o = std::process::Command::new(&py)
+                .arg(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/tests/python/read_bag.py"
+                ))
+                .arg(&out)
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            let counts: std::collections::BTreeMap<String, usize> =
+                serde_json::from_slice(&o.stdout).unwrap();
+            assert_eq!(counts.values().sum::<usize>(), before.len(), "cut {k}");
+        }
+        cuts += 1;
+    }
+    assert_eq!(cuts, 23);
+    // Nothing recoverable from a file cut inside its header.
+    let t = dir.join("tiny.mcap");
+    std::fs::write(&t, &bytes[..4]).unwrap();
+    assert!(recover(&t, &dir.join("tiny.out.mcap")).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -197,6 +197,18 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
                 twice.is_empty(),
                 "{kind}: kill -9 {node}: evaluated twice: {twice:?}"
             );
+            // Every bag file is whole: a killed recorder's file was
+            // recovered by its successor (the original kept beside it).
+            for e in std::fs::read_dir(dir.join("runs/fault")).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "mcap") {
+                    assert!(
+                        empower::bag::is_complete(&p).unwrap(),
+                        "{kind}: kill -9 {node}: {} is incomplete",
+                        p.display()
+                    );
+                }
+            }
             eprintln!(
                 "{kind}: kill -9 {node} {} ms after it ran: held ({} evaluation points, run ended {:.1} s after the kill)",
                 delay.as_millis(),

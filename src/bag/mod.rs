@@ -297,3 +297,82 @@ pub fn info(messages: &[BagMessage]) -> (Vec<TopicInfo>, f64) {
     };
     (topics.into_values().collect(), dur)
 }
+
+/// The QoS a channel's rosbag2 metadata offered: latched when transient
+/// local, with the recorded history depth.
+pub fn qos_of(metadata: &BTreeMap<String, String>) -> crate::transport::Qos {
+    let yaml = metadata
+        .get("offered_qos_profiles")
+        .map(String::as_str)
+        .unwrap_or_default();
+    let latched = yaml.contains("transient_local");
+    let depth = yaml
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("depth:")?.trim().parse().ok())
+        .unwrap_or(1);
+    crate::transport::Qos {
+        latched,
+        lossy: latched,
+        depth,
+    }
+}
+
+/// What [`recover`] made of a damaged bag.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recovered {
+    pub messages: u64,
+    pub topics: usize,
+    /// Where and why the input stopped being readable (`None`: it was whole).
+    pub stopped: Option<String>,
+    /// Bytes of the input, and of it that held readable records.
+    pub input_bytes: u64,
+    pub read_bytes: u64,
+}
+
+/// Writes every readable message of `input` (a bag cut short by a killed
+/// recorder, or damaged) into a new, complete bag `output` with the same
+/// schemas and channels (as `mcap recover` / `ros2 bag reindex` do).
+/// Refuses to replace an existing `output`.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, BagError> {
+    // Pass 1: the schemas and channels (a bag declares them before use).
+    let mut r = BagReader::open(input)?;
+    let mut n = 0u64;
+    for _ in r.by_ref() {
+        n += 1;
+    }
+    let stopped = r.stopped.take();
+    let read_bytes = r.offset;
+    let schemas: Vec<(String, String)> = r
+        .schemas()
+        .map(|s| (s.name.clone(), s.text.clone()))
+        .collect();
+    let topics: Vec<Topic> = r
+        .channels()
+        .map(|c| Topic {
+            name: c.topic.clone(),
+            ros_type: c.ros_type.clone(),
+            qos: qos_of(&c.metadata),
+        })
+        .collect();
+    let input_bytes = std::fs::metadata(input).map_or(0, |m| m.len());
+    // Pass 2: the messages.
+    let mut w = BagWriter::create_new(output, &topics, &schemas)?;
+    for m in BagReader::open(input)? {
+        w.write(&m.topic, m.log_time, m.publish_time, &m.data)?;
+    }
+    w.finish()?;
+    Ok(Recovered {
+        messages: n,
+        topics: topics.len(),
+        stopped,
+        input_bytes,
+        read_bytes,
+    })
+}
+
+/// Whether a bag file ends as it should (its footer was read).
+pub fn is_complete(path: &Path) -> Result<bool, BagError> {
+    let mut r = BagReader::open(path)?;
+    for _ in r.by_ref() {}
+    Ok(r.stopped.is_none())
+}

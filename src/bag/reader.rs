@@ -21,13 +21,30 @@ pub fn record_limit(file_len: u64) -> usize {
     (file_len.saturating_mul(64)).clamp(64 << 20, 1 << 30) as usize
 }
 
+/// A schema of the bag: its name (the ROS type) and its text.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SchemaInfo {
+    pub name: String,
+    pub encoding: String,
+    pub text: String,
+}
+
+/// A channel of the bag: topic, ROS type and metadata (rosbag2 keeps the
+/// offered QoS there).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelMeta {
+    pub topic: String,
+    pub ros_type: String,
+    pub metadata: std::collections::BTreeMap<String, String>,
+}
+
 /// Reads a bag's messages in order.
 pub struct BagReader {
     file: File,
     path: String,
     reader: LinearReader,
-    schemas: HashMap<u16, String>,
-    channels: HashMap<u16, (String, String)>,
+    schemas: HashMap<u16, SchemaInfo>,
+    channels: HashMap<u16, ChannelMeta>,
     /// Why reading stopped early, once it did.
     pub stopped: Option<String>,
     /// Bytes fed to the parser so far.
@@ -79,6 +96,16 @@ impl BagReader {
         &self.path
     }
 
+    /// The schemas read so far.
+    pub fn schemas(&self) -> impl Iterator<Item = &SchemaInfo> {
+        self.schemas.values()
+    }
+
+    /// The channels read so far.
+    pub fn channels(&self) -> impl Iterator<Item = &ChannelMeta> {
+        self.channels.values()
+    }
+
     fn stop(&mut self, why: String) -> Option<BagMessage> {
         self.stopped = Some(format!(
             "{}: reading stopped near byte {}: {why}",
@@ -127,15 +154,26 @@ impl BagReader {
                     // here: the mcap crate's parser reserves whatever a
                     // string's length field says before checking it.
                     OP_SCHEMA => match parse_schema(data) {
-                        Some((id, name)) => {
-                            self.schemas.insert(id, name);
+                        Some((id, schema)) => {
+                            self.schemas.insert(id, schema);
                         }
                         None => return self.stop("a damaged schema record".into()),
                     },
                     OP_CHANNEL => match parse_channel(data) {
-                        Some((id, schema, topic)) => {
-                            let ty = self.schemas.get(&schema).cloned().unwrap_or_default();
-                            self.channels.insert(id, (topic, ty));
+                        Some((id, schema, topic, metadata)) => {
+                            let ros_type = self
+                                .schemas
+                                .get(&schema)
+                                .map(|s| s.name.clone())
+                                .unwrap_or_default();
+                            self.channels.insert(
+                                id,
+                                ChannelMeta {
+                                    topic,
+                                    ros_type,
+                                    metadata,
+                                },
+                            );
                         }
                         None => return self.stop("a damaged channel record".into()),
                     },
@@ -144,13 +182,13 @@ impl BagReader {
                         else {
                             return self.stop("a damaged message record".into());
                         };
-                        let Some((topic, ros_type)) = self.channels.get(&channel) else {
+                        let Some(c) = self.channels.get(&channel) else {
                             self.orphans += 1;
                             continue;
                         };
                         return Some(BagMessage {
-                            topic: topic.clone(),
-                            ros_type: ros_type.clone(),
+                            topic: c.topic.clone(),
+                            ros_type: c.ros_type.clone(),
                             log_time,
                             publish_time,
                             data: body.to_vec(),
@@ -200,16 +238,43 @@ impl<'a> Fields<'a> {
     }
 }
 
-/// Schema: id, name (and encoding, data, which we do not need).
-fn parse_schema(b: &[u8]) -> Option<(u16, String)> {
+/// Schema: id, name, encoding, data.
+fn parse_schema(b: &[u8]) -> Option<(u16, SchemaInfo)> {
     let mut f = Fields(b);
-    Some((f.u16()?, f.string()?))
+    let id = f.u16()?;
+    let name = f.string()?;
+    let encoding = f.string()?;
+    let n = f.u32()? as usize;
+    let text = String::from_utf8_lossy(f.take(n)?).into_owned();
+    Some((
+        id,
+        SchemaInfo {
+            name,
+            encoding,
+            text,
+        },
+    ))
 }
 
-/// Channel: id, schema id, topic (then encoding and metadata).
-fn parse_channel(b: &[u8]) -> Option<(u16, u16, String)> {
+type ChannelFields = (u16, u16, String, std::collections::BTreeMap<String, String>);
+
+/// Channel: id, schema id, topic, message encoding, metadata (a byte
+/// length, then key/value strings).
+fn parse_channel(b: &[u8]) -> Option<ChannelFields> {
     let mut f = Fields(b);
-    Some((f.u16()?, f.u16()?, f.string()?))
+    let id = f.u16()?;
+    let schema = f.u16()?;
+    let topic = f.string()?;
+    let _encoding = f.string()?;
+    let n = f.u32()? as usize;
+    let mut m = Fields(f.take(n)?);
+    let mut metadata = std::collections::BTreeMap::new();
+    while !m.0.is_empty() {
+        let k = m.string()?;
+        let v = m.string()?;
+        metadata.insert(k, v);
+    }
+    Some((id, schema, topic, metadata))
 }
 
 /// Message: channel, sequence, log time, publish time, then the data.

@@ -1,205 +1,541 @@
-//! `empower bag info|plot|export FILE`: reads any bag the recorder wrote,
-//! including one cut short by a killed recorder.
+//! `empower bag <info|plot|export|play|recover> BAG…`: reads any bag the
+//! recorder wrote — a run folder (every `*.mcap` in it, in order), or one
+//! file, including one cut short by a killed recorder — as a stream.
 
-use anyhow::{bail, Result};
-use clap::Args;
-use empower::bag::{info, read_bag};
-use empower::msgs::{EvalResult, Message};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use empower::bag::{BagMessage, BagReader};
+use empower::msgs::*;
 use empower::plot::{line_chart, Series};
-use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct BagArgs {
-    /// info | plot | export
-    pub action: String,
-    /// The bag (.mcap).
-    pub file: PathBuf,
-    /// Output file (plot: PNG, export: CSV of evaluations).
-    #[arg(long, short)]
-    pub out: Option<PathBuf>,
-    /// play: speed relative to the recording (2 = twice as fast; 0 = as
-    /// fast as possible).
-    #[arg(long, default_value_t = 1.0)]
-    pub rate: f64,
-    /// play: transport to publish on (iceoryx2 or ros2).
-    #[arg(long, default_value = "iceoryx2")]
-    pub transport: String,
-    /// play: DDS domain (ros2; always localhost-only).
-    #[arg(long, default_value_t = 0)]
-    pub domain_id: u16,
-    /// play: seconds the publishers stay after the last message. A
-    /// subscriber loses what it has not taken when its publisher goes
-    /// (iceoryx2 and DDS alike), and neither tells a publisher what its
-    /// subscribers took.
-    #[arg(long, default_value_t = 1.0)]
-    pub linger: f64,
+    #[command(subcommand)]
+    pub action: BagCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BagCommand {
+    /// Topics, types, counts, bytes, rates, publishers, sequence numbers
+    /// missing (lost, or not recorded by schedule), other runs' messages.
+    Info {
+        /// Bag files or run folders.
+        #[arg(required = true)]
+        bags: Vec<PathBuf>,
+    },
+    /// The learning curves (return / optimal per phase) of one or more bags.
+    Plot {
+        #[arg(required = true)]
+        bags: Vec<PathBuf>,
+        /// PNG to write (default: next to the first bag).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+    /// A topic as CSV, one row per message and a column per field (arrays
+    /// as JSON); default the evaluations.
+    Export {
+        bag: PathBuf,
+        /// Topic (full name, or its last part: `eval`, `stats`, …).
+        #[arg(long, default_value = "eval")]
+        topic: String,
+        /// Only messages of this phase.
+        #[arg(long)]
+        phase: Option<String>,
+        /// CSV file (default: standard output).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+    /// Re-publish every message, unchanged, at the recorded pace.
+    Play {
+        bag: PathBuf,
+        /// Speed relative to the recording (2 = twice as fast; 0 = as fast
+        /// as possible).
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// Transport to publish on (iceoryx2 or ros2).
+        #[arg(long, default_value = "iceoryx2")]
+        transport: String,
+        /// DDS domain (ros2; localhost-only).
+        #[arg(long, default_value_t = 0)]
+        domain_id: u16,
+        /// Seconds the publishers stay after the last message. A subscriber
+        /// loses what it has not taken when its publisher goes (iceoryx2
+        /// and DDS alike), and neither tells a publisher what its
+        /// subscribers took.
+        #[arg(long, default_value_t = 1.0)]
+        linger: f64,
+    },
+    /// Make a bag cut short (a killed recorder) or damaged whole again:
+    /// every readable message into a new, complete file.
+    Recover {
+        bag: PathBuf,
+        /// Output (default: `<bag>.recovered.mcap`).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// The bag files a path stands for: a file, or every `*.mcap` of a folder.
+fn files(path: &Path) -> Result<Vec<PathBuf>> {
+    if path.is_dir() {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(path)
+            .with_context(|| format!("reading {}", path.display()))?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        // run.mcap, run.1.mcap, run.2.mcap, …: in recording order.
+        v.sort_by_key(|p| {
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_default();
+            let k: u64 = name
+                .trim_end_matches(".mcap")
+                .rsplit('.')
+                .next()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0);
+            (k, name)
+        });
+        if v.is_empty() {
+            bail!("{}: no .mcap files in this folder", path.display());
+        }
+        return Ok(v);
+    }
+    Ok(vec![path.to_path_buf()])
+}
+
+/// Every message of `paths`, in order, with a warning for each file that
+/// ends early.
+fn stream(paths: &[PathBuf], mut f: impl FnMut(&BagMessage)) -> Result<u64> {
+    let mut n = 0;
+    for p in paths {
+        for file in files(p)? {
+            let mut r = BagReader::open(&file)?;
+            for m in r.by_ref() {
+                f(&m);
+                n += 1;
+            }
+            if let Some(why) = &r.stopped {
+                eprintln!("warning: {why}; the messages before are read");
+            }
+        }
+    }
+    Ok(n)
 }
 
 pub fn run(a: BagArgs) -> Result<()> {
-    let (msgs, truncated) = read_bag(&a.file)?;
-    if let Some(t) = &truncated {
-        eprintln!(
-            "warning: {} ends early ({t}); {} messages before that point are read",
-            a.file.display(),
-            msgs.len()
+    match a.action {
+        BagCommand::Info { bags } => info(&bags),
+        BagCommand::Plot { bags, out } => plot(&bags, out),
+        BagCommand::Export {
+            bag,
+            topic,
+            phase,
+            out,
+        } => export(&bag, &topic, phase.as_deref(), out),
+        BagCommand::Play {
+            bag,
+            rate,
+            transport,
+            domain_id,
+            linger,
+        } => play(&bag, rate, &transport, domain_id, linger),
+        BagCommand::Recover { bag, out } => {
+            let out = out.unwrap_or_else(|| bag.with_extension("recovered.mcap"));
+            let r = empower::bag::recover(&bag, &out)?;
+            println!(
+                "{}: {} messages on {} topics written to {}",
+                bag.display(),
+                r.messages,
+                r.topics,
+                out.display()
+            );
+            match r.stopped {
+                Some(why) => println!(
+                    "{why}; {} of {} bytes held readable records",
+                    r.read_bytes, r.input_bytes
+                ),
+                None => println!("the input was complete"),
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Per topic and publisher: count, bytes, sequence numbers seen.
+#[derive(Default)]
+struct TopicStats {
+    ros_type: String,
+    count: u64,
+    bytes: u64,
+    first: u64,
+    last: u64,
+    seqs: BTreeMap<String, Vec<u64>>,
+    runs: BTreeMap<String, u64>,
+}
+
+fn info(bags: &[PathBuf]) -> Result<()> {
+    let mut topics: BTreeMap<String, TopicStats> = BTreeMap::new();
+    let (mut t0, mut t1) = (u64::MAX, 0u64);
+    let n = stream(bags, |m| {
+        let s = topics.entry(m.topic.clone()).or_default();
+        s.ros_type.clone_from(&m.ros_type);
+        s.count += 1;
+        s.bytes += m.data.len() as u64;
+        if s.first == 0 {
+            s.first = m.log_time;
+        }
+        s.last = m.log_time;
+        t0 = t0.min(m.log_time);
+        t1 = t1.max(m.log_time);
+        if m.ros_type.starts_with(empower::msgs::PACKAGE) {
+            if let Some(h) = empower::bag::peek_header(&m.data) {
+                s.seqs.entry(h.publisher).or_default().push(h.seq);
+                *s.runs.entry(h.run_id).or_default() += 1;
+            }
+        } else if let Ok(a) = DiagnosticArray::decode(&m.data) {
+            for st in a.status {
+                if let Some(node) = st.get("node") {
+                    s.seqs.entry(node.to_string()).or_default();
+                }
+                if let Some(r) = st.get("run_id") {
+                    *s.runs.entry(r.to_string()).or_default() += 1;
+                }
+            }
+        }
+    })?;
+    let dur = if t1 >= t0 && n > 0 {
+        (t1 - t0) as f64 / 1e9
+    } else {
+        0.0
+    };
+    // The run: the run id most messages carry.
+    let mut all_runs: BTreeMap<String, u64> = BTreeMap::new();
+    for s in topics.values() {
+        for (r, k) in &s.runs {
+            *all_runs.entry(r.clone()).or_default() += k;
+        }
+    }
+    let run = all_runs
+        .iter()
+        .max_by_key(|(_, k)| **k)
+        .map(|(r, _)| r.clone())
+        .unwrap_or_default();
+    let others: u64 = all_runs
+        .iter()
+        .filter(|(r, _)| **r != run)
+        .map(|(_, k)| k)
+        .sum();
+    for b in bags {
+        for f in files(b)? {
+            let len = std::fs::metadata(&f).map_or(0, |m| m.len());
+            println!("file:       {} ({:.1} MB)", f.display(), len as f64 / 1e6);
+        }
+    }
+    println!("storage:    mcap (profile ros2, zstd chunks), serialization cdr");
+    println!("run:        {run}");
+    println!("duration:   {dur:.3} s");
+    println!("messages:   {n}");
+    if others > 0 {
+        println!("other runs: {others} messages of other run ids");
+    }
+    println!(
+        "{:<32} {:<38} {:>7} {:>11} {:>8} {:>6} {:>9}  publishers",
+        "topic", "type", "count", "bytes", "rate/s", "lost", "unrecorded"
+    );
+    for (name, s) in &topics {
+        let (mut lost, mut skipped) = (0u64, 0u64);
+        for seqs in s.seqs.values() {
+            let mut v = seqs.clone();
+            v.sort_unstable();
+            v.dedup();
+            let missing = v.last().map_or(0, |l| l - v[0] + 1) - v.len() as u64;
+            // The recorder keeps the weights that were evaluated (and every
+            // `weights_every`-th): the others are missing by schedule.
+            if name.ends_with("/policy") {
+                skipped += missing;
+            } else {
+                lost += missing;
+            }
+        }
+        let span = (s.last.saturating_sub(s.first)) as f64 / 1e9;
+        let rate = if span > 0.0 {
+            (s.count.saturating_sub(1)) as f64 / span
+        } else {
+            0.0
+        };
+        println!(
+            "{:<32} {:<38} {:>7} {:>11} {:>8.1} {:>6} {:>9}  {}",
+            name,
+            s.ros_type,
+            s.count,
+            s.bytes,
+            rate,
+            lost,
+            skipped,
+            s.seqs.keys().cloned().collect::<Vec<_>>().join(", ")
         );
     }
-    let evals = || -> Vec<EvalResult> {
-        msgs.iter()
-            .filter(|m| m.ros_type == EvalResult::ros_type())
-            .filter_map(|m| EvalResult::decode(&m.data).ok())
-            .collect()
+    Ok(())
+}
+
+fn evaluations(bags: &[PathBuf]) -> Result<Vec<EvalResult>> {
+    let mut v = Vec::new();
+    stream(bags, |m| {
+        if m.ros_type == EvalResult::ros_type() {
+            if let Ok(e) = EvalResult::decode(&m.data) {
+                v.push(e);
+            }
+        }
+    })?;
+    Ok(v)
+}
+
+fn plot(bags: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
+    let mut series = Vec::new();
+    for b in bags {
+        let mut by: BTreeMap<String, BTreeMap<u64, EvalResult>> = BTreeMap::new();
+        for e in evaluations(std::slice::from_ref(b))? {
+            // One point per evaluation point (the latest result for it).
+            by.entry(e.phase.clone())
+                .or_default()
+                .insert(e.phase_env_steps, e);
+        }
+        let label = |phase: &str| {
+            if bags.len() > 1 {
+                format!("{} {phase}", b.display())
+            } else {
+                phase.to_string()
+            }
+        };
+        for (phase, points) in by {
+            series.push(Series {
+                name: label(&phase),
+                xs: points.keys().map(|&x| x as f64).collect(),
+                mean: points.values().map(|e| e.fraction_of_optimal).collect(),
+                sem: vec![0.0; points.len()],
+            });
+        }
+    }
+    if series.is_empty() {
+        bail!("no EvalResult messages in {}", bags[0].display());
+    }
+    let out = out.unwrap_or_else(|| {
+        let b = &bags[0];
+        if b.is_dir() {
+            b.join("curves_from_bag.png")
+        } else {
+            b.with_extension("png")
+        }
+    });
+    line_chart(
+        "evaluation return / optimal",
+        "environment steps of the phase",
+        "return / optimal",
+        &series,
+    )
+    .write_png(&out)?;
+    println!("{}", out.display());
+    Ok(())
+}
+
+/// A decoded message as JSON (its serde form), by ROS type.
+fn to_json(ros_type: &str, data: &[u8]) -> Option<serde_json::Value> {
+    fn j<M: Message + serde::Serialize>(d: &[u8]) -> Option<serde_json::Value> {
+        serde_json::to_value(M::decode(d).ok()?).ok()
+    }
+    match ros_type.rsplit('/').next()? {
+        "EvalResult" => j::<EvalResult>(data),
+        "TrainStats" => j::<TrainStats>(data),
+        "TransitionBatch" => j::<TransitionBatch>(data),
+        "PolicyWeights" => j::<PolicyWeights>(data),
+        "GridMap" => j::<GridMap>(data),
+        "EmpowermentMap" => j::<EmpowermentMap>(data),
+        "DiagnosticArray" => j::<DiagnosticArray>(data),
+        _ => None,
+    }
+}
+
+/// Flattens nested objects into `a.b` columns; arrays stay JSON.
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&key, x, out);
+            }
+        }
+        serde_json::Value::String(s) => out.push((prefix.to_string(), s.clone())),
+        other => out.push((prefix.to_string(), other.to_string())),
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn export(bag: &Path, topic: &str, phase: Option<&str>, out: Option<PathBuf>) -> Result<()> {
+    let mut header: Option<Vec<String>> = None;
+    let mut rows = String::new();
+    let mut topics_seen = BTreeSet::new();
+    let mut bad = 0u64;
+    stream(&[bag.to_path_buf()], |m| {
+        topics_seen.insert(m.topic.clone());
+        let matches = m.topic == topic || m.topic.ends_with(&format!("/{topic}"));
+        if !matches {
+            return;
+        }
+        let Some(v) = to_json(&m.ros_type, &m.data) else {
+            bad += 1;
+            return;
+        };
+        if let Some(p) = phase {
+            if v.get("phase").and_then(|x| x.as_str()) != Some(p) {
+                return;
+            }
+        }
+        let mut cols = vec![
+            ("log_time".to_string(), m.log_time.to_string()),
+            ("publish_time".to_string(), m.publish_time.to_string()),
+        ];
+        flatten("", &v, &mut cols);
+        if header.is_none() {
+            header = Some(cols.iter().map(|(k, _)| k.clone()).collect());
+        }
+        rows.push_str(
+            &cols
+                .iter()
+                .map(|(_, v)| csv_field(v))
+                .collect::<Vec<_>>()
+                .join(","),
+        );
+        rows.push('\n');
+    })?;
+    let Some(header) = header else {
+        bail!(
+            "{}: no messages on topic {topic:?}{}; topics: {}",
+            bag.display(),
+            phase
+                .map(|p| format!(" of phase {p:?}"))
+                .unwrap_or_default(),
+            topics_seen.into_iter().collect::<Vec<_>>().join(", ")
+        );
     };
-    match a.action.as_str() {
-        "info" => {
-            let (topics, dur) = info(&msgs);
-            println!("file:     {}", a.file.display());
-            println!("duration: {dur:.3} s");
-            println!("messages: {}", msgs.len());
-            println!(
-                "{:<34} {:<36} {:>8} {:>12} {:>6}  publishers",
-                "topic", "type", "count", "bytes", "gaps"
-            );
-            for t in topics {
-                println!(
-                    "{:<34} {:<36} {:>8} {:>12} {:>6}  {}",
-                    t.topic,
-                    t.ros_type,
-                    t.count,
-                    t.bytes,
-                    t.gaps,
-                    t.publishers.join(", ")
-                );
-            }
-        }
-        "plot" => {
-            let mut by: BTreeMap<String, Vec<EvalResult>> = BTreeMap::new();
-            for e in evals() {
-                by.entry(e.phase.clone()).or_default().push(e);
-            }
-            let series: Vec<Series> = by
-                .into_iter()
-                .map(|(name, mut v)| {
-                    v.sort_by_key(|e| e.phase_env_steps);
-                    Series {
-                        name,
-                        xs: v.iter().map(|e| e.phase_env_steps as f64).collect(),
-                        mean: v.iter().map(|e| e.fraction_of_optimal).collect(),
-                        sem: vec![0.0; v.len()],
-                    }
-                })
-                .collect();
-            if series.is_empty() {
-                bail!("{}: no EvalResult messages", a.file.display());
-            }
-            let out = a.out.unwrap_or_else(|| a.file.with_extension("png"));
-            line_chart(
-                "evaluation return / optimal",
-                "environment steps of the phase",
-                "return / optimal",
-                &series,
-            )
-            .write_png(&out)?;
-            println!("{}", out.display());
-        }
-        "export" => {
-            let mut s = String::from("phase,policy_version,env_steps,phase_env_steps,episodes,mean_return,optimal_return,fraction_of_optimal,success_rate,episode_length\n");
-            for e in evals() {
-                s.push_str(&format!(
-                    "{},{},{},{},{},{},{},{},{},{}\n",
-                    e.phase,
-                    e.policy_version,
-                    e.env_steps,
-                    e.phase_env_steps,
-                    e.episodes,
-                    e.mean_return,
-                    e.optimal_return,
-                    e.fraction_of_optimal,
-                    e.success_rate,
-                    e.episode_length
-                ));
-            }
-            match a.out {
-                Some(p) => std::fs::write(&p, s)?,
-                None => print!("{s}"),
-            }
-        }
-        "play" => play(&a, &msgs)?,
-        other => bail!("unknown bag action {other:?}: expected info, plot, export or play"),
+    if bad > 0 {
+        eprintln!("warning: {bad} messages on {topic} could not be decoded");
+    }
+    let s = format!("{}\n{rows}", header.join(","));
+    match out {
+        Some(p) => std::fs::write(&p, s).with_context(|| format!("writing {}", p.display()))?,
+        None => print!("{s}"),
     }
     Ok(())
 }
 
 /// Re-publishes every message, unchanged, on its topic at the recorded
-/// pace (scaled by `--rate`).
-fn play(a: &BagArgs, msgs: &[empower::bag::BagMessage]) -> Result<()> {
+/// pace (scaled by `rate`).
+fn play(bag: &Path, rate: f64, transport: &str, domain_id: u16, linger: f64) -> Result<()> {
     use empower::nodes::make_transport;
     use empower::nodes::params::{TransportKind, TransportParams};
-    use empower::transport::topics::{Qos, Topic};
+    use empower::transport::topics::Topic;
     use std::time::{Duration, Instant};
-    let kind = match a.transport.as_str() {
+    let kind = match transport {
         "iceoryx2" => TransportKind::Iceoryx2,
         "ros2" => TransportKind::Ros2,
         other => bail!("--transport {other:?}: expected iceoryx2 or ros2"),
     };
-    if !(a.rate >= 0.0 && a.rate.is_finite()) {
-        bail!("--rate {}: expected a speed ≥ 0", a.rate);
+    if !(rate >= 0.0 && rate.is_finite()) {
+        bail!("--rate {rate}: expected a speed ≥ 0");
     }
     let t = make_transport(
         &TransportParams {
             kind,
-            domain_id: a.domain_id,
+            domain_id,
             localhost_only: true,
             ..Default::default()
         },
         "bag_player",
         None,
     )?;
-    let mut order: Vec<&empower::bag::BagMessage> = msgs.iter().collect();
-    order.sort_by_key(|m| m.log_time);
-    let Some(first) = order.first() else {
-        bail!("{}: no messages", a.file.display());
-    };
-    let t0 = first.log_time;
-    let began = Instant::now();
+    // The recorded QoS of each channel.
+    let mut qos = BTreeMap::new();
+    for f in files(bag)? {
+        let mut r = BagReader::open(&f)?;
+        r.next_message();
+        for c in r.channels() {
+            qos.insert(c.topic.clone(), empower::bag::qos_of(&c.metadata));
+        }
+    }
     let mut pubs: BTreeMap<String, Box<dyn empower::transport::RawPublisher>> = BTreeMap::new();
-    // Give subscribers a moment to match (DDS discovery).
-    let start = Instant::now()
-        + Duration::from_millis(if kind == TransportKind::Ros2 {
-            1500
-        } else {
-            100
-        });
-    for m in &order {
+    let began = Instant::now();
+    let mut t0: Option<(u64, Instant)> = None;
+    let mut played = 0u64;
+    let mut err = None;
+    stream(&[bag.to_path_buf()], |m| {
+        if err.is_some() {
+            return;
+        }
         if !pubs.contains_key(&m.topic) {
-            let latched = ["/policy", "/grid_map", "/empowerment_map"]
-                .iter()
-                .any(|s| m.topic.ends_with(s));
             let topic = Topic {
                 name: m.topic.clone(),
                 ros_type: m.ros_type.clone(),
-                qos: if latched { Qos::LATCHED } else { Qos::STREAM },
+                qos: qos
+                    .get(&m.topic)
+                    .copied()
+                    .unwrap_or(empower::transport::Qos::STREAM),
             };
-            pubs.insert(m.topic.clone(), t.publisher(&topic)?);
+            match t.publisher(&topic) {
+                Ok(p) => {
+                    pubs.insert(m.topic.clone(), p);
+                }
+                Err(e) => {
+                    err = Some(e);
+                    return;
+                }
+            }
         }
-        if a.rate > 0.0 {
-            let at = start + Duration::from_secs_f64((m.log_time - t0) as f64 / 1e9 / a.rate);
+        let (first, start) = *t0.get_or_insert((m.log_time, Instant::now()));
+        if rate > 0.0 {
+            let at = start
+                + Duration::from_secs_f64(m.log_time.saturating_sub(first) as f64 / 1e9 / rate);
+            // Pacing the replay is the point of this command.
             std::thread::sleep(at.saturating_duration_since(Instant::now()));
         }
-        pubs.get_mut(&m.topic)
+        if let Err(e) = pubs
+            .get_mut(&m.topic)
             .expect("inserted above")
-            .publish(&m.data)?;
+            .publish(&m.data)
+        {
+            err = Some(e);
+        }
+        played += 1;
+    })?;
+    if let Some(e) = err {
+        return Err(e.into());
+    }
+    if played == 0 {
+        bail!("{}: no messages", bag.display());
     }
     println!(
-        "played {} messages on {} topics in {:.2} s over {}",
-        order.len(),
+        "played {played} messages on {} topics in {:.2} s over {}",
         pubs.len(),
         began.elapsed().as_secs_f64(),
         t.name()
     );
-    if a.linger > 0.0 && a.linger.is_finite() {
-        std::thread::sleep(Duration::from_secs_f64(a.linger));
+    if linger > 0.0 && linger.is_finite() {
+        std::thread::sleep(Duration::from_secs_f64(linger));
     }
     Ok(())
 }

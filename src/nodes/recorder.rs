@@ -38,6 +38,45 @@ pub fn free_bag_path(dir: &Path) -> PathBuf {
         .expect("some index is free")
 }
 
+/// A bag of this run folder left without its end by a killed recorder is
+/// made whole before recording goes on in the next file: its readable
+/// messages into a complete `<name>.mcap`, the original kept as
+/// `<name>.mcap.truncated` (nothing is deleted).
+fn recover_earlier(ctx: &NodeCtx, dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut bags: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    bags.sort();
+    for bag in bags {
+        if crate::bag::is_complete(&bag).unwrap_or(true) {
+            continue;
+        }
+        let kept = bag.with_extension("mcap.truncated");
+        if kept.exists() || std::fs::rename(&bag, &kept).is_err() {
+            ctx.log(format!(
+                "{} is incomplete and could not be set aside",
+                bag.display()
+            ));
+            continue;
+        }
+        match crate::bag::recover(&kept, &bag) {
+            Ok(r) => ctx.log(format!(
+                "recovered {}: {} messages on {} topics from the killed recorder's file (kept as {})",
+                bag.display(),
+                r.messages,
+                r.topics,
+                kept.display()
+            )),
+            Err(e) => ctx.log(format!("could not recover {}: {e}", kept.display())),
+        }
+    }
+}
+
 pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut rt = Runtime::start(ctx, NodeKind::Recorder)?;
     let r = record(ctx, &mut rt);
@@ -54,6 +93,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut all = topics.all();
     all.push(Topics::diagnostics());
     let path = if node.bag.is_empty() {
+        recover_earlier(ctx, Path::new(&run.run_dir));
         free_bag_path(Path::new(&run.run_dir))
     } else {
         PathBuf::from(&node.bag)
