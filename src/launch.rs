@@ -77,6 +77,12 @@ pub struct NodeEntry {
     /// Respawns allowed before the node's death fails the run.
     #[serde(default = "five")]
     pub respawn_max: u32,
+    /// Started elsewhere (another host, `empower run`): part of the run's
+    /// graph — the others wait for it and accept its messages — but not
+    /// started or supervised by this launcher. Its params file is written
+    /// to `<run>/params/` as for the others.
+    #[serde(default)]
+    pub remote: bool,
 }
 
 fn one() -> f64 {
@@ -124,6 +130,8 @@ pub struct PlannedNode {
     pub respawn: bool,
     pub respawn_delay: f64,
     pub respawn_max: u32,
+    /// Not started here (see [`NodeEntry::remote`]).
+    pub remote: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -263,7 +271,7 @@ pub fn plan_text(
         all.insert("run_id".into(), lf.run_id.clone().into());
         all.insert("run_dir".into(), run_dir.display().to_string().into());
         all.insert("nodes".into(), serde_yaml::Value::Mapping(graph.clone()));
-        all.insert("supervised".into(), true.into());
+        all.insert("supervised".into(), (!n.remote).into());
         all.insert(
             "transport".into(),
             serde_yaml::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
@@ -287,6 +295,7 @@ pub fn plan_text(
             respawn: n.respawn,
             respawn_delay: n.respawn_delay.max(0.0),
             respawn_max: n.respawn_max,
+            remote: n.remote,
         });
     }
     let plan = Plan {
@@ -350,8 +359,15 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     }
     // Every node must see the same run.
     let first = &plan.nodes[0];
+    let same = |a: &crate::nodes::params::RunParams, b: &crate::nodes::params::RunParams| {
+        // Who supervises a node is not part of the run.
+        let (mut a, mut b) = (a.clone(), b.clone());
+        a.supervised = false;
+        b.supervised = false;
+        a == b
+    };
     for n in &plan.nodes[1..] {
-        if n.params.run != first.params.run {
+        if !same(&n.params.run, &first.params.run) {
             let a = serde_json::to_value(&first.params.run).unwrap_or_default();
             let b = serde_json::to_value(&n.params.run).unwrap_or_default();
             let key = match (a.as_object(), b.as_object()) {

@@ -450,6 +450,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     let specs = plan
         .nodes
         .iter()
+        .filter(|n| !n.remote)
         .map(|n| Spec {
             name: n.name.clone(),
             respawn: n.respawn,
