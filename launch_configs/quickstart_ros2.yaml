@@ -2,7 +2,7 @@
 # on this machine shows /empower/* (domain 0).
 run_id: quickstart_ros2
 runs_dir: runs
-transport: {kind: ros2, namespace: /empower, domain_id: 0, localhost_only: true}
+transport: {kind: ros2, namespace: /empower}  # domain and discovery from ROS_DOMAIN_ID etc., else 0 and loopback only
 params: quickstart_params.yaml
 launch:
   - node: {pkg: empower, exec: recorder}

@@ -172,10 +172,21 @@ pub fn plan_text(
     base: &Path,
     run_dir: Option<&Path>,
 ) -> Result<Plan, LaunchError> {
-    let lf: LaunchFile = serde_yaml::from_str(text).map_err(|e| LaunchError::Parse {
+    let mut lf: LaunchFile = serde_yaml::from_str(text).map_err(|e| LaunchError::Parse {
         file: file.to_string(),
         message: e.to_string(),
     })?;
+    if lf.transport.kind == crate::nodes::params::TransportKind::Ros2 {
+        // The launcher's environment fills in what the file leaves out;
+        // every node (also one started on another host) gets the result.
+        let dds = lf.transport.dds().map_err(|message| LaunchError::Invalid {
+            file: file.to_string(),
+            key: "transport".into(),
+            message,
+        })?;
+        lf.transport.domain_id = Some(dds.domain_id);
+        lf.transport.localhost_only = Some(dds.localhost_only);
+    }
     let read_yaml = |rel: &str| -> Result<(serde_yaml::Value, String), LaunchError> {
         let p = base.join(rel);
         let name = p.display().to_string();

@@ -577,3 +577,71 @@ fn sigterm_stops_the_run_with_143_and_a_readable_bag() {
     assert!(msgs.iter().any(|m| m.topic.ends_with("/stats")));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// ROS 2's environment fills in what the launch file leaves out
+/// (`ROS_DOMAIN_ID`), and settings our DDS cannot honour are refused
+/// before start, naming the variable.
+#[test]
+fn ros2_environment_is_honoured() {
+    use empower::transport::ros2::{Ros2Config, Ros2Transport};
+    use empower::transport::topics::Topics;
+    use empower::transport::{Subscriber, Transport};
+    let d = dir("rosenv");
+    let f = launch_file(
+        &d,
+        "envrun",
+        PARAMS,
+        "{kind: ros2, namespace: /envrun}",
+        NODES,
+    );
+    let probe = Ros2Transport::new(&Ros2Config {
+        domain_id: 57,
+        localhost_only: true,
+        node_name: "env_probe".into(),
+        node_namespace: "/".into(),
+    })
+    .unwrap();
+    let mut s = Subscriber::<DiagnosticArray>::new(&probe, Topics::diagnostics()).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let st = stop.clone();
+    let h = std::thread::spawn(move || {
+        let mut nodes = std::collections::BTreeSet::new();
+        while !st.load(std::sync::atomic::Ordering::Relaxed) {
+            while let Some(a) = s.try_recv().unwrap() {
+                for x in a.status {
+                    if x.get("namespace") == Some("/envrun") {
+                        nodes.insert(x.get("node").unwrap().to_string());
+                    }
+                }
+            }
+            probe.wait(Duration::from_millis(100)).unwrap();
+        }
+        nodes
+    });
+    let o = empower()
+        .args(["launch", "--quiet"])
+        .arg(&f)
+        .env("ROS_DOMAIN_ID", "57")
+        .output()
+        .unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let heard = h.join().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(heard.len(), 5, "the run was on domain 57: {heard:?}");
+    for (var, value) in [
+        ("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF"),
+        ("ROS_AUTOMATIC_DISCOVERY_RANGE", "NEARBY"),
+        ("ROS_STATIC_PEERS", "10.0.0.7"),
+        ("ROS_DOMAIN_ID", "abc"),
+    ] {
+        let o = empower()
+            .args(["launch", "--quiet", "--overwrite"])
+            .arg(&f)
+            .env(var, value)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{var}={value}: {}", text(&o));
+        assert!(text(&o).contains(var), "{var}: {}", text(&o));
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -57,9 +57,13 @@ pub enum BagCommand {
         /// Transport to publish on (iceoryx2 or ros2).
         #[arg(long, default_value = "iceoryx2")]
         transport: String,
-        /// DDS domain (ros2; localhost-only).
-        #[arg(long, default_value_t = 0)]
-        domain_id: u16,
+        /// DDS domain (ros2). Default: `ROS_DOMAIN_ID`, else 0.
+        #[arg(long)]
+        domain_id: Option<u16>,
+        /// Restrict DDS to 127.0.0.1 (ros2). Default: ROS 2's environment
+        /// (`ROS_AUTOMATIC_DISCOVERY_RANGE`, `ROS_LOCALHOST_ONLY`), else on.
+        #[arg(long)]
+        localhost_only: Option<bool>,
         /// Seconds the publishers stay after the last message. A subscriber
         /// loses what it has not taken when its publisher goes (iceoryx2
         /// and DDS alike), and neither tells a publisher what its
@@ -142,8 +146,9 @@ pub fn run(a: BagArgs) -> Result<()> {
             rate,
             transport,
             domain_id,
+            localhost_only,
             linger,
-        } => play(&bag, rate, &transport, domain_id, linger),
+        } => play(&bag, rate, &transport, domain_id, localhost_only, linger),
         BagCommand::Recover { bag, out } => {
             let out = out.unwrap_or_else(|| bag.with_extension("recovered.mcap"));
             let r = empower::bag::recover(&bag, &out)?;
@@ -446,7 +451,14 @@ fn export(bag: &Path, topic: &str, phase: Option<&str>, out: Option<PathBuf>) ->
 
 /// Re-publishes every message, unchanged, on its topic at the recorded
 /// pace (scaled by `rate`).
-fn play(bag: &Path, rate: f64, transport: &str, domain_id: u16, linger: f64) -> Result<()> {
+fn play(
+    bag: &Path,
+    rate: f64,
+    transport: &str,
+    domain_id: Option<u16>,
+    localhost_only: Option<bool>,
+    linger: f64,
+) -> Result<()> {
     use empower::nodes::make_transport;
     use empower::nodes::params::{TransportKind, TransportParams};
     use empower::transport::topics::Topic;
@@ -463,7 +475,7 @@ fn play(bag: &Path, rate: f64, transport: &str, domain_id: u16, linger: f64) -> 
         &TransportParams {
             kind,
             domain_id,
-            localhost_only: true,
+            localhost_only,
             ..Default::default()
         },
         "bag_player",

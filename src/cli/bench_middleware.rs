@@ -21,8 +21,8 @@ fn transport(
     let p = TransportParams {
         kind,
         namespace: format!("/bench_{}", std::process::id()),
-        domain_id: domain,
-        localhost_only: true,
+        domain_id: Some(domain),
+        localhost_only: Some(true),
     };
     make_transport(&p, name, Some(local))
 }

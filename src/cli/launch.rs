@@ -178,7 +178,7 @@ impl NamespaceLock {
             .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
             .collect();
         let domain = if t.kind == TransportKind::Ros2 {
-            format!("ros2-{}", t.domain_id)
+            format!("ros2-{}", t.dds().map_or(0, |d| d.domain_id))
         } else {
             "host".into()
         };

@@ -174,9 +174,10 @@ pub fn make_transport(
                 .context("iceoryx2 transport")?,
         ),
         TransportKind::Ros2 => {
+            let dds = p.dds().map_err(anyhow::Error::msg)?;
             let cfg = crate::transport::ros2::Ros2Config {
-                domain_id: p.domain_id,
-                localhost_only: p.localhost_only,
+                domain_id: dds.domain_id,
+                localhost_only: dds.localhost_only,
                 node_name: node_name.to_string(),
                 node_namespace: p.namespace.clone(),
             };

@@ -96,10 +96,7 @@ pub struct Ros2Config {
 impl Default for Ros2Config {
     fn default() -> Self {
         Ros2Config {
-            domain_id: std::env::var("ROS_DOMAIN_ID")
-                .ok()
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(0),
+            domain_id: 0,
             localhost_only: true,
             node_name: "empower".into(),
             node_namespace: "/".into(),
