@@ -55,6 +55,11 @@ fn check_bag(bag: &Path, ns: &str) {
     assert_eq!(count("/empower/eval"), 8);
     assert_eq!(count("/empower/grid_map"), 1);
     assert_eq!(count("/empower/empowerment_map"), 1);
+    // The standard views: the map and the empowerment map once, the visits
+    // at least at the end.
+    assert_eq!(count("/empower/map"), 1);
+    assert_eq!(count("/empower/empowerment_grid"), 1);
+    assert!(count("/empower/visits") >= 1);
     // One batch per weights message; each phase's last weights may or may
     // not be acted on before the next phase's arrive.
     let raw = count("/empower/transitions/raw");
@@ -83,6 +88,13 @@ fn check_bag(bag: &Path, ns: &str) {
             "empower_msgs/msg/GridMap" => GridMap::decode(&m.data).unwrap().header.run_id,
             "empower_msgs/msg/EmpowermentMap" => {
                 EmpowermentMap::decode(&m.data).unwrap().header.run_id
+            }
+            "nav_msgs/msg/OccupancyGrid" => {
+                let g = OccupancyGrid::decode(&m.data).unwrap();
+                assert_eq!(g.info.width * g.info.height, g.data.len() as u32);
+                assert_eq!(g.header.frame_id, "map");
+                assert!(g.data.iter().all(|&v| (0..=100).contains(&v)));
+                continue;
             }
             "diagnostic_msgs/msg/DiagnosticArray" => {
                 let a = DiagnosticArray::decode(&m.data).unwrap();

@@ -330,6 +330,7 @@ macro_rules! primitive {
 }
 
 primitive!(u8, 1);
+primitive!(i8, 1);
 primitive!(i32, 4);
 primitive!(u32, 4);
 primitive!(u64, 8);

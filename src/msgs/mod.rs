@@ -5,7 +5,10 @@
 pub mod cdr;
 
 pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
-pub use ros::{DiagnosticArray, DiagnosticStatus, KeyValue, StdHeader};
+pub use ros::{
+    DiagnosticArray, DiagnosticStatus, KeyValue, MapMetaData, OccupancyGrid, Point, Pose, Quaternion,
+    StdHeader,
+};
 use serde::{Deserialize, Serialize};
 
 /// A ROS 2 message of this package.
@@ -464,6 +467,7 @@ pub fn all_schemas() -> Vec<(String, String)> {
         one::<EvalResult>(),
         one::<TrainStats>(),
         one::<DiagnosticArray>(),
+        one::<OccupancyGrid>(),
     ]
 }
 

@@ -96,3 +96,92 @@ impl Message for DiagnosticArray {
         self.header.stamp = stamp;
     }
 }
+
+const POINT_MSG: &str = "# This contains the position of a point in free space\nfloat64 x\nfloat64 y\nfloat64 z\n";
+const QUATERNION_MSG: &str = "# This represents an orientation in free space in quaternion form.\n\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
+const POSE_MSG: &str = "# A representation of pose in free space, composed of position and orientation.\n\nPoint position\nQuaternion orientation\n";
+const MAP_META_MSG: &str = "# This hold basic information about the characteristics of the OccupancyGrid\n\n# The time at which the map was loaded\nbuiltin_interfaces/Time map_load_time\n\n# The map resolution [m/cell]\nfloat32 resolution\n\n# Map width [cells]\nuint32 width\n\n# Map height [cells]\nuint32 height\n\n# The origin of the map [m, m, rad].  This is the real-world pose of the\n# bottom left corner of cell (0,0) in the map.\ngeometry_msgs/Pose origin\n";
+const OCCUPANCY_GRID_MSG: &str = "# This represents a 2-D grid map\nstd_msgs/Header header\n\n# MetaData for the map\nMapMetaData info\n\n# The map data, in row-major order, starting with (0,0).\n# Cell (1, 0) will be listed second, representing the next cell in the x direction.\n# Cell (0, 1) will be at the index equal to info.width, followed by (1, 1).\n# The values inside are application dependent, but frequently,\n# 0 represents unoccupied, 1 represents definitely occupied, and\n# -1 represents unknown.\nint8[] data\n";
+
+cdr_struct!(
+    /// `geometry_msgs/Point`.
+    Point { x: f64, y: f64, z: f64 }
+);
+
+cdr_struct!(
+    /// `geometry_msgs/Quaternion`.
+    Quaternion { x: f64, y: f64, z: f64, w: f64 }
+);
+
+cdr_struct!(
+    /// `geometry_msgs/Pose`.
+    Pose { position: Point, orientation: Quaternion }
+);
+
+cdr_struct!(
+    /// `nav_msgs/MapMetaData`.
+    MapMetaData {
+        map_load_time: Time,
+        resolution: f32,
+        width: u32,
+        height: u32,
+        origin: Pose,
+    }
+);
+
+cdr_struct!(
+    /// `nav_msgs/OccupancyGrid`: the gridworld (walls 100, free 0), an
+    /// empowerment map or the visitation counts (free cells scaled 0–100),
+    /// so RViz's and Foxglove's map panels draw them.
+    OccupancyGrid { header: StdHeader, info: MapMetaData, data: Vec<i8> }
+);
+
+impl Message for OccupancyGrid {
+    const NAME: &'static str = "OccupancyGrid";
+    const PACKAGE: &'static str = "nav_msgs";
+    const MSG_TEXT: &'static str = OCCUPANCY_GRID_MSG;
+    const DEPS: &'static [(&'static str, &'static str)] = &[
+        ("std_msgs/Header", STD_HEADER_MSG),
+        ("builtin_interfaces/Time", TIME_MSG),
+        ("nav_msgs/MapMetaData", MAP_META_MSG),
+        ("geometry_msgs/Pose", POSE_MSG),
+        ("geometry_msgs/Point", POINT_MSG),
+        ("geometry_msgs/Quaternion", QUATERNION_MSG),
+    ];
+    fn set_stamp(&mut self, stamp: Time) {
+        self.header.stamp = stamp.clone();
+        self.info.map_load_time = stamp;
+    }
+}
+
+impl OccupancyGrid {
+    /// A grid of `rows × cols` cells, one metre each, frame `map`, from
+    /// values in row-major order with row 0 at the top (as in a map file):
+    /// ROS grids start at the bottom left, so rows are flipped.
+    pub fn from_rows(rows: usize, cols: usize, top_down: &[i8]) -> OccupancyGrid {
+        let mut data = Vec::with_capacity(rows * cols);
+        for r in (0..rows).rev() {
+            data.extend_from_slice(&top_down[r * cols..(r + 1) * cols]);
+        }
+        OccupancyGrid {
+            header: StdHeader {
+                frame_id: "map".into(),
+                ..Default::default()
+            },
+            info: MapMetaData {
+                resolution: 1.0,
+                width: cols as u32,
+                height: rows as u32,
+                origin: Pose {
+                    orientation: Quaternion {
+                        w: 1.0,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            data,
+        }
+    }
+}

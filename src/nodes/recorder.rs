@@ -17,7 +17,7 @@ use crate::transport::topics::Topics;
 use crate::transport::typed::peek_header;
 use crate::transport::{Filter, RawSubscriber};
 use anyhow::{Context, Result};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 fn now_ns() -> u64 {
@@ -99,6 +99,12 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         PathBuf::from(&node.bag)
     };
     let mut subs: Vec<(String, Box<dyn RawSubscriber>)> = Vec::new();
+    // Standard messages (the OccupancyGrid views) carry no run header.
+    let ours: BTreeSet<String> = all
+        .iter()
+        .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
+        .map(|t| t.name.clone())
+        .collect();
     for t in &all {
         let mut t = t.clone();
         if t.qos.latched {
@@ -194,6 +200,9 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                         continue;
                     }
                     publish_time = a.header.stamp.nanos();
+                } else if !ours.contains(name.as_str()) {
+                    // A standard message on this run's namespace.
+                    publish_time = log_time;
                 } else {
                     match peek_header(&data) {
                         Some(h) => {

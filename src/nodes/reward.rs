@@ -11,12 +11,17 @@ use super::runtime::{NodeState, Runtime};
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
-use crate::msgs::{EmpowermentMap, GridMap, TransitionBatch};
+use crate::msgs::{EmpowermentMap, GridMap, OccupancyGrid, TransitionBatch};
 use crate::rl::agent::{Empowerment, PhaseReward};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
 use std::collections::{BTreeMap, HashMap};
 use std::time::Instant;
+
+/// The visitation view covers this many recent transitions…
+const VISITS_WINDOW: usize = 100_000;
+/// …and is refreshed this often.
+const VISITS_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut rt = Runtime::start(ctx, NodeKind::Reward)?;
@@ -31,6 +36,12 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let t = ctx.transport.as_ref();
     let topics = ctx.topics();
     let mut grid_pub = Publisher::<GridMap>::new(t, topics.grid_map(), &run.run_id, &ctx.name)?;
+    // The standard views RViz and Foxglove draw.
+    let mut map_view = Publisher::<OccupancyGrid>::new(t, topics.map(), &run.run_id, &ctx.name)?;
+    let mut emp_view =
+        Publisher::<OccupancyGrid>::new(t, topics.empowerment_grid(), &run.run_id, &ctx.name)?;
+    let mut visits_view =
+        Publisher::<OccupancyGrid>::new(t, topics.visits(), &run.run_id, &ctx.name)?;
     let mut emp_pub =
         Publisher::<EmpowermentMap>::new(t, topics.empowerment_map(), &run.run_id, &ctx.name)?;
     let mut raw = Subscriber::<TransitionBatch>::filtered(
@@ -122,6 +133,22 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         reward: intrinsic.clone(),
         ..Default::default()
     })?;
+    // The standard views: walls 100, free cells scaled 0–100.
+    let view = |free: &dyn Fn(usize) -> f64| -> OccupancyGrid {
+        let mut cells = vec![100i8; map.rows * map.cols];
+        for (s, &(r, c)) in world.cells.iter().enumerate() {
+            cells[r * map.cols + c] = (free(s).clamp(0.0, 1.0) * 100.0).round() as i8;
+        }
+        OccupancyGrid::from_rows(map.rows, map.cols, &cells)
+    };
+    map_view.publish(&mut view(&|_| 0.0))?;
+    emp_view.publish(&mut view(&|s| intrinsic[s]))?;
+    // Visits of the last VISITS_WINDOW transitions, published every second.
+    let mut window: std::collections::VecDeque<Vec<u32>> = Default::default();
+    let mut in_window = 0usize;
+    let mut visits = vec![0u64; world.num_states()];
+    // The first view goes out with the first batch.
+    let mut next_view = Instant::now() + std::time::Duration::from_secs(3600);
 
     rt.await_matched(&mut [(
         "transitions/rewarded",
@@ -147,12 +174,17 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if done && drained(ctx, rt, &from) {
             break;
         }
+        if Instant::now() >= next_view {
+            let top = visits.iter().copied().max().unwrap_or(0).max(1) as f64;
+            visits_view.publish(&mut view(&|s| visits[s] as f64 / top))?;
+            next_view = Instant::now() + VISITS_EVERY;
+        }
         let Some(mut b) = raw.try_recv()? else {
             rt.dropped("transitions/raw", raw.rejected());
             if rt.stopped() {
                 return Ok(());
             }
-            rt.wait(None)?;
+            rt.wait(Some(next_view))?;
             continue;
         };
         from.insert(b.header.publisher.clone(), b.header.seq + 1);
@@ -199,7 +231,24 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         b.reward_kind = kind;
         out.publish(&mut b)?;
+        for &s in &b.next_states {
+            visits[s as usize] += 1;
+        }
+        in_window += b.next_states.len();
+        window.push_back(std::mem::take(&mut b.next_states));
+        if window.len() == 1 {
+            next_view = Instant::now();
+        }
+        while in_window > VISITS_WINDOW {
+            let Some(old) = window.pop_front() else { break };
+            in_window -= old.len();
+            for s in old {
+                visits[s as usize] -= 1;
+            }
+        }
     }
+    let top = visits.iter().copied().max().unwrap_or(0).max(1) as f64;
+    visits_view.publish(&mut view(&|s| visits[s] as f64 / top))?;
     rt.published(&[("transitions/rewarded", out.published())], true);
     Ok(())
 }

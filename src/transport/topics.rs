@@ -123,6 +123,19 @@ impl Topics {
         self.topic::<crate::msgs::TrainStats>("stats", Qos::MONITOR)
     }
 
+    /// The gridworld as `nav_msgs/OccupancyGrid` (walls 100, free 0).
+    pub fn map(&self) -> Topic {
+        self.topic::<crate::msgs::OccupancyGrid>("map", Qos::LATCHED)
+    }
+    /// The pre-training reward's empowerment map as an OccupancyGrid.
+    pub fn empowerment_grid(&self) -> Topic {
+        self.topic::<crate::msgs::OccupancyGrid>("empowerment_grid", Qos::LATCHED)
+    }
+    /// Recent state visitation as an OccupancyGrid, refreshed every second.
+    pub fn visits(&self) -> Topic {
+        self.topic::<crate::msgs::OccupancyGrid>("visits", Qos::LATCHED)
+    }
+
     /// Node states of every run (`diagnostic_msgs/DiagnosticArray`).
     pub fn diagnostics() -> Topic {
         Topic {
@@ -149,6 +162,9 @@ impl Topics {
             self.policy(),
             self.eval(),
             self.stats(),
+            self.map(),
+            self.empowerment_grid(),
+            self.visits(),
         ]
     }
 }

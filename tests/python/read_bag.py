@@ -16,4 +16,7 @@ with open(sys.argv[1], "rb") as f:
             # The statuses carry the lifecycle keys.
             keys = {kv.key for s in msg.status for kv in s.values}
             assert {"run_id", "node", "state"} <= keys, keys
+        if _schema.name == "nav_msgs/msg/OccupancyGrid":
+            assert msg.info.width * msg.info.height == len(msg.data), msg.info
+            assert msg.header.frame_id == "map"
 print(json.dumps(counts, sort_keys=True))
