@@ -1,6 +1,9 @@
 //! Bags: what the recorder writes is readable, and a recorder killed
 //! mid-run leaves a file readable up to its last flushed chunk.
 
+mod common;
+use common::{InTime, WaitInTime};
+
 use empower::bag::{info, read_bag, BagWriter};
 use empower::msgs::{all_schemas, EvalResult, Message, MsgHeader};
 use empower::transport::topics::Topics;
@@ -100,7 +103,7 @@ fn bag_play_republishes_every_message_in_order() {
             None => break,
         }
     }
-    let out = child.wait_with_output().unwrap();
+    let out = child.wait_in_time().unwrap();
     assert!(out.status.success());
     assert_eq!(
         got,
@@ -162,7 +165,7 @@ fn recover_makes_truncated_bags_whole() {
                     "/tests/python/read_bag.py"
                 ))
                 .arg(&out)
-                .output()
+                .output_in_time()
                 .unwrap();
             assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
             let counts: std::collections::BTreeMap<String, usize> =

@@ -8,6 +8,9 @@
 //! aside, which is meant to stay). Needs root (`unshare -m`); says so and skips
 //! without.
 
+mod common;
+use common::InTime;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -99,7 +102,7 @@ echo "left=$(find /dev/shm /tmp/iceoryx2 -type f | tr '\n' ' ')"
     );
     let o = Command::new("unshare")
         .args(["-m", "--propagation", "private", "bash", "-c", &script])
-        .output()
+        .output_in_time()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     let get = |k: &str| -> String {

@@ -1,11 +1,14 @@
 //! The `empower` binary: outputs and error messages.
 
+mod common;
+use common::InTime;
+
 use std::process::Command;
 
 fn empower(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(args)
-        .output()
+        .output_in_time()
         .expect("run empower");
     (
         out.status.success(),

@@ -4,6 +4,9 @@
 //! and over ros2 (localhost only). The kill moments and the measured
 //! outcome are printed (`cargo test --release --test faults -- --nocapture`).
 
+mod common;
+use common::{InTime, WaitInTime};
+
 use empower::bag::read_bag;
 use empower::msgs::*;
 use empower::transport::topics::Topics;
@@ -140,7 +143,7 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
     let o = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(&f)
-        .output()
+        .output_in_time()
         .unwrap();
     assert!(o.status.success(), "clean run: {}", text(&o));
     let want = summary_evals(&o);
@@ -166,7 +169,7 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
             // SAFETY: kill(2) on a node process this test's launcher started.
             let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) } == 0;
             let t0 = Instant::now();
-            let o = child.wait_with_output().unwrap();
+            let o = child.wait_in_time().unwrap();
             let out = text(&o);
             assert!(
                 o.status.success(),

@@ -6,6 +6,9 @@
 //! Needs the venv that `.ci/venv.sh` makes (`EMPOWER_VENV`, default
 //! `<repo>/.venv`); without it the test says so and skips. CI makes it.
 
+mod common;
+use common::InTime;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -46,14 +49,14 @@ fn python_readers_decode_every_recorded_message() {
     let o = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(dir.join("l.yaml"))
-        .output()
+        .output_in_time()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
     let bag = dir.join("runs/py/run.mcap");
-    let o = Command::new(py)
+    let o = Command::new(&py)
         .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_bag.py"))
         .arg(&bag)
-        .output()
+        .output_in_time()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let theirs: std::collections::BTreeMap<String, u64> =
@@ -66,6 +69,40 @@ fn python_readers_decode_every_recorded_message() {
     }
     assert_eq!(theirs, ours, "every message decoded by the Python readers");
     assert!(ours["/diagnostics"] > 0 && ours["/interop_py/eval"] == 8);
+
+    // The run folder is a rosbag2 bag folder: `rosbags` opens it through
+    // its metadata.yaml, and reads what the metadata declares.
+    let folder = dir.join("runs/py");
+    let rosbags = |expect_files: &[&str]| -> std::collections::BTreeMap<String, u64> {
+        let o = Command::new(&py)
+            .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_folder.py"))
+            .arg(&folder)
+            .output_in_time()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let read: std::collections::BTreeMap<String, u64> =
+            serde_json::from_value(v["read"].clone()).unwrap();
+        let declared: std::collections::BTreeMap<String, u64> =
+            serde_json::from_value(v["declared"].clone()).unwrap();
+        assert_eq!(read, declared, "metadata.yaml declares what the files hold");
+        assert_eq!(v["total"].as_u64().unwrap(), read.values().sum::<u64>());
+        let files: Vec<String> = serde_json::from_value(v["files"].clone()).unwrap();
+        assert_eq!(files, expect_files);
+        read
+    };
+    assert_eq!(rosbags(&["run.mcap"]), ours, "written by the recorder");
+    // A second file (as after a recorder restart), listed by reindex.
+    std::fs::copy(folder.join("run.mcap"), folder.join("run.1.mcap")).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "reindex"])
+        .arg(&folder)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let twice: std::collections::BTreeMap<String, u64> =
+        ours.iter().map(|(k, v)| (k.clone(), 2 * v)).collect();
+    assert_eq!(rosbags(&["run.mcap", "run.1.mcap"]), twice);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -93,7 +130,7 @@ fn rosidl_generators_accept_every_message() {
         .arg(root.join("tests/python/rosidl_check.py"))
         .arg(root.join("msg"))
         .arg(&out)
-        .output()
+        .output_in_time()
         .unwrap();
     let text = format!(
         "{}\n{}",

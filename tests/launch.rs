@@ -5,6 +5,9 @@
 //! on the domain changes nothing; a node that dies fails the run fast, or
 //! is respawned and the run completes; a re-run never destroys a bag.
 
+mod common;
+use common::{InTime, WaitInTime};
+
 use empower::bag::read_bag;
 use empower::msgs::*;
 use std::path::{Path, PathBuf};
@@ -57,7 +60,7 @@ fn launch(f: &Path, extra: &[&str]) -> Output {
         .args(["launch", "--quiet"])
         .args(extra)
         .arg(f)
-        .output()
+        .output_in_time()
         .unwrap()
 }
 
@@ -254,7 +257,7 @@ fn concurrent_runs_are_isolated() {
     );
     let o = launch(&c, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let first = first.wait_with_output().unwrap();
+    let first = first.wait_in_time().unwrap();
     assert!(first.status.success(), "{}", text(&first));
     assert_eq!(
         bag_runs(&d.join("runs/run_a/run.mcap")),
@@ -299,7 +302,7 @@ fn same_run_id_on_two_namespaces() {
         .spawn()
         .unwrap();
     let ob = launch(&b, &[]);
-    let oa = ha.wait_with_output().unwrap();
+    let oa = ha.wait_in_time().unwrap();
     assert!(oa.status.success(), "{}", text(&oa));
     assert!(ob.status.success(), "{}", text(&ob));
     assert_eq!(summary(&oa), summary(&ob), "same seed, same results");
@@ -435,7 +438,7 @@ fn a_killed_node_fails_the_run_fast() {
         unsafe {
             libc::kill(pid as libc::pid_t, libc::SIGKILL);
         }
-        let o = child.wait_with_output().unwrap();
+        let o = child.wait_in_time().unwrap();
         let took = t0.elapsed();
         assert_eq!(o.status.code(), Some(1), "{node}: {}", text(&o));
         assert!(
@@ -488,7 +491,7 @@ fn a_killed_env_worker_is_respawned_and_the_run_completes() {
     unsafe {
         libc::kill(pid as libc::pid_t, libc::SIGKILL);
     }
-    let o = child.wait_with_output().unwrap();
+    let o = child.wait_in_time().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("respawning"), "{}", text(&o));
     let s = summary(&o);
@@ -570,7 +573,7 @@ fn sigterm_stops_the_run_with_143_and_a_readable_bag() {
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
     }
-    let o = child.wait_with_output().unwrap();
+    let o = child.wait_in_time().unwrap();
     assert_eq!(o.status.code(), Some(143), "{}", text(&o));
     let (msgs, truncated) = read_bag(&d.join("runs/term/run.mcap")).unwrap();
     assert!(truncated.is_none(), "closed properly: {truncated:?}");
@@ -622,7 +625,7 @@ fn ros2_environment_is_honoured() {
         .args(["launch", "--quiet"])
         .arg(&f)
         .env("ROS_DOMAIN_ID", "57")
-        .output()
+        .output_in_time()
         .unwrap();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let heard = h.join().unwrap();
@@ -638,7 +641,7 @@ fn ros2_environment_is_honoured() {
             .args(["launch", "--quiet", "--overwrite"])
             .arg(&f)
             .env(var, value)
-            .output()
+            .output_in_time()
             .unwrap();
         assert_eq!(o.status.code(), Some(2), "{var}={value}: {}", text(&o));
         assert!(text(&o).contains(var), "{var}: {}", text(&o));

@@ -6,6 +6,9 @@
 //! does move for the same run with `localhost_only: false`. Needs root;
 //! says so and skips without.
 
+mod common;
+use common::InTime;
+
 use std::process::Command;
 
 const PARAMS: &str = r#"
@@ -69,7 +72,7 @@ echo "open_tx=$((c - b))"
     );
     let o = Command::new("unshare")
         .args(["-n", "bash", "-c", &script])
-        .output()
+        .output_in_time()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     eprintln!("{out}{}", String::from_utf8_lossy(&o.stderr));

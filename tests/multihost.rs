@@ -12,6 +12,9 @@
 //! delivered meanwhile.) Needs root (`ip netns`); says so and skips
 //! without. Prints what it measured (`-- --nocapture`).
 
+mod common;
+use common::InTime;
+
 use empower::bag::read_bag;
 use empower::msgs::*;
 use std::process::Command;
@@ -114,7 +117,7 @@ fn run(dir: &std::path::Path, name: &str, steps: u64, cut: bool) -> (String, Str
     let o = Command::new("bash")
         .arg("-c")
         .arg(script(dir, name, cut))
-        .output()
+        .output_in_time()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     let launch = std::fs::read_to_string(dir.join(format!("{name}.out"))).unwrap_or_default();

@@ -4,6 +4,9 @@
 //! messages that decode back into the structs. Plus bad input: unknown
 //! keys, and weights that must be rejected while the node keeps running.
 
+mod common;
+use common::InTime;
+
 use empower::bag::{info, read_bag};
 use empower::msgs::*;
 use std::path::{Path, PathBuf};
@@ -150,7 +153,7 @@ fn run_launch(transport: &str, ns: &str, tag: &str) {
     let out = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(&f)
-        .output()
+        .output_in_time()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let logs: String = std::fs::read_dir(dir.join("runs/tiny/logs"))
@@ -466,7 +469,7 @@ fn dqn_workers_stream_into_the_learners_replay() {
     let out = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(&f)
-        .output()
+        .output_in_time()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(

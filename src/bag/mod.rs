@@ -5,6 +5,7 @@
 //! seconds, so a killed recorder leaves a file readable up to its last
 //! complete chunk; the reader reports where such a file ends.
 
+pub mod folder;
 pub mod reader;
 
 pub use reader::BagReader;

@@ -1,4 +1,4 @@
-//! `empower bag <info|plot|export|play|recover> BAG…`: reads any bag the
+//! `empower bag <info|plot|export|play|recover|reindex> BAG…`: reads any bag the
 //! recorder wrote — a run folder (every `*.mcap` in it, in order), or one
 //! file, including one cut short by a killed recorder — as a stream.
 
@@ -79,31 +79,20 @@ pub enum BagCommand {
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
+    /// Write a run folder's rosbag2 `metadata.yaml` again, listing every
+    /// complete bag file in it (as `ros2 bag reindex`; the recorder does
+    /// it whenever it closes a bag).
+    Reindex {
+        /// The run folder.
+        folder: PathBuf,
+    },
 }
 
 /// The bag files a path stands for: a file, or every `*.mcap` of a folder.
 fn files(path: &Path) -> Result<Vec<PathBuf>> {
     if path.is_dir() {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(path)
-            .with_context(|| format!("reading {}", path.display()))?
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-            .collect();
         // run.mcap, run.1.mcap, run.2.mcap, …: in recording order.
-        v.sort_by_key(|p| {
-            let name = p
-                .file_name()
-                .map(|n| n.to_string_lossy().to_string())
-                .unwrap_or_default();
-            let k: u64 = name
-                .trim_end_matches(".mcap")
-                .rsplit('.')
-                .next()
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(0);
-            (k, name)
-        });
+        let v = empower::bag::folder::bag_files(path)?;
         if v.is_empty() {
             bail!("{}: no .mcap files in this folder", path.display());
         }
@@ -166,6 +155,17 @@ pub fn run(a: BagArgs) -> Result<()> {
                 ),
                 None => println!("the input was complete"),
             }
+            Ok(())
+        }
+        BagCommand::Reindex { folder } => {
+            if !folder.is_dir() {
+                bail!("{}: not a folder", folder.display());
+            }
+            let n = empower::bag::folder::write_metadata(&folder)?;
+            println!(
+                "{}: {n} complete bag files listed",
+                folder.join("metadata.yaml").display()
+            );
             Ok(())
         }
     }

@@ -6,8 +6,8 @@ pub mod cdr;
 
 pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
 pub use ros::{
-    DiagnosticArray, DiagnosticStatus, KeyValue, MapMetaData, OccupancyGrid, Point, Pose, Quaternion,
-    StdHeader,
+    DiagnosticArray, DiagnosticStatus, KeyValue, MapMetaData, OccupancyGrid, Point, Pose,
+    Quaternion, StdHeader,
 };
 use serde::{Deserialize, Serialize};
 

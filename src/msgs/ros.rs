@@ -97,7 +97,8 @@ impl Message for DiagnosticArray {
     }
 }
 
-const POINT_MSG: &str = "# This contains the position of a point in free space\nfloat64 x\nfloat64 y\nfloat64 z\n";
+const POINT_MSG: &str =
+    "# This contains the position of a point in free space\nfloat64 x\nfloat64 y\nfloat64 z\n";
 const QUATERNION_MSG: &str = "# This represents an orientation in free space in quaternion form.\n\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
 const POSE_MSG: &str = "# A representation of pose in free space, composed of position and orientation.\n\nPoint position\nQuaternion orientation\n";
 const MAP_META_MSG: &str = "# This hold basic information about the characteristics of the OccupancyGrid\n\n# The time at which the map was loaded\nbuiltin_interfaces/Time map_load_time\n\n# The map resolution [m/cell]\nfloat32 resolution\n\n# Map width [cells]\nuint32 width\n\n# Map height [cells]\nuint32 height\n\n# The origin of the map [m, m, rad].  This is the real-world pose of the\n# bottom left corner of cell (0,0) in the map.\ngeometry_msgs/Pose origin\n";

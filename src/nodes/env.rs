@@ -4,7 +4,7 @@
 //! from the run's learner only; `done` ends the node's work.
 
 use super::convert::batch_from_rollout;
-use super::runtime::{NodeState, Runtime};
+use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::gridworld::Gridworld;
 use crate::msgs::{PolicyWeights, Time, TransitionBatch};
@@ -88,7 +88,10 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             let Some(agent) = agent::on_policy(run.algorithm, run.configs(), &world, seed) else {
                 anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
             };
-            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ steps);
+            // Seeded by the learner's step count, not this worker's: a
+            // batch of the old phase that the learner drops as stale (it
+            // arrives or not, by timing) must not change the new phase.
+            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ w.env_steps);
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
@@ -125,6 +128,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             ms(split[3])
         ));
     }
+    rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
 }
@@ -172,7 +176,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     Ok(()) => {
                         dqn.set_steps(w.phase_env_steps as usize);
                         if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
-                            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ steps);
+                            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ w.env_steps);
                             current = Some((w.phase.clone(), w.policy_version, env));
                         } else if let Some(c) = current.as_mut() {
                             c.1 = w.policy_version;
@@ -208,6 +212,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         b.phase = phase.clone();
         out.publish(&mut b)?;
     }
+    rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
 }

@@ -4,7 +4,7 @@
 //! Pre-training is evaluated on the intrinsic reward, every other phase on
 //! the goal.
 
-use super::runtime::{keys, NodeState, Runtime};
+use super::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
@@ -190,6 +190,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             ..Default::default()
         })?;
     }
+    rt.flushed("eval", out.flush(FINAL_FLUSH));
     rt.published(&[("eval", out.published())], true);
     Ok(())
 }

@@ -9,7 +9,7 @@
 //! the recorder waits until every node's final counts have arrived, then
 //! closes the bag and reports `finished`.
 
-use super::runtime::{NodeState, Runtime};
+use super::runtime::{NodeState, Runtime, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::bag::BagWriter;
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
@@ -19,6 +19,7 @@ use crate::transport::{Filter, RawSubscriber};
 use anyhow::{Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -158,6 +159,8 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut weights_seen = 0u64;
     let mut weights_kept = 0u64;
     let mut done = false;
+    // Since when every final count is known but some message is missing.
+    let mut short_since: Option<Instant> = None;
     loop {
         let mut any = false;
         for (name, sub) in subs.iter_mut() {
@@ -234,8 +237,33 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         bag.flush()?;
         rt.dropped("other runs", other_runs);
-        if done && drained(ctx, rt, &received) {
-            break;
+        if done {
+            match missing(ctx, rt, &received) {
+                Some(m) if m.is_empty() => break,
+                // Everyone announced their last message, and some never
+                // arrived: a reliable transport repairs within a fraction
+                // of a second, so after the grace the bag is closed with
+                // the loss named (a run never hangs on its recorder).
+                Some(m) => {
+                    let since = *short_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() > DRAIN_GRACE {
+                        let matched: Vec<String> = subs
+                            .iter_mut()
+                            .filter(|(n, _)| COUNTED.iter().any(|t| n.ends_with(t)))
+                            .map(|(n, s)| format!("{n}: {}", s.matched()))
+                            .collect();
+                        ctx.log(format!(
+                            "closing the bag without the last messages of {} (announced, not received within {:?}; publishers matched: {})",
+                            m.join(", "),
+                            DRAIN_GRACE,
+                            matched.join(", ")
+                        ));
+                        rt.dropped("never received", m.len() as u64);
+                        break;
+                    }
+                }
+                None => short_since = None,
+            }
         }
         if !any {
             if rt.stopped() {
@@ -255,33 +283,55 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         .join()
         .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
     ctx.log(format!("bag closed: {}", path.display()));
+    // The run folder as a rosbag2 bag folder (every complete file so far).
+    if let Some(dir) = path.parent() {
+        match crate::bag::folder::write_metadata(dir) {
+            Ok(n) => ctx.log(format!(
+                "{}: {n} bag files listed",
+                dir.join("metadata.yaml").display()
+            )),
+            Err(e) => ctx.log(format!("metadata.yaml not written: {e}")),
+        }
+    }
     Ok(())
 }
 
-/// Every other node has announced its final counts (or is gone), and the
-/// last counted stream message it published has been recorded.
-fn drained(ctx: &NodeCtx, rt: &Runtime, received: &BTreeMap<(String, String), u64>) -> bool {
+/// What a drain still waits for: `None` while some node has not announced
+/// its final counts (and is not gone); else the counted streams whose last
+/// announced message has not been recorded, as `topic from publisher
+/// (have of want)`.
+fn missing(
+    ctx: &NodeCtx,
+    rt: &Runtime,
+    received: &BTreeMap<(String, String), u64>,
+) -> Option<Vec<String>> {
     let mut names = ctx.nodes_of(&NodeKind::ALL);
     if names.is_empty() {
         names = rt.peers.keys().cloned().collect();
     }
-    names.iter().filter(|n| **n != ctx.name).all(|n| {
+    let mut out = Vec::new();
+    for n in names.iter().filter(|n| **n != ctx.name) {
         if rt.peer_lost(n) {
-            return true;
+            continue;
         }
         let Some(p) = rt.peers.get(n) else {
-            return true;
+            continue;
         };
-        p.final_counts
-            && COUNTED.iter().all(|t| {
-                let want = p.published.get(*t).copied().unwrap_or(0);
-                received
-                    .get(&(t.to_string(), n.clone()))
-                    .copied()
-                    .unwrap_or(0)
-                    >= want
-            })
-    })
+        if !p.final_counts {
+            return None;
+        }
+        for t in COUNTED {
+            let want = p.published.get(t).copied().unwrap_or(0);
+            let have = received
+                .get(&(t.to_string(), n.clone()))
+                .copied()
+                .unwrap_or(0);
+            if have < want {
+                out.push(format!("{t} from {n} ({have} of {want})"));
+            }
+        }
+    }
+    Some(out)
 }
 
 /// The receive loop's end of the writer thread.

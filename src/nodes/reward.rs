@@ -7,7 +7,7 @@
 //! every update), it forwards what the env workers published before they
 //! finished (their final counts say how much), then finishes.
 
-use super::runtime::{NodeState, Runtime};
+use super::runtime::{NodeState, Runtime, DRAIN_GRACE, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
@@ -164,6 +164,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // after a restart of this node, what died with it was never received).
     let mut from: BTreeMap<String, u64> = BTreeMap::new();
     let mut done = false;
+    let mut short_since: Option<Instant> = None;
     loop {
         if !done {
             done = rt
@@ -171,8 +172,23 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 .values()
                 .any(|p| p.kind == Some(NodeKind::Learner) && p.final_counts);
         }
-        if done && drained(ctx, rt, &from) {
-            break;
+        if done {
+            match missing(ctx, rt, &from) {
+                Some(m) if m.is_empty() => break,
+                // Announced, never received: see `DRAIN_GRACE`.
+                Some(m) => {
+                    let since = *short_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() > DRAIN_GRACE {
+                        ctx.log(format!(
+                            "ending without the last batches of {} (announced, not received within {:?})",
+                            m.join(", "),
+                            DRAIN_GRACE
+                        ));
+                        break;
+                    }
+                }
+                None => short_since = None,
+            }
         }
         if Instant::now() >= next_view {
             let top = visits.iter().copied().max().unwrap_or(0).max(1) as f64;
@@ -249,14 +265,16 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     }
     let top = visits.iter().copied().max().unwrap_or(0).max(1) as f64;
     visits_view.publish(&mut view(&|s| visits[s] as f64 / top))?;
+    rt.flushed("transitions/rewarded", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/rewarded", out.published())], true);
     Ok(())
 }
 
-/// After `done`: every env node (of the graph, or heard of) has finished
-/// and its last message was received (`from`: last sequence number + 1),
-/// or it is gone.
-fn drained(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> bool {
+/// After `done`, what the drain still waits for: `None` while some env
+/// node (of the graph, or heard of) has not finished with its final counts
+/// (and is not gone); else the env nodes whose last message has not been
+/// received (`from`: last sequence number + 1).
+fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Option<Vec<String>> {
     let mut envs = ctx.nodes_of(&[NodeKind::Env]);
     if envs.is_empty() {
         envs = rt
@@ -266,16 +284,22 @@ fn drained(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> bool {
             .map(|(n, _)| n.clone())
             .collect();
     }
-    envs.iter().all(|n| {
+    let mut out = Vec::new();
+    for n in &envs {
         if rt.peer_lost(n) {
-            return true;
+            continue;
         }
         let Some(p) = rt.peers.get(n) else {
-            return true;
+            continue;
         };
-        p.state == NodeState::Finished
-            && p.final_counts
-            && from.get(n).copied().unwrap_or(0)
-                >= p.published.get("transitions/raw").copied().unwrap_or(0)
-    })
+        if !(p.state == NodeState::Finished && p.final_counts) {
+            return None;
+        }
+        let have = from.get(n).copied().unwrap_or(0);
+        let want = p.published.get("transitions/raw").copied().unwrap_or(0);
+        if have < want {
+            out.push(format!("{n} ({have} of {want})"));
+        }
+    }
+    Some(out)
 }

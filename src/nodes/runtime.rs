@@ -35,6 +35,14 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+/// How long a node waits, after its last stream message, for every
+/// subscriber to acknowledge it, before it announces its final counts.
+pub const FINAL_FLUSH: Duration = Duration::from_secs(3);
+/// How long a drain waits for messages that were announced (in a peer's
+/// final counts) but have not arrived: a reliable transport repairs a lost
+/// message within a fraction of a second, so past this it is gone, and the
+/// node ends naming it instead of hanging the run.
+pub const DRAIN_GRACE: Duration = Duration::from_secs(10);
 /// How often a node repeats its status.
 pub const HEARTBEAT: Duration = Duration::from_millis(1000);
 /// A peer not heard from for this long is considered gone.
@@ -362,6 +370,22 @@ impl Runtime {
             }
             s.final_counts |= final_counts;
         });
+    }
+
+    /// Logs a final flush that did not complete (see
+    /// [`crate::transport::RawPublisher::flush`]): a subscriber that did not
+    /// acknowledge in [`FINAL_FLUSH`] is dead or unreachable, and its
+    /// drain will rely on the node's lifecycle instead.
+    pub fn flushed(&self, topic: &str, r: Result<bool, TransportError>) {
+        match r {
+            Ok(true) => {}
+            Ok(false) => tracing::info!(
+                "{}: {topic}: not every subscriber acknowledged within {:?}",
+                self.name,
+                FINAL_FLUSH
+            ),
+            Err(e) => tracing::warn!("{}: {topic}: flush: {e}", self.name),
+        }
     }
 
     /// Sets a node-specific value of the status (published at once).

@@ -113,6 +113,18 @@ pub trait RawPublisher: Send {
 
     /// Subscribers a message published now would reach.
     fn matched(&mut self) -> usize;
+
+    /// Waits, at most `timeout`, until every matched subscriber holds what
+    /// was published so far; `Ok(false)`: some did not in time (a dead or
+    /// unreachable reader). A node calls it before announcing its final
+    /// counts: on ros2 a reliable writer repairs lost samples only while it
+    /// exists, so the last message must be acknowledged before the writer
+    /// goes. Backends that deliver into the subscriber's queue at publish
+    /// time have nothing to wait for.
+    fn flush(&mut self, timeout: Duration) -> Result<bool, TransportError> {
+        let _ = timeout;
+        Ok(true)
+    }
 }
 
 /// Receives raw bytes from one topic, in publication order per publisher.

@@ -426,9 +426,16 @@ struct Ros2Publisher {
     waker: Arc<mio::Waker>,
 }
 
+/// How long a dropped writer waits for its readers to acknowledge what it
+/// wrote: repairs of lost samples stop once the writer is gone.
+const DROP_FLUSH: Duration = Duration::from_secs(1);
+
 impl Drop for Ros2Publisher {
     fn drop(&mut self) {
         self.loopback.add_publisher(&self.topic, -1);
+        if !self.closing.load(Ordering::Relaxed) {
+            let _ = self.writer.wait_for_acknowledgments(DROP_FLUSH);
+        }
     }
 }
 
@@ -447,6 +454,12 @@ impl RawPublisher for Ros2Publisher {
                 Ok(()) => return Ok(()),
                 // Backpressure (a reader has not acknowledged yet): retry.
                 Err(rustdds::dds::WriteError::WouldBlock { data }) => {
+                    // A lossy stream (statuses, repeated every second)
+                    // never makes its publisher wait on a stuck reader:
+                    // this one is dropped, the next one carries the news.
+                    if self.spec.qos.lossy && !self.spec.qos.latched {
+                        return Ok(());
+                    }
                     if self.closing.load(Ordering::Relaxed) {
                         return Err(TransportError::Closed);
                     }
@@ -459,6 +472,12 @@ impl RawPublisher for Ros2Publisher {
 
     fn matched(&mut self) -> usize {
         self.matches.count(self.writer.guid()) + self.loopback.subscribers(&self.topic)
+    }
+
+    fn flush(&mut self, timeout: Duration) -> Result<bool, TransportError> {
+        self.writer
+            .wait_for_acknowledgments(timeout)
+            .map_err(|e| err(&self.topic, e))
     }
 }
 

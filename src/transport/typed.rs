@@ -59,6 +59,12 @@ impl<M: Message> Publisher<M> {
         self.seq
     }
 
+    /// Waits until every matched subscriber holds what was published so
+    /// far, at most `timeout` (see [`RawPublisher::flush`]).
+    pub fn flush(&mut self, timeout: std::time::Duration) -> Result<bool, TransportError> {
+        self.raw.flush(timeout)
+    }
+
     /// Subscribers a message published now would reach.
     pub fn matched(&mut self) -> usize {
         self.raw.matched()

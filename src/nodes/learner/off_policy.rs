@@ -11,7 +11,7 @@
 use super::{await_eval, publish_done, Peers};
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
-use crate::nodes::runtime::{keys, NodeState, Runtime};
+use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
 use anyhow::{Context, Result};
@@ -172,6 +172,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     }
     ctx.log(format!("done: {total} env steps"));
     publish_done(&mut weights_pub, version + 1, total)?;
+    rt.flushed("stats", stats_pub.flush(FINAL_FLUSH));
     rt.published(
         &[
             ("policy", weights_pub.published()),

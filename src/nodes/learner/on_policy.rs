@@ -8,7 +8,7 @@ use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
 use crate::nodes::convert::rollout_from_batches;
 use crate::nodes::params::Phase;
-use crate::nodes::runtime::{keys, NodeState, Runtime};
+use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::train::OnPolicy;
@@ -343,6 +343,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     }
     st.version += 1;
     publish_done(&mut weights_pub, st.version, st.total_steps)?;
+    rt.flushed("stats", stats_pub.flush(FINAL_FLUSH));
     rt.published(
         &[
             ("policy", weights_pub.published()),

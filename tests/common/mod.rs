@@ -1,0 +1,102 @@
+//! Shared by the integration tests that start processes: every process a
+//! test waits for has a deadline, so a run that stalls fails the test with
+//! its output instead of hanging the suite (CI has one budget for all).
+
+#![allow(dead_code)]
+
+use std::io::Read;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// Long enough for the slowest run a test starts (a ros2 run on a loaded
+/// 2-core machine takes ~15 s), short enough to leave CI its budget.
+pub const DEADLINE: Duration = Duration::from_secs(180);
+
+/// Runs `cmd` to its end, like `Command::output`, within `DEADLINE`.
+pub fn output(cmd: &mut Command) -> Output {
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the command starts");
+    wait(child)
+}
+
+/// Waits for a child started with piped stdout and stderr, like
+/// `Child::wait_with_output`, within `DEADLINE`: past it the child is
+/// killed (a launcher's nodes die with it) and the test fails with what the
+/// child printed.
+pub fn wait(child: Child) -> Output {
+    wait_for(child, DEADLINE)
+}
+
+pub fn wait_for(mut child: Child, limit: Duration) -> Output {
+    use std::sync::{Arc, Mutex};
+    // Read into shared buffers: after a kill, a grandchild may still hold
+    // a pipe open, and what was read so far is what the failure shows.
+    let pipe = |p: Option<Box<dyn Read + Send>>| {
+        let buf = Arc::new(Mutex::new(Vec::new()));
+        let b = buf.clone();
+        let h = std::thread::spawn(move || {
+            if let Some(mut p) = p {
+                let mut chunk = [0u8; 8192];
+                while let Ok(n @ 1..) = p.read(&mut chunk) {
+                    b.lock().unwrap().extend_from_slice(&chunk[..n]);
+                }
+            }
+        });
+        (buf, h)
+    };
+    let (out, ho) = pipe(child.stdout.take().map(|p| Box::new(p) as _));
+    let (err, he) = pipe(child.stderr.take().map(|p| Box::new(p) as _));
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("the child can be waited for") {
+            break Some(s);
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let take = |b: &Arc<Mutex<Vec<u8>>>| std::mem::take(&mut *b.lock().unwrap());
+    match status {
+        Some(status) => {
+            let _ = (ho.join(), he.join());
+            Output {
+                status,
+                stdout: take(&out),
+                stderr: take(&err),
+            }
+        }
+        None => panic!(
+            "still running after {limit:?}, killed:\n{}\n{}",
+            String::from_utf8_lossy(&take(&out)),
+            String::from_utf8_lossy(&take(&err))
+        ),
+    }
+}
+
+/// `Command::output` and `Child::wait_with_output` with the deadline.
+pub trait InTime {
+    fn output_in_time(&mut self) -> std::io::Result<Output>;
+}
+
+impl InTime for Command {
+    fn output_in_time(&mut self) -> std::io::Result<Output> {
+        Ok(output(self))
+    }
+}
+
+pub trait WaitInTime {
+    fn wait_in_time(self) -> std::io::Result<Output>;
+}
+
+impl WaitInTime for Child {
+    fn wait_in_time(self) -> std::io::Result<Output> {
+        Ok(wait(self))
+    }
+}
