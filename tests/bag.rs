@@ -113,6 +113,116 @@ fn bag_play_republishes_every_message_in_order() {
     let _ = std::fs::remove_file(&path);
 }
 
+/// `bag play` as `ros2 bag play`: it waits for a subscriber before the
+/// first message, plays only the chosen topics (`--exclude`) inside the
+/// window (`--start-offset`, `--duration`) under a new name (`--remap`), as
+/// fast as the subscriber takes them (`--rate 0`), and publishes the bag's
+/// time on `/clock`.
+#[test]
+fn bag_play_selects_a_window_remaps_and_clocks() {
+    use empower::msgs::TrainStats;
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    use empower::transport::topics::Topic;
+    use empower::transport::{Qos, Subscriber, Transport};
+    use std::time::{Duration, Instant};
+    let ns = format!("/playw_{}", std::process::id());
+    let topics = Topics::new(&ns);
+    let path = std::env::temp_dir().join(format!("empower_bag_playw_{}.mcap", std::process::id()));
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    let t0 = 1_000_000_000_000u64;
+    for i in 0..300u64 {
+        // One message per millisecond of bag time on each topic.
+        let at = t0 + i * 1_000_000;
+        w.write(&topics.eval().name, at, at, &eval(i)).unwrap();
+        w.write(
+            &topics.stats().name,
+            at,
+            at,
+            &TrainStats::default().encode(),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    let replay = format!("{ns}/eval_replay");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "play"])
+        .arg(&path)
+        .args([
+            "--rate",
+            "0",
+            "--linger",
+            "0.3",
+            "--wait-for-subscribers",
+            "1",
+        ])
+        .args(["--exclude", ".*/stats$"])
+        .args(["--start-offset", "0.1", "--duration", "0.1"])
+        .arg("--remap")
+        .arg(format!("{}:={replay}", topics.eval().name))
+        .args(["--clock", "1000"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Nobody subscribes yet: the player waits (at rate 0 it would
+    // otherwise be done within its 0.3 s linger).
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "waits for a subscriber"
+    );
+    let t = Iceoryx2Transport::new("bag_playw_test").unwrap();
+    let clock_topic = Topic {
+        name: "/clock".into(),
+        ros_type: "rosgraph_msgs/msg/Clock".into(),
+        qos: Qos {
+            latched: false,
+            lossy: true,
+            depth: 1,
+        },
+    };
+    let mut clock = t.subscriber(&clock_topic).unwrap();
+    let mut eval_topic = topics.eval();
+    eval_topic.name = replay.clone();
+    let mut sub = Subscriber::<EvalResult>::new(&t as &dyn Transport, eval_topic).unwrap();
+    let mut got = Vec::new();
+    let mut last_clock = None;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        while let Some(m) = sub.try_recv().unwrap() {
+            got.push(m.header.seq);
+        }
+        while let Some(c) = clock.try_recv().unwrap() {
+            assert_eq!(c.len(), 12, "CDR of rosgraph_msgs/Clock");
+            let sec = i32::from_le_bytes(c[4..8].try_into().unwrap()) as u64;
+            let nsec = u32::from_le_bytes(c[8..12].try_into().unwrap()) as u64;
+            last_clock = Some(sec * 1_000_000_000 + nsec);
+        }
+        if child.try_wait().unwrap().is_some() && got.len() >= 101 {
+            break;
+        }
+        t.wait(Duration::from_millis(20)).unwrap();
+    }
+    let out = child.wait_in_time().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("played 101 messages on 1 topics"));
+    assert_eq!(
+        got,
+        (100..=200).collect::<Vec<u64>>(),
+        "the window's messages, in order, under the new name"
+    );
+    assert_eq!(
+        last_clock,
+        Some(t0 + 200_000_000),
+        "the clock ends at the last message"
+    );
+    let _ = std::fs::remove_file(&path);
+}
+
 /// `bag recover` makes a truncated bag whole: cut a bag of four flushed
 /// chunks at many points; each recovery is a complete file holding exactly
 /// the messages the truncated one still had, every one decoding, and the

@@ -47,30 +47,9 @@ pub enum BagCommand {
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
-    /// Re-publish every message, unchanged, at the recorded pace.
-    Play {
-        bag: PathBuf,
-        /// Speed relative to the recording (2 = twice as fast; 0 = as fast
-        /// as possible).
-        #[arg(long, default_value_t = 1.0)]
-        rate: f64,
-        /// Transport to publish on (iceoryx2 or ros2).
-        #[arg(long, default_value = "iceoryx2")]
-        transport: String,
-        /// DDS domain (ros2). Default: `ROS_DOMAIN_ID`, else 0.
-        #[arg(long)]
-        domain_id: Option<u16>,
-        /// Restrict DDS to 127.0.0.1 (ros2). Default: ROS 2's environment
-        /// (`ROS_AUTOMATIC_DISCOVERY_RANGE`, `ROS_LOCALHOST_ONLY`), else on.
-        #[arg(long)]
-        localhost_only: Option<bool>,
-        /// Seconds the publishers stay after the last message. A subscriber
-        /// loses what it has not taken when its publisher goes (iceoryx2
-        /// and DDS alike), and neither tells a publisher what its
-        /// subscribers took.
-        #[arg(long, default_value_t = 1.0)]
-        linger: f64,
-    },
+    /// Re-publish messages, unchanged, at the recorded pace (as `ros2 bag
+    /// play`: topics, window, rate, remaps, clock, loop).
+    Play(super::bag_play::PlayArgs),
     /// Make a bag cut short (a killed recorder) or damaged whole again:
     /// every readable message into a new, complete file.
     Recover {
@@ -89,7 +68,7 @@ pub enum BagCommand {
 }
 
 /// The bag files a path stands for: a file, or every `*.mcap` of a folder.
-fn files(path: &Path) -> Result<Vec<PathBuf>> {
+pub(super) fn files(path: &Path) -> Result<Vec<PathBuf>> {
     if path.is_dir() {
         // run.mcap, run.1.mcap, run.2.mcap, …: in recording order.
         let v = empower::bag::folder::bag_files(path)?;
@@ -130,14 +109,7 @@ pub fn run(a: BagArgs) -> Result<()> {
             phase,
             out,
         } => export(&bag, &topic, phase.as_deref(), out),
-        BagCommand::Play {
-            bag,
-            rate,
-            transport,
-            domain_id,
-            localhost_only,
-            linger,
-        } => play(&bag, rate, &transport, domain_id, localhost_only, linger),
+        BagCommand::Play(a) => super::bag_play::play(&a),
         BagCommand::Recover { bag, out } => {
             let out = out.unwrap_or_else(|| bag.with_extension("recovered.mcap"));
             let r = empower::bag::recover(&bag, &out)?;
@@ -445,109 +417,6 @@ fn export(bag: &Path, topic: &str, phase: Option<&str>, out: Option<PathBuf>) ->
     match out {
         Some(p) => std::fs::write(&p, s).with_context(|| format!("writing {}", p.display()))?,
         None => print!("{s}"),
-    }
-    Ok(())
-}
-
-/// Re-publishes every message, unchanged, on its topic at the recorded
-/// pace (scaled by `rate`).
-fn play(
-    bag: &Path,
-    rate: f64,
-    transport: &str,
-    domain_id: Option<u16>,
-    localhost_only: Option<bool>,
-    linger: f64,
-) -> Result<()> {
-    use empower::nodes::make_transport;
-    use empower::nodes::params::{TransportKind, TransportParams};
-    use empower::transport::topics::Topic;
-    use std::time::{Duration, Instant};
-    let kind = match transport {
-        "iceoryx2" => TransportKind::Iceoryx2,
-        "ros2" => TransportKind::Ros2,
-        other => bail!("--transport {other:?}: expected iceoryx2 or ros2"),
-    };
-    if !(rate >= 0.0 && rate.is_finite()) {
-        bail!("--rate {rate}: expected a speed ≥ 0");
-    }
-    let t = make_transport(
-        &TransportParams {
-            kind,
-            domain_id,
-            localhost_only,
-            ..Default::default()
-        },
-        "bag_player",
-        None,
-    )?;
-    // The recorded QoS of each channel.
-    let mut qos = BTreeMap::new();
-    for f in files(bag)? {
-        let mut r = BagReader::open(&f)?;
-        r.next_message();
-        for c in r.channels() {
-            qos.insert(c.topic.clone(), empower::bag::qos_of(&c.metadata));
-        }
-    }
-    let mut pubs: BTreeMap<String, Box<dyn empower::transport::RawPublisher>> = BTreeMap::new();
-    let began = Instant::now();
-    let mut t0: Option<(u64, Instant)> = None;
-    let mut played = 0u64;
-    let mut err = None;
-    stream(&[bag.to_path_buf()], |m| {
-        if err.is_some() {
-            return;
-        }
-        if !pubs.contains_key(&m.topic) {
-            let topic = Topic {
-                name: m.topic.clone(),
-                ros_type: m.ros_type.clone(),
-                qos: qos
-                    .get(&m.topic)
-                    .copied()
-                    .unwrap_or(empower::transport::Qos::STREAM),
-            };
-            match t.publisher(&topic) {
-                Ok(p) => {
-                    pubs.insert(m.topic.clone(), p);
-                }
-                Err(e) => {
-                    err = Some(e);
-                    return;
-                }
-            }
-        }
-        let (first, start) = *t0.get_or_insert((m.log_time, Instant::now()));
-        if rate > 0.0 {
-            let at = start
-                + Duration::from_secs_f64(m.log_time.saturating_sub(first) as f64 / 1e9 / rate);
-            // Pacing the replay is the point of this command.
-            std::thread::sleep(at.saturating_duration_since(Instant::now()));
-        }
-        if let Err(e) = pubs
-            .get_mut(&m.topic)
-            .expect("inserted above")
-            .publish(&m.data)
-        {
-            err = Some(e);
-        }
-        played += 1;
-    })?;
-    if let Some(e) = err {
-        return Err(e.into());
-    }
-    if played == 0 {
-        bail!("{}: no messages", bag.display());
-    }
-    println!(
-        "played {played} messages on {} topics in {:.2} s over {}",
-        pubs.len(),
-        began.elapsed().as_secs_f64(),
-        t.name()
-    );
-    if linger > 0.0 && linger.is_finite() {
-        std::thread::sleep(Duration::from_secs_f64(linger));
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Command-line interface (SPEC §2.2).
 
 mod bag;
+mod bag_play;
 mod bench;
 mod bench_middleware;
 mod experiment;
