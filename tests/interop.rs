@@ -157,3 +157,99 @@ fn rosidl_generators_accept_every_message() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A ROS 2 tool sees each node's topics and logs: an rclpy node (Fast DDS,
+/// from PyPI) asks the graph, as `ros2 node info` does, which topics every
+/// node of a running ros2 run publishes and subscribes, and reads every
+/// node's log lines on `/rosout`. Runs in a network
+/// namespace of its own (needs root, like CI).
+#[test]
+fn ros2_graph_attaches_topics_to_nodes() {
+    let Some(py) = venv_python() else {
+        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
+        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
+        return;
+    };
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root for a network namespace (unshare -n)");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("empower_interop_graph_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Long enough for the probe to look while the run goes.
+    std::fs::write(
+        dir.join("p.yaml"),
+        PARAMS.replace("steps: 4096}", "steps: 400000}"),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("l.yaml"),
+        format!(
+            "run_id: graph\nruns_dir: {}\ntransport: {{kind: ros2, namespace: /graph, domain_id: 61, localhost_only: true}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+            dir.join("runs").display()
+        ),
+    )
+    .unwrap();
+    let probe = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/graph_probe.py");
+    let script = format!(
+        r#"
+ip link set lo up multicast on
+ip route add 224.0.0.0/4 dev lo
+{exe} launch --quiet {d}/l.yaml > {d}/launch.out 2>&1 &
+L=$!
+RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=61 \
+  {py} {probe} /graph learner,env_0,reward,evaluator,recorder 30 > {d}/probe.json 2> {d}/probe.err
+echo "probe_exit=$?"
+wait $L
+echo "launch_exit=$?"
+"#,
+        exe = env!("CARGO_BIN_EXE_empower"),
+        d = dir.display(),
+        py = py.display(),
+        probe = probe.display(),
+    );
+    let o = Command::new("unshare")
+        .args(["-n", "bash", "-c", &script])
+        .output_in_time()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let err = std::fs::read_to_string(dir.join("probe.err")).unwrap_or_default();
+    let launch = std::fs::read_to_string(dir.join("launch.out")).unwrap_or_default();
+    assert!(out.contains("probe_exit=0"), "{out}\n{err}");
+    assert!(out.contains("launch_exit=0"), "{out}\n{launch}");
+    let seen: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("probe.json")).unwrap()).unwrap();
+    let has = |node: &str, dir: &str, topic: &str| {
+        seen[node][dir]
+            .as_array()
+            .is_some_and(|a| a.iter().any(|t| t == topic))
+    };
+    for (node, dir_, topic) in [
+        ("learner", "pub", "/graph/policy"),
+        ("learner", "pub", "/graph/stats"),
+        ("learner", "pub", "/diagnostics"),
+        ("learner", "sub", "/graph/transitions/rewarded"),
+        ("learner", "sub", "/graph/eval"),
+        ("env_0", "pub", "/graph/transitions/raw"),
+        ("env_0", "sub", "/graph/policy"),
+        ("reward", "pub", "/graph/transitions/rewarded"),
+        ("reward", "pub", "/graph/map"),
+        ("reward", "sub", "/graph/transitions/raw"),
+        ("evaluator", "pub", "/graph/eval"),
+        ("recorder", "sub", "/graph/transitions/raw"),
+        ("recorder", "sub", "/diagnostics"),
+    ] {
+        assert!(has(node, dir_, topic), "{node} {dir_} {topic}: {seen}");
+    }
+    // Every node's log lines on /rosout, under the logger `graph.<node>`.
+    for node in ["learner", "env_0", "reward", "evaluator", "recorder"] {
+        let lines = seen["rosout"][format!("graph.{node}")].as_array();
+        assert!(
+            lines.is_some_and(|l| l.iter().any(|m| m == "started (ros2 transport)")),
+            "{node} on /rosout: {}",
+            seen["rosout"]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -15,7 +15,7 @@ use empower::launch::{plan, Plan, PlannedNode};
 use empower::msgs::{DiagnosticArray, EvalResult, TrainStats};
 use empower::nodes::learner::{resume_params, Checkpoints};
 use empower::nodes::params::TransportKind;
-use empower::nodes::runtime::{keys, NodeState, RunKey};
+use empower::nodes::runtime::{keys, parse_counts, NodeState, RunKey, DRAIN_GRACE};
 use empower::nodes::supervisor::{Action, Event, Exit, Outcome, Spec, Supervisor};
 use empower::nodes::{self, make_transport, NodeCtx, NodeKind};
 use empower::plot::{line_chart, Series};
@@ -413,7 +413,9 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
         std::thread::Builder::new()
             .name("launcher-topics".into())
             .spawn(move || -> Result<()> {
-                while !stop.load(Ordering::Relaxed) {
+                loop {
+                    // Read once more after the stop: what arrived last counts.
+                    let stopping = stop.load(Ordering::Relaxed);
                     let mut any = false;
                     while let Some(m) = stats.try_recv()? {
                         any = true;
@@ -422,6 +424,9 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
                     while let Some(m) = evals.try_recv()? {
                         any = true;
                         let _ = tx.send(Input::Eval(m));
+                    }
+                    if stopping {
+                        break;
                     }
                     while let Some(m) = diag.try_recv()? {
                         any = true;
@@ -480,6 +485,10 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut all_evals: Vec<EvalResult> = Vec::new();
+    // Per evaluator: the evaluations its final status says it published,
+    // and the last sequence number (+ 1) received from it.
+    let mut evals_final: BTreeMap<String, u64> = BTreeMap::new();
+    let mut evals_seen: BTreeMap<String, u64> = BTreeMap::new();
     let mut last_stats: Option<TrainStats> = None;
     let mut states: BTreeMap<String, NodeState> = BTreeMap::new();
     let mut failed_node: Option<String> = None;
@@ -546,6 +555,10 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
                     let mut evs = Vec::new();
                     for s in a.status.iter().filter(|s| key.owns(s)) {
                         let (Some(node), Some(st)) = (s.get(keys::NODE), s.get(keys::STATE).and_then(NodeState::parse)) else { continue };
+                        if s.get(keys::KIND) == Some(NodeKind::Evaluator.name()) && s.get(keys::FINAL) == Some("true") {
+                            let n = parse_counts(s.get(keys::PUBLISHED).unwrap_or_default()).get("eval").copied().unwrap_or(0);
+                            evals_final.insert(node.to_string(), n);
+                        }
                         if states.insert(node.to_string(), st) != Some(st) {
                             if st == NodeState::Failed {
                                 say(&format!("node {node} {}", s.message));
@@ -559,7 +572,11 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
                     None
                 }
                 Input::Stats(s) => { last_stats = Some(s); None }
-                Input::Eval(e) => { all_evals.push(e); None }
+                Input::Eval(e) => {
+                    evals_seen.insert(e.header.publisher.clone(), e.header.seq + 1);
+                    all_evals.push(e);
+                    None
+                }
             },
             _ = sigint.recv() => Some(Event::Signal(libc::SIGINT)),
             _ = sigterm.recv() => Some(Event::Signal(libc::SIGTERM)),
@@ -570,6 +587,25 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
                 states.remove(node);
             }
             pending.extend(sup.handle(Instant::now(), ev));
+        }
+    }
+    // A finished run's summary has every evaluation the evaluators say they
+    // published (the last may still be on its way); bounded by the drain
+    // grace, as the nodes' own drains are.
+    if matches!(sup.outcome(), Some(Outcome::Finished)) {
+        let until = tokio::time::Instant::now() + DRAIN_GRACE;
+        while evals_final
+            .iter()
+            .any(|(n, want)| evals_seen.get(n).copied().unwrap_or(0) < *want)
+        {
+            match tokio::time::timeout_at(until, rx.recv()).await {
+                Ok(Some(Input::Eval(e))) => {
+                    evals_seen.insert(e.header.publisher.clone(), e.header.seq + 1);
+                    all_evals.push(e);
+                }
+                Ok(Some(_)) => {}
+                _ => break,
+            }
         }
     }
     reader_stop.store(true, Ordering::Relaxed);

@@ -64,16 +64,22 @@ pub fn refuse(message: impl Into<String>) -> anyhow::Error {
     .into()
 }
 
-/// Node processes log through `tracing` to stderr (their log file);
-/// `RUST_LOG` selects the level (default `info`).
+/// Node processes log through `tracing` to stderr (their log file) and,
+/// on ros2, to `/rosout`; `RUST_LOG` selects the level (default `info`).
 pub fn init_logging() {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .without_time()
+    let _ = tracing_subscriber::registry()
+        .with(filter)
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_target(false)
+                .without_time(),
+        )
+        .with(empower::nodes::rosout::RosoutLayer)
         .try_init();
 }
 

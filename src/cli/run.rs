@@ -43,6 +43,9 @@ pub fn run(a: RunArgs) -> Result<()> {
             .context("starting the thread pool")?;
     }
     let transport = make_transport(&params.run.transport, &name, None)?;
+    // Log lines also on /rosout (ros2), as ROS 2 nodes do.
+    nodes::rosout::start(transport.as_ref(), &params.run.transport.namespace, &name)
+        .context("/rosout")?;
     {
         // SIGINT and SIGTERM: stop cleanly (the recorder closes its bag);
         // the event loop wakes and blocked publishers give up.

@@ -6,7 +6,7 @@ pub mod cdr;
 
 pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
 pub use ros::{
-    DiagnosticArray, DiagnosticStatus, KeyValue, MapMetaData, OccupancyGrid, Point, Pose,
+    DiagnosticArray, DiagnosticStatus, KeyValue, Log, MapMetaData, OccupancyGrid, Point, Pose,
     Quaternion, StdHeader,
 };
 use serde::{Deserialize, Serialize};

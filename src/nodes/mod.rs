@@ -12,6 +12,7 @@ pub mod learner;
 pub mod params;
 pub mod recorder;
 pub mod reward;
+pub mod rosout;
 pub mod runtime;
 pub mod supervisor;
 
@@ -98,6 +99,7 @@ impl NodeCtx {
             self.started.elapsed().as_secs_f64(),
             self.name
         );
+        rosout::send(crate::msgs::Log::INFO, &msg.to_string(), "", 0);
         match &self.log_file {
             Some(f) => {
                 if let Ok(mut f) = f.lock() {

@@ -152,7 +152,8 @@ pub mod keys {
 }
 
 /// Parses `a=1;b=2`.
-fn parse_counts(s: &str) -> BTreeMap<String, u64> {
+/// A status's `published` value: messages per relative topic.
+pub fn parse_counts(s: &str) -> BTreeMap<String, u64> {
     s.split(';')
         .filter_map(|kv| {
             let (k, v) = kv.split_once('=')?;

@@ -117,10 +117,9 @@ pub trait RawPublisher: Send {
     /// Waits, at most `timeout`, until every matched subscriber holds what
     /// was published so far; `Ok(false)`: some did not in time (a dead or
     /// unreachable reader). A node calls it before announcing its final
-    /// counts: on ros2 a reliable writer repairs lost samples only while it
-    /// exists, so the last message must be acknowledged before the writer
-    /// goes. Backends that deliver into the subscriber's queue at publish
-    /// time have nothing to wait for.
+    /// counts, so that what they count has reached every live subscriber.
+    /// Backends that deliver into the subscriber's queue at publish time
+    /// have nothing to wait for.
     fn flush(&mut self, timeout: Duration) -> Result<bool, TransportError> {
         let _ = timeout;
         Ok(true)

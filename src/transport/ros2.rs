@@ -2,8 +2,10 @@
 //! `rt/<name>`, type `empower_msgs::msg::dds_::<Type>_`, CDR_LE payloads.
 //! Endpoints are plain RustDDS data writers/readers with a pass-through
 //! serializer, so the bytes on the wire are exactly the message's CDR
-//! encoding; a ros2-client node on the same participant announces the
-//! process in the ROS 2 graph. Localhost-only is the default: the
+//! encoding. The process announces itself in the ROS 2 graph as rmw
+//! implementations do: one node (the transport's name and namespace) in
+//! `ros_discovery_info`, with every reader and writer it creates, so
+//! `ros2 node info` attaches the topics to the node. Localhost-only is the default: the
 //! participant advertises 127.0.0.1 only and discovers same-host peers by
 //! unicast, so nothing leaves the machine.
 //!
@@ -17,9 +19,12 @@
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use mio::{Events, Interest, Poll, Token};
+use ros2_client::entities_info::{NodeEntitiesInfo, ParticipantEntitiesInfo};
+use ros2_client::gid::Gid;
 use rustdds::no_key::{
     DataWriter, Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter, SimpleDataReader,
 };
+use rustdds::CDRSerializerAdapter;
 use rustdds::{
     policy, DomainParticipant, DomainParticipantBuilder, DomainParticipantStatusEvent, QosPolicies,
     QosPolicyBuilder, RTPSEntity, RepresentationIdentifier, StatusEvented, TopicKind, GUID,
@@ -294,6 +299,81 @@ impl Loopback {
     }
 }
 
+/// This process's entry in the ROS 2 graph: the `ros_discovery_info`
+/// message (`rmw_dds_common/msg/ParticipantEntitiesInfo`, transient local)
+/// that maps DDS endpoints to ROS nodes, republished whenever an endpoint
+/// comes or goes.
+struct Graph {
+    writer:
+        Mutex<DataWriter<ParticipantEntitiesInfo, CDRSerializerAdapter<ParticipantEntitiesInfo>>>,
+    participant: Gid,
+    name: ros2_client::NodeName,
+    endpoints: Mutex<(Vec<Gid>, Vec<Gid>)>,
+}
+
+impl Graph {
+    fn new(
+        dp: &DomainParticipant,
+        publisher: &rustdds::Publisher,
+        cfg: &Ros2Config,
+    ) -> Result<Graph, TransportError> {
+        use ros2_client::builtin_topics::ros_discovery;
+        let name = ros2_client::NodeName::new(&cfg.node_namespace, &cfg.node_name)
+            .map_err(|e| err("ros_discovery_info", format!("node name: {e:?}")))?;
+        let topic = dp
+            .create_topic(
+                ros_discovery::TOPIC_NAME.to_string(),
+                ros_discovery::TYPE_NAME.to_string(),
+                &ros_discovery::QOS_PUB,
+                TopicKind::NoKey,
+            )
+            .map_err(|e| err("ros_discovery_info", e))?;
+        let writer = publisher
+            .create_datawriter_no_key(&topic, None)
+            .map_err(|e| err("ros_discovery_info", e))?;
+        let own = Gid::from(writer.guid());
+        let g = Graph {
+            writer: Mutex::new(writer),
+            participant: Gid::from(dp.guid()),
+            name,
+            // The announcement's own writer belongs to the node too.
+            endpoints: Mutex::new((Vec::new(), vec![own])),
+        };
+        g.announce();
+        Ok(g)
+    }
+
+    fn change(&self, guid: GUID, reader: bool, add: bool) {
+        if let Ok(mut e) = self.endpoints.lock() {
+            let list = if reader { &mut e.0 } else { &mut e.1 };
+            let gid = Gid::from(guid);
+            list.retain(|g| *g != gid);
+            if add {
+                list.push(gid);
+            }
+        }
+        self.announce();
+    }
+
+    fn announce(&self) {
+        let Ok(e) = self.endpoints.lock() else { return };
+        let mut node = NodeEntitiesInfo::new(self.name.clone());
+        for g in &e.0 {
+            node.add_reader(*g);
+        }
+        for g in &e.1 {
+            node.add_writer(*g);
+        }
+        drop(e);
+        let info = ParticipantEntitiesInfo::new(self.participant, vec![node]);
+        if let Ok(w) = self.writer.lock() {
+            // Best effort: the graph view is a courtesy, transport works
+            // without it (a slow graph reader must not stall a node).
+            let _ = w.write(info, None);
+        }
+    }
+}
+
 /// One DDS participant per transport (per node process). RustDDS does not
 /// match endpoints within one participant, so a transport does not hear its
 /// own publications (no node needs to). One participant, not two: with
@@ -308,8 +388,8 @@ pub struct Ros2Transport {
     closing: Arc<AtomicBool>,
     matches: Arc<Matches>,
     loopback: Arc<Loopback>,
-    /// Keeps the process visible in the ROS 2 graph.
-    _node: Mutex<Option<ros2_client::dds::Node>>,
+    graph: Arc<Graph>,
+    retired: Retired,
 }
 
 /// Reliable everywhere. Latched = transient-local keep-last 1 (a late
@@ -375,19 +455,7 @@ impl Ros2Transport {
         let subscriber = dp
             .create_subscriber(&base)
             .map_err(|e| err("subscriber", e))?;
-        // The graph announcement is a courtesy; transport works without it.
-        let node = ros2_client::dds::Context::from_domain_participant(dp.clone())
-            .ok()
-            .and_then(|ctx| {
-                let name = ros2_client::NodeName::new(&cfg.node_namespace, &cfg.node_name).ok()?;
-                ctx.new_node(
-                    name,
-                    ros2_client::NodeOptions::new()
-                        .enable_rosout(false)
-                        .start_parameter_services(false),
-                )
-                .ok()
-            });
+        let graph = Arc::new(Graph::new(&dp, &publisher, cfg)?);
         let matches = Arc::new(Matches {
             listener: dp.status_listener(),
             by_local: Mutex::new(BTreeMap::new()),
@@ -400,7 +468,8 @@ impl Ros2Transport {
             subscriber,
             reactor: Arc::new(Reactor::new()?),
             closing: Arc::new(AtomicBool::new(false)),
-            _node: Mutex::new(node),
+            graph,
+            retired: Arc::default(),
         })
     }
 
@@ -417,7 +486,9 @@ impl Ros2Transport {
 }
 
 struct Ros2Publisher {
-    writer: DataWriter<RawCdr, RawAdapter>,
+    writer: Option<DataWriter<RawCdr, RawAdapter>>,
+    retired: Retired,
+    graph: Arc<Graph>,
     topic: String,
     spec: Topic,
     matches: Arc<Matches>,
@@ -426,16 +497,27 @@ struct Ros2Publisher {
     waker: Arc<mio::Waker>,
 }
 
-/// How long a dropped writer waits for its readers to acknowledge what it
-/// wrote: repairs of lost samples stop once the writer is gone.
-const DROP_FLUSH: Duration = Duration::from_secs(1);
+/// Writers whose publisher was dropped, kept in the participant until the
+/// transport goes: a RustDDS 0.15 reader forgets the samples of a deleted
+/// writer that it has received and acknowledged but not yet handed out
+/// (`remove_writer_proxy` drops the writer's reliable marker), so the last
+/// messages of a node that ends would be lost to a busy subscriber. Kept,
+/// the writer also goes on repairing what a reader lost.
+type Retired = Arc<Mutex<Vec<DataWriter<RawCdr, RawAdapter>>>>;
 
 impl Drop for Ros2Publisher {
     fn drop(&mut self) {
         self.loopback.add_publisher(&self.topic, -1);
-        if !self.closing.load(Ordering::Relaxed) {
-            let _ = self.writer.wait_for_acknowledgments(DROP_FLUSH);
+        self.graph.change(self.writer().guid(), false, false);
+        if let (Some(w), Ok(mut r)) = (self.writer.take(), self.retired.lock()) {
+            r.push(w);
         }
+    }
+}
+
+impl Ros2Publisher {
+    fn writer(&self) -> &DataWriter<RawCdr, RawAdapter> {
+        self.writer.as_ref().expect("taken only on drop")
     }
 }
 
@@ -450,7 +532,7 @@ impl RawPublisher for Ros2Publisher {
         }
         let mut payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
         loop {
-            match self.writer.write(payload, None) {
+            match self.writer().write(payload, None) {
                 Ok(()) => return Ok(()),
                 // Backpressure (a reader has not acknowledged yet): retry.
                 Err(rustdds::dds::WriteError::WouldBlock { data }) => {
@@ -471,11 +553,11 @@ impl RawPublisher for Ros2Publisher {
     }
 
     fn matched(&mut self) -> usize {
-        self.matches.count(self.writer.guid()) + self.loopback.subscribers(&self.topic)
+        self.matches.count(self.writer().guid()) + self.loopback.subscribers(&self.topic)
     }
 
     fn flush(&mut self, timeout: Duration) -> Result<bool, TransportError> {
-        self.writer
+        self.writer()
             .wait_for_acknowledgments(timeout)
             .map_err(|e| err(&self.topic, e))
     }
@@ -483,6 +565,7 @@ impl RawPublisher for Ros2Publisher {
 
 struct Ros2Subscriber {
     reader: SimpleDataReader<RawCdr, RawAdapter>,
+    graph: Arc<Graph>,
     reactor: Arc<Reactor>,
     topic: String,
     /// Keep-last 1: of what is waiting, only the newest is returned.
@@ -512,6 +595,7 @@ impl Ros2Subscriber {
 impl Drop for Ros2Subscriber {
     fn drop(&mut self) {
         let _ = self.reactor.registry.deregister(&mut self.reader);
+        self.graph.change(self.reader.guid(), true, false);
     }
 }
 
@@ -563,8 +647,11 @@ impl Transport for Ros2Transport {
             .create_datawriter_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
             .map_err(|e| err(&topic.name, e))?;
         self.loopback.add_publisher(&topic.name, 1);
+        self.graph.change(writer.guid(), false, true);
         Ok(Box::new(Ros2Publisher {
-            writer,
+            graph: self.graph.clone(),
+            writer: Some(writer),
+            retired: self.retired.clone(),
             topic: topic.name.clone(),
             spec: topic.clone(),
             matches: self.matches.clone(),
@@ -585,7 +672,9 @@ impl Transport for Ros2Transport {
             .registry
             .register(&mut reader, token, Interest::READABLE)
             .map_err(|e| err(&topic.name, e))?;
+        self.graph.change(reader.guid(), true, true);
         Ok(Box::new(Ros2Subscriber {
+            graph: self.graph.clone(),
             reader,
             reactor: self.reactor.clone(),
             topic: topic.name.clone(),
