@@ -104,36 +104,6 @@ impl Mlp {
         self.layers.iter_mut().for_each(Linear::zero_grad);
     }
 
-    /// A cache holding only the given rows of `cache` (for a backward pass
-    /// over a subset of a batch that was forwarded once).
-    pub fn gather_cache(cache: &MlpCache, rows: &[usize]) -> MlpCache {
-        let outs = cache
-            .outs
-            .iter()
-            .map(|m| {
-                let (r, c) = m.shape();
-                let mut g = Mat::zeros(rows.len(), c);
-                let src = m.as_slice();
-                for (j, dst) in g
-                    .as_mut_slice()
-                    .chunks_exact_mut(rows.len().max(1))
-                    .enumerate()
-                    .take(c)
-                {
-                    let col = &src[j * r..(j + 1) * r];
-                    for (d, &i) in dst.iter_mut().zip(rows) {
-                        *d = col[i];
-                    }
-                }
-                g
-            })
-            .collect();
-        MlpCache {
-            outs,
-            ..Default::default()
-        }
-    }
-
     /// (value, grad) pairs in a fixed order: w0, b0, w1, b1, …
     pub fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
         self.layers

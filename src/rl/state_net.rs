@@ -331,11 +331,6 @@ impl StateNet {
             .collect()
     }
 
-    /// Scalar output (value nets) of one state.
-    pub fn value(&mut self, s: usize) -> F {
-        self.values(&[s])[0]
-    }
-
     fn tables(&mut self) {
         if self.tables_at == self.version {
             return;
