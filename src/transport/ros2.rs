@@ -302,13 +302,43 @@ impl Loopback {
 /// This process's entry in the ROS 2 graph: the `ros_discovery_info`
 /// message (`rmw_dds_common/msg/ParticipantEntitiesInfo`, transient local)
 /// that maps DDS endpoints to ROS nodes, republished whenever an endpoint
-/// comes or goes.
+/// comes or goes. A thread of its own writes the newest state, retrying
+/// while a reader has not acknowledged the previous one (a keep-last-1
+/// RustDDS writer does not overwrite an unacknowledged sample), so creating
+/// an endpoint never waits on a graph reader.
 struct Graph {
-    writer:
-        Mutex<DataWriter<ParticipantEntitiesInfo, CDRSerializerAdapter<ParticipantEntitiesInfo>>>,
-    participant: Gid,
-    name: ros2_client::NodeName,
-    endpoints: Mutex<(Vec<Gid>, Vec<Gid>)>,
+    state: Arc<(Mutex<GraphState>, std::sync::Condvar)>,
+}
+
+#[derive(Default)]
+struct GraphState {
+    readers: Vec<Gid>,
+    writers: Vec<Gid>,
+    /// Changed since last written.
+    dirty: bool,
+    closed: bool,
+}
+
+/// A ROS node name from a node's name: characters ROS does not allow
+/// become `_`, and a leading digit gets an `n` before it.
+fn ros_node_name(namespace: &str, name: &str) -> ros2_client::NodeName {
+    let mut base: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if base.is_empty() || base.starts_with(|c: char| c.is_ascii_digit()) {
+        base.insert(0, 'n');
+    }
+    ros2_client::NodeName::new(namespace, &base)
+        .or_else(|_| ros2_client::NodeName::new("/", &base))
+        .or_else(|_| ros2_client::NodeName::new("/", "empower"))
+        .expect("a plain name is valid")
 }
 
 impl Graph {
@@ -318,8 +348,7 @@ impl Graph {
         cfg: &Ros2Config,
     ) -> Result<Graph, TransportError> {
         use ros2_client::builtin_topics::ros_discovery;
-        let name = ros2_client::NodeName::new(&cfg.node_namespace, &cfg.node_name)
-            .map_err(|e| err("ros_discovery_info", format!("node name: {e:?}")))?;
+        let name = ros_node_name(&cfg.node_namespace, &cfg.node_name);
         let topic = dp
             .create_topic(
                 ros_discovery::TOPIC_NAME.to_string(),
@@ -328,48 +357,85 @@ impl Graph {
                 TopicKind::NoKey,
             )
             .map_err(|e| err("ros_discovery_info", e))?;
-        let writer = publisher
+        let writer: DataWriter<
+            ParticipantEntitiesInfo,
+            CDRSerializerAdapter<ParticipantEntitiesInfo>,
+        > = publisher
             .create_datawriter_no_key(&topic, None)
             .map_err(|e| err("ros_discovery_info", e))?;
-        let own = Gid::from(writer.guid());
-        let g = Graph {
-            writer: Mutex::new(writer),
-            participant: Gid::from(dp.guid()),
-            name,
-            // The announcement's own writer belongs to the node too.
-            endpoints: Mutex::new((Vec::new(), vec![own])),
-        };
-        g.announce();
-        Ok(g)
+        let participant = Gid::from(dp.guid());
+        let state = Arc::new((
+            Mutex::new(GraphState {
+                // The announcement's own writer belongs to the node too.
+                writers: vec![Gid::from(writer.guid())],
+                dirty: true,
+                ..Default::default()
+            }),
+            std::sync::Condvar::new(),
+        ));
+        let st = state.clone();
+        std::thread::Builder::new()
+            .name("ros-graph".into())
+            .spawn(move || {
+                let (lock, cv) = &*st;
+                let Ok(mut g) = lock.lock() else { return };
+                loop {
+                    while !g.dirty && !g.closed {
+                        let Ok(n) = cv.wait(g) else { return };
+                        g = n;
+                    }
+                    if g.closed {
+                        return;
+                    }
+                    let mut node = NodeEntitiesInfo::new(name.clone());
+                    g.readers.iter().for_each(|r| node.add_reader(*r));
+                    g.writers.iter().for_each(|w| node.add_writer(*w));
+                    g.dirty = false;
+                    drop(g);
+                    let info = ParticipantEntitiesInfo::new(participant, vec![node]);
+                    let written = writer.write(info, None).is_ok();
+                    let Ok(n) = lock.lock() else { return };
+                    g = n;
+                    if !written {
+                        // Not acknowledged yet: try again shortly, or at
+                        // the next change.
+                        g.dirty = true;
+                        let Ok((n, _)) = cv.wait_timeout(g, Duration::from_millis(50)) else {
+                            return;
+                        };
+                        g = n;
+                    }
+                }
+            })
+            .map_err(|e| err("ros_discovery_info", e))?;
+        Ok(Graph { state })
     }
 
     fn change(&self, guid: GUID, reader: bool, add: bool) {
-        if let Ok(mut e) = self.endpoints.lock() {
-            let list = if reader { &mut e.0 } else { &mut e.1 };
+        let (lock, cv) = &*self.state;
+        if let Ok(mut g) = lock.lock() {
             let gid = Gid::from(guid);
-            list.retain(|g| *g != gid);
+            let list = if reader {
+                &mut g.readers
+            } else {
+                &mut g.writers
+            };
+            list.retain(|x| *x != gid);
             if add {
                 list.push(gid);
             }
+            g.dirty = true;
+            cv.notify_all();
         }
-        self.announce();
     }
+}
 
-    fn announce(&self) {
-        let Ok(e) = self.endpoints.lock() else { return };
-        let mut node = NodeEntitiesInfo::new(self.name.clone());
-        for g in &e.0 {
-            node.add_reader(*g);
-        }
-        for g in &e.1 {
-            node.add_writer(*g);
-        }
-        drop(e);
-        let info = ParticipantEntitiesInfo::new(self.participant, vec![node]);
-        if let Ok(w) = self.writer.lock() {
-            // Best effort: the graph view is a courtesy, transport works
-            // without it (a slow graph reader must not stall a node).
-            let _ = w.write(info, None);
+impl Drop for Graph {
+    fn drop(&mut self) {
+        let (lock, cv) = &*self.state;
+        if let Ok(mut g) = lock.lock() {
+            g.closed = true;
+            cv.notify_all();
         }
     }
 }
