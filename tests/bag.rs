@@ -223,6 +223,81 @@ fn bag_play_selects_a_window_remaps_and_clocks() {
     let _ = std::fs::remove_file(&path);
 }
 
+/// `bag info` reads a complete bag's statistics from its summary (the
+/// footer, the summary section and one metadata record) and prints exactly
+/// what streaming every message prints: the same bag with its summary cut
+/// off (all messages still there) takes the streaming path.
+#[test]
+fn bag_info_from_the_summary_equals_the_streamed_scan() {
+    let dir = std::env::temp_dir().join(format!("empower_bag_info_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let full = dir.join("full.mcap");
+    let topics = Topics::default();
+    let mut w = BagWriter::create(&full, &topics.all(), &all_schemas()).unwrap();
+    let mut t = 1_000u64;
+    // 100 evaluations with seq 5 and 17 lost; weights recorded every 3rd.
+    for i in (0..100u64).filter(|i| *i != 5 && *i != 17) {
+        t += 1000;
+        w.write(&topics.eval().name, t, t, &eval(i)).unwrap();
+    }
+    for i in (0..60u64).step_by(3) {
+        t += 1000;
+        let mut p = empower::msgs::PolicyWeights::default();
+        p.header.publisher = "learner".into();
+        p.header.seq = i;
+        w.write(&topics.policy().name, t, t, &p.encode()).unwrap();
+    }
+    w.finish().unwrap();
+    assert!(
+        empower::bag::stats::read(&full).is_some(),
+        "the summary holds the statistics"
+    );
+    // The same messages without the summary: cut where it starts (the
+    // footer's summary start, 29 + 8 bytes before the end).
+    let bytes = std::fs::read(&full).unwrap();
+    let n = bytes.len();
+    let start = u64::from_le_bytes(bytes[n - 37 + 9..n - 37 + 17].try_into().unwrap()) as usize;
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..start]).unwrap();
+    assert!(empower::bag::stats::read(&cut).is_none());
+    let info = |p: &std::path::Path| -> Vec<String> {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+            .args(["bag", "info"])
+            .arg(p)
+            .output_in_time()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| !l.starts_with("file:"))
+            .map(String::from)
+            .collect()
+    };
+    let (fast, streamed) = (info(&full), info(&cut));
+    assert_eq!(fast, streamed);
+    let row = |name: &str| -> Vec<String> {
+        fast.iter()
+            .find(|l| l.starts_with(name))
+            .unwrap()
+            .split_whitespace()
+            .map(String::from)
+            .collect()
+    };
+    // topic, type, count, bytes, rate, lost, unrecorded, publishers
+    let e = row(&topics.eval().name);
+    assert_eq!(
+        (e[2].as_str(), e[5].as_str(), e[6].as_str()),
+        ("98", "2", "0")
+    );
+    let p = row(&topics.policy().name);
+    assert_eq!(
+        (p[2].as_str(), p[5].as_str(), p[6].as_str()),
+        ("20", "0", "38")
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `bag recover` makes a truncated bag whole: cut a bag of four flushed
 /// chunks at many points; each recovery is a complete file holding exactly
 /// the messages the truncated one still had, every one decoding, and the

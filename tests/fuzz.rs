@@ -388,6 +388,8 @@ fn fuzz_bags() {
     let bound = |len: usize| 2 * empower::bag::reader::record_limit(len as u64) + (4 << 20);
     let (n, _) = fuzz("bags", &[seed], 5, bound, |b| {
         std::fs::write(&case, b).unwrap();
+        // The summary fast path distrusts the footer and summary it reads.
+        let _ = empower::bag::stats::read(&case);
         match BagReader::open(&case) {
             Ok(mut r) => {
                 let n = r.by_ref().count();

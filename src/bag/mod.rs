@@ -7,6 +7,7 @@
 
 pub mod folder;
 pub mod reader;
+pub mod stats;
 
 pub use reader::BagReader;
 
@@ -53,6 +54,7 @@ pub struct BagWriter {
     first: Option<u64>,
     last: u64,
     since_flush: std::time::Instant,
+    stats: stats::BagStats,
 }
 
 fn io_err(path: &str, e: impl std::fmt::Display) -> BagError {
@@ -144,6 +146,7 @@ impl BagWriter {
             first: None,
             last: 0,
             since_flush: std::time::Instant::now(),
+            stats: stats::BagStats::new(),
         })
     }
 
@@ -169,6 +172,7 @@ impl BagWriter {
         self.w
             .write_to_known_channel(&header, data)
             .map_err(|e| io_err(&self.path, e))?;
+        self.stats.add(topic, &ch.topic.ros_type, log_time, data);
         self.first.get_or_insert(log_time);
         self.last = self.last.max(log_time);
         // Bound what a crash can lose.
@@ -207,6 +211,13 @@ impl BagWriter {
             .write_metadata(&mcap::records::Metadata {
                 name: "rosbag2".into(),
                 metadata: BTreeMap::from([("serialized_metadata".to_string(), yaml)]),
+            })
+            .map_err(|e| io_err(&self.path, e))?;
+        // What `bag info` reads without scanning the bag.
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: stats::RECORD.into(),
+                metadata: stats::record(&self.stats),
             })
             .map_err(|e| io_err(&self.path, e))?;
         self.w.finish().map_err(|e| io_err(&self.path, e))?;

@@ -4,6 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use empower::bag::stats::BagStats;
 use empower::bag::{BagMessage, BagReader};
 use empower::msgs::*;
 use empower::plot::{line_chart, Series};
@@ -143,56 +144,42 @@ pub fn run(a: BagArgs) -> Result<()> {
     }
 }
 
-/// Per topic and publisher: count, bytes, sequence numbers seen.
-#[derive(Default)]
-struct TopicStats {
-    ros_type: String,
-    count: u64,
-    bytes: u64,
-    first: u64,
-    last: u64,
-    seqs: BTreeMap<String, Vec<u64>>,
-    runs: BTreeMap<String, u64>,
+/// A bag's statistics: from each file's `empower_stats` record when every
+/// file has one (footer and summary only: constant time and memory), else
+/// by streaming every message (as for a bag cut short).
+fn bag_stats(bags: &[PathBuf]) -> Result<BagStats> {
+    let mut paths = Vec::new();
+    for b in bags {
+        paths.extend(files(b)?);
+    }
+    let kept: Option<Vec<BagStats>> = paths.iter().map(|p| empower::bag::stats::read(p)).collect();
+    let mut all = BagStats::new();
+    match kept {
+        Some(v) => {
+            // Not MCAP at all is still an error, as when streaming.
+            for p in &paths {
+                BagReader::open(p)?;
+            }
+            v.iter().for_each(|s| all.merge(s));
+        }
+        None => {
+            stream(bags, |m| all.add_message(m))?;
+        }
+    }
+    Ok(all)
 }
 
 fn info(bags: &[PathBuf]) -> Result<()> {
-    let mut topics: BTreeMap<String, TopicStats> = BTreeMap::new();
-    let (mut t0, mut t1) = (u64::MAX, 0u64);
-    let n = stream(bags, |m| {
-        let s = topics.entry(m.topic.clone()).or_default();
-        s.ros_type.clone_from(&m.ros_type);
-        s.count += 1;
-        s.bytes += m.data.len() as u64;
-        if s.first == 0 {
-            s.first = m.log_time;
-        }
-        s.last = m.log_time;
-        t0 = t0.min(m.log_time);
-        t1 = t1.max(m.log_time);
-        if m.ros_type.starts_with(empower::msgs::PACKAGE) {
-            if let Some(h) = empower::bag::peek_header(&m.data) {
-                s.seqs.entry(h.publisher).or_default().push(h.seq);
-                *s.runs.entry(h.run_id).or_default() += 1;
-            }
-        } else if let Ok(a) = DiagnosticArray::decode(&m.data) {
-            for st in a.status {
-                if let Some(node) = st.get("node") {
-                    s.seqs.entry(node.to_string()).or_default();
-                }
-                if let Some(r) = st.get("run_id") {
-                    *s.runs.entry(r.to_string()).or_default() += 1;
-                }
-            }
-        }
-    })?;
-    let dur = if t1 >= t0 && n > 0 {
-        (t1 - t0) as f64 / 1e9
+    let st = bag_stats(bags)?;
+    let n = st.messages;
+    let dur = if st.last >= st.first && n > 0 {
+        (st.last - st.first) as f64 / 1e9
     } else {
         0.0
     };
     // The run: the run id most messages carry.
     let mut all_runs: BTreeMap<String, u64> = BTreeMap::new();
-    for s in topics.values() {
+    for s in st.topics.values() {
         for (r, k) in &s.runs {
             *all_runs.entry(r.clone()).or_default() += k;
         }
@@ -224,21 +211,15 @@ fn info(bags: &[PathBuf]) -> Result<()> {
         "{:<32} {:<38} {:>7} {:>11} {:>8} {:>6} {:>9}  publishers",
         "topic", "type", "count", "bytes", "rate/s", "lost", "unrecorded"
     );
-    for (name, s) in &topics {
-        let (mut lost, mut skipped) = (0u64, 0u64);
-        for seqs in s.seqs.values() {
-            let mut v = seqs.clone();
-            v.sort_unstable();
-            v.dedup();
-            let missing = v.last().map_or(0, |l| l - v[0] + 1) - v.len() as u64;
-            // The recorder keeps the weights that were evaluated (and every
-            // `weights_every`-th): the others are missing by schedule.
-            if name.ends_with("/policy") {
-                skipped += missing;
-            } else {
-                lost += missing;
-            }
-        }
+    for (name, s) in &st.topics {
+        let missing = s.missing();
+        // The recorder keeps the weights that were evaluated (and every
+        // `weights_every`-th): the others are missing by schedule.
+        let (lost, skipped) = if name.ends_with("/policy") {
+            (0, missing)
+        } else {
+            (missing, 0)
+        };
         let span = (s.last.saturating_sub(s.first)) as f64 / 1e9;
         let rate = if span > 0.0 {
             (s.count.saturating_sub(1)) as f64 / span
@@ -254,7 +235,7 @@ fn info(bags: &[PathBuf]) -> Result<()> {
             rate,
             lost,
             skipped,
-            s.seqs.keys().cloned().collect::<Vec<_>>().join(", ")
+            s.publishers.keys().cloned().collect::<Vec<_>>().join(", ")
         );
     }
     Ok(())
