@@ -253,3 +253,65 @@ echo "launch_exit=$?"
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A recorder with rosbag2's `max_bag_size` splits the bag into
+/// `run.mcap`, `run.1.mcap`, … — each a complete file — and the run folder
+/// opens in `rosbags` as one bag holding every message once.
+#[test]
+fn a_split_bag_is_one_rosbag2_folder() {
+    let Some(py) = venv_python() else {
+        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
+        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("empower_interop_split_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("p.yaml"), PARAMS).unwrap();
+    std::fs::write(
+        dir.join("l.yaml"),
+        format!(
+            "run_id: split\nruns_dir: {}\ntransport: {{kind: iceoryx2, namespace: /interop_split}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder, param: [{{name: max_bag_size, value: 20000}}]}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+            dir.join("runs").display()
+        ),
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["launch", "--quiet"])
+        .arg(dir.join("l.yaml"))
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let folder = dir.join("runs/split");
+    let files = empower::bag::folder::bag_files(&folder).unwrap();
+    assert!(files.len() >= 3, "split into several files: {files:?}");
+    let mut ours = std::collections::BTreeMap::new();
+    for f in &files {
+        assert!(
+            empower::bag::is_complete(f).unwrap(),
+            "{} is whole",
+            f.display()
+        );
+        for m in empower::bag::BagReader::open(f).unwrap() {
+            *ours.entry(m.topic).or_insert(0u64) += 1;
+        }
+    }
+    let o = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_folder.py"))
+        .arg(&folder)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let read: std::collections::BTreeMap<String, u64> =
+        serde_json::from_value(v["read"].clone()).unwrap();
+    assert_eq!(read, ours, "rosbags reads every message of every file");
+    let listed: Vec<String> = serde_json::from_value(v["files"].clone()).unwrap();
+    let names: Vec<String> = files
+        .iter()
+        .map(|f| f.file_name().unwrap().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(listed, names, "metadata.yaml lists the files in order");
+    assert!(ours["/interop_split/eval"] == 8);
+    let _ = std::fs::remove_dir_all(&dir);
+}

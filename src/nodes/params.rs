@@ -287,6 +287,14 @@ pub struct NodeSpecific {
     pub weights_every: u64,
     /// recorder: bag file (default `<run_dir>/run.mcap`).
     pub bag: String,
+    /// recorder: start the next bag file (`run.<k>.mcap`) once the current
+    /// one has this many bytes on disk, as rosbag2's `max_bag_size`
+    /// (0 = never; checked as chunks are written, so a file may pass it by
+    /// up to one chunk).
+    pub max_bag_size: u64,
+    /// recorder: start the next bag file once the current one spans this
+    /// many seconds, as rosbag2's `max_bag_duration` (0 = never).
+    pub max_bag_duration: u64,
 }
 
 impl Default for NodeSpecific {
@@ -298,6 +306,8 @@ impl Default for NodeSpecific {
             peer_timeout_ms: 30_000,
             weights_every: 0,
             bag: String::new(),
+            max_bag_size: 0,
+            max_bag_duration: 0,
         }
     }
 }

@@ -29,14 +29,39 @@ fn now_ns() -> u64 {
 
 /// `dir/run.mcap`, or the first `dir/run.<k>.mcap` that does not exist.
 pub fn free_bag_path(dir: &Path) -> PathBuf {
-    let first = dir.join("run.mcap");
+    free_path(&dir.join("run.mcap"))
+}
+
+/// `first`, or the first `<stem>.<k>.mcap` beside it that does not exist.
+fn free_path(first: &Path) -> PathBuf {
     if !first.exists() {
-        return first;
+        return first.to_path_buf();
     }
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "run".into());
+    let dir = first.parent().unwrap_or(Path::new("."));
     (1..)
-        .map(|k| dir.join(format!("run.{k}.mcap")))
+        .map(|k| dir.join(format!("{stem}.{k}.mcap")))
         .find(|p| !p.exists())
         .expect("some index is free")
+}
+
+/// When the recorder starts the next file (rosbag2's `max_bag_size` and
+/// `max_bag_duration`; 0 = never).
+#[derive(Clone, Copy)]
+struct Split {
+    max_bytes: u64,
+    max_ns: u64,
+}
+
+impl Split {
+    fn due(&self, path: &Path, first: Option<u64>, last: u64) -> bool {
+        // The file grows a chunk (≤ 4 MB before compression) at a time.
+        (self.max_bytes > 0 && std::fs::metadata(path).is_ok_and(|m| m.len() >= self.max_bytes))
+            || (self.max_ns > 0 && first.is_some_and(|f| last.saturating_sub(f) >= self.max_ns))
+    }
 }
 
 /// A bag of this run folder left without its end by a killed recorder is
@@ -121,10 +146,16 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     }
     let bag = BagWriter::create_new(&path, &all, &all_schemas())
         .with_context(|| format!("creating bag {}", path.display()))?;
+    let split = Split {
+        max_bytes: node.max_bag_size,
+        max_ns: node.max_bag_duration.saturating_mul(1_000_000_000),
+    };
+    let (first_path, topics_all) = (path.clone(), all.clone());
     // Compression and disk writes happen on their own thread so that
     // receiving never falls behind (latched weights would be overwritten).
     let (tx, rx) = std::sync::mpsc::channel::<Vec<Record>>();
-    let writer = std::thread::spawn(move || -> Result<()> {
+    // Returns the files written, in order.
+    let writer = std::thread::spawn(move || -> Result<Vec<PathBuf>> {
         // Compression is background work: the training loop's nodes get
         // the cores first. Only this thread (Linux applies nice per thread).
         #[cfg(target_os = "linux")]
@@ -132,12 +163,32 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         unsafe {
             libc::setpriority(libc::PRIO_PROCESS, 0, 10);
         }
-        let mut bag = bag;
-        for (topic, log_time, publish_time, data) in rx.into_iter().flatten() {
-            bag.write(&topic, log_time, publish_time, &data)?;
+        let (mut bag, mut path) = (bag, first_path);
+        let mut files = vec![path.clone()];
+        let (mut first, mut last) = (None, 0u64);
+        for batch in rx {
+            // Rotated when the next messages come, so no file is empty.
+            if !batch.is_empty() && split.due(&path, first, last) {
+                // The next file of the bag; the folder's metadata.yaml
+                // lists the finished ones at once.
+                let next = free_path(&path);
+                let new = BagWriter::create_new(&next, &topics_all, &all_schemas())
+                    .with_context(|| format!("creating bag {}", next.display()))?;
+                std::mem::replace(&mut bag, new).finish()?;
+                if let Some(dir) = path.parent() {
+                    let _ = crate::bag::folder::write_metadata(dir);
+                }
+                (path, first) = (next, None);
+                files.push(path.clone());
+            }
+            for (topic, log_time, publish_time, data) in batch {
+                bag.write(&topic, log_time, publish_time, &data)?;
+                first.get_or_insert(log_time);
+                last = last.max(log_time);
+            }
         }
         bag.finish()?;
-        Ok(())
+        Ok(files)
     });
     let mut bag = Sink {
         tx,
@@ -279,10 +330,12 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     ));
     bag.flush()?;
     drop(bag);
-    writer
+    let files = writer
         .join()
         .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
-    ctx.log(format!("bag closed: {}", path.display()));
+    for f in &files {
+        ctx.log(format!("bag closed: {}", f.display()));
+    }
     // The run folder as a rosbag2 bag folder (every complete file so far).
     if let Some(dir) = path.parent() {
         match crate::bag::folder::write_metadata(dir) {
