@@ -32,26 +32,15 @@ const PARAMS: &str = r#"
 /// (mcap with mcap-ros2-support), the lifecycle statuses included.
 #[test]
 fn python_readers_decode_every_recorded_message() {
-    let Some(py) = venv_python() else {
-        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
-        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
-        return;
-    };
-    let dir = std::env::temp_dir().join(format!("empower_interop_bag_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("p.yaml"), PARAMS).unwrap();
-    let launch = format!(
-        "run_id: py\nruns_dir: {}\ntransport: {{kind: iceoryx2, namespace: /interop_py}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
-        dir.join("runs").display()
+    let Some(py) = venv_or_skip() else { return };
+    let dir = run_folder(
+        "bag",
+        "py",
+        "{kind: iceoryx2, namespace: /interop_py}",
+        "{exec: recorder}",
+        PARAMS,
     );
-    std::fs::write(dir.join("l.yaml"), launch).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
-        .args(["launch", "--quiet"])
-        .arg(dir.join("l.yaml"))
-        .output_in_time()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    launch(&dir);
     let bag = dir.join("runs/py/run.mcap");
     let o = Command::new(&py)
         .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_bag.py"))
@@ -115,6 +104,45 @@ pub fn venv_python() -> Option<PathBuf> {
     py.exists().then_some(py)
 }
 
+/// The venv's python; without it (outside CI) the test says so and skips.
+fn venv_or_skip() -> Option<PathBuf> {
+    let py = venv_python();
+    if py.is_none() {
+        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
+        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
+    }
+    py
+}
+
+/// A fresh folder for one test, with `PARAMS` (edited by `params`) and a
+/// launch file `l.yaml` of run `run_id` over `transport` with the five
+/// node kinds (`recorder` is the recorder's entry, to give it params).
+fn run_folder(tag: &str, run_id: &str, transport: &str, recorder: &str, params: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("empower_interop_{tag}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("p.yaml"), params).unwrap();
+    std::fs::write(
+        dir.join("l.yaml"),
+        format!(
+            "run_id: {run_id}\nruns_dir: {}\ntransport: {transport}\nparams: p.yaml\nlaunch:\n  - node: {recorder}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+            dir.join("runs").display()
+        ),
+    )
+    .unwrap();
+    dir
+}
+
+/// `empower launch --quiet <dir>/l.yaml`, which must succeed.
+fn launch(dir: &std::path::Path) {
+    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["launch", "--quiet"])
+        .arg(dir.join("l.yaml"))
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+}
+
 #[test]
 fn rosidl_generators_accept_every_message() {
     let Some(py) = venv_python() else {
@@ -165,32 +193,19 @@ fn rosidl_generators_accept_every_message() {
 /// namespace of its own (needs root, like CI).
 #[test]
 fn ros2_graph_attaches_topics_to_nodes() {
-    let Some(py) = venv_python() else {
-        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
-        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
-        return;
-    };
+    let Some(py) = venv_or_skip() else { return };
     if unsafe { libc::geteuid() } != 0 {
         eprintln!("skipped: needs root for a network namespace (unshare -n)");
         return;
     }
-    let dir = std::env::temp_dir().join(format!("empower_interop_graph_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
     // Long enough for the probe to look while the run goes.
-    std::fs::write(
-        dir.join("p.yaml"),
-        PARAMS.replace("steps: 4096}", "steps: 400000}"),
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("l.yaml"),
-        format!(
-            "run_id: graph\nruns_dir: {}\ntransport: {{kind: ros2, namespace: /graph, domain_id: 61, localhost_only: true}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
-            dir.join("runs").display()
-        ),
-    )
-    .unwrap();
+    let dir = run_folder(
+        "graph",
+        "graph",
+        "{kind: ros2, namespace: /graph, domain_id: 61, localhost_only: true}",
+        "{exec: recorder}",
+        &PARAMS.replace("steps: 4096}", "steps: 400000}"),
+    );
     let probe = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/graph_probe.py");
     let script = format!(
         r#"
@@ -259,29 +274,15 @@ echo "launch_exit=$?"
 /// opens in `rosbags` as one bag holding every message once.
 #[test]
 fn a_split_bag_is_one_rosbag2_folder() {
-    let Some(py) = venv_python() else {
-        eprintln!("skipped: no Python venv with the ROS 2 wheels (run `bash .ci/venv.sh`, or set EMPOWER_VENV)");
-        assert!(std::env::var_os("CI").is_none(), "CI must provide the venv");
-        return;
-    };
-    let dir = std::env::temp_dir().join(format!("empower_interop_split_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("p.yaml"), PARAMS).unwrap();
-    std::fs::write(
-        dir.join("l.yaml"),
-        format!(
-            "run_id: split\nruns_dir: {}\ntransport: {{kind: iceoryx2, namespace: /interop_split}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder, param: [{{name: max_bag_size, value: 20000}}]}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
-            dir.join("runs").display()
-        ),
-    )
-    .unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
-        .args(["launch", "--quiet"])
-        .arg(dir.join("l.yaml"))
-        .output_in_time()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let Some(py) = venv_or_skip() else { return };
+    let dir = run_folder(
+        "split",
+        "split",
+        "{kind: iceoryx2, namespace: /interop_split}",
+        "{exec: recorder, param: [{name: max_bag_size, value: 20000}]}",
+        PARAMS,
+    );
+    launch(&dir);
     let folder = dir.join("runs/split");
     let files = empower::bag::folder::bag_files(&folder).unwrap();
     assert!(files.len() >= 3, "split into several files: {files:?}");

@@ -9,7 +9,7 @@
 //! the recorder waits until every node's final counts have arrived, then
 //! closes the bag and reports `finished`.
 
-use super::runtime::{NodeState, Runtime, DRAIN_GRACE};
+use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::bag::BagWriter;
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
@@ -19,7 +19,6 @@ use crate::transport::{Filter, RawSubscriber};
 use anyhow::{Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -210,8 +209,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut weights_seen = 0u64;
     let mut weights_kept = 0u64;
     let mut done = false;
-    // Since when every final count is known but some message is missing.
-    let mut short_since: Option<Instant> = None;
+    let mut grace = DrainGrace::default();
     loop {
         let mut any = false;
         for (name, sub) in subs.iter_mut() {
@@ -289,31 +287,27 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         bag.flush()?;
         rt.dropped("other runs", other_runs);
         if done {
-            match missing(ctx, rt, &received) {
-                Some(m) if m.is_empty() => break,
-                // Everyone announced their last message, and some never
-                // arrived: a reliable transport repairs within a fraction
-                // of a second, so after the grace the bag is closed with
-                // the loss named (a run never hangs on its recorder).
-                Some(m) => {
-                    let since = *short_since.get_or_insert_with(Instant::now);
-                    if since.elapsed() > DRAIN_GRACE {
-                        let matched: Vec<String> = subs
-                            .iter_mut()
-                            .filter(|(n, _)| COUNTED.iter().any(|t| n.ends_with(t)))
-                            .map(|(n, s)| format!("{n}: {}", s.matched()))
-                            .collect();
-                        ctx.log(format!(
-                            "closing the bag without the last messages of {} (announced, not received within {:?}; publishers matched: {})",
-                            m.join(", "),
-                            DRAIN_GRACE,
-                            matched.join(", ")
-                        ));
-                        rt.dropped("never received", m.len() as u64);
-                        break;
-                    }
+            // Everyone announced their last message and some never arrived:
+            // after the grace the bag is closed with the loss named (a run
+            // never hangs on its recorder).
+            match grace.check(missing(ctx, rt, &received)) {
+                Drain::Done => break,
+                Drain::GaveUp(m) => {
+                    let matched: Vec<String> = subs
+                        .iter_mut()
+                        .filter(|(n, _)| COUNTED.iter().any(|t| n.ends_with(t)))
+                        .map(|(n, s)| format!("{n}: {}", s.matched()))
+                        .collect();
+                    ctx.log(format!(
+                        "closing the bag without the last messages of {} (announced, not received within {:?}; publishers matched: {})",
+                        m.join(", "),
+                        DRAIN_GRACE,
+                        matched.join(", ")
+                    ));
+                    rt.dropped("never received", m.len() as u64);
+                    break;
                 }
-                None => short_since = None,
+                Drain::Waiting => {}
             }
         }
         if !any {

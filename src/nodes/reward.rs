@@ -7,7 +7,7 @@
 //! every update), it forwards what the env workers published before they
 //! finished (their final counts say how much), then finishes.
 
-use super::runtime::{NodeState, Runtime, DRAIN_GRACE, FINAL_FLUSH};
+use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
@@ -164,7 +164,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // after a restart of this node, what died with it was never received).
     let mut from: BTreeMap<String, u64> = BTreeMap::new();
     let mut done = false;
-    let mut short_since: Option<Instant> = None;
+    let mut grace = DrainGrace::default();
     loop {
         if !done {
             done = rt
@@ -173,21 +173,17 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 .any(|p| p.kind == Some(NodeKind::Learner) && p.final_counts);
         }
         if done {
-            match missing(ctx, rt, &from) {
-                Some(m) if m.is_empty() => break,
-                // Announced, never received: see `DRAIN_GRACE`.
-                Some(m) => {
-                    let since = *short_since.get_or_insert_with(Instant::now);
-                    if since.elapsed() > DRAIN_GRACE {
-                        ctx.log(format!(
-                            "ending without the last batches of {} (announced, not received within {:?})",
-                            m.join(", "),
-                            DRAIN_GRACE
-                        ));
-                        break;
-                    }
+            match grace.check(missing(ctx, rt, &from)) {
+                Drain::Done => break,
+                Drain::GaveUp(m) => {
+                    ctx.log(format!(
+                        "ending without the last batches of {} (announced, not received within {:?})",
+                        m.join(", "),
+                        DRAIN_GRACE
+                    ));
+                    break;
                 }
-                None => short_since = None,
+                Drain::Waiting => {}
             }
         }
         if Instant::now() >= next_view {

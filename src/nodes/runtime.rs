@@ -43,6 +43,43 @@ pub const FINAL_FLUSH: Duration = Duration::from_secs(3);
 /// message within a fraction of a second, so past this it is gone, and the
 /// node ends naming it instead of hanging the run.
 pub const DRAIN_GRACE: Duration = Duration::from_secs(10);
+
+/// Where a node's end-of-run drain stands.
+pub enum Drain {
+    /// Everything announced has arrived.
+    Done,
+    /// Some final count is still unknown, or the grace is still running.
+    Waiting,
+    /// Announced but not arrived within [`DRAIN_GRACE`]: these.
+    GaveUp(Vec<String>),
+}
+
+/// The clock of a drain's grace.
+#[derive(Default)]
+pub struct DrainGrace {
+    short_since: Option<Instant>,
+}
+
+impl DrainGrace {
+    /// `missing`: `None` while some peer's final counts are unknown, else
+    /// what has not arrived yet (empty: nothing).
+    pub fn check(&mut self, missing: Option<Vec<String>>) -> Drain {
+        match missing {
+            None => {
+                self.short_since = None;
+                Drain::Waiting
+            }
+            Some(m) if m.is_empty() => Drain::Done,
+            Some(m) => {
+                if self.short_since.get_or_insert_with(Instant::now).elapsed() > DRAIN_GRACE {
+                    Drain::GaveUp(m)
+                } else {
+                    Drain::Waiting
+                }
+            }
+        }
+    }
+}
 /// How often a node repeats its status.
 pub const HEARTBEAT: Duration = Duration::from_millis(1000);
 /// A peer not heard from for this long is considered gone.
