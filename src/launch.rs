@@ -204,6 +204,45 @@ pub fn plan_text(
         Some(p) => Some(read_yaml(p)?),
         None => None,
     };
+    let ns = lf.transport.namespace.trim_end_matches('/').to_string();
+    // A params file's sections, as rcl reads them: `/**`, `/**/<node>`, a
+    // node kind, a node name, the fully qualified `<namespace>/<node>`
+    // (most specific last, so it wins). A section that applies to no node
+    // of this launch is an error, not silently ignored.
+    let sections_of = |kind: &str, name: &str| -> Vec<String> {
+        vec![
+            "/**".to_string(),
+            format!("/**/{name}"),
+            kind.to_string(),
+            name.to_string(),
+            format!("{ns}/{name}"),
+        ]
+    };
+    if let Some((v, pfile)) = &base_params {
+        let known: std::collections::BTreeSet<String> = lf
+            .launch
+            .iter()
+            .flat_map(|item| {
+                let n = &item.node;
+                let name = n.name.clone().unwrap_or_else(|| n.exec.clone());
+                sections_of(&n.exec, &name)
+            })
+            .collect();
+        if let Some(m) = v.as_mapping() {
+            for k in m.keys() {
+                let k = k.as_str().unwrap_or_default();
+                if !known.contains(k) {
+                    return Err(LaunchError::Invalid {
+                        file: pfile.clone(),
+                        key: k.to_string(),
+                        message: format!(
+                            "section for no node of this launch (expected `/**`, a node kind, a node name, `/**/<node>` or `{ns}/<node>`)"
+                        ),
+                    });
+                }
+            }
+        }
+    }
     let run_dir = run_dir
         .map(Path::to_path_buf)
         .unwrap_or_else(|| Path::new(&lf.runs_dir).join(&lf.run_id));
@@ -255,8 +294,8 @@ pub fn plan_text(
         let mut all = serde_yaml::Mapping::new();
         let mut own = serde_yaml::Mapping::new();
         if let Some((v, _)) = &base_params {
-            for key in ["/**", n.exec.as_str(), name.as_str()] {
-                for (k, val) in section(v, key) {
+            for key in sections_of(&n.exec, &name) {
+                for (k, val) in section(v, &key) {
                     all.insert(k, val);
                 }
             }

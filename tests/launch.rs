@@ -150,6 +150,12 @@ fn bad_files_are_refused_before_anything_starts() {
             NODES.into(),
             "eval_every",
         ),
+        (
+            "section",
+            format!("{PARAMS}/refused/lerner:\n  ros__parameters: {{seed: 4}}\n"),
+            NODES.into(),
+            "/refused/lerner",
+        ),
     ];
     for (tag, params, nodes, key) in cases {
         let f = launch_file(&d, tag, &params, iox, &nodes);
@@ -165,6 +171,18 @@ fn bad_files_are_refused_before_anything_starts() {
         assert!(!d.join("runs").join(tag).exists(), "{tag}: nothing started");
         assert!(t0.elapsed() < Duration::from_secs(20), "{tag}: no hang");
     }
+    // Sections as rcl reads them: `/**/<node>` and the fully qualified
+    // `<namespace>/<node>` apply to that node only (and win).
+    let p = format!(
+        "{PARAMS}/**/env_0:\n  ros__parameters: {{worker_timeout_ms: 5}}\n/refused/learner:\n  ros__parameters: {{checkpoint_every: 7}}\nlearner:\n  ros__parameters: {{checkpoint_every: 9}}\n"
+    );
+    let f = launch_file(&d, "full_names", &p, iox, NODES);
+    let plan = empower::launch::plan(&f, None).unwrap();
+    let node = |n: &str| &plan.nodes.iter().find(|x| x.name == n).unwrap().params.node;
+    assert_eq!(node("learner").checkpoint_every, 7);
+    assert_eq!(node("env_0").checkpoint_every, 100);
+    assert_eq!(node("env_0").worker_timeout_ms, 5);
+    assert_eq!(node("learner").worker_timeout_ms, 2000);
     // A run id that would escape the runs folder.
     let f = launch_file(&d, "escape", PARAMS, iox, NODES);
     let t = std::fs::read_to_string(&f)

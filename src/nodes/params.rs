@@ -7,7 +7,8 @@
 //!   ros__parameters: {num_workers: 2}
 //! ```
 //!
-//! Sections merge in the order `/**`, kind, name. Unknown keys are errors
+//! Sections merge in the order `/**`, kind, name (the launcher also merges
+//! `/**/<name>` and `<namespace>/<name>` into a node's file). Unknown keys are errors
 //! naming the key, the file and the valid keys.
 
 use crate::rl::agent::{Algorithm, Configs, Empowerment, PhaseReward};
