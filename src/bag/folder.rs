@@ -35,6 +35,7 @@ pub fn bag_files(dir: &Path) -> Result<Vec<PathBuf>, BagError> {
 
 /// One topic of the folder's bags: type, offered QoS (rosbag2 YAML) and
 /// message count.
+#[derive(Clone)]
 struct TopicSum {
     ros_type: String,
     qos_yaml: String,
@@ -42,6 +43,7 @@ struct TopicSum {
 }
 
 /// One file of the folder.
+#[derive(Clone)]
 struct FileSum {
     name: String,
     start: u64,
@@ -49,47 +51,95 @@ struct FileSum {
     count: u64,
 }
 
+/// One complete file's part of the metadata: its summary and, per topic,
+/// type, offered QoS and count.
+#[derive(Clone)]
+struct FilePart {
+    file: FileSum,
+    topics: Vec<(String, TopicSum)>,
+}
+
+/// What [`write_metadata_with`] learnt of complete files (they never
+/// change), so that a recorder splitting a long bag does not read its
+/// earlier files again at every split.
+#[derive(Default)]
+pub struct MetadataCache(BTreeMap<(PathBuf, u64), FilePart>);
+
+/// A complete file's part, or `None` if the file is incomplete.
+fn file_part(path: &Path) -> Result<Option<FilePart>, BagError> {
+    let mut r = BagReader::open(path)?;
+    let mut f = FileSum {
+        name: path
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default(),
+        start: u64::MAX,
+        end: 0,
+        count: 0,
+    };
+    let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
+    for m in r.by_ref() {
+        f.start = f.start.min(m.log_time);
+        f.end = f.end.max(m.log_time);
+        f.count += 1;
+        *per_topic.entry(m.topic).or_default() += 1;
+    }
+    if r.stopped.is_some() {
+        return Ok(None);
+    }
+    let topics = r
+        .channels()
+        .map(|c| {
+            (
+                c.topic.clone(),
+                TopicSum {
+                    ros_type: c.ros_type.clone(),
+                    qos_yaml: c
+                        .metadata
+                        .get("offered_qos_profiles")
+                        .cloned()
+                        .unwrap_or_default(),
+                    count: per_topic.get(&c.topic).copied().unwrap_or(0),
+                },
+            )
+        })
+        .collect();
+    Ok(Some(FilePart { file: f, topics }))
+}
+
 /// Writes `dir/metadata.yaml` for the complete bag files of `dir`
 /// (incomplete ones, being written or cut short by a killed recorder, are
 /// left out until recovered). Written to a temporary file and renamed, so
 /// a reader never sees half of it. Returns the number of files listed.
 pub fn write_metadata(dir: &Path) -> Result<usize, BagError> {
+    write_metadata_with(dir, &mut MetadataCache::default())
+}
+
+/// As [`write_metadata`], reading only files `cache` has not seen.
+pub fn write_metadata_with(dir: &Path, cache: &mut MetadataCache) -> Result<usize, BagError> {
     let mut topics: BTreeMap<String, TopicSum> = BTreeMap::new();
     let mut files = Vec::new();
     for path in bag_files(dir)? {
-        let mut r = BagReader::open(&path)?;
-        let mut f = FileSum {
-            name: path
-                .file_name()
-                .map(|n| n.to_string_lossy().to_string())
-                .unwrap_or_default(),
-            start: u64::MAX,
-            end: 0,
-            count: 0,
+        let len = std::fs::metadata(&path).map_or(0, |m| m.len());
+        let key = (path.clone(), len);
+        let part = match cache.0.get(&key) {
+            Some(p) => p.clone(),
+            None => match file_part(&path)? {
+                Some(p) => {
+                    cache.0.insert(key, p.clone());
+                    p
+                }
+                None => continue,
+            },
         };
-        let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
-        for m in r.by_ref() {
-            f.start = f.start.min(m.log_time);
-            f.end = f.end.max(m.log_time);
-            f.count += 1;
-            *per_topic.entry(m.topic).or_default() += 1;
-        }
-        if r.stopped.is_some() {
-            continue;
-        }
-        for c in r.channels() {
-            let t = topics.entry(c.topic.clone()).or_insert_with(|| TopicSum {
-                ros_type: c.ros_type.clone(),
-                qos_yaml: c
-                    .metadata
-                    .get("offered_qos_profiles")
-                    .cloned()
-                    .unwrap_or_default(),
+        for (name, t) in part.topics {
+            let e = topics.entry(name).or_insert_with(|| TopicSum {
                 count: 0,
+                ..t.clone()
             });
-            t.count += per_topic.get(&c.topic).copied().unwrap_or(0);
+            e.count += t.count;
         }
-        files.push(f);
+        files.push(part.file);
     }
     let yaml = metadata_yaml(&topics, &files);
     let tmp = dir.join(".metadata.yaml.tmp");

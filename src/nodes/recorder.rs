@@ -9,7 +9,7 @@
 //! the recorder waits until every node's final counts have arrived, then
 //! closes the bag and reports `finished`.
 
-use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE};
+use super::runtime::{keys, Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::bag::BagWriter;
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
@@ -165,6 +165,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let (mut bag, mut path) = (bag, first_path);
         let mut files = vec![path.clone()];
         let (mut first, mut last) = (None, 0u64);
+        let mut listed = crate::bag::folder::MetadataCache::default();
         for batch in rx {
             // Rotated when the next messages come, so no file is empty.
             if !batch.is_empty() && split.due(&path, first, last) {
@@ -175,7 +176,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     .with_context(|| format!("creating bag {}", next.display()))?;
                 std::mem::replace(&mut bag, new).finish()?;
                 if let Some(dir) = path.parent() {
-                    let _ = crate::bag::folder::write_metadata(dir);
+                    let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);
                 }
                 (path, first) = (next, None);
                 files.push(path.clone());
@@ -267,8 +268,17 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                             received.insert((rel, h.publisher.clone()), h.seq + 1);
                             if is_policy {
                                 weights_kept += 1;
-                                if WeightsHead::peek(&data).is_some_and(|w| w.phase == DONE) {
-                                    done = true;
+                                if let Some(w) = WeightsHead::peek(&data) {
+                                    if w.phase == DONE {
+                                        done = true;
+                                    } else if w.evaluate {
+                                        // The learner waits for this before it
+                                        // moves past an evaluation point.
+                                        rt.set_value(
+                                            keys::RECORDED_VERSION,
+                                            w.policy_version.to_string(),
+                                        );
+                                    }
                                 }
                             }
                         }

@@ -181,6 +181,8 @@ pub mod keys {
     pub const INCARNATION: &str = "incarnation";
     pub const PUBLISHED: &str = "published";
     pub const FINAL: &str = "final";
+    /// recorder: the newest evaluated weights version it has recorded.
+    pub const RECORDED_VERSION: &str = "recorded_version";
     pub const DROPPED: &str = "dropped";
     pub const PID: &str = "pid";
     /// The learner: the version whose evaluation it waits for (or waited

@@ -25,7 +25,7 @@ mod on_policy;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 
-use super::runtime::{NodeState, PeerEvent, Runtime};
+use super::runtime::{keys, NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::msgs::{EvalResult, PolicyWeights};
 use crate::nn::Params;
@@ -57,6 +57,8 @@ pub(crate) struct Peers {
     restarting: std::collections::BTreeSet<String>,
     /// The graph's reward nodes (empty: any peer of kind reward).
     reward_nodes: Vec<String>,
+    /// The graph's recorders: evaluated weights wait for them too.
+    recorders: Vec<String>,
     last_log: Instant,
 }
 
@@ -79,6 +81,7 @@ impl Peers {
             missing_since: BTreeMap::new(),
             restarting: Default::default(),
             reward_nodes: ctx.nodes_of(&[NodeKind::Reward]),
+            recorders: ctx.nodes_of(&[NodeKind::Recorder]),
             last_log: Instant::now(),
         }
     }
@@ -260,20 +263,37 @@ pub(crate) fn publish_done(
     Ok(())
 }
 
-/// Waits for the evaluator's result of `version`. A restarted evaluator
-/// needs nothing re-sent: the weights are latched, so it receives them (with
-/// `evaluate` set) as it starts. Returns `false` if stopped first.
+/// Waits for the evaluator's result of `version`, and for every live
+/// recorder of the graph to have recorded those weights (its status value
+/// `recorded_version`): the policy topic keeps only the newest few, so the
+/// learner moving on could overwrite them before a busy recorder took them.
+/// A restarted evaluator needs nothing re-sent: the weights are latched, so
+/// it receives them (with `evaluate` set) as it starts. Returns `false` if
+/// stopped first.
 pub(crate) fn await_eval(
     rt: &mut Runtime,
     peers: &mut Peers,
     evals: &mut Subscriber<EvalResult>,
     version: u64,
 ) -> Result<bool> {
+    let mut evaluated = false;
     loop {
         while let Some(e) = evals.try_recv()? {
             if e.policy_version == version {
-                return Ok(true);
+                evaluated = true;
             }
+        }
+        let recorded = peers.recorders.iter().all(|n| {
+            rt.peer_lost(n)
+                || rt.peers.get(n).is_some_and(|p| {
+                    p.values
+                        .get(keys::RECORDED_VERSION)
+                        .and_then(|v| v.parse::<u64>().ok())
+                        .is_some_and(|v| v >= version)
+                })
+        });
+        if evaluated && recorded {
+            return Ok(true);
         }
         rt.dropped("eval", evals.rejected());
         if rt.stopped() {
