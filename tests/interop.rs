@@ -62,21 +62,8 @@ fn python_readers_decode_every_recorded_message() {
     // The run folder is a rosbag2 bag folder: `rosbags` opens it through
     // its metadata.yaml, and reads what the metadata declares.
     let folder = dir.join("runs/py");
-    let rosbags = |expect_files: &[&str]| -> std::collections::BTreeMap<String, u64> {
-        let o = Command::new(&py)
-            .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_folder.py"))
-            .arg(&folder)
-            .output_in_time()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-        let read: std::collections::BTreeMap<String, u64> =
-            serde_json::from_value(v["read"].clone()).unwrap();
-        let declared: std::collections::BTreeMap<String, u64> =
-            serde_json::from_value(v["declared"].clone()).unwrap();
-        assert_eq!(read, declared, "metadata.yaml declares what the files hold");
-        assert_eq!(v["total"].as_u64().unwrap(), read.values().sum::<u64>());
-        let files: Vec<String> = serde_json::from_value(v["files"].clone()).unwrap();
+    let rosbags = |expect_files: &[&str]| {
+        let (read, files) = rosbags_folder(&py, &folder);
         assert_eq!(files, expect_files);
         read
     };
@@ -131,6 +118,30 @@ fn run_folder(tag: &str, run_id: &str, transport: &str, recorder: &str, params: 
     )
     .unwrap();
     dir
+}
+
+/// `rosbags` on a run folder (`tests/python/read_folder.py`): the messages
+/// it read per topic, which must be what the folder's metadata.yaml
+/// declares, and the files that metadata lists.
+fn rosbags_folder(
+    py: &std::path::Path,
+    folder: &std::path::Path,
+) -> (std::collections::BTreeMap<String, u64>, Vec<String>) {
+    let o = Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_folder.py"))
+        .arg(folder)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let read: std::collections::BTreeMap<String, u64> =
+        serde_json::from_value(v["read"].clone()).unwrap();
+    let declared: std::collections::BTreeMap<String, u64> =
+        serde_json::from_value(v["declared"].clone()).unwrap();
+    assert_eq!(read, declared, "metadata.yaml declares what the files hold");
+    assert_eq!(v["total"].as_u64().unwrap(), read.values().sum::<u64>());
+    let files: Vec<String> = serde_json::from_value(v["files"].clone()).unwrap();
+    (read, files)
 }
 
 /// `empower launch --quiet <dir>/l.yaml`, which must succeed.
@@ -297,17 +308,8 @@ fn a_split_bag_is_one_rosbag2_folder() {
             *ours.entry(m.topic).or_insert(0u64) += 1;
         }
     }
-    let o = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_folder.py"))
-        .arg(&folder)
-        .output_in_time()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let read: std::collections::BTreeMap<String, u64> =
-        serde_json::from_value(v["read"].clone()).unwrap();
+    let (read, listed) = rosbags_folder(&py, &folder);
     assert_eq!(read, ours, "rosbags reads every message of every file");
-    let listed: Vec<String> = serde_json::from_value(v["files"].clone()).unwrap();
     let names: Vec<String> = files
         .iter()
         .map(|f| f.file_name().unwrap().to_string_lossy().to_string())

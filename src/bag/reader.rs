@@ -205,17 +205,19 @@ impl BagReader {
     }
 }
 
-const OP_FOOTER: u8 = 0x02;
+pub(super) const OP_FOOTER: u8 = 0x02;
 const OP_SCHEMA: u8 = 0x03;
 const OP_CHANNEL: u8 = 0x04;
 const OP_MESSAGE: u8 = 0x05;
+pub(super) const OP_METADATA: u8 = 0x0C;
+pub(super) const OP_METADATA_INDEX: u8 = 0x0D;
 
 /// Little-endian fields of one record body, every length checked against
 /// what is left.
-struct Fields<'a>(&'a [u8]);
+pub(super) struct Fields<'a>(pub(super) &'a [u8]);
 
 impl<'a> Fields<'a> {
-    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+    pub(super) fn take(&mut self, n: usize) -> Option<&'a [u8]> {
         if n > self.0.len() {
             return None;
         }
@@ -223,18 +225,30 @@ impl<'a> Fields<'a> {
         self.0 = b;
         Some(a)
     }
-    fn u16(&mut self) -> Option<u16> {
+    pub(super) fn u16(&mut self) -> Option<u16> {
         Some(u16::from_le_bytes(self.take(2)?.try_into().ok()?))
     }
-    fn u32(&mut self) -> Option<u32> {
+    pub(super) fn u32(&mut self) -> Option<u32> {
         Some(u32::from_le_bytes(self.take(4)?.try_into().ok()?))
     }
-    fn u64(&mut self) -> Option<u64> {
+    pub(super) fn u64(&mut self) -> Option<u64> {
         Some(u64::from_le_bytes(self.take(8)?.try_into().ok()?))
     }
-    fn string(&mut self) -> Option<String> {
+    pub(super) fn string(&mut self) -> Option<String> {
         let n = self.u32()? as usize;
         String::from_utf8(self.take(n)?.to_vec()).ok()
+    }
+    /// A string map: its byte length, then key / value strings.
+    pub(super) fn map(&mut self) -> Option<std::collections::BTreeMap<String, String>> {
+        let n = self.u32()? as usize;
+        let mut m = Fields(self.take(n)?);
+        let mut map = std::collections::BTreeMap::new();
+        while !m.0.is_empty() {
+            let k = m.string()?;
+            let v = m.string()?;
+            map.insert(k, v);
+        }
+        Some(map)
     }
 }
 
@@ -266,14 +280,7 @@ fn parse_channel(b: &[u8]) -> Option<ChannelFields> {
     let schema = f.u16()?;
     let topic = f.string()?;
     let _encoding = f.string()?;
-    let n = f.u32()? as usize;
-    let mut m = Fields(f.take(n)?);
-    let mut metadata = std::collections::BTreeMap::new();
-    while !m.0.is_empty() {
-        let k = m.string()?;
-        let v = m.string()?;
-        metadata.insert(k, v);
-    }
+    let metadata = f.map()?;
     Some((id, schema, topic, metadata))
 }
 

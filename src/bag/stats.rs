@@ -6,6 +6,7 @@
 //! — a few kilobytes, whatever the bag's size — and streams the whole bag
 //! only when a file has no such record (cut short, or written elsewhere).
 
+use super::reader::{Fields, OP_FOOTER, OP_METADATA, OP_METADATA_INDEX};
 use super::BagMessage;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -199,16 +200,14 @@ pub fn read(path: &Path) -> Option<BagStats> {
     let mut tail = vec![0u8; (FOOTER + magic_len) as usize];
     f.seek(SeekFrom::Start(len - FOOTER - magic_len)).ok()?;
     f.read_exact(&mut tail).ok()?;
-    if tail[FOOTER as usize..] != *mcap::MAGIC || tail[0] != 0x02 {
+    if tail[FOOTER as usize..] != *mcap::MAGIC {
         return None;
     }
-    let u64_at = |b: &[u8], i: usize| -> Option<u64> {
-        Some(u64::from_le_bytes(b.get(i..i + 8)?.try_into().ok()?))
-    };
-    if u64_at(&tail, 1)? != 20 {
+    let mut footer = Fields(&tail[..FOOTER as usize]);
+    if footer.take(1)? != [OP_FOOTER] || footer.u64()? != 20 {
         return None;
     }
-    let summary_start = u64_at(&tail, 9)?;
+    let summary_start = footer.u64()?;
     let summary_end = len - FOOTER - magic_len;
     if summary_start == 0
         || summary_start < magic_len
@@ -221,21 +220,19 @@ pub fn read(path: &Path) -> Option<BagStats> {
     f.seek(SeekFrom::Start(summary_start)).ok()?;
     f.read_exact(&mut summary).ok()?;
     // Summary records: opcode, length, body; look for the metadata index
-    // (0x0D: offset, length, name) of our record.
-    let mut i = 0usize;
+    // (offset, length, name) of our record.
+    let mut records = Fields(&summary);
     let mut at: Option<(u64, u64)> = None;
-    while i + 9 <= summary.len() {
-        let op = summary[i];
-        let n = u64_at(&summary, i + 1)?;
-        let body = summary.get(i + 9..(i + 9).checked_add(usize::try_from(n).ok()?)?)?;
-        if op == 0x0D {
-            let (off, rlen) = (u64_at(body, 0)?, u64_at(body, 8)?);
-            let (name, _) = string_at(body, 16)?;
-            if name == RECORD {
+    while records.0.len() >= 9 {
+        let op = records.take(1)?[0];
+        let n = usize::try_from(records.u64()?).ok()?;
+        let mut body = Fields(records.take(n)?);
+        if op == OP_METADATA_INDEX {
+            let (off, rlen) = (body.u64()?, body.u64()?);
+            if body.string()? == RECORD {
                 at = Some((off, rlen));
             }
         }
-        i += 9 + body.len();
     }
     let (off, rlen) = at?;
     if rlen > MAX_SUMMARY || off.checked_add(rlen)? > summary_start {
@@ -244,35 +241,16 @@ pub fn read(path: &Path) -> Option<BagStats> {
     let mut rec = vec![0u8; usize::try_from(rlen).ok()?];
     f.seek(SeekFrom::Start(off)).ok()?;
     f.read_exact(&mut rec).ok()?;
-    // Metadata record: opcode 0x0C, length, name, then a map
-    // (byte length, then key / value strings).
-    if rec.first() != Some(&0x0C) {
+    // Metadata record: opcode, length, name, then a string map.
+    let mut r = Fields(&rec);
+    if r.take(1)? != [OP_METADATA] {
         return None;
     }
-    let body = rec.get(9..)?;
-    let (name, mut j) = string_at(body, 0)?;
-    if name != RECORD {
+    r.u64()?;
+    if r.string()? != RECORD {
         return None;
     }
-    let map_len = u32::from_le_bytes(body.get(j..j + 4)?.try_into().ok()?) as usize;
-    j += 4;
-    let end = j.checked_add(map_len)?;
-    while j < end {
-        let (k, next) = string_at(body, j)?;
-        let (v, next) = string_at(body, next)?;
-        if k == KEY {
-            return serde_json::from_str(v).ok();
-        }
-        j = next;
-    }
-    None
-}
-
-/// A length-prefixed (u32) UTF-8 string at `i`, and the offset after it.
-fn string_at(b: &[u8], i: usize) -> Option<(&str, usize)> {
-    let n = u32::from_le_bytes(b.get(i..i + 4)?.try_into().ok()?) as usize;
-    let s = b.get(i + 4..(i + 4).checked_add(n)?)?;
-    Some((std::str::from_utf8(s).ok()?, i + 4 + n))
+    serde_json::from_str(r.map()?.get(KEY)?).ok()
 }
 
 /// The metadata record's content.

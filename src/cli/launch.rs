@@ -572,11 +572,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
                     None
                 }
                 Input::Stats(s) => { last_stats = Some(s); None }
-                Input::Eval(e) => {
-                    evals_seen.insert(e.header.publisher.clone(), e.header.seq + 1);
-                    all_evals.push(e);
-                    None
-                }
+                Input::Eval(e) => { take_eval(&mut evals_seen, &mut all_evals, e); None }
             },
             _ = sigint.recv() => Some(Event::Signal(libc::SIGINT)),
             _ = sigterm.recv() => Some(Event::Signal(libc::SIGTERM)),
@@ -599,10 +595,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
             .any(|(n, want)| evals_seen.get(n).copied().unwrap_or(0) < *want)
         {
             match tokio::time::timeout_at(until, rx.recv()).await {
-                Ok(Some(Input::Eval(e))) => {
-                    evals_seen.insert(e.header.publisher.clone(), e.header.seq + 1);
-                    all_evals.push(e);
-                }
+                Ok(Some(Input::Eval(e))) => take_eval(&mut evals_seen, &mut all_evals, e),
                 Ok(Some(_)) => {}
                 _ => break,
             }
@@ -643,6 +636,12 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
 }
 
 /// `6 running` / `4 running, 1 starting, 1 failed`.
+/// Keeps an evaluation for the summary, noting how far its evaluator got.
+fn take_eval(seen: &mut BTreeMap<String, u64>, all: &mut Vec<EvalResult>, e: EvalResult) {
+    seen.insert(e.header.publisher.clone(), e.header.seq + 1);
+    all.push(e);
+}
+
 fn node_summary(plan: &Plan, states: &BTreeMap<String, NodeState>) -> String {
     let mut by: BTreeMap<&str, usize> = BTreeMap::new();
     for n in &plan.nodes {

@@ -99,7 +99,7 @@ impl NodeCtx {
             self.started.elapsed().as_secs_f64(),
             self.name
         );
-        rosout::send(crate::msgs::Log::INFO, &msg.to_string(), "", 0);
+        rosout::send(crate::msgs::Log::INFO, &msg, "", 0);
         match &self.log_file {
             Some(f) => {
                 if let Ok(mut f) = f.lock() {

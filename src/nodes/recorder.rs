@@ -153,43 +153,46 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // Compression and disk writes happen on their own thread so that
     // receiving never falls behind (latched weights would be overwritten).
     let (tx, rx) = std::sync::mpsc::channel::<Vec<Record>>();
-    // Returns the files written, in order.
-    let writer = std::thread::spawn(move || -> Result<Vec<PathBuf>> {
-        // Compression is background work: the training loop's nodes get
-        // the cores first. Only this thread (Linux applies nice per thread).
-        #[cfg(target_os = "linux")]
-        // SAFETY: setpriority only changes the calling thread's nice value.
-        unsafe {
-            libc::setpriority(libc::PRIO_PROCESS, 0, 10);
-        }
-        let (mut bag, mut path) = (bag, first_path);
-        let mut files = vec![path.clone()];
-        let (mut first, mut last) = (None, 0u64);
-        let mut listed = crate::bag::folder::MetadataCache::default();
-        for batch in rx {
-            // Rotated when the next messages come, so no file is empty.
-            if !batch.is_empty() && split.due(&path, first, last) {
-                // The next file of the bag; the folder's metadata.yaml
-                // lists the finished ones at once.
-                let next = free_path(&path);
-                let new = BagWriter::create_new(&next, &topics_all, &all_schemas())
-                    .with_context(|| format!("creating bag {}", next.display()))?;
-                std::mem::replace(&mut bag, new).finish()?;
-                if let Some(dir) = path.parent() {
-                    let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);
+    // Returns the files written, in order, and what it learnt of them for
+    // the folder's metadata.yaml.
+    let writer = std::thread::spawn(
+        move || -> Result<(Vec<PathBuf>, crate::bag::folder::MetadataCache)> {
+            // Compression is background work: the training loop's nodes get
+            // the cores first. Only this thread (Linux applies nice per thread).
+            #[cfg(target_os = "linux")]
+            // SAFETY: setpriority only changes the calling thread's nice value.
+            unsafe {
+                libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+            }
+            let (mut bag, mut path) = (bag, first_path);
+            let mut files = vec![path.clone()];
+            let (mut first, mut last) = (None, 0u64);
+            let mut listed = crate::bag::folder::MetadataCache::default();
+            for batch in rx {
+                // Rotated when the next messages come, so no file is empty.
+                if !batch.is_empty() && split.due(&path, first, last) {
+                    // The next file of the bag; the folder's metadata.yaml
+                    // lists the finished ones at once.
+                    let next = free_path(&path);
+                    let new = BagWriter::create_new(&next, &topics_all, &all_schemas())
+                        .with_context(|| format!("creating bag {}", next.display()))?;
+                    std::mem::replace(&mut bag, new).finish()?;
+                    if let Some(dir) = path.parent() {
+                        let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);
+                    }
+                    (path, first) = (next, None);
+                    files.push(path.clone());
                 }
-                (path, first) = (next, None);
-                files.push(path.clone());
+                for (topic, log_time, publish_time, data) in batch {
+                    bag.write(&topic, log_time, publish_time, &data)?;
+                    first.get_or_insert(log_time);
+                    last = last.max(log_time);
+                }
             }
-            for (topic, log_time, publish_time, data) in batch {
-                bag.write(&topic, log_time, publish_time, &data)?;
-                first.get_or_insert(log_time);
-                last = last.max(log_time);
-            }
-        }
-        bag.finish()?;
-        Ok(files)
-    });
+            bag.finish()?;
+            Ok((files, listed))
+        },
+    );
     let mut bag = Sink {
         tx,
         batch: Vec::new(),
@@ -334,15 +337,16 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     ));
     bag.flush()?;
     drop(bag);
-    let files = writer
+    let (files, mut listed) = writer
         .join()
         .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
     for f in &files {
         ctx.log(format!("bag closed: {}", f.display()));
     }
-    // The run folder as a rosbag2 bag folder (every complete file so far).
+    // The run folder as a rosbag2 bag folder (every complete file so far;
+    // the files finished at splits are not read again).
     if let Some(dir) = path.parent() {
-        match crate::bag::folder::write_metadata(dir) {
+        match crate::bag::folder::write_metadata_with(dir, &mut listed) {
             Ok(n) => ctx.log(format!(
                 "{}: {n} bag files listed",
                 dir.join("metadata.yaml").display()

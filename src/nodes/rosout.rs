@@ -74,8 +74,9 @@ pub fn start(t: &dyn Transport, namespace: &str, node: &str) -> anyhow::Result<(
     Ok(())
 }
 
-/// Queues one line (dropped if `/rosout` is not on or the queue is full).
-pub fn send(level: u8, msg: &str, file: &str, line: u32) {
+/// Queues one line (dropped if `/rosout` is not on or the queue is full;
+/// formatted only if it is on).
+pub fn send(level: u8, msg: impl std::fmt::Display, file: &str, line: u32) {
     let Some(s) = SINK.get() else { return };
     if PUBLISHING.with(|p| p.get()) {
         return;
@@ -117,7 +118,7 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
         event.record(&mut text);
         send(
             level,
-            &text.0,
+            text.0,
             meta.file().unwrap_or_default(),
             meta.line().unwrap_or(0),
         );
