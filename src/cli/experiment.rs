@@ -7,6 +7,7 @@ use empower::experiment::results::{read_csv, write_results};
 use empower::experiment::run::{plan, run_experiment, total_steps, Progress, Shard};
 use empower::experiment::ExperimentConfig;
 use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -25,6 +26,15 @@ pub struct ExperimentArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// How often progress goes to a log when stderr is not a terminal.
+const LOG_EVERY: Duration = Duration::from_secs(60);
+
+/// Seconds as `1h02m03s`.
+fn hms(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    format!("{}h{:02}m{:02}s", s / 3600, s / 60 % 60, s % 60)
 }
 
 fn parse_shard(s: &str) -> Result<Shard> {
@@ -106,6 +116,34 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
             let (p, d) = (&progress, &done);
             let n_jobs = jobs.len();
             scope.spawn(move || {
+                let status = || {
+                    let steps = p.env_steps.load(Ordering::Relaxed);
+                    let rate = steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+                    let msg = format!(
+                        "runs {}/{n_jobs}, {:.0}k env-steps/s",
+                        p.runs_done.load(Ordering::Relaxed),
+                        rate / 1e3
+                    );
+                    (steps.min(total), rate, msg)
+                };
+                if !std::io::stderr().is_terminal() {
+                    // A log (a Slurm task's, say): a plain line a minute.
+                    let mut last = Instant::now();
+                    while !d.load(Ordering::Relaxed) {
+                        std::thread::sleep(Duration::from_millis(200));
+                        if last.elapsed() >= LOG_EVERY {
+                            last = Instant::now();
+                            let (steps, rate, msg) = status();
+                            let eta = (total - steps) as f64 / rate.max(1.0);
+                            eprintln!(
+                                "{:>5.1}% {msg}, ETA {}",
+                                100.0 * steps as f64 / total.max(1) as f64,
+                                hms(eta)
+                            );
+                        }
+                    }
+                    return;
+                }
                 let bar = ProgressBar::new(total);
                 bar.set_style(
                     ProgressStyle::with_template(
@@ -114,14 +152,9 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
                     .unwrap_or_else(|_| ProgressStyle::default_bar()),
                 );
                 while !d.load(Ordering::Relaxed) {
-                    let steps = p.env_steps.load(Ordering::Relaxed);
-                    let rate = steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-                    bar.set_position(steps.min(total));
-                    bar.set_message(format!(
-                        "runs {}/{n_jobs}, {:.0}k env-steps/s",
-                        p.runs_done.load(Ordering::Relaxed),
-                        rate / 1e3
-                    ));
+                    let (steps, _, msg) = status();
+                    bar.set_position(steps);
+                    bar.set_message(msg);
                     std::thread::sleep(Duration::from_millis(200));
                 }
                 bar.finish_and_clear();
