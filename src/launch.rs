@@ -47,7 +47,7 @@ pub enum LaunchError {
 pub enum ParamEntry {
     Value {
         name: String,
-        value: serde_yaml::Value,
+        value: serde_yaml_ng::Value,
     },
     From {
         from: String,
@@ -141,7 +141,7 @@ pub struct Plan {
     pub nodes: Vec<PlannedNode>,
 }
 
-fn section(v: &serde_yaml::Value, key: &str) -> serde_yaml::Mapping {
+fn section(v: &serde_yaml_ng::Value, key: &str) -> serde_yaml_ng::Mapping {
     v.get(key)
         .and_then(|s| s.get("ros__parameters"))
         .and_then(|p| p.as_mapping())
@@ -172,7 +172,7 @@ pub fn plan_text(
     base: &Path,
     run_dir: Option<&Path>,
 ) -> Result<Plan, LaunchError> {
-    let mut lf: LaunchFile = serde_yaml::from_str(text).map_err(|e| LaunchError::Parse {
+    let mut lf: LaunchFile = serde_yaml_ng::from_str(text).map_err(|e| LaunchError::Parse {
         file: file.to_string(),
         message: e.to_string(),
     })?;
@@ -187,14 +187,14 @@ pub fn plan_text(
         lf.transport.domain_id = Some(dds.domain_id);
         lf.transport.localhost_only = Some(dds.localhost_only);
     }
-    let read_yaml = |rel: &str| -> Result<(serde_yaml::Value, String), LaunchError> {
+    let read_yaml = |rel: &str| -> Result<(serde_yaml_ng::Value, String), LaunchError> {
         let p = base.join(rel);
         let name = p.display().to_string();
         let t = std::fs::read_to_string(&p).map_err(|e| LaunchError::Parse {
             file: name.clone(),
             message: e.to_string(),
         })?;
-        let v = serde_yaml::from_str(&t).map_err(|e| LaunchError::Parse {
+        let v = serde_yaml_ng::from_str(&t).map_err(|e| LaunchError::Parse {
             file: name.clone(),
             message: e.to_string(),
         })?;
@@ -247,7 +247,7 @@ pub fn plan_text(
         .map(Path::to_path_buf)
         .unwrap_or_else(|| Path::new(&lf.runs_dir).join(&lf.run_id));
     // The run's graph (name → kind), given to every node.
-    let mut graph = serde_yaml::Mapping::new();
+    let mut graph = serde_yaml_ng::Mapping::new();
     for (i, item) in lf.launch.iter().enumerate() {
         let n = &item.node;
         if let Some(kind) = NodeKind::parse(&n.exec) {
@@ -291,8 +291,8 @@ pub fn plan_text(
             return Err(node_err(format!("node name {name:?} is used twice")));
         }
         // Merge: /**, kind, name of the params file; then this entry.
-        let mut all = serde_yaml::Mapping::new();
-        let mut own = serde_yaml::Mapping::new();
+        let mut all = serde_yaml_ng::Mapping::new();
+        let mut own = serde_yaml_ng::Mapping::new();
         if let Some((v, _)) = &base_params {
             for key in sections_of(&n.exec, &name) {
                 for (k, val) in section(v, &key) {
@@ -320,17 +320,17 @@ pub fn plan_text(
         }
         all.insert("run_id".into(), lf.run_id.clone().into());
         all.insert("run_dir".into(), run_dir.display().to_string().into());
-        all.insert("nodes".into(), serde_yaml::Value::Mapping(graph.clone()));
+        all.insert("nodes".into(), serde_yaml_ng::Value::Mapping(graph.clone()));
         all.insert("supervised".into(), (!n.remote).into());
         all.insert(
             "transport".into(),
-            serde_yaml::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
+            serde_yaml_ng::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
         );
-        let mut doc = serde_yaml::Mapping::new();
-        let mut sec = serde_yaml::Mapping::new();
-        sec.insert("ros__parameters".into(), serde_yaml::Value::Mapping(all));
-        doc.insert(name.as_str().into(), serde_yaml::Value::Mapping(sec));
-        let params_yaml = serde_yaml::to_string(&serde_yaml::Value::Mapping(doc))
+        let mut doc = serde_yaml_ng::Mapping::new();
+        let mut sec = serde_yaml_ng::Mapping::new();
+        sec.insert("ros__parameters".into(), serde_yaml_ng::Value::Mapping(all));
+        doc.insert(name.as_str().into(), serde_yaml_ng::Value::Mapping(sec));
+        let params_yaml = serde_yaml_ng::to_string(&serde_yaml_ng::Value::Mapping(doc))
             .map_err(|e| node_err(e.to_string()))?;
         let origin = match &base_params {
             Some((_, f)) => format!("{f} + {file} (node {name})"),

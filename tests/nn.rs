@@ -178,6 +178,52 @@ fn rng_is_deterministic() {
     for _ in 0..100 {
         assert_eq!(a.next_u64(), b.next_u64());
     }
+    // Pinned to the published algorithms (Vigna's SplitMix64 seeding
+    // xoshiro256**), written out here independently of the crate: every
+    // recorded result depends on this stream.
+    struct Reference([u64; 4]);
+    impl Reference {
+        fn new(seed: u64) -> Reference {
+            let mut z = seed;
+            let mut next = || {
+                z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+                let mut x = z;
+                x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                x ^ (x >> 31)
+            };
+            Reference([next(), next(), next(), next()])
+        }
+        fn next(&mut self) -> u64 {
+            let s = &mut self.0;
+            let r = s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
+            let t = s[1] << 17;
+            s[2] ^= s[0];
+            s[3] ^= s[1];
+            s[1] ^= s[2];
+            s[0] ^= s[3];
+            s[2] ^= t;
+            s[3] = s[3].rotate_left(45);
+            r
+        }
+    }
+    for seed in [0, 1, 42, u64::MAX] {
+        let (mut ours, mut reference) = (Rng::new(seed), Reference::new(seed));
+        for _ in 0..1000 {
+            assert_eq!(ours.next_u64(), reference.next());
+        }
+    }
+    // SplitMix64's published first output for seed 0.
+    assert_eq!(Reference::new(0).0[0], 0xE220_A839_7B1D_CDAF);
+    // Streams: the 0th is the generator itself, the others differ.
+    let root = Rng::new(9);
+    assert_eq!(root.stream(0).next_u64(), root.clone().next_u64());
+    let firsts: Vec<u64> = (0..4).map(|k| root.stream(k).next_u64()).collect();
+    for i in 0..4 {
+        for j in 0..i {
+            assert_ne!(firsts[i], firsts[j]);
+        }
+    }
     let mut r = Rng::new(5);
     let n = 100_000;
     let ones = (0..n).filter(|_| r.categorical(&[0.25, 0.75]) == 1).count();

@@ -64,7 +64,11 @@ fn a_slurm_job_array_merges_to_the_unsharded_results() {
             .arg(dir.join("unsharded"))
             .arg("--quiet"),
     );
-    assert!(whole.status.success(), "{}", String::from_utf8_lossy(&whole.stderr));
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
 
     // --kill-child and the PID namespace end every
     // daemon with the script, even if the deadline kills it.

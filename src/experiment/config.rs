@@ -142,10 +142,11 @@ pub enum ConfigError {
 
 impl ExperimentConfig {
     pub fn parse(text: &str, file: &str) -> Result<ExperimentConfig, ConfigError> {
-        let cfg: ExperimentConfig = serde_yaml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let cfg: ExperimentConfig =
+            serde_yaml_ng::from_str(text).map_err(|e| ConfigError::Parse {
+                file: file.to_string(),
+                message: e.to_string(),
+            })?;
         cfg.validate(file)?;
         Ok(cfg)
     }

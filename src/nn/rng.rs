@@ -1,36 +1,32 @@
-//! A small deterministic RNG (SplitMix64 seeding a xoshiro256**), so every
-//! run is a function of its seed without extra dependencies.
+//! The project's seeded random stream: rand_xoshiro's xoshiro256**, seeded
+//! from a u64 through SplitMix64 (`SeedableRng::seed_from_u64`), so every
+//! run is a function of its seed. The samplers on top (uniform, below,
+//! Box–Muller normal, categorical) are ours and fixed: changing any of them
+//! would change every recorded result (`tests/nn.rs` pins the stream).
+
+use rand::{RngCore, SeedableRng};
+use rand_xoshiro::Xoshiro256StarStar;
 
 #[derive(Debug, Clone)]
-pub struct Rng {
-    s: [u64; 4],
-}
+pub struct Rng(Xoshiro256StarStar);
 
 impl Rng {
     pub fn new(seed: u64) -> Rng {
-        let mut z = seed;
-        let mut next = || {
-            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut x = z;
-            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            x ^ (x >> 31)
-        };
-        Rng {
-            s: [next(), next(), next(), next()],
+        Rng(Xoshiro256StarStar::seed_from_u64(seed))
+    }
+
+    /// The `k`-th of 2^128 non-overlapping streams of this generator's
+    /// sequence (`k` jumps of 2^128 steps each), e.g. one per worker.
+    pub fn stream(&self, k: u32) -> Rng {
+        let mut r = self.clone();
+        for _ in 0..k {
+            r.0.jump();
         }
+        r
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        let r = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = self.s[1] << 17;
-        self.s[2] ^= self.s[0];
-        self.s[3] ^= self.s[1];
-        self.s[1] ^= self.s[2];
-        self.s[0] ^= self.s[3];
-        self.s[2] ^= t;
-        self.s[3] = self.s[3].rotate_left(45);
-        r
+        self.0.next_u64()
     }
 
     /// Uniform in [0, 1).

@@ -321,8 +321,8 @@ pub struct NodeParams {
 }
 
 fn keys<T: Serialize + Default>() -> Vec<String> {
-    match serde_yaml::to_value(T::default()) {
-        Ok(serde_yaml::Value::Mapping(m)) => m
+    match serde_yaml_ng::to_value(T::default()) {
+        Ok(serde_yaml_ng::Value::Mapping(m)) => m
             .keys()
             .filter_map(|k| k.as_str().map(str::to_string))
             .collect(),
@@ -330,8 +330,8 @@ fn keys<T: Serialize + Default>() -> Vec<String> {
     }
 }
 
-fn from_map<T: DeserializeOwned>(m: serde_yaml::Mapping, file: &str) -> Result<T, ParamsError> {
-    serde_yaml::from_value(serde_yaml::Value::Mapping(m)).map_err(|e| ParamsError::Parse {
+fn from_map<T: DeserializeOwned>(m: serde_yaml_ng::Mapping, file: &str) -> Result<T, ParamsError> {
+    serde_yaml_ng::from_value(serde_yaml_ng::Value::Mapping(m)).map_err(|e| ParamsError::Parse {
         file: file.to_string(),
         message: e.to_string(),
     })
@@ -358,12 +358,12 @@ impl NodeParams {
             file: file.to_string(),
             message,
         };
-        let doc: serde_yaml::Value =
-            serde_yaml::from_str(text).map_err(|e| parse_err(e.to_string()))?;
+        let doc: serde_yaml_ng::Value =
+            serde_yaml_ng::from_str(text).map_err(|e| parse_err(e.to_string()))?;
         let top = doc
             .as_mapping()
             .ok_or_else(|| parse_err("expected a mapping of node names to sections".into()))?;
-        let mut merged = serde_yaml::Mapping::new();
+        let mut merged = serde_yaml_ng::Mapping::new();
         for section in ["/**", kind, name] {
             let Some(v) = top.get(section) else { continue };
             let inner = v
@@ -381,8 +381,8 @@ impl NodeParams {
                     ))
                 })?;
             let inner = match inner {
-                serde_yaml::Value::Null => serde_yaml::Mapping::new(),
-                serde_yaml::Value::Mapping(m) => m.clone(),
+                serde_yaml_ng::Value::Null => serde_yaml_ng::Mapping::new(),
+                serde_yaml_ng::Value::Mapping(m) => m.clone(),
                 _ => {
                     return Err(parse_err(format!(
                         "section `{section}`: ros__parameters must be a mapping"
@@ -395,7 +395,8 @@ impl NodeParams {
         }
         let run_keys = keys::<RunParams>();
         let node_keys = keys::<NodeSpecific>();
-        let (mut run_map, mut node_map) = (serde_yaml::Mapping::new(), serde_yaml::Mapping::new());
+        let (mut run_map, mut node_map) =
+            (serde_yaml_ng::Mapping::new(), serde_yaml_ng::Mapping::new());
         for (k, v) in merged {
             let ks = k.as_str().unwrap_or_default().to_string();
             if run_keys.contains(&ks) {
