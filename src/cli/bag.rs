@@ -296,7 +296,7 @@ fn plot(bags: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
         "return / optimal",
         &series,
     )
-    .write_png(&out)?;
+    .save(&out)?;
     println!("{}", out.display());
     Ok(())
 }

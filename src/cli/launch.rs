@@ -706,7 +706,7 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
             "return / optimal",
             &series,
         )
-        .write_png(&png)?;
+        .save(&png)?;
         println!("learning curves: {}", png.display());
     }
     let mut bags: Vec<PathBuf> = std::fs::read_dir(&plan.run_dir)

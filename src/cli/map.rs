@@ -146,7 +146,7 @@ pub fn run(a: MapArgs) -> Result<()> {
     }
     if let Some(path) = &a.png {
         let img = figure(&world, &cfg, &em, goal, &a.units, factor);
-        img.write_png(path)
+        img.save(path)
             .with_context(|| format!("writing --png {}", path.display()))?;
         println!("wrote {}", path.display());
     }
@@ -272,7 +272,7 @@ pub fn figure(
     goal: usize,
     units: &str,
     f: f64,
-) -> empower::plot::Image {
+) -> empower::plot::Figure {
     let grid = |vals: &[f64]| {
         let mut g = vec![None; world.map.rows * world.map.cols];
         for (s, &(r, c)) in world.cells.iter().enumerate() {
@@ -285,7 +285,7 @@ pub fn figure(
         let v: Vec<f64> = em.states.iter().map(|s| s.horizons[&k].value * f).collect();
         let exact = em.states.iter().all(|s| s.horizons[&k].exact);
         panels.push(Panel {
-            title: format!("E_{k}{}", if exact { "" } else { " (lower bd)" }),
+            title: format!("E_{{{k}}}{}", if exact { "" } else { " (lower bound)" }),
             rows: world.map.rows,
             cols: world.map.cols,
             values: grid(&v),
@@ -295,7 +295,7 @@ pub fn figure(
     if let Some(d) = em.discounted_values() {
         let v: Vec<f64> = d.iter().map(|x| x * f).collect();
         panels.push(Panel {
-            title: "E_lambda".into(),
+            title: "E_λ".into(),
             rows: world.map.rows,
             cols: world.map.cols,
             values: grid(&v),
@@ -312,7 +312,7 @@ pub fn figure(
     });
     let disc = cfg
         .discounted
-        .map(|d| format!(", lambda {} H {}", d.lambda, d.h))
+        .map(|d| format!(", λ = {}, H = {}", d.lambda, d.h))
         .unwrap_or_default();
     let title = format!(
         "empowerment of '{}', slip {}{}, {}",

@@ -219,7 +219,7 @@ pub fn write_results(
             ylabel,
             &curves(rows, order, value),
         )
-        .write_png(&dir.join(file))?;
+        .save(&dir.join(file))?;
     }
     Ok(summary)
 }
