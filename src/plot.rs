@@ -181,7 +181,7 @@ fn steps_label(x: f64) -> String {
     }
 }
 
-/// Draws `text` with `_x` / `_{xyz}` as subscripts (E_5, E_{32}, E_λ) at
+/// Draws `text` with `_{..}` as subscripts (E_{5}, E_{32}, E_{λ}) at
 /// the top-left `(x, y)`; returns the width drawn.
 fn rich_text<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -195,14 +195,10 @@ fn rich_text<DB: DrawingBackend>(
     let mut chars = text.chars().peekable();
     let mut plain = String::new();
     while let Some(c) = chars.next() {
-        if c == '_' && chars.peek().is_some() {
+        if c == '_' && chars.peek() == Some(&'{') {
             pieces.push((std::mem::take(&mut plain), false));
-            let s: String = if chars.peek() == Some(&'{') {
-                chars.next();
-                chars.by_ref().take_while(|&c| c != '}').collect()
-            } else {
-                chars.next().into_iter().collect()
-            };
+            chars.next();
+            let s: String = chars.by_ref().take_while(|&c| c != '}').collect();
             pieces.push((s, true));
         } else {
             plain.push(c);
@@ -396,8 +392,8 @@ fn draw_lines<DB: DrawingBackend>(
 
 // --------------------------------------------------------------- heatmaps
 
-/// One heatmap: grid values (None = wall), a title (`_x` / `_{..}` are
-/// subscripts), an optional marker cell.
+/// One heatmap: grid values (None = wall), a title (`_{..}` is a
+/// subscript), an optional marker cell.
 #[derive(Debug, Clone)]
 pub struct Panel {
     pub title: String,

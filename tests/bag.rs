@@ -366,3 +366,100 @@ fn recover_makes_truncated_bags_whole() {
     assert!(recover(&t, &dir.join("tiny.out.mcap")).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bag_visits_counts_each_phase_once_and_only_its_run() {
+    use empower::msgs::{EmpowermentMap, GridMap, TransitionBatch};
+    let dir = std::env::temp_dir().join(format!("empower_bag_visits_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.mcap");
+    let topics = Topics::default();
+    let header = |run: &str| MsgHeader {
+        run_id: run.into(),
+        publisher: "x".into(),
+        ..Default::default()
+    };
+    // 2 x 3 cells, (0,1) a wall: free cells (0,0) (0,2) (1,0) (1,1) (1,2)
+    // are states 0..5.
+    let map = GridMap {
+        header: header("r"),
+        name: "tiny".into(),
+        rows: 2,
+        cols: 3,
+        walls: vec![0, 1, 0, 0, 0, 0],
+        ..Default::default()
+    };
+    let emp = EmpowermentMap {
+        header: header("r"),
+        units: "bits".into(),
+        kind: EmpowermentMap::KIND_N_STEP,
+        horizon: 1,
+        values: vec![1.0, 2.0, 3.0, 4.0, 5.0],
+        ..Default::default()
+    };
+    let batch = |run: &str, phase: &str, states: Vec<u32>| {
+        TransitionBatch {
+            header: header(run),
+            phase: phase.into(),
+            num_envs: 1,
+            steps: states.len() as u32,
+            states,
+            ..Default::default()
+        }
+        .encode()
+    };
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    let raw = topics.transitions_raw().name;
+    let mut t = 0;
+    let mut put = |w: &mut BagWriter, topic: &str, data: Vec<u8>| {
+        t += 1;
+        w.write(topic, t, t, &data).unwrap();
+    };
+    put(&mut w, &topics.grid_map().name, map.encode());
+    put(&mut w, &topics.empowerment_map().name, emp.encode());
+    put(&mut w, &raw, batch("r", "pretrain", vec![0, 0, 4, 4, 4]));
+    put(&mut w, &raw, batch("r", "finetune", vec![1, 2]));
+    put(&mut w, &raw, batch("r", "pretrain", vec![3]));
+    // Not counted: another run's batch, and the rewarded copy of a batch.
+    put(&mut w, &raw, batch("other", "pretrain", vec![1, 1, 1]));
+    put(
+        &mut w,
+        &topics.transitions_rewarded().name,
+        batch("r", "pretrain", vec![0, 0, 4, 4, 4]),
+    );
+    w.finish().unwrap();
+    let png = dir.join("v.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "visits"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&png)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(dir.join("v.csv")).unwrap();
+    let mut rows: Vec<&str> = csv.lines().skip(1).collect();
+    rows.sort();
+    assert_eq!(
+        rows,
+        [
+            "finetune,0,0,0,1",
+            "finetune,0,2,1,2",
+            "finetune,1,0,1,3",
+            "finetune,1,1,0,4",
+            "finetune,1,2,0,5",
+            "pretrain,0,0,2,1",
+            "pretrain,0,2,0,2",
+            "pretrain,1,0,0,3",
+            "pretrain,1,1,1,4",
+            "pretrain,1,2,3,5",
+        ]
+    );
+    // Mean empowerment of the visits: pretrain (2·1 + 4 + 3·5) / 6 = 3.5,
+    // finetune (2 + 3) / 2 = 2.5.
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(said.contains("3.500") && said.contains("2.500"), "{said}");
+    assert!(png.exists() && dir.join("v.svg").exists() && dir.join("v_empowerment.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,4 +1,4 @@
-//! `empower bag <info|plot|export|play|recover|reindex> BAG…`: reads any bag the
+//! `empower bag <info|plot|visits|export|play|recover|reindex> BAG…`: reads any bag the
 //! recorder wrote — a run folder (every `*.mcap` in it, in order), or one
 //! file, including one cut short by a killed recorder — as a stream.
 
@@ -31,6 +31,17 @@ pub enum BagCommand {
         #[arg(required = true)]
         bags: Vec<PathBuf>,
         /// PNG to write (default: next to the first bag).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+    /// Where each phase's agent went: visit heatmaps beside the empowerment
+    /// map, the mean empowerment of the visited states over each phase, and
+    /// the counts as CSV (`visits.png`, `visits_empowerment.png`,
+    /// `visits.csv`, and SVGs).
+    Visits {
+        #[arg(required = true)]
+        bags: Vec<PathBuf>,
+        /// PNG to write (default: `visits.png` in the run folder).
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
@@ -83,7 +94,7 @@ pub(super) fn files(path: &Path) -> Result<Vec<PathBuf>> {
 
 /// Every message of `paths`, in order, with a warning for each file that
 /// ends early.
-fn stream(paths: &[PathBuf], mut f: impl FnMut(&BagMessage)) -> Result<u64> {
+pub(super) fn stream(paths: &[PathBuf], mut f: impl FnMut(&BagMessage)) -> Result<u64> {
     let mut n = 0;
     for p in paths {
         for file in files(p)? {
@@ -104,6 +115,7 @@ pub fn run(a: BagArgs) -> Result<()> {
     match a.action {
         BagCommand::Info { bags } => info(&bags),
         BagCommand::Plot { bags, out } => plot(&bags, out),
+        BagCommand::Visits { bags, out } => super::bag_visits::visits(&bags, out),
         BagCommand::Export {
             bag,
             topic,

@@ -295,7 +295,7 @@ pub fn figure(
     if let Some(d) = em.discounted_values() {
         let v: Vec<f64> = d.iter().map(|x| x * f).collect();
         panels.push(Panel {
-            title: "E_λ".into(),
+            title: "E_{λ}".into(),
             rows: world.map.rows,
             cols: world.map.cols,
             values: grid(&v),

@@ -2,6 +2,7 @@
 
 mod bag;
 mod bag_play;
+mod bag_visits;
 mod bench;
 mod bench_middleware;
 mod experiment;
