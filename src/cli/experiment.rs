@@ -186,6 +186,49 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         out.display()
     );
     print_summary(&summary);
+    let starts = progress
+        .start_policies
+        .lock()
+        .map(|v| v.clone())
+        .unwrap_or_default();
+    if !starts.is_empty() {
+        write_start_policies(&out, &order, &starts)?;
+    }
+    Ok(())
+}
+
+/// Prints, per variant, how spread the policies fine-tuning starts from
+/// are, and writes every run's figures to `start_policy.csv`.
+fn write_start_policies(
+    out: &std::path::Path,
+    order: &[String],
+    starts: &[empower::experiment::run::StartPolicy],
+) -> Result<()> {
+    let mut csv = String::from("variant,seed,entropy_nats,max_prob\n");
+    for s in starts {
+        csv.push_str(&format!(
+            "{},{},{},{}\n",
+            s.variant, s.seed, s.entropy, s.max_prob
+        ));
+    }
+    let path = out.join("start_policy.csv");
+    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "{:<24} {:>30} {:>22}",
+        "policy at fine-tuning start", "entropy (nats; uniform 1.609)", "P(most likely action)"
+    );
+    for v in order {
+        let xs: Vec<_> = starts.iter().filter(|s| &s.variant == v).collect();
+        if xs.is_empty() {
+            continue;
+        }
+        let n = xs.len() as f64;
+        println!(
+            "{v:<24} {:>30.3} {:>22.3}",
+            xs.iter().map(|s| s.entropy).sum::<f64>() / n,
+            xs.iter().map(|s| s.max_prob).sum::<f64>() / n
+        );
+    }
     Ok(())
 }
 

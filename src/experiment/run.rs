@@ -6,7 +6,7 @@ use super::results::EvalRow;
 use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
 use crate::gridworld::{GridMap, Gridworld, WorldError};
-use crate::nn::{Params, Rng};
+use crate::nn::{Params, Rng, F};
 use crate::rl::agent::{Agent, Configs};
 use crate::rl::bc::clone_policy;
 use crate::rl::dqn::train_dqn;
@@ -172,6 +172,36 @@ fn configs(cfg: &ExperimentConfig) -> Configs<'_> {
 pub struct Progress {
     pub env_steps: AtomicU64,
     pub runs_done: AtomicU64,
+    /// The policy each on-policy fine-tuning run starts from.
+    pub start_policies: std::sync::Mutex<Vec<StartPolicy>>,
+}
+
+/// How spread the policy a fine-tuning run starts from is, over the
+/// map's states: what separates pre-trainings that fine-tune fast from
+/// those that do not (a near-deterministic start has small gradients).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartPolicy {
+    pub variant: String,
+    pub seed: u64,
+    /// Mean over states of the policy's entropy, in nats (ln 5 = 1.609 is
+    /// uniform).
+    pub entropy: f64,
+    /// Mean over states of the most likely action's probability.
+    pub max_prob: f64,
+}
+
+fn start_policy(table: &[[F; 5]]) -> (f64, f64) {
+    let n = table.len().max(1) as f64;
+    let (mut h, mut m) = (0.0, 0.0);
+    for p in table {
+        h -= p
+            .iter()
+            .filter(|&&x| x > 0.0)
+            .map(|&x| x as f64 * (x as f64).ln())
+            .sum::<f64>();
+        m += p.iter().copied().fold(0.0, F::max) as f64;
+    }
+    (h / n, m / n)
 }
 
 /// Runs this shard; returns every evaluation row.
@@ -290,6 +320,19 @@ pub fn run_experiment(
             );
             if let Some(w) = &pretrained[&(job.seed, same_pretraining(cfg, job.variant))] {
                 agent.import(w).expect("same architecture");
+            }
+            if let Agent::OnPolicy(a) = &mut agent.0 {
+                if let Some(table) = a.prob_table() {
+                    let (entropy, max_prob) = start_policy(&table);
+                    if let Ok(mut v) = progress.start_policies.lock() {
+                        v.push(StartPolicy {
+                            variant: cfg.variants[job.variant].name.clone(),
+                            seed: job.seed,
+                            entropy,
+                            max_prob,
+                        });
+                    }
+                }
             }
             let tasks = match job.goal {
                 Some(g) => std::sync::Arc::new(vec![Task {

@@ -1,0 +1,19 @@
+# Why capacity-achieving fine-tunes faster here (Figure 3): does the cloned policy's content matter? Behaviour cloning of π* of horizons 1, 5 and 32 against RL on E_5, at fig3_capacity_reduced's scale (~2 min on 2 cores).
+name: fig3_cause_target_reduced
+description: "REINFORCE: capacity-achieving with π* of horizons 1, 5, 32 vs capacity-maximising (Figure 3, cause)"
+reduction: "four_rooms (104 cells) instead of the 835-cell paper map; 3 seeds instead of 5; 8 random goals instead of every cell; 1M pre-training and 400k fine-tuning steps instead of 16M each; all other settings are the paper's"
+slip: 0.0
+algorithm: reinforce
+map: four_rooms
+seeds: [0, 1, 2]
+goals: 8
+goal_seed: 7
+pretrain_steps: 1000000
+finetune_steps: 400000
+eval_every: 25000
+eval_episodes: 5
+variants:
+  - {name: maximising-E5, pretrain: maximising, empowerment: 5}
+  - {name: achieving-E1, pretrain: achieving, empowerment: 1}
+  - {name: achieving-E5, pretrain: achieving, empowerment: 5}
+  - {name: achieving-E32, pretrain: achieving, empowerment: 32}
