@@ -204,18 +204,21 @@ fn write_start_policies(
     order: &[String],
     starts: &[empower::experiment::run::StartPolicy],
 ) -> Result<()> {
-    let mut csv = String::from("variant,seed,entropy_nats,max_prob\n");
+    let mut csv = String::from("variant,seed,entropy_nats,max_prob,still_prob\n");
     for s in starts {
         csv.push_str(&format!(
-            "{},{},{},{}\n",
-            s.variant, s.seed, s.entropy, s.max_prob
+            "{},{},{},{},{}\n",
+            s.variant, s.seed, s.entropy, s.max_prob, s.still_prob
         ));
     }
     let path = out.join("start_policy.csv");
     std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     println!(
-        "{:<24} {:>30} {:>22}",
-        "policy at fine-tuning start", "entropy (nats; uniform 1.609)", "P(most likely action)"
+        "{:<24} {:>30} {:>22} {:>20}",
+        "policy at fine-tuning start",
+        "entropy (nats; uniform 1.609)",
+        "P(most likely action)",
+        "P(not moving)"
     );
     for v in order {
         let xs: Vec<_> = starts.iter().filter(|s| &s.variant == v).collect();
@@ -224,9 +227,10 @@ fn write_start_policies(
         }
         let n = xs.len() as f64;
         println!(
-            "{v:<24} {:>30.3} {:>22.3}",
+            "{v:<24} {:>30.3} {:>22.3} {:>20.3}",
             xs.iter().map(|s| s.entropy).sum::<f64>() / n,
-            xs.iter().map(|s| s.max_prob).sum::<f64>() / n
+            xs.iter().map(|s| s.max_prob).sum::<f64>() / n,
+            xs.iter().map(|s| s.still_prob).sum::<f64>() / n
         );
     }
     Ok(())

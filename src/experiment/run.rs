@@ -188,12 +188,20 @@ pub struct StartPolicy {
     pub entropy: f64,
     /// Mean over states of the most likely action's probability.
     pub max_prob: f64,
+    /// Mean over states of the probability of not moving (`stay`, or a
+    /// move into a wall).
+    pub still_prob: f64,
 }
 
-fn start_policy(table: &[[F; 5]]) -> (f64, f64) {
+fn start_policy(world: &Gridworld, table: &[[F; 5]]) -> (f64, f64, f64) {
     let n = table.len().max(1) as f64;
-    let (mut h, mut m) = (0.0, 0.0);
-    for p in table {
+    let (mut h, mut m, mut still) = (0.0, 0.0, 0.0);
+    for (s, p) in table.iter().enumerate() {
+        still += crate::gridworld::ACTIONS
+            .iter()
+            .filter(|&&a| world.step_det(s, a) == s)
+            .map(|&a| p[a as usize] as f64)
+            .sum::<f64>();
         h -= p
             .iter()
             .filter(|&&x| x > 0.0)
@@ -201,7 +209,7 @@ fn start_policy(table: &[[F; 5]]) -> (f64, f64) {
             .sum::<f64>();
         m += p.iter().copied().fold(0.0, F::max) as f64;
     }
-    (h / n, m / n)
+    (h / n, m / n, still / n)
 }
 
 /// Runs this shard; returns every evaluation row.
@@ -323,13 +331,14 @@ pub fn run_experiment(
             }
             if let Agent::OnPolicy(a) = &mut agent.0 {
                 if let Some(table) = a.prob_table() {
-                    let (entropy, max_prob) = start_policy(&table);
+                    let (entropy, max_prob, still_prob) = start_policy(&world, &table);
                     if let Ok(mut v) = progress.start_policies.lock() {
                         v.push(StartPolicy {
                             variant: cfg.variants[job.variant].name.clone(),
                             seed: job.seed,
                             entropy,
                             max_prob,
+                            still_prob,
                         });
                     }
                 }
