@@ -463,3 +463,97 @@ fn bag_visits_counts_each_phase_once_and_only_its_run() {
     assert!(png.exists() && dir.join("v.svg").exists() && dir.join("v_empowerment.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bag_compare_groups_runs_by_label_and_phase() {
+    let dir = std::env::temp_dir().join(format!("empower_bag_compare_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let topics = Topics::default();
+    let ev = |run: &str, phase: &str, steps: u64, f: f64| {
+        EvalResult {
+            header: MsgHeader {
+                run_id: run.into(),
+                publisher: "evaluator".into(),
+                ..Default::default()
+            },
+            phase: phase.into(),
+            phase_env_steps: steps,
+            fraction_of_optimal: f,
+            ..Default::default()
+        }
+        .encode()
+    };
+    let bags: [(&str, Vec<(&str, &str, u64, f64)>); 3] = [
+        (
+            "cfgA_seed0",
+            vec![
+                ("cfgA_seed0", "finetune", 0, 0.2),
+                ("cfgA_seed0", "finetune", 10, 0.4),
+                ("cfgA_seed0", "pretrain", 0, 0.5),
+            ],
+        ),
+        (
+            "cfgA_seed1",
+            vec![
+                ("cfgA_seed1", "finetune", 0, 0.4),
+                ("cfgA_seed1", "finetune", 10, 0.8),
+            ],
+        ),
+        (
+            "cfgB_seed0",
+            vec![
+                ("cfgB_seed0", "finetune", 0, 0.1),
+                // Another run's message in this bag is not counted.
+                ("other", "finetune", 0, 0.99),
+                ("cfgB_seed0", "finetune", 10, 0.3),
+            ],
+        ),
+    ];
+    let mut paths = Vec::new();
+    for (name, evals) in &bags {
+        let p = dir.join(format!("{name}.mcap"));
+        let mut w = BagWriter::create(&p, &topics.all(), &all_schemas()).unwrap();
+        for (t, (run, phase, steps, f)) in evals.iter().enumerate() {
+            let t = 1 + t as u64;
+            w.write(&topics.eval().name, t, t, &ev(run, phase, *steps, *f))
+                .unwrap();
+        }
+        w.finish().unwrap();
+        paths.push(p);
+    }
+    let out = dir.join("cmp.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "compare"])
+        .args(&paths)
+        .args(["--label", r"^(.*)_seed\d+$", "--out"])
+        .arg(&out)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // cfgA finetune: AUCs 0.3 and 0.6 (mean 0.45, s.e.m. 0.15), finals 0.4
+    // and 0.8 (0.6 ± 0.2); one run each for the others.
+    let md = std::fs::read_to_string(dir.join("cmp.md")).unwrap();
+    let rows: Vec<&str> = md.lines().skip(2).collect();
+    assert_eq!(
+        rows,
+        [
+            "| cfgA finetune | 2 | 0.450 ± 0.150 | 0.600 ± 0.200 |",
+            "| cfgA pretrain | 1 | 0.500 ± 0.000 | 0.500 ± 0.000 |",
+            "| cfgB finetune | 1 | 0.200 ± 0.000 | 0.300 ± 0.000 |",
+        ]
+    );
+    assert!(dir.join("cmp.csv").exists() && dir.join("cmp.svg").exists() && out.exists());
+    // A run id the label does not match is an error naming it.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "compare"])
+        .arg(&paths[0])
+        .args(["--label", "^zzz"])
+        .arg("--out")
+        .arg(&out)
+        .output_in_time()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cfgA_seed0"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

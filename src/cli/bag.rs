@@ -1,4 +1,4 @@
-//! `empower bag <info|plot|visits|export|play|recover|reindex> BAG…`: reads any bag the
+//! `empower bag <info|plot|compare|visits|export|play|recover|reindex> BAG…`: reads any bag the
 //! recorder wrote — a run folder (every `*.mcap` in it, in order), or one
 //! file, including one cut short by a killed recorder — as a stream.
 
@@ -31,6 +31,20 @@ pub enum BagCommand {
         #[arg(required = true)]
         bags: Vec<PathBuf>,
         /// PNG to write (default: next to the first bag).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+    /// Several runs in one figure: mean ± s.e.m. per group (a phase, or a
+    /// part of the run id and the phase), and a table of AUC and final
+    /// return per group (printed; also `.csv` and `.md` beside the PNG).
+    Compare {
+        #[arg(required = true)]
+        bags: Vec<PathBuf>,
+        /// Group runs by the part of their run id this regex matches (its
+        /// first capture group if it has one), e.g. `'^(.*)_seed\d+$'`.
+        #[arg(long)]
+        label: Option<String>,
+        /// PNG to write (default: `compare.png`).
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
@@ -116,6 +130,9 @@ pub fn run(a: BagArgs) -> Result<()> {
         BagCommand::Info { bags } => info(&bags),
         BagCommand::Plot { bags, out } => plot(&bags, out),
         BagCommand::Visits { bags, out } => super::bag_visits::visits(&bags, out),
+        BagCommand::Compare { bags, label, out } => {
+            super::bag_compare::compare(&bags, label.as_deref(), out)
+        }
         BagCommand::Export {
             bag,
             topic,

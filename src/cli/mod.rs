@@ -1,6 +1,7 @@
 //! Command-line interface (SPEC §2.2).
 
 mod bag;
+mod bag_compare;
 mod bag_play;
 mod bag_visits;
 mod bench;

@@ -95,7 +95,8 @@ pub struct Summary {
     pub final_sem: f64,
 }
 
-fn mean_sem(v: &[f64]) -> (f64, f64) {
+/// Mean and standard error of the mean (0 for fewer than two values).
+pub fn mean_sem(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
     if v.len() < 2 {
