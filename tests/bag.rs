@@ -484,7 +484,9 @@ fn bag_compare_groups_runs_by_label_and_phase() {
         }
         .encode()
     };
-    let bags: [(&str, Vec<(&str, &str, u64, f64)>); 3] = [
+    // (bag, [(run id, phase, phase steps, return / optimal)]).
+    type Evals<'a> = Vec<(&'a str, &'a str, u64, f64)>;
+    let bags: [(&str, Evals); 3] = [
         (
             "cfgA_seed0",
             vec![
