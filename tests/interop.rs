@@ -82,6 +82,55 @@ fn python_readers_decode_every_recorded_message() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The Python analysis example (`docs/analysis.py`: `rosbags` and
+/// matplotlib, no empower code) prints, from the bag folder alone, the same
+/// summary table the launcher printed from the live run, and draws the curve.
+#[test]
+fn the_python_analysis_example_reprints_the_launchers_table() {
+    let Some(py) = venv_or_skip() else { return };
+    let dir = run_folder(
+        "analysis",
+        "analysis",
+        "{kind: iceoryx2, namespace: /interop_analysis}",
+        "{exec: recorder}",
+        PARAMS,
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["launch", "--quiet"])
+        .arg(dir.join("l.yaml"))
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let table = |text: &str| -> Vec<String> {
+        text.lines()
+            .skip_while(|l| !l.starts_with("phase "))
+            .take_while(|l| l.split_whitespace().count() >= 5)
+            .map(|l| l.split_whitespace().collect::<Vec<_>>().join(" "))
+            .collect()
+    };
+    let launcher = table(&String::from_utf8_lossy(&o.stdout));
+    assert_eq!(
+        launcher.len(),
+        3,
+        "header + 2 phases:\n{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let png = dir.join("curve.png");
+    let o = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs/analysis.py"))
+        .arg(dir.join("runs/analysis"))
+        .arg(&png)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(table(&String::from_utf8_lossy(&o.stdout)), launcher);
+    assert!(
+        std::fs::metadata(&png).unwrap().len() > 1000,
+        "the curve is drawn"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The venv's python, if the venv exists.
 pub fn venv_python() -> Option<PathBuf> {
     let venv = std::env::var_os("EMPOWER_VENV")
