@@ -559,3 +559,62 @@ fn bag_compare_groups_runs_by_label_and_phase() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("cfgA_seed0"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bag_play_namespace_prefixes_every_topic() {
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    use empower::transport::{Subscriber, Transport};
+    use std::time::{Duration, Instant};
+    let ns = format!("/playns_{}", std::process::id());
+    let topics = Topics::new(&ns);
+    let path = std::env::temp_dir().join(format!("empower_bag_playns_{}.mcap", std::process::id()));
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    for i in 0..5u64 {
+        w.write(&topics.eval().name, 1000 + i, 1000 + i, &eval(i))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let play = |namespace: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+            .args(["bag", "play"])
+            .arg(&path)
+            .args([
+                "--rate",
+                "0",
+                "--linger",
+                "0.3",
+                "--wait-for-subscribers",
+                "1",
+            ])
+            .args(["--namespace", namespace])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    // Not an absolute ROS name: refused, naming the option.
+    let bad = play("replay/9x").wait_in_time().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--namespace"));
+    let child = play("/replay/");
+    let t = Iceoryx2Transport::new("bag_playns_test").unwrap();
+    let mut topic = topics.eval();
+    topic.name = format!("/replay{}", topics.eval().name);
+    let mut sub = Subscriber::<EvalResult>::new(&t as &dyn Transport, topic).unwrap();
+    let mut got = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while got.len() < 5 && Instant::now() < deadline {
+        while let Some(m) = sub.try_recv().unwrap() {
+            got.push(m.header.seq);
+        }
+        t.wait(Duration::from_millis(20)).unwrap();
+    }
+    let out = child.wait_in_time().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(got, [0, 1, 2, 3, 4], "every message, under the namespace");
+    let _ = std::fs::remove_file(&path);
+}

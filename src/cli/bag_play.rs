@@ -40,9 +40,15 @@ pub struct PlayArgs {
     /// interrupted (Ctrl-C).
     #[arg(long = "loop")]
     pub repeat: bool,
-    /// Publish a topic under another name: `FROM:=TO` (repeatable).
+    /// Publish a topic under another name: `FROM:=TO` (repeatable; wins
+    /// over --namespace).
     #[arg(long, num_args = 1..)]
     pub remap: Vec<String>,
+    /// Publish every topic under this namespace (`/replay`:
+    /// `/empower/eval` plays as `/replay/empower/eval`), e.g. beside a live
+    /// run on the same names. `/clock` stays global.
+    #[arg(long)]
+    pub namespace: Option<String>,
     /// Publish the bag's time on `/clock` (`rosgraph_msgs/msg/Clock`) at
     /// this many Hz of wall time, for nodes with `use_sim_time`.
     #[arg(long)]
@@ -77,6 +83,7 @@ struct Selection {
     only: Vec<String>,
     exclude: Option<regex::Regex>,
     remap: BTreeMap<String, String>,
+    namespace: Option<String>,
 }
 
 impl Selection {
@@ -97,10 +104,31 @@ impl Selection {
             }
             remap.insert(from.to_string(), to.to_string());
         }
+        let namespace = match a.namespace.as_deref() {
+            None => None,
+            Some(ns) => {
+                let ns = ns.trim_end_matches('/');
+                let valid = ns.starts_with('/')
+                    && ns.len() > 1
+                    && ns[1..].split('/').all(|part| {
+                        !part.is_empty()
+                            && !part.starts_with(|c: char| c.is_ascii_digit())
+                            && part.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+                    });
+                if !valid {
+                    bail!(
+                        "--namespace {ns:?}: expected an absolute ROS name such as /replay \
+                         (parts of letters, digits and _, not starting with a digit)"
+                    );
+                }
+                Some(ns.to_string())
+            }
+        };
         Ok(Selection {
             only: a.topics.clone(),
             exclude,
             remap,
+            namespace,
         })
     }
 
@@ -112,7 +140,13 @@ impl Selection {
         if self.exclude.as_ref().is_some_and(|r| r.is_match(topic)) {
             return None;
         }
-        Some(self.remap.get(topic).cloned().unwrap_or(topic.to_string()))
+        if let Some(to) = self.remap.get(topic) {
+            return Some(to.clone());
+        }
+        Some(match &self.namespace {
+            Some(ns) => format!("{ns}{topic}"),
+            None => topic.to_string(),
+        })
     }
 }
 
