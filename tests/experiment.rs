@@ -110,9 +110,18 @@ fn tiny_experiment_runs_and_round_trips() {
         .replace("pretrain_steps: 10", "pretrain_steps: 2048")
         .replace("finetune_steps: 10", "finetune_steps: 2048\neval_every: 1024\nreinforce: {hidden: [16, 16]}\nbc: {steps: 20}");
     let cfg = ExperimentConfig::parse(&text, "tiny.yaml").unwrap();
-    let rows = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
+    let progress = Progress::default();
+    let rows = run_experiment(&cfg, Shard::ALL, &progress).unwrap();
     // 3 variants × 2 goals, evaluations at 0, 1024, 2048.
     assert_eq!(rows.len(), 3 * 2 * 3);
+    // Training metrics per evaluation interval (2 per run), entropies of a
+    // 5-action policy, and where each run started from.
+    let train = progress.train_rows.lock().unwrap().clone();
+    assert_eq!(train.len(), 3 * 2 * 2);
+    assert!(train
+        .iter()
+        .all(|t| t.entropy > 0.0 && t.entropy <= 5f64.ln() + 1e-6 && t.policy_loss.is_finite()));
+    assert_eq!(progress.start_policies.lock().unwrap().len(), 3 * 2);
     assert!(rows
         .iter()
         .all(|r| r.eval.fraction_of_optimal.is_finite() && r.eval.optimal_return > 0.0));

@@ -88,7 +88,7 @@ fn learns(agent: &mut dyn OnPolicy, steps: u64) -> f64 {
         deterministic: true,
         seed: 9,
     };
-    let curve = train_on_policy(agent, &mut env, &eval, steps, &spec, |_, _| {});
+    let curve = train_on_policy(agent, &mut env, &eval, steps, &spec, |_, _, _| {});
     let last = curve.last().unwrap();
     assert!(
         curve[0].fraction_of_optimal < 0.8,
@@ -311,7 +311,7 @@ fn ppo_cnn_reads_the_goal_from_pixels() {
         deterministic: true,
         seed: 5,
     };
-    let curve = train_on_policy(&mut a, &mut env, &eval, 30_000, &spec, |_, _| {});
+    let curve = train_on_policy(&mut a, &mut env, &eval, 30_000, &spec, |_, _, _| {});
     let (first, last) = (curve[0], *curve.last().unwrap());
     assert!(first.fraction_of_optimal < 0.8, "untrained: {first:?}");
     assert!(last.fraction_of_optimal >= 0.9, "trained: {last:?}");

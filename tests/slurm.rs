@@ -142,6 +142,17 @@ fn a_slurm_job_array_merges_to_the_unsharded_results() {
         std::fs::read_to_string(dir.join("unsharded/summary.csv")).unwrap()
     );
     assert!(merged.join("curves.png").exists());
+    // The training metrics too, but for charts/SPS (wall time).
+    let no_sps = |p: &Path| -> Vec<String> {
+        sorted_lines(p)
+            .into_iter()
+            .map(|l| l.rsplit_once(',').map_or(l.clone(), |(a, _)| a.to_string()))
+            .collect()
+    };
+    assert_eq!(
+        no_sps(&merged.join("train.csv")),
+        no_sps(&dir.join("unsharded/train.csv"))
+    );
     let said = String::from_utf8_lossy(&o.stderr);
     assert!(
         said.contains("ended CANCELLED") && !dir.join("bad_results/merged").exists(),

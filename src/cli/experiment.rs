@@ -194,7 +194,54 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     if !starts.is_empty() {
         write_start_policies(&out, &order, &starts)?;
     }
+    let train = progress
+        .train_rows
+        .lock()
+        .map(|v| v.clone())
+        .unwrap_or_default();
+    if !train.is_empty() {
+        write_train_rows(&out, &train)?;
+    }
     Ok(())
+}
+
+/// The header of `train.csv`: CleanRL's metric names.
+const TRAIN_HEADER: &str = "variant,seed,goal_row,goal_col,global_step,losses/policy_loss,losses/value_loss,losses/entropy,charts/episodic_return,charts/SPS";
+
+/// Every run's training metrics per evaluation interval, as `train.csv`.
+fn write_train_rows(
+    out: &std::path::Path,
+    rows: &[empower::experiment::run::TrainRow],
+) -> Result<()> {
+    let mut rows = rows.to_vec();
+    // Runs finish in any order: sort them as the evaluations are.
+    rows.sort_by(|a, b| {
+        (&a.variant, a.seed, a.goal, a.global_step).cmp(&(
+            &b.variant,
+            b.seed,
+            b.goal,
+            b.global_step,
+        ))
+    });
+    let mut csv = format!("{TRAIN_HEADER}\n");
+    for r in &rows {
+        let (gr, gc) = r.goal.map_or((String::new(), String::new()), |(a, b)| {
+            (a.to_string(), b.to_string())
+        });
+        csv.push_str(&format!(
+            "{},{},{gr},{gc},{},{},{},{},{},{:.0}\n",
+            r.variant,
+            r.seed,
+            r.global_step,
+            r.policy_loss,
+            r.value_loss,
+            r.entropy,
+            r.episodic_return,
+            r.sps
+        ));
+    }
+    let path = out.join("train.csv");
+    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Prints, per variant, how spread the policies fine-tuning starts from
@@ -271,6 +318,32 @@ fn merge(a: &ExperimentArgs) -> Result<()> {
         rows.extend(r);
     }
     let summary = write_results(&out, "merged", &rows, &order)?;
+    // The shards' training metrics, where they have them, one after another.
+    let mut train = String::new();
+    for d in dirs {
+        let path = PathBuf::from(d).join("train.csv");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let mut lines = text.lines();
+        if lines.next() != Some(TRAIN_HEADER) {
+            bail!(
+                "{}: not a train.csv of this version (its header differs)",
+                path.display()
+            );
+        }
+        if train.is_empty() {
+            train = format!("{TRAIN_HEADER}\n");
+        }
+        for l in lines {
+            train.push_str(l);
+            train.push('\n');
+        }
+    }
+    if !train.is_empty() {
+        std::fs::write(out.join("train.csv"), train)
+            .with_context(|| format!("writing {}", out.join("train.csv").display()))?;
+    }
     println!(
         "merged {} evaluations from {} folders into {}",
         rows.len(),

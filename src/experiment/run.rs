@@ -131,13 +131,17 @@ impl Learner {
         steps: u64,
         spec: &EvalSpec,
         progress: &Progress,
+        mut log: Option<&mut TrainLog>,
     ) -> Vec<EvalResult> {
         match &mut self.0 {
             Agent::OnPolicy(a) => {
-                train_on_policy(a.as_mut(), env, eval_env, steps, spec, |m, _| {
+                train_on_policy(a.as_mut(), env, eval_env, steps, spec, |m, ro, steps| {
                     progress
                         .env_steps
                         .fetch_add(m.transitions as u64, Ordering::Relaxed);
+                    if let Some(log) = log.as_deref_mut() {
+                        log.update(m, ro, steps);
+                    }
                 })
             }
             Agent::OffPolicy(d) => {
@@ -174,6 +178,92 @@ pub struct Progress {
     pub runs_done: AtomicU64,
     /// The policy each on-policy fine-tuning run starts from.
     pub start_policies: std::sync::Mutex<Vec<StartPolicy>>,
+    /// Each on-policy fine-tuning run's training metrics.
+    pub train_rows: std::sync::Mutex<Vec<TrainRow>>,
+}
+
+/// A fine-tuning run's training metrics, averaged over the updates of one
+/// evaluation interval; written to `train.csv` under CleanRL's names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainRow {
+    pub variant: String,
+    pub seed: u64,
+    pub goal: Option<(usize, usize)>,
+    /// Environment steps of the run at the interval's end.
+    pub global_step: u64,
+    /// `losses/policy_loss`
+    pub policy_loss: f64,
+    /// `losses/value_loss` (0 without a value network)
+    pub value_loss: f64,
+    /// `losses/entropy`
+    pub entropy: f64,
+    /// `charts/episodic_return`: mean return of the episodes that ended in
+    /// the interval (NaN if none did).
+    pub episodic_return: f64,
+    /// `charts/SPS`: environment steps per second of wall time over the
+    /// interval (the only column that is not a function of the seed).
+    pub sps: f64,
+}
+
+/// Accumulates a run's metrics per evaluation interval.
+struct TrainLog {
+    every: u64,
+    next: u64,
+    losses: [f64; 3],
+    updates: u64,
+    returns: (f64, u64),
+    since: (std::time::Instant, u64),
+    rows: Vec<TrainRow>,
+}
+
+impl TrainLog {
+    fn new(every: u64) -> TrainLog {
+        TrainLog {
+            every: every.max(1),
+            next: every.max(1),
+            losses: [0.0; 3],
+            updates: 0,
+            returns: (0.0, 0),
+            since: (std::time::Instant::now(), 0),
+            rows: Vec::new(),
+        }
+    }
+
+    fn update(&mut self, m: &crate::rl::Metrics, ro: &crate::rl::rollout::Rollout, steps: u64) {
+        self.losses[0] += m.policy_loss as f64;
+        self.losses[1] += m.value_loss as f64;
+        self.losses[2] += m.entropy as f64;
+        self.updates += 1;
+        self.returns.0 += ro.episode_returns.iter().sum::<f64>();
+        self.returns.1 += ro.episode_returns.len() as u64;
+        if steps < self.next {
+            return;
+        }
+        let n = self.updates.max(1) as f64;
+        let secs = self.since.0.elapsed().as_secs_f64().max(1e-9);
+        self.rows.push(TrainRow {
+            variant: String::new(),
+            seed: 0,
+            goal: None,
+            global_step: steps,
+            policy_loss: self.losses[0] / n,
+            value_loss: self.losses[1] / n,
+            entropy: self.losses[2] / n,
+            episodic_return: if self.returns.1 > 0 {
+                self.returns.0 / self.returns.1 as f64
+            } else {
+                f64::NAN
+            },
+            sps: (steps - self.since.1) as f64 / secs,
+        });
+        self.losses = [0.0; 3];
+        self.updates = 0;
+        self.returns = (0.0, 0);
+        self.since = (std::time::Instant::now(), steps);
+        while self.next <= steps {
+            self.next += self.every;
+        }
+    }
 }
 
 /// How spread the policy a fine-tuning run starts from is, over the
@@ -286,7 +376,14 @@ pub fn run_experiment(
                         deterministic: cfg.eval_deterministic,
                         seed,
                     };
-                    agent.train(&mut env, &eval_env, cfg.pretrain_steps, &spec, progress);
+                    agent.train(
+                        &mut env,
+                        &eval_env,
+                        cfg.pretrain_steps,
+                        &spec,
+                        progress,
+                        None,
+                    );
                     Some(agent.export())
                 }
                 Pretrain::Achieving => {
@@ -360,9 +457,25 @@ pub fn run_experiment(
                 deterministic: cfg.eval_deterministic,
                 seed: env_seed ^ 2,
             };
-            let curve = agent.train(&mut env, &eval_env, cfg.finetune_steps, &spec, progress);
+            let mut log = TrainLog::new(cfg.eval_every);
+            let curve = agent.train(
+                &mut env,
+                &eval_env,
+                cfg.finetune_steps,
+                &spec,
+                progress,
+                Some(&mut log),
+            );
             progress.runs_done.fetch_add(1, Ordering::Relaxed);
             let goal = job.goal.map(|g| world.cells[g]);
+            if let Ok(mut v) = progress.train_rows.lock() {
+                v.extend(log.rows.into_iter().map(|r| TrainRow {
+                    variant: cfg.variants[job.variant].name.clone(),
+                    seed: job.seed,
+                    goal,
+                    ..r
+                }));
+            }
             curve
                 .into_iter()
                 .map(|eval| EvalRow {

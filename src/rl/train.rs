@@ -130,7 +130,7 @@ pub fn train_on_policy(
     eval_env: &VecEnv,
     total_steps: u64,
     spec: &EvalSpec,
-    mut on_update: impl FnMut(&Metrics, u64),
+    mut on_update: impl FnMut(&Metrics, &Rollout, u64),
 ) -> Vec<EvalResult> {
     let mut curve = vec![evaluate_agent(agent, eval_env, spec, spec.seed, 0)];
     let mut steps = 0u64;
@@ -139,7 +139,7 @@ pub fn train_on_policy(
         let ro = agent.collect(env);
         let m = agent.update(&ro);
         steps += ro.len() as u64;
-        on_update(&m, steps);
+        on_update(&m, &ro, steps);
         if steps >= next_eval {
             curve.push(evaluate_agent(
                 agent,
