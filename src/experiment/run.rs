@@ -5,6 +5,7 @@ use super::config::{Algorithm, Empowerment, ExperimentConfig, Goals, Pretrain};
 use super::results::EvalRow;
 use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
+use crate::gridworld::NUM_ACTIONS;
 use crate::gridworld::{GridMap, Gridworld, WorldError};
 use crate::nn::{Params, Rng, F};
 use crate::rl::agent::{Agent, Configs};
@@ -283,7 +284,7 @@ pub struct StartPolicy {
     pub still_prob: f64,
 }
 
-fn start_policy(world: &Gridworld, table: &[[F; 5]]) -> (f64, f64, f64) {
+fn start_policy(world: &Gridworld, table: &[[F; NUM_ACTIONS]]) -> (f64, f64, f64) {
     let n = table.len().max(1) as f64;
     let (mut h, mut m, mut still) = (0.0, 0.0, 0.0);
     for (s, p) in table.iter().enumerate() {
@@ -323,7 +324,7 @@ pub fn run_experiment(
         Empowerment::Horizon(h) => *h,
     });
     needed.dedup();
-    let mut maps: HashMap<Empowerment, (Vec<f64>, Vec<[f64; 5]>)> = HashMap::new();
+    let mut maps: HashMap<Empowerment, (Vec<f64>, Vec<[f64; NUM_ACTIONS]>)> = HashMap::new();
     for e in needed {
         let ecfg = match e {
             Empowerment::Discounted => EmpowermentConfig {
@@ -391,7 +392,7 @@ pub fn run_experiment(
                     let mut net = crate::rl::state_net::StateNet::new(
                         n,
                         &hidden(cfg),
-                        5,
+                        NUM_ACTIONS,
                         activation(cfg),
                         0.01,
                         &mut Rng::new(seed ^ 0xBC),

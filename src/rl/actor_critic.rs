@@ -5,6 +5,7 @@ use super::env::VecEnv;
 use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{Activation, Adam, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -61,7 +62,14 @@ pub struct ActorCritic {
 impl ActorCritic {
     pub fn new(cfg: ActorCriticConfig, n_states: usize, seed: u64) -> ActorCritic {
         let mut rng = Rng::new(seed);
-        let actor = StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, &mut rng);
+        let actor = StateNet::new(
+            n_states,
+            &cfg.hidden,
+            NUM_ACTIONS,
+            cfg.activation,
+            0.01,
+            &mut rng,
+        );
         let critic = StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng);
         ActorCritic {
             aopt: Adam::new(cfg.actor_lr),

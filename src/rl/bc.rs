@@ -3,6 +3,7 @@
 //! sampled from π*(·|s), cross-entropy on the sampled actions.
 
 use super::state_net::StateNet;
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::{Adam, Mat, Rng, F};
 use serde::{Deserialize, Serialize};
@@ -31,18 +32,23 @@ impl Default for BcConfig {
 
 /// Fits `net` (a 5-output policy) to `target[s]` = π*(·|s); returns the
 /// final mean KL(π* ‖ π) over states, in nats.
-pub fn clone_policy(net: &mut StateNet, target: &[[f64; 5]], cfg: &BcConfig, seed: u64) -> f64 {
+pub fn clone_policy(
+    net: &mut StateNet,
+    target: &[[f64; NUM_ACTIONS]],
+    cfg: &BcConfig,
+    seed: u64,
+) -> f64 {
     let mut rng = Rng::new(seed);
     let mut opt = Adam::new(cfg.lr);
     let n = target.len();
-    let probs: Vec<[F; 5]> = target.iter().map(|p| p.map(|x| x as F)).collect();
+    let probs: Vec<[F; NUM_ACTIONS]> = target.iter().map(|p| p.map(|x| x as F)).collect();
     let ones = vec![1.0; cfg.batch];
-    let mut dlogits = Mat::zeros(cfg.batch, 5);
+    let mut dlogits = Mat::zeros(cfg.batch, NUM_ACTIONS);
     for _ in 0..cfg.steps {
         let states: Vec<usize> = (0..cfg.batch).map(|_| rng.below(n)).collect();
         let actions: Vec<usize> = states.iter().map(|&s| rng.categorical(&probs[s])).collect();
         let lp = net.log_probs();
-        let logp = Mat::from_fn(cfg.batch, 5, |i, j| lp[(states[i], j)]);
+        let logp = Mat::from_fn(cfg.batch, NUM_ACTIONS, |i, j| lp[(states[i], j)]);
         pg_entropy_grad(&logp, &actions, &ones, 0.0, &mut dlogits);
         net.backward(&states, &dlogits);
         opt.step(&mut net.params_mut());
@@ -52,11 +58,11 @@ pub fn clone_policy(net: &mut StateNet, target: &[[f64; 5]], cfg: &BcConfig, see
 }
 
 /// Mean over states of KL(target ‖ net) in nats.
-pub fn mean_kl(net: &mut StateNet, target: &[[f64; 5]]) -> f64 {
+pub fn mean_kl(net: &mut StateNet, target: &[[f64; NUM_ACTIONS]]) -> f64 {
     let lp = net.log_probs();
     let mut kl = 0.0;
     for (s, p) in target.iter().enumerate() {
-        for a in 0..5 {
+        for a in 0..NUM_ACTIONS {
             if p[a] > 0.0 {
                 kl += p[a] * (p[a].ln() - lp[(s, a)] as f64);
             }

@@ -9,6 +9,7 @@ use super::eval::{evaluate, evaluate_with, EvalResult};
 use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
 use crate::gridworld::Gridworld;
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{
     clip_grad_norm, Activation, Adam, Input, Mat, Mlp, MlpCache, ParamError, Params, Rng, F,
 };
@@ -232,7 +233,7 @@ impl Dqn {
         let mut rng = Rng::new(seed);
         let mut sizes = vec![n_states];
         sizes.extend_from_slice(&cfg.hidden);
-        sizes.push(5);
+        sizes.push(NUM_ACTIONS);
         let q = MlpQ {
             mlp: Mlp::new(&sizes, cfg.activation, 1.0, &mut rng),
             cache: MlpCache::default(),
@@ -244,7 +245,7 @@ impl Dqn {
     pub fn new_cnn(cfg: DqnConfig, world: &Gridworld, seed: u64) -> Dqn {
         let mut rng = Rng::new(seed);
         let q = CnnQ {
-            net: PixelNet::new(world, &cfg.cnn, 5, 1.0, &mut rng),
+            net: PixelNet::new(world, &cfg.cnn, NUM_ACTIONS, 1.0, &mut rng),
         };
         Dqn::with_net(cfg, Box::new(q), rng)
     }
@@ -286,7 +287,7 @@ impl Dqn {
             .iter()
             .map(|&g| {
                 if explore || self.rng.uniform() < eps {
-                    self.rng.below(5)
+                    self.rng.below(NUM_ACTIONS)
                 } else {
                     g
                 }
@@ -370,12 +371,14 @@ impl Dqn {
         let qt = self.target.q(&s2, &g);
         let y: Vec<F> = (0..b)
             .map(|k| {
-                let m = (0..5).map(|a| qt[(k, a)]).fold(F::NEG_INFINITY, F::max);
+                let m = (0..NUM_ACTIONS)
+                    .map(|a| qt[(k, a)])
+                    .fold(F::NEG_INFINITY, F::max);
                 self.replay.r[idx[k]] + self.cfg.gamma * m
             })
             .collect();
         let q = self.q.forward(&s, &g);
-        let mut dq = Mat::zeros(b, 5);
+        let mut dq = Mat::zeros(b, NUM_ACTIONS);
         for k in 0..b {
             let a = self.replay.a[idx[k]] as usize;
             dq[(k, a)] = (q[(k, a)] - y[k]).clamp(-1.0, 1.0) / b as F;
@@ -390,7 +393,11 @@ impl Dqn {
     }
 
     /// Greedy action distributions (one-hot) for a batch.
-    pub fn greedy_probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; 5]> {
+    pub fn greedy_probs(
+        &mut self,
+        states: &[usize],
+        goals: &[Option<usize>],
+    ) -> Vec<[F; NUM_ACTIONS]> {
         self.greedy(states, goals)
             .into_iter()
             .map(one_hot)
@@ -423,13 +430,13 @@ impl Dqn {
 }
 
 fn argmax(q: &Mat, row: usize) -> usize {
-    (0..5)
+    (0..NUM_ACTIONS)
         .max_by(|&a, &b| q[(row, a)].total_cmp(&q[(row, b)]))
         .unwrap_or(4)
 }
 
-fn one_hot(a: usize) -> [F; 5] {
-    let mut p = [0.0; 5];
+fn one_hot(a: usize) -> [F; NUM_ACTIONS] {
+    let mut p = [0.0; NUM_ACTIONS];
     p[a] = 1.0;
     p
 }

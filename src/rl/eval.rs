@@ -4,6 +4,7 @@
 use super::env::VecEnv;
 use crate::gridworld::value_iteration::optimal_values;
 use crate::gridworld::ACTIONS;
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{Rng, F};
 use serde::Serialize;
 
@@ -27,7 +28,7 @@ pub struct EvalResult {
 /// (argmax) when `deterministic`.
 pub fn evaluate(
     env: &VecEnv,
-    probs: &[[F; 5]],
+    probs: &[[F; NUM_ACTIONS]],
     episodes: usize,
     deterministic: bool,
     seed: u64,
@@ -47,7 +48,7 @@ pub fn evaluate_with(
     deterministic: bool,
     seed: u64,
     env_steps: u64,
-    mut policy: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; 5]>,
+    mut policy: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]>,
 ) -> EvalResult {
     let world = &env.world;
     let mut rng = Rng::new(seed);
@@ -81,7 +82,7 @@ pub fn evaluate_with(
         let p = policy(&states, &goals);
         for e in 0..episodes {
             let a = if deterministic {
-                (0..5)
+                (0..NUM_ACTIONS)
                     .max_by(|&i, &j| p[e][i].total_cmp(&p[e][j]))
                     .unwrap_or(4)
             } else {

@@ -11,6 +11,7 @@ use super::rollout::{collect, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
 use crate::gridworld::Gridworld;
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
 use crate::nn::{clip_grad_norm, Activation, Adam, Mat, ParamError, Params, Rng, F};
 use crate::rl::env::VecEnv;
@@ -90,7 +91,7 @@ pub trait PpoNets: Send {
     /// The weights changed (drop cached tables).
     fn changed(&mut self);
     /// Per-state action table, for nets of the state alone (fast evaluation).
-    fn prob_table(&mut self) -> Option<Vec<[F; 5]>>;
+    fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>>;
     /// The policy's weights (what actors need).
     fn export_policy(&self) -> Params;
     /// Policy and critic (what a fine-tuning run can start from).
@@ -111,7 +112,14 @@ pub struct MlpNets {
 impl MlpNets {
     pub fn new(cfg: &PpoConfig, n_states: usize, rng: &mut Rng) -> MlpNets {
         MlpNets {
-            actor: StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, rng),
+            actor: StateNet::new(
+                n_states,
+                &cfg.hidden,
+                NUM_ACTIONS,
+                cfg.activation,
+                0.01,
+                rng,
+            ),
             critic: StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, rng),
         }
     }
@@ -138,7 +146,7 @@ impl PpoNets for MlpNets {
         self.actor.invalidate();
         self.critic.invalidate();
     }
-    fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+    fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
         Some(self.actor.prob_table())
     }
     fn export_policy(&self) -> Params {
@@ -184,10 +192,13 @@ impl CnnNets {
         let mut net = PixelNet::new(world, &cfg.cnn, 6, 1.0, rng);
         let last = net.net.head.layers.last_mut().expect("head has layers");
         // Policy logits start near uniform (gain 0.01), the value at gain 1.
-        for j in 0..5 {
+        for j in 0..NUM_ACTIONS {
             last.w.column_mut(j).scale_mut(0.01);
         }
-        let fresh_value = (last.w.column(5).iter().copied().collect(), last.b[(0, 5)]);
+        let fresh_value = (
+            last.w.column(NUM_ACTIONS).iter().copied().collect(),
+            last.b[(0, NUM_ACTIONS)],
+        );
         CnnNets {
             net,
             fresh_value,
@@ -201,21 +212,21 @@ impl PpoNets for CnnNets {
         let t = Instant::now();
         let out = self.net.infer(s, g);
         let mut logp = Mat::zeros(0, 0);
-        log_softmax(&out.columns(0, 5).into_owned(), &mut logp);
-        let v = out.column(5).iter().copied().collect();
+        log_softmax(&out.columns(0, NUM_ACTIONS).into_owned(), &mut logp);
+        let v = out.column(NUM_ACTIONS).iter().copied().collect();
         self.forward_time += t.elapsed();
         (logp, v)
     }
     fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>) {
         let out = self.net.forward(s, g);
         (
-            out.columns(0, 5).into_owned(),
-            out.column(5).iter().copied().collect(),
+            out.columns(0, NUM_ACTIONS).into_owned(),
+            out.column(NUM_ACTIONS).iter().copied().collect(),
         )
     }
     fn backward(&mut self, _: &[usize], dlogits: &Mat, dvalues: &[F]) {
         let dout = Mat::from_fn(dlogits.nrows(), 6, |i, j| {
-            if j < 5 {
+            if j < NUM_ACTIONS {
                 dlogits[(i, j)]
             } else {
                 dvalues[i]
@@ -227,7 +238,7 @@ impl PpoNets for CnnNets {
         self.net.net.params_mut()
     }
     fn changed(&mut self) {}
-    fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+    fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
         None
     }
     fn export_policy(&self) -> Params {
@@ -247,9 +258,9 @@ impl PpoNets for CnnNets {
                 .last_mut()
                 .expect("head has layers");
             for (i, &w) in self.fresh_value.0.iter().enumerate() {
-                last.w[(i, 5)] = w;
+                last.w[(i, NUM_ACTIONS)] = w;
             }
-            last.b[(0, 5)] = self.fresh_value.1;
+            last.b[(0, NUM_ACTIONS)] = self.fresh_value.1;
         }
         Ok(())
     }
@@ -308,7 +319,7 @@ impl Ppo {
     }
 
     /// Action probabilities of a batch.
-    pub fn probs(&mut self, s: &[usize], g: &[Option<usize>]) -> Vec<[F; 5]> {
+    pub fn probs(&mut self, s: &[usize], g: &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]> {
         probs_of(&self.nets.infer(s, g).0)
     }
 
@@ -416,7 +427,7 @@ impl Ppo {
         }
     }
 
-    pub fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+    pub fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
         self.nets.prob_table()
     }
 
@@ -434,7 +445,7 @@ impl Ppo {
     }
 }
 
-fn probs_of(logp: &Mat) -> Vec<[F; 5]> {
+fn probs_of(logp: &Mat) -> Vec<[F; NUM_ACTIONS]> {
     (0..logp.nrows())
         .map(|i| std::array::from_fn(|a| logp[(i, a)].exp()))
         .collect()

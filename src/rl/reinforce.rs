@@ -7,6 +7,7 @@ use super::returns::{discounted_returns, normalize};
 use super::rollout::{sample_rollout, Rollout};
 use super::state_net::StateNet;
 use super::{Metrics, Timings};
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{Activation, Adam, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -73,7 +74,14 @@ pub struct Reinforce {
 impl Reinforce {
     pub fn new(cfg: ReinforceConfig, n_states: usize, seed: u64) -> Reinforce {
         let mut rng = Rng::new(seed);
-        let policy = StateNet::new(n_states, &cfg.hidden, 5, cfg.activation, 0.01, &mut rng);
+        let policy = StateNet::new(
+            n_states,
+            &cfg.hidden,
+            NUM_ACTIONS,
+            cfg.activation,
+            0.01,
+            &mut rng,
+        );
         let baseline = cfg
             .baseline
             .then(|| StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng));

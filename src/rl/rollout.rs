@@ -2,6 +2,7 @@
 
 use super::env::{StepOut, VecEnv};
 use super::state_net::StateNet;
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{Rng, F};
 use std::time::{Duration, Instant};
 
@@ -38,7 +39,7 @@ pub fn collect(
     env: &mut VecEnv,
     steps: usize,
     rng: &mut Rng,
-    mut probs: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; 5]>,
+    mut probs: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]>,
 ) -> Rollout {
     let n = env.num_envs();
     let mut r = Rollout {

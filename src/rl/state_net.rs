@@ -8,6 +8,7 @@
 //! computation; the row kernels ([`crate::nn::rows`]) also skip the zeros a
 //! ReLU leaves, which a dense gemm cannot.
 
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::pg_entropy_grad_by;
 use crate::nn::rows::{axpy_rows, dot_rows};
 use crate::nn::{
@@ -287,7 +288,7 @@ impl StateNet {
     }
 
     /// Action probabilities of each of `states` (policy nets).
-    pub fn probs(&mut self, states: &[usize]) -> Vec<[F; 5]> {
+    pub fn probs(&mut self, states: &[usize]) -> Vec<[F; NUM_ACTIONS]> {
         self.ensure(states);
         states
             .iter()
@@ -308,7 +309,7 @@ impl StateNet {
     }
 
     /// Action probabilities for every state (policy nets).
-    pub fn prob_table(&mut self) -> Vec<[F; 5]> {
+    pub fn prob_table(&mut self) -> Vec<[F; NUM_ACTIONS]> {
         let all: Vec<usize> = (0..self.n_states).collect();
         self.probs(&all)
     }

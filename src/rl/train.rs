@@ -8,6 +8,7 @@ use super::ppo::Ppo;
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
 use super::{Metrics, Timings};
+use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{ParamError, Params, F};
 
 /// What a node or a sweep needs from an on-policy learner.
@@ -15,9 +16,9 @@ pub trait OnPolicy {
     fn collect(&mut self, env: &mut VecEnv) -> Rollout;
     fn update(&mut self, ro: &Rollout) -> Metrics;
     /// Per-state action table, for policies of the state alone.
-    fn prob_table(&mut self) -> Option<Vec<[F; 5]>>;
+    fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>>;
     /// Action distributions for a batch of (state, goal) observations.
-    fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; 5]>;
+    fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]>;
     fn export_policy(&self) -> Params;
     /// Everything a fine-tuning run may start from (policy, maybe critic).
     fn export_all(&self) -> Params {
@@ -38,10 +39,10 @@ macro_rules! on_policy {
             fn update(&mut self, ro: &Rollout) -> Metrics {
                 $ty::update(self, ro)
             }
-            fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+            fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
                 Some(self.$policy.prob_table())
             }
-            fn probs(&mut self, states: &[usize], _: &[Option<usize>]) -> Vec<[F; 5]> {
+            fn probs(&mut self, states: &[usize], _: &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]> {
                 let t = self.$policy.prob_table();
                 states.iter().map(|&s| t[s]).collect()
             }
@@ -68,10 +69,10 @@ impl OnPolicy for Ppo {
     fn update(&mut self, ro: &Rollout) -> Metrics {
         Ppo::update(self, ro)
     }
-    fn prob_table(&mut self) -> Option<Vec<[F; 5]>> {
+    fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
         Ppo::prob_table(self)
     }
-    fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; 5]> {
+    fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]> {
         Ppo::probs(self, states, goals)
     }
     fn export_policy(&self) -> Params {
