@@ -214,7 +214,7 @@ fn write_train_rows(
     rows: &[empower::experiment::run::TrainRow],
 ) -> Result<()> {
     let mut rows = rows.to_vec();
-    // Runs finish in any order: sort them as the evaluations are.
+    // Runs finish in any order: sorted, the file is the same every time.
     rows.sort_by(|a, b| {
         (&a.variant, a.seed, a.goal, a.global_step).cmp(&(
             &b.variant,
@@ -251,10 +251,16 @@ fn write_start_policies(
     order: &[String],
     starts: &[empower::experiment::run::StartPolicy],
 ) -> Result<()> {
-    let mut csv = String::from("variant,seed,entropy_nats,max_prob,still_prob\n");
-    for s in starts {
+    let mut starts = starts.to_vec();
+    // Runs start in any order: sorted, the file is the same every time.
+    starts.sort_by(|a, b| (&a.variant, a.seed, a.goal).cmp(&(&b.variant, b.seed, b.goal)));
+    let mut csv = String::from("variant,seed,goal_row,goal_col,entropy_nats,max_prob,still_prob\n");
+    for s in &starts {
+        let (gr, gc) = s.goal.map_or((String::new(), String::new()), |(a, b)| {
+            (a.to_string(), b.to_string())
+        });
         csv.push_str(&format!(
-            "{},{},{},{},{}\n",
+            "{},{},{gr},{gc},{},{},{}\n",
             s.variant, s.seed, s.entropy, s.max_prob, s.still_prob
         ));
     }

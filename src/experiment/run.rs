@@ -274,6 +274,7 @@ impl TrainLog {
 pub struct StartPolicy {
     pub variant: String,
     pub seed: u64,
+    pub goal: Option<(usize, usize)>,
     /// Mean over states of the policy's entropy, in nats (ln 5 = 1.609 is
     /// uniform).
     pub entropy: f64,
@@ -434,6 +435,7 @@ pub fn run_experiment(
                         v.push(StartPolicy {
                             variant: cfg.variants[job.variant].name.clone(),
                             seed: job.seed,
+                            goal: job.goal.map(|g| world.cells[g]),
                             entropy,
                             max_prob,
                             still_prob,
