@@ -115,19 +115,21 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             resume = (s.phase_steps > 0).then_some(current);
             st = s;
             finals = f;
-            // Versions published after the checkpoint are never reused, nor
-            // evaluation points passed after it repeated.
-            if let Some(p) = ck.progress() {
-                st.version = st.version.max(p.version);
-                if p.phase_index == st.phase_index {
-                    evaluated = p.evaluated;
-                }
-                // The next publication reserves versions anew.
-                reserved = Progress {
-                    version: st.version,
-                    ..p
-                };
+        }
+        // Versions published after the checkpoint are never reused, nor
+        // evaluation points passed after it repeated; also when the learner
+        // died before its first checkpoint (it starts over, but what it
+        // published and had evaluated is in the bag already).
+        if let Some(p) = ck.progress() {
+            st.version = st.version.max(p.version);
+            if p.phase_index == st.phase_index {
+                evaluated = p.evaluated;
             }
+            // The next publication reserves versions anew.
+            reserved = Progress {
+                version: st.version,
+                ..p
+            };
         }
     }
     rt.await_matched(&mut [(
