@@ -323,7 +323,12 @@ fn merge(a: &ExperimentArgs) -> Result<()> {
         }
         rows.extend(r);
     }
-    let summary = write_results(&out, "merged", &rows, &order)?;
+    // The figure's title: the experiment's name as its shards recorded it.
+    let name = std::fs::read_to_string(PathBuf::from(&dirs[0]).join("experiment.yaml"))
+        .ok()
+        .and_then(|t| ExperimentConfig::parse(&t, "experiment.yaml").ok())
+        .map_or("merged".to_string(), |c| format!("{} (merged)", c.name));
+    let summary = write_results(&out, &name, &rows, &order)?;
     // The shards' training metrics, where they have them, one after another.
     let mut train = String::new();
     for d in dirs {
