@@ -1,4 +1,4 @@
-# REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3) on the paper map at the paper's budget: 16M pre-training and 16M fine-tuning steps per goal, evaluation every 25,000 steps with 5 episodes; 5 seeds × 8 random goals instead of every cell (~2 h on 2 cores; shards merge).
+# REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3) on the paper map at the paper's budget: 16M pre-training and 16M fine-tuning steps per goal, evaluation every 25,000 steps with 5 episodes; 5 seeds × 8 random goals instead of every cell (~2.5 h on 2 cores; shards merge).
 name: fig3_capacity_paper_budget
 description: "REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3), paper budget"
 reduction: "the 835-cell paper map at the paper's 16M pre-training and 16M fine-tuning steps per goal; 8 random goals instead of every cell"
