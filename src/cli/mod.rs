@@ -71,13 +71,8 @@ pub fn refuse(message: impl Into<String>) -> anyhow::Error {
 pub fn init_logging() {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
-    // The DDS stack logs through `log` (bridged by `try_init`); by default
-    // only its errors: RustDDS 0.15 warns on every datagram over ~48 kB
-    // (57k lines per quickstart over ros2). `RUST_LOG=info,rustdds=warn`
-    // shows them.
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=error")
-    });
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::registry()
         .with(filter)
         .with(

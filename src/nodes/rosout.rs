@@ -98,9 +98,6 @@ pub fn send(level: u8, msg: impl std::fmt::Display, file: &str, line: u32) {
 /// through; `RUST_LOG` decides).
 pub struct RosoutLayer;
 
-/// Log targets of the DDS stack (bridged from the `log` crate).
-const DDS_TARGETS: [&str; 3] = ["rustdds", "ros2_client", "mio"];
-
 impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
     fn on_event(
         &self,
@@ -111,11 +108,6 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
             return;
         }
         let meta = event.metadata();
-        // The DDS stack's own lines stay in the node's log: publishing them
-        // on /rosout would log from inside RustDDS through RustDDS.
-        if DDS_TARGETS.iter().any(|t| meta.target().starts_with(t)) {
-            return;
-        }
         let level = match *meta.level() {
             tracing::Level::ERROR => Log::ERROR,
             tracing::Level::WARN => Log::WARN,
