@@ -95,12 +95,7 @@ fn the_python_analysis_example_reprints_the_launchers_table() {
         "{exec: recorder}",
         PARAMS,
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
-        .args(["launch", "--quiet"])
-        .arg(dir.join("l.yaml"))
-        .output_in_time()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let launched = launch(&dir);
     let table = |text: &str| -> Vec<String> {
         text.lines()
             .skip_while(|l| !l.starts_with("phase "))
@@ -108,13 +103,8 @@ fn the_python_analysis_example_reprints_the_launchers_table() {
             .map(|l| l.split_whitespace().collect::<Vec<_>>().join(" "))
             .collect()
     };
-    let launcher = table(&String::from_utf8_lossy(&o.stdout));
-    assert_eq!(
-        launcher.len(),
-        3,
-        "header + 2 phases:\n{}",
-        String::from_utf8_lossy(&o.stdout)
-    );
+    let launcher = table(&launched);
+    assert_eq!(launcher.len(), 3, "header + 2 phases:\n{launched}");
     let png = dir.join("curve.png");
     let o = Command::new(&py)
         .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs/analysis.py"))
@@ -193,14 +183,15 @@ fn rosbags_folder(
     (read, files)
 }
 
-/// `empower launch --quiet <dir>/l.yaml`, which must succeed.
-fn launch(dir: &std::path::Path) {
+/// `empower launch --quiet <dir>/l.yaml`, which must succeed; its output.
+fn launch(dir: &std::path::Path) -> String {
     let o = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(dir.join("l.yaml"))
         .output_in_time()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 #[test]

@@ -9,6 +9,7 @@
 
 use anyhow::{bail, Context, Result};
 use empower::experiment::results::mean_sem;
+use empower::experiment::Summary;
 use empower::msgs::{EvalResult, Message};
 use empower::plot::{line_chart, Series};
 use std::collections::BTreeMap;
@@ -21,17 +22,6 @@ type Curve = BTreeMap<u64, f64>;
 #[derive(Debug, Default)]
 struct Group {
     runs: Vec<Curve>,
-}
-
-/// Group statistics, as printed and written.
-#[derive(Debug, Clone, PartialEq)]
-pub struct GroupSummary {
-    pub group: String,
-    pub runs: usize,
-    pub auc: f64,
-    pub auc_sem: f64,
-    pub final_fraction: f64,
-    pub final_sem: f64,
 }
 
 pub fn compare(bags: &[PathBuf], label: Option<&str>, out: Option<PathBuf>) -> Result<()> {
@@ -106,8 +96,9 @@ pub fn compare(bags: &[PathBuf], label: Option<&str>, out: Option<PathBuf>) -> R
             .collect();
         let (auc, auc_sem) = mean_sem(&aucs);
         let (final_fraction, final_sem) = mean_sem(&finals);
-        summaries.push(GroupSummary {
-            group: name.clone(),
+        // A group's statistics as an experiment's variant's.
+        summaries.push(Summary {
+            variant: name.clone(),
             runs: g.runs.len(),
             auc,
             auc_sem,
@@ -146,11 +137,11 @@ pub fn compare(bags: &[PathBuf], label: Option<&str>, out: Option<PathBuf>) -> R
     for s in &summaries {
         csv.push_str(&format!(
             "{},{},{},{},{},{}\n",
-            s.group, s.runs, s.auc, s.auc_sem, s.final_fraction, s.final_sem
+            s.variant, s.runs, s.auc, s.auc_sem, s.final_fraction, s.final_sem
         ));
         md.push_str(&format!(
             "| {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} |\n",
-            s.group, s.runs, s.auc, s.auc_sem, s.final_fraction, s.final_sem
+            s.variant, s.runs, s.auc, s.auc_sem, s.final_fraction, s.final_sem
         ));
     }
     for (ext, text) in [("csv", &csv), ("md", &md)] {

@@ -3,7 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use empower::experiment::results::{read_csv, write_results};
+use empower::experiment::results::{goal_columns, read_csv, write_results};
 use empower::experiment::run::{plan, run_experiment, total_steps, Progress, Shard};
 use empower::experiment::ExperimentConfig;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -225,9 +225,7 @@ fn write_train_rows(
     });
     let mut csv = format!("{TRAIN_HEADER}\n");
     for r in &rows {
-        let (gr, gc) = r.goal.map_or((String::new(), String::new()), |(a, b)| {
-            (a.to_string(), b.to_string())
-        });
+        let (gr, gc) = goal_columns(r.goal);
         csv.push_str(&format!(
             "{},{},{gr},{gc},{},{},{},{},{},{:.0}\n",
             r.variant,
@@ -256,9 +254,7 @@ fn write_start_policies(
     starts.sort_by(|a, b| (&a.variant, a.seed, a.goal).cmp(&(&b.variant, b.seed, b.goal)));
     let mut csv = String::from("variant,seed,goal_row,goal_col,entropy_nats,max_prob,still_prob\n");
     for s in &starts {
-        let (gr, gc) = s.goal.map_or((String::new(), String::new()), |(a, b)| {
-            (a.to_string(), b.to_string())
-        });
+        let (gr, gc) = goal_columns(s.goal);
         csv.push_str(&format!(
             "{},{},{gr},{gc},{},{},{}\n",
             s.variant, s.seed, s.entropy, s.max_prob, s.still_prob

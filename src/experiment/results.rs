@@ -20,16 +20,22 @@ pub struct EvalRow {
 pub const CSV_HEADER: &str =
     "variant,seed,goal_row,goal_col,env_steps,mean_return,optimal_return,fraction_of_optimal,success_rate,episode_length";
 
+/// A goal cell as the `goal_row,goal_col` columns (both empty without one).
+pub fn goal_columns(goal: Option<(usize, usize)>) -> (String, String) {
+    goal.map_or((String::new(), String::new()), |(r, c)| {
+        (r.to_string(), c.to_string())
+    })
+}
+
 pub fn write_csv(rows: &[EvalRow], path: &Path) -> std::io::Result<()> {
     let mut s = String::from(CSV_HEADER);
     s.push('\n');
     for r in rows {
+        let (gr, gc) = goal_columns(r.goal);
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{gr},{gc},{},{},{},{},{},{}\n",
             r.variant,
             r.seed,
-            r.goal.map_or(String::new(), |g| g.0.to_string()),
-            r.goal.map_or(String::new(), |g| g.1.to_string()),
             r.eval.env_steps,
             r.eval.mean_return,
             r.eval.optimal_return,
