@@ -618,3 +618,120 @@ fn bag_play_namespace_prefixes_every_topic() {
     assert_eq!(got, [0, 1, 2, 3, 4], "every message, under the namespace");
     let _ = std::fs::remove_file(&path);
 }
+
+/// `bag verify` on a real run: every recorded weights message reproduced;
+/// after one rewarded batch is changed, exactly the weights that do not
+/// depend on it are (those published before its update, and the whole
+/// phase that starts from random weights).
+#[test]
+fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
+    use empower::bag::{BagReader, PARAMS_RECORD};
+    use empower::msgs::{TransitionBatch, WeightsView};
+    use std::process::Command;
+    let dir = std::env::temp_dir().join(format!("empower_bag_verify_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("p.yaml"),
+        "/**:\n  ros__parameters:\n    map: four_rooms\n    algorithm: reinforce_baseline\n    goal: [11, 11]\n    seed: 5\n    phases:\n      - {name: pretrain, steps: 100000}\n      - {name: finetune, steps: 50000, init: pretrain}\n      - {name: scratch, steps: 50000, init: random}\n    env: {num_envs: 16, episode_length: 32, use_map_start: true}\n    eval_every: 25000\n    eval_episodes: 2\nrecorder:\n  ros__parameters:\n    weights_every: 10\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("l.yaml"),
+        format!(
+            "run_id: verify\nruns_dir: {}\ntransport: {{kind: local}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+            dir.join("runs").display()
+        ),
+    )
+    .unwrap();
+    let bin = env!("CARGO_BIN_EXE_empower");
+    let o = Command::new(bin)
+        .args(["launch", "--quiet"])
+        .arg(dir.join("l.yaml"))
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bag = dir.join("runs/verify/run.mcap");
+    // The recorded weights (phase, version), read independently.
+    let (msgs, _) = read_bag(&bag).unwrap();
+    let weights: Vec<(String, u64)> = msgs
+        .iter()
+        .filter(|m| m.topic.ends_with("/policy"))
+        .map(|m| WeightsView::parse(&m.data).unwrap().head)
+        .filter(|h| h.phase != "done")
+        .map(|h| (h.phase, h.policy_version))
+        .collect();
+    assert!(weights.len() > 25, "{weights:?}");
+    let verify = |bag: &std::path::Path, extra: &[&str]| {
+        let o = Command::new(bin)
+            .args(["bag", "verify"])
+            .arg(bag)
+            .args(extra)
+            .output_in_time()
+            .unwrap();
+        let out =
+            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        (o.status.code(), out)
+    };
+    let (code, out) = verify(&dir.join("runs/verify"), &[]);
+    let n = weights.len();
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        out.contains(&format!(" {n} of {n} recorded weights reproduced")),
+        "{out}"
+    );
+
+    // The 60th rewarded batch (pre-training) gets one reward changed; the
+    // copy has no parameters record, so it needs --params.
+    let changed = dir.join("changed.mcap");
+    let mut r = BagReader::open(&bag).unwrap();
+    let first = r.next_message().unwrap();
+    assert!(r.metadata.contains_key(PARAMS_RECORD));
+    let topics: Vec<_> = r
+        .channels()
+        .map(|c| empower::transport::topics::Topic {
+            name: c.topic.clone(),
+            ros_type: c.ros_type.clone(),
+            qos: empower::bag::qos_of(&c.metadata),
+        })
+        .collect();
+    let schemas: Vec<_> = r
+        .schemas()
+        .map(|s| (s.name.clone(), s.text.clone()))
+        .collect();
+    let mut w = BagWriter::create(&changed, &topics, &schemas).unwrap();
+    let (mut k, mut tampered) = (0, None);
+    for m in std::iter::once(first).chain(r) {
+        let mut data = m.data.clone();
+        if m.topic.ends_with("/transitions/rewarded") {
+            k += 1;
+            if k == 60 {
+                let mut b = TransitionBatch::decode(&data).unwrap();
+                assert_eq!(b.phase, "pretrain");
+                b.rewards[3] += 0.5;
+                tampered = Some(b.policy_version);
+                data = b.encode();
+            }
+        }
+        w.write(&m.topic, m.log_time, m.publish_time, &data)
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let v = tampered.unwrap();
+    let (code, out) = verify(&changed, &[]);
+    assert_ne!(code, Some(0), "{out}");
+    assert!(out.contains("--params"), "{out}");
+    let learner = dir.join("runs/verify/params/learner.yaml");
+    let (code, out) = verify(&changed, &["--params", learner.to_str().unwrap()]);
+    let same = weights
+        .iter()
+        .filter(|(p, ver)| (p == "pretrain" && *ver <= v) || p == "scratch")
+        .count();
+    assert!(same > 0 && same < n);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(
+        out.contains(&format!(" {same} of {n} recorded weights reproduced")),
+        "{out}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,6 +1,7 @@
 //! The fault matrix: kill -9 of every node kind, at seeded moments, with
 //! `respawn: true` for every node — the run completes with the same
-//! evaluation points as a clean run, none evaluated twice; over iceoryx2
+//! evaluation points as a clean run, none evaluated twice, and a bag that
+//! `bag verify` replays bit for bit (every node but the recorder); over iceoryx2
 //! and over ros2 (localhost only). The kill moments and the measured
 //! outcome are printed (`cargo test --release --test faults -- --nocapture`).
 
@@ -212,11 +213,30 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
                     );
                 }
             }
+            let ended = t0.elapsed();
+            // The bag is a complete record: the learner's every recorded
+            // weights come out of a replay of its recorded batches, also
+            // across its own restarts, re-issued versions and partial
+            // updates (a killed recorder may have lost batches).
+            let mut verified = String::from("not verified");
+            if node != "recorder" {
+                let v = Command::new(env!("CARGO_BIN_EXE_empower"))
+                    .args(["bag", "verify"])
+                    .arg(dir.join("runs/fault"))
+                    .output_in_time()
+                    .unwrap();
+                verified = text(&v);
+                assert!(
+                    v.status.success(),
+                    "{kind}: kill -9 {node}: bag verify: {verified}"
+                );
+                verified = verified.lines().next().unwrap_or("").to_string();
+            }
             eprintln!(
-                "{kind}: kill -9 {node} {} ms after it ran: held ({} evaluation points, run ended {:.1} s after the kill)",
+                "{kind}: kill -9 {node} {} ms after it ran: held ({} evaluation points, run ended {:.1} s after the kill; {verified})",
                 delay.as_millis(),
                 points.len(),
-                t0.elapsed().as_secs_f64()
+                ended.as_secs_f64()
             );
         }
     }

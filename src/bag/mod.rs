@@ -8,8 +8,14 @@
 pub mod folder;
 pub mod reader;
 pub mod stats;
+pub mod verify;
 
 pub use reader::BagReader;
+
+/// The metadata record holding the run's parameters files (node name →
+/// the YAML the launcher gave that node), written first in every bag file
+/// of a run: what `bag verify` replays the learner with.
+pub const PARAMS_RECORD: &str = "empower.params";
 
 use crate::transport::topics::Topic;
 use std::collections::BTreeMap;
@@ -180,6 +186,21 @@ impl BagWriter {
             self.flush()?;
         }
         Ok(())
+    }
+
+    /// Writes a metadata record (e.g. [`PARAMS_RECORD`]) where the bag is
+    /// now; a reader sees it in order, also in a file cut short later.
+    pub fn add_metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), BagError> {
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: name.into(),
+                metadata,
+            })
+            .map_err(|e| io_err(&self.path, e))
     }
 
     /// Closes the current chunk: everything written so far survives a kill.
@@ -369,6 +390,11 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, BagError> {
     let input_bytes = std::fs::metadata(input).map_or(0, |m| m.len());
     // Pass 2: the messages.
     let mut w = BagWriter::create_new(output, &topics, &schemas)?;
+    // The run's parameters travel with the messages (not the summary
+    // records: the writer makes its own).
+    if let Some(p) = r.metadata.remove(PARAMS_RECORD) {
+        w.add_metadata(PARAMS_RECORD, p)?;
+    }
     for m in BagReader::open(input)? {
         w.write(&m.topic, m.log_time, m.publish_time, &m.data)?;
     }

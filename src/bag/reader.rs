@@ -51,6 +51,9 @@ pub struct BagReader {
     pub offset: u64,
     /// Messages on channels that were never declared.
     pub orphans: u64,
+    /// The metadata records read so far, by name (a later one of the same
+    /// name replaces an earlier).
+    pub metadata: std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
     finished: bool,
 }
 
@@ -87,6 +90,7 @@ impl BagReader {
             stopped: None,
             offset: 8,
             orphans: 0,
+            metadata: Default::default(),
             finished: false,
         })
     }
@@ -193,6 +197,15 @@ impl BagReader {
                             publish_time,
                             data: body.to_vec(),
                         });
+                    }
+                    OP_METADATA => {
+                        let mut f = Fields(data);
+                        match f.string().zip(f.map()) {
+                            Some((name, map)) => {
+                                self.metadata.insert(name, map);
+                            }
+                            None => return self.stop("a damaged metadata record".into()),
+                        }
                     }
                     OP_FOOTER => {
                         self.finished = true;

@@ -1,4 +1,4 @@
-//! `empower bag <info|plot|compare|visits|export|play|recover|reindex> BAG…`: reads any bag the
+//! `empower bag <info|plot|compare|visits|export|play|verify|recover|reindex> BAG…`: reads any bag the
 //! recorder wrote — a run folder (every `*.mcap` in it, in order), or one
 //! file, including one cut short by a killed recorder — as a stream.
 
@@ -76,6 +76,15 @@ pub enum BagCommand {
     /// Re-publish messages, unchanged, at the recorded pace (as `ros2 bag
     /// play`: topics, window, rate, remaps, clock, loop).
     Play(super::bag_play::PlayArgs),
+    /// Replay the bag's rewarded transitions into a fresh learner with the
+    /// run's recorded parameters and check every recorded weights message
+    /// bit for bit (on-policy algorithms). Exits 1 unless all reproduce.
+    Verify {
+        bag: PathBuf,
+        /// The learner's parameters file, instead of those in the bag.
+        #[arg(long)]
+        params: Option<PathBuf>,
+    },
     /// Make a bag cut short (a killed recorder) or damaged whole again:
     /// every readable message into a new, complete file.
     Recover {
@@ -158,6 +167,20 @@ pub fn run(a: BagArgs) -> Result<()> {
                 None => println!("the input was complete"),
             }
             Ok(())
+        }
+        BagCommand::Verify { bag, params } => {
+            let v = empower::bag::verify::verify(&files(&bag)?, params.as_deref())
+                .with_context(|| format!("verifying {}", bag.display()))?;
+            println!("{}: {v}", bag.display());
+            if v.ok() {
+                Ok(())
+            } else {
+                Err(super::Exit {
+                    code: 1,
+                    message: format!("{}: the replay does not reproduce the run", bag.display()),
+                }
+                .into())
+            }
         }
         BagCommand::Reindex { folder } => {
             if !folder.is_dir() {

@@ -11,7 +11,7 @@
 
 use super::runtime::{keys, Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind, DONE};
-use crate::bag::BagWriter;
+use crate::bag::{BagWriter, PARAMS_RECORD};
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
 use crate::transport::topics::Topics;
 use crate::transport::typed::peek_header;
@@ -108,6 +108,25 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     rt.conclude(ctx, r)
 }
 
+/// The run's parameters files (`<run_dir>/params/<node>.yaml`, written by
+/// the launcher before any node starts), by node name; empty for a node
+/// started without a launcher's folder.
+fn params_record(run_dir: &Path) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    let Ok(dir) = std::fs::read_dir(run_dir.join("params")) else {
+        return m;
+    };
+    for e in dir.flatten() {
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "yaml") {
+            if let (Some(name), Ok(text)) = (p.file_stem(), std::fs::read_to_string(&p)) {
+                m.insert(name.to_string_lossy().into_owned(), text);
+            }
+        }
+    }
+    m
+}
+
 /// The stream topics whose counts a drain checks (relative names).
 const COUNTED: [&str; 4] = ["transitions/raw", "transitions/rewarded", "eval", "stats"];
 
@@ -143,8 +162,10 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
     }
-    let bag = BagWriter::create_new(&path, &all, &all_schemas())
+    let params = params_record(Path::new(&run.run_dir));
+    let mut bag = BagWriter::create_new(&path, &all, &all_schemas())
         .with_context(|| format!("creating bag {}", path.display()))?;
+    bag.add_metadata(PARAMS_RECORD, params.clone())?;
     let split = Split {
         max_bytes: node.max_bag_size,
         max_ns: node.max_bag_duration.saturating_mul(1_000_000_000),
@@ -174,8 +195,9 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     // The next file of the bag; the folder's metadata.yaml
                     // lists the finished ones at once.
                     let next = free_path(&path);
-                    let new = BagWriter::create_new(&next, &topics_all, &all_schemas())
+                    let mut new = BagWriter::create_new(&next, &topics_all, &all_schemas())
                         .with_context(|| format!("creating bag {}", next.display()))?;
+                    new.add_metadata(PARAMS_RECORD, params.clone())?;
                     std::mem::replace(&mut bag, new).finish()?;
                     if let Some(dir) = path.parent() {
                         let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);

@@ -24,6 +24,7 @@ mod off_policy;
 mod on_policy;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
+pub use on_policy::phase_agent;
 
 use super::runtime::{keys, NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};

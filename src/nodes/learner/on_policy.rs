@@ -78,6 +78,38 @@ fn issue(
     Ok(st.version)
 }
 
+/// The agent of phase `index` as the learner starts it: seeded per phase,
+/// with the weights of a checkpoint inside the phase (`resume`), else the
+/// final weights of the phase it continues (`init`), else random ones.
+/// `bag verify` starts its replay with this very function.
+pub fn phase_agent(
+    run: &crate::nodes::params::RunParams,
+    world: &crate::gridworld::Gridworld,
+    index: usize,
+    resume: Option<&Params>,
+    finals: &HashMap<String, Params>,
+) -> Result<Box<dyn OnPolicy + Send>> {
+    let phase = &run.phases[index];
+    let mut agent = agent::on_policy(
+        run.algorithm,
+        run.configs(),
+        world,
+        run.seed.wrapping_add(index as u64 * 1_000_003),
+    )
+    .context("on-policy algorithm")?;
+    let start = match resume {
+        Some(p) => Some(p),
+        None if phase.init != "random" => Some(finals.get(&phase.init).with_context(|| {
+            format!("phase {}: no final weights of {}", phase.name, phase.init)
+        })?),
+        None => None,
+    };
+    if let Some(p) = start {
+        agent.import_policy(p).map_err(anyhow::Error::msg)?;
+    }
+    Ok(agent)
+}
+
 pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let node = &ctx.params.node;
@@ -150,22 +182,11 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut split = [Duration::ZERO; 4];
     while st.phase_index < run.phases.len() && !rt.stopped() {
         let phase: &Phase = &run.phases[st.phase_index];
-        let mut agent: Box<dyn OnPolicy + Send> = agent::on_policy(
-            run.algorithm,
-            run.configs(),
-            &world,
-            run.seed.wrapping_add(st.phase_index as u64 * 1_000_003),
-        )
-        .context("on-policy algorithm")?;
-        if let Some(p) = resume.take() {
-            agent.import_policy(&p).map_err(anyhow::Error::msg)?;
-        } else if phase.init != "random" {
-            let p = finals.get(&phase.init).with_context(|| {
-                format!("phase {}: no final weights of {}", phase.name, phase.init)
-            })?;
-            agent.import_policy(p).map_err(anyhow::Error::msg)?;
+        let resumed = resume.take();
+        if resumed.is_none() {
             st.phase_steps = 0;
         }
+        let mut agent = phase_agent(run, &world, st.phase_index, resumed.as_ref(), &finals)?;
         ctx.log(format!(
             "phase {} ({} steps, init {})",
             phase.name, phase.steps, phase.init

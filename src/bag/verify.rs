@@ -1,0 +1,505 @@
+//! `bag verify`: replays a bag's rewarded transitions into a fresh learner
+//! with the run's recorded parameters and checks every recorded weights
+//! message against the replay, bit for bit (XXH64 of the weights).
+//!
+//! The learner's own record says what it did: each `TrainStats` names the
+//! policy version whose batches an update used and how many transitions it
+//! trained on, and each weights message its phase steps. The replay follows
+//! that record in version order (versions only grow, also across a learner
+//! restart), so it trains on exactly the batches the learner used — partial
+//! updates after a worker timeout and re-issued versions included — and
+//! checks each weights message at the phase steps it was published at.
+//!
+//! A restarted learner resumes from its last checkpoint and repeats the
+//! updates after it: the replay sees phase steps go back, and restarts from
+//! its own copy of that checkpoint (taken on the learner's schedule,
+//! `checkpoint_every` updates, and at every phase start), with the agent the
+//! learner makes for a phase ([`crate::nodes::learner::phase_agent`]).
+//!
+//! Two passes over the bag keep memory bounded: the first reads the small
+//! records (statistics, weights headers and checksums), the second streams
+//! the batches, holding only those whose update has not come yet.
+
+use super::{BagError, BagReader, PARAMS_RECORD};
+use crate::gridworld::{GridMap, Gridworld};
+use crate::msgs::{Message, PolicyWeights, TrainStats, TransitionBatch, WeightsView};
+use crate::nn::Params;
+use crate::nodes::convert::rollout_from_batches;
+use crate::nodes::learner::phase_agent;
+use crate::nodes::params::{NodeParams, ParamsError, RunParams};
+use crate::nodes::{NodeKind, DONE};
+use crate::rl::train::OnPolicy;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// Why a bag could not be verified at all (a weights mismatch is a result,
+/// not an error: see [`Verification`]).
+#[derive(Debug, thiserror::Error)]
+pub enum VerifyError {
+    #[error(transparent)]
+    Bag(#[from] BagError),
+    #[error("{0}: no `{PARAMS_RECORD}` record with the learner's parameters (a bag from before they were recorded, or a recorder started without a launcher); pass the learner's parameters file with --params")]
+    NoParams(String),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+    #[error("map {map}: {message}")]
+    Map { map: String, message: String },
+    #[error("bag verify replays the on-policy learners; this run's algorithm is {0:?}")]
+    OffPolicy(crate::rl::agent::Algorithm),
+    #[error("{topic}: {message}")]
+    Decode { topic: String, message: String },
+    #[error("phase {0} of the bag is not a phase of the parameters")]
+    UnknownPhase(String),
+    #[error("{0}")]
+    Replay(String),
+}
+
+/// A recorded weights message the replay did not reproduce.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Mismatch {
+    pub version: u64,
+    pub phase: String,
+    pub phase_steps: u64,
+    pub recorded: u64,
+    pub replayed: u64,
+}
+
+/// What a verification found.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Verification {
+    pub run_id: String,
+    /// Weights messages with weights in the bag (not `done`).
+    pub recorded: usize,
+    pub reproduced: usize,
+    /// The first few recorded weights that differ from the replay.
+    pub mismatches: Vec<Mismatch>,
+    /// Weights whose data does not hash to their own checksum (damaged).
+    pub damaged: usize,
+    pub updates: u64,
+    /// Learner restarts the replay followed (phase steps going back).
+    pub restarts: usize,
+    /// Rewarded batches no update used (stale, or of a re-issued version).
+    pub unused_batches: u64,
+    /// Why the replay stopped before the end of the record, if it did.
+    pub stopped: Option<String>,
+}
+
+impl Verification {
+    /// Every recorded weights message reproduced, and the record complete.
+    pub fn ok(&self) -> bool {
+        self.reproduced == self.recorded
+            && self.recorded > 0
+            && self.damaged == 0
+            && self.stopped.is_none()
+    }
+}
+
+impl std::fmt::Display for Verification {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} of {} recorded weights reproduced ({} updates replayed",
+            self.reproduced, self.recorded, self.updates
+        )?;
+        if self.restarts > 0 {
+            let s = if self.restarts == 1 { "" } else { "s" };
+            write!(f, ", {} learner restart{s} followed", self.restarts)?;
+        }
+        write!(f, "; run {})", self.run_id)?;
+        for m in &self.mismatches {
+            write!(
+                f,
+                "\n  differs: version {} ({} at {} steps): recorded {:016x}, replayed {:016x}",
+                m.version, m.phase, m.phase_steps, m.recorded, m.replayed
+            )?;
+        }
+        if self.damaged > 0 {
+            write!(
+                f,
+                "\n  {} weights messages do not match their own checksum",
+                self.damaged
+            )?;
+        }
+        if let Some(s) = &self.stopped {
+            write!(f, "\n  the replay stopped: {s}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Mismatches listed in full (the count is always in `reproduced`).
+const MISMATCHES_SHOWN: usize = 5;
+/// Mid-phase checkpoints kept: a learner killed between an update and the
+/// checkpoint after it resumes from the one before.
+const SNAPSHOTS_KEPT: usize = 3;
+
+/// One thing the learner did, in version order.
+#[derive(Debug, Clone)]
+enum Event {
+    /// Published weights: phase, phase steps, checksum.
+    Weights {
+        version: u64,
+        phase: String,
+        phase_steps: u64,
+        checksum: u64,
+    },
+    /// An update on the batches of `version`.
+    Update(TrainStats),
+}
+
+impl Event {
+    /// Weights of a version come before the update on its batches.
+    fn key(&self) -> (u64, u8) {
+        match self {
+            Event::Weights { version, .. } => (*version, 0),
+            Event::Update(s) => (s.policy_version, 1),
+        }
+    }
+}
+
+/// A state the learner may resume from.
+struct Snapshot {
+    phase: usize,
+    steps: u64,
+    updates: u64,
+    /// `None` at a phase start (the phase's own init).
+    params: Option<Params>,
+}
+
+/// The learner's parameters from a bag's params record (or `params`, a
+/// parameters file given instead).
+fn learner_params(files: &[PathBuf], params: Option<&Path>) -> Result<NodeParams, VerifyError> {
+    if let Some(p) = params {
+        let text = std::fs::read_to_string(p).map_err(|e| BagError::Io {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let origin = p.display().to_string();
+        // A launcher's per-node file has one section, the node's name.
+        let name = serde_yaml_ng::from_str::<serde_yaml_ng::Mapping>(&text)
+            .ok()
+            .and_then(|m| m.keys().find_map(|k| k.as_str().map(str::to_string)))
+            .filter(|n| n != "/**")
+            .unwrap_or_else(|| "learner".into());
+        return Ok(NodeParams::parse(&text, &origin, "learner", &name)?);
+    }
+    for f in files {
+        let mut r = BagReader::open(f)?;
+        // The record comes first, before any message.
+        let _ = r.next_message();
+        let Some(rec) = r.metadata.get(PARAMS_RECORD) else {
+            continue;
+        };
+        for (name, text) in rec {
+            let origin = format!("{}: {PARAMS_RECORD} {name}", f.display());
+            let p = NodeParams::parse(text, &origin, "learner", name)?;
+            let kind = p.run.nodes.get(name);
+            if kind == Some(&NodeKind::Learner) || (kind.is_none() && name == "learner") {
+                return Ok(p);
+            }
+        }
+    }
+    Err(VerifyError::NoParams(
+        files
+            .first()
+            .map(|f| f.display().to_string())
+            .unwrap_or_default(),
+    ))
+}
+
+fn decode<M: Message>(topic: &str, data: &[u8]) -> Result<M, VerifyError> {
+    M::decode(data).map_err(|e| VerifyError::Decode {
+        topic: topic.to_string(),
+        message: e.to_string(),
+    })
+}
+
+fn is_topic(topic: &str, relative: &str) -> bool {
+    topic
+        .strip_suffix(relative)
+        .is_some_and(|head| head.ends_with('/'))
+}
+
+/// Replays `files` (one bag's files, in recording order) and checks its
+/// weights; `params` overrides the recorded learner parameters.
+pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, VerifyError> {
+    let p = learner_params(files, params)?;
+    let run = p.run;
+    if run.algorithm.is_dqn() {
+        return Err(VerifyError::OffPolicy(run.algorithm));
+    }
+    let map = GridMap::load(&run.map).map_err(|e| VerifyError::Map {
+        map: run.map.clone(),
+        message: e.to_string(),
+    })?;
+    let world = Gridworld::new(map, run.slip).map_err(|e| VerifyError::Map {
+        map: run.map.clone(),
+        message: e.to_string(),
+    })?;
+    let ours = |data: &[u8]| super::peek_header(data).is_some_and(|h| h.run_id == run.run_id);
+
+    // Pass 1: what the learner published.
+    let mut out = Verification {
+        run_id: run.run_id.clone(),
+        ..Default::default()
+    };
+    let mut events = Vec::new();
+    for f in files {
+        for m in BagReader::open(f)? {
+            if !ours(&m.data) {
+                continue;
+            }
+            if is_topic(&m.topic, "stats") {
+                events.push(Event::Update(decode::<TrainStats>(&m.topic, &m.data)?));
+            } else if is_topic(&m.topic, "policy") {
+                let w = WeightsView::parse(&m.data).map_err(|e| VerifyError::Decode {
+                    topic: m.topic.clone(),
+                    message: e.to_string(),
+                })?;
+                if w.head.phase == DONE {
+                    continue;
+                }
+                out.recorded += 1;
+                if Params::checksum_of(&w.data) != w.checksum {
+                    out.damaged += 1;
+                    continue;
+                }
+                events.push(Event::Weights {
+                    version: w.head.policy_version,
+                    phase: w.head.phase.clone(),
+                    phase_steps: w.head.phase_env_steps,
+                    checksum: w.checksum,
+                });
+            }
+        }
+    }
+    events.sort_by_key(Event::key);
+
+    // Pass 2: the batches, streamed; the replay follows the events.
+    let mut replay = Replay::new(&run, &world, p.node.checkpoint_every)?;
+    let mut next = 0usize;
+    let mut pending: BTreeMap<(u64, String), Vec<TransitionBatch>> = BTreeMap::new();
+    let mut stream = files
+        .iter()
+        .map(|f| BagReader::open(f))
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .flatten();
+    let mut streamed_all = false;
+    while next < events.len() {
+        match &events[next] {
+            Event::Weights {
+                version,
+                phase,
+                phase_steps,
+                checksum,
+            } => {
+                replay.goto(phase, *phase_steps, &mut out)?;
+                let replayed = replay.checksum();
+                if replayed == *checksum {
+                    out.reproduced += 1;
+                } else if out.mismatches.len() < MISMATCHES_SHOWN {
+                    out.mismatches.push(Mismatch {
+                        version: *version,
+                        phase: phase.clone(),
+                        phase_steps: *phase_steps,
+                        recorded: *checksum,
+                        replayed,
+                    });
+                }
+            }
+            Event::Update(s) => {
+                let key = (s.policy_version, s.phase.clone());
+                // This update's batches: the first that add up to what it
+                // trained on, one per worker (as the learner keeps them).
+                let chosen = pending.get(&key).and_then(|list| {
+                    let mut by_worker: BTreeMap<u32, &TransitionBatch> = BTreeMap::new();
+                    for b in list {
+                        by_worker.insert(b.worker_id, b);
+                        let n: u64 = by_worker
+                            .values()
+                            .map(|b| b.num_envs as u64 * b.steps as u64)
+                            .sum();
+                        if n == s.transitions as u64 {
+                            return Some(by_worker.into_values().cloned().collect::<Vec<_>>());
+                        }
+                    }
+                    None
+                });
+                let Some(batches) = chosen else {
+                    if streamed_all {
+                        out.stopped = Some(format!(
+                            "the update on the batches of version {} ({}, {} transitions) has no such batches in the bag",
+                            s.policy_version, s.phase, s.transitions
+                        ));
+                        break;
+                    }
+                    // Read on until they come.
+                    match stream.next() {
+                        Some(m) => {
+                            if is_topic(&m.topic, "transitions/rewarded") && ours(&m.data) {
+                                let b: TransitionBatch = decode(&m.topic, &m.data)?;
+                                pending
+                                    .entry((b.policy_version, b.phase.clone()))
+                                    .or_default()
+                                    .push(b);
+                            }
+                        }
+                        None => streamed_all = true,
+                    }
+                    continue;
+                };
+                // Older versions' batches are never used after this.
+                let kept = pending.split_off(&(s.policy_version + 1, String::new()));
+                out.unused_batches += pending
+                    .into_iter()
+                    .map(|(k, v)| v.len() as u64 - u64::from(k == key))
+                    .sum::<u64>();
+                pending = kept;
+                replay.update(s, &batches, &mut out)?;
+            }
+        }
+        next += 1;
+    }
+    out.unused_batches += pending.values().map(|v| v.len() as u64).sum::<u64>();
+    out.updates = replay.updates_replayed;
+    Ok(out)
+}
+
+/// The learner, replayed.
+struct Replay<'a> {
+    run: &'a RunParams,
+    world: &'a Gridworld,
+    agent: Box<dyn OnPolicy + Send>,
+    phase: usize,
+    steps: u64,
+    /// The learner's update count (its checkpoint schedule counts these).
+    updates: u64,
+    updates_replayed: u64,
+    finals: HashMap<String, Params>,
+    /// Phase starts, and the last few mid-phase checkpoints.
+    starts: Vec<Snapshot>,
+    recent: Vec<Snapshot>,
+    checkpoint_every: u64,
+}
+
+fn replay_err(e: anyhow::Error) -> VerifyError {
+    VerifyError::Replay(format!("{e:#}"))
+}
+
+impl<'a> Replay<'a> {
+    fn new(
+        run: &'a RunParams,
+        world: &'a Gridworld,
+        checkpoint_every: u64,
+    ) -> Result<Replay<'a>, VerifyError> {
+        if run.phases.is_empty() {
+            return Err(VerifyError::Replay("the parameters have no phases".into()));
+        }
+        let finals = HashMap::new();
+        let agent = phase_agent(run, world, 0, None, &finals).map_err(replay_err)?;
+        Ok(Replay {
+            run,
+            world,
+            agent,
+            phase: 0,
+            steps: 0,
+            updates: 0,
+            updates_replayed: 0,
+            finals,
+            starts: vec![Snapshot {
+                phase: 0,
+                steps: 0,
+                updates: 0,
+                params: None,
+            }],
+            recent: Vec::new(),
+            checkpoint_every,
+        })
+    }
+
+    fn checksum(&self) -> u64 {
+        PolicyWeights::from_owned_params(self.agent.export_policy()).checksum
+    }
+
+    fn index_of(&self, phase: &str) -> Result<usize, VerifyError> {
+        self.run
+            .phases
+            .iter()
+            .position(|p| p.name == phase)
+            .ok_or_else(|| VerifyError::UnknownPhase(phase.to_string()))
+    }
+
+    /// Brings the replay to `steps` of `phase`: on into later phases, or
+    /// back to a checkpoint the learner restarted from.
+    fn goto(&mut self, phase: &str, steps: u64, out: &mut Verification) -> Result<(), VerifyError> {
+        let index = self.index_of(phase)?;
+        while self.phase < index {
+            let name = self.run.phases[self.phase].name.clone();
+            self.finals.insert(name, self.agent.export_all());
+            self.phase += 1;
+            self.steps = 0;
+            self.agent = phase_agent(self.run, self.world, self.phase, None, &self.finals)
+                .map_err(replay_err)?;
+            self.recent.clear();
+            self.starts.push(Snapshot {
+                phase: self.phase,
+                steps: 0,
+                updates: self.updates,
+                params: None,
+            });
+        }
+        if (index, steps) == (self.phase, self.steps) {
+            return Ok(());
+        }
+        // The learner restarted from a checkpoint at (index, steps).
+        let snap = self
+            .recent
+            .iter()
+            .chain(&self.starts)
+            .find(|s| (s.phase, s.steps) == (index, steps))
+            .ok_or_else(|| {
+                VerifyError::Replay(format!(
+                    "the record jumps from {} steps of {} to {steps} steps of {phase}, which is no checkpoint the learner made",
+                    self.steps, self.run.phases[self.phase].name
+                ))
+            })?;
+        let (p, s, u) = (snap.phase, snap.steps, snap.updates);
+        let params = snap.params.clone();
+        self.agent = phase_agent(self.run, self.world, p, params.as_ref(), &self.finals)
+            .map_err(replay_err)?;
+        (self.phase, self.steps, self.updates) = (p, s, u);
+        self.recent.retain(|r| (r.phase, r.steps) <= (p, s));
+        out.restarts += 1;
+        Ok(())
+    }
+
+    fn update(
+        &mut self,
+        s: &TrainStats,
+        batches: &[TransitionBatch],
+        out: &mut Verification,
+    ) -> Result<(), VerifyError> {
+        let before = s.phase_env_steps.saturating_sub(s.transitions as u64);
+        self.goto(&s.phase, before, out)?;
+        let ro = rollout_from_batches(batches, self.world.num_states()).map_err(|e| {
+            VerifyError::Replay(format!("the batches of version {}: {e}", s.policy_version))
+        })?;
+        self.agent.update(&ro);
+        self.steps += ro.len() as u64;
+        self.updates += 1;
+        self.updates_replayed += 1;
+        if self.checkpoint_every > 0 && self.updates.is_multiple_of(self.checkpoint_every) {
+            self.recent.push(Snapshot {
+                phase: self.phase,
+                steps: self.steps,
+                updates: self.updates,
+                params: Some(self.agent.export_all()),
+            });
+            if self.recent.len() > SNAPSHOTS_KEPT {
+                self.recent.remove(0);
+            }
+        }
+        Ok(())
+    }
+}
