@@ -4,7 +4,7 @@
 run_id: multi_worker
 runs_dir: runs
 transport: {kind: iceoryx2, namespace: /empower}
-params: quickstart_params.yaml
+params: multi_worker_params.yaml
 launch:
   - node: {pkg: empower, exec: recorder}
   - node: {pkg: empower, exec: reward}
@@ -12,4 +12,4 @@ launch:
   - node: {pkg: empower, exec: env, name: env_0, param: [{name: worker_id, value: 0}], respawn: true}
   - node: {pkg: empower, exec: env, name: env_1, param: [{name: worker_id, value: 1}], respawn: true}
   - node: {pkg: empower, exec: env, name: env_2, param: [{name: worker_id, value: 2}], respawn: true}
-  - node: {pkg: empower, exec: learner, respawn: true, param: [{name: num_workers, value: 3}]}
+  - node: {pkg: empower, exec: learner, respawn: true}

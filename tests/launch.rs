@@ -666,3 +666,21 @@ fn ros2_environment_is_honoured() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Every launch file shipped in `launch_configs/` passes the checks made
+/// before start (a shipped file the launcher refuses is a bug).
+#[test]
+fn shipped_launch_files_plan() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch_configs");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap_or_default();
+        if p.extension().is_some_and(|x| x == "yaml") && text.contains("\nlaunch:") {
+            let plan = empower::launch::plan(&p, Some(&std::env::temp_dir().join("x")));
+            assert!(plan.is_ok(), "{}: {}", p.display(), plan.err().unwrap());
+            n += 1;
+        }
+    }
+    assert!(n >= 4, "{n} launch files");
+}

@@ -1,0 +1,31 @@
+# Parameters of the multi-worker run: the quickstart's, with three env
+# workers (ROS 2 params-file form: `/**` applies to every node, `<kind>` or
+# `<node name>` sections to those nodes only).
+/**:
+  ros__parameters:
+    map: four_rooms
+    slip: 0.0
+    algorithm: reinforce
+    # Pre-training reward: normalised discounted empowerment (λ 0.95, H 32).
+    empowerment: discounted
+    lambda: 0.95
+    H: 32
+    # Fine-tuning goal: the far corner of the bottom-right room.
+    goal: [11, 11]
+    seed: 1
+    # Phases in order. `pretrain` trains on the intrinsic reward; the
+    # others on the goal. `finetune` starts from the pre-trained weights,
+    # `scratch` from random ones (the baseline).
+    phases:
+      - {name: pretrain, steps: 1000000}
+      - {name: finetune, steps: 300000, init: pretrain}
+      - {name: scratch, steps: 300000, init: random}
+    env: {num_envs: 16, episode_length: 32, use_map_start: true}
+    num_workers: 3
+    eval_every: 25000
+    # More episodes than the paper's 5, for smoother curves (evaluation is cheap).
+    eval_episodes: 25
+learner:
+  ros__parameters:
+    checkpoint_every: 200
+    worker_timeout_ms: 2000
