@@ -619,16 +619,12 @@ fn bag_play_namespace_prefixes_every_topic() {
     let _ = std::fs::remove_file(&path);
 }
 
-/// `bag verify` on a real run: every recorded weights message reproduced;
-/// after one rewarded batch is changed, exactly the weights that do not
-/// depend on it are (those published before its update, and the whole
-/// phase that starts from random weights).
-#[test]
-fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
-    use empower::bag::{BagReader, PARAMS_RECORD};
-    use empower::msgs::{TransitionBatch, WeightsView};
+/// A small local run (REINFORCE with baseline: pre-training, fine-tuning,
+/// scratch) recorded with every 10th weights message besides the
+/// evaluated ones; returns the test's folder (the run is `runs/verify`).
+fn recorded_run(tag: &str) -> std::path::PathBuf {
     use std::process::Command;
-    let dir = std::env::temp_dir().join(format!("empower_bag_verify_{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("empower_bag_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(
@@ -644,13 +640,35 @@ fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
         ),
     )
     .unwrap();
-    let bin = env!("CARGO_BIN_EXE_empower");
-    let o = Command::new(bin)
+    let o = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(dir.join("l.yaml"))
         .output_in_time()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    dir
+}
+
+/// `empower bag ARGS…`: exit code and output.
+fn bag_cmd(args: &[&std::ffi::OsStr]) -> (Option<i32>, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .arg("bag")
+        .args(args)
+        .output_in_time()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    (o.status.code(), out)
+}
+
+/// `bag verify` on a real run: every recorded weights message reproduced;
+/// after one rewarded batch is changed, exactly the weights that do not
+/// depend on it are (those published before its update, and the whole
+/// phase that starts from random weights).
+#[test]
+fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
+    use empower::bag::{BagReader, PARAMS_RECORD};
+    use empower::msgs::{TransitionBatch, WeightsView};
+    let dir = recorded_run("verify");
     let bag = dir.join("runs/verify/run.mcap");
     // The recorded weights (phase, version), read independently.
     let (msgs, _) = read_bag(&bag).unwrap();
@@ -663,15 +681,9 @@ fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
         .collect();
     assert!(weights.len() > 25, "{weights:?}");
     let verify = |bag: &std::path::Path, extra: &[&str]| {
-        let o = Command::new(bin)
-            .args(["bag", "verify"])
-            .arg(bag)
-            .args(extra)
-            .output_in_time()
-            .unwrap();
-        let out =
-            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
-        (o.status.code(), out)
+        let mut args = vec![std::ffi::OsStr::new("verify"), bag.as_os_str()];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        bag_cmd(&args)
     };
     let (code, out) = verify(&dir.join("runs/verify"), &[]);
     let n = weights.len();
@@ -733,5 +745,77 @@ fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
         out.contains(&format!(" {same} of {n} recorded weights reproduced")),
         "{out}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `bag eval` with the run's own goal, map and slip gives the fine-tuning
+/// phases' recorded evaluations exactly (same function, same seeds), and
+/// evaluates every recorded weights message; a goal on a wall and a map
+/// the policy's input does not fit are errors naming them.
+#[test]
+fn bag_eval_reproduces_the_recorded_evaluations_and_names_bad_settings() {
+    use empower::msgs::{EvalResult, WeightsView};
+    use std::ffi::OsStr;
+    let dir = recorded_run("eval");
+    let run = dir.join("runs/verify");
+    let (msgs, _) = read_bag(&run.join("run.mcap")).unwrap();
+    let weights = msgs
+        .iter()
+        .filter(|m| m.topic.ends_with("/policy"))
+        .filter(|m| WeightsView::parse(&m.data).unwrap().head.phase != "done")
+        .count();
+    let recorded: std::collections::BTreeMap<u64, EvalResult> = msgs
+        .iter()
+        .filter(|m| m.topic.ends_with("/eval"))
+        .map(|m| EvalResult::decode(&m.data).unwrap())
+        .filter(|e| e.phase != "pretrain")
+        .map(|e| (e.policy_version, e))
+        .collect();
+    assert!(recorded.len() >= 6, "{recorded:?}");
+    let out_png = dir.join("e.png");
+    let (code, out) = bag_cmd(&[
+        OsStr::new("eval"),
+        run.as_os_str(),
+        OsStr::new("--out"),
+        out_png.as_os_str(),
+    ]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out_png.exists() && dir.join("e.svg").exists());
+    let csv = std::fs::read_to_string(dir.join("e.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    let (v, f) = (col("policy_version"), col("fraction_of_optimal"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), weights);
+    let mut matched = 0;
+    for r in &rows {
+        if let Some(e) = recorded.get(&r[v].parse::<u64>().unwrap()) {
+            assert_eq!(r[f].parse::<f64>().unwrap(), e.fraction_of_optimal, "{r:?}");
+            matched += 1;
+        }
+    }
+    assert_eq!(matched, recorded.len());
+    let (code, out) = bag_cmd(&[
+        OsStr::new("eval"),
+        run.as_os_str(),
+        OsStr::new("--goal"),
+        OsStr::new("0,0"),
+    ]);
+    assert_ne!(code, Some(0));
+    assert!(
+        out.contains("goal [0, 0] is not a free cell of map four_rooms"),
+        "{out}"
+    );
+    let (code, out) = bag_cmd(&[
+        OsStr::new("eval"),
+        run.as_os_str(),
+        OsStr::new("--map"),
+        OsStr::new("paper"),
+        OsStr::new("--goal"),
+        OsStr::new("1,1"),
+    ]);
+    assert_ne!(code, Some(0));
+    assert!(out.contains("do not fit map paper (835 states)"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,7 +5,9 @@
 //! seconds, so a killed recorder leaves a file readable up to its last
 //! complete chunk; the reader reports where such a file ends.
 
+pub mod eval;
 pub mod folder;
+pub mod params;
 pub mod reader;
 pub mod stats;
 pub mod verify;

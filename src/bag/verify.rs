@@ -20,14 +20,14 @@
 //! records (statistics, weights headers and checksums), the second streams
 //! the batches, holding only those whose update has not come yet.
 
-use super::{BagError, BagReader, PARAMS_RECORD};
+use super::{BagError, BagReader};
 use crate::gridworld::{GridMap, Gridworld};
 use crate::msgs::{Message, PolicyWeights, TrainStats, TransitionBatch, WeightsView};
 use crate::nn::Params;
 use crate::nodes::convert::rollout_from_batches;
 use crate::nodes::learner::phase_agent;
-use crate::nodes::params::{NodeParams, ParamsError, RunParams};
-use crate::nodes::{NodeKind, DONE};
+use crate::nodes::params::RunParams;
+use crate::nodes::DONE;
 use crate::rl::train::OnPolicy;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -38,10 +38,8 @@ use std::path::{Path, PathBuf};
 pub enum VerifyError {
     #[error(transparent)]
     Bag(#[from] BagError),
-    #[error("{0}: no `{PARAMS_RECORD}` record with the learner's parameters (a bag from before they were recorded, or a recorder started without a launcher); pass the learner's parameters file with --params")]
-    NoParams(String),
     #[error(transparent)]
-    Params(#[from] ParamsError),
+    Params(#[from] super::params::RecordedParamsError),
     #[error("map {map}: {message}")]
     Map { map: String, message: String },
     #[error("bag verify replays the on-policy learners; this run's algorithm is {0:?}")]
@@ -166,47 +164,6 @@ struct Snapshot {
     params: Option<Params>,
 }
 
-/// The learner's parameters from a bag's params record (or `params`, a
-/// parameters file given instead).
-fn learner_params(files: &[PathBuf], params: Option<&Path>) -> Result<NodeParams, VerifyError> {
-    if let Some(p) = params {
-        let text = std::fs::read_to_string(p).map_err(|e| BagError::Io {
-            path: p.display().to_string(),
-            message: e.to_string(),
-        })?;
-        let origin = p.display().to_string();
-        // A launcher's per-node file has one section, the node's name.
-        let name = serde_yaml_ng::from_str::<serde_yaml_ng::Mapping>(&text)
-            .ok()
-            .and_then(|m| m.keys().find_map(|k| k.as_str().map(str::to_string)))
-            .filter(|n| n != "/**")
-            .unwrap_or_else(|| "learner".into());
-        return Ok(NodeParams::parse(&text, &origin, "learner", &name)?);
-    }
-    for f in files {
-        let mut r = BagReader::open(f)?;
-        // The record comes first, before any message.
-        let _ = r.next_message();
-        let Some(rec) = r.metadata.get(PARAMS_RECORD) else {
-            continue;
-        };
-        for (name, text) in rec {
-            let origin = format!("{}: {PARAMS_RECORD} {name}", f.display());
-            let p = NodeParams::parse(text, &origin, "learner", name)?;
-            let kind = p.run.nodes.get(name);
-            if kind == Some(&NodeKind::Learner) || (kind.is_none() && name == "learner") {
-                return Ok(p);
-            }
-        }
-    }
-    Err(VerifyError::NoParams(
-        files
-            .first()
-            .map(|f| f.display().to_string())
-            .unwrap_or_default(),
-    ))
-}
-
 fn decode<M: Message>(topic: &str, data: &[u8]) -> Result<M, VerifyError> {
     M::decode(data).map_err(|e| VerifyError::Decode {
         topic: topic.to_string(),
@@ -223,7 +180,7 @@ fn is_topic(topic: &str, relative: &str) -> bool {
 /// Replays `files` (one bag's files, in recording order) and checks its
 /// weights; `params` overrides the recorded learner parameters.
 pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, VerifyError> {
-    let p = learner_params(files, params)?;
+    let p = super::params::learner_params(files, params)?;
     let run = p.run;
     if run.algorithm.is_dqn() {
         return Err(VerifyError::OffPolicy(run.algorithm));

@@ -1,4 +1,4 @@
-//! `empower bag <info|plot|compare|visits|export|play|verify|recover|reindex> BAG…`: reads any bag the
+//! `empower bag <info|plot|compare|visits|export|play|eval|verify|recover|reindex> BAG…`: reads any bag the
 //! recorder wrote — a run folder (every `*.mcap` in it, in order), or one
 //! file, including one cut short by a killed recorder — as a stream.
 
@@ -76,6 +76,35 @@ pub enum BagCommand {
     /// Re-publish messages, unchanged, at the recorded pace (as `ros2 bag
     /// play`: topics, window, rate, remaps, clock, loop).
     Play(super::bag_play::PlayArgs),
+    /// Evaluate every recorded policy version again, on another goal, map
+    /// or slip (how a recorded policy transfers): a curve per phase, and
+    /// the rows as CSV beside it.
+    Eval {
+        bag: PathBuf,
+        /// Goal cell `ROW,COL` (default: the run's).
+        #[arg(long, value_parser = parse_cell)]
+        goal: Option<[usize; 2]>,
+        /// Map name or file (default: the run's; it must have as many free
+        /// cells as the run's, which the policy's input is sized by).
+        #[arg(long)]
+        map: Option<String>,
+        /// Slip probability (default: the run's).
+        #[arg(long)]
+        slip: Option<f64>,
+        /// Episodes per evaluation (default: the run's `eval_episodes`).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Only this phase (repeatable).
+        #[arg(long)]
+        phase: Vec<String>,
+        /// The learner's parameters file, instead of those in the bag.
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// PNG to write (default: `eval.png` in the run folder); the CSV
+        /// goes beside it.
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
     /// Replay the bag's rewarded transitions into a fresh learner with the
     /// run's recorded parameters and check every recorded weights message
     /// bit for bit (on-policy algorithms). Exits 1 unless all reproduce.
@@ -100,6 +129,19 @@ pub enum BagCommand {
         /// The run folder.
         folder: PathBuf,
     },
+}
+
+/// `ROW,COL`.
+fn parse_cell(s: &str) -> Result<[usize; 2], String> {
+    let (r, c) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected ROW,COL, got {s:?}"))?;
+    let n = |x: &str| {
+        x.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("expected ROW,COL of non-negative integers, got {s:?}"))
+    };
+    Ok([n(r)?, n(c)?])
 }
 
 /// The bag files a path stands for: a file, or every `*.mcap` of a folder.
@@ -167,6 +209,25 @@ pub fn run(a: BagArgs) -> Result<()> {
                 None => println!("the input was complete"),
             }
             Ok(())
+        }
+        BagCommand::Eval {
+            bag,
+            goal,
+            map,
+            slip,
+            episodes,
+            phase,
+            params,
+            out,
+        } => {
+            let t = empower::bag::eval::Transfer {
+                goal,
+                map,
+                slip,
+                episodes,
+                phases: phase,
+            };
+            super::bag_eval::eval(&bag, params.as_deref(), &t, out)
         }
         BagCommand::Verify { bag, params } => {
             let v = empower::bag::verify::verify(&files(&bag)?, params.as_deref())

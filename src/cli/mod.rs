@@ -2,6 +2,7 @@
 
 mod bag;
 mod bag_compare;
+mod bag_eval;
 mod bag_play;
 mod bag_visits;
 mod bench;

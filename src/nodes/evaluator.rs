@@ -7,7 +7,10 @@
 use super::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
+use crate::gridworld::Gridworld;
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
+use crate::nn::{ParamError, Params};
+use crate::nodes::params::RunParams;
 use crate::rl::agent::{Agent, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::train::{evaluate_agent, EvalSpec};
@@ -46,7 +49,6 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
     let mut state: Option<(String, Agent, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
-    let every = run.eval_every.max(1);
     // A request waiting for the empowerment map.
     let mut held: Option<Vec<u8>> = None;
     let mut foreign = 0u64;
@@ -135,12 +137,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 goal: (phase.reward() == PhaseReward::Goal).then_some(goal),
                 reward,
             };
-            let env = VecEnv::with_tasks(
-                world.clone(),
-                Arc::new(vec![task]),
-                run.env.clone(),
-                run.seed ^ 0xE7A1,
-            );
+            let env = eval_env(run, &world, task);
             let agent = Agent::new(run.algorithm, run.configs(), &world, run.seed);
             state = Some((w.phase.clone(), agent, env));
         }
@@ -155,26 +152,12 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
         };
-        let imported = match agent {
-            Agent::OnPolicy(a) => a.import_policy(&params),
-            Agent::OffPolicy(d) => d.import_q(&params),
-        };
-        if let Err(e) = imported {
-            ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
-            continue;
-        }
-        let spec = EvalSpec {
-            every,
-            episodes: run.eval_episodes,
-            deterministic: run.eval_deterministic,
-            seed: run.seed ^ w.phase_env_steps,
-        };
-        let r = match agent {
-            Agent::OnPolicy(a) => {
-                evaluate_agent(a.as_mut(), env, &spec, spec.seed, w.phase_env_steps)
+        let r = match evaluate_params(agent, env, run, &params, w.phase_env_steps) {
+            Ok(r) => r,
+            Err(e) => {
+                ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
+                continue;
             }
-            // DQN is evaluated greedily (SPEC §1.3).
-            Agent::OffPolicy(d) => d.evaluate(env, spec.episodes, spec.seed, w.phase_env_steps),
         };
         out.publish(&mut EvalResult {
             policy_version: w.policy_version,
@@ -193,4 +176,42 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.flushed("eval", out.flush(FINAL_FLUSH));
     rt.published(&[("eval", out.published())], true);
     Ok(())
+}
+
+/// The evaluation environment of `task`, seeded as the evaluator seeds it.
+pub fn eval_env(run: &RunParams, world: &Gridworld, task: Task) -> VecEnv {
+    VecEnv::with_tasks(
+        world.clone(),
+        Arc::new(vec![task]),
+        run.env.clone(),
+        run.seed ^ 0xE7A1,
+    )
+}
+
+/// Evaluates `params` (weights made at `phase_env_steps` of their phase)
+/// with `agent` on `env` as the evaluator does: `eval_episodes` episodes,
+/// seeded by the phase steps (`bag eval` re-evaluates recorded weights with
+/// it).
+pub fn evaluate_params(
+    agent: &mut Agent,
+    env: &VecEnv,
+    run: &RunParams,
+    params: &Params,
+    phase_env_steps: u64,
+) -> Result<crate::rl::eval::EvalResult, ParamError> {
+    match agent {
+        Agent::OnPolicy(a) => a.import_policy(params)?,
+        Agent::OffPolicy(d) => d.import_q(params)?,
+    }
+    let spec = EvalSpec {
+        every: run.eval_every.max(1),
+        episodes: run.eval_episodes,
+        deterministic: run.eval_deterministic,
+        seed: run.seed ^ phase_env_steps,
+    };
+    Ok(match agent {
+        Agent::OnPolicy(a) => evaluate_agent(a.as_mut(), env, &spec, spec.seed, phase_env_steps),
+        // DQN is evaluated greedily (SPEC §1.3).
+        Agent::OffPolicy(d) => d.evaluate(env, spec.episodes, spec.seed, phase_env_steps),
+    })
 }
