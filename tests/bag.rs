@@ -819,3 +819,87 @@ fn bag_eval_reproduces_the_recorded_evaluations_and_names_bad_settings() {
     assert!(out.contains("do not fit map paper (835 states)"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `bag play --rate 0` over ros2 (RustDDS, localhost only) to subscribers
+/// already running: every played message arrives, in order (reliable
+/// topics wait for room; the player stays until they are acknowledged).
+/// Prints received / played.
+#[test]
+fn bag_play_at_rate_0_over_ros2_delivers_every_message() {
+    use empower::msgs::TrainStats;
+    use empower::transport::ros2::{Ros2Config, Ros2Transport};
+    use empower::transport::{Subscriber, Transport};
+    use std::time::{Duration, Instant};
+    let ns = format!("/playr_{}", std::process::id());
+    let topics = Topics::new(&ns);
+    let path = std::env::temp_dir().join(format!("empower_bag_playr_{}.mcap", std::process::id()));
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    const N: u64 = 2000;
+    for i in 0..N {
+        let at = 1_000_000_000_000 + i * 1_000_000;
+        w.write(&topics.eval().name, at, at, &eval(i)).unwrap();
+        let s = TrainStats {
+            header: MsgHeader {
+                publisher: "learner".into(),
+                seq: i,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        w.write(&topics.stats().name, at, at, &s.encode()).unwrap();
+    }
+    w.finish().unwrap();
+    let domain = 90 + (std::process::id() % 10) as u16;
+    let t = Ros2Transport::new(&Ros2Config {
+        domain_id: domain,
+        localhost_only: true,
+        node_name: "play_rate0_test".into(),
+        node_namespace: "/".into(),
+    })
+    .unwrap();
+    let mut evals = Subscriber::<EvalResult>::new(&t as &dyn Transport, topics.eval()).unwrap();
+    let mut stats = Subscriber::<TrainStats>::new(&t as &dyn Transport, topics.stats()).unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "play"])
+        .arg(&path)
+        .args(["--rate", "0", "--wait-for-subscribers", "1"])
+        .args(["--transport", "ros2", "--localhost-only", "true"])
+        .args(["--domain-id", &domain.to_string()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (mut got_e, mut got_s) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline && (got_e.len() < N as usize || got_s.len() < N as usize) {
+        while let Some(m) = evals.try_recv().unwrap() {
+            got_e.push(m.header.seq);
+        }
+        while let Some(m) = stats.try_recv().unwrap() {
+            got_s.push(m.header.seq);
+        }
+        t.wait(Duration::from_millis(5)).unwrap();
+    }
+    let out = child.wait_in_time().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    eprintln!(
+        "ros2 --rate 0: received {} / played {} (eval {}, stats {}); {}",
+        got_e.len() + got_s.len(),
+        2 * N,
+        got_e.len(),
+        got_s.len(),
+        stdout.trim()
+    );
+    assert!(
+        stdout.contains(&format!("played {} messages on 2 topics", 2 * N)),
+        "{stdout}"
+    );
+    assert_eq!(got_e, (0..N).collect::<Vec<_>>());
+    assert_eq!(got_s, (0..N).collect::<Vec<_>>());
+    let _ = std::fs::remove_file(&path);
+}
