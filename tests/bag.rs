@@ -903,3 +903,71 @@ fn bag_play_at_rate_0_over_ros2_delivers_every_message() {
     assert_eq!(got_s, (0..N).collect::<Vec<_>>());
     let _ = std::fs::remove_file(&path);
 }
+
+/// `bag export`: a topic as CSV, one row per message of the chosen phase
+/// and time window (bounds included, as `bag play`), every field a column.
+#[test]
+fn bag_export_selects_topic_phase_and_window() {
+    let path = std::env::temp_dir().join(format!("empower_bag_export_{}.mcap", std::process::id()));
+    let topics = Topics::default();
+    let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
+    let t0 = 5_000_000_000u64;
+    for i in 0..300u64 {
+        let at = t0 + i * 1_000_000;
+        let e = EvalResult {
+            header: MsgHeader {
+                seq: i,
+                ..Default::default()
+            },
+            phase: if i % 2 == 0 { "pretrain" } else { "finetune" }.into(),
+            mean_return: i as f64 * 0.5,
+            ..Default::default()
+        };
+        w.write(&topics.eval().name, at, at, &e.encode()).unwrap();
+        w.write(
+            &topics.stats().name,
+            at,
+            at,
+            &empower::msgs::TrainStats::default().encode(),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    let out = path.with_extension("csv");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "export"])
+        .arg(&path)
+        .args(["--topic", "eval", "--phase", "finetune"])
+        .args(["--start-offset", "0.1", "--duration", "0.05", "--out"])
+        .arg(&out)
+        .output_in_time()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    let (seq, ret, lt) = (col("header.seq"), col("mean_return"), col("log_time"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let want: Vec<u64> = (100..=150).filter(|i| i % 2 == 1).collect();
+    let got: Vec<u64> = rows.iter().map(|r| r[seq].parse().unwrap()).collect();
+    assert_eq!(got, want);
+    for r in &rows {
+        let i: u64 = r[seq].parse().unwrap();
+        assert_eq!(r[ret].parse::<f64>().unwrap(), i as f64 * 0.5);
+        assert_eq!(r[lt].parse::<u64>().unwrap(), t0 + i * 1_000_000);
+    }
+    // An empty window is an error naming the topic, and leaves no file.
+    let _ = std::fs::remove_file(&out);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
+        .args(["bag", "export"])
+        .arg(&path)
+        .args(["--topic", "eval", "--start-offset", "10", "--out"])
+        .arg(&out)
+        .output_in_time()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no messages on topic \"eval\""));
+    assert!(!out.exists());
+    let _ = std::fs::remove_file(&path);
+}

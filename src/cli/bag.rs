@@ -69,6 +69,13 @@ pub enum BagCommand {
         /// Only messages of this phase.
         #[arg(long)]
         phase: Option<String>,
+        /// Skip this many seconds of bag time from its first message (as
+        /// `bag play`).
+        #[arg(long, default_value_t = 0.0)]
+        start_offset: f64,
+        /// Only this many seconds of bag time after the start offset.
+        #[arg(long)]
+        duration: Option<f64>,
         /// CSV file (default: standard output).
         #[arg(long, short)]
         out: Option<PathBuf>,
@@ -157,6 +164,33 @@ pub(super) fn files(path: &Path) -> Result<Vec<PathBuf>> {
     Ok(vec![path.to_path_buf()])
 }
 
+/// The log times `[from, until]` of `start_offset` seconds after the bag's
+/// first message and `duration` seconds on (`bag play`, `bag export`).
+pub(super) fn window(
+    files: &[PathBuf],
+    start_offset: f64,
+    duration: Option<f64>,
+) -> Result<(u64, u64)> {
+    if !(start_offset >= 0.0 && start_offset.is_finite()) {
+        bail!("--start-offset {start_offset}: expected seconds ≥ 0");
+    }
+    if let Some(d) = duration {
+        if !(d > 0.0 && d.is_finite()) {
+            bail!("--duration {d}: expected seconds > 0");
+        }
+    }
+    // The bag's start: its earliest first message.
+    let mut first_time = u64::MAX;
+    for f in files {
+        if let Some(m) = BagReader::open(f)?.next_message() {
+            first_time = first_time.min(m.log_time);
+        }
+    }
+    let from = first_time.saturating_add((start_offset * 1e9) as u64);
+    let until = duration.map_or(u64::MAX, |d| from.saturating_add((d * 1e9) as u64));
+    Ok((from, until))
+}
+
 /// Every message of `paths`, in order, with a warning for each file that
 /// ends early.
 pub(super) fn stream(paths: &[PathBuf], mut f: impl FnMut(&BagMessage)) -> Result<u64> {
@@ -188,8 +222,13 @@ pub fn run(a: BagArgs) -> Result<()> {
             bag,
             topic,
             phase,
+            start_offset,
+            duration,
             out,
-        } => export(&bag, &topic, phase.as_deref(), out),
+        } => {
+            let window = window(&files(&bag)?, start_offset, duration)?;
+            export(&bag, &topic, phase.as_deref(), window, out)
+        }
         BagCommand::Play(a) => super::bag_play::play(&a),
         BagCommand::Recover { bag, out } => {
             let out = out.unwrap_or_else(|| bag.with_extension("recovered.mcap"));
@@ -457,15 +496,31 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-fn export(bag: &Path, topic: &str, phase: Option<&str>, out: Option<PathBuf>) -> Result<()> {
-    let mut header: Option<Vec<String>> = None;
-    let mut rows = String::new();
+fn export(
+    bag: &Path,
+    topic: &str,
+    phase: Option<&str>,
+    (from, until): (u64, u64),
+    out: Option<PathBuf>,
+) -> Result<()> {
+    use std::io::Write;
+    // Rows go out as they are read: an export of every transition of a
+    // long run never sits in memory.
+    let sink: Box<dyn Write> = match &out {
+        Some(p) => {
+            Box::new(std::fs::File::create(p).with_context(|| format!("writing {}", p.display()))?)
+        }
+        None => Box::new(std::io::stdout().lock()),
+    };
+    let mut w = std::io::BufWriter::new(sink);
+    let mut columns = 0usize;
     let mut topics_seen = BTreeSet::new();
-    let mut bad = 0u64;
+    let (mut bad, mut rows) = (0u64, 0u64);
+    let mut failed: Option<std::io::Error> = None;
     stream(&[bag.to_path_buf()], |m| {
         topics_seen.insert(m.topic.clone());
         let matches = m.topic == topic || m.topic.ends_with(&format!("/{topic}"));
-        if !matches {
+        if !matches || !(from..=until).contains(&m.log_time) || failed.is_some() {
             return;
         }
         let Some(v) = to_json(&m.ros_type, &m.data) else {
@@ -482,35 +537,48 @@ fn export(bag: &Path, topic: &str, phase: Option<&str>, out: Option<PathBuf>) ->
             ("publish_time".to_string(), m.publish_time.to_string()),
         ];
         flatten("", &v, &mut cols);
-        if header.is_none() {
-            header = Some(cols.iter().map(|(k, _)| k.clone()).collect());
+        let mut line = String::new();
+        if columns == 0 {
+            columns = cols.len();
+            line = cols
+                .iter()
+                .map(|(k, _)| k.as_str())
+                .collect::<Vec<_>>()
+                .join(",");
+            line.push('\n');
         }
-        rows.push_str(
+        line.push_str(
             &cols
                 .iter()
                 .map(|(_, v)| csv_field(v))
                 .collect::<Vec<_>>()
                 .join(","),
         );
-        rows.push('\n');
+        line.push('\n');
+        rows += 1;
+        if let Err(e) = w.write_all(line.as_bytes()) {
+            failed = Some(e);
+        }
     })?;
-    let Some(header) = header else {
+    if let Some(e) = failed {
+        return Err(e).context("writing the CSV");
+    }
+    w.flush().context("writing the CSV")?;
+    if rows == 0 {
+        if let Some(p) = &out {
+            let _ = std::fs::remove_file(p);
+        }
         bail!(
-            "{}: no messages on topic {topic:?}{}; topics: {}",
+            "{}: no messages on topic {topic:?}{} in the chosen window; topics: {}",
             bag.display(),
             phase
                 .map(|p| format!(" of phase {p:?}"))
                 .unwrap_or_default(),
             topics_seen.into_iter().collect::<Vec<_>>().join(", ")
         );
-    };
+    }
     if bad > 0 {
         eprintln!("warning: {bad} messages on {topic} could not be decoded");
-    }
-    let s = format!("{}\n{rows}", header.join(","));
-    match out {
-        Some(p) => std::fs::write(&p, s).with_context(|| format!("writing {}", p.display()))?,
-        None => print!("{s}"),
     }
     Ok(())
 }

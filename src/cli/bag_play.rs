@@ -170,14 +170,6 @@ pub fn play(a: &PlayArgs) -> Result<()> {
     if !(a.rate >= 0.0 && a.rate.is_finite()) {
         bail!("--rate {}: expected a speed ≥ 0", a.rate);
     }
-    if !(a.start_offset >= 0.0 && a.start_offset.is_finite()) {
-        bail!("--start-offset {}: expected seconds ≥ 0", a.start_offset);
-    }
-    if let Some(d) = a.duration {
-        if !(d > 0.0 && d.is_finite()) {
-            bail!("--duration {d}: expected seconds > 0");
-        }
-    }
     if let Some(hz) = a.clock {
         if !(hz > 0.0 && hz.is_finite()) {
             bail!("--clock {hz}: expected a frequency > 0 (Hz)");
@@ -185,6 +177,7 @@ pub fn play(a: &PlayArgs) -> Result<()> {
     }
     let sel = Selection::new(a)?;
     let files = super::bag::files(&a.bag)?;
+    let (from, until) = super::bag::window(&files, a.start_offset, a.duration)?;
     let t = make_transport(
         &TransportParams {
             kind,
@@ -195,17 +188,6 @@ pub fn play(a: &PlayArgs) -> Result<()> {
         "bag_player",
         None,
     )?;
-    // The bag's start: its earliest first message.
-    let mut first_time = u64::MAX;
-    for f in &files {
-        if let Some(m) = BagReader::open(f)?.next_message() {
-            first_time = first_time.min(m.log_time);
-        }
-    }
-    let from = first_time.saturating_add((a.start_offset * 1e9) as u64);
-    let until = a
-        .duration
-        .map_or(u64::MAX, |d| from.saturating_add((d * 1e9) as u64));
     // Every topic with a message to play gets its publisher first, with the
     // recorded QoS, so that subscribers can match before anything is sent.
     let mut wanted: BTreeMap<String, Topic> = BTreeMap::new();
