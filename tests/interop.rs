@@ -308,6 +308,51 @@ echo "launch_exit=$?"
     ] {
         assert!(has(node, dir_, topic), "{node} {dir_} {topic}: {seen}");
     }
+    // `ros2 param` on the learner: every run and node setting listed and
+    // readable, typed as ROS 2 types, read-only.
+    let params = &seen["params"];
+    let listed = params["list"].as_array().expect("list_parameters answered");
+    for n in [
+        "seed",
+        "algorithm",
+        "goal",
+        "env.num_envs",
+        "phases.name",
+        "checkpoint_every",
+    ] {
+        assert!(listed.iter().any(|x| x == n), "{n} not listed: {params}");
+    }
+    let get = &params["get"];
+    assert_eq!(get["seed"], 3, "{params}");
+    assert_eq!(get["algorithm"], "reinforce", "{params}");
+    assert_eq!(get["goal"], serde_json::json!([11, 11]), "{params}");
+    assert_eq!(get["env.num_envs"], 4, "{params}");
+    assert_eq!(
+        get["phases.name"],
+        serde_json::json!(["pretrain", "finetune"]),
+        "{params}"
+    );
+    assert_eq!(
+        get["phases.steps"],
+        serde_json::json!([400000, 2048]),
+        "{params}"
+    );
+    assert!(get["no_such_parameter"].is_null(), "{params}");
+    // ParameterType: INTEGER 2, STRING 4, INTEGER_ARRAY 7, DOUBLE 3, NOT_SET 0.
+    let types = &params["types"];
+    assert_eq!(
+        [
+            &types["seed"],
+            &types["algorithm"],
+            &types["goal"],
+            &types["lambda"],
+            &types["no_such_parameter"]
+        ],
+        [2, 4, 7, 3, 0],
+        "{params}"
+    );
+    assert_eq!(params["read_only"], serde_json::json!([true]), "{params}");
+    assert_eq!(params["set"], serde_json::json!([false]), "{params}");
     // Every node's log lines on /rosout, under the logger `graph.<node>`.
     for node in ["learner", "env_0", "reward", "evaluator", "recorder"] {
         let lines = seen["rosout"][format!("graph.{node}")].as_array();

@@ -334,6 +334,7 @@ primitive!(i8, 1);
 primitive!(i32, 4);
 primitive!(u32, 4);
 primitive!(u64, 8);
+primitive!(i64, 8);
 primitive!(f32, 4);
 primitive!(f64, 8);
 

@@ -152,6 +152,7 @@ macro_rules! message {
     };
 }
 
+pub mod parameters;
 pub mod ros;
 
 cdr_struct!(

@@ -306,6 +306,8 @@ impl Runtime {
             namespace: topics.namespace.clone(),
         };
         let t = ctx.transport.clone();
+        // `ros2 param list/get` on the node (ros2; the others have none).
+        t.serve_parameters(crate::nodes::params::ros_parameters(&ctx.params))?;
         let diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
         let mut publ = Publisher::<DiagnosticArray>::new(
             t.as_ref(),

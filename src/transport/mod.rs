@@ -167,6 +167,15 @@ pub trait Transport: Send + Sync {
     /// Ends every wait for room of this transport's publishers (the node
     /// is stopping): they return [`TransportError::Closed`].
     fn close(&self);
+    /// Offers the node's parameters, read-only, where the backend has
+    /// parameter services (ros2: `ros2 param list/get` on the transport's
+    /// node); the other backends have none and ignore them.
+    fn serve_parameters(
+        &self,
+        _parameters: Vec<crate::msgs::parameters::Parameter>,
+    ) -> Result<(), TransportError> {
+        Ok(())
+    }
 }
 
 /// Refuses messages above [`MAX_MESSAGE_BYTES`] (every backend calls this).

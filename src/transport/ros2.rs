@@ -17,6 +17,8 @@
 //! a write is retried, never treated as a failure, until the transport
 //! closes.
 
+mod params;
+
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use mio::{Events, Interest, Poll, Token};
 use ros2_client::entities_info::{NodeEntitiesInfo, ParticipantEntitiesInfo};
@@ -217,6 +219,16 @@ impl Matches {
             }
         }
         m.get(&local).map_or(0, |s| s.len())
+    }
+
+    /// Whether `local` is matched with an endpoint of the participant that
+    /// `remote` belongs to.
+    fn matched_with(&self, local: GUID, remote: GUID) -> bool {
+        self.count(local);
+        self.by_local.lock().is_ok_and(|m| {
+            m.get(&local)
+                .is_some_and(|s| s.iter().any(|g| g.prefix == remote.prefix))
+        })
     }
 }
 
@@ -456,6 +468,9 @@ pub struct Ros2Transport {
     loopback: Arc<Loopback>,
     graph: Arc<Graph>,
     retired: Retired,
+    /// The node's fully qualified ROS name (`/empower/learner`).
+    node: String,
+    parameters: Mutex<Option<params::ParamServer>>,
 }
 
 /// Reliable everywhere. Latched = transient-local keep-last 1 (a late
@@ -488,6 +503,17 @@ fn qos(topic: &Topic) -> QosPolicies {
             })
             .build()
     }
+}
+
+/// Reliable, volatile, keep-last `depth` (ROS 2's services profile).
+fn qos_reliable(depth: i32) -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: rustdds::Duration::from_millis(100),
+        })
+        .durability(policy::Durability::Volatile)
+        .history(policy::History::KeepLast { depth })
+        .build()
 }
 
 /// `empower_msgs/msg/X` → `empower_msgs::msg::dds_::X_`.
@@ -536,6 +562,8 @@ impl Ros2Transport {
             closing: Arc::new(AtomicBool::new(false)),
             graph,
             retired: Arc::default(),
+            node: ros_node_name(&cfg.node_namespace, &cfg.node_name).fully_qualified_name(),
+            parameters: Mutex::new(None),
         })
     }
 
@@ -765,5 +793,25 @@ impl Transport for Ros2Transport {
     fn close(&self) {
         self.closing.store(true, Ordering::Relaxed);
         let _ = self.reactor.waker.wake();
+    }
+
+    fn serve_parameters(
+        &self,
+        parameters: Vec<crate::msgs::parameters::Parameter>,
+    ) -> Result<(), TransportError> {
+        let server = params::start(
+            &self.dp,
+            &self.publisher,
+            &self.subscriber,
+            &self.graph,
+            self.matches.clone(),
+            &self.node,
+            parameters,
+        )?;
+        // A second call replaces the first set (its thread ends).
+        if let Ok(mut p) = self.parameters.lock() {
+            *p = Some(server);
+        }
+        Ok(())
     }
 }

@@ -3,7 +3,9 @@ goes: for each node name given, the topics it publishes and subscribes, as
 rclpy's graph API (what `ros2 node info` uses) reports them. Prints JSON
 {node: {"pub": [...], "sub": [...]}} once every node shows publishers, or
 what it saw when the time is up; under "rosout", the logger names heard
-on /rosout (rcl_interfaces/msg/Log) and their lines.
+on /rosout (rcl_interfaces/msg/Log) and their lines; under "params", what
+the first node's parameter services answer (`ros2 param list`, `get`,
+`describe`, and a `set` that must be refused).
 
 usage: graph_probe.py NAMESPACE NODE[,NODE...] TIMEOUT_S
 """
@@ -14,7 +16,9 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import Log
+from rcl_interfaces.msg import Log, Parameter, ParameterValue
+from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterTypes,
+                                ListParameters, SetParameters)
 
 ns, names, timeout = sys.argv[1], sys.argv[2].split(","), float(sys.argv[3])
 rclpy.init()
@@ -28,6 +32,46 @@ probe.create_subscription(
                durability=DurabilityPolicy.TRANSIENT_LOCAL),
 )
 deadline = time.time() + timeout
+
+
+def call(srv, name, request):
+    client = probe.create_client(srv, f"{ns}/{names[0]}/{name}")
+    if not client.wait_for_service(timeout_sec=max(1.0, deadline - time.time())):
+        return None
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(probe, future, timeout_sec=10.0)
+    return future.result()
+
+
+def plain(v):
+    """A ParameterValue as a plain value, by its type."""
+    field = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value",
+             6: "bool_array_value", 7: "integer_array_value", 8: "double_array_value",
+             9: "string_array_value"}.get(v.type)
+    return None if field is None else list(getattr(v, field)) if v.type >= 6 else getattr(v, field)
+
+
+# First the parameter services (the learner's run may be short).
+params = {}
+listed = call(ListParameters, "list_parameters", ListParameters.Request())
+if listed is not None:
+    params["list"] = sorted(listed.result.names)
+    asked = ["seed", "algorithm", "goal", "env.num_envs", "phases.name", "phases.steps",
+             "lambda", "no_such_parameter"]
+    got = call(GetParameters, "get_parameters", GetParameters.Request(names=asked))
+    params["get"] = {n: plain(v) for n, v in zip(asked, got.values)} if got else None
+    types = call(GetParameterTypes, "get_parameter_types",
+                 GetParameterTypes.Request(names=asked))
+    params["types"] = dict(zip(asked, types.types)) if types else None
+    desc = call(DescribeParameters, "describe_parameters",
+                DescribeParameters.Request(names=["seed"]))
+    params["read_only"] = [d.read_only for d in desc.descriptors] if desc else None
+    value = ParameterValue(type=2, integer_value=7)
+    done = call(SetParameters, "set_parameters",
+                SetParameters.Request(parameters=[Parameter(name="seed", value=value)]))
+    params["set"] = [r.successful for r in done.results] if done else None
+
+# The graph, while the run goes.
 seen = {}
 while time.time() < deadline:
     seen = {}
@@ -43,6 +87,7 @@ while time.time() < deadline:
         break
     rclpy.spin_once(probe, timeout_sec=0.1)
 seen["rosout"] = logs
+seen["params"] = params
 print(json.dumps(seen, sort_keys=True))
 probe.destroy_node()
 rclpy.shutdown()
