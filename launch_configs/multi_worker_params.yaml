@@ -13,19 +13,20 @@
     # Fine-tuning goal: the far corner of the bottom-right room.
     goal: [11, 11]
     seed: 1
-    # Phases in order. `pretrain` trains on the intrinsic reward; the
-    # others on the goal. `finetune` starts from the pre-trained weights,
-    # `scratch` from random ones (the baseline).
+    # Phases in order, as parallel arrays (a list of {name, steps, init}
+    # works too, but rcl cannot load it). `pretrain` trains on the intrinsic
+    # reward; the others on the goal. `finetune` starts from the pre-trained
+    # weights, `scratch` from random ones (the baseline).
     phases:
-      - {name: pretrain, steps: 1000000}
-      - {name: finetune, steps: 300000, init: pretrain}
-      - {name: scratch, steps: 300000, init: random}
+      name: [pretrain, finetune, scratch]
+      steps: [1000000, 300000, 300000]
+      init: [random, pretrain, random]
     env: {num_envs: 16, episode_length: 32, use_map_start: true}
     num_workers: 3
     eval_every: 25000
     # More episodes than the paper's 5, for smoother curves (evaluation is cheap).
     eval_episodes: 25
-learner:
+/**/learner:
   ros__parameters:
     checkpoint_every: 200
     worker_timeout_ms: 2000

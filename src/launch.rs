@@ -16,6 +16,7 @@
 //! before anything starts.
 
 use crate::nodes::params::{NodeParams, ParamsError, TransportParams};
+use crate::nodes::sections::{self, node_sections};
 use crate::nodes::NodeKind;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -141,14 +142,6 @@ pub struct Plan {
     pub nodes: Vec<PlannedNode>,
 }
 
-fn section(v: &serde_yaml_ng::Value, key: &str) -> serde_yaml_ng::Mapping {
-    v.get(key)
-        .and_then(|s| s.get("ros__parameters"))
-        .and_then(|p| p.as_mapping())
-        .cloned()
-        .unwrap_or_default()
-}
-
 /// Parses and validates a launch file; every node's parameters are
 /// checked (unknown keys are errors naming them). `run_dir` overrides the
 /// file's `<runs_dir>/<run_id>`.
@@ -205,41 +198,34 @@ pub fn plan_text(
         None => None,
     };
     let ns = lf.transport.namespace.trim_end_matches('/').to_string();
-    // A params file's sections, as rcl reads them: `/**`, `/**/<node>`, a
-    // node kind, a node name, the fully qualified `<namespace>/<node>`
-    // (most specific last, so it wins). A section that applies to no node
-    // of this launch is an error, not silently ignored.
-    let sections_of = |kind: &str, name: &str| -> Vec<String> {
-        vec![
-            "/**".to_string(),
-            format!("/**/{name}"),
-            kind.to_string(),
-            name.to_string(),
-            format!("{ns}/{name}"),
-        ]
+    // A params file's sections, as rcl reads them (nested namespaces,
+    // wildcards, kinds, names, full names). A section that applies to no
+    // node of this launch is an error, not silently ignored.
+    let sections_of = |v: &serde_yaml_ng::Value, f: &str| {
+        node_sections(v).map_err(|message| LaunchError::Parse {
+            file: f.to_string(),
+            message,
+        })
     };
-    if let Some((v, pfile)) = &base_params {
-        let known: std::collections::BTreeSet<String> = lf
-            .launch
-            .iter()
-            .flat_map(|item| {
+    let base_sections = match &base_params {
+        Some((v, pfile)) => sections_of(v, pfile)?,
+        None => Vec::new(),
+    };
+    if let Some((_, pfile)) = &base_params {
+        for (pattern, _) in &base_sections {
+            let applies = lf.launch.iter().any(|item| {
                 let n = &item.node;
                 let name = n.name.clone().unwrap_or_else(|| n.exec.clone());
-                sections_of(&n.exec, &name)
-            })
-            .collect();
-        if let Some(m) = v.as_mapping() {
-            for k in m.keys() {
-                let k = k.as_str().unwrap_or_default();
-                if !known.contains(k) {
-                    return Err(LaunchError::Invalid {
-                        file: pfile.clone(),
-                        key: k.to_string(),
-                        message: format!(
-                            "section for no node of this launch (expected `/**`, a node kind, a node name, `/**/<node>` or `{ns}/<node>`)"
-                        ),
-                    });
-                }
+                sections::rank(pattern, &n.exec, &name, &sections::fqn(&ns, &name)).is_some()
+            });
+            if !applies {
+                return Err(LaunchError::Invalid {
+                    file: pfile.clone(),
+                    key: pattern.clone(),
+                    message: format!(
+                        "section for no node of this launch (expected `/**`, a node kind, a node name, a wildcard such as `/**/<node>`, or `{ns}/<node>`)"
+                    ),
+                });
             }
         }
     }
@@ -293,12 +279,9 @@ pub fn plan_text(
         // Merge: /**, kind, name of the params file; then this entry.
         let mut all = serde_yaml_ng::Mapping::new();
         let mut own = serde_yaml_ng::Mapping::new();
-        if let Some((v, _)) = &base_params {
-            for key in sections_of(&n.exec, &name) {
-                for (k, val) in section(v, &key) {
-                    all.insert(k, val);
-                }
-            }
+        let fqn = sections::fqn(&ns, &name);
+        for (k, val) in sections::merge(&base_sections, &n.exec, &name, &fqn).0 {
+            all.insert(k, val);
         }
         for p in &n.param {
             match p {
@@ -306,11 +289,10 @@ pub fn plan_text(
                     own.insert(name.as_str().into(), value.clone());
                 }
                 ParamEntry::From { from } => {
-                    let (v, _) = read_yaml(from)?;
-                    for key in ["/**", n.exec.as_str(), name.as_str()] {
-                        for (k, val) in section(&v, key) {
-                            own.insert(k, val);
-                        }
+                    let (v, f) = read_yaml(from)?;
+                    let secs = sections_of(&v, &f)?;
+                    for (k, val) in sections::merge(&secs, &n.exec, &name, &fqn).0 {
+                        own.insert(k, val);
                     }
                 }
             }
@@ -326,10 +308,13 @@ pub fn plan_text(
             "transport".into(),
             serde_yaml_ng::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
         );
+        // The node's file, as rcl loads it: keyed by its full name, phases
+        // as parallel arrays.
+        crate::nodes::params::phases_as_columns(&mut all);
         let mut doc = serde_yaml_ng::Mapping::new();
         let mut sec = serde_yaml_ng::Mapping::new();
         sec.insert("ros__parameters".into(), serde_yaml_ng::Value::Mapping(all));
-        doc.insert(name.as_str().into(), serde_yaml_ng::Value::Mapping(sec));
+        doc.insert(fqn.as_str().into(), serde_yaml_ng::Value::Mapping(sec));
         let params_yaml = serde_yaml_ng::to_string(&serde_yaml_ng::Value::Mapping(doc))
             .map_err(|e| node_err(e.to_string()))?;
         let origin = match &base_params {

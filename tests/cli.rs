@@ -213,3 +213,131 @@ fn bad_inputs_give_clear_errors() {
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
+
+/// Params files and `--ros-args -p` overrides merge as rcl merges them:
+/// later files win key by key (into sections too), `-p` last; both phase
+/// forms load; sections by full name and nested namespaces apply.
+#[test]
+fn params_files_and_overrides_merge_as_rcl() {
+    use empower::nodes::params::NodeParams;
+    let a = tmp("pa.yaml");
+    let b = tmp("pb.yaml");
+    std::fs::write(
+        &a,
+        "/**:\n  ros__parameters:\n    seed: 1\n    env: {num_envs: 4, episode_length: 16}\n    phases:\n      - {name: pretrain, steps: 100}\n      - {name: finetune, steps: 50, init: pretrain}\n",
+    )
+    .unwrap();
+    std::fs::write(
+        &b,
+        "/empower:\n  learner:\n    ros__parameters:\n      env: {num_envs: 8}\n      phases: {name: [pretrain, finetune], steps: [10, 20], init: [random, pretrain]}\n",
+    )
+    .unwrap();
+    let p = NodeParams::load_all(
+        &[a.clone(), b.clone()],
+        &[
+            ("seed".into(), "7".into()),
+            ("phases.steps".into(), "[30, 40]".into()),
+        ],
+        "learner",
+        "learner",
+    )
+    .unwrap();
+    assert_eq!(p.run.seed, 7);
+    assert_eq!(p.run.env.num_envs, 8);
+    assert_eq!(p.run.env.episode_length, 16, "kept from the first file");
+    let phases: Vec<(String, u64, String)> = p
+        .run
+        .phases
+        .iter()
+        .map(|q| (q.name.clone(), q.steps, q.init.clone()))
+        .collect();
+    assert_eq!(
+        phases,
+        [
+            ("pretrain".to_string(), 30, "random".to_string()),
+            ("finetune".to_string(), 40, "pretrain".to_string())
+        ]
+    );
+    // The second file's section is for /empower/learner only.
+    let e = NodeParams::load_all(&[a.clone(), b.clone()], &[], "env", "env_0").unwrap();
+    assert_eq!(e.run.env.num_envs, 4);
+    // Unequal phase arrays, and an override of an unknown key: errors
+    // naming them.
+    let err = NodeParams::load_all(
+        std::slice::from_ref(&a),
+        &[("phases.steps".into(), "[1]".into())],
+        "learner",
+        "learner",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("name has 2 entries, steps 1"), "{err}");
+    let err = NodeParams::load_all(
+        std::slice::from_ref(&a),
+        &[("sede".into(), "1".into())],
+        "learner",
+        "learner",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("unknown key `sede`") && err.contains("-p sede"),
+        "{err}"
+    );
+}
+
+/// `empower run` refuses bad `--ros-args` and a file with no section for
+/// the node before it starts (exit 2), naming what is wrong.
+#[test]
+fn run_refuses_bad_ros_args_before_starting() {
+    let f = tmp("pr.yaml");
+    std::fs::write(&f, "env_0:\n  ros__parameters: {seed: 1}\n").unwrap();
+    let fs = f.to_str().unwrap();
+    for (args, want) in [
+        (
+            vec!["run", "env", "--params", fs, "--name", "env_1"],
+            "no section applies to node env_1",
+        ),
+        (
+            vec![
+                "run",
+                "env",
+                "--params",
+                fs,
+                "--name",
+                "env_0",
+                "--ros-args",
+                "-p",
+                "seed=2",
+            ],
+            "expected NAME:=VALUE",
+        ),
+        (
+            vec![
+                "run",
+                "env",
+                "--params",
+                fs,
+                "--ros-args",
+                "-r",
+                "__node:=env_0",
+                "-p",
+                "num_envs:=2",
+            ],
+            "unknown key `num_envs`",
+        ),
+        (
+            vec!["run", "env", "--ros-args", "-r", "/a:=/b"],
+            "only __node:=NAME",
+        ),
+        (vec!["run", "env"], "no parameters"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_empower"))
+            .args(&args)
+            .output_in_time()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}

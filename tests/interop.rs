@@ -403,3 +403,110 @@ fn a_split_bag_is_one_rosbag2_folder() {
     assert!(ours["/interop_split/eval"] == 8);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A ParameterValue as the JSON value rclpy prints for it.
+fn param_json(v: &empower::msgs::parameters::ParameterValue) -> serde_json::Value {
+    use empower::msgs::parameters::kind;
+    use serde_json::json;
+    match v.kind {
+        kind::BOOL => json!(v.bool_value),
+        kind::INTEGER => json!(v.integer_value),
+        kind::DOUBLE => json!(v.double_value),
+        kind::STRING => json!(v.string_value),
+        kind::BOOL_ARRAY => json!(v.bool_array_value),
+        kind::INTEGER_ARRAY => json!(v.integer_array_value),
+        kind::DOUBLE_ARRAY => json!(v.double_array_value),
+        kind::STRING_ARRAY => json!(v.string_array_value),
+        _ => serde_json::Value::Null,
+    }
+}
+
+/// rcl (through rclpy, `--ros-args --params-file`) loads the shipped
+/// params file and the files the launcher writes for its nodes, and every
+/// parameter it reads has the value and type our nodes use (and that
+/// `ros2 param get` shows).
+#[test]
+fn rcl_loads_our_params_files_with_our_values() {
+    let Some(py) = venv_or_skip() else { return };
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root for a network namespace (unshare -n)");
+        return;
+    }
+    use empower::nodes::params::{ros_parameters, NodeParams};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = std::env::temp_dir().join(format!("empower_interop_rcl_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // (file, namespace, node name, kind, parameters it must have)
+    let mut cases = vec![(
+        root.join("launch_configs/quickstart_params.yaml"),
+        "/empower".to_string(),
+        "learner".to_string(),
+        "learner".to_string(),
+        vec![
+            "seed",
+            "goal",
+            "phases.name",
+            "phases.init",
+            "env.num_envs",
+            "checkpoint_every",
+        ],
+    )];
+    let plan = empower::launch::plan(
+        &root.join("launch_configs/multi_worker.yaml"),
+        Some(&dir.join("run")),
+    )
+    .unwrap();
+    for n in &plan.nodes {
+        let f = dir.join(format!("{}.yaml", n.name));
+        std::fs::write(&f, &n.params_yaml).unwrap();
+        cases.push((
+            f,
+            n.params.run.transport.namespace.clone(),
+            n.name.clone(),
+            n.kind.name().to_string(),
+            if n.kind.name() == "env" {
+                vec!["run_id", "nodes.env_2", "phases.steps", "worker_id"]
+            } else {
+                vec!["run_id", "nodes.env_2", "transport.kind", "phases.steps"]
+            },
+        ));
+    }
+    for (file, ns, name, kind, must) in cases {
+        let o = Command::new("unshare")
+            .args(["-n"])
+            .arg(&py)
+            .arg(root.join("tests/python/rcl_params.py"))
+            .arg(&file)
+            .args([&ns, &name])
+            .env("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+            .output_in_time()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{}: {}",
+            file.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let rcl: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_slice(&o.stdout).unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        let ours: std::collections::BTreeMap<String, serde_json::Value> = ros_parameters(
+            &NodeParams::parse(&text, &file.display().to_string(), &kind, &name).unwrap(),
+        )
+        .iter()
+        .map(|p| (p.name.clone(), param_json(&p.value)))
+        .collect();
+        for m in must {
+            assert!(
+                rcl.contains_key(m),
+                "{}: rcl has no {m}: {rcl:?}",
+                file.display()
+            );
+        }
+        for (k, v) in &rcl {
+            assert_eq!(Some(v), ours.get(k), "{}: {k}", file.display());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

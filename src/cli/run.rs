@@ -1,5 +1,6 @@
-//! `empower run <env|reward|learner|evaluator|recorder> --params FILE`:
-//! one node as a process (the launcher starts these).
+//! `empower run <env|reward|learner|evaluator|recorder> --params FILE
+//! [--ros-args -p NAME:=VALUE --params-file FILE]`: one node as a process
+//! (the launcher starts these).
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -16,10 +17,62 @@ pub struct RunArgs {
     pub node: String,
     /// ROS 2 params file (`<node>: ros__parameters: …`, `/**` for all).
     #[arg(long)]
-    pub params: PathBuf,
+    pub params: Option<PathBuf>,
     /// Node name (selects its params section; default: the kind).
     #[arg(long)]
     pub name: Option<String>,
+    /// ROS 2 arguments, as a ROS 2 node takes them: `-p NAME:=VALUE`
+    /// (dotted names reach into sections; values are YAML),
+    /// `--params-file FILE` (after `--params`, in order), `-r
+    /// __node:=NAME`. Everything after `--ros-args`, up to `--`.
+    #[arg(long = "ros-args", num_args = 0.., allow_hyphen_values = true, value_name = "ARGS")]
+    pub ros_args: Vec<String>,
+}
+
+/// What `--ros-args` sets.
+#[derive(Debug, Default, PartialEq)]
+struct RosArgs {
+    params_files: Vec<PathBuf>,
+    params: Vec<(String, String)>,
+    node_name: Option<String>,
+}
+
+fn parse_ros_args(args: &[String]) -> Result<RosArgs> {
+    let mut out = RosArgs::default();
+    let mut it = args.iter();
+    let assignment = |flag: &str, v: Option<&String>| -> Result<(String, String)> {
+        let v = v.with_context(|| format!("--ros-args {flag}: expected NAME:=VALUE"))?;
+        let (k, val) = v
+            .split_once(":=")
+            .with_context(|| format!("--ros-args {flag} {v}: expected NAME:=VALUE"))?;
+        if k.is_empty() || k.split('.').any(str::is_empty) {
+            anyhow::bail!("--ros-args {flag} {v}: {k:?} is not a parameter name");
+        }
+        Ok((k.to_string(), val.to_string()))
+    };
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--" => break,
+            "-p" | "--param" => out.params.push(assignment(a, it.next())?),
+            "--params-file" => out.params_files.push(PathBuf::from(
+                it.next()
+                    .context("--ros-args --params-file: expected a file")?,
+            )),
+            "-r" | "--remap" => {
+                let (k, v) = assignment(a, it.next())?;
+                if k != "__node" {
+                    anyhow::bail!(
+                        "--ros-args -r {k}:={v}: only __node:=NAME is understood (topic names come from the transport's namespace)"
+                    );
+                }
+                out.node_name = Some(v);
+            }
+            other => anyhow::bail!(
+                "--ros-args {other}: expected -p NAME:=VALUE, --params-file FILE or -r __node:=NAME"
+            ),
+        }
+    }
+    Ok(out)
 }
 
 pub fn run(a: RunArgs) -> Result<()> {
@@ -29,8 +82,15 @@ pub fn run(a: RunArgs) -> Result<()> {
             a.node
         )
     })?;
-    let name = a.name.unwrap_or_else(|| a.node.clone());
-    let params = NodeParams::load(&a.params, kind.name(), &name)
+    let ros = parse_ros_args(&a.ros_args).map_err(|e| super::refuse(format!("{e:#}")))?;
+    let name = ros.node_name.or(a.name).unwrap_or_else(|| a.node.clone());
+    let files: Vec<PathBuf> = a.params.into_iter().chain(ros.params_files).collect();
+    if files.is_empty() {
+        return Err(super::refuse(
+            "no parameters: give --params FILE or --ros-args --params-file FILE",
+        ));
+    }
+    let params = NodeParams::load_all(&files, &ros.params, kind.name(), &name)
         .map_err(|e| super::refuse(e.to_string()))?;
     super::init_logging();
     let stop = Arc::new(AtomicBool::new(false));
@@ -72,4 +132,40 @@ pub fn run(a: RunArgs) -> Result<()> {
         Err(e) => ctx.log(format!("error: {e:#}")),
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(s: &str) -> Vec<String> {
+        s.split_whitespace().map(str::to_string).collect()
+    }
+
+    #[test]
+    fn ros_args_as_a_ros_2_node_takes_them() {
+        let r = parse_ros_args(&args(
+            "-p seed:=5 --params-file a.yaml --param env.num_envs:=8 -r __node:=env_3 -- ignored",
+        ))
+        .unwrap();
+        assert_eq!(r.params_files, vec![PathBuf::from("a.yaml")]);
+        assert_eq!(
+            r.params,
+            vec![
+                ("seed".to_string(), "5".to_string()),
+                ("env.num_envs".to_string(), "8".to_string())
+            ]
+        );
+        assert_eq!(r.node_name.as_deref(), Some("env_3"));
+        for bad in [
+            "-p seed=5",
+            "-p :=5",
+            "-p a..b:=1",
+            "-r /x:=/y",
+            "--enclave x",
+            "-p",
+        ] {
+            assert!(parse_ros_args(&args(bad)).is_err(), "{bad}");
+        }
+    }
 }

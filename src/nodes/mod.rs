@@ -14,6 +14,7 @@ pub mod recorder;
 pub mod reward;
 pub mod rosout;
 pub mod runtime;
+pub mod sections;
 pub mod supervisor;
 
 use crate::gridworld::{GridMap, Gridworld};

@@ -7,9 +7,10 @@
 //!   ros__parameters: {num_workers: 2}
 //! ```
 //!
-//! Sections merge in the order `/**`, kind, name (the launcher also merges
-//! `/**/<name>` and `<namespace>/<name>` into a node's file). Unknown keys are errors
-//! naming the key, the file and the valid keys.
+//! Sections are read as rcl reads them (nested namespaces, wildcards, the
+//! fully qualified name; see [`super::sections`]) and merged `/**`, other
+//! wildcards, kind, name, full name (the last wins). Unknown keys are
+//! errors naming the key, the file and the valid keys.
 
 use crate::rl::agent::{Algorithm, Configs, Empowerment, PhaseReward};
 
@@ -156,6 +157,73 @@ fn random() -> String {
     "random".into()
 }
 
+/// Phases as parallel arrays (the form rcl can load).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PhaseColumns {
+    name: Vec<String>,
+    steps: Vec<u64>,
+    #[serde(default)]
+    init: Vec<String>,
+}
+
+fn phases_either<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<Phase>, D::Error> {
+    use serde::de::Error;
+    let v = serde_yaml_ng::Value::deserialize(d)?;
+    if v.is_sequence() {
+        return serde_yaml_ng::from_value(v).map_err(D::Error::custom);
+    }
+    let c: PhaseColumns = serde_yaml_ng::from_value(v).map_err(|e| {
+        D::Error::custom(format!(
+            "expected a list of {{name, steps, init}} or parallel arrays {{name, steps, init}}: {e}"
+        ))
+    })?;
+    let n = c.name.len();
+    if c.steps.len() != n || !(c.init.is_empty() || c.init.len() == n) {
+        return Err(D::Error::custom(format!(
+            "phases: name has {n} entries, steps {}, init {}: the arrays must be equally long (init may be left out)",
+            c.steps.len(),
+            c.init.len()
+        )));
+    }
+    Ok((0..n)
+        .map(|i| Phase {
+            name: c.name[i].clone(),
+            steps: c.steps[i],
+            init: c.init.get(i).cloned().unwrap_or_else(random),
+        })
+        .collect())
+}
+
+/// `phases` in the form rcl can load: a list of sections becomes parallel
+/// arrays (`init` filled in). Other values are left as they are.
+pub fn phases_as_columns(params: &mut serde_yaml_ng::Mapping) {
+    use serde_yaml_ng::Value;
+    let Some(Value::Sequence(list)) = params.get("phases") else {
+        return;
+    };
+    if !list.iter().all(Value::is_mapping) {
+        return;
+    }
+    let col = |k: &str, default: Option<Value>| -> Value {
+        Value::Sequence(
+            list.iter()
+                .map(|p| {
+                    p.get(k)
+                        .cloned()
+                        .or_else(|| default.clone())
+                        .unwrap_or(Value::Null)
+                })
+                .collect(),
+        )
+    };
+    let mut m = serde_yaml_ng::Mapping::new();
+    m.insert("name".into(), col("name", None));
+    m.insert("steps".into(), col("steps", None));
+    m.insert("init".into(), col("init", Some(random().into())));
+    params.insert("phases".into(), Value::Mapping(m));
+}
+
 impl Phase {
     /// What the phase trains on.
     pub fn reward(&self) -> PhaseReward {
@@ -196,6 +264,10 @@ pub struct RunParams {
     pub lambda: f64,
     #[serde(rename = "H")]
     pub h: usize,
+    /// The phases in order: a list of `{name, steps, init}`, or (the form
+    /// rcl can load) parallel arrays `{name: [...], steps: [...], init:
+    /// [...]}` (`init` optional: `random`).
+    #[serde(deserialize_with = "phases_either")]
     pub phases: Vec<Phase>,
     /// Seed of the learner (workers add their id).
     pub seed: u64,
@@ -354,45 +426,122 @@ impl NodeParams {
         kind: &str,
         name: &str,
     ) -> Result<NodeParams, ParamsError> {
+        let merged = Self::sections(text, file, kind, name)??;
+        Self::from_merged(merged, file, name)
+    }
+
+    /// Several params files (later ones win key by key), then `-p
+    /// name:=value` overrides (dotted names reach into sections: `env.
+    /// num_envs:=8`, `phases.steps:=[10, 20]`; values are YAML), as
+    /// `--ros-args` gives them.
+    pub fn load_all(
+        files: &[std::path::PathBuf],
+        overrides: &[(String, String)],
+        kind: &str,
+        name: &str,
+    ) -> Result<NodeParams, ParamsError> {
+        let mut merged = serde_yaml_ng::Mapping::new();
+        let mut origin = Vec::new();
+        // A file with no section for the node is fine (a shared file), as
+        // long as one has.
+        let mut none_applies = None;
+        for f in files {
+            let file = f.display().to_string();
+            let text = std::fs::read_to_string(f).map_err(|e| ParamsError::Parse {
+                file: file.clone(),
+                message: e.to_string(),
+            })?;
+            let mut m = match Self::sections(&text, &file, kind, name)? {
+                Ok(m) => m,
+                Err(e) => {
+                    none_applies.get_or_insert(e);
+                    continue;
+                }
+            };
+            phases_as_columns(&mut m);
+            phases_as_columns(&mut merged);
+            super::sections::deep_merge(&mut merged, m);
+            origin.push(file);
+        }
+        if origin.is_empty() {
+            if let Some(e) = none_applies {
+                return Err(e);
+            }
+        }
+        for (k, v) in overrides {
+            let value: serde_yaml_ng::Value =
+                serde_yaml_ng::from_str(v).map_err(|e| ParamsError::Parse {
+                    file: "--ros-args".into(),
+                    message: format!("-p {k}:={v}: {e}"),
+                })?;
+            phases_as_columns(&mut merged);
+            let mut at = &mut merged;
+            let parts: Vec<&str> = k.split('.').collect();
+            for part in &parts[..parts.len() - 1] {
+                let slot = at
+                    .entry((*part).into())
+                    .or_insert_with(|| serde_yaml_ng::Value::Mapping(Default::default()));
+                if !slot.is_mapping() {
+                    *slot = serde_yaml_ng::Value::Mapping(Default::default());
+                }
+                at = slot.as_mapping_mut().expect("made a mapping");
+            }
+            at.insert(parts[parts.len() - 1].into(), value);
+            origin.push(format!("-p {k}"));
+        }
+        Self::from_merged(merged, &origin.join(" + "), name)
+    }
+
+    /// The `ros__parameters` of every section of `text` that applies to
+    /// the node, merged; the inner error if none applies.
+    fn sections(
+        text: &str,
+        file: &str,
+        kind: &str,
+        name: &str,
+    ) -> Result<Result<serde_yaml_ng::Mapping, ParamsError>, ParamsError> {
         let parse_err = |message: String| ParamsError::Parse {
             file: file.to_string(),
             message,
         };
         let doc: serde_yaml_ng::Value =
             serde_yaml_ng::from_str(text).map_err(|e| parse_err(e.to_string()))?;
-        let top = doc
-            .as_mapping()
-            .ok_or_else(|| parse_err("expected a mapping of node names to sections".into()))?;
-        let mut merged = serde_yaml_ng::Mapping::new();
-        for section in ["/**", kind, name] {
-            let Some(v) = top.get(section) else { continue };
-            let inner = v
-                .as_mapping()
-                .and_then(|m| {
-                    if m.len() == 1 {
-                        m.get("ros__parameters")
-                    } else {
-                        None
-                    }
+        let sections = super::sections::node_sections(&doc).map_err(parse_err)?;
+        // The node's full name needs its namespace, which the sections
+        // that do not depend on it may set.
+        let (first, _) = super::sections::merge(&sections, kind, name, "");
+        // Else the namespace of a section keyed `<namespace>/<name>`.
+        let suffix = format!("/{name}");
+        let ns = first
+            .get("transport")
+            .and_then(|t| t.get("namespace"))
+            .and_then(|n| n.as_str())
+            .map(str::to_string)
+            .or_else(|| {
+                sections.iter().find_map(|(p, _)| {
+                    let ns = p.strip_suffix(&suffix)?;
+                    (p.starts_with('/') && !ns.contains('*'))
+                        .then(|| if ns.is_empty() { "/" } else { ns }.to_string())
                 })
-                .ok_or_else(|| {
-                    parse_err(format!(
-                        "section `{section}`: expected exactly one key, `ros__parameters`"
-                    ))
-                })?;
-            let inner = match inner {
-                serde_yaml_ng::Value::Null => serde_yaml_ng::Mapping::new(),
-                serde_yaml_ng::Value::Mapping(m) => m.clone(),
-                _ => {
-                    return Err(parse_err(format!(
-                        "section `{section}`: ros__parameters must be a mapping"
-                    )))
-                }
-            };
-            for (k, v) in inner {
-                merged.insert(k, v);
-            }
+            })
+            .unwrap_or_else(|| TransportParams::default().namespace);
+        let fqn = super::sections::fqn(&ns, name);
+        let (merged, any) = super::sections::merge(&sections, kind, name, &fqn);
+        if !any {
+            let patterns: Vec<&str> = sections.iter().map(|(p, _)| p.as_str()).collect();
+            return Ok(Err(parse_err(format!(
+                "no section applies to node {name} (kind {kind}, {fqn}); sections: {}",
+                patterns.join(", ")
+            ))));
         }
+        Ok(Ok(merged))
+    }
+
+    fn from_merged(
+        merged: serde_yaml_ng::Mapping,
+        file: &str,
+        name: &str,
+    ) -> Result<NodeParams, ParamsError> {
         let run_keys = keys::<RunParams>();
         let node_keys = keys::<NodeSpecific>();
         let (mut run_map, mut node_map) =
