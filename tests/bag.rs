@@ -971,3 +971,102 @@ fn bag_export_selects_topic_phase_and_window() {
     assert!(!out.exists());
     let _ = std::fs::remove_file(&path);
 }
+
+/// The Foxglove layout shipped in `docs/` opens a recorded bag: every
+/// panel it places is configured, every topic it shows is in the bag
+/// (but `/rosout`, which its log panel reads live), and every plotted
+/// field is a field of that topic's recorded schema.
+#[test]
+fn foxglove_layout_names_recorded_topics_and_fields() {
+    use empower::bag::BagReader;
+    let layout: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/docs/foxglove_layout.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
+    let dir = recorded_run("fox");
+    let mut r = BagReader::open(&dir.join("runs/verify/run.mcap")).unwrap();
+    for _ in r.by_ref() {}
+    let schema_of: std::collections::BTreeMap<String, String> = r
+        .channels()
+        .map(|c| {
+            let text = r
+                .schemas()
+                .find(|s| s.name == c.ros_type)
+                .map(|s| s.text.clone())
+                .unwrap_or_default();
+            (c.topic.clone(), text)
+        })
+        .collect();
+    // The panels the layout tree places, and those configured.
+    fn leaves(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            serde_json::Value::Object(m) => {
+                for k in ["first", "second"] {
+                    leaves(&m[k], out);
+                }
+            }
+            _ => panic!("layout node {v}"),
+        }
+    }
+    let mut placed = Vec::new();
+    leaves(&layout["layout"], &mut placed);
+    let mut configured: Vec<String> = layout["configById"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .cloned()
+        .collect();
+    placed.sort();
+    configured.sort();
+    assert_eq!(placed, configured);
+    let mut topics = Vec::new();
+    let mut fields = Vec::new();
+    for (id, cfg) in layout["configById"].as_object().unwrap() {
+        if let Some(t) = cfg.get("topics").and_then(|t| t.as_object()) {
+            topics.extend(t.keys().cloned());
+        }
+        if let Some(t) = cfg.get("topicToRender").and_then(|t| t.as_str()) {
+            topics.push(t.to_string());
+        }
+        let paths = cfg["paths"].as_array().cloned().unwrap_or_default();
+        for p in paths.iter().chain(cfg.get("xAxisPath")) {
+            let (topic, field) = p["value"].as_str().unwrap().split_once('.').unwrap();
+            fields.push((id.clone(), topic.to_string(), field.to_string()));
+        }
+        if id.starts_with("RosOut!") {
+            assert!(
+                !schema_of.contains_key("/rosout"),
+                "recorded now: test the log panel"
+            );
+        }
+    }
+    assert!(
+        topics.len() >= 4 && fields.len() >= 6,
+        "{topics:?} {fields:?}"
+    );
+    for t in &topics {
+        assert!(
+            schema_of.contains_key(t),
+            "{t} is not in the bag: {:?}",
+            schema_of.keys()
+        );
+    }
+    for (id, topic, field) in &fields {
+        let schema = schema_of
+            .get(topic)
+            .unwrap_or_else(|| panic!("{id}: {topic} is not in the bag"));
+        // The top-level fields of the message (before its first `===`).
+        let own = schema.split("\n===").next().unwrap();
+        let has = own.lines().any(|l| {
+            let l = l.split('#').next().unwrap().trim();
+            l.split_whitespace().nth(1) == Some(field.as_str()) && !l.contains('=')
+        });
+        assert!(has, "{id}: {topic} has no field {field}:\n{own}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
