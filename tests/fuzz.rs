@@ -256,6 +256,7 @@ fn fuzz_launch_files() {
 fn messages() -> Vec<Vec<u8>> {
     let header = MsgHeader {
         stamp: Time { sec: 5, nanosec: 6 },
+        frame_id: "map".into(),
         run_id: "run".into(),
         publisher: "learner".into(),
         seq: 9,

@@ -7,6 +7,7 @@ fn weights() -> PolicyWeights {
     PolicyWeights {
         header: MsgHeader {
             stamp: Time { sec: 1, nanosec: 2 },
+            frame_id: "f".into(),
             run_id: "r".into(),
             publisher: "l".into(),
             seq: 3,
@@ -30,25 +31,27 @@ fn policy_weights_bytes_match_hand_derived_cdr() {
         0x00, 0x01, 0x00, 0x00,             // CDR_LE encapsulation
         1, 0, 0, 0,                         //  0 stamp.sec
         2, 0, 0, 0,                         //  4 stamp.nanosec
-        2, 0, 0, 0, b'r', 0,                //  8 run_id (len incl. NUL)
+        2, 0, 0, 0, b'f', 0,                //  8 frame_id (len incl. NUL)
         0, 0,                               // 14 pad to 4
-        2, 0, 0, 0, b'l', 0,                // 16 publisher
-        0, 0,                               // 22 pad to 8
-        3, 0, 0, 0, 0, 0, 0, 0,             // 24 seq
-        4, 0, 0, 0, 0, 0, 0, 0,             // 32 policy_version
-        5, 0, 0, 0, 0, 0, 0, 0,             // 40 env_steps
-        6, 0, 0, 0, 0, 0, 0, 0,             // 48 phase_env_steps
-        3, 0, 0, 0, b'a', b'b', 0,          // 56 algorithm
-        0,                                  // 63 pad
-        1, 0, 0, 0, 0,                      // 64 phase ""
-        1,                                  // 69 evaluate
-        0, 0,                               // 70 pad
-        1, 0, 0, 0,                         // 72 shapes: 1 element
-        2, 0, 0, 0, 3, 0, 0, 0,             // 76 rows, cols
-        2, 0, 0, 0,                         // 84 data: 2 floats
-        0x00, 0x00, 0x80, 0x3f,             // 88 1.0f32
-        0x00, 0x00, 0x00, 0xc0,             // 92 -2.0f32
-        8, 7, 6, 5, 4, 3, 2, 1,             // 96 checksum
+        2, 0, 0, 0, b'r', 0,                // 16 run_id
+        0, 0,                               // 22 pad to 4
+        2, 0, 0, 0, b'l', 0,                // 24 publisher
+        0, 0,                               // 30 pad to 8
+        3, 0, 0, 0, 0, 0, 0, 0,             // 32 seq
+        4, 0, 0, 0, 0, 0, 0, 0,             // 40 policy_version
+        5, 0, 0, 0, 0, 0, 0, 0,             // 48 env_steps
+        6, 0, 0, 0, 0, 0, 0, 0,             // 56 phase_env_steps
+        3, 0, 0, 0, b'a', b'b', 0,          // 64 algorithm
+        0,                                  // 71 pad
+        1, 0, 0, 0, 0,                      // 72 phase ""
+        1,                                  // 77 evaluate
+        0, 0,                               // 78 pad
+        1, 0, 0, 0,                         // 80 shapes: 1 element
+        2, 0, 0, 0, 3, 0, 0, 0,             // 84 rows, cols
+        2, 0, 0, 0,                         // 92 data: 2 floats
+        0x00, 0x00, 0x80, 0x3f,             // 96 1.0f32
+        0x00, 0x00, 0x00, 0xc0,             // 100 -2.0f32
+        8, 7, 6, 5, 4, 3, 2, 1,             // 104 checksum
     ];
     let bytes = weights().encode();
     assert_eq!(bytes, want);
@@ -150,7 +153,7 @@ fn truncated_or_corrupt_messages_are_errors_not_panics() {
     }
     // A sequence count far beyond the message: an error naming the field.
     let mut w = weights().encode();
-    w[4 + 84..4 + 88].copy_from_slice(&u32::MAX.to_le_bytes());
+    w[4 + 92..4 + 96].copy_from_slice(&u32::MAX.to_le_bytes());
     let e = PolicyWeights::decode(&w).unwrap_err().to_string();
     assert!(e.contains("PolicyWeights.data"), "{e}");
     // Big-endian encapsulation is refused.

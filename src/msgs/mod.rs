@@ -176,8 +176,9 @@ impl Time {
 }
 
 cdr_struct!(
-    /// `empower_msgs/MsgHeader`: stamp, run id, publisher, sequence number.
-    MsgHeader { stamp: Time, run_id: String, publisher: String, seq: u64 }
+    /// `empower_msgs/MsgHeader`: stamp and frame id (as `std_msgs/Header`),
+    /// run id, publisher, sequence number.
+    MsgHeader { stamp: Time, frame_id: String, run_id: String, publisher: String, seq: u64 }
 );
 
 cdr_struct!(

@@ -11,7 +11,7 @@ use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE, FINAL_F
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
-use crate::msgs::{EmpowermentMap, GridMap, OccupancyGrid, TransitionBatch};
+use crate::msgs::{EmpowermentMap, GridMap, MsgHeader, OccupancyGrid, TransitionBatch};
 use crate::rl::agent::{Empowerment, PhaseReward};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
@@ -92,7 +92,13 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         t0.elapsed().as_secs_f64()
     ));
     let map = &world.map;
+    // Maps are data in the gridworld's frame (as the OccupancyGrid views).
+    let in_map = || MsgHeader {
+        frame_id: "map".into(),
+        ..Default::default()
+    };
     grid_pub.publish(&mut GridMap {
+        header: in_map(),
         name: map.name.clone(),
         rows: map.rows as u32,
         cols: map.cols as u32,
@@ -119,6 +125,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         .map(|i| i.as_ref().map_or(f64::NAN, |i| i.upper))
         .collect();
     emp_pub.publish(&mut EmpowermentMap {
+        header: in_map(),
         map_name: map.name.clone(),
         slip: run.slip,
         units: "bits".into(),
