@@ -106,7 +106,6 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         slip: run.slip,
         start_row: map.start.map_or(-1, |s| s.0 as i32),
         start_col: map.start.map_or(-1, |s| s.1 as i32),
-        ..Default::default()
     })?;
     let intervals: Vec<Option<crate::empowerment::Interval>> = em
         .states
@@ -138,7 +137,6 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         lower,
         upper,
         reward: intrinsic.clone(),
-        ..Default::default()
     })?;
     // The standard views: walls 100, free cells scaled 0–100.
     let view = |free: &dyn Fn(usize) -> f64| -> OccupancyGrid {
