@@ -341,3 +341,39 @@ fn run_refuses_bad_ros_args_before_starting() {
         assert!(err.contains(want), "{args:?}: {err}");
     }
 }
+
+/// The DDS stack's own log reaches the node's log (stderr), at the level
+/// `RUST_LOG` gives it (`rustdds=debug` here), tagged `[dds]`; by default
+/// only its errors do (none in a healthy start).
+#[test]
+fn dds_library_logs_reach_the_node_log() {
+    let f = tmp("pdds.yaml");
+    std::fs::write(
+        &f,
+        "/**:\n  ros__parameters:\n    transport: {kind: ros2, namespace: /ddslog, domain_id: 96, localhost_only: true}\n",
+    )
+    .unwrap();
+    let run = |rust_log: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_empower"));
+        c.args(["run", "reward", "--params", f.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        match rust_log {
+            Some(l) => c.env("RUST_LOG", l),
+            None => c.env_remove("RUST_LOG"),
+        };
+        let mut child = c.spawn().unwrap();
+        // The participant is up and discovering well within this.
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        child.kill().unwrap();
+        let out = child.wait_with_output().unwrap();
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let loud = run(Some("info,rustdds=debug"));
+    assert!(
+        loud.lines().any(|l| l.starts_with("[dds] DEBUG rustdds")),
+        "{loud}"
+    );
+    let quiet = run(None);
+    assert!(!quiet.contains("[dds]"), "{quiet}");
+}

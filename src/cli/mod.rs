@@ -84,6 +84,9 @@ pub fn init_logging() {
         )
         .with(empower::nodes::rosout::RosoutLayer)
         .try_init();
+    // The DDS stack's log too: to stderr (the node's log file under a
+    // launcher), never to /rosout (that would publish from inside DDS).
+    empower::nodes::dds_log::install(|line| eprintln!("{line}"));
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {

@@ -6,6 +6,7 @@
 //! lifecycle on `/diagnostics`.
 
 pub mod convert;
+pub mod dds_log;
 pub mod env;
 pub mod evaluator;
 pub mod learner;
