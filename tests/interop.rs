@@ -269,6 +269,8 @@ RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_
 echo "probe_exit=$?"
 wait $L
 echo "launch_exit=$?"
+{exe} launch --quiet {d}/l.yaml --run-dir {d}/alone > {d}/alone.out 2>&1
+echo "alone_exit=$?"
 "#,
         exe = env!("CARGO_BIN_EXE_empower"),
         d = dir.display(),
@@ -308,6 +310,23 @@ echo "launch_exit=$?"
     ] {
         assert!(has(node, dir_, topic), "{node} {dir_} {topic}: {seen}");
     }
+    // The latched empowerment grid, as RViz and Foxglove receive it.
+    let grid = &seen["grid"];
+    assert_eq!(grid["frame_id"], "map", "{grid}");
+    assert_eq!(grid["width"], 13, "{grid}");
+    assert_eq!(grid["cells"], 13 * 13, "{grid}");
+    assert_eq!(grid["max"], 100, "{grid}");
+    // The same run without the rclpy node on the domain: the same table.
+    assert!(out.contains("alone_exit=0"), "{out}");
+    let table = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.starts_with("pretrain") || l.starts_with("finetune"))
+            .map(str::to_string)
+            .collect()
+    };
+    let alone = std::fs::read_to_string(dir.join("alone.out")).unwrap_or_default();
+    assert_eq!(table(&launch).len(), 2, "{launch}");
+    assert_eq!(table(&launch), table(&alone), "{launch}\n{alone}");
     // `ros2 param` on the learner: every run and node setting listed and
     // readable, typed as ROS 2 types, read-only.
     let params = &seen["params"];

@@ -9,8 +9,8 @@
 //! repeats of one line are collapsed into a count.
 
 use log::{Level, LevelFilter, Log, Metadata, Record};
-use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 
 /// The libraries bridged, as `log` targets start.
 const LIBRARIES: [&str; 2] = ["rustdds", "ros2_client"];
@@ -91,7 +91,10 @@ pub fn install(write: impl Fn(&str) + Send + 'static) {
                     continue;
                 }
                 if repeats > 0 {
-                    write(&format!("[dds] (the line above, {} times in all)", repeats + 1));
+                    write(&format!(
+                        "[dds] (the line above, {} times in all)",
+                        repeats + 1
+                    ));
                 }
                 write(&line);
                 last = Some(line);

@@ -5,7 +5,8 @@ rclpy's graph API (what `ros2 node info` uses) reports them. Prints JSON
 what it saw when the time is up; under "rosout", the logger names heard
 on /rosout (rcl_interfaces/msg/Log) and their lines; under "params", what
 the first node's parameter services answer (`ros2 param list`, `get`,
-`describe`, and a `set` that must be refused).
+`describe`, and a `set` that must be refused); under "grid", the latched
+nav_msgs/OccupancyGrid of NAMESPACE/empowerment_grid.
 
 usage: graph_probe.py NAMESPACE NODE[,NODE...] TIMEOUT_S
 """
@@ -16,6 +17,7 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import Log, Parameter, ParameterValue
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterTypes,
                                 ListParameters, SetParameters)
@@ -29,6 +31,16 @@ probe.create_subscription(
     "/rosout",
     lambda m: logs.setdefault(m.name, []).append(m.msg),
     QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+               durability=DurabilityPolicy.TRANSIENT_LOCAL),
+)
+grids = []
+probe.create_subscription(
+    OccupancyGrid,
+    f"{ns}/empowerment_grid",
+    lambda m: grids.append({"width": m.info.width, "height": m.info.height,
+                            "cells": len(m.data), "frame_id": m.header.frame_id,
+                            "max": max(m.data)}),
+    QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                durability=DurabilityPolicy.TRANSIENT_LOCAL),
 )
 deadline = time.time() + timeout
@@ -83,11 +95,12 @@ while time.time() < deadline:
             continue
         seen[n] = {"pub": sorted(t for t, _ in pubs), "sub": sorted(t for t, _ in subs)}
     heard = {k.rsplit(".", 1)[-1] for k in logs}
-    if all(n in seen and seen[n]["pub"] for n in names) and set(names) <= heard:
+    if all(n in seen and seen[n]["pub"] for n in names) and set(names) <= heard and grids:
         break
     rclpy.spin_once(probe, timeout_sec=0.1)
 seen["rosout"] = logs
 seen["params"] = params
+seen["grid"] = grids[-1] if grids else None
 print(json.dumps(seen, sort_keys=True))
 probe.destroy_node()
 rclpy.shutdown()
