@@ -284,16 +284,27 @@ fn bag_info_from_the_summary_equals_the_streamed_scan() {
             .map(String::from)
             .collect()
     };
-    // topic, type, count, bytes, rate, lost, unrecorded, publishers
+    // topic, type, count, bytes, rate, lost, unrecorded, QoS, publishers
     let e = row(&topics.eval().name);
     assert_eq!(
         (e[2].as_str(), e[5].as_str(), e[6].as_str()),
         ("98", "2", "0")
     );
+    let depth = topics.eval().qos.depth;
+    assert_eq!(e[7], format!("reliable/volatile/keep_last:{depth}"));
     let p = row(&topics.policy().name);
     assert_eq!(
-        (p[2].as_str(), p[5].as_str(), p[6].as_str()),
-        ("20", "0", "38")
+        (p[2].as_str(), p[5].as_str(), p[6].as_str(), p[7].as_str()),
+        ("20", "0", "38", "reliable/transient_local/keep_last:1")
+    );
+    // Start and end: the first message at 2 µs, the last at 119 µs.
+    assert!(
+        fast.contains(&"start:      1970-01-01 00:00:00.000002000 UTC".to_string()),
+        "{fast:?}"
+    );
+    assert!(
+        fast.contains(&"end:        1970-01-01 00:00:00.000119000 UTC".to_string()),
+        "{fast:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -620,9 +631,11 @@ fn bag_play_namespace_prefixes_every_topic() {
 }
 
 /// A small local run (REINFORCE with baseline: pre-training, fine-tuning,
-/// scratch) recorded with every 10th weights message besides the
-/// evaluated ones; returns the test's folder (the run is `runs/verify`).
-fn recorded_run(tag: &str) -> std::path::PathBuf {
+/// scratch) on namespace `ns` (one per test: tests run in parallel and a
+/// live run's namespace is refused to others), recorded with every 10th
+/// weights message besides the evaluated ones; returns the test's folder
+/// (the run is `runs/verify`).
+fn recorded_run(tag: &str, ns: &str) -> std::path::PathBuf {
     use std::process::Command;
     let dir = std::env::temp_dir().join(format!("empower_bag_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -635,7 +648,7 @@ fn recorded_run(tag: &str) -> std::path::PathBuf {
     std::fs::write(
         dir.join("l.yaml"),
         format!(
-            "run_id: verify\nruns_dir: {}\ntransport: {{kind: local}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
+            "run_id: verify\nruns_dir: {}\ntransport: {{kind: local, namespace: {ns}}}\nparams: p.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
             dir.join("runs").display()
         ),
     )
@@ -668,7 +681,7 @@ fn bag_cmd(args: &[&std::ffi::OsStr]) -> (Option<i32>, String) {
 fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
     use empower::bag::{BagReader, PARAMS_RECORD};
     use empower::msgs::{TransitionBatch, WeightsView};
-    let dir = recorded_run("verify");
+    let dir = recorded_run("verify", "/rec_verify");
     let bag = dir.join("runs/verify/run.mcap");
     // The recorded weights (phase, version), read independently.
     let (msgs, _) = read_bag(&bag).unwrap();
@@ -756,7 +769,7 @@ fn bag_verify_reproduces_a_run_and_pins_a_changed_batch() {
 fn bag_eval_reproduces_the_recorded_evaluations_and_names_bad_settings() {
     use empower::msgs::{EvalResult, WeightsView};
     use std::ffi::OsStr;
-    let dir = recorded_run("eval");
+    let dir = recorded_run("eval", "/rec_eval");
     let run = dir.join("runs/verify");
     let (msgs, _) = read_bag(&run.join("run.mcap")).unwrap();
     let weights = msgs
@@ -822,7 +835,8 @@ fn bag_eval_reproduces_the_recorded_evaluations_and_names_bad_settings() {
 
 /// `bag play --rate 0` over ros2 (RustDDS, localhost only) to subscribers
 /// already running: every played message arrives, in order (reliable
-/// topics wait for room; the player stays until they are acknowledged).
+/// topics wait for room; the player stays until they are acknowledged),
+/// as long as a subscriber's history holds what it has not taken yet.
 /// Prints received / played.
 #[test]
 fn bag_play_at_rate_0_over_ros2_delivers_every_message() {
@@ -834,7 +848,10 @@ fn bag_play_at_rate_0_over_ros2_delivers_every_message() {
     let topics = Topics::new(&ns);
     let path = std::env::temp_dir().join(format!("empower_bag_playr_{}.mcap", std::process::id()));
     let mut w = BagWriter::create(&path, &topics.all(), &all_schemas()).unwrap();
-    const N: u64 = 2000;
+    // Per topic within what a subscriber's history holds (our streams keep
+    // the last 1024): DDS's keep-last readers overwrite what an
+    // application has not taken yet once that many are waiting.
+    const N: u64 = 1000;
     for i in 0..N {
         let at = 1_000_000_000_000 + i * 1_000_000;
         w.write(&topics.eval().name, at, at, &eval(i)).unwrap();
@@ -987,7 +1004,7 @@ fn foxglove_layout_names_recorded_topics_and_fields() {
         .unwrap(),
     )
     .unwrap();
-    let dir = recorded_run("fox");
+    let dir = recorded_run("fox", "/empower");
     let mut r = BagReader::open(&dir.join("runs/verify/run.mcap")).unwrap();
     for _ in r.by_ref() {}
     let schema_of: std::collections::BTreeMap<String, String> = r

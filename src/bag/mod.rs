@@ -48,6 +48,32 @@ pub fn offered_qos_yaml(topic: &Topic) -> String {
     )
 }
 
+/// A channel's offered QoS in one token, from its rosbag2 metadata:
+/// `reliability/durability/history:depth`, e.g.
+/// `reliable/transient_local/keep_last:1` (`?` where it is not recorded).
+pub fn qos_summary(metadata: &BTreeMap<String, String>) -> String {
+    let Some(yaml) = metadata.get("offered_qos_profiles") else {
+        return "?".into();
+    };
+    let field = |k: &str| {
+        yaml.lines()
+            .find_map(|l| {
+                let l = l.trim().trim_start_matches("- ");
+                l.strip_prefix(k)?
+                    .strip_prefix(':')
+                    .map(|v| v.trim().to_string())
+            })
+            .unwrap_or_else(|| "?".into())
+    };
+    format!(
+        "{}/{}/{}:{}",
+        field("reliability"),
+        field("durability"),
+        field("history"),
+        field("depth")
+    )
+}
+
 struct ChannelInfo {
     id: u16,
     topic: Topic,

@@ -352,16 +352,33 @@ fn info(bags: &[PathBuf]) -> Result<()> {
             println!("file:       {} ({:.1} MB)", f.display(), len as f64 / 1e6);
         }
     }
+    // The offered QoS of each topic, from the channel records (declared
+    // before the first message; only the first chunk is read).
+    let mut qos: BTreeMap<String, String> = BTreeMap::new();
+    for b in bags {
+        for f in files(b)? {
+            let mut r = BagReader::open(&f)?;
+            let _ = r.next_message();
+            for c in r.channels() {
+                qos.entry(c.topic.clone())
+                    .or_insert_with(|| empower::bag::qos_summary(&c.metadata));
+            }
+        }
+    }
     println!("storage:    mcap (profile ros2, zstd chunks), serialization cdr");
     println!("run:        {run}");
+    if n > 0 {
+        println!("start:      {}", utc(st.first));
+        println!("end:        {}", utc(st.last));
+    }
     println!("duration:   {dur:.3} s");
     println!("messages:   {n}");
     if others > 0 {
         println!("other runs: {others} messages of other run ids");
     }
     println!(
-        "{:<32} {:<38} {:>7} {:>11} {:>8} {:>6} {:>9}  publishers",
-        "topic", "type", "count", "bytes", "rate/s", "lost", "unrecorded"
+        "{:<32} {:<38} {:>7} {:>11} {:>8} {:>6} {:>9}  {:<38} publishers",
+        "topic", "type", "count", "bytes", "rate/s", "lost", "unrecorded", "offered QoS"
     );
     for (name, s) in &st.topics {
         let missing = s.missing();
@@ -379,7 +396,7 @@ fn info(bags: &[PathBuf]) -> Result<()> {
             0.0
         };
         println!(
-            "{:<32} {:<38} {:>7} {:>11} {:>8.1} {:>6} {:>9}  {}",
+            "{:<32} {:<38} {:>7} {:>11} {:>8.1} {:>6} {:>9}  {:<38} {}",
             name,
             s.ros_type,
             s.count,
@@ -387,10 +404,33 @@ fn info(bags: &[PathBuf]) -> Result<()> {
             rate,
             lost,
             skipped,
+            qos.get(name).map_or("?", String::as_str),
             s.publishers.keys().cloned().collect::<Vec<_>>().join(", ")
         );
     }
     Ok(())
+}
+
+/// Nanoseconds since the Unix epoch as `YYYY-MM-DD hh:mm:ss.nnnnnnnnn UTC`.
+fn utc(ns: u64) -> String {
+    let (secs, frac) = (ns / 1_000_000_000, ns % 1_000_000_000);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{frac:09} UTC",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 fn evaluations(bags: &[PathBuf]) -> Result<Vec<EvalResult>> {
@@ -581,4 +621,23 @@ fn export(
         eprintln!("warning: {bad} messages on {topic} could not be decoded");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn utc_dates_match_the_calendar() {
+        // Expected values from Python's datetime.
+        for (s, want) in [
+            (0u64, "1970-01-01 00:00:00"),
+            (951_782_400, "2000-02-29 00:00:00"),
+            (1_797_482_957, "2026-12-17 04:49:17"),
+            (4_102_444_800, "2100-01-01 00:00:00"),
+        ] {
+            assert_eq!(
+                super::utc(s * 1_000_000_000 + 7),
+                format!("{want}.000000007 UTC")
+            );
+        }
+    }
 }

@@ -19,8 +19,9 @@ with open(sys.argv[1], "rb") as f:
         if _schema.name == "nav_msgs/msg/OccupancyGrid":
             assert msg.info.width * msg.info.height == len(msg.data), msg.info
             assert msg.header.frame_id == "map"
-        if _schema.name.startswith("empower_msgs/"):
-            # What message_filters and Foxglove read from any header.
+        if _schema.name.startswith("empower_msgs/") and msg.header.run_id:
+            # A run's messages (not a test's hand-made ones): what
+            # message_filters and Foxglove read from any header.
             assert msg.header.stamp.sec > 0, msg.header
             maps = ("empower_msgs/msg/GridMap", "empower_msgs/msg/EmpowermentMap")
             assert msg.header.frame_id == ("map" if _schema.name in maps else ""), msg.header
