@@ -1,7 +1,8 @@
 //! The fault matrix: kill -9 of every node kind, at seeded moments, with
 //! `respawn: true` for every node — the run completes with the same
 //! evaluation points as a clean run, none evaluated twice, and a bag that
-//! `bag verify` replays bit for bit (every node but the recorder); over iceoryx2
+//! `bag verify` replays bit for bit, up to a batch lost with its killed
+//! publisher (the recorder, or the reward node over DDS); over iceoryx2
 //! and over ros2 (localhost only). The kill moments and the measured
 //! outcome are printed (`cargo test --release --test faults -- --nocapture`).
 
@@ -217,21 +218,29 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
             // The bag is a complete record: the learner's every recorded
             // weights come out of a replay of its recorded batches, also
             // across its own restarts, re-issued versions and partial
-            // updates (a killed recorder may have lost batches).
-            let mut verified = String::from("not verified");
-            if node != "recorder" {
-                let v = Command::new(env!("CARGO_BIN_EXE_empower"))
-                    .args(["bag", "verify"])
-                    .arg(dir.join("runs/fault"))
-                    .output_in_time()
-                    .unwrap();
-                verified = text(&v);
-                assert!(
-                    v.status.success(),
-                    "{kind}: kill -9 {node}: bag verify: {verified}"
-                );
-                verified = verified.lines().next().unwrap_or("").to_string();
-            }
+            // updates. A killed recorder may have lost batches; so may a
+            // killed reward node over DDS: its last batch can reach the
+            // learner and not the recorder (a reliable writer that dies
+            // repairs nothing). Then the replay must stop at exactly that
+            // update, having reproduced every weights message before it.
+            let v = Command::new(env!("CARGO_BIN_EXE_empower"))
+                .args(["bag", "verify"])
+                .arg(dir.join("runs/fault"))
+                .output_in_time()
+                .unwrap();
+            let report = text(&v);
+            assert!(
+                !report.contains("differs:"),
+                "{kind}: kill -9 {node}: bag verify: {report}"
+            );
+            let lost_batch = report.contains("has no such batches in the bag");
+            assert!(
+                v.status.success()
+                    || node == "recorder"
+                    || (node == "reward" && kind == "ros2" && lost_batch),
+                "{kind}: kill -9 {node}: bag verify: {report}"
+            );
+            let verified = report.lines().next().unwrap_or("").to_string();
             eprintln!(
                 "{kind}: kill -9 {node} {} ms after it ran: held ({} evaluation points, run ended {:.1} s after the kill; {verified})",
                 delay.as_millis(),

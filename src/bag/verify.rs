@@ -251,7 +251,10 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 phase_steps,
                 checksum,
             } => {
-                replay.goto(phase, *phase_steps, &mut out)?;
+                if let Err(e) = replay.goto(phase, *phase_steps, &mut out) {
+                    out.stopped = Some(stop_reason(e)?);
+                    break;
+                }
                 let replayed = replay.checksum();
                 if replayed == *checksum {
                     out.reproduced += 1;
@@ -313,7 +316,10 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     .map(|(k, v)| v.len() as u64 - u64::from(k == key))
                     .sum::<u64>();
                 pending = kept;
-                replay.update(s, &batches, &mut out)?;
+                if let Err(e) = replay.update(s, &batches, &mut out) {
+                    out.stopped = Some(stop_reason(e)?);
+                    break;
+                }
             }
         }
         next += 1;
@@ -321,6 +327,15 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
     out.unused_batches += pending.values().map(|v| v.len() as u64).sum::<u64>();
     out.updates = replay.updates_replayed;
     Ok(out)
+}
+
+/// Where the record stops being replayable: a reason to report (the
+/// replay so far stands); other errors stay errors.
+fn stop_reason(e: VerifyError) -> Result<String, VerifyError> {
+    match e {
+        VerifyError::Replay(why) => Ok(why),
+        other => Err(other),
+    }
 }
 
 /// The learner, replayed.
@@ -409,6 +424,13 @@ impl<'a> Replay<'a> {
         if (index, steps) == (self.phase, self.steps) {
             return Ok(());
         }
+        let here = self.run.phases[self.phase].name.clone();
+        if (index, steps) > (self.phase, self.steps) {
+            return Err(VerifyError::Replay(format!(
+                "the record lacks the updates from {} steps of {here} to {steps} steps of {phase} (statistics lost, e.g. with a killed recorder)",
+                self.steps
+            )));
+        }
         // The learner restarted from a checkpoint at (index, steps).
         let snap = self
             .recent
@@ -417,8 +439,8 @@ impl<'a> Replay<'a> {
             .find(|s| (s.phase, s.steps) == (index, steps))
             .ok_or_else(|| {
                 VerifyError::Replay(format!(
-                    "the record jumps from {} steps of {} to {steps} steps of {phase}, which is no checkpoint the learner made",
-                    self.steps, self.run.phases[self.phase].name
+                    "the record goes back from {} steps of {here} to {steps} steps of {phase}, which is no checkpoint the learner made",
+                    self.steps
                 ))
             })?;
         let (p, s, u) = (snap.phase, snap.steps, snap.updates);

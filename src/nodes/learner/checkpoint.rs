@@ -25,6 +25,15 @@ pub struct CheckpointState {
     /// The whole run is over.
     #[serde(default)]
     pub run_finished: bool,
+    /// The file of the weights this state goes with (written before the
+    /// state, under a name of its own, so that a kill between the two
+    /// writes leaves the old pair whole).
+    #[serde(default = "current_default")]
+    pub current: String,
+}
+
+fn current_default() -> String {
+    "current.cdr".into()
 }
 
 /// Written at evaluation points and every [`VERSION_LEASE`] versions: a
@@ -71,16 +80,32 @@ impl Checkpoints {
         }
     }
 
+    /// Saves the state and its weights as one: the weights go to a file
+    /// named by the update count, then the state naming that file replaces
+    /// the old state (the commit), then older weights files go. A learner
+    /// killed anywhere in between resumes from a matching pair.
     pub(super) fn save(&self, st: &CheckpointState, current: &Params) -> Result<()> {
         std::fs::create_dir_all(&self.dir)?;
+        let name = format!("current_{}_{}.cdr", st.phase_index, st.updates);
         write_atomic(
-            &self.dir.join("current.cdr"),
+            &self.dir.join(&name),
             &PolicyWeights::from_params(current).encode(),
         )?;
+        let st = CheckpointState {
+            current: name.clone(),
+            ..st.clone()
+        };
         write_atomic(
             &self.dir.join("state.json"),
-            serde_json::to_string_pretty(st)?.as_bytes(),
-        )
+            serde_json::to_string_pretty(&st)?.as_bytes(),
+        )?;
+        for e in std::fs::read_dir(&self.dir)?.flatten() {
+            let f = e.file_name().to_string_lossy().into_owned();
+            if f.starts_with("current") && f.ends_with(".cdr") && f != name {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+        Ok(())
     }
 
     pub(super) fn save_final(&self, phase: &str, p: &Params) -> Result<()> {
@@ -122,7 +147,7 @@ impl Checkpoints {
         let Some(st) = self.state()? else {
             return Ok(None);
         };
-        let current = read_weights(&self.dir.join("current.cdr"))?;
+        let current = read_weights(&self.dir.join(&st.current))?;
         let mut finals = HashMap::new();
         for name in &st.finished {
             finals.insert(
@@ -144,4 +169,59 @@ pub fn resume_params(run: &crate::nodes::params::RunParams) -> serde_json::Value
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::params::Shapes;
+
+    fn weights(v: f32) -> Params {
+        Params {
+            shapes: Shapes(vec![(1, 2)]),
+            data: vec![v, v],
+        }
+    }
+
+    /// A learner killed after writing a checkpoint's weights but before its
+    /// state resumes from the previous checkpoint whole, never from the new
+    /// weights under the old state (which the old single `current.cdr`
+    /// gave, and `bag verify` caught).
+    #[test]
+    fn a_kill_between_weights_and_state_leaves_the_old_pair() {
+        let dir = std::env::temp_dir().join(format!("empower_ck_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let ck = Checkpoints::of_run(&dir);
+        let a = CheckpointState {
+            phase_steps: 512,
+            updates: 50,
+            ..Default::default()
+        };
+        ck.save(&a, &weights(1.0)).unwrap();
+        // What the next save writes first, and a kill stops there.
+        let b = CheckpointState {
+            updates: 100,
+            ..a.clone()
+        };
+        write_atomic(
+            &dir.join("checkpoints")
+                .join(format!("current_0_{}.cdr", b.updates)),
+            &PolicyWeights::from_params(&weights(2.0)).encode(),
+        )
+        .unwrap();
+        let (st, current, _) = ck.load().unwrap().unwrap();
+        assert_eq!((st.updates, current.data), (50, vec![1.0, 1.0]));
+        // A completed save commits both and leaves one weights file.
+        ck.save(&b, &weights(2.0)).unwrap();
+        let (st, current, _) = ck.load().unwrap().unwrap();
+        assert_eq!((st.updates, current.data), (100, vec![2.0, 2.0]));
+        let files: Vec<String> = std::fs::read_dir(dir.join("checkpoints"))
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|f| f.starts_with("current"))
+            .collect();
+        assert_eq!(files, vec!["current_0_100.cdr"]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
