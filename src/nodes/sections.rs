@@ -37,7 +37,10 @@ fn collect(m: &Mapping, path: &str, out: &mut Vec<(String, Mapping)>) -> Result<
             )
         };
         let Some(inner) = v.as_mapping() else {
-            return Err(format!("section `{pattern}`: expected a mapping"));
+            let under = if path.is_empty() { "the top" } else { path };
+            return Err(format!(
+                "`{k}` under {under}: expected a node section (`<node>: {{ros__parameters: {{…}}}}`) or a namespace of them"
+            ));
         };
         match inner.get("ros__parameters") {
             Some(p) => {
