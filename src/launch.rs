@@ -276,7 +276,8 @@ pub fn plan_text(
         if !names.insert(name.clone()) {
             return Err(node_err(format!("node name {name:?} is used twice")));
         }
-        // Merge: /**, kind, name of the params file; then this entry.
+        // Merge: the params file's sections for this node, by precedence;
+        // then this entry's own params.
         let mut all = serde_yaml_ng::Mapping::new();
         let mut own = serde_yaml_ng::Mapping::new();
         let fqn = sections::fqn(&ns, &name);
