@@ -10,7 +10,7 @@
 use super::params::{learner_params, RecordedParamsError};
 use super::{BagError, BagReader};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
-use crate::gridworld::{GridMap, Gridworld};
+use crate::gridworld::Gridworld;
 use crate::msgs::{Message, PolicyWeights};
 use crate::nodes::evaluator::{eval_env, evaluate_params};
 use crate::nodes::DONE;
@@ -90,12 +90,10 @@ pub fn reevaluate(
         run.eval_episodes = e;
     }
     let goal = t.goal.unwrap_or(run.goal);
-    let map_err = |e: &dyn std::fmt::Display| EvalError::Map {
+    let world = Gridworld::load(&run.map, run.slip).map_err(|e| EvalError::Map {
         map: run.map.clone(),
         message: e.to_string(),
-    };
-    let map = GridMap::load(&run.map).map_err(|e| map_err(&e))?;
-    let world = Gridworld::new(map, run.slip).map_err(|e| map_err(&e))?;
+    })?;
     let g = world
         .state_of(goal[0], goal[1])
         .ok_or_else(|| EvalError::Goal(goal[0], goal[1], run.map.clone()))?;

@@ -21,7 +21,7 @@
 //! the batches, holding only those whose update has not come yet.
 
 use super::{BagError, BagReader};
-use crate::gridworld::{GridMap, Gridworld};
+use crate::gridworld::Gridworld;
 use crate::msgs::{Message, PolicyWeights, TrainStats, TransitionBatch, WeightsView};
 use crate::nn::Params;
 use crate::nodes::convert::rollout_from_batches;
@@ -185,11 +185,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
     if run.algorithm.is_dqn() {
         return Err(VerifyError::OffPolicy(run.algorithm));
     }
-    let map = GridMap::load(&run.map).map_err(|e| VerifyError::Map {
-        map: run.map.clone(),
-        message: e.to_string(),
-    })?;
-    let world = Gridworld::new(map, run.slip).map_err(|e| VerifyError::Map {
+    let world = Gridworld::load(&run.map, run.slip).map_err(|e| VerifyError::Map {
         map: run.map.clone(),
         message: e.to_string(),
     })?;

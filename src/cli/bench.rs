@@ -48,7 +48,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
             "empowerment" => bench_empowerment(&a)?,
             "learn" => rayon::scope(|_| bench_learn(&a))?,
             // Only the CNN part of `learn`, on --map.
-            "rgb" => bench_rgb(&Gridworld::new(GridMap::load(&a.map)?, 0.0)?)?,
+            "rgb" => bench_rgb(&Gridworld::load(&a.map, 0.0)?)?,
             "transport" => super::bench_middleware::bench_transport()?,
             "pipeline" => super::bench_middleware::bench_pipeline(a.steps)?,
             other => bail!(
@@ -63,7 +63,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
 /// 16 envs, MLP 2×256, pre-training on E_λ) over about `steps` env steps,
 /// inside the thread pool as `bench learn` runs it: env steps per second.
 pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<f64> {
-    let world = Gridworld::new(GridMap::load(map)?, 0.0)?;
+    let world = Gridworld::load(map, 0.0)?;
     let em = empowerment::compute(
         &world,
         &EmpowermentConfig {
@@ -395,7 +395,7 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
     bench_rgb(&world)?;
     if world.map.name != "four_rooms" {
         // The map of the reduced experiments.
-        bench_rgb(&Gridworld::new(GridMap::load("four_rooms")?, 0.0)?)?;
+        bench_rgb(&Gridworld::load("four_rooms", 0.0)?)?;
     }
     Ok(())
 }

@@ -6,7 +6,7 @@ use super::results::EvalRow;
 use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
 use crate::gridworld::NUM_ACTIONS;
-use crate::gridworld::{GridMap, Gridworld, WorldError};
+use crate::gridworld::{Gridworld, WorldError};
 use crate::nn::{Params, Rng, F};
 use crate::rl::agent::{Agent, Configs};
 use crate::rl::bc::clone_policy;
@@ -59,7 +59,7 @@ pub fn plan(
     cfg: &ExperimentConfig,
     shard: Shard,
 ) -> Result<(Gridworld, Vec<usize>, Vec<Job>), RunError> {
-    let world = Gridworld::new(GridMap::load(&cfg.map)?, cfg.slip)?;
+    let world = Gridworld::load(&cfg.map, cfg.slip)?;
     let n = world.num_states();
     let goals: Vec<usize> = match &cfg.goals {
         Goals::All(_) => (0..n).collect(),

@@ -106,6 +106,11 @@ pub struct Gridworld {
 }
 
 impl Gridworld {
+    /// The world of a built-in map's name or a map file, with `slip`.
+    pub fn load(map: &str, slip: f64) -> Result<Gridworld, WorldError> {
+        Gridworld::new(GridMap::load(map)?, slip)
+    }
+
     pub fn new(map: GridMap, slip: f64) -> Result<Gridworld, WorldError> {
         if !(0.0..=1.0).contains(&slip) || slip.is_nan() {
             return Err(WorldError::BadSlip(slip));

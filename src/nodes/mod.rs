@@ -18,7 +18,7 @@ pub mod runtime;
 pub mod sections;
 pub mod supervisor;
 
-use crate::gridworld::{GridMap, Gridworld};
+use crate::gridworld::Gridworld;
 use crate::transport::local::LocalTransport;
 use crate::transport::topics::Topics;
 use crate::transport::{Filter, Transport};
@@ -115,8 +115,7 @@ impl NodeCtx {
 
     pub fn world(&self) -> Result<Gridworld> {
         let run = &self.params.run;
-        let map = GridMap::load(&run.map).with_context(|| format!("map {}", run.map))?;
-        Ok(Gridworld::new(map, run.slip)?)
+        Gridworld::load(&run.map, run.slip).with_context(|| format!("map {}", run.map))
     }
 
     /// The goal state, or an error naming the cell.
