@@ -458,8 +458,8 @@ impl NodeParams {
                     continue;
                 }
             };
+            // Both forms of phases merge key by key as the arrays.
             phases_as_columns(&mut m);
-            phases_as_columns(&mut merged);
             super::sections::deep_merge(&mut merged, m);
             origin.push(file);
         }
@@ -474,7 +474,6 @@ impl NodeParams {
                     file: "--ros-args".into(),
                     message: format!("-p {k}:={v}: {e}"),
                 })?;
-            phases_as_columns(&mut merged);
             let mut at = &mut merged;
             let parts: Vec<&str> = k.split('.').collect();
             for part in &parts[..parts.len() - 1] {
@@ -607,18 +606,22 @@ impl NodeParams {
 
 /// A node's parameters as ROS 2 parameters (what `ros2 param list/get`
 /// shows): the run's and the node's settings, nested sections as dotted
-/// names (`env.num_envs`), lists as arrays, and a list of sections as one
-/// array per key (`phases.name`, `phases.steps`, `phases.init`: the
-/// parallel arrays rcl can represent). Unset values are left out.
+/// names (`env.num_envs`), lists as arrays, and the phases as the parallel
+/// arrays rcl can represent (`phases.name`, `phases.steps`,
+/// `phases.init`, as [`phases_as_columns`] writes them). Unset values are
+/// left out.
 pub fn ros_parameters(p: &NodeParams) -> Vec<crate::msgs::parameters::Parameter> {
     let mut out = Vec::new();
-    for v in [
+    for mut v in [
         serde_yaml_ng::to_value(&p.run),
         serde_yaml_ng::to_value(&p.node),
     ]
     .into_iter()
     .flatten()
     {
+        if let Some(m) = v.as_mapping_mut() {
+            phases_as_columns(m);
+        }
         flatten_into("", &v, &mut out);
     }
     out.sort_by(|a, b| a.name.cmp(&b.name));
@@ -659,29 +662,6 @@ fn flatten_into(
                 if let Some(k) = k.as_str() {
                     flatten_into(&name(k), v, out);
                 }
-            }
-        }
-        Y::Sequence(items) if items.iter().all(|i| i.is_mapping()) && !items.is_empty() => {
-            // One array per key, in order of first appearance; a section
-            // without the key gets the array type's zero.
-            let mut keys: Vec<String> = Vec::new();
-            for i in items {
-                for k in i.as_mapping().into_iter().flat_map(|m| m.keys()) {
-                    if let Some(k) = k.as_str().filter(|k| !keys.iter().any(|x| x == k)) {
-                        keys.push(k.to_string());
-                    }
-                }
-            }
-            for k in keys {
-                let column: Vec<Y> = items
-                    .iter()
-                    .map(|i| i.get(k.as_str()).cloned().unwrap_or(Y::Null))
-                    .collect();
-                flatten_into(
-                    prefix,
-                    &Y::Mapping([(Y::String(k), Y::Sequence(column))].into_iter().collect()),
-                    out,
-                );
             }
         }
         Y::Sequence(items) => {
