@@ -162,10 +162,16 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
     }
+    // Every bag file starts with the run's parameters.
     let params = params_record(Path::new(&run.run_dir));
-    let mut bag = BagWriter::create_new(&path, &all, &all_schemas())
-        .with_context(|| format!("creating bag {}", path.display()))?;
-    bag.add_metadata(PARAMS_RECORD, params.clone())?;
+    let open_bag =
+        move |path: &Path, topics: &[crate::transport::topics::Topic]| -> Result<BagWriter> {
+            let mut bag = BagWriter::create_new(path, topics, &all_schemas())
+                .with_context(|| format!("creating bag {}", path.display()))?;
+            bag.add_metadata(PARAMS_RECORD, params.clone())?;
+            Ok(bag)
+        };
+    let bag = open_bag(&path, &all)?;
     let split = Split {
         max_bytes: node.max_bag_size,
         max_ns: node.max_bag_duration.saturating_mul(1_000_000_000),
@@ -195,9 +201,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     // The next file of the bag; the folder's metadata.yaml
                     // lists the finished ones at once.
                     let next = free_path(&path);
-                    let mut new = BagWriter::create_new(&next, &topics_all, &all_schemas())
-                        .with_context(|| format!("creating bag {}", next.display()))?;
-                    new.add_metadata(PARAMS_RECORD, params.clone())?;
+                    let new = open_bag(&next, &topics_all)?;
                     std::mem::replace(&mut bag, new).finish()?;
                     if let Some(dir) = path.parent() {
                         let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);
