@@ -353,11 +353,12 @@ fn info(bags: &[PathBuf]) -> Result<()> {
         }
     }
     // The offered QoS of each topic, from the channel records (declared
-    // before the first message; only the first chunk is read).
+    // before the first message; only the first chunk is read). Every file
+    // of a bag declares every channel: its first file is enough.
     let mut qos: BTreeMap<String, String> = BTreeMap::new();
     for b in bags {
-        for f in files(b)? {
-            let mut r = BagReader::open(&f)?;
+        if let Some(f) = files(b)?.first() {
+            let mut r = BagReader::open(f)?;
             let _ = r.next_message();
             for c in r.channels() {
                 qos.entry(c.topic.clone())
@@ -414,22 +415,9 @@ fn info(bags: &[PathBuf]) -> Result<()> {
 /// Nanoseconds since the Unix epoch as `YYYY-MM-DD hh:mm:ss.nnnnnnnnn UTC`.
 fn utc(ns: u64) -> String {
     let (secs, frac) = (ns / 1_000_000_000, ns % 1_000_000_000);
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{frac:09} UTC",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
+    chrono::DateTime::from_timestamp(secs as i64, frac as u32).map_or_else(
+        || format!("{ns} ns"),
+        |t| t.format("%Y-%m-%d %H:%M:%S%.9f UTC").to_string(),
     )
 }
 
