@@ -8,7 +8,7 @@
 //! DDS thread never waits on the log (a full queue drops and counts), and
 //! repeats of one line are collapsed into a count.
 
-use log::{Level, LevelFilter, Log, Metadata, Record};
+use log::{LevelFilter, Log, Metadata, Record};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 
@@ -103,14 +103,15 @@ pub fn install(write: impl Fn(&str) + Send + 'static) {
         });
 }
 
-/// Whether `level` of `lib` would be bridged under `rust_log` (for tests).
-pub fn bridged(rust_log: &str, lib: &str, level: Level) -> bool {
-    level <= level_for(rust_log, lib)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use log::Level;
+
+    /// Whether `level` of `lib` is bridged under `rust_log`.
+    fn bridged(rust_log: &str, lib: &str, level: Level) -> bool {
+        level <= level_for(rust_log, lib)
+    }
 
     #[test]
     fn rust_log_directives_set_each_library_level() {
