@@ -29,11 +29,14 @@ pub fn learner_params(
             message: e.to_string(),
         })?;
         let origin = p.display().to_string();
-        // A launcher's per-node file has one section, the node's name.
+        // A launcher's per-node file has one section, keyed by the node's
+        // full name (`/empower/learner`): the node is its last part.
         let name = serde_yaml_ng::from_str::<serde_yaml_ng::Mapping>(&text)
             .ok()
             .and_then(|m| m.keys().find_map(|k| k.as_str().map(str::to_string)))
-            .filter(|n| n != "/**")
+            .filter(|n| !n.contains('*'))
+            .and_then(|n| n.rsplit('/').next().map(str::to_string))
+            .filter(|n| !n.is_empty())
             .unwrap_or_else(|| "learner".into());
         return Ok(NodeParams::parse(&text, &origin, "learner", &name)?);
     }
