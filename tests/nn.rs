@@ -376,3 +376,148 @@ fn cnn_gradients_and_nature_shapes() {
     }
     assert!(worst < 2e-2, "worst relative error {worst}");
 }
+
+/// The one-hot net (lazy rows, sparse kernels, gradients summed
+/// by state) against the batch Mlp, whose backward is checked against
+/// finite differences: same outputs and same parameter gradients, for
+/// ReLU and tanh, with 0, 1 and 3 hidden layers (widths that exercise the
+/// kernels' 64-, 8- and 1-column paths), on a batch with repeated states.
+#[test]
+fn onehot_net_matches_the_batch_mlp() {
+    use empower::nn::categorical::log_softmax;
+    use empower::nn::{Activation, Input, Mat, MlpCache, OneHotNet, Rng};
+    let n_states = 37;
+    let all: Vec<usize> = (0..n_states).collect();
+    let states: Vec<usize> = (0..90).map(|i| (i * 17 + i / 7) % n_states).collect();
+    for act in [Activation::Relu, Activation::Tanh] {
+        for hidden in [vec![], vec![72], vec![130, 64, 9]] {
+            for outputs in [5usize, 1] {
+                let new = if outputs == 5 {
+                    OneHotNet::policy
+                } else {
+                    OneHotNet::value_net
+                };
+                let mut net = new(n_states, &hidden, outputs, act, 0.5, &mut Rng::new(3));
+                // Non-zero biases so that every term is exercised.
+                let mut mlp = net.to_mlp();
+                for l in &mut mlp.layers {
+                    l.b.iter_mut()
+                        .enumerate()
+                        .for_each(|(j, b)| *b = 0.1 * ((j % 5) as f32 - 2.0));
+                }
+                net.load_mlp(&mlp).unwrap();
+                let mut cache = MlpCache::default();
+                let want = mlp.forward(Input::OneHot(&states), &mut cache).clone();
+                let tol = |a: f32, b: f32| (a - b).abs() <= 1e-4 * (1.0 + b.abs());
+                let got = if outputs == 5 {
+                    let mut lp = Mat::zeros(0, 0);
+                    log_softmax(&want, &mut lp);
+                    let g = net.log_probs_of(&states);
+                    assert!(
+                        g.iter().zip(lp.iter()).all(|(&a, &b)| tol(a, b)),
+                        "{act:?} {hidden:?}"
+                    );
+                    for (i, p) in net.probs::<5>(&states).iter().enumerate() {
+                        for (j, &p) in p.iter().enumerate() {
+                            assert!(tol(p, lp[(i, j)].exp()), "{act:?} {hidden:?} probs");
+                        }
+                    }
+                    net.outputs_of(&all)
+                } else {
+                    let v = net.values(&states);
+                    assert!(v.iter().zip(want.iter()).all(|(&a, &b)| tol(a, b)));
+                    net.outputs_of(&all)
+                };
+                for (i, &s) in states.iter().enumerate() {
+                    for j in 0..outputs {
+                        assert!(tol(got[(s, j)], want[(i, j)]), "{act:?} {hidden:?} output");
+                    }
+                }
+                // A second, smaller batch: the backward's reused buffers
+                // must not leak the first one's values.
+                for batch in [&states[..], &states[7..30]] {
+                    let dout = Mat::from_fn(batch.len(), outputs, |i, j| {
+                        ((i * 31 + j * 7) % 11) as f32 / 11.0 - 0.5
+                    });
+                    mlp.zero_grad();
+                    mlp.forward(Input::OneHot(batch), &mut cache);
+                    mlp.backward(Input::OneHot(batch), &mut cache, &dout);
+                    net.backward(batch, &dout);
+                    let got = net.to_mlp();
+                    for (l, (a, b)) in got.layers.iter().zip(&mlp.layers).enumerate() {
+                        let scale = b.gw.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
+                        for (x, y) in
+                            a.gw.iter()
+                                .zip(b.gw.iter())
+                                .chain(a.gb.iter().zip(b.gb.iter()))
+                        {
+                            assert!(
+                                (x - y).abs() <= 1e-4 * scale,
+                                "{act:?} {hidden:?} batch {} layer {l}: {x} vs {y}",
+                                batch.len()
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// OneHotNet's direct wire export/import (blocked transposes of its stored
+/// layout) agree bit for bit with the plain Mlp's, and a shape mismatch is
+/// refused without touching the weights.
+#[test]
+fn onehot_net_wire_format_is_the_mlps() {
+    use empower::nn::{Activation, OneHotNet, Rng};
+    // Sizes that are not multiples of the transpose block.
+    let mut a = OneHotNet::policy(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(4));
+    let p = a.export();
+    let q = a.to_mlp().export();
+    assert_eq!(p.shapes, q.shapes);
+    assert!(p
+        .data
+        .iter()
+        .zip(&q.data)
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    let mut b = OneHotNet::policy(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(5));
+    assert_ne!(b.export().data, p.data);
+    b.import(&p).unwrap();
+    assert_eq!(b.export().data, p.data);
+    assert_eq!(b.probs::<5>(&[0, 36]), a.probs::<5>(&[0, 36]));
+    let mut c = OneHotNet::policy(37, &[20, 32], 5, Activation::Relu, 0.5, &mut Rng::new(6));
+    let before = c.export();
+    let err = c.import(&p).unwrap_err().to_string();
+    assert!(err.contains("32") && err.contains("33"), "{err}");
+    assert_eq!(c.export().data, before.data);
+}
+
+/// Changing weights through any door marks the row cache stale: after
+/// `update_weights`, `step` and `import`, every output equals a fresh
+/// evaluation of the same weights by the batch MLP (a stale row would keep
+/// the old value).
+#[test]
+fn onehot_net_cache_follows_every_weight_change() {
+    use empower::nn::{Activation, Adam, Input, Mat, MlpCache, OneHotNet, Rng};
+    let states: Vec<usize> = (0..20).collect();
+    let mut net = OneHotNet::policy(20, &[16], 5, Activation::Tanh, 1.0, &mut Rng::new(8));
+    let check = |net: &mut OneHotNet, what: &str| {
+        let got = net.outputs_of(&states);
+        let mlp = net.to_mlp();
+        let want = mlp
+            .forward(Input::OneHot(&states), &mut MlpCache::default())
+            .clone();
+        let d = got.iter().zip(want.iter()).map(|(a, b)| (a - b).abs());
+        assert!(d.fold(0f32, f32::max) < 1e-5, "{what}: a stale row");
+    };
+    check(&mut net, "fresh");
+    net.update_weights(|p| p.into_iter().for_each(|(w, _)| w.add_scalar_mut(0.25)));
+    check(&mut net, "update_weights");
+    let dout = Mat::from_fn(20, 5, |i, j| (i + j) as f32 / 10.0);
+    net.backward(&states, &dout);
+    net.step(&mut Adam::new(0.1), None);
+    check(&mut net, "step");
+    let other = OneHotNet::policy(20, &[16], 5, Activation::Tanh, 1.0, &mut Rng::new(9));
+    net.import(&other.export()).unwrap();
+    check(&mut net, "import");
+}

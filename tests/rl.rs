@@ -184,9 +184,9 @@ fn weights_transfer_between_agents() {
 #[test]
 fn behaviour_cloning_reproduces_pi_star() {
     use empower::empowerment::{compute, EmpowermentConfig};
+    use empower::nn::OneHotNet;
     use empower::nn::{Activation, Rng};
     use empower::rl::bc::{clone_policy, mean_kl, BcConfig};
-    use empower::rl::state_net::StateNet;
     let world = Gridworld::new(GridMap::load("small").unwrap(), 0.2).unwrap();
     let em = compute(
         &world,
@@ -200,7 +200,7 @@ fn behaviour_cloning_reproduces_pi_star() {
     )
     .unwrap();
     let target: Vec<[f64; 5]> = em.states.iter().map(|s| s.policy).collect();
-    let mut net = StateNet::new(
+    let mut net = OneHotNet::policy(
         world.num_states(),
         &[32, 32],
         5,
@@ -381,115 +381,4 @@ fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
         3,
     );
     assert!(other.import_policy(&w).is_err());
-}
-
-/// The state-by-state network (lazy rows, sparse kernels, gradients summed
-/// by state) against the batch Mlp, whose backward is checked against
-/// finite differences: same outputs and same parameter gradients, for
-/// ReLU and tanh, with 0, 1 and 3 hidden layers (widths that exercise the
-/// kernels' 64-, 8- and 1-column paths), on a batch with repeated states.
-#[test]
-fn state_net_matches_the_batch_mlp() {
-    use empower::nn::categorical::log_softmax;
-    use empower::nn::{Activation, Input, Mat, MlpCache, Rng};
-    use empower::rl::state_net::StateNet;
-    let n_states = 37;
-    let states: Vec<usize> = (0..90).map(|i| (i * 17 + i / 7) % n_states).collect();
-    for act in [Activation::Relu, Activation::Tanh] {
-        for hidden in [vec![], vec![72], vec![130, 64, 9]] {
-            for outputs in [5usize, 1] {
-                let mut net = StateNet::new(n_states, &hidden, outputs, act, 0.5, &mut Rng::new(3));
-                // Non-zero biases so that every term is exercised.
-                let mut mlp = net.to_mlp();
-                for l in &mut mlp.layers {
-                    l.b.iter_mut()
-                        .enumerate()
-                        .for_each(|(j, b)| *b = 0.1 * ((j % 5) as f32 - 2.0));
-                }
-                net.load_mlp(&mlp).unwrap();
-                let mut cache = MlpCache::default();
-                let want = mlp.forward(Input::OneHot(&states), &mut cache).clone();
-                let tol = |a: f32, b: f32| (a - b).abs() <= 1e-4 * (1.0 + b.abs());
-                let got = if outputs == 5 {
-                    let mut lp = Mat::zeros(0, 0);
-                    log_softmax(&want, &mut lp);
-                    let g = net.log_probs_of(&states);
-                    assert!(
-                        g.iter().zip(lp.iter()).all(|(&a, &b)| tol(a, b)),
-                        "{act:?} {hidden:?}"
-                    );
-                    for (i, p) in net.probs(&states).iter().enumerate() {
-                        for (j, &p) in p.iter().enumerate() {
-                            assert!(tol(p, lp[(i, j)].exp()), "{act:?} {hidden:?} probs");
-                        }
-                    }
-                    net.outputs().clone()
-                } else {
-                    let v = net.values(&states);
-                    assert!(v.iter().zip(want.iter()).all(|(&a, &b)| tol(a, b)));
-                    net.outputs().clone()
-                };
-                for (i, &s) in states.iter().enumerate() {
-                    for j in 0..outputs {
-                        assert!(tol(got[(s, j)], want[(i, j)]), "{act:?} {hidden:?} output");
-                    }
-                }
-                // A second, smaller batch: the backward's reused buffers
-                // must not leak the first one's values.
-                for batch in [&states[..], &states[7..30]] {
-                    let dout = Mat::from_fn(batch.len(), outputs, |i, j| {
-                        ((i * 31 + j * 7) % 11) as f32 / 11.0 - 0.5
-                    });
-                    mlp.zero_grad();
-                    mlp.forward(Input::OneHot(batch), &mut cache);
-                    mlp.backward(Input::OneHot(batch), &mut cache, &dout);
-                    net.backward(batch, &dout);
-                    let got = net.to_mlp();
-                    for (l, (a, b)) in got.layers.iter().zip(&mlp.layers).enumerate() {
-                        let scale = b.gw.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
-                        for (x, y) in
-                            a.gw.iter()
-                                .zip(b.gw.iter())
-                                .chain(a.gb.iter().zip(b.gb.iter()))
-                        {
-                            assert!(
-                                (x - y).abs() <= 1e-4 * scale,
-                                "{act:?} {hidden:?} batch {} layer {l}: {x} vs {y}",
-                                batch.len()
-                            );
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// StateNet's direct wire export/import (blocked transposes of its stored
-/// layout) agree bit for bit with the plain Mlp's, and a shape mismatch is
-/// refused without touching the weights.
-#[test]
-fn state_net_wire_format_is_the_mlps() {
-    use empower::nn::{Activation, Rng};
-    use empower::rl::state_net::StateNet;
-    // Sizes that are not multiples of the transpose block.
-    let mut a = StateNet::new(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(4));
-    let p = a.export();
-    let q = a.to_mlp().export();
-    assert_eq!(p.shapes, q.shapes);
-    assert!(p
-        .data
-        .iter()
-        .zip(&q.data)
-        .all(|(x, y)| x.to_bits() == y.to_bits()));
-    let mut b = StateNet::new(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(5));
-    assert_ne!(b.export().data, p.data);
-    b.import(&p).unwrap();
-    assert_eq!(b.export().data, p.data);
-    assert_eq!(b.probs(&[0, 36]), a.probs(&[0, 36]));
-    let mut c = StateNet::new(37, &[20, 32], 5, Activation::Relu, 0.5, &mut Rng::new(6));
-    let before = c.export();
-    let err = c.import(&p).unwrap_err().to_string();
-    assert!(err.contains("32") && err.contains("33"), "{err}");
-    assert_eq!(c.export().data, before.data);
 }

@@ -11,7 +11,6 @@ use empower::rl::env::{EnvConfig, StepOut, VecEnv};
 use empower::rl::ppo::{Ppo, PpoConfig};
 use empower::rl::reinforce::{Reinforce, ReinforceConfig};
 use empower::rl::train::OnPolicy;
-use empower::rl::Timings;
 use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
@@ -269,7 +268,7 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
     )?;
     let reward = normalised(&em.discounted_values().expect("discounted computed"));
     println!(
-        "== bench learn: map '{}' ({n} cells, one-hot), 16 envs, MLP 2x256, 32 steps/env per update (512 transitions), pre-training on E_λ; {} threads (the time split sums the threads of parallel phases)",
+        "== bench learn: map '{}' ({n} cells, one-hot), 16 envs, MLP 2x256, 32 steps/env per update (512 transitions), pre-training on E_λ; {} threads (the nets' time sums the threads of nets that run side by side)",
         world.map.name,
         rayon::current_num_threads()
     );
@@ -299,32 +298,31 @@ fn bench_learn(a: &BenchArgs) -> Result<()> {
             let ro = agent.collect(&mut env);
             agent.update(&ro);
         }
-        let before: Timings = agent.timings();
+        let before = agent.times();
+        let (mut collecting, mut updating) = (Duration::ZERO, Duration::ZERO);
         let t = Instant::now();
         let mut steps = 0usize;
         for _ in 0..updates {
+            let c = Instant::now();
             let ro = agent.collect(&mut env);
+            let u = Instant::now();
             agent.update(&ro);
+            updating += u.elapsed();
+            collecting += u - c;
             steps += ro.len();
         }
         let secs = t.elapsed().as_secs_f64();
-        let after = agent.timings();
-        let per = |x: Duration, y: Duration| (x - y).as_secs_f64() * 1e3 / updates as f64;
+        let after = agent.times();
+        let ms = |x: Duration| x.as_secs_f64() * 1e3 / updates as f64;
         println!(
-            "{name:<22} {:>9.0} env-steps/s  ({updates} updates, {steps} steps, {:.2} ms/update: rollout {:.2}, forward {:.2}, backward {:.2}, optimiser {:.2}, other {:.2})",
+            "{name:<22} {:>9.0} env-steps/s  ({updates} updates, {steps} steps, {:.2} ms/update: collect {:.2}, update {:.2}; in the nets: forward {:.2}, backward {:.2}, optimiser {:.2})",
             steps as f64 / secs,
             secs * 1e3 / updates as f64,
-            per(after.rollout, before.rollout),
-            per(after.forward, before.forward),
-            per(after.backward, before.backward),
-            per(after.optimiser, before.optimiser),
-            // Phases that run on both cores at once count both cores' time.
-            (secs * 1e3 / updates as f64
-                - per(after.rollout, before.rollout)
-                - per(after.forward, before.forward)
-                - per(after.backward, before.backward)
-                - per(after.optimiser, before.optimiser))
-                .max(0.0),
+            ms(collecting),
+            ms(updating),
+            ms(after.forward - before.forward),
+            ms(after.backward - before.backward),
+            ms(after.optimiser - before.optimiser),
         );
     };
     if wanted("reinforce") {

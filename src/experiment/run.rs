@@ -390,7 +390,7 @@ pub fn run_experiment(
                 }
                 Pretrain::Achieving => {
                     let target = &maps[&v.empowerment].1;
-                    let mut net = crate::rl::state_net::StateNet::new(
+                    let mut net = crate::nn::OneHotNet::policy(
                         n,
                         &hidden(cfg),
                         NUM_ACTIONS,

@@ -8,7 +8,9 @@ pub mod categorical;
 pub mod cnn;
 pub mod conv;
 pub mod linear;
+pub mod loss;
 pub mod mlp;
+pub mod onehot;
 pub mod params;
 pub mod rng;
 pub mod rows;
@@ -17,6 +19,7 @@ pub mod xxh64;
 pub use adam::Adam;
 pub use linear::Linear;
 pub use mlp::{Activation, Input, Mlp, MlpCache};
+pub use onehot::{NetTimes, OneHotNet};
 pub use params::{ParamError, Params, Shapes};
 pub use rng::Rng;
 

@@ -3,12 +3,12 @@
 
 use super::env::VecEnv;
 use super::rollout::{sample_rollout, Rollout};
-use super::state_net::StateNet;
-use super::{Metrics, Timings};
+use super::Metrics;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{Activation, Adam, ParamError, Params, Rng, F};
+use crate::nn::categorical::pg_entropy_grad;
+use crate::nn::loss::half_mse;
+use crate::nn::{Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
-use std::time::Duration;
 
 /// Actor-critic settings; defaults are the paper's (SPEC §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,19 +50,17 @@ impl Default for ActorCriticConfig {
 #[derive(Debug, Clone)]
 pub struct ActorCritic {
     pub cfg: ActorCriticConfig,
-    pub actor: StateNet,
-    pub critic: StateNet,
+    pub actor: OneHotNet,
+    pub critic: OneHotNet,
     aopt: Adam,
     copt: Adam,
     rng: Rng,
-    rollout_time: Duration,
-    optimiser_time: Duration,
 }
 
 impl ActorCritic {
     pub fn new(cfg: ActorCriticConfig, n_states: usize, seed: u64) -> ActorCritic {
         let mut rng = Rng::new(seed);
-        let actor = StateNet::new(
+        let actor = OneHotNet::policy(
             n_states,
             &cfg.hidden,
             NUM_ACTIONS,
@@ -70,7 +68,7 @@ impl ActorCritic {
             0.01,
             &mut rng,
         );
-        let critic = StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng);
+        let critic = OneHotNet::value_net(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng);
         ActorCritic {
             aopt: Adam::new(cfg.actor_lr),
             copt: Adam::new(cfg.critic_lr),
@@ -78,70 +76,67 @@ impl ActorCritic {
             critic,
             rng,
             cfg,
-            rollout_time: Duration::ZERO,
-            optimiser_time: Duration::ZERO,
         }
     }
 
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        let (ro, t) = sample_rollout(
+        let steps = self.cfg.steps_per_update;
+        sample_rollout(
             &mut self.actor,
             Some(&mut self.critic),
             env,
-            self.cfg.steps_per_update,
+            steps,
             &mut self.rng,
-        );
-        self.rollout_time += t;
-        ro
+        )
     }
 
     /// TD(0): δ = r + γ V(s') − V(s). Episodes end only by the time limit,
     /// which is not part of the state, so s' is bootstrapped also at the
     /// limit (partial-episode bootstrapping, Pardo et al. 2018).
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
-        let n = ro.len();
-        let v = self.critic.values(&ro.obs);
-        let v_next = self.critic.values(&ro.next_obs);
-        let targets: Vec<F> = (0..n)
-            .map(|k| ro.rewards[k] + self.cfg.gamma * v_next[k])
+        let ActorCritic {
+            cfg,
+            actor,
+            critic,
+            aopt,
+            copt,
+            ..
+        } = self;
+        let v = critic.values(&ro.obs);
+        let v_next = critic.values(&ro.next_obs);
+        let targets: Vec<F> = (0..ro.len())
+            .map(|k| ro.rewards[k] + cfg.gamma * v_next[k])
             .collect();
         let adv: Vec<F> = targets.iter().zip(&v).map(|(t, v)| t - v).collect();
-        // Critic and actor updates are independent given the advantages:
-        // one per core.
-        let clip = self.cfg.max_grad_norm;
-        let (critic, copt, actor, aopt) = (
-            &mut self.critic,
-            &mut self.copt,
-            &mut self.actor,
-            &mut self.aopt,
-        );
-        let beta = self.cfg.entropy_coef;
-        let ((value_loss, ct), ((policy_loss, entropy), at)) = rayon::join(
-            || {
-                let l = critic.value_regression(&ro.obs, &targets);
-                (l, critic.apply(copt, clip))
-            },
-            || {
-                let l = actor.policy_gradient(&ro.obs, &ro.actions, &adv, beta);
-                (l, actor.apply(aopt, clip))
-            },
-        );
-        self.optimiser_time += ct + at;
+        // Critic: L(φ) = mean_t ½(V_φ(s_t) − (r_t + γ V(s_t+1)))².
+        let critic_step = || {
+            let (loss, dv) = half_mse(&v, &targets);
+            critic.backward(&ro.obs, &dv);
+            critic.step(copt, cfg.max_grad_norm);
+            loss
+        };
+        // Actor: L(θ) = mean_t[−δ_t log π_θ(a_t|s_t)] − β mean_t H(π_θ(·|s_t)).
+        let actor_step = || {
+            let logp = actor.log_probs_of(&ro.obs);
+            let mut dlogits = Mat::zeros(0, 0);
+            let (loss, entropy) =
+                pg_entropy_grad(&logp, &ro.actions, &adv, cfg.entropy_coef, &mut dlogits);
+            actor.backward(&ro.obs, &dlogits);
+            actor.step(aopt, cfg.max_grad_norm);
+            (loss, entropy)
+        };
+        // The two are independent given the advantages: one per core.
+        let (value_loss, (policy_loss, entropy)) = rayon::join(critic_step, actor_step);
         Metrics {
             policy_loss,
             value_loss,
             entropy,
-            transitions: n,
+            transitions: ro.len(),
         }
     }
 
-    pub fn timings(&self) -> Timings {
-        Timings {
-            rollout: self.rollout_time,
-            forward: self.actor.forward_time + self.critic.forward_time,
-            backward: self.actor.backward_time + self.critic.backward_time,
-            optimiser: self.optimiser_time,
-        }
+    pub fn times(&self) -> NetTimes {
+        self.actor.times() + self.critic.times()
     }
 
     pub fn export_policy(&self) -> Params {

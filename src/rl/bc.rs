@@ -2,10 +2,9 @@
 //! "capacity-achieving" pre-training): states drawn uniformly, actions
 //! sampled from π*(·|s), cross-entropy on the sampled actions.
 
-use super::state_net::StateNet;
 use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::pg_entropy_grad;
-use crate::nn::{Adam, Mat, Rng, F};
+use crate::nn::{Adam, Mat, OneHotNet, Rng, F};
 use serde::{Deserialize, Serialize};
 
 /// Behaviour-cloning settings.
@@ -33,7 +32,7 @@ impl Default for BcConfig {
 /// Fits `net` (a 5-output policy) to `target[s]` = π*(·|s); returns the
 /// final mean KL(π* ‖ π) over states, in nats.
 pub fn clone_policy(
-    net: &mut StateNet,
+    net: &mut OneHotNet,
     target: &[[f64; NUM_ACTIONS]],
     cfg: &BcConfig,
     seed: u64,
@@ -47,19 +46,18 @@ pub fn clone_policy(
     for _ in 0..cfg.steps {
         let states: Vec<usize> = (0..cfg.batch).map(|_| rng.below(n)).collect();
         let actions: Vec<usize> = states.iter().map(|&s| rng.categorical(&probs[s])).collect();
-        let lp = net.log_probs();
-        let logp = Mat::from_fn(cfg.batch, NUM_ACTIONS, |i, j| lp[(states[i], j)]);
+        // Cross-entropy on the sampled actions: L = mean_i −log π(a_i|s_i).
+        let logp = net.log_probs_of(&states);
         pg_entropy_grad(&logp, &actions, &ones, 0.0, &mut dlogits);
         net.backward(&states, &dlogits);
-        opt.step(&mut net.params_mut());
-        net.invalidate();
+        net.update_weights(|mut params| opt.step(&mut params));
     }
     mean_kl(net, target)
 }
 
 /// Mean over states of KL(target ‖ net) in nats.
-pub fn mean_kl(net: &mut StateNet, target: &[[f64; NUM_ACTIONS]]) -> f64 {
-    let lp = net.log_probs();
+pub fn mean_kl(net: &mut OneHotNet, target: &[[f64; NUM_ACTIONS]]) -> f64 {
+    let lp = net.log_prob_table();
     let mut kl = 0.0;
     for (s, p) in target.iter().enumerate() {
         for a in 0..NUM_ACTIONS {

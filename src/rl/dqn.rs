@@ -10,9 +10,7 @@ use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
 use crate::gridworld::Gridworld;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{
-    clip_grad_norm, Activation, Adam, Input, Mat, Mlp, MlpCache, ParamError, Params, Rng, F,
-};
+use crate::nn::{clip_grad_norm, Activation, Adam, Mat, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 
 /// DQN settings; defaults are the paper's (SPEC §1.4) where it gives them.
@@ -134,8 +132,14 @@ pub trait QNet: Send {
     fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat;
     /// Zeroes gradients, then backward of d loss/d Q.
     fn backward(&mut self, s: &[usize], dq: &Mat);
-    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)>;
+    /// Clips the gradients' global norm to `max_grad_norm`, then one
+    /// optimiser step.
+    fn step(&mut self, opt: &mut Adam, max_grad_norm: F);
+    /// Weights and biases, in a fixed order.
     fn tensors(&self) -> Vec<&Mat>;
+    /// Polyak update towards `online` (the same net's tensors):
+    /// w ← τ·online + (1 − τ)·w.
+    fn blend(&mut self, online: &[&Mat], tau: F);
     /// A Q-value of the state alone (one-hot) allows a greedy table.
     fn state_only(&self) -> bool;
     fn boxed_clone(&self) -> Box<dyn QNet>;
@@ -143,29 +147,39 @@ pub trait QNet: Send {
     fn import(&mut self, p: &Params) -> Result<(), ParamError>;
 }
 
-/// Q-network MLP on one-hot states.
-#[derive(Debug, Clone)]
-pub struct MlpQ {
-    pub mlp: Mlp,
-    cache: MlpCache,
+/// Polyak blend of (value, grad) pairs towards `online`'s values.
+fn blend_into(params: Vec<(&mut Mat, &mut Mat)>, online: &[&Mat], tau: F) {
+    for ((t, _), o) in params.into_iter().zip(online) {
+        for (x, &y) in t.as_mut_slice().iter_mut().zip(o.as_slice()) {
+            *x = tau * y + (1.0 - tau) * *x;
+        }
+    }
 }
 
-impl QNet for MlpQ {
-    fn q(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat {
-        self.forward(s, g)
+/// Q-network: the one-hot MLP every learner uses.
+#[derive(Debug, Clone)]
+pub struct OneHotQ {
+    pub net: OneHotNet,
+}
+
+impl QNet for OneHotQ {
+    fn q(&mut self, s: &[usize], _: &[Option<usize>]) -> Mat {
+        self.net.outputs_of(s)
     }
     fn forward(&mut self, s: &[usize], _: &[Option<usize>]) -> Mat {
-        self.mlp.forward(Input::OneHot(s), &mut self.cache).clone()
+        self.net.outputs_of(s)
     }
     fn backward(&mut self, s: &[usize], dq: &Mat) {
-        self.mlp.zero_grad();
-        self.mlp.backward(Input::OneHot(s), &mut self.cache, dq);
+        self.net.backward(s, dq);
     }
-    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
-        self.mlp.params_mut()
+    fn step(&mut self, opt: &mut Adam, max_grad_norm: F) {
+        self.net.step(opt, Some(max_grad_norm));
     }
     fn tensors(&self) -> Vec<&Mat> {
-        self.mlp.tensors()
+        self.net.tensors()
+    }
+    fn blend(&mut self, online: &[&Mat], tau: F) {
+        self.net.update_weights(|p| blend_into(p, online, tau));
     }
     fn state_only(&self) -> bool {
         true
@@ -174,10 +188,10 @@ impl QNet for MlpQ {
         Box::new(self.clone())
     }
     fn export(&self) -> Params {
-        self.mlp.export()
+        self.net.export()
     }
     fn import(&mut self, p: &Params) -> Result<(), ParamError> {
-        self.mlp.import(p)
+        self.net.import(p)
     }
 }
 
@@ -197,11 +211,17 @@ impl QNet for CnnQ {
     fn backward(&mut self, _: &[usize], dq: &Mat) {
         self.net.backward(dq);
     }
-    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
-        self.net.net.params_mut()
+    fn step(&mut self, opt: &mut Adam, max_grad_norm: F) {
+        let mut params = self.net.net.params_mut();
+        let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
+        clip_grad_norm(&mut grads, max_grad_norm);
+        opt.step(&mut params);
     }
     fn tensors(&self) -> Vec<&Mat> {
         self.net.net.tensors()
+    }
+    fn blend(&mut self, online: &[&Mat], tau: F) {
+        blend_into(self.net.net.params_mut(), online, tau);
     }
     fn state_only(&self) -> bool {
         false
@@ -231,13 +251,15 @@ impl Dqn {
     /// DQN with the one-hot MLP.
     pub fn new(cfg: DqnConfig, n_states: usize, seed: u64) -> Dqn {
         let mut rng = Rng::new(seed);
-        let mut sizes = vec![n_states];
-        sizes.extend_from_slice(&cfg.hidden);
-        sizes.push(NUM_ACTIONS);
-        let q = MlpQ {
-            mlp: Mlp::new(&sizes, cfg.activation, 1.0, &mut rng),
-            cache: MlpCache::default(),
-        };
+        let net = OneHotNet::value_net(
+            n_states,
+            &cfg.hidden,
+            NUM_ACTIONS,
+            cfg.activation,
+            1.0,
+            &mut rng,
+        );
+        let q = OneHotQ { net };
         Dqn::with_net(cfg, Box::new(q), rng)
     }
 
@@ -326,13 +348,7 @@ impl Dqn {
             }
         }
         if crossed(self.cfg.target_interval) > 0 {
-            let tau = self.cfg.tau;
-            let online = self.q.tensors();
-            for ((t, _), o) in self.target.params_mut().into_iter().zip(online) {
-                for (x, &y) in t.as_mut_slice().iter_mut().zip(o.as_slice()) {
-                    *x = tau * y + (1.0 - tau) * *x;
-                }
-            }
+            self.target.blend(&self.q.tensors(), self.cfg.tau);
         }
     }
 
@@ -384,12 +400,7 @@ impl Dqn {
             dq[(k, a)] = (q[(k, a)] - y[k]).clamp(-1.0, 1.0) / b as F;
         }
         self.q.backward(&s, &dq);
-        {
-            let mut params = self.q.params_mut();
-            let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
-            clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
-        }
-        self.opt.step(&mut self.q.params_mut());
+        self.q.step(&mut self.opt, self.cfg.max_grad_norm);
     }
 
     /// Greedy action distributions (one-hot) for a batch.

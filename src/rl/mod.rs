@@ -15,25 +15,17 @@ pub mod ppo;
 pub mod reinforce;
 pub mod returns;
 pub mod rollout;
-pub mod state_net;
 pub mod train;
 
 pub use env::{EnvConfig, VecEnv};
 
-/// What one update reports (CleanRL-style names in logs: losses/…).
+/// What one update reports (`experiment` writes them to `train.csv` under
+/// CleanRL's names: `losses/policy_loss`, `losses/value_loss`,
+/// `losses/entropy`).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Metrics {
     pub policy_loss: f32,
     pub value_loss: f32,
     pub entropy: f32,
     pub transitions: usize,
-}
-
-/// Where the time of training went (for `empower bench learn`).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Timings {
-    pub rollout: std::time::Duration,
-    pub forward: std::time::Duration,
-    pub backward: std::time::Duration,
-    pub optimiser: std::time::Duration,
 }

@@ -8,12 +8,14 @@
 use super::pixels::{CnnConfig, PixelNet};
 use super::returns::{gae, normalize};
 use super::rollout::{collect, Rollout};
-use super::state_net::StateNet;
-use super::{Metrics, Timings};
+use super::Metrics;
 use crate::gridworld::Gridworld;
 use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
-use crate::nn::{clip_grad_norm, Activation, Adam, Mat, ParamError, Params, Rng, F};
+use crate::nn::onehot::update_weights_of;
+use crate::nn::{
+    clip_grad_norm, Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
+};
 use crate::rl::env::VecEnv;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
@@ -86,10 +88,9 @@ pub trait PpoNets: Send {
     fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>);
     /// Zeroes gradients, then backward from d loss/d logits and d loss/d values.
     fn backward(&mut self, s: &[usize], dlogits: &Mat, dvalues: &[F]);
-    /// (value, grad) pairs of every parameter, in a fixed order.
-    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)>;
-    /// The weights changed (drop cached tables).
-    fn changed(&mut self);
+    /// Clips the gradients' global norm to `max_grad_norm` and takes one
+    /// optimiser step over every parameter (in a fixed order).
+    fn step(&mut self, opt: &mut Adam, max_grad_norm: F);
     /// Per-state action table, for nets of the state alone (fast evaluation).
     fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>>;
     /// The policy's weights (what actors need).
@@ -99,20 +100,22 @@ pub trait PpoNets: Send {
     /// Loads `export_all` weights (the critic only if `with_critic`) or
     /// `export_policy` weights.
     fn import(&mut self, p: &Params, with_critic: bool) -> Result<(), ParamError>;
-    fn forward_time(&self) -> Duration;
+    fn times(&self) -> NetTimes;
 }
 
 /// Actor and critic MLPs on one-hot states.
 #[derive(Debug, Clone)]
 pub struct MlpNets {
-    pub actor: StateNet,
-    pub critic: StateNet,
+    pub actor: OneHotNet,
+    pub critic: OneHotNet,
+    /// Time of the joint steps (the nets count their own passes).
+    optimiser: Duration,
 }
 
 impl MlpNets {
     pub fn new(cfg: &PpoConfig, n_states: usize, rng: &mut Rng) -> MlpNets {
         MlpNets {
-            actor: StateNet::new(
+            actor: OneHotNet::policy(
                 n_states,
                 &cfg.hidden,
                 NUM_ACTIONS,
@@ -120,7 +123,8 @@ impl MlpNets {
                 0.01,
                 rng,
             ),
-            critic: StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, rng),
+            critic: OneHotNet::value_net(n_states, &cfg.hidden, 1, cfg.activation, 1.0, rng),
+            optimiser: Duration::ZERO,
         }
     }
 }
@@ -137,14 +141,12 @@ impl PpoNets for MlpNets {
         self.critic
             .backward(s, &Mat::from_column_slice(dvalues.len(), 1, dvalues));
     }
-    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
-        let mut v = self.actor.params_mut();
-        v.extend(self.critic.params_mut());
-        v
-    }
-    fn changed(&mut self) {
-        self.actor.invalidate();
-        self.critic.invalidate();
+    fn step(&mut self, opt: &mut Adam, max_grad_norm: F) {
+        let t = Instant::now();
+        update_weights_of(&mut [&mut self.actor, &mut self.critic], |mut params| {
+            clip_and_step(&mut params, opt, max_grad_norm)
+        });
+        self.optimiser += t.elapsed();
     }
     fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
         Some(self.actor.prob_table())
@@ -157,7 +159,7 @@ impl PpoNets for MlpNets {
     }
     fn import(&mut self, p: &Params, with_critic: bool) -> Result<(), ParamError> {
         let n = self.actor.num_tensors();
-        let r = match p.split_at(n) {
+        match p.split_at(n) {
             Some((a, c)) if !c.shapes.0.is_empty() => {
                 self.actor.import(&a)?;
                 if with_critic {
@@ -166,12 +168,14 @@ impl PpoNets for MlpNets {
                 Ok(())
             }
             _ => self.actor.import(p),
-        };
-        self.changed();
-        r
+        }
     }
-    fn forward_time(&self) -> Duration {
-        self.actor.forward_time + self.critic.forward_time
+    fn times(&self) -> NetTimes {
+        let step = NetTimes {
+            optimiser: self.optimiser,
+            ..NetTimes::default()
+        };
+        self.actor.times() + self.critic.times() + step
     }
 }
 
@@ -184,7 +188,7 @@ pub struct CnnNets {
     /// Fresh value-head weights and bias, restored when fine-tuning loads
     /// the policy only.
     fresh_value: (Vec<F>, F),
-    forward_time: Duration,
+    times: NetTimes,
 }
 
 impl CnnNets {
@@ -202,7 +206,7 @@ impl CnnNets {
         CnnNets {
             net,
             fresh_value,
-            forward_time: Duration::ZERO,
+            times: NetTimes::default(),
         }
     }
 }
@@ -214,17 +218,22 @@ impl PpoNets for CnnNets {
         let mut logp = Mat::zeros(0, 0);
         log_softmax(&out.columns(0, NUM_ACTIONS).into_owned(), &mut logp);
         let v = out.column(NUM_ACTIONS).iter().copied().collect();
-        self.forward_time += t.elapsed();
+        self.times.forward += t.elapsed();
         (logp, v)
     }
+    /// Counted under `backward` (it keeps what the backward pass reads).
     fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>) {
+        let t = Instant::now();
         let out = self.net.forward(s, g);
-        (
+        let r = (
             out.columns(0, NUM_ACTIONS).into_owned(),
             out.column(NUM_ACTIONS).iter().copied().collect(),
-        )
+        );
+        self.times.backward += t.elapsed();
+        r
     }
     fn backward(&mut self, _: &[usize], dlogits: &Mat, dvalues: &[F]) {
+        let t = Instant::now();
         let dout = Mat::from_fn(dlogits.nrows(), 6, |i, j| {
             if j < NUM_ACTIONS {
                 dlogits[(i, j)]
@@ -233,11 +242,13 @@ impl PpoNets for CnnNets {
             }
         });
         self.net.backward(&dout);
+        self.times.backward += t.elapsed();
     }
-    fn params_mut(&mut self) -> Vec<(&mut Mat, &mut Mat)> {
-        self.net.net.params_mut()
+    fn step(&mut self, opt: &mut Adam, max_grad_norm: F) {
+        let t = Instant::now();
+        clip_and_step(&mut self.net.net.params_mut(), opt, max_grad_norm);
+        self.times.optimiser += t.elapsed();
     }
-    fn changed(&mut self) {}
     fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
         None
     }
@@ -264,8 +275,8 @@ impl PpoNets for CnnNets {
         }
         Ok(())
     }
-    fn forward_time(&self) -> Duration {
-        self.forward_time
+    fn times(&self) -> NetTimes {
+        self.times
     }
 }
 
@@ -274,9 +285,6 @@ pub struct Ppo {
     pub nets: Box<dyn PpoNets>,
     opt: Adam,
     rng: Rng,
-    rollout_time: Duration,
-    optimiser_time: Duration,
-    minibatch_time: Duration,
 }
 
 impl Ppo {
@@ -300,22 +308,14 @@ impl Ppo {
             nets,
             rng,
             cfg,
-            rollout_time: Duration::ZERO,
-            optimiser_time: Duration::ZERO,
-            minibatch_time: Duration::ZERO,
         }
     }
 
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        let t = Instant::now();
-        let before = self.nets.forward_time();
         let nets = &mut self.nets;
-        let ro = collect(env, self.cfg.steps_per_update, &mut self.rng, |s, g| {
+        collect(env, self.cfg.steps_per_update, &mut self.rng, |s, g| {
             probs_of(&nets.infer(s, g).0)
-        });
-        let net_time = self.nets.forward_time().saturating_sub(before);
-        self.rollout_time += t.elapsed().saturating_sub(net_time);
-        ro
+        })
     }
 
     /// Action probabilities of a batch.
@@ -348,7 +348,6 @@ impl Ppo {
         let mut order: Vec<usize> = (0..n).collect();
         let (mut logp, mut dlogits) = (Mat::zeros(0, 0), Mat::zeros(0, 0));
         let (mut pl, mut vl, mut ent, mut count) = (0.0, 0.0, 0.0, 0);
-        let t0 = Instant::now();
         for _ in 0..self.cfg.epochs {
             for i in (1..n).rev() {
                 order.swap(i, self.rng.below(i + 1));
@@ -394,20 +393,10 @@ impl Ppo {
                     .sum::<F>()
                     / m;
                 self.nets.backward(&states, &dlogits, &dv);
-                let t = Instant::now();
-                {
-                    let mut params = self.nets.params_mut();
-                    let mut grads: Vec<&mut Mat> =
-                        params.iter_mut().map(|(_, g)| &mut **g).collect();
-                    clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
-                }
-                self.opt.step(&mut self.nets.params_mut());
-                self.nets.changed();
-                self.optimiser_time += t.elapsed();
+                self.nets.step(&mut self.opt, self.cfg.max_grad_norm);
                 count += 1;
             }
         }
-        self.minibatch_time += t0.elapsed();
         let c = count.max(1) as F;
         Metrics {
             policy_loss: pl / c,
@@ -417,14 +406,8 @@ impl Ppo {
         }
     }
 
-    /// Minibatch forward+backward time is reported under `backward`.
-    pub fn timings(&self) -> Timings {
-        Timings {
-            rollout: self.rollout_time,
-            forward: self.nets.forward_time(),
-            backward: self.minibatch_time.saturating_sub(self.optimiser_time),
-            optimiser: self.optimiser_time,
-        }
+    pub fn times(&self) -> NetTimes {
+        self.nets.times()
     }
 
     pub fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>> {
@@ -443,6 +426,13 @@ impl Ppo {
     pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         self.nets.import(p, self.cfg.load_critic)
     }
+}
+
+/// Global-norm clipping of the gradients, then one Adam step.
+fn clip_and_step(params: &mut [(&mut Mat, &mut Mat)], opt: &mut Adam, max_grad_norm: F) {
+    let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
+    clip_grad_norm(&mut grads, max_grad_norm);
+    opt.step(params);
 }
 
 fn probs_of(logp: &Mat) -> Vec<[F; NUM_ACTIONS]> {

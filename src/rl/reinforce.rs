@@ -5,12 +5,12 @@
 use super::env::VecEnv;
 use super::returns::{discounted_returns, normalize};
 use super::rollout::{sample_rollout, Rollout};
-use super::state_net::StateNet;
-use super::{Metrics, Timings};
+use super::Metrics;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{Activation, Adam, ParamError, Params, Rng, F};
+use crate::nn::categorical::pg_entropy_grad;
+use crate::nn::loss::half_mse;
+use crate::nn::{Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
-use std::time::Duration;
 
 /// REINFORCE settings; defaults are the paper's (SPEC §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -62,19 +62,17 @@ impl Default for ReinforceConfig {
 #[derive(Debug, Clone)]
 pub struct Reinforce {
     pub cfg: ReinforceConfig,
-    pub policy: StateNet,
-    pub baseline: Option<StateNet>,
+    pub policy: OneHotNet,
+    pub baseline: Option<OneHotNet>,
     opt: Adam,
     vopt: Adam,
     rng: Rng,
-    rollout_time: Duration,
-    optimiser_time: Duration,
 }
 
 impl Reinforce {
     pub fn new(cfg: ReinforceConfig, n_states: usize, seed: u64) -> Reinforce {
         let mut rng = Rng::new(seed);
-        let policy = StateNet::new(
+        let policy = OneHotNet::policy(
             n_states,
             &cfg.hidden,
             NUM_ACTIONS,
@@ -84,7 +82,7 @@ impl Reinforce {
         );
         let baseline = cfg
             .baseline
-            .then(|| StateNet::new(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng));
+            .then(|| OneHotNet::value_net(n_states, &cfg.hidden, 1, cfg.activation, 1.0, &mut rng));
         Reinforce {
             opt: Adam::new(cfg.lr),
             vopt: Adam::new(cfg.baseline_lr),
@@ -92,84 +90,81 @@ impl Reinforce {
             baseline,
             rng,
             cfg,
-            rollout_time: Duration::ZERO,
-            optimiser_time: Duration::ZERO,
         }
     }
 
     /// Collects one update's worth of experience with the current policy.
     pub fn collect(&mut self, env: &mut VecEnv) -> Rollout {
-        let (ro, t) = sample_rollout(
+        let steps = self.cfg.steps_per_update;
+        sample_rollout(
             &mut self.policy,
             self.baseline.as_mut(),
             env,
-            self.cfg.steps_per_update,
+            steps,
             &mut self.rng,
-        );
-        self.rollout_time += t;
-        ro
+        )
     }
 
     /// Loss and update from a rollout of the current policy.
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
-        let n = ro.len();
-        // Monte-Carlo returns; episodes cut by the rollout end bootstrap from
-        // the baseline (or 0 without one).
-        let last: Vec<F> = match &mut self.baseline {
+        let Reinforce {
+            cfg,
+            policy,
+            baseline,
+            opt,
+            vopt,
+            ..
+        } = self;
+        // Monte-Carlo returns G_t; episodes cut by the rollout end bootstrap
+        // from the baseline (or 0 without one).
+        let last: Vec<F> = match baseline {
             Some(b) => b.values(&ro.last_obs),
             None => vec![0.0; ro.n_envs],
         };
-        let returns = discounted_returns(&ro.rewards, &ro.dones, &last, self.cfg.gamma, ro.n_envs);
+        let returns = discounted_returns(&ro.rewards, &ro.dones, &last, cfg.gamma, ro.n_envs);
+        // Advantages A_t = G_t − b(s_t).
         let mut adv = returns.clone();
-        if let Some(b) = &mut self.baseline {
+        if let Some(b) = baseline.as_mut() {
             for (a, v) in adv.iter_mut().zip(b.values(&ro.obs)) {
                 *a -= v;
             }
         }
-        if self.cfg.normalize_advantages {
+        if cfg.normalize_advantages {
             normalize(&mut adv);
         }
-        // Baseline and policy updates are independent given the
-        // advantages: one per core.
-        let clip = self.cfg.max_grad_norm;
-        let beta = self.cfg.entropy_coef;
-        let (policy, opt, vopt) = (&mut self.policy, &mut self.opt, &mut self.vopt);
+        // Policy: L(θ) = mean_t[−A_t log π_θ(a_t|s_t)] − β mean_t H(π_θ(·|s_t)).
         let mut policy_step = || {
-            let l = policy.policy_gradient(&ro.obs, &ro.actions, &adv, beta);
-            (l, policy.apply(opt, clip))
+            let logp = policy.log_probs_of(&ro.obs);
+            let mut dlogits = Mat::zeros(0, 0);
+            let (loss, entropy) =
+                pg_entropy_grad(&logp, &ro.actions, &adv, cfg.entropy_coef, &mut dlogits);
+            policy.backward(&ro.obs, &dlogits);
+            policy.step(opt, cfg.max_grad_norm);
+            (loss, entropy)
         };
-        let (value, ((policy_loss, entropy), pt)) = match self.baseline.as_mut() {
-            None => (None, policy_step()),
-            Some(b) => rayon::join(
-                || {
-                    let l = b.value_regression(&ro.obs, &returns);
-                    Some((l, b.apply(vopt, clip)))
-                },
-                policy_step,
-            ),
+        // Baseline: L(φ) = mean_t ½(b_φ(s_t) − G_t)².
+        let mut baseline_step = |b: &mut OneHotNet| {
+            let (loss, dv) = half_mse(&b.values(&ro.obs), &returns);
+            b.backward(&ro.obs, &dv);
+            b.step(vopt, cfg.max_grad_norm);
+            loss
         };
-        let (value_loss, vt) = value.unwrap_or((0.0, Duration::ZERO));
-        self.optimiser_time += pt + vt;
+        // The two are independent given the advantages: one per core.
+        let (value_loss, (policy_loss, entropy)) = match baseline {
+            None => (0.0, policy_step()),
+            Some(b) => rayon::join(|| baseline_step(b), policy_step),
+        };
         Metrics {
             policy_loss,
             value_loss,
             entropy,
-            transitions: n,
+            transitions: ro.len(),
         }
     }
 
-    pub fn timings(&self) -> Timings {
-        let (mut f, mut b) = (self.policy.forward_time, self.policy.backward_time);
-        if let Some(v) = &self.baseline {
-            f += v.forward_time;
-            b += v.backward_time;
-        }
-        Timings {
-            rollout: self.rollout_time,
-            forward: f,
-            backward: b,
-            optimiser: self.optimiser_time,
-        }
+    pub fn times(&self) -> NetTimes {
+        let b = self.baseline.as_ref().map(OneHotNet::times);
+        self.policy.times() + b.unwrap_or_default()
     }
 
     pub fn export_policy(&self) -> Params {

@@ -1,10 +1,9 @@
 //! A batch of on-policy experience, time-major (index t·N + i).
 
 use super::env::{StepOut, VecEnv};
-use super::state_net::StateNet;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{Rng, F};
-use std::time::{Duration, Instant};
+use crate::nn::onehot::probs_alongside;
+use crate::nn::{OneHotNet, Rng, F};
 
 #[derive(Debug, Clone, Default)]
 pub struct Rollout {
@@ -69,36 +68,18 @@ pub fn collect(
     r
 }
 
-/// A rollout with a policy network's current action distribution; returns
-/// it with the time spent stepping (the forward passes of the states it
-/// visits are counted by the network itself). A `companion` net (a critic
-/// or baseline the update will evaluate on the same states) computes its
-/// rows of each step's states alongside, on the other core, when called
-/// inside the rayon pool.
+/// A rollout with a policy network's current action distribution. A
+/// `companion` net (a critic or baseline the update will evaluate on the
+/// same states) computes its rows of each step's states alongside (see
+/// [`probs_alongside`]).
 pub fn sample_rollout(
-    policy: &mut StateNet,
-    mut companion: Option<&mut StateNet>,
+    policy: &mut OneHotNet,
+    mut companion: Option<&mut OneHotNet>,
     env: &mut VecEnv,
     steps: usize,
     rng: &mut Rng,
-) -> (Rollout, Duration) {
-    let t = Instant::now();
-    // Only inside the pool, where a join is cheap; elsewhere the update
-    // computes the companion's rows itself.
-    if !crate::nn::in_pool() {
-        companion = None;
-    }
-    // Wall time of the forward passes, whether the two nets' ran side by
-    // side or (a one-thread pool) one after the other.
-    let mut forward = Duration::ZERO;
-    let ro = collect(env, steps, rng, |s, _| {
-        let f = Instant::now();
-        let p = match companion.as_deref_mut() {
-            Some(c) => rayon::join(|| policy.probs(s), || c.prefetch(s)).0,
-            None => policy.probs(s),
-        };
-        forward += f.elapsed();
-        p
-    });
-    (ro, t.elapsed().saturating_sub(forward))
+) -> Rollout {
+    collect(env, steps, rng, |s, _| {
+        probs_alongside(policy, companion.as_deref_mut(), s)
+    })
 }

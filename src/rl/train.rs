@@ -7,9 +7,9 @@ use super::eval::{evaluate, evaluate_with, EvalResult};
 use super::ppo::Ppo;
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
-use super::{Metrics, Timings};
+use super::Metrics;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{ParamError, Params, F};
+use crate::nn::{NetTimes, ParamError, Params, F};
 
 /// What a node or a sweep needs from an on-policy learner.
 pub trait OnPolicy {
@@ -25,7 +25,8 @@ pub trait OnPolicy {
         self.export_policy()
     }
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError>;
-    fn timings(&self) -> Timings;
+    /// The networks' time so far (for `empower bench learn`).
+    fn times(&self) -> NetTimes;
 }
 
 /// Each learner already has these as inherent methods; the trait only
@@ -52,8 +53,8 @@ macro_rules! on_policy {
             fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
                 $ty::import_policy(self, p)
             }
-            fn timings(&self) -> Timings {
-                $ty::timings(self)
+            fn times(&self) -> NetTimes {
+                $ty::times(self)
             }
         }
     };
@@ -84,8 +85,8 @@ impl OnPolicy for Ppo {
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         Ppo::import_policy(self, p)
     }
-    fn timings(&self) -> Timings {
-        Ppo::timings(self)
+    fn times(&self) -> NetTimes {
+        Ppo::times(self)
     }
 }
 

@@ -1,0 +1,159 @@
+//! How a one-hot net stores its weights, and the conversions to the wire's
+//! (and [`Mlp`]'s) layout.
+//!
+//! The row kernels want one state's weights, and one hidden input's, as a
+//! contiguous row: the first and the hidden layers hold Wᵀ. The output
+//! layer holds W as [`Mlp`] does (one output's weights contiguous).
+//! Gradients share the layout; Adam is elementwise, so it does not care.
+
+use crate::nn::{Linear, Mlp, ParamError, Params, Shapes, F};
+
+/// Whether layer `l` of `n` is stored transposed.
+pub fn transposed(l: usize, n: usize) -> bool {
+    l == 0 || l + 1 < n
+}
+
+/// Layer sizes (inputs, outputs), whatever the storage.
+pub fn dims(l: &Linear, transposed: bool) -> (usize, usize) {
+    if transposed {
+        (l.w.ncols(), l.w.nrows())
+    } else {
+        (l.w.nrows(), l.w.ncols())
+    }
+}
+
+/// Number of outputs of a storage-layout net.
+pub fn out_dim(net: &Mlp) -> usize {
+    let n = net.layers.len();
+    dims(&net.layers[n - 1], transposed(n - 1, n)).1
+}
+
+/// Where each part of a state's cached row lies:
+/// `[h_0 | h_1 | … | outputs | log-softmax | softmax]`, the last two only
+/// for a softmax head.
+#[derive(Debug, Clone)]
+pub struct RowLayout {
+    /// Hidden layer l's activations start at `hidden[l]`.
+    pub hidden: Vec<usize>,
+    /// The outputs start here; log-softmax and softmax follow.
+    pub outputs: usize,
+    pub n_out: usize,
+    /// Whether the outputs are a policy's logits (log-softmax and softmax
+    /// kept) or plain values (Q-values, a state value).
+    pub softmax: bool,
+    /// The whole row's length.
+    pub stride: usize,
+}
+
+impl RowLayout {
+    pub fn of(net: &Mlp, softmax: bool) -> RowLayout {
+        let n = net.layers.len();
+        let mut hidden = Vec::new();
+        let mut off = 0;
+        for (l, lin) in net.layers[..n - 1].iter().enumerate() {
+            hidden.push(off);
+            off += dims(lin, transposed(l, n)).1;
+        }
+        let n_out = out_dim(net);
+        RowLayout {
+            hidden,
+            outputs: off,
+            n_out,
+            softmax,
+            stride: off + if softmax { 3 } else { 1 } * n_out,
+        }
+    }
+}
+
+/// Transposes the weights (and gradients) of the layers stored transposed:
+/// Mlp layout ↔ storage layout (the map is its own inverse).
+pub fn convert(mlp: &Mlp) -> Mlp {
+    let n = mlp.layers.len();
+    let mut out = mlp.clone();
+    for (l, lin) in out.layers.iter_mut().enumerate() {
+        if transposed(l, n) {
+            lin.w = lin.w.transpose();
+            lin.gw = lin.gw.transpose();
+        }
+    }
+    out
+}
+
+/// Shapes in [`Mlp`]'s layout and tensor order (the wire format).
+pub fn wire_shapes(net: &Mlp) -> Shapes {
+    let n = net.layers.len();
+    let mut v = Vec::new();
+    for (l, lin) in net.layers.iter().enumerate() {
+        v.push(dims(lin, transposed(l, n)));
+        v.push(lin.b.shape());
+    }
+    Shapes(v)
+}
+
+/// A storage-layout net's weights in the wire format.
+pub fn to_wire(net: &Mlp) -> Params {
+    let n = net.layers.len();
+    let shapes = wire_shapes(net);
+    let mut data = vec![0.0; shapes.len()];
+    let mut off = 0;
+    for (l, lin) in net.layers.iter().enumerate() {
+        let (w, b) = (lin.w.as_slice(), lin.b.as_slice());
+        let dst = &mut data[off..off + w.len()];
+        if transposed(l, n) {
+            // Stored out × in; the wire holds in × out (column-major).
+            transpose_into(w, lin.w.nrows(), lin.w.ncols(), dst);
+        } else {
+            dst.copy_from_slice(w);
+        }
+        off += w.len();
+        data[off..off + b.len()].copy_from_slice(b);
+        off += b.len();
+    }
+    Params { shapes, data }
+}
+
+/// Loads wire-format weights into a storage-layout net; the shapes must
+/// match exactly (nothing is written otherwise).
+pub fn from_wire(net: &mut Mlp, p: &Params) -> Result<(), ParamError> {
+    p.check_shapes(&wire_shapes(net))?;
+    let n = net.layers.len();
+    let mut off = 0;
+    for (l, lin) in net.layers.iter_mut().enumerate() {
+        let (r, c) = lin.w.shape();
+        let src = &p.data[off..off + r * c];
+        if transposed(l, n) {
+            // The wire's in × out is c × r here.
+            transpose_into(src, c, r, lin.w.as_mut_slice());
+        } else {
+            lin.w.as_mut_slice().copy_from_slice(src);
+        }
+        off += r * c;
+        let nb = lin.b.len();
+        lin.b.as_mut_slice().copy_from_slice(&p.data[off..off + nb]);
+        off += nb;
+    }
+    Ok(())
+}
+
+/// `dst` (cols × rows, column-major) = transpose of `src` (rows × cols,
+/// column-major), in blocks that keep both sides' lines in cache.
+fn transpose_into(src: &[F], rows: usize, cols: usize, dst: &mut [F]) {
+    // 32 × 32 blocks, each destination row written contiguously; measured
+    // 1.9× (835 × 256) to 2.2× (256 × 256) faster than 16 × 16 blocks with
+    // checked indexing, which cost ~0.15 ms of every pipeline update.
+    const B: usize = 32;
+    assert!(src.len() == rows * cols && dst.len() == rows * cols);
+    for c0 in (0..cols).step_by(B) {
+        let ce = (c0 + B).min(cols);
+        for r0 in (0..rows).step_by(B) {
+            for r in r0..(r0 + B).min(rows) {
+                let row = &mut dst[r * cols + c0..r * cols + ce];
+                for (k, d) in row.iter_mut().enumerate() {
+                    // SAFETY: r < rows and c0 + k < cols, so the index is
+                    // below rows · cols = src.len() (asserted above).
+                    *d = unsafe { *src.get_unchecked(r + (c0 + k) * rows) };
+                }
+            }
+        }
+    }
+}
