@@ -8,6 +8,7 @@
 //! proportional to the input (a counting allocator measures the largest
 //! single request made while parsing it).
 
+use empower::msgs::convert::ValidBatch;
 use empower::msgs::*;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -352,7 +353,7 @@ fn fuzz_cdr_messages_of_every_type() {
             WeightsView::parse(b).map(|v| v.to_params().is_ok()).is_ok(),
             WeightsHead::peek(b).is_some(),
             TransitionBatch::decode(b)
-                .map(|t| t.validate().is_ok())
+                .map(|t| ValidBatch::check(t, 835).is_ok())
                 .is_ok(),
             EvalResult::decode(b).is_ok(),
             TrainStats::decode(b).is_ok(),

@@ -1,6 +1,7 @@
 //! empower_msgs: CDR bytes against a hand-derived layout, round trips,
 //! malformed input, and agreement with the `.msg` files.
 
+use empower::msgs::convert::{ValidBatch, WireError};
 use empower::msgs::*;
 
 fn weights() -> PolicyWeights {
@@ -87,7 +88,36 @@ fn samples() -> Vec<Vec<u8>> {
         ..Default::default()
     };
     b.header.run_id = "run".into();
-    assert!(b.validate().is_ok());
+    assert!(ValidBatch::check(b.clone(), 6).is_ok());
+    // Each check names what failed.
+    let err = |f: &dyn Fn(&mut TransitionBatch), n: usize| {
+        let mut bad = b.clone();
+        f(&mut bad);
+        ValidBatch::check(bad, n).unwrap_err()
+    };
+    assert_eq!(
+        err(&|_| {}, 5),
+        WireError::State {
+            worker: b.worker_id,
+            state: 5,
+            n_states: 5
+        }
+    );
+    assert_eq!(err(&|b| b.actions[1] = 5, 6), WireError::Action(5));
+    assert_eq!(
+        err(
+            &|b| {
+                b.rewards.pop();
+            },
+            6
+        )
+        .to_string(),
+        "TransitionBatch.rewards: 3 entries, num_envs × steps = 4"
+    );
+    assert_eq!(
+        err(&|b| b.last_goals.push(0), 6).to_string(),
+        "TransitionBatch.last_goals: 3 entries, num_envs = 2"
+    );
     let g = GridMap {
         name: "x".into(),
         rows: 1,
@@ -179,10 +209,28 @@ fn weights_shape_and_checksum_are_checked() {
     assert_eq!(w.to_params().unwrap(), p);
     let mut bad = w.clone();
     bad.data[0] = 9.0;
-    assert!(bad.to_params().unwrap_err().contains("checksum"));
+    assert!(matches!(bad.to_params(), Err(WireError::Checksum { .. })));
     let mut bad = w.clone();
     bad.shapes[0].rows = 3;
-    assert!(bad.to_params().unwrap_err().contains("need"));
+    assert!(matches!(
+        bad.to_params(),
+        Err(WireError::WeightsLength {
+            need: 8,
+            have: 6,
+            ..
+        })
+    ));
+    let mut bad = PolicyWeights::from_params(&empower::nn::Params {
+        data: vec![1.0, f32::NAN, 3.0, 4.0, f32::INFINITY, 6.0],
+        ..p.clone()
+    });
+    assert_eq!(
+        bad.take_params().unwrap_err(),
+        WireError::NotFinite {
+            version: 0,
+            count: 2
+        }
+    );
 }
 
 /// Field names and order of each `.msg` file (constants and comments skipped).

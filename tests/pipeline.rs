@@ -6,6 +6,7 @@
 
 mod common;
 use common::InTime;
+use empower::msgs::convert::ValidBatch;
 
 use empower::bag::{info, read_bag};
 use empower::msgs::*;
@@ -83,7 +84,7 @@ fn check_bag(bag: &Path, ns: &str) {
             }
             "empower_msgs/msg/TransitionBatch" => {
                 let b = TransitionBatch::decode(&m.data).unwrap();
-                b.validate().unwrap();
+                ValidBatch::check(b.clone(), usize::MAX).unwrap();
                 b.header.run_id
             }
             "empower_msgs/msg/EvalResult" => EvalResult::decode(&m.data).unwrap().header.run_id,

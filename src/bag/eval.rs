@@ -128,7 +128,7 @@ pub fn reevaluate(
                 states: world.num_states(),
                 message,
             };
-            let p = w.take_params().map_err(weights_err)?;
+            let p = w.take_params().map_err(|e| weights_err(e.to_string()))?;
             let result = evaluate_params(&mut agent, &env, &run, &p, w.phase_env_steps)
                 .map_err(|e| weights_err(e.to_string()))?;
             let row = EvalRow {

@@ -22,9 +22,9 @@
 
 use super::{BagError, BagReader};
 use crate::gridworld::Gridworld;
+use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{Message, PolicyWeights, TrainStats, TransitionBatch, WeightsView};
 use crate::nn::Params;
-use crate::nodes::convert::rollout_from_batches;
 use crate::nodes::learner::phase_agent;
 use crate::nodes::params::RunParams;
 use crate::nodes::DONE;
@@ -457,7 +457,12 @@ impl<'a> Replay<'a> {
     ) -> Result<(), VerifyError> {
         let before = s.phase_env_steps.saturating_sub(s.transitions as u64);
         self.goto(&s.phase, before, out)?;
-        let ro = rollout_from_batches(batches, self.world.num_states()).map_err(|e| {
+        let n = self.world.num_states();
+        let valid: Result<Vec<ValidBatch>, _> = batches
+            .iter()
+            .map(|b| ValidBatch::check(b.clone(), n))
+            .collect();
+        let ro = valid.and_then(|v| rollout_from_batches(&v)).map_err(|e| {
             VerifyError::Replay(format!("the batches of version {}: {e}", s.policy_version))
         })?;
         self.agent.update(&ro);

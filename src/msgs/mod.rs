@@ -3,6 +3,7 @@
 //! are embedded for MCAP schemas; a test checks the two agree.
 
 pub mod cdr;
+pub mod convert;
 
 pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
 pub use ros::{
@@ -267,43 +268,6 @@ impl TransitionBatch {
     pub fn is_empty(&self) -> bool {
         self.states.is_empty()
     }
-
-    /// Checks that every per-transition array has num_envs × steps entries.
-    pub fn validate(&self) -> Result<(), String> {
-        let n = self.num_envs as usize * self.steps as usize;
-        let lens = [
-            ("states", self.states.len()),
-            ("goals", self.goals.len()),
-            ("actions", self.actions.len()),
-            ("rewards", self.rewards.len()),
-            ("dones", self.dones.len()),
-            ("next_states", self.next_states.len()),
-        ];
-        for (name, len) in lens {
-            if len != n {
-                return Err(format!(
-                    "TransitionBatch.{name}: {len} entries, num_envs × steps = {n}"
-                ));
-            }
-        }
-        for (name, len) in [
-            ("last_states", self.last_states.len()),
-            ("last_goals", self.last_goals.len()),
-        ] {
-            if len != self.num_envs as usize {
-                return Err(format!(
-                    "TransitionBatch.{name}: {len} entries, num_envs = {}",
-                    self.num_envs
-                ));
-            }
-        }
-        if let Some(&a) = self.actions.iter().find(|&&a| a >= 5) {
-            return Err(format!(
-                "TransitionBatch.actions: action {a} is not in 0..5"
-            ));
-        }
-        Ok(())
-    }
 }
 
 cdr_struct!(
@@ -362,99 +326,6 @@ cdr_struct!(
     }
 );
 message!(TrainStats, "TrainStats.msg", [HEADER_DEP, TIME_DEP]);
-
-impl PolicyWeights {
-    /// Builds the message from network parameters (checksum computed).
-    pub fn from_params(p: &crate::nn::Params) -> PolicyWeights {
-        PolicyWeights::from_owned_params(p.clone())
-    }
-
-    /// As [`Self::from_params`], moving the data instead of copying it (a
-    /// weights message is ~1 MB and on every policy update's critical path).
-    pub fn from_owned_params(p: crate::nn::Params) -> PolicyWeights {
-        PolicyWeights {
-            shapes: p
-                .shapes
-                .0
-                .iter()
-                .map(|&(r, c)| LayerShape {
-                    rows: r as u32,
-                    cols: c as u32,
-                })
-                .collect(),
-            checksum: p.checksum(),
-            data: p.data,
-            ..Default::default()
-        }
-    }
-
-    /// The parameters, if the checksum and the data length agree with the
-    /// shapes; the error says which check failed.
-    pub fn to_params(&self) -> Result<crate::nn::Params, String> {
-        self.check()?;
-        Ok(crate::nn::Params {
-            shapes: self.shape_list(),
-            data: self.data.clone(),
-        })
-    }
-
-    /// As [`Self::to_params`], moving the data out (left empty).
-    pub fn take_params(&mut self) -> Result<crate::nn::Params, String> {
-        self.check()?;
-        Ok(crate::nn::Params {
-            shapes: self.shape_list(),
-            data: std::mem::take(&mut self.data),
-        })
-    }
-
-    fn shape_list(&self) -> crate::nn::Shapes {
-        crate::nn::Shapes(
-            self.shapes
-                .iter()
-                .map(|s| (s.rows as usize, s.cols as usize))
-                .collect(),
-        )
-    }
-
-    fn check(&self) -> Result<(), String> {
-        check_weights(
-            self.policy_version,
-            &self.shape_list(),
-            &self.data,
-            self.checksum,
-        )
-    }
-}
-
-/// What a receiver checks before it acts on weights: the data fits the
-/// layer shapes, matches its checksum, and every value is finite.
-fn check_weights(
-    version: u64,
-    shapes: &crate::nn::Shapes,
-    data: &[f32],
-    checksum: u64,
-) -> Result<(), String> {
-    if shapes.len() != data.len() {
-        return Err(format!(
-            "PolicyWeights v{version}: shapes {shapes} need {} values, data has {}",
-            shapes.len(),
-            data.len()
-        ));
-    }
-    let sum = crate::nn::Params::checksum_of(data);
-    if sum != checksum {
-        return Err(format!(
-            "PolicyWeights v{version}: checksum {checksum:#018x} does not match the data ({sum:#018x})"
-        ));
-    }
-    let bad = data.iter().filter(|x| !x.is_finite()).count();
-    if bad > 0 {
-        return Err(format!(
-            "PolicyWeights v{version}: {bad} values are not finite (NaN or ±inf)"
-        ));
-    }
-    Ok(())
-}
 
 /// Every message type: (ROS type, schema text) for recorders and `bag`.
 pub fn all_schemas() -> Vec<(String, String)> {
@@ -543,21 +414,6 @@ impl<'a> WeightsView<'a> {
             shapes,
             data,
             checksum,
-        })
-    }
-
-    /// Copies the parameters out, if the checksum and shapes agree.
-    pub fn to_params(&self) -> Result<crate::nn::Params, String> {
-        let shapes = crate::nn::Shapes(
-            self.shapes
-                .iter()
-                .map(|s| (s.rows as usize, s.cols as usize))
-                .collect(),
-        );
-        check_weights(self.head.policy_version, &shapes, &self.data, self.checksum)?;
-        Ok(crate::nn::Params {
-            shapes,
-            data: self.data.to_vec(),
         })
     }
 }

@@ -3,10 +3,10 @@
 //! updates see only data of the version they sent. Weights are accepted
 //! from the run's learner only; `done` ends the node's work.
 
-use super::convert::batch_from_rollout;
 use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::gridworld::Gridworld;
+use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyWeights, Time, TransitionBatch};
 use crate::rl::agent::{self, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
@@ -171,6 +171,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 last = Some(key);
                 match w
                     .to_params()
+                    .map_err(|e| e.to_string())
                     .and_then(|p| dqn.import_q(&p).map_err(|e| e.to_string()))
                 {
                     Ok(()) => {

@@ -144,7 +144,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let (_, agent, env) = state.as_mut().expect("set above");
         let params = match PolicyWeights::decode(&bytes)
             .map_err(|e| e.to_string())
-            .and_then(|mut full| full.take_params())
+            .and_then(|mut full| full.take_params().map_err(|e| e.to_string()))
         {
             Ok(p) => p,
             Err(e) => {

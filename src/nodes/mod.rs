@@ -5,7 +5,6 @@
 //! one event loop over [`runtime::Runtime`], which also carries the run's
 //! lifecycle on `/diagnostics`.
 
-pub mod convert;
 pub mod dds_log;
 pub mod env;
 pub mod evaluator;

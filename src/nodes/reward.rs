@@ -11,6 +11,7 @@ use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE, FINAL_F
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
+use crate::msgs::convert::ValidBatch;
 use crate::msgs::{EmpowermentMap, GridMap, MsgHeader, OccupancyGrid, TransitionBatch};
 use crate::rl::agent::{Empowerment, PhaseReward};
 use crate::transport::{Publisher, Subscriber};
@@ -196,7 +197,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             visits_view.publish(&mut view(&|s| visits[s] as f64 / top))?;
             next_view = Instant::now() + VISITS_EVERY;
         }
-        let Some(mut b) = raw.try_recv()? else {
+        let Some(b) = raw.try_recv()? else {
             rt.dropped("transitions/raw", raw.rejected());
             if rt.stopped() {
                 return Ok(());
@@ -208,21 +209,14 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if rt.state() == NodeState::Ready {
             rt.set_state(NodeState::Running, "");
         }
-        if let Err(e) = b.validate() {
-            ctx.log(format!("dropped a batch from worker {}: {e}", b.worker_id));
-            continue;
-        }
-        if let Some(&s) = b
-            .next_states
-            .iter()
-            .find(|&&s| s as usize >= world.num_states())
-        {
-            ctx.log(format!(
-                "dropped a batch from worker {}: state {s} is not on the map",
-                b.worker_id
-            ));
-            continue;
-        }
+        let worker = b.worker_id;
+        let mut b = match ValidBatch::check(b, world.num_states()) {
+            Ok(b) => b.into_inner(),
+            Err(e) => {
+                ctx.log(format!("dropped a batch from worker {worker}: {e}"));
+                continue;
+            }
+        };
         let (map_r, kind) = if PhaseReward::of(&b.phase) == PhaseReward::Intrinsic {
             (&intrinsic, TransitionBatch::REWARD_INTRINSIC)
         } else {

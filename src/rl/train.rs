@@ -1,5 +1,6 @@
-//! Training loops: a function of a config, a seed and an environment that
-//! returns its evaluation curve (PureJaxRL style: no global state).
+//! Training loops: a function of an agent, its environments and a step
+//! budget that returns the evaluation curve (no state outside its
+//! arguments).
 
 use super::actor_critic::ActorCritic;
 use super::env::VecEnv;

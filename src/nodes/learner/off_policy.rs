@@ -9,6 +9,7 @@
 //! checkpointed.
 
 use super::{await_eval, publish_done, Peers};
+use crate::msgs::convert::ValidBatch;
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
@@ -110,21 +111,14 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 peers.check_failed(rt)?;
             };
             let Some(b) = b else { break };
-            if let Err(e) = b.validate() {
-                ctx.log(format!("rejected a batch from worker {}: {e}", b.worker_id));
-                continue;
-            }
-            if b.states
-                .iter()
-                .chain(&b.next_states)
-                .any(|&s| s as usize >= n_states)
-            {
-                ctx.log(format!(
-                    "rejected a batch from worker {}: states off the map",
-                    b.worker_id
-                ));
-                continue;
-            }
+            let worker = b.worker_id;
+            let b = match ValidBatch::check(b, n_states) {
+                Ok(b) => b,
+                Err(e) => {
+                    ctx.log(format!("rejected a batch from worker {worker}: {e}"));
+                    continue;
+                }
+            };
             let e = b.num_envs as usize;
             for k in 0..b.steps as usize {
                 let tr: Vec<_> = (k * e..(k + 1) * e)

@@ -4,9 +4,9 @@
 use super::{
     await_eval, publish_done, resume_params, CheckpointState, Checkpoints, Peers, Progress,
 };
+use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
-use crate::nodes::convert::rollout_from_batches;
 use crate::nodes::params::Phase;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
@@ -285,8 +285,11 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 }
             }
             rt.dropped("transitions/rewarded", batches.rejected());
-            let list: Vec<TransitionBatch> = got.into_values().collect();
-            let ro = match rollout_from_batches(&list, n_states) {
+            let list: Result<Vec<ValidBatch>, _> = got
+                .into_values()
+                .map(|b| ValidBatch::check(b, n_states))
+                .collect();
+            let ro = match list.and_then(|l| rollout_from_batches(&l)) {
                 Ok(r) => r,
                 Err(e) => {
                     ctx.log(format!("update v{version}: rejected batches: {e}"));

@@ -1,0 +1,300 @@
+//! Every conversion between the wire's messages and the core's types, and
+//! the checks a received message passes before the core sees it. One error
+//! type, [`WireError`], names the message, the field and what was expected.
+
+use super::{LayerShape, PolicyWeights, TransitionBatch, WeightsView};
+use crate::gridworld::NUM_ACTIONS;
+use crate::nn::{Params, Shapes};
+use crate::rl::rollout::Rollout;
+use thiserror::Error;
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum WireError {
+    #[error("TransitionBatch.{field}: {len} entries, {expected_what} = {expected}")]
+    Length {
+        field: &'static str,
+        len: usize,
+        expected_what: &'static str,
+        expected: usize,
+    },
+    #[error("TransitionBatch.actions: action {0} is not in 0..{NUM_ACTIONS}")]
+    Action(u8),
+    #[error("worker {worker}: state {state} is not below the map's {n_states} states")]
+    State {
+        worker: u32,
+        state: u32,
+        n_states: usize,
+    },
+    #[error("worker {worker} sent {steps} steps per env, worker {first} sent {first_steps}")]
+    Steps {
+        worker: u32,
+        steps: u32,
+        first: u32,
+        first_steps: u32,
+    },
+    #[error("no batches")]
+    NoBatches,
+    #[error("PolicyWeights v{version}: shapes {shapes} need {need} values, data has {have}")]
+    WeightsLength {
+        version: u64,
+        shapes: Shapes,
+        need: usize,
+        have: usize,
+    },
+    #[error("PolicyWeights v{version}: checksum {stated:#018x} does not match the data ({actual:#018x})")]
+    Checksum {
+        version: u64,
+        stated: u64,
+        actual: u64,
+    },
+    #[error("PolicyWeights v{version}: {count} values are not finite (NaN or ±inf)")]
+    NotFinite { version: u64, count: usize },
+}
+
+/// A transition batch whose arrays agree with its `num_envs × steps`,
+/// whose actions are actions and whose states lie on the map: what a
+/// learner can turn into a rollout without further checks. The only way
+/// to one is [`ValidBatch::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidBatch(TransitionBatch);
+
+impl ValidBatch {
+    /// Checks `b` against a map of `n_states` states.
+    pub fn check(b: TransitionBatch, n_states: usize) -> Result<ValidBatch, WireError> {
+        let n = b.num_envs as usize * b.steps as usize;
+        let per_step = [
+            ("states", b.states.len()),
+            ("goals", b.goals.len()),
+            ("actions", b.actions.len()),
+            ("rewards", b.rewards.len()),
+            ("dones", b.dones.len()),
+            ("next_states", b.next_states.len()),
+        ];
+        let per_env = [
+            ("last_states", b.last_states.len()),
+            ("last_goals", b.last_goals.len()),
+        ];
+        let lengths = per_step
+            .iter()
+            .map(|&(f, l)| (f, l, "num_envs × steps", n))
+            .chain(
+                per_env
+                    .iter()
+                    .map(|&(f, l)| (f, l, "num_envs", b.num_envs as usize)),
+            );
+        for (field, len, expected_what, expected) in lengths {
+            if len != expected {
+                return Err(WireError::Length {
+                    field,
+                    len,
+                    expected_what,
+                    expected,
+                });
+            }
+        }
+        if let Some(&a) = b.actions.iter().find(|&&a| a as usize >= NUM_ACTIONS) {
+            return Err(WireError::Action(a));
+        }
+        let all = b.states.iter().chain(&b.next_states).chain(&b.last_states);
+        if let Some(&state) = all.clone().find(|&&s| s as usize >= n_states) {
+            return Err(WireError::State {
+                worker: b.worker_id,
+                state,
+                n_states,
+            });
+        }
+        Ok(ValidBatch(b))
+    }
+
+    /// The batch with its rewards replaced (same length: still valid).
+    pub fn with_rewards(mut self, rewards: Vec<f32>, reward_kind: u8) -> ValidBatch {
+        assert_eq!(rewards.len(), self.0.rewards.len(), "one reward per step");
+        self.0.rewards = rewards;
+        self.0.reward_kind = reward_kind;
+        self
+    }
+
+    pub fn into_inner(self) -> TransitionBatch {
+        self.0
+    }
+}
+
+impl std::ops::Deref for ValidBatch {
+    type Target = TransitionBatch;
+    fn deref(&self) -> &TransitionBatch {
+        &self.0
+    }
+}
+
+fn goal_i32(g: Option<usize>) -> i32 {
+    g.map_or(-1, |g| g as i32)
+}
+
+fn goal_opt(g: i32) -> Option<usize> {
+    (g >= 0).then_some(g as usize)
+}
+
+/// A worker's rollout as a raw batch (rewards as collected).
+pub fn batch_from_rollout(ro: &Rollout, worker_id: u32) -> TransitionBatch {
+    let n = ro.n_envs.max(1);
+    TransitionBatch {
+        worker_id,
+        num_envs: ro.n_envs as u32,
+        steps: (ro.len() / n) as u32,
+        reward_kind: TransitionBatch::REWARD_RAW,
+        states: ro.obs.iter().map(|&s| s as u32).collect(),
+        goals: ro.goals.iter().map(|&g| goal_i32(g)).collect(),
+        actions: ro.actions.iter().map(|&a| a as u8).collect(),
+        rewards: ro.rewards.clone(),
+        dones: ro.dones.clone(),
+        next_states: ro.next_obs.iter().map(|&s| s as u32).collect(),
+        last_states: ro.last_obs.iter().map(|&s| s as u32).collect(),
+        last_goals: ro.last_goals.iter().map(|&g| goal_i32(g)).collect(),
+        episode_returns: ro.episode_returns.clone(),
+        ..Default::default()
+    }
+}
+
+/// Joins batches of equal length into one time-major rollout over all
+/// their envs (worker after worker within each time step).
+pub fn rollout_from_batches(batches: &[ValidBatch]) -> Result<Rollout, WireError> {
+    let Some(first) = batches.first() else {
+        return Err(WireError::NoBatches);
+    };
+    if let Some(b) = batches.iter().find(|b| b.steps != first.steps) {
+        return Err(WireError::Steps {
+            worker: b.worker_id,
+            steps: b.steps,
+            first: first.worker_id,
+            first_steps: first.steps,
+        });
+    }
+    let n_envs: usize = batches.iter().map(|b| b.num_envs as usize).sum();
+    let mut ro = Rollout {
+        n_envs,
+        ..Default::default()
+    };
+    for t in 0..first.steps as usize {
+        for b in batches {
+            let e = b.num_envs as usize;
+            let r = t * e..(t + 1) * e;
+            ro.obs
+                .extend(b.states[r.clone()].iter().map(|&s| s as usize));
+            ro.goals
+                .extend(b.goals[r.clone()].iter().map(|&g| goal_opt(g)));
+            ro.actions
+                .extend(b.actions[r.clone()].iter().map(|&a| a as usize));
+            ro.rewards.extend_from_slice(&b.rewards[r.clone()]);
+            ro.dones.extend_from_slice(&b.dones[r.clone()]);
+            ro.next_obs
+                .extend(b.next_states[r].iter().map(|&s| s as usize));
+        }
+    }
+    for b in batches {
+        ro.last_obs
+            .extend(b.last_states.iter().map(|&s| s as usize));
+        ro.last_goals
+            .extend(b.last_goals.iter().map(|&g| goal_opt(g)));
+        ro.episode_returns.extend_from_slice(&b.episode_returns);
+    }
+    Ok(ro)
+}
+
+impl PolicyWeights {
+    /// Builds the message from network parameters (checksum computed).
+    pub fn from_params(p: &Params) -> PolicyWeights {
+        PolicyWeights::from_owned_params(p.clone())
+    }
+
+    /// As [`Self::from_params`], moving the data instead of copying it (a
+    /// weights message is ~1 MB and on every policy update's critical path).
+    pub fn from_owned_params(p: Params) -> PolicyWeights {
+        PolicyWeights {
+            shapes: p
+                .shapes
+                .0
+                .iter()
+                .map(|&(r, c)| LayerShape {
+                    rows: r as u32,
+                    cols: c as u32,
+                })
+                .collect(),
+            checksum: p.checksum(),
+            data: p.data,
+            ..Default::default()
+        }
+    }
+
+    /// The parameters, if the checksum and the data length agree with the
+    /// shapes; the error says which check failed.
+    pub fn to_params(&self) -> Result<Params, WireError> {
+        let shapes = shape_list(&self.shapes);
+        check_weights(self.policy_version, &shapes, &self.data, self.checksum)?;
+        Ok(Params {
+            shapes,
+            data: self.data.clone(),
+        })
+    }
+
+    /// As [`Self::to_params`], moving the data out (left empty).
+    pub fn take_params(&mut self) -> Result<Params, WireError> {
+        let shapes = shape_list(&self.shapes);
+        check_weights(self.policy_version, &shapes, &self.data, self.checksum)?;
+        Ok(Params {
+            shapes,
+            data: std::mem::take(&mut self.data),
+        })
+    }
+}
+
+impl WeightsView<'_> {
+    /// Copies the parameters out, if the checksum and shapes agree.
+    pub fn to_params(&self) -> Result<Params, WireError> {
+        let shapes = shape_list(&self.shapes);
+        check_weights(self.head.policy_version, &shapes, &self.data, self.checksum)?;
+        Ok(Params {
+            shapes,
+            data: self.data.to_vec(),
+        })
+    }
+}
+
+fn shape_list(shapes: &[LayerShape]) -> Shapes {
+    Shapes(
+        shapes
+            .iter()
+            .map(|s| (s.rows as usize, s.cols as usize))
+            .collect(),
+    )
+}
+
+/// What a receiver checks before it acts on weights: the data fits the
+/// layer shapes, matches its checksum, and every value is finite.
+fn check_weights(
+    version: u64,
+    shapes: &Shapes,
+    data: &[f32],
+    checksum: u64,
+) -> Result<(), WireError> {
+    if shapes.len() != data.len() {
+        return Err(WireError::WeightsLength {
+            version,
+            shapes: shapes.clone(),
+            need: shapes.len(),
+            have: data.len(),
+        });
+    }
+    let actual = Params::checksum_of(data);
+    if actual != checksum {
+        return Err(WireError::Checksum {
+            version,
+            stated: checksum,
+            actual,
+        });
+    }
+    let count = data.iter().filter(|x| !x.is_finite()).count();
+    if count > 0 {
+        return Err(WireError::NotFinite { version, count });
+    }
+    Ok(())
+}
