@@ -424,7 +424,7 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
         }
     }
     let run = &first.params.run;
-    let map = crate::gridworld::GridMap::load(&run.map).map_err(|e| bad("map", e.to_string()))?;
+    let map = crate::gridworld::Map::load(&run.map).map_err(|e| bad("map", e.to_string()))?;
     if !(0.0..=1.0).contains(&run.slip) || run.slip.is_nan() {
         return Err(bad(
             "slip",

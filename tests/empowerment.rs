@@ -1,11 +1,11 @@
 //! Empowerment engine against independent brute force.
 
 use empower::empowerment::{capacity, compute, BaOptions, Channel, Discount, EmpowermentConfig};
-use empower::gridworld::{GridMap, Gridworld, ACTIONS};
+use empower::gridworld::{Gridworld, Map, ACTIONS};
 use std::collections::HashSet;
 
 fn world(name: &str, slip: f64) -> Gridworld {
-    Gridworld::new(GridMap::load(name).unwrap(), slip).unwrap()
+    Gridworld::new(Map::load(name).unwrap(), slip).unwrap()
 }
 
 /// Endpoints of all 5^n deterministic sequences, by explicit enumeration.

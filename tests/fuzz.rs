@@ -188,7 +188,7 @@ fn text_bound(len: usize) -> usize {
 
 #[test]
 fn fuzz_map_files() {
-    use empower::gridworld::GridMap;
+    use empower::gridworld::Map;
     let seeds: Vec<Vec<u8>> = ["open", "four_rooms", "small"]
         .iter()
         .map(|n| {
@@ -203,7 +203,7 @@ fn fuzz_map_files() {
         ))
         .collect();
     fuzz("map files", &seeds, 1, text_bound, |b| {
-        GridMap::parse(&String::from_utf8_lossy(b), "fuzz.txt")
+        Map::parse(&String::from_utf8_lossy(b), "fuzz.txt")
     });
 }
 

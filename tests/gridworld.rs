@@ -3,10 +3,10 @@
 use empower::gridworld::observation::{one_hot, rgb, AGENT_RGB, GOAL_RGB, WALL_RGB};
 use empower::gridworld::rewards::{goal_reward, normalised, GoalReward};
 use empower::gridworld::value_iteration::optimal_return;
-use empower::gridworld::{Action, GridMap, Gridworld, MapError, ACTIONS};
+use empower::gridworld::{Action, Gridworld, Map, MapError, ACTIONS};
 
-fn parse(s: &str) -> Result<GridMap, MapError> {
-    GridMap::parse(s, "test.txt")
+fn parse(s: &str) -> Result<Map, MapError> {
+    Map::parse(s, "test.txt")
 }
 
 #[test]
@@ -81,7 +81,7 @@ fn malformed_maps_name_line_and_column() {
         ),
         "{e:?}"
     );
-    let e = GridMap::load("/nonexistent/map.txt").unwrap_err();
+    let e = Map::load("/nonexistent/map.txt").unwrap_err();
     assert!(e.to_string().contains("paper"), "{e}");
 }
 
@@ -95,23 +95,23 @@ fn comments_do_not_count_as_rows() {
 
 #[test]
 fn shipped_maps() {
-    let paper = GridMap::load("paper").unwrap();
+    let paper = Map::load("paper").unwrap();
     let w = Gridworld::new(paper, 0.0).unwrap();
     assert_eq!(w.num_states(), 835);
     assert!(
         w.distances(0).iter().all(|&d| d != u32::MAX),
         "paper map is connected"
     );
-    let fr = Gridworld::new(GridMap::load("four_rooms").unwrap(), 0.0).unwrap();
+    let fr = Gridworld::new(Map::load("four_rooms").unwrap(), 0.0).unwrap();
     assert_eq!(fr.num_states(), 104);
     assert!(fr.distances(0).iter().all(|&d| d != u32::MAX));
-    let open = Gridworld::new(GridMap::load("open").unwrap(), 0.0).unwrap();
+    let open = Gridworld::new(Map::load("open").unwrap(), 0.0).unwrap();
     assert_eq!(open.num_states(), open.map.rows * open.map.cols);
 }
 
 #[test]
 fn kernel_rows_sum_to_one_walls_stay_stay_never_slips() {
-    let map = GridMap::load("four_rooms").unwrap();
+    let map = Map::load("four_rooms").unwrap();
     for p in [0.0, 0.2, 0.4, 1.0 / 3.0, 1.0] {
         let w = Gridworld::new(map.clone(), p).unwrap();
         for s in 0..w.num_states() {
@@ -167,7 +167,7 @@ fn kernel_rows_sum_to_one_walls_stay_stay_never_slips() {
 
 #[test]
 fn distances_match_floyd_warshall() {
-    let w = Gridworld::new(GridMap::load("four_rooms").unwrap(), 0.0).unwrap();
+    let w = Gridworld::new(Map::load("four_rooms").unwrap(), 0.0).unwrap();
     let n = w.num_states();
     let inf = u32::MAX / 4;
     let mut d = vec![vec![inf; n]; n];
@@ -196,7 +196,7 @@ fn distances_match_floyd_warshall() {
 
 #[test]
 fn rewards_and_value_iteration() {
-    let w = Gridworld::new(GridMap::load("open").unwrap(), 0.0).unwrap();
+    let w = Gridworld::new(Map::load("open").unwrap(), 0.0).unwrap();
     let g = w.state_of(5, 5).unwrap();
     let dense = goal_reward(&w, g, GoalReward::Dense);
     assert_eq!(dense[g], 1.0);
@@ -219,7 +219,7 @@ fn rewards_and_value_iteration() {
 
 #[test]
 fn observations() {
-    let w = Gridworld::new(GridMap::load("small").unwrap(), 0.0).unwrap();
+    let w = Gridworld::new(Map::load("small").unwrap(), 0.0).unwrap();
     let oh = one_hot(&w, 3);
     assert_eq!(oh.iter().sum::<f32>(), 1.0);
     assert_eq!(oh[3], 1.0);
@@ -242,7 +242,7 @@ fn observations() {
 #[test]
 fn rgb_batches_are_chw_in_unit_range() {
     use empower::gridworld::observation::rgb_batch_chw;
-    let w = Gridworld::new(GridMap::load("small").unwrap(), 0.0).unwrap();
+    let w = Gridworld::new(Map::load("small").unwrap(), 0.0).unwrap();
     let ppc = 2;
     let (h, wd) = (w.map.rows * ppc, w.map.cols * ppc);
     let b = rgb_batch_chw(&w, &[0, 3], &[Some(5), None], ppc);
@@ -266,7 +266,7 @@ fn rgb_batches_are_chw_in_unit_range() {
 #[test]
 fn fast_renderer_matches_reference_images() {
     use empower::gridworld::observation::{rgb_batch_chw, RgbRenderer};
-    let w = Gridworld::new(GridMap::load("small").unwrap(), 0.0).unwrap();
+    let w = Gridworld::new(Map::load("small").unwrap(), 0.0).unwrap();
     for ppc in [1, 2] {
         let r = RgbRenderer::new(&w, ppc);
         let mut out = vec![0.0; r.len()];

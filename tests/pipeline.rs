@@ -282,7 +282,7 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     let h = std::thread::spawn(move || env::run(&ctx));
     // The right architecture, from an agent like the env's own.
     let world = empower::gridworld::Gridworld::new(
-        empower::gridworld::GridMap::load("four_rooms").unwrap(),
+        empower::gridworld::Map::load("four_rooms").unwrap(),
         0.0,
     )
     .unwrap();

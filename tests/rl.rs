@@ -1,7 +1,7 @@
 //! RL: returns/GAE by hand, and each algorithm learning a tiny map.
 
 use empower::gridworld::rewards::{goal_reward, GoalReward};
-use empower::gridworld::{GridMap, Gridworld};
+use empower::gridworld::{Gridworld, Map};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
 use empower::rl::env::{EnvConfig, VecEnv};
 use empower::rl::eval::evaluate;
@@ -66,7 +66,7 @@ fn gae_by_hand() {
 }
 
 fn tiny() -> (VecEnv, VecEnv) {
-    let map = GridMap::parse(&".....\n".repeat(5), "open5").unwrap();
+    let map = Map::parse(&".....\n".repeat(5), "open5").unwrap();
     let world = Gridworld::new(map, 0.0).unwrap();
     let goal = world.state_of(4, 4).unwrap();
     let reward = goal_reward(&world, goal, GoalReward::Dense);
@@ -187,7 +187,7 @@ fn behaviour_cloning_reproduces_pi_star() {
     use empower::nn::OneHotNet;
     use empower::nn::{Activation, Rng};
     use empower::rl::bc::{clone_policy, mean_kl, BcConfig};
-    let world = Gridworld::new(GridMap::load("small").unwrap(), 0.2).unwrap();
+    let world = Gridworld::new(Map::load("small").unwrap(), 0.2).unwrap();
     let em = compute(
         &world,
         &EmpowermentConfig {
@@ -270,7 +270,7 @@ fn two_goal_rgb() -> (VecEnv, VecEnv) {
     use empower::rl::env::Task;
     let mut text = ".......\n".repeat(7);
     text.replace_range(3 * 8 + 3..3 * 8 + 4, "S");
-    let world = Gridworld::new(GridMap::parse(&text, "open7").unwrap(), 0.0).unwrap();
+    let world = Gridworld::new(Map::parse(&text, "open7").unwrap(), 0.0).unwrap();
     let goals = [world.state_of(0, 0).unwrap(), world.state_of(6, 6).unwrap()];
     let tasks = std::sync::Arc::new(Task::goals(&world, &goals, GoalReward::Dense));
     let cfg = EnvConfig {

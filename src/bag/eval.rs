@@ -58,7 +58,7 @@ pub struct EvalRow {
     pub policy_version: u64,
     pub env_steps: u64,
     pub phase_env_steps: u64,
-    pub result: crate::rl::eval::EvalResult,
+    pub result: crate::rl::eval::Evaluation,
 }
 
 /// The world and goal evaluated on.

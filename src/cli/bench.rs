@@ -2,9 +2,9 @@
 
 use anyhow::{bail, Result};
 use clap::Args;
-use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentMap};
+use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable};
 use empower::gridworld::rewards::{normalised, GoalReward};
-use empower::gridworld::{GridMap, Gridworld};
+use empower::gridworld::{Gridworld, Map};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
 use empower::rl::dqn::{Dqn, DqnConfig};
 use empower::rl::env::{EnvConfig, StepOut, VecEnv};
@@ -96,7 +96,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn timed(world: &Gridworld, cfg: &EmpowermentConfig, runs: usize) -> Result<(f64, EmpowermentMap)> {
+fn timed(
+    world: &Gridworld,
+    cfg: &EmpowermentConfig,
+    runs: usize,
+) -> Result<(f64, EmpowermentTable)> {
     let mut times = Vec::new();
     let mut last = None;
     for _ in 0..runs.max(1) {
@@ -108,7 +112,7 @@ fn timed(world: &Gridworld, cfg: &EmpowermentConfig, runs: usize) -> Result<(f64
     Ok((median(times), last.unwrap()))
 }
 
-fn max_gap(m: &EmpowermentMap, k: usize) -> f64 {
+fn max_gap(m: &EmpowermentTable, k: usize) -> f64 {
     m.states
         .iter()
         .map(|s| s.horizons[&k].width())
@@ -116,7 +120,7 @@ fn max_gap(m: &EmpowermentMap, k: usize) -> f64 {
 }
 
 fn bench_empowerment(a: &BenchArgs) -> Result<()> {
-    let map = GridMap::load(&a.map)?;
+    let map = Map::load(&a.map)?;
     println!(
         "== bench empowerment: map '{}' ({} free cells), {} threads",
         map.name,
@@ -253,7 +257,7 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
 }
 
 fn bench_learn(a: &BenchArgs) -> Result<()> {
-    let map = GridMap::load(&a.map)?;
+    let map = Map::load(&a.map)?;
     let world = Gridworld::new(map, 0.0)?;
     let n = world.num_states();
     // Pre-training phase: reward = normalised deterministic E_λ.

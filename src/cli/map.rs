@@ -3,9 +3,9 @@
 use super::progress::DelayedBar;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentMap, Interval};
+use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable, Interval};
 use empower::gridworld::rewards::{goal_reward, GoalReward};
-use empower::gridworld::{GridMap, Gridworld};
+use empower::gridworld::{Gridworld, Map};
 use empower::plot::{heatmap_figure, Panel};
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -124,7 +124,7 @@ pub fn config_from(a: &MapArgs) -> Result<EmpowermentConfig> {
 pub fn run(a: MapArgs) -> Result<()> {
     let factor = units_factor(&a.units)?;
     let cfg = config_from(&a)?;
-    let map = GridMap::load(&a.map).with_context(|| format!("--map {}", a.map))?;
+    let map = Map::load(&a.map).with_context(|| format!("--map {}", a.map))?;
     let world = Gridworld::new(map, a.slip)?;
     let goal = match &a.goal {
         Some(g) => {
@@ -168,7 +168,7 @@ fn stats(values: &[Interval]) -> (f64, f64, f64, f64, usize) {
 pub fn print_summary(
     world: &Gridworld,
     cfg: &EmpowermentConfig,
-    em: &EmpowermentMap,
+    em: &EmpowermentTable,
     units: &str,
     f: f64,
 ) {
@@ -224,7 +224,7 @@ fn iv_json(i: Interval) -> Value {
 pub fn to_json(
     world: &Gridworld,
     cfg: &EmpowermentConfig,
-    em: &EmpowermentMap,
+    em: &EmpowermentTable,
     units: &str,
     f: f64,
 ) -> Value {
@@ -268,7 +268,7 @@ pub fn to_json(
 pub fn figure(
     world: &Gridworld,
     cfg: &EmpowermentConfig,
-    em: &EmpowermentMap,
+    em: &EmpowermentTable,
     goal: usize,
     units: &str,
     f: f64,

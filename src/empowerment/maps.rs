@@ -188,7 +188,7 @@ pub struct HorizonStats {
 
 /// The result for a whole map.
 #[derive(Debug, Clone)]
-pub struct EmpowermentMap {
+pub struct EmpowermentTable {
     pub states: Vec<StateResult>,
     pub stats: Vec<HorizonStats>,
     /// Number of distinct canonical neighbourhoods computed.
@@ -198,7 +198,7 @@ pub struct EmpowermentMap {
     pub exact_keys: bool,
 }
 
-impl EmpowermentMap {
+impl EmpowermentTable {
     /// Values of one horizon (bits), by state.
     pub fn horizon_values(&self, n: usize) -> Option<Vec<f64>> {
         self.states
@@ -225,7 +225,7 @@ pub fn compute(
     world: &Gridworld,
     cfg: &EmpowermentConfig,
     progress: Option<&AtomicUsize>,
-) -> Result<EmpowermentMap, EmpowermentError> {
+) -> Result<EmpowermentTable, EmpowermentError> {
     cfg.validate()?;
     let start = Instant::now();
     let hs = cfg.all_horizons();
@@ -269,7 +269,7 @@ pub fn compute(
                 ..Default::default()
             })
             .collect();
-        EmpowermentMap {
+        EmpowermentTable {
             states,
             stats,
             classes: n,
@@ -304,7 +304,7 @@ fn stochastic(
     hs: &[usize],
     pol_h: usize,
     progress: Option<&AtomicUsize>,
-) -> EmpowermentMap {
+) -> EmpowermentTable {
     let k_max = *hs.iter().chain(std::iter::once(&pol_h)).max().unwrap();
     let groups = classes(world, k_max as u32);
     // One-step capacities of every state, for the chain upper bound.
@@ -440,7 +440,7 @@ fn stochastic(
             });
         }
     }
-    EmpowermentMap {
+    EmpowermentTable {
         states: states
             .into_iter()
             .map(|s| s.expect("every state is in a class"))

@@ -8,4 +8,6 @@ pub mod maps;
 pub mod symmetry;
 
 pub use blahut_arimoto::{capacity, BaOptions, BaResult, Channel};
-pub use maps::{compute, Discount, EmpowermentConfig, EmpowermentError, EmpowermentMap, Interval};
+pub use maps::{
+    compute, Discount, EmpowermentConfig, EmpowermentError, EmpowermentTable, Interval,
+};

@@ -2,7 +2,7 @@
 //! (area under the fine-tuning curve), and learning-curve PNGs.
 
 use crate::plot::{line_chart, Series};
-use crate::rl::eval::EvalResult;
+use crate::rl::eval::Evaluation;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -14,7 +14,7 @@ pub struct EvalRow {
     /// The fine-tuning goal [row, col]; none when goals are drawn per
     /// episode (PPO/DQN on RGB), written as empty CSV fields.
     pub goal: Option<(usize, usize)>,
-    pub eval: EvalResult,
+    pub eval: Evaluation,
 }
 
 pub const CSV_HEADER: &str =
@@ -75,7 +75,7 @@ pub fn read_csv(path: &Path) -> Result<Vec<EvalRow>, String> {
                     c.parse().map_err(|_| err("goal_col"))?,
                 )),
             },
-            eval: EvalResult {
+            eval: Evaluation {
                 env_steps: f[4].parse().map_err(|_| err("env_steps"))?,
                 mean_return: num(5, "mean_return")?,
                 optimal_return: num(6, "optimal_return")?,

@@ -13,7 +13,7 @@ use crate::rl::bc::clone_policy;
 use crate::rl::dqn::train_dqn;
 use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
-use crate::rl::eval::EvalResult;
+use crate::rl::eval::Evaluation;
 use crate::rl::train::{train_on_policy, EvalSpec};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -133,7 +133,7 @@ impl Learner {
         spec: &EvalSpec,
         progress: &Progress,
         mut log: Option<&mut TrainLog>,
-    ) -> Vec<EvalResult> {
+    ) -> Vec<Evaluation> {
         match &mut self.0 {
             Agent::OnPolicy(a) => {
                 train_on_policy(a.as_mut(), env, eval_env, steps, spec, |m, ro, steps| {

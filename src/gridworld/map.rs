@@ -52,7 +52,7 @@ pub enum MapError {
 /// A rectangular grid of walls and free cells. Cells are (row, col), 0-based
 /// over grid lines (comments not counted).
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct GridMap {
+pub struct Map {
     /// Name shown in outputs (file stem or built-in name).
     pub name: String,
     pub rows: usize,
@@ -75,9 +75,9 @@ pub const BUILTIN_MAPS: &[(&str, &str)] = &[
     ("small", include_str!("../../launch_configs/maps/small.txt")),
 ];
 
-impl GridMap {
+impl Map {
     /// Parses map text. `source_name` is used in error messages.
-    pub fn parse(text: &str, source_name: &str) -> Result<GridMap, MapError> {
+    pub fn parse(text: &str, source_name: &str) -> Result<Map, MapError> {
         let src = || source_name.to_string();
         let mut walls = Vec::new();
         let mut rows = 0usize;
@@ -153,7 +153,7 @@ impl GridMap {
                 column: 1,
             });
         }
-        Ok(GridMap {
+        Ok(Map {
             name: source_name.to_string(),
             rows,
             cols,
@@ -163,9 +163,9 @@ impl GridMap {
     }
 
     /// Loads a built-in map by name, or else a file by path.
-    pub fn load(name_or_path: &str) -> Result<GridMap, MapError> {
+    pub fn load(name_or_path: &str) -> Result<Map, MapError> {
         if let Some((name, text)) = BUILTIN_MAPS.iter().find(|(n, _)| *n == name_or_path) {
-            return GridMap::parse(text, name);
+            return Map::parse(text, name);
         }
         let path = Path::new(name_or_path);
         if !path.exists() {
@@ -182,7 +182,7 @@ impl GridMap {
             source_name: name_or_path.to_string(),
             message: e.to_string(),
         })?;
-        let mut map = GridMap::parse(&text, name_or_path)?;
+        let mut map = Map::parse(&text, name_or_path)?;
         map.name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())

@@ -6,7 +6,7 @@ pub mod observation;
 pub mod rewards;
 pub mod value_iteration;
 
-pub use map::{GridMap, MapError, BUILTIN_MAPS};
+pub use map::{Map, MapError, BUILTIN_MAPS};
 
 use std::collections::VecDeque;
 
@@ -94,7 +94,7 @@ pub struct RationalSlip {
 /// A gridworld: the map plus slip dynamics, indexed over free cells.
 #[derive(Debug, Clone)]
 pub struct Gridworld {
-    pub map: GridMap,
+    pub map: Map,
     /// Probability that a move slips (half to each side).
     pub slip: f64,
     /// Free cells (row, col) in row-major order; a state is an index here.
@@ -108,10 +108,10 @@ pub struct Gridworld {
 impl Gridworld {
     /// The world of a built-in map's name or a map file, with `slip`.
     pub fn load(map: &str, slip: f64) -> Result<Gridworld, WorldError> {
-        Gridworld::new(GridMap::load(map)?, slip)
+        Gridworld::new(Map::load(map)?, slip)
     }
 
-    pub fn new(map: GridMap, slip: f64) -> Result<Gridworld, WorldError> {
+    pub fn new(map: Map, slip: f64) -> Result<Gridworld, WorldError> {
         if !(0.0..=1.0).contains(&slip) || slip.is_nan() {
             return Err(WorldError::BadSlip(slip));
         }

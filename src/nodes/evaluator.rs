@@ -198,7 +198,7 @@ pub fn evaluate_params(
     run: &RunParams,
     params: &Params,
     phase_env_steps: u64,
-) -> Result<crate::rl::eval::EvalResult, ParamError> {
+) -> Result<crate::rl::eval::Evaluation, ParamError> {
     match agent {
         Agent::OnPolicy(a) => a.import_policy(params)?,
         Agent::OffPolicy(d) => d.import_q(params)?,

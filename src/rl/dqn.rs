@@ -5,7 +5,7 @@
 //! Config → networks → loss → update.
 
 use super::env::{StepOut, VecEnv};
-use super::eval::{evaluate, evaluate_with, EvalResult};
+use super::eval::{evaluate, evaluate_with, Evaluation};
 use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
 use crate::gridworld::Gridworld;
@@ -416,7 +416,7 @@ impl Dqn {
     }
 
     /// Greedy evaluation (through a per-state table when the net allows).
-    pub fn evaluate(&mut self, env: &VecEnv, episodes: usize, seed: u64, steps: u64) -> EvalResult {
+    pub fn evaluate(&mut self, env: &VecEnv, episodes: usize, seed: u64, steps: u64) -> Evaluation {
         if self.q.state_only() {
             let all: Vec<usize> = (0..env.world.num_states()).collect();
             let table = self.greedy_probs(&all, &vec![None; all.len()]);
@@ -459,7 +459,7 @@ pub fn train_dqn(
     eval_env: &VecEnv,
     total_steps: u64,
     spec: &EvalSpec,
-) -> Vec<EvalResult> {
+) -> Vec<Evaluation> {
     let mut curve = vec![agent.evaluate(eval_env, spec.episodes, spec.seed, 0)];
     let mut out = StepOut::default();
     let mut steps = 0u64;

@@ -9,7 +9,7 @@ use crate::nn::{Rng, F};
 use serde::Serialize;
 
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct EvalResult {
+pub struct Evaluation {
     /// Environment steps of training when evaluated.
     pub env_steps: u64,
     pub mean_return: f64,
@@ -33,7 +33,7 @@ pub fn evaluate(
     deterministic: bool,
     seed: u64,
     env_steps: u64,
-) -> EvalResult {
+) -> Evaluation {
     evaluate_with(env, episodes, deterministic, seed, env_steps, |s, _| {
         s.iter().map(|&s| probs[s]).collect()
     })
@@ -49,7 +49,7 @@ pub fn evaluate_with(
     seed: u64,
     env_steps: u64,
     mut policy: impl FnMut(&[usize], &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]>,
-) -> EvalResult {
+) -> Evaluation {
     let world = &env.world;
     let mut rng = Rng::new(seed);
     let horizon = env.cfg.episode_length;
@@ -98,7 +98,7 @@ pub fn evaluate_with(
     }
     let mean = total / episodes as f64;
     let has_goal = goals.iter().any(Option::is_some);
-    EvalResult {
+    Evaluation {
         env_steps,
         mean_return: mean,
         optimal_return: optimal,

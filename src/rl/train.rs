@@ -4,7 +4,7 @@
 
 use super::actor_critic::ActorCritic;
 use super::env::VecEnv;
-use super::eval::{evaluate, evaluate_with, EvalResult};
+use super::eval::{evaluate, evaluate_with, Evaluation};
 use super::ppo::Ppo;
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
@@ -98,7 +98,7 @@ pub fn evaluate_agent(
     spec: &EvalSpec,
     seed: u64,
     steps: u64,
-) -> EvalResult {
+) -> Evaluation {
     match agent.prob_table() {
         Some(t) => evaluate(eval_env, &t, spec.episodes, spec.deterministic, seed, steps),
         None => evaluate_with(
@@ -134,7 +134,7 @@ pub fn train_on_policy(
     total_steps: u64,
     spec: &EvalSpec,
     mut on_update: impl FnMut(&Metrics, &Rollout, u64),
-) -> Vec<EvalResult> {
+) -> Vec<Evaluation> {
     let mut curve = vec![evaluate_agent(agent, eval_env, spec, spec.seed, 0)];
     let mut steps = 0u64;
     let mut next_eval = spec.every;
