@@ -521,3 +521,31 @@ fn onehot_net_cache_follows_every_weight_change() {
     net.import(&other.export()).unwrap();
     check(&mut net, "import");
 }
+
+/// A fresh output layer on a trained torso: every value of the first
+/// layers comes from one network, every value of the last weight and bias
+/// from the other; different shapes are refused.
+#[test]
+fn params_take_another_networks_output_layer() {
+    use empower::nn::{Params, Shapes};
+    let shapes = Shapes(vec![(3, 2), (1, 2), (2, 5), (1, 5)]);
+    let n = shapes.len();
+    let a = Params {
+        shapes: shapes.clone(),
+        data: (0..n).map(|i| i as f32).collect(),
+    };
+    let b = Params {
+        shapes: shapes.clone(),
+        data: (0..n).map(|i| -(i as f32)).collect(),
+    };
+    let c = a.with_output_layer_of(&b).unwrap();
+    assert_eq!(c.shapes, shapes);
+    let torso = 3 * 2 + 2;
+    assert_eq!(&c.data[..torso], &a.data[..torso]);
+    assert_eq!(&c.data[torso..], &b.data[torso..]);
+    let other = Params {
+        shapes: Shapes(vec![(3, 2), (1, 2), (2, 4), (1, 4)]),
+        data: vec![0.0; 16],
+    };
+    assert!(a.with_output_layer_of(&other).is_none());
+}

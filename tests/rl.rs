@@ -382,3 +382,34 @@ fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
     );
     assert!(other.import_policy(&w).is_err());
 }
+
+/// Every (role, index) stream of a root seed is its own: 7 roles × 900
+/// indices (a fine-tuning job per cell of the paper map) give 6300
+/// distinct seeds, the same ones again for the same root, and other ones
+/// for another root.
+#[test]
+fn seeds_split_one_root_into_distinct_streams() {
+    use empower::rl::seeds::{Role, Seeds};
+    use std::collections::HashSet;
+    let roles = [
+        Role::Agent,
+        Role::Env,
+        Role::EvalEnv,
+        Role::Eval,
+        Role::Clone,
+        Role::Worker,
+        Role::Explore,
+    ];
+    let all = |root: u64| -> Vec<u64> {
+        let s = Seeds::new(root);
+        roles
+            .iter()
+            .flat_map(|&r| (0..900).map(move |i| s.of(r, i)))
+            .collect()
+    };
+    let a = all(7);
+    assert_eq!(a.iter().collect::<HashSet<_>>().len(), a.len());
+    assert_eq!(all(7), a);
+    let b: HashSet<u64> = all(8).into_iter().collect();
+    assert!(a.iter().all(|x| !b.contains(x)));
+}

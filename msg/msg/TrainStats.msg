@@ -7,9 +7,13 @@ uint64 env_steps
 uint64 phase_env_steps
 string phase
 uint32 transitions
+# The metrics carry CleanRL's names, less the prefix a field cannot hold:
+# losses/policy_loss, losses/value_loss, losses/entropy, charts/SPS,
+# charts/episodic_return.
 float32 policy_loss
 float32 value_loss
 float32 entropy
-float64 env_steps_per_sec
+# Environment steps per second of the learner (charts/SPS).
+float64 sps
 # Mean return of the episodes finished in the batches of this update.
-float64 mean_episode_return
+float64 episodic_return

@@ -36,6 +36,14 @@ pub struct Variant {
     /// `ppo.load_critic` for this variant).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub load_critic: Option<bool>,
+    /// Fine-tuning takes the pre-trained network without its output layer,
+    /// which starts fresh (default false: the whole network).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fresh_head: bool,
+    /// DQN fine-tuning's ε at its start (overrides `dqn.eps_start` for this
+    /// variant's fine-tuning; pre-training keeps `dqn.eps_start`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finetune_eps_start: Option<f64>,
 }
 
 fn default_emp() -> Empowerment {

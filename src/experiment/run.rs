@@ -14,6 +14,7 @@ use crate::rl::dqn::train_dqn;
 use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
 use crate::rl::eval::Evaluation;
+use crate::rl::seeds::{Role, Seeds};
 use crate::rl::train::{train_on_policy, EvalSpec};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -358,7 +359,8 @@ pub fn run_experiment(
         .par_iter()
         .map(|&(seed, vi)| {
             let v = &cfg.variants[vi];
-            let mut agent = Learner::new(cfg, &world, seed);
+            let seeds = Seeds::new(seed);
+            let mut agent = Learner::new(cfg, &world, seeds.of(Role::Agent, 0));
             let weights = match v.pretrain {
                 Pretrain::None => None,
                 Pretrain::Maximising => {
@@ -368,15 +370,16 @@ pub fn run_experiment(
                         reward.clone(),
                         None,
                         cfg.env.clone(),
-                        seed ^ 0xA5A5,
+                        seeds.of(Role::Env, 0),
                     );
+                    let eval_seed = seeds.of(Role::EvalEnv, 0);
                     let eval_env =
-                        VecEnv::new(world.clone(), reward, None, cfg.env.clone(), seed ^ 0x5A5A);
+                        VecEnv::new(world.clone(), reward, None, cfg.env.clone(), eval_seed);
                     let spec = EvalSpec {
                         every: cfg.pretrain_steps.max(1),
                         episodes: cfg.eval_episodes,
                         deterministic: cfg.eval_deterministic,
-                        seed,
+                        seed: seeds.of(Role::Eval, 0),
                     };
                     agent.train(
                         &mut env,
@@ -396,9 +399,9 @@ pub fn run_experiment(
                         NUM_ACTIONS,
                         activation(cfg),
                         0.01,
-                        &mut Rng::new(seed ^ 0xBC),
+                        &mut Rng::new(seeds.of(Role::Clone, 0)),
                     );
-                    clone_policy(&mut net, target, &cfg.bc, seed);
+                    clone_policy(&mut net, target, &cfg.bc, seeds.of(Role::Clone, 1));
                     Some(net.export())
                 }
             };
@@ -409,24 +412,30 @@ pub fn run_experiment(
     let rows: Vec<Vec<EvalRow>> = jobs
         .par_iter()
         .map(|job| {
-            let goal_key = job.goal.map_or(u64::MAX, |g| g as u64);
+            // Job streams: 0 is the pre-training's, 1 fine-tunes on every
+            // goal at once, 2 + g on goal g alone.
+            let index = job.goal.map_or(1, |g| 2 + g as u32);
+            let seeds = Seeds::new(job.seed);
+            let variant = &cfg.variants[job.variant];
             let variant_cfg;
-            let cfg = match cfg.variants[job.variant].load_critic {
-                Some(load_critic) => {
-                    let mut c = cfg.clone();
-                    c.ppo.load_critic = load_critic;
-                    variant_cfg = c;
-                    &variant_cfg
-                }
-                None => cfg,
+            let cfg = if variant.load_critic.is_some() || variant.finetune_eps_start.is_some() {
+                let mut c = cfg.clone();
+                c.ppo.load_critic = variant.load_critic.unwrap_or(c.ppo.load_critic);
+                c.dqn.eps_start = variant.finetune_eps_start.unwrap_or(c.dqn.eps_start);
+                variant_cfg = c;
+                &variant_cfg
+            } else {
+                cfg
             };
-            let mut agent = Learner::new(
-                cfg,
-                &world,
-                job.seed.wrapping_mul(1_000_003).wrapping_add(goal_key),
-            );
+            let mut agent = Learner::new(cfg, &world, seeds.of(Role::Agent, index));
             if let Some(w) = &pretrained[&(job.seed, same_pretraining(cfg, job.variant))] {
-                agent.import(w).expect("same architecture");
+                let w = if variant.fresh_head {
+                    w.with_output_layer_of(&agent.export())
+                        .expect("same architecture")
+                } else {
+                    w.clone()
+                };
+                agent.import(&w).expect("same architecture");
             }
             if let Agent::OnPolicy(a) = &mut agent.0 {
                 if let Some(table) = a.prob_table() {
@@ -450,15 +459,16 @@ pub fn run_experiment(
                 }]),
                 None => goal_tasks.clone(),
             };
-            let env_seed = job.seed ^ goal_key.wrapping_mul(0x9E37);
+            let env_seed = seeds.of(Role::Env, index);
             let mut env =
                 VecEnv::with_tasks(world.clone(), tasks.clone(), cfg.env.clone(), env_seed);
-            let eval_env = VecEnv::with_tasks(world.clone(), tasks, cfg.env.clone(), env_seed ^ 1);
+            let eval_seed = seeds.of(Role::EvalEnv, index);
+            let eval_env = VecEnv::with_tasks(world.clone(), tasks, cfg.env.clone(), eval_seed);
             let spec = EvalSpec {
                 every: cfg.eval_every,
                 episodes: cfg.eval_episodes,
                 deterministic: cfg.eval_deterministic,
-                seed: env_seed ^ 2,
+                seed: seeds.of(Role::Eval, index),
             };
             let mut log = TrainLog::new(cfg.eval_every);
             let curve = agent.train(

@@ -321,8 +321,8 @@ cdr_struct!(
         policy_loss: f32,
         value_loss: f32,
         entropy: f32,
-        env_steps_per_sec: f64,
-        mean_episode_return: f64,
+        sps: f64,
+        episodic_return: f64,
     }
 );
 message!(TrainStats, "TrainStats.msg", [HEADER_DEP, TIME_DEP]);

@@ -124,6 +124,19 @@ impl Params {
     }
 
     /// Concatenation (inverse of [`Params::split_at`]).
+    /// These parameters with the output layer (the last weight and bias
+    /// tensors) of `other`, a network of the same shapes; `None` if the
+    /// shapes differ.
+    pub fn with_output_layer_of(&self, other: &Params) -> Option<Params> {
+        if self.shapes != other.shapes || self.shapes.0.len() < 2 {
+            return None;
+        }
+        let torso = self.shapes.0.len() - 2;
+        let (body, _) = self.split_at(torso)?;
+        let (_, head) = other.split_at(torso)?;
+        Some(body.concat(&head))
+    }
+
     pub fn concat(&self, other: &Params) -> Params {
         let mut shapes = self.shapes.0.clone();
         shapes.extend_from_slice(&other.shapes.0);

@@ -11,6 +11,7 @@ use crate::msgs::{PolicyWeights, Time, TransitionBatch};
 use crate::rl::agent::{self, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::rollout::collect;
+use crate::rl::seeds::{Role, Seeds};
 use crate::rl::train::OnPolicy;
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
@@ -45,6 +46,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         mut policy,
         mut out,
         seed,
+        env_seed,
     } = Worker::open(ctx, rt)?;
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
@@ -91,7 +93,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             // Seeded by the learner's step count, not this worker's: a
             // batch of the old phase that the learner drops as stale (it
             // arrives or not, by timing) must not change the new phase.
-            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ w.env_steps);
+            let env = phase_env(ctx, &world, goal, &w.phase, env_seed ^ w.env_steps);
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
@@ -145,9 +147,10 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         mut policy,
         mut out,
         seed,
+        env_seed,
     } = Worker::open(ctx, rt)?;
     let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &world, seed);
-    let mut rng = crate::nn::Rng::new(seed ^ 0xD0);
+    let mut rng = crate::nn::Rng::new(Seeds::new(run.seed).of(Role::Explore, wid));
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
@@ -177,7 +180,8 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     Ok(()) => {
                         dqn.set_steps(w.phase_env_steps as usize);
                         if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
-                            let env = phase_env(ctx, &world, goal, &w.phase, seed ^ w.env_steps);
+                            let env =
+                                phase_env(ctx, &world, goal, &w.phase, env_seed ^ w.env_steps);
                             current = Some((w.phase.clone(), w.policy_version, env));
                         } else if let Some(c) = current.as_mut() {
                             c.1 = w.policy_version;
@@ -237,7 +241,10 @@ struct Worker {
     goal: usize,
     policy: Subscriber<PolicyWeights>,
     out: Publisher<TransitionBatch>,
+    /// The worker's actor's stream.
     seed: u64,
+    /// Its environments' stream (XOR the learner's step count per phase).
+    env_seed: u64,
 }
 
 impl Worker {
@@ -263,7 +270,8 @@ impl Worker {
             world,
             policy,
             out,
-            seed: run.seed ^ (0x5EED_0000 + wid as u64 * 7919),
+            seed: Seeds::new(run.seed).of(Role::Worker, wid),
+            env_seed: Seeds::new(run.seed).of(Role::Env, wid),
         })
     }
 }

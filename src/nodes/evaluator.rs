@@ -13,6 +13,7 @@ use crate::nn::{ParamError, Params};
 use crate::nodes::params::RunParams;
 use crate::rl::agent::{Agent, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
+use crate::rl::seeds::{Role, Seeds};
 use crate::rl::train::{evaluate_agent, EvalSpec};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
@@ -184,7 +185,7 @@ pub fn eval_env(run: &RunParams, world: &Gridworld, task: Task) -> VecEnv {
         world.clone(),
         Arc::new(vec![task]),
         run.env.clone(),
-        run.seed ^ 0xE7A1,
+        Seeds::new(run.seed).of(Role::EvalEnv, 0),
     )
 }
 
@@ -207,7 +208,7 @@ pub fn evaluate_params(
         every: run.eval_every.max(1),
         episodes: run.eval_episodes,
         deterministic: run.eval_deterministic,
-        seed: run.seed ^ phase_env_steps,
+        seed: Seeds::new(run.seed).of(Role::Eval, 0) ^ phase_env_steps,
     };
     Ok(match agent {
         Agent::OnPolicy(a) => evaluate_agent(a.as_mut(), env, &spec, spec.seed, phase_env_steps),

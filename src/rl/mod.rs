@@ -15,6 +15,7 @@ pub mod ppo;
 pub mod reinforce;
 pub mod returns;
 pub mod rollout;
+pub mod seeds;
 pub mod train;
 
 pub use env::{EnvConfig, VecEnv};

@@ -15,6 +15,7 @@ use crate::nn::Params;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
+use crate::rl::seeds::{Role, Seeds};
 use anyhow::{Context, Result};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -58,7 +59,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             run.algorithm,
             &run.dqn,
             &world,
-            run.seed.wrapping_add(pi as u64 * 1_000_003),
+            Seeds::new(run.seed).of(Role::Agent, pi as u32),
         );
         if phase.init != "random" {
             let p = finals.get(&phase.init).with_context(|| {
@@ -150,8 +151,8 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 policy_loss: f32::NAN,
                 value_loss: f32::NAN,
                 entropy: f32::NAN,
-                env_steps_per_sec: rate,
-                mean_episode_return: if b.episode_returns.is_empty() {
+                sps: rate,
+                episodic_return: if b.episode_returns.is_empty() {
                     f64::NAN
                 } else {
                     b.episode_returns.iter().sum::<f64>() / b.episode_returns.len() as f64

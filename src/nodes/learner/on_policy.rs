@@ -11,6 +11,7 @@ use crate::nodes::params::Phase;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
+use crate::rl::seeds::{Role, Seeds};
 use crate::rl::train::OnPolicy;
 use crate::transport::Publisher;
 use anyhow::{bail, Context, Result};
@@ -94,7 +95,7 @@ pub fn phase_agent(
         run.algorithm,
         run.configs(),
         world,
-        run.seed.wrapping_add(index as u64 * 1_000_003),
+        Seeds::new(run.seed).of(Role::Agent, index as u32),
     )
     .context("on-policy algorithm")?;
     let start = match resume {
@@ -322,8 +323,8 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 policy_loss: m.policy_loss,
                 value_loss: m.value_loss,
                 entropy: m.entropy,
-                env_steps_per_sec: rate,
-                mean_episode_return: mean_ret,
+                sps: rate,
+                episodic_return: mean_ret,
                 ..Default::default()
             })?;
             if ck_on && st.updates.is_multiple_of(node.checkpoint_every) {
