@@ -385,19 +385,20 @@ fn cnn_gradients_and_nature_shapes() {
 #[test]
 fn onehot_net_matches_the_batch_mlp() {
     use empower::nn::categorical::log_softmax;
-    use empower::nn::{Activation, Input, Mat, MlpCache, OneHotNet, Rng};
+    use empower::nn::{Activation, Head, Input, Mat, MlpCache, OneHotNet, Rng};
     let n_states = 37;
     let all: Vec<usize> = (0..n_states).collect();
     let states: Vec<usize> = (0..90).map(|i| (i * 17 + i / 7) % n_states).collect();
     for act in [Activation::Relu, Activation::Tanh] {
         for hidden in [vec![], vec![72], vec![130, 64, 9]] {
             for outputs in [5usize, 1] {
-                let new = if outputs == 5 {
-                    OneHotNet::policy
+                let head = if outputs == 5 {
+                    Head::Softmax
                 } else {
-                    OneHotNet::value_net
+                    Head::Linear
                 };
-                let mut net = new(n_states, &hidden, outputs, act, 0.5, &mut Rng::new(3));
+                let mut net =
+                    OneHotNet::new(n_states, &hidden, outputs, head, act, 0.5, &mut Rng::new(3));
                 // Non-zero biases so that every term is exercised.
                 let mut mlp = net.to_mlp();
                 for l in &mut mlp.layers {
@@ -469,9 +470,17 @@ fn onehot_net_matches_the_batch_mlp() {
 /// refused without touching the weights.
 #[test]
 fn onehot_net_wire_format_is_the_mlps() {
-    use empower::nn::{Activation, OneHotNet, Rng};
+    use empower::nn::{Activation, Head, OneHotNet, Rng};
     // Sizes that are not multiples of the transpose block.
-    let mut a = OneHotNet::policy(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(4));
+    let mut a = OneHotNet::new(
+        37,
+        &[20, 33],
+        5,
+        Head::Softmax,
+        Activation::Relu,
+        0.5,
+        &mut Rng::new(4),
+    );
     let p = a.export();
     let q = a.to_mlp().export();
     assert_eq!(p.shapes, q.shapes);
@@ -480,12 +489,28 @@ fn onehot_net_wire_format_is_the_mlps() {
         .iter()
         .zip(&q.data)
         .all(|(x, y)| x.to_bits() == y.to_bits()));
-    let mut b = OneHotNet::policy(37, &[20, 33], 5, Activation::Relu, 0.5, &mut Rng::new(5));
+    let mut b = OneHotNet::new(
+        37,
+        &[20, 33],
+        5,
+        Head::Softmax,
+        Activation::Relu,
+        0.5,
+        &mut Rng::new(5),
+    );
     assert_ne!(b.export().data, p.data);
     b.import(&p).unwrap();
     assert_eq!(b.export().data, p.data);
     assert_eq!(b.probs::<5>(&[0, 36]), a.probs::<5>(&[0, 36]));
-    let mut c = OneHotNet::policy(37, &[20, 32], 5, Activation::Relu, 0.5, &mut Rng::new(6));
+    let mut c = OneHotNet::new(
+        37,
+        &[20, 32],
+        5,
+        Head::Softmax,
+        Activation::Relu,
+        0.5,
+        &mut Rng::new(6),
+    );
     let before = c.export();
     let err = c.import(&p).unwrap_err().to_string();
     assert!(err.contains("32") && err.contains("33"), "{err}");
@@ -498,9 +523,17 @@ fn onehot_net_wire_format_is_the_mlps() {
 /// the old value).
 #[test]
 fn onehot_net_cache_follows_every_weight_change() {
-    use empower::nn::{Activation, Adam, Input, Mat, MlpCache, OneHotNet, Rng};
+    use empower::nn::{Activation, Adam, Head, Input, Mat, MlpCache, OneHotNet, Rng};
     let states: Vec<usize> = (0..20).collect();
-    let mut net = OneHotNet::policy(20, &[16], 5, Activation::Tanh, 1.0, &mut Rng::new(8));
+    let mut net = OneHotNet::new(
+        20,
+        &[16],
+        5,
+        Head::Softmax,
+        Activation::Tanh,
+        1.0,
+        &mut Rng::new(8),
+    );
     let check = |net: &mut OneHotNet, what: &str| {
         let got = net.outputs_of(&states);
         let mlp = net.to_mlp();
@@ -517,7 +550,15 @@ fn onehot_net_cache_follows_every_weight_change() {
     net.backward(&states, &dout);
     net.step(&mut Adam::new(0.1), None);
     check(&mut net, "step");
-    let other = OneHotNet::policy(20, &[16], 5, Activation::Tanh, 1.0, &mut Rng::new(9));
+    let other = OneHotNet::new(
+        20,
+        &[16],
+        5,
+        Head::Softmax,
+        Activation::Tanh,
+        1.0,
+        &mut Rng::new(9),
+    );
     net.import(&other.export()).unwrap();
     check(&mut net, "import");
 }

@@ -200,10 +200,11 @@ fn behaviour_cloning_reproduces_pi_star() {
     )
     .unwrap();
     let target: Vec<[f64; 5]> = em.states.iter().map(|s| s.policy).collect();
-    let mut net = OneHotNet::policy(
+    let mut net = OneHotNet::new(
         world.num_states(),
         &[32, 32],
         5,
+        empower::nn::Head::Softmax,
         Activation::Relu,
         0.01,
         &mut Rng::new(1),

@@ -393,10 +393,11 @@ pub fn run_experiment(
                 }
                 Pretrain::Achieving => {
                     let target = &maps[&v.empowerment].1;
-                    let mut net = crate::nn::OneHotNet::policy(
+                    let mut net = crate::nn::OneHotNet::new(
                         n,
                         &hidden(cfg),
                         NUM_ACTIONS,
+                        crate::nn::Head::Softmax,
                         activation(cfg),
                         0.01,
                         &mut Rng::new(seeds.of(Role::Clone, 0)),

@@ -14,7 +14,7 @@ use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
 use crate::nn::onehot::update_weights_of;
 use crate::nn::{
-    clip_grad_norm, Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
+    clip_grad_norm, Activation, Adam, Head, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
 };
 use crate::rl::env::VecEnv;
 use serde::{Deserialize, Serialize};
@@ -115,15 +115,24 @@ pub struct MlpNets {
 impl MlpNets {
     pub fn new(cfg: &PpoConfig, n_states: usize, rng: &mut Rng) -> MlpNets {
         MlpNets {
-            actor: OneHotNet::policy(
+            actor: OneHotNet::new(
                 n_states,
                 &cfg.hidden,
                 NUM_ACTIONS,
+                Head::Softmax,
                 cfg.activation,
                 0.01,
                 rng,
             ),
-            critic: OneHotNet::value_net(n_states, &cfg.hidden, 1, cfg.activation, 1.0, rng),
+            critic: OneHotNet::new(
+                n_states,
+                &cfg.hidden,
+                1,
+                Head::Linear,
+                cfg.activation,
+                1.0,
+                rng,
+            ),
             optimiser: Duration::ZERO,
         }
     }

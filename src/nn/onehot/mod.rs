@@ -51,6 +51,16 @@ impl std::ops::Add for NetTimes {
     }
 }
 
+/// How a net's outputs are read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Head {
+    /// A policy's logits: their log-softmax and softmax are cached with
+    /// the rows.
+    Softmax,
+    /// Plain values (a state value, Q-values).
+    Linear,
+}
+
 #[derive(Debug, Clone)]
 pub struct OneHotNet {
     /// Weights and gradients in the storage layout ([`layout`]).
@@ -64,42 +74,17 @@ pub struct OneHotNet {
 }
 
 impl OneHotNet {
-    /// A policy net: `hidden` layers of activation `act` between
-    /// `n_states` one-hot inputs and `outputs` logits, whose log-softmax
-    /// and softmax are cached with the rows; the output layer's init is
-    /// scaled by `out_gain` (small for policy heads). Same draws from `rng`
-    /// as [`Mlp::new`].
-    pub fn policy(
+    /// `hidden` layers of activation `act` between `n_states` one-hot
+    /// inputs and `outputs` outputs read as `head` says; the output
+    /// layer's init is scaled by `out_gain` (small for policy heads). Same
+    /// draws from `rng` as [`Mlp::new`].
+    pub fn new(
         n_states: usize,
         hidden: &[usize],
         outputs: usize,
+        head: Head,
         act: Activation,
         out_gain: F,
-        rng: &mut Rng,
-    ) -> OneHotNet {
-        Self::new(n_states, hidden, outputs, act, out_gain, true, rng)
-    }
-
-    /// A value net (a state value, or Q-values): as [`Self::policy`], with
-    /// plain outputs.
-    pub fn value_net(
-        n_states: usize,
-        hidden: &[usize],
-        outputs: usize,
-        act: Activation,
-        out_gain: F,
-        rng: &mut Rng,
-    ) -> OneHotNet {
-        Self::new(n_states, hidden, outputs, act, out_gain, false, rng)
-    }
-
-    fn new(
-        n_states: usize,
-        hidden: &[usize],
-        outputs: usize,
-        act: Activation,
-        out_gain: F,
-        softmax: bool,
         rng: &mut Rng,
     ) -> OneHotNet {
         let mut sizes = vec![n_states];
@@ -107,7 +92,7 @@ impl OneHotNet {
         sizes.push(outputs);
         let net = convert(&Mlp::new(&sizes, act, out_gain, rng));
         OneHotNet {
-            cache: RowCache::new(&net, n_states, softmax),
+            cache: RowCache::new(&net, n_states, head == Head::Softmax),
             net,
             grads_clear: true,
             bufs: [Vec::new(), Vec::new()],
