@@ -14,6 +14,7 @@ use crate::rl::dqn::train_dqn;
 use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
 use crate::rl::eval::Evaluation;
+use crate::rl::nets::policy_net;
 use crate::rl::seeds::{Role, Seeds};
 use crate::rl::train::{train_on_policy, EvalSpec};
 use rayon::prelude::*;
@@ -393,13 +394,10 @@ pub fn run_experiment(
                 }
                 Pretrain::Achieving => {
                     let target = &maps[&v.empowerment].1;
-                    let mut net = crate::nn::OneHotNet::new(
+                    let mut net = policy_net(
                         n,
                         &hidden(cfg),
-                        NUM_ACTIONS,
-                        crate::nn::Head::Softmax,
                         activation(cfg),
-                        0.01,
                         &mut Rng::new(seeds.of(Role::Clone, 0)),
                     );
                     clone_policy(&mut net, target, &cfg.bc, seeds.of(Role::Clone, 1));

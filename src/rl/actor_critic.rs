@@ -2,12 +2,12 @@
 //! Config → networks → loss → update.
 
 use super::env::VecEnv;
+use super::nets::{policy_net, value_net};
 use super::rollout::{sample_rollout, Rollout};
 use super::Metrics;
-use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::loss::half_mse;
-use crate::nn::{Activation, Adam, Head, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F};
+use crate::nn::{Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 
 /// Actor-critic settings; defaults are the paper's (SPEC §1.4).
@@ -60,24 +60,8 @@ pub struct ActorCritic {
 impl ActorCritic {
     pub fn new(cfg: ActorCriticConfig, n_states: usize, seed: u64) -> ActorCritic {
         let mut rng = Rng::new(seed);
-        let actor = OneHotNet::new(
-            n_states,
-            &cfg.hidden,
-            NUM_ACTIONS,
-            Head::Softmax,
-            cfg.activation,
-            0.01,
-            &mut rng,
-        );
-        let critic = OneHotNet::new(
-            n_states,
-            &cfg.hidden,
-            1,
-            Head::Linear,
-            cfg.activation,
-            1.0,
-            &mut rng,
-        );
+        let actor = policy_net(n_states, &cfg.hidden, cfg.activation, &mut rng);
+        let critic = value_net(n_states, &cfg.hidden, cfg.activation, &mut rng);
         ActorCritic {
             aopt: Adam::new(cfg.actor_lr),
             copt: Adam::new(cfg.critic_lr),

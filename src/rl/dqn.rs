@@ -6,13 +6,12 @@
 
 use super::env::{StepOut, VecEnv};
 use super::eval::{evaluate, evaluate_with, Evaluation};
+use super::nets::q_net;
 use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
 use crate::gridworld::Gridworld;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{
-    clip_grad_norm, Activation, Adam, Head, Mat, OneHotNet, ParamError, Params, Rng, F,
-};
+use crate::nn::{clip_grad_norm, Activation, Adam, Mat, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 
 /// DQN settings; defaults are the paper's (SPEC §1.4) where it gives them.
@@ -253,15 +252,7 @@ impl Dqn {
     /// DQN with the one-hot MLP.
     pub fn new(cfg: DqnConfig, n_states: usize, seed: u64) -> Dqn {
         let mut rng = Rng::new(seed);
-        let net = OneHotNet::new(
-            n_states,
-            &cfg.hidden,
-            NUM_ACTIONS,
-            Head::Linear,
-            cfg.activation,
-            1.0,
-            &mut rng,
-        );
+        let net = q_net(n_states, &cfg.hidden, cfg.activation, &mut rng);
         let q = OneHotQ { net };
         Dqn::with_net(cfg, Box::new(q), rng)
     }

@@ -5,6 +5,7 @@
 //! RGB (agent, goal) images with shared features and policy + value heads
 //! (Stable-Baselines3's CnnPolicy). Config → networks → loss → update.
 
+use super::nets::{policy_net, value_net};
 use super::pixels::{CnnConfig, PixelNet};
 use super::returns::{gae, normalize};
 use super::rollout::{collect, Rollout};
@@ -14,7 +15,7 @@ use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
 use crate::nn::onehot::update_weights_of;
 use crate::nn::{
-    clip_grad_norm, Activation, Adam, Head, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
+    clip_grad_norm, Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
 };
 use crate::rl::env::VecEnv;
 use serde::{Deserialize, Serialize};
@@ -115,24 +116,8 @@ pub struct MlpNets {
 impl MlpNets {
     pub fn new(cfg: &PpoConfig, n_states: usize, rng: &mut Rng) -> MlpNets {
         MlpNets {
-            actor: OneHotNet::new(
-                n_states,
-                &cfg.hidden,
-                NUM_ACTIONS,
-                Head::Softmax,
-                cfg.activation,
-                0.01,
-                rng,
-            ),
-            critic: OneHotNet::new(
-                n_states,
-                &cfg.hidden,
-                1,
-                Head::Linear,
-                cfg.activation,
-                1.0,
-                rng,
-            ),
+            actor: policy_net(n_states, &cfg.hidden, cfg.activation, rng),
+            critic: value_net(n_states, &cfg.hidden, cfg.activation, rng),
             optimiser: Duration::ZERO,
         }
     }

@@ -3,13 +3,13 @@
 //! loss → update.
 
 use super::env::VecEnv;
+use super::nets::{policy_net, value_net};
 use super::returns::{discounted_returns, normalize};
 use super::rollout::{sample_rollout, Rollout};
 use super::Metrics;
-use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::pg_entropy_grad;
 use crate::nn::loss::half_mse;
-use crate::nn::{Activation, Adam, Head, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F};
+use crate::nn::{Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 
 /// REINFORCE settings; defaults are the paper's (SPEC §1.4).
@@ -72,26 +72,10 @@ pub struct Reinforce {
 impl Reinforce {
     pub fn new(cfg: ReinforceConfig, n_states: usize, seed: u64) -> Reinforce {
         let mut rng = Rng::new(seed);
-        let policy = OneHotNet::new(
-            n_states,
-            &cfg.hidden,
-            NUM_ACTIONS,
-            Head::Softmax,
-            cfg.activation,
-            0.01,
-            &mut rng,
-        );
-        let baseline = cfg.baseline.then(|| {
-            OneHotNet::new(
-                n_states,
-                &cfg.hidden,
-                1,
-                Head::Linear,
-                cfg.activation,
-                1.0,
-                &mut rng,
-            )
-        });
+        let policy = policy_net(n_states, &cfg.hidden, cfg.activation, &mut rng);
+        let baseline = cfg
+            .baseline
+            .then(|| value_net(n_states, &cfg.hidden, cfg.activation, &mut rng));
         Reinforce {
             opt: Adam::new(cfg.lr),
             vopt: Adam::new(cfg.baseline_lr),
