@@ -134,6 +134,13 @@ pub fn clip_grad_norm(grads: &mut [&mut Mat], max_norm: F) -> F {
     norm
 }
 
+/// Global-norm clipping of the gradients, then one optimiser step.
+pub fn clip_and_step(params: &mut [(&mut Mat, &mut Mat)], opt: &mut Adam, max_grad_norm: F) {
+    let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
+    clip_grad_norm(&mut grads, max_grad_norm);
+    opt.step(params);
+}
+
 /// Σ x², with 8 independent accumulators so that it vectorises.
 pub fn sum_squares(x: &[F]) -> F {
     let mut acc = [0.0 as F; 8];

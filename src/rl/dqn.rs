@@ -11,7 +11,7 @@ use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
 use crate::gridworld::Gridworld;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{clip_grad_norm, Activation, Adam, Mat, OneHotNet, ParamError, Params, Rng, F};
+use crate::nn::{clip_and_step, Activation, Adam, Mat, OneHotNet, ParamError, Params, Rng, F};
 use serde::{Deserialize, Serialize};
 
 /// DQN settings; defaults are the paper's (SPEC §1.4) where it gives them.
@@ -213,10 +213,7 @@ impl QNet for CnnQ {
         self.net.backward(dq);
     }
     fn step(&mut self, opt: &mut Adam, max_grad_norm: F) {
-        let mut params = self.net.net.params_mut();
-        let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
-        clip_grad_norm(&mut grads, max_grad_norm);
-        opt.step(&mut params);
+        clip_and_step(&mut self.net.net.params_mut(), opt, max_grad_norm);
     }
     fn tensors(&self) -> Vec<&Mat> {
         self.net.net.tensors()

@@ -15,7 +15,7 @@ use crate::gridworld::NUM_ACTIONS;
 use crate::nn::categorical::{log_softmax, pg_entropy_grad};
 use crate::nn::onehot::update_weights_of;
 use crate::nn::{
-    clip_grad_norm, Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
+    clip_and_step, Activation, Adam, Mat, NetTimes, OneHotNet, ParamError, Params, Rng, F,
 };
 use crate::rl::env::VecEnv;
 use serde::{Deserialize, Serialize};
@@ -420,13 +420,6 @@ impl Ppo {
     pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         self.nets.import(p, self.cfg.load_critic)
     }
-}
-
-/// Global-norm clipping of the gradients, then one Adam step.
-fn clip_and_step(params: &mut [(&mut Mat, &mut Mat)], opt: &mut Adam, max_grad_norm: F) {
-    let mut grads: Vec<&mut Mat> = params.iter_mut().map(|(_, g)| &mut **g).collect();
-    clip_grad_norm(&mut grads, max_grad_norm);
-    opt.step(params);
 }
 
 fn probs_of(logp: &Mat) -> Vec<[F; NUM_ACTIONS]> {
