@@ -7,12 +7,14 @@ use crate::nn::rows::{axpy_rows, dot_rows};
 use crate::nn::{Activation, Mlp, F};
 
 /// Whether a pass of `work` multiply-adds is worth splitting over the
-/// cores. Inside the rayon pool a join is cheap (a few µs), so two 256×256
-/// rows already are; from outside it (node threads) a join wakes the pool
+/// cores. Inside the rayon pool a join is cheap (a few µs), so three
+/// 256×256 rows already are, and PPO's 64-sample minibatches on 64×64
+/// gain from it; DQN's 32-sample batches (~1.4·10⁵) measured 10–13 %
+/// slower split. From outside the pool (node threads) a join wakes the pool
 /// and keeps its threads spinning, and only big passes pay for that.
 pub fn worth_splitting(work: usize) -> bool {
     if crate::nn::in_pool() {
-        work >= 1 << 18
+        work >= 150_000
     } else {
         work >= 1 << 21
     }

@@ -17,7 +17,7 @@
 //! [`OneHotNet::update_weights`] all do.
 //!
 //! Threads: a pass big enough is split over two cores with `rayon::join`.
-//! Called from inside the rayon pool a split pays from ~10⁵ multiply-adds;
+//! Called from inside the rayon pool a split pays from 1.5·10⁵ multiply-adds;
 //! from any other thread (a node's own thread) only from ~2·10⁶, since
 //! there a join wakes the pool. Results are bit-identical either way.
 
