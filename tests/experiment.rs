@@ -79,6 +79,34 @@ fn unknown_and_bad_keys_are_named() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("reinforce.steps_per_update"), "{e}");
+    let variant = |algorithm: &str, extra: &str| {
+        BASE.replace("algorithm: reinforce", &format!("algorithm: {algorithm}"))
+            .replace("pretrain: none", &format!("pretrain: maximising, {extra}"))
+    };
+    for (algorithm, extra, key) in [
+        ("ppo_mlp", "fresh_head: true", "variants[0].fresh_head"),
+        (
+            "reinforce",
+            "finetune_eps_start: 0.1",
+            "variants[0].finetune_eps_start",
+        ),
+        (
+            "dqn_mlp",
+            "finetune_eps_start: 1.5",
+            "variants[0].finetune_eps_start",
+        ),
+    ] {
+        let e = ExperimentConfig::parse(&variant(algorithm, extra), "x.yaml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(key), "{algorithm} {extra}: {e}");
+    }
+    for (algorithm, extra) in [
+        ("reinforce", "fresh_head: true"),
+        ("dqn_mlp", "finetune_eps_start: 0.1"),
+    ] {
+        ExperimentConfig::parse(&variant(algorithm, extra), "x.yaml").unwrap();
+    }
     let cfg = ExperimentConfig::parse(&BASE.replace("goals: 2", "goals: 99"), "x.yaml").unwrap();
     assert!(plan(&cfg, Shard::ALL)
         .unwrap_err()

@@ -200,6 +200,26 @@ impl ExperimentConfig {
                     return bad(&format!("variants[{i}].pretrain"), "capacity-achieving (behaviour cloning) is implemented for the one-hot MLPs; use ppo_mlp".into());
                 }
             }
+            if v.fresh_head && self.algorithm == Algorithm::PpoMlp {
+                return bad(
+                    &format!("variants[{i}].fresh_head"),
+                    "ppo_mlp's weights hold the actor and then the critic, so the last layer is the critic's; fresh_head is for one network (reinforce, reinforce_baseline, actor_critic, ppo, dqn, dqn_mlp)".into(),
+                );
+            }
+            if let Some(e) = v.finetune_eps_start {
+                if !matches!(self.algorithm, Algorithm::Dqn | Algorithm::DqnMlp) {
+                    return bad(
+                        &format!("variants[{i}].finetune_eps_start"),
+                        "only DQN explores ε-greedily".into(),
+                    );
+                }
+                if !(0.0..=1.0).contains(&e) {
+                    return bad(
+                        &format!("variants[{i}].finetune_eps_start"),
+                        format!("expected a probability in [0, 1], got {e}"),
+                    );
+                }
+            }
             if let Empowerment::Horizon(0) = v.empowerment {
                 return bad(
                     &format!("variants[{i}].empowerment"),
