@@ -8,10 +8,11 @@ use crate::nn::{Activation, Mlp, F};
 
 /// Whether a pass of `work` multiply-adds is worth splitting over the
 /// cores. Inside the rayon pool a join is cheap (a few µs), so three
-/// 256×256 rows already are, and PPO's 64-sample minibatches on 64×64
-/// gain from it; DQN's 32-sample batches (~1.4·10⁵) measured 10–13 %
-/// slower split. From outside the pool (node threads) a join wakes the pool
-/// and keeps its threads spinning, and only big passes pay for that.
+/// 256×256 rows already are, and PPO's 64-sample minibatches on 64×64 are
+/// split; DQN's 32-sample batches (1.3–1.4·10⁵), whose pool thread sleeps
+/// between env steps, are left whole. From outside the pool (node threads)
+/// a join wakes the pool and keeps its threads spinning, and only big
+/// passes pay for that.
 pub fn worth_splitting(work: usize) -> bool {
     if crate::nn::in_pool() {
         work >= 150_000
