@@ -134,12 +134,14 @@ const SNAPSHOTS_KEPT: usize = 3;
 /// One thing the learner did, in version order.
 #[derive(Debug, Clone)]
 enum Event {
-    /// Published weights: phase, phase steps, checksum.
+    /// Published weights: phase, phase steps, checksum, and the learner
+    /// process's sequence number (it starts again when the learner does).
     Weights {
         version: u64,
         phase: String,
         phase_steps: u64,
         checksum: u64,
+        seq: u64,
     },
     /// An update on the batches of `version`.
     Update(TrainStats),
@@ -222,6 +224,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     phase: w.head.phase.clone(),
                     phase_steps: w.head.phase_env_steps,
                     checksum: w.checksum,
+                    seq: w.head.header.seq,
                 });
             }
         }
@@ -239,6 +242,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
         .into_iter()
         .flatten();
     let mut streamed_all = false;
+    let mut last_seq: Option<u64> = None;
     while next < events.len() {
         match &events[next] {
             Event::Weights {
@@ -246,8 +250,14 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 phase,
                 phase_steps,
                 checksum,
+                seq,
             } => {
-                if let Err(e) = replay.goto(phase, *phase_steps, &mut out) {
+                // A restarted learner resumes from its checkpoint with a
+                // fresh optimiser, also where its record shows no step back
+                // (killed right after a checkpoint).
+                let restarted = last_seq.is_some_and(|l| *seq <= l);
+                last_seq = Some(*seq);
+                if let Err(e) = replay.goto(phase, *phase_steps, restarted, &mut out) {
                     out.stopped = Some(stop_reason(e)?);
                     break;
                 }
@@ -399,8 +409,15 @@ impl<'a> Replay<'a> {
     }
 
     /// Brings the replay to `steps` of `phase`: on into later phases, or
-    /// back to a checkpoint the learner restarted from.
-    fn goto(&mut self, phase: &str, steps: u64, out: &mut Verification) -> Result<(), VerifyError> {
+    /// back to a checkpoint the learner restarted from (also to the one it
+    /// is at, if the learner `restarted`).
+    fn goto(
+        &mut self,
+        phase: &str,
+        steps: u64,
+        restarted: bool,
+        out: &mut Verification,
+    ) -> Result<(), VerifyError> {
         let index = self.index_of(phase)?;
         while self.phase < index {
             let name = self.run.phases[self.phase].name.clone();
@@ -418,7 +435,17 @@ impl<'a> Replay<'a> {
             });
         }
         if (index, steps) == (self.phase, self.steps) {
-            return Ok(());
+            // Where the learner is at a checkpoint of its own, a restart
+            // resumes from it with a fresh optimiser; anywhere else the
+            // record goes on.
+            let at_checkpoint = self
+                .recent
+                .iter()
+                .chain(&self.starts)
+                .any(|s| (s.phase, s.steps) == (index, steps));
+            if !(restarted && at_checkpoint) {
+                return Ok(());
+            }
         }
         let here = self.run.phases[self.phase].name.clone();
         if (index, steps) > (self.phase, self.steps) {
@@ -456,7 +483,7 @@ impl<'a> Replay<'a> {
         out: &mut Verification,
     ) -> Result<(), VerifyError> {
         let before = s.phase_env_steps.saturating_sub(s.transitions as u64);
-        self.goto(&s.phase, before, out)?;
+        self.goto(&s.phase, before, false, out)?;
         let n = self.world.num_states();
         let valid: Result<Vec<ValidBatch>, _> = batches
             .iter()
