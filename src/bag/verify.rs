@@ -408,6 +408,15 @@ impl<'a> Replay<'a> {
             .ok_or_else(|| VerifyError::UnknownPhase(phase.to_string()))
     }
 
+    /// The checkpoint (or phase start) the replay kept at `steps` of phase
+    /// `index`.
+    fn snapshot(&self, index: usize, steps: u64) -> Option<&Snapshot> {
+        self.recent
+            .iter()
+            .chain(&self.starts)
+            .find(|s| (s.phase, s.steps) == (index, steps))
+    }
+
     /// Brings the replay to `steps` of `phase`: on into later phases, or
     /// back to a checkpoint the learner restarted from (also to the one it
     /// is at, if the learner `restarted`).
@@ -438,12 +447,7 @@ impl<'a> Replay<'a> {
             // Where the learner is at a checkpoint of its own, a restart
             // resumes from it with a fresh optimiser; anywhere else the
             // record goes on.
-            let at_checkpoint = self
-                .recent
-                .iter()
-                .chain(&self.starts)
-                .any(|s| (s.phase, s.steps) == (index, steps));
-            if !(restarted && at_checkpoint) {
+            if !(restarted && self.snapshot(index, steps).is_some()) {
                 return Ok(());
             }
         }
@@ -455,12 +459,7 @@ impl<'a> Replay<'a> {
             )));
         }
         // The learner restarted from a checkpoint at (index, steps).
-        let snap = self
-            .recent
-            .iter()
-            .chain(&self.starts)
-            .find(|s| (s.phase, s.steps) == (index, steps))
-            .ok_or_else(|| {
+        let snap = self.snapshot(index, steps).ok_or_else(|| {
                 VerifyError::Replay(format!(
                     "the record goes back from {} steps of {here} to {steps} steps of {phase}, which is no checkpoint the learner made",
                     self.steps
