@@ -165,6 +165,24 @@ fn tiny_experiment_runs_and_round_trips() {
     // Same seed, same results.
     let again = run_experiment(&cfg, Shard::ALL, &Progress::default()).unwrap();
     assert_eq!(again, rows);
+    // A subset of the variants (`--variants a,m`) runs exactly the full
+    // experiment's runs of those variants, so subsets merge into it.
+    let names = vec!["a".to_string(), "m".to_string()];
+    let subset = cfg.clone().only_variants(&names, "tiny.yaml").unwrap();
+    let part = run_experiment(&subset, Shard::ALL, &Progress::default()).unwrap();
+    let expected: Vec<_> = rows.iter().filter(|r| r.variant != "s").cloned().collect();
+    assert_eq!(part.len(), 2 * 2 * 3);
+    for r in &part {
+        assert!(
+            expected.contains(r),
+            "{r:?} is not a run of the full experiment"
+        );
+    }
+    let e = cfg
+        .only_variants(&["m".to_string(), "z".to_string()], "tiny.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("tiny.yaml") && e.contains("\"z\""), "{e}");
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! `empower experiment <file.yaml> [--shard i/N] [--out DIR]` and
+//! `empower experiment <file.yaml> [--shard i/N] [--variants A,B] [--out DIR]` and
 //! `empower experiment merge <dir>... --out DIR`.
 
 use anyhow::{bail, Context, Result};
@@ -20,6 +20,10 @@ pub struct ExperimentArgs {
     /// Run only slice i of N (0-based), e.g. `--shard 2/8`.
     #[arg(long)]
     pub shard: Option<String>,
+    /// Run only these variants (comma-separated names); their runs equal
+    /// the full experiment's, so folders of subsets merge.
+    #[arg(long, value_delimiter = ',')]
+    pub variants: Option<Vec<String>>,
     /// Results folder (default: results/<name>[-shard-i-of-N]).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -67,7 +71,10 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     }
     let file = &a.args[0];
     let text = std::fs::read_to_string(file).with_context(|| format!("reading {file}"))?;
-    let cfg = ExperimentConfig::parse(&text, file)?;
+    let mut cfg = ExperimentConfig::parse(&text, file)?;
+    if let Some(names) = &a.variants {
+        cfg = cfg.only_variants(names, file)?;
+    }
     let shard = a
         .shard
         .as_deref()

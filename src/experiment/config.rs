@@ -159,6 +159,26 @@ impl ExperimentConfig {
         Ok(cfg)
     }
 
+    /// The experiment with only the named variants, in the file's order
+    /// (`--variants`). Every run's seeds depend on its seed and goal alone,
+    /// so a subset's runs equal the full experiment's and the folders of
+    /// several subsets merge into it.
+    pub fn only_variants(mut self, names: &[String], file: &str) -> Result<Self, ConfigError> {
+        if let Some(n) = names
+            .iter()
+            .find(|n| !self.variants.iter().any(|v| &v.name == *n))
+        {
+            let known: Vec<&str> = self.variants.iter().map(|v| v.name.as_str()).collect();
+            return Err(ConfigError::Invalid {
+                file: file.to_string(),
+                key: "variants".into(),
+                message: format!("--variants names {n:?}, which is none of {known:?}"),
+            });
+        }
+        self.variants.retain(|v| names.contains(&v.name));
+        Ok(self)
+    }
+
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
         let bad = |key: &str, message: String| {
             Err(ConfigError::Invalid {
