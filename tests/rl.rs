@@ -257,7 +257,7 @@ fn dqn_learns_open_5x5() {
         deterministic: true,
         seed: 9,
     };
-    let curve = train_dqn(&mut a, &mut env, &eval, 60_000, &spec);
+    let curve = train_dqn(&mut a, &mut env, &eval, 60_000, &spec, |_| {});
     let f = curve.last().unwrap().fraction_of_optimal;
     assert!(f >= 0.9, "fraction of optimal {f}; curve {curve:?}");
     // Replay holds every transition (capacity permitting).
@@ -338,7 +338,7 @@ fn dqn_cnn_reads_the_goal_from_pixels() {
         deterministic: true,
         seed: 5,
     };
-    let curve = train_dqn(&mut a, &mut env, &eval, 30_000, &spec);
+    let curve = train_dqn(&mut a, &mut env, &eval, 30_000, &spec, |_| {});
     let last = *curve.last().unwrap();
     assert!(
         last.fraction_of_optimal >= 0.9,
@@ -413,4 +413,85 @@ fn seeds_split_one_root_into_distinct_streams() {
     assert_eq!(all(7), a);
     let b: HashSet<u64> = all(8).into_iter().collect();
     assert!(a.iter().all(|x| !b.contains(x)));
+}
+
+#[test]
+fn torso_stats_by_hand_and_on_a_cnn() {
+    use empower::nn::Mat;
+    use empower::rl::dqn::{Dqn, DqnConfig, TorsoStats};
+    // Unit 0 never fires (dead); 3 of 6 activations are positive.
+    let h = Mat::from_row_slice(2, 3, &[0.0, 3.0, 0.0, 0.0, 4.0, 1.0]);
+    let q = Mat::from_row_slice(2, 2, &[1.0, -2.0, 0.5, 0.5]);
+    let t = TorsoStats::of(&h, &q);
+    assert_eq!(t.dead, 1.0 / 3.0);
+    assert_eq!(t.active, 0.5);
+    assert!((t.feature_norm - (3.0 + 17f64.sqrt()) / 2.0).abs() < 1e-6);
+    assert_eq!((t.q_abs, t.q_spread), (1.0, 1.5));
+    // On a CNN Q-network: the reported features are what its output layer
+    // reads (Q = h·W + b), chunked or not.
+    let (env, _) = two_goal_rgb();
+    let cfg = DqnConfig {
+        cnn: empower::rl::pixels::CnnConfig {
+            chunk: 7,
+            ..small_cnn()
+        },
+        ..Default::default()
+    };
+    let mut a = Dqn::new_cnn(cfg, &env.world.clone(), 3);
+    let n = env.world.num_states();
+    let states: Vec<usize> = (0..n).chain(0..n).collect();
+    let goals: Vec<Option<usize>> = (0..2 * n)
+        .map(|i| Some(if i < n { 0 } else { n - 1 }))
+        .collect();
+    let (h, q) = a.q.hidden_and_q(&states, &goals).unwrap();
+    assert_eq!((h.nrows(), h.ncols(), q.ncols()), (2 * n, 64, 5));
+    let direct = a.q.q(&states, &goals);
+    let tensors = a.q.tensors();
+    let (w, b) = (tensors[tensors.len() - 2], tensors[tensors.len() - 1]);
+    for i in 0..2 * n {
+        for k in 0..5 {
+            let by_hand: f32 = (0..64).map(|j| h[(i, j)] * w[(j, k)]).sum::<f32>() + b[(0, k)];
+            assert!((by_hand - q[(i, k)]).abs() < 1e-4, "{i} {k}");
+            assert!((direct[(i, k)] - q[(i, k)]).abs() < 1e-5);
+        }
+    }
+    let t = a.torso_stats(&states, &goals).unwrap();
+    let dead = (0..64)
+        .filter(|&j| (0..2 * n).all(|i| h[(i, j)] == 0.0))
+        .count();
+    assert_eq!(t.dead, dead as f64 / 64.0);
+    assert!(t.active > 0.0 && t.feature_norm > 0.0);
+    // Surgeries against another fresh network (seed 4): rescaling matches
+    // its feature norm and keeps which units fire; recycling gives the
+    // dead units its incoming weights and leaves the others alone.
+    let mut fresh = Dqn::new_cnn(a.cfg.clone(), &env.world.clone(), 4);
+    let want = fresh.torso_stats(&states, &goals).unwrap().feature_norm;
+    let before = a.q.last_hidden_layer().unwrap().clone();
+    let c = a
+        .rescale_features(fresh.q.as_mut(), &states, &goals)
+        .unwrap();
+    assert!((c - want / t.feature_norm).abs() < 1e-9);
+    let scaled = a.torso_stats(&states, &goals).unwrap();
+    assert!(
+        (scaled.feature_norm / want - 1.0).abs() < 1e-4,
+        "{scaled:?} vs {want}"
+    );
+    assert_eq!((scaled.dead, scaled.active), (t.dead, t.active));
+    let (h, _) = a.q.hidden_and_q(&states, &goals).unwrap();
+    let dead: Vec<usize> = (0..64)
+        .filter(|&j| (0..2 * n).all(|i| h[(i, j)] == 0.0))
+        .collect();
+    assert!(!dead.is_empty() && dead.len() < 64, "{dead:?}");
+    let recycled = a.recycle_dead_units(fresh.q.as_mut(), &states, &goals);
+    assert_eq!(recycled, Some(dead.len()));
+    let from = fresh.q.last_hidden_layer().unwrap().clone();
+    let now = a.q.last_hidden_layer().unwrap().clone();
+    for j in 0..64 {
+        let want_col = if dead.contains(&j) {
+            from.w.column(j).into_owned()
+        } else {
+            before.w.column(j) * c as f32
+        };
+        assert!((now.w.column(j) - want_col).amax() < 1e-5, "unit {j}");
+    }
 }

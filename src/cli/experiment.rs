@@ -201,6 +201,14 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     if !starts.is_empty() {
         write_start_policies(&out, &order, &starts)?;
     }
+    let start_q = progress
+        .start_q
+        .lock()
+        .map(|v| v.clone())
+        .unwrap_or_default();
+    if !start_q.is_empty() {
+        write_start_q(&out, &order, &start_q)?;
+    }
     let train = progress
         .train_rows
         .lock()
@@ -287,6 +295,57 @@ fn write_start_policies(
             xs.iter().map(|s| s.entropy).sum::<f64>() / n,
             xs.iter().map(|s| s.max_prob).sum::<f64>() / n,
             xs.iter().map(|s| s.still_prob).sum::<f64>() / n
+        );
+    }
+    Ok(())
+}
+
+/// Prints, per variant, what the Q-networks fine-tuning starts from look
+/// like, and writes every run's figures to `start_q.csv`.
+fn write_start_q(
+    out: &std::path::Path,
+    order: &[String],
+    starts: &[empower::experiment::run::StartQ],
+) -> Result<()> {
+    let mut starts = starts.to_vec();
+    starts.sort_by(|a, b| (&a.variant, a.seed, a.goal).cmp(&(&b.variant, b.seed, b.goal)));
+    let mut csv = String::from(
+        "variant,seed,goal_row,goal_col,dead_units,active_units,feature_norm,q_abs,q_spread\n",
+    );
+    for s in &starts {
+        let (gr, gc) = goal_columns(s.goal);
+        let t = &s.stats;
+        csv.push_str(&format!(
+            "{},{},{gr},{gc},{},{},{},{},{}\n",
+            s.variant, s.seed, t.dead, t.active, t.feature_norm, t.q_abs, t.q_spread
+        ));
+    }
+    let path = out.join("start_q.csv");
+    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "{:<24} {:>11} {:>13} {:>13} {:>9} {:>11}",
+        "Q-net at fine-tuning start",
+        "dead units",
+        "active units",
+        "feature norm",
+        "mean |Q|",
+        "Q max−min"
+    );
+    for v in order {
+        let xs: Vec<_> = starts.iter().filter(|s| &s.variant == v).collect();
+        if xs.is_empty() {
+            continue;
+        }
+        let mean = |f: fn(&empower::rl::dqn::TorsoStats) -> f64| {
+            xs.iter().map(|s| f(&s.stats)).sum::<f64>() / xs.len() as f64
+        };
+        println!(
+            "{v:<24} {:>11.3} {:>13.3} {:>13.3} {:>9.4} {:>11.4}",
+            mean(|t| t.dead),
+            mean(|t| t.active),
+            mean(|t| t.feature_norm),
+            mean(|t| t.q_abs),
+            mean(|t| t.q_spread)
         );
     }
     Ok(())

@@ -44,6 +44,16 @@ pub struct Variant {
     /// variant's fine-tuning; pre-training keeps `dqn.eps_start`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub finetune_eps_start: Option<f64>,
+    /// DQN (CNN): before fine-tuning, every unit of the 512-unit layer that
+    /// is dead on the task's observations gets the incoming weights of the
+    /// job's freshly initialised network (ReDo-style recycling).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub recycle_dead: bool,
+    /// DQN (CNN): before fine-tuning, the 512-unit layer is scaled so that
+    /// its features have the mean norm of the job's freshly initialised
+    /// network's on the task's observations (which units fire is kept).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub rescale_features: bool,
 }
 
 fn default_emp() -> Empowerment {
@@ -225,6 +235,17 @@ impl ExperimentConfig {
                     &format!("variants[{i}].fresh_head"),
                     "ppo_mlp's weights hold the actor and then the critic, so the last layer is the critic's; fresh_head is for one network (reinforce, reinforce_baseline, actor_critic, ppo, dqn, dqn_mlp)".into(),
                 );
+            }
+            for (on, key) in [
+                (v.recycle_dead, "recycle_dead"),
+                (v.rescale_features, "rescale_features"),
+            ] {
+                if on && self.algorithm != Algorithm::Dqn {
+                    return bad(
+                        &format!("variants[{i}].{key}"),
+                        "works on the hidden features of DQN's CNN (algorithm: dqn)".into(),
+                    );
+                }
             }
             if let Some(e) = v.finetune_eps_start {
                 if !matches!(self.algorithm, Algorithm::Dqn | Algorithm::DqnMlp) {

@@ -10,7 +10,7 @@ use crate::gridworld::{Gridworld, WorldError};
 use crate::nn::{Params, Rng, F};
 use crate::rl::agent::{Agent, Configs};
 use crate::rl::bc::clone_policy;
-use crate::rl::dqn::train_dqn;
+use crate::rl::dqn::{train_dqn, TorsoStats};
 use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
 use crate::rl::eval::Evaluation;
@@ -147,11 +147,9 @@ impl Learner {
                     }
                 })
             }
-            Agent::OffPolicy(d) => {
-                let curve = train_dqn(d, env, eval_env, steps, spec);
-                progress.env_steps.fetch_add(steps, Ordering::Relaxed);
-                curve
-            }
+            Agent::OffPolicy(d) => train_dqn(d, env, eval_env, steps, spec, |n| {
+                progress.env_steps.fetch_add(n, Ordering::Relaxed);
+            }),
         }
     }
 
@@ -181,6 +179,8 @@ pub struct Progress {
     pub runs_done: AtomicU64,
     /// The policy each on-policy fine-tuning run starts from.
     pub start_policies: std::sync::Mutex<Vec<StartPolicy>>,
+    /// The Q-network each DQN (CNN) fine-tuning run starts from.
+    pub start_q: std::sync::Mutex<Vec<StartQ>>,
     /// Each on-policy fine-tuning run's training metrics.
     pub train_rows: std::sync::Mutex<Vec<TrainRow>>,
 }
@@ -285,6 +285,16 @@ pub struct StartPolicy {
     /// Mean over states of the probability of not moving (`stay`, or a
     /// move into a wall).
     pub still_prob: f64,
+}
+
+/// The Q-network a DQN fine-tuning run starts from, over every (state,
+/// goal) observation of its tasks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartQ {
+    pub variant: String,
+    pub seed: u64,
+    pub goal: Option<(usize, usize)>,
+    pub stats: TorsoStats,
 }
 
 fn start_policy(world: &Gridworld, table: &[[F; NUM_ACTIONS]]) -> (f64, f64, f64) {
@@ -427,6 +437,13 @@ pub fn run_experiment(
                 cfg
             };
             let mut agent = Learner::new(cfg, &world, seeds.of(Role::Agent, index));
+            // The job's own fresh Q-network, for the torso surgeries.
+            let mut fresh_q = match &agent.0 {
+                Agent::OffPolicy(d) if variant.recycle_dead || variant.rescale_features => {
+                    Some(d.q.boxed_clone())
+                }
+                _ => None,
+            };
             if let Some(w) = &pretrained[&(job.seed, same_pretraining(cfg, job.variant))] {
                 let w = if variant.fresh_head {
                     w.with_output_layer_of(&agent.export())
@@ -458,6 +475,30 @@ pub fn run_experiment(
                 }]),
                 None => goal_tasks.clone(),
             };
+            if let Agent::OffPolicy(d) = &mut agent.0 {
+                let (states, goals): (Vec<usize>, Vec<Option<usize>>) = tasks
+                    .iter()
+                    .flat_map(|t| (0..n).map(move |s| (s, t.goal)))
+                    .unzip();
+                if let Some(fresh) = fresh_q.as_deref_mut() {
+                    if variant.recycle_dead {
+                        d.recycle_dead_units(fresh, &states, &goals);
+                    }
+                    if variant.rescale_features {
+                        d.rescale_features(fresh, &states, &goals);
+                    }
+                }
+                if let Some(stats) = d.torso_stats(&states, &goals) {
+                    if let Ok(mut v) = progress.start_q.lock() {
+                        v.push(StartQ {
+                            variant: cfg.variants[job.variant].name.clone(),
+                            seed: job.seed,
+                            goal: job.goal.map(|g| world.cells[g]),
+                            stats,
+                        });
+                    }
+                }
+            }
             let env_seed = seeds.of(Role::Env, index);
             let mut env =
                 VecEnv::with_tasks(world.clone(), tasks.clone(), cfg.env.clone(), env_seed);

@@ -77,6 +77,13 @@ impl CnnNet {
         self.head.forward(Input::Dense(feat), &mut self.head_cache)
     }
 
+    /// The last hidden layer's activations (after its ReLU) of the last
+    /// `forward`: the features the output layer reads.
+    pub fn last_hidden(&self) -> Option<&Mat> {
+        let n = self.head_cache.outs.len();
+        (n >= 2).then(|| &self.head_cache.outs[n - 2])
+    }
+
     /// Backward after `forward` on the same batch; gradients accumulate.
     pub fn backward(&mut self, x: &Mat, dout: &Mat) {
         let n = self.convs.len();

@@ -11,7 +11,9 @@ use super::pixels::{CnnConfig, PixelNet};
 use super::train::EvalSpec;
 use crate::gridworld::Gridworld;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{clip_and_step, Activation, Adam, Mat, OneHotNet, ParamError, Params, Rng, F};
+use crate::nn::{
+    clip_and_step, Activation, Adam, Linear, Mat, OneHotNet, ParamError, Params, Rng, F,
+};
 use serde::{Deserialize, Serialize};
 
 /// DQN settings; defaults are the paper's (SPEC §1.4) where it gives them.
@@ -144,6 +146,15 @@ pub trait QNet: Send {
     /// A Q-value of the state alone (one-hot) allows a greedy table.
     fn state_only(&self) -> bool;
     fn boxed_clone(&self) -> Box<dyn QNet>;
+    /// The last hidden layer's activations and the Q-values of a batch,
+    /// where the net exposes them (the CNN; `None` for the one-hot MLP).
+    fn hidden_and_q(&mut self, _s: &[usize], _g: &[Option<usize>]) -> Option<(Mat, Mat)> {
+        None
+    }
+    /// The layer whose outputs (after the ReLU) are those hidden features.
+    fn last_hidden_layer(&mut self) -> Option<&mut Linear> {
+        None
+    }
     fn export(&self) -> Params;
     fn import(&mut self, p: &Params) -> Result<(), ParamError>;
 }
@@ -224,6 +235,14 @@ impl QNet for CnnQ {
     fn state_only(&self) -> bool {
         false
     }
+    fn hidden_and_q(&mut self, s: &[usize], g: &[Option<usize>]) -> Option<(Mat, Mat)> {
+        Some(self.net.hidden_and_outputs(s, g))
+    }
+    fn last_hidden_layer(&mut self) -> Option<&mut Linear> {
+        let layers = &mut self.net.net.head.layers;
+        let n = layers.len();
+        (n >= 2).then(|| &mut layers[n - 2])
+    }
     fn boxed_clone(&self) -> Box<dyn QNet> {
         Box::new(self.clone())
     }
@@ -232,6 +251,51 @@ impl QNet for CnnQ {
     }
     fn import(&mut self, p: &Params) -> Result<(), ParamError> {
         self.net.net.import(p)
+    }
+}
+
+/// The Q-network's last hidden layer and outputs over a set of
+/// observations: dead units (lost plasticity) and the features' and
+/// Q-values' scale, the candidates for a torso that fine-tunes badly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TorsoStats {
+    /// Share of the hidden units that are 0 on every observation (a ReLU
+    /// unit that never fires gets no gradient).
+    pub dead: f64,
+    /// Mean share of the units that fire on one observation.
+    pub active: f64,
+    /// Mean L2 norm of an observation's feature vector.
+    pub feature_norm: f64,
+    /// Mean |Q| over observations and actions.
+    pub q_abs: f64,
+    /// Mean over observations of max Q − min Q (how much the head already
+    /// prefers one action).
+    pub q_spread: f64,
+}
+
+impl TorsoStats {
+    /// From hidden activations (rows: observations) and Q-values.
+    pub fn of(h: &Mat, q: &Mat) -> TorsoStats {
+        let (n, units) = (h.nrows().max(1) as f64, h.ncols().max(1) as f64);
+        let dead = (0..h.ncols())
+            .filter(|&j| h.column(j).iter().all(|&x| x <= 0.0))
+            .count() as f64
+            / units;
+        let active = h.iter().filter(|&&x| x > 0.0).count() as f64 / (n * units);
+        let feature_norm = h.row_iter().map(|r| r.norm() as f64).sum::<f64>() / n;
+        let q_abs = q.iter().map(|&x| x.abs() as f64).sum::<f64>() / (n * q.ncols().max(1) as f64);
+        let q_spread = q
+            .row_iter()
+            .map(|r| (r.max() - r.min()) as f64)
+            .sum::<f64>()
+            / n;
+        TorsoStats {
+            dead,
+            active,
+            feature_norm,
+            q_abs,
+            q_spread,
+        }
     }
 }
 
@@ -419,6 +483,65 @@ impl Dqn {
         }
     }
 
+    /// What the online Q-network's features look like on `states` ×
+    /// `goals` (pairs): how a fine-tuning run's torso starts out.
+    pub fn torso_stats(&mut self, states: &[usize], goals: &[Option<usize>]) -> Option<TorsoStats> {
+        let (h, q) = self.q.hidden_and_q(states, goals)?;
+        Some(TorsoStats::of(&h, &q))
+    }
+
+    /// Gives every hidden unit that is dead on the observations `states` ×
+    /// `goals` the incoming weights and bias of the same unit of `fresh`
+    /// (a freshly initialised Q-network of the same shape), as ReDo
+    /// (Sokar et al., 2023) recycles dormant units; the target network
+    /// follows. Returns how many units were recycled (`None`: the net has
+    /// no hidden features to look at).
+    pub fn recycle_dead_units(
+        &mut self,
+        fresh: &mut dyn QNet,
+        states: &[usize],
+        goals: &[Option<usize>],
+    ) -> Option<usize> {
+        let (h, _) = self.q.hidden_and_q(states, goals)?;
+        let dead: Vec<usize> = (0..h.ncols())
+            .filter(|&j| h.column(j).iter().all(|&x| x <= 0.0))
+            .collect();
+        let from = fresh.last_hidden_layer()?.clone();
+        let to = self.q.last_hidden_layer()?;
+        for &j in &dead {
+            to.w.column_mut(j).copy_from(&from.w.column(j));
+            to.b[(0, j)] = from.b[(0, j)];
+        }
+        self.target = self.q.boxed_clone();
+        Some(dead.len())
+    }
+
+    /// Scales the last hidden layer's weights and bias by one factor so
+    /// that the mean feature norm on `states` × `goals` equals `fresh`'s
+    /// there: a ReLU layer is positively homogeneous, so the features
+    /// scale exactly and which units fire stays the same. The target
+    /// network follows. Returns the factor.
+    pub fn rescale_features(
+        &mut self,
+        fresh: &mut dyn QNet,
+        states: &[usize],
+        goals: &[Option<usize>],
+    ) -> Option<f64> {
+        let (h, q) = self.q.hidden_and_q(states, goals)?;
+        let (hf, qf) = fresh.hidden_and_q(states, goals)?;
+        let now = TorsoStats::of(&h, &q).feature_norm;
+        let want = TorsoStats::of(&hf, &qf).feature_norm;
+        if !(now > 0.0 && want > 0.0) {
+            return Some(1.0);
+        }
+        let c = want / now;
+        let layer = self.q.last_hidden_layer()?;
+        layer.w.scale_mut(c as F);
+        layer.b.scale_mut(c as F);
+        self.target = self.q.boxed_clone();
+        Some(c)
+    }
+
     pub fn export_q(&self) -> Params {
         self.q.export()
     }
@@ -443,13 +566,15 @@ fn one_hot(a: usize) -> [F; NUM_ACTIONS] {
     p
 }
 
-/// Trains for `total_steps` env steps, evaluating greedily on schedule.
+/// Trains for `total_steps` env steps, evaluating greedily on schedule;
+/// `on_step` sees the environment steps of every step (for progress).
 pub fn train_dqn(
     agent: &mut Dqn,
     env: &mut VecEnv,
     eval_env: &VecEnv,
     total_steps: u64,
     spec: &EvalSpec,
+    mut on_step: impl FnMut(u64),
 ) -> Vec<Evaluation> {
     let mut curve = vec![agent.evaluate(eval_env, spec.episodes, spec.seed, 0)];
     let mut out = StepOut::default();
@@ -458,6 +583,7 @@ pub fn train_dqn(
     while steps < total_steps {
         agent.step(env, &mut out);
         steps += env.num_envs() as u64;
+        on_step(env.num_envs() as u64);
         if steps >= next_eval {
             curve.push(agent.evaluate(eval_env, spec.episodes, spec.seed ^ steps, steps));
             next_eval += spec.every;

@@ -121,6 +121,19 @@ impl PixelNet {
         self.x = x;
     }
 
+    /// The last hidden layer's activations and the outputs for any number
+    /// of observations, in chunks.
+    pub fn hidden_and_outputs(&mut self, states: &[usize], goals: &[Option<usize>]) -> (Mat, Mat) {
+        let (mut hidden, mut out) = (Vec::new(), Vec::new());
+        for start in (0..states.len()).step_by(self.chunk) {
+            let end = (start + self.chunk).min(states.len());
+            let x = self.render(&states[start..end], &goals[start..end]);
+            out.push(self.net.forward(&x).clone());
+            hidden.push(self.net.last_hidden().cloned().unwrap_or_else(|| x.clone()));
+        }
+        (stack(&hidden), stack(&out))
+    }
+
     /// Outputs for any number of observations, in chunks.
     pub fn infer(&mut self, states: &[usize], goals: &[Option<usize>]) -> Mat {
         let outs = self.net.head.outputs();
@@ -137,4 +150,17 @@ impl PixelNet {
         }
         y
     }
+}
+
+/// Row blocks stacked into one matrix.
+fn stack(blocks: &[Mat]) -> Mat {
+    let cols = blocks.first().map_or(0, |b| b.ncols());
+    let rows = blocks.iter().map(|b| b.nrows()).sum();
+    let mut m = Mat::zeros(rows, cols);
+    let mut r = 0;
+    for b in blocks {
+        m.rows_mut(r, b.nrows()).copy_from(b);
+        r += b.nrows();
+    }
+    m
 }
