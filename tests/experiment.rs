@@ -95,6 +95,12 @@ fn unknown_and_bad_keys_are_named() {
             "finetune_eps_start: 1.5",
             "variants[0].finetune_eps_start",
         ),
+        ("dqn_mlp", "recycle_dead: true", "variants[0].recycle_dead"),
+        (
+            "reinforce",
+            "rescale_features: true",
+            "variants[0].rescale_features",
+        ),
     ] {
         let e = ExperimentConfig::parse(&variant(algorithm, extra), "x.yaml")
             .unwrap_err()
@@ -104,6 +110,7 @@ fn unknown_and_bad_keys_are_named() {
     for (algorithm, extra) in [
         ("reinforce", "fresh_head: true"),
         ("dqn_mlp", "finetune_eps_start: 0.1"),
+        ("dqn", "recycle_dead: true, rescale_features: true"),
     ] {
         ExperimentConfig::parse(&variant(algorithm, extra), "x.yaml").unwrap();
     }
