@@ -208,11 +208,12 @@ pub fn evaluate_params(
         every: run.eval_every.max(1),
         episodes: run.eval_episodes,
         deterministic: run.eval_deterministic,
-        seed: Seeds::new(run.seed).of(Role::Eval, 0) ^ phase_env_steps,
+        seed: Seeds::new(run.seed).of(Role::Eval, 0),
     };
+    let seed = spec.seed_at(phase_env_steps);
     Ok(match agent {
-        Agent::OnPolicy(a) => evaluate_agent(a.as_mut(), env, &spec, spec.seed, phase_env_steps),
+        Agent::OnPolicy(a) => evaluate_agent(a.as_mut(), env, &spec, seed, phase_env_steps),
         // DQN is evaluated greedily (SPEC §1.3).
-        Agent::OffPolicy(d) => d.evaluate(env, spec.episodes, spec.seed, phase_env_steps),
+        Agent::OffPolicy(d) => d.evaluate(env, spec.episodes, seed, phase_env_steps),
     })
 }

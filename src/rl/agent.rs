@@ -195,13 +195,13 @@ pub fn off_policy(algorithm: Algorithm, cfg: &DqnConfig, world: &Gridworld, seed
     }
 }
 
-/// When evaluations happen (SPEC §1.3): within each phase, the first
+/// When evaluations happen (SPEC §1.3): within a phase, the first
 /// weights at or past every multiple of `every` phase steps (step 0
-/// included) and the phase's last weights. The learner follows it and
-/// marks those weights `evaluate`.
+/// included) and the phase's last weights. One per phase; the learner node
+/// follows it and marks those weights `evaluate`, and the in-process
+/// training loops (`train_on_policy`, `train_dqn`) evaluate by it.
 #[derive(Debug, Clone)]
 pub struct EvalSchedule {
-    phase: Option<String>,
     next: u64,
     every: u64,
 }
@@ -209,27 +209,19 @@ pub struct EvalSchedule {
 impl EvalSchedule {
     pub fn new(every: u64) -> EvalSchedule {
         EvalSchedule {
-            phase: None,
             next: 0,
             every: every.max(1),
         }
     }
 
-    /// Whether weights of `phase` at `steps` of its `total` are due;
-    /// restarts at a new phase.
-    pub fn due(&mut self, phase: &str, steps: u64, total: u64) -> bool {
-        if self.phase.as_deref() != Some(phase) {
-            self.phase = Some(phase.to_string());
-            self.next = 0;
-        }
+    /// Whether weights at `steps` of the phase's `total` are due.
+    pub fn due(&self, steps: u64, total: u64) -> bool {
         steps >= self.next || steps >= total
     }
 
     /// Continues a phase whose points up to `steps` were evaluated
     /// already (a restarted learner).
-    pub fn resume(&mut self, phase: &str, steps: u64) {
-        self.phase = Some(phase.to_string());
-        self.next = 0;
+    pub fn resume(&mut self, steps: u64) {
         self.done(steps);
     }
 
@@ -241,8 +233,8 @@ impl EvalSchedule {
     }
 
     /// [`Self::due`], and if so [`Self::done`].
-    pub fn take(&mut self, phase: &str, steps: u64, total: u64) -> bool {
-        let due = self.due(phase, steps, total);
+    pub fn take(&mut self, steps: u64, total: u64) -> bool {
+        let due = self.due(steps, total);
         if due {
             self.done(steps);
         }
@@ -256,23 +248,28 @@ mod tests {
 
     /// Updates of 96 steps over a 1000-step phase, evaluating every 250:
     /// the first weights at or past 0, 250, 500, 750 and the last (1056 is
-    /// past the end); a new phase starts again at 0.
+    /// past the end); with `every` 300 the last weights (1056) are due
+    /// although no multiple of 300 falls between 960 and them.
     #[test]
     fn eval_schedule_picks_the_first_weights_past_each_point() {
         let mut s = EvalSchedule::new(250);
         let due: Vec<u64> = (0..12)
             .map(|k| k * 96)
-            .filter(|&t| s.take("pretrain", t, 1000))
+            .filter(|&t| s.take(t, 1000))
             .collect();
         assert_eq!(due, vec![0, 288, 576, 768, 1056]);
-        assert!(s.take("finetune", 0, 500));
-        assert!(!s.take("finetune", 96, 500));
+        let mut s = EvalSchedule::new(300);
+        let due: Vec<u64> = (0..12)
+            .map(|k| k * 96)
+            .filter(|&t| s.take(t, 1000))
+            .collect();
+        assert_eq!(due, vec![0, 384, 672, 960, 1056]);
         // A restart that had evaluated through 288 continues at 576.
         let mut r = EvalSchedule::new(250);
-        r.resume("pretrain", 288);
+        r.resume(288);
         let due: Vec<u64> = (2..12)
             .map(|k| k * 96)
-            .filter(|&t| r.take("pretrain", t, 1000))
+            .filter(|&t| r.take(t, 1000))
             .collect();
         assert_eq!(due, vec![576, 768, 1056]);
     }

@@ -4,6 +4,7 @@
 //! paper's Nature CNN on RGB (agent, goal) images, behind one trait.
 //! Config → networks → loss → update.
 
+use super::agent::EvalSchedule;
 use super::env::{StepOut, VecEnv};
 use super::eval::{evaluate, evaluate_with, Evaluation};
 use super::nets::q_net;
@@ -566,8 +567,9 @@ fn one_hot(a: usize) -> [F; NUM_ACTIONS] {
     p
 }
 
-/// Trains for `total_steps` env steps, evaluating greedily on schedule;
-/// `on_step` sees the environment steps of every step (for progress).
+/// Trains for `total_steps` env steps, evaluating greedily by the phase's
+/// [`EvalSchedule`]; `on_step` sees the environment steps of every step
+/// (for progress).
 pub fn train_dqn(
     agent: &mut Dqn,
     env: &mut VecEnv,
@@ -576,17 +578,17 @@ pub fn train_dqn(
     spec: &EvalSpec,
     mut on_step: impl FnMut(u64),
 ) -> Vec<Evaluation> {
-    let mut curve = vec![agent.evaluate(eval_env, spec.episodes, spec.seed, 0)];
+    let mut schedule = EvalSchedule::new(spec.every);
+    schedule.done(0);
+    let mut curve = vec![agent.evaluate(eval_env, spec.episodes, spec.seed_at(0), 0)];
     let mut out = StepOut::default();
     let mut steps = 0u64;
-    let mut next_eval = spec.every;
     while steps < total_steps {
         agent.step(env, &mut out);
         steps += env.num_envs() as u64;
         on_step(env.num_envs() as u64);
-        if steps >= next_eval {
-            curve.push(agent.evaluate(eval_env, spec.episodes, spec.seed ^ steps, steps));
-            next_eval += spec.every;
+        if schedule.take(steps, total_steps) {
+            curve.push(agent.evaluate(eval_env, spec.episodes, spec.seed_at(steps), steps));
         }
     }
     curve

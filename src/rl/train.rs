@@ -3,6 +3,7 @@
 //! arguments).
 
 use super::actor_critic::ActorCritic;
+use super::agent::EvalSchedule;
 use super::env::VecEnv;
 use super::eval::{evaluate, evaluate_with, Evaluation};
 use super::ppo::Ppo;
@@ -124,9 +125,18 @@ pub struct EvalSpec {
     pub seed: u64,
 }
 
-/// Trains for `total_steps` environment steps, evaluating on `eval_env`
-/// (at step 0 and every `spec.every` steps). `on_update` sees each
-/// update's metrics and the running step count.
+impl EvalSpec {
+    /// The seed of the evaluation at `steps` of a phase (the evaluator
+    /// node seeds its evaluations the same way).
+    pub fn seed_at(&self, steps: u64) -> u64 {
+        self.seed ^ steps
+    }
+}
+
+/// Trains for `total_steps` environment steps, evaluating on `eval_env` by
+/// the phase's [`EvalSchedule`] (step 0, every `spec.every` steps, the
+/// last update). `on_update` sees each update's metrics and the running
+/// step count.
 pub fn train_on_policy(
     agent: &mut dyn OnPolicy,
     env: &mut VecEnv,
@@ -135,23 +145,23 @@ pub fn train_on_policy(
     spec: &EvalSpec,
     mut on_update: impl FnMut(&Metrics, &Rollout, u64),
 ) -> Vec<Evaluation> {
-    let mut curve = vec![evaluate_agent(agent, eval_env, spec, spec.seed, 0)];
+    let mut schedule = EvalSchedule::new(spec.every);
+    schedule.done(0);
+    let mut curve = vec![evaluate_agent(agent, eval_env, spec, spec.seed_at(0), 0)];
     let mut steps = 0u64;
-    let mut next_eval = spec.every;
     while steps < total_steps {
         let ro = agent.collect(env);
         let m = agent.update(&ro);
         steps += ro.len() as u64;
         on_update(&m, &ro, steps);
-        if steps >= next_eval {
+        if schedule.take(steps, total_steps) {
             curve.push(evaluate_agent(
                 agent,
                 eval_env,
                 spec,
-                spec.seed ^ steps,
+                spec.seed_at(steps),
                 steps,
             ));
-            next_eval += spec.every;
         }
     }
     curve

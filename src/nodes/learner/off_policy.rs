@@ -83,7 +83,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             w.phase_env_steps = steps;
             w.algorithm = format!("{:?}", run.algorithm);
             w.phase = phase.name.clone();
-            w.evaluate = schedule.take(&phase.name, steps, phase.steps);
+            w.evaluate = schedule.take(steps, phase.steps);
             if w.evaluate {
                 rt.set_value(keys::AWAITING_EVAL, version.to_string());
             }

@@ -195,7 +195,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let mut schedule = EvalSchedule::new(run.eval_every);
         if let Some(e) = evaluated.take() {
             // The points up to `e` were evaluated before the restart.
-            schedule.resume(&phase.name, e);
+            schedule.resume(e);
         }
         let mut window = (Instant::now(), 0u64);
         let mut rate = 0.0;
@@ -203,7 +203,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             let t_pub = Instant::now();
             let mut w = weights_msg(agent.as_ref(), run, phase, &st)?;
             split[3] += t_pub.elapsed();
-            w.evaluate = schedule.take(&phase.name, st.phase_steps, phase.steps);
+            w.evaluate = schedule.take(st.phase_steps, phase.steps);
             let at = w.evaluate.then_some(st.phase_steps);
             if w.evaluate {
                 // Announced first, so that an evaluator can tell these
