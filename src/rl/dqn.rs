@@ -278,10 +278,7 @@ impl TorsoStats {
     /// From hidden activations (rows: observations) and Q-values.
     pub fn of(h: &Mat, q: &Mat) -> TorsoStats {
         let (n, units) = (h.nrows().max(1) as f64, h.ncols().max(1) as f64);
-        let dead = (0..h.ncols())
-            .filter(|&j| h.column(j).iter().all(|&x| x <= 0.0))
-            .count() as f64
-            / units;
+        let dead = dead_units(h).len() as f64 / units;
         let active = h.iter().filter(|&&x| x > 0.0).count() as f64 / (n * units);
         let feature_norm = h.row_iter().map(|r| r.norm() as f64).sum::<f64>() / n;
         let q_abs = q.iter().map(|&x| x.abs() as f64).sum::<f64>() / (n * q.ncols().max(1) as f64);
@@ -298,6 +295,14 @@ impl TorsoStats {
             q_spread,
         }
     }
+}
+
+/// The hidden units (columns of `h`, one row per observation) that fire
+/// on no observation.
+fn dead_units(h: &Mat) -> Vec<usize> {
+    (0..h.ncols())
+        .filter(|&j| h.column(j).iter().all(|&x| x <= 0.0))
+        .collect()
 }
 
 pub struct Dqn {
@@ -504,9 +509,7 @@ impl Dqn {
         goals: &[Option<usize>],
     ) -> Option<usize> {
         let (h, _) = self.q.hidden_and_q(states, goals)?;
-        let dead: Vec<usize> = (0..h.ncols())
-            .filter(|&j| h.column(j).iter().all(|&x| x <= 0.0))
-            .collect();
+        let dead = dead_units(&h);
         let from = fresh.last_hidden_layer()?.clone();
         let to = self.q.last_hidden_layer()?;
         for &j in &dead {
