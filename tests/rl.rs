@@ -422,7 +422,15 @@ fn torso_stats_by_hand_and_on_a_cnn() {
     // Unit 0 never fires (dead); 3 of 6 activations are positive.
     let h = Mat::from_row_slice(2, 3, &[0.0, 3.0, 0.0, 0.0, 4.0, 1.0]);
     let q = Mat::from_row_slice(2, 2, &[1.0, -2.0, 0.5, 0.5]);
-    let t = TorsoStats::of(&h, &q);
+    let t = TorsoStats::of(&h, &q, &[0, 1]);
+    // One observation per state: the goal explains nothing; one state
+    // with two goals: it explains everything.
+    assert_eq!(t.goal_share, 0.0);
+    assert_eq!(TorsoStats::of(&h, &q, &[5, 5]).goal_share, 1.0);
+    let h4 = Mat::from_row_slice(4, 1, &[0.0, 2.0, 10.0, 12.0]);
+    // States {0, 1} at 0/2 and 10/12: within 1 per row, total 26 per row.
+    let t4 = TorsoStats::of(&h4, &Mat::zeros(4, 1), &[0, 0, 1, 1]);
+    assert!((t4.goal_share - 1.0 / 26.0).abs() < 1e-12);
     assert_eq!(t.dead, 1.0 / 3.0);
     assert_eq!(t.active, 0.5);
     assert!((t.feature_norm - (3.0 + 17f64.sqrt()) / 2.0).abs() < 1e-6);

@@ -267,6 +267,11 @@ pub struct TorsoStats {
     pub active: f64,
     /// Mean L2 norm of an observation's feature vector.
     pub feature_norm: f64,
+    /// Share of the features' variance over the observations that the goal
+    /// makes: the mean squared distance of a feature vector from the mean
+    /// of its state's (over the goals), over that from the mean of all.
+    /// 0: the features do not see the goal.
+    pub goal_share: f64,
     /// Mean |Q| over observations and actions.
     pub q_abs: f64,
     /// Mean over observations of max Q − min Q (how much the head already
@@ -275,8 +280,9 @@ pub struct TorsoStats {
 }
 
 impl TorsoStats {
-    /// From hidden activations (rows: observations) and Q-values.
-    pub fn of(h: &Mat, q: &Mat) -> TorsoStats {
+    /// From hidden activations and Q-values (rows: observations) and each
+    /// observation's state.
+    pub fn of(h: &Mat, q: &Mat, states: &[usize]) -> TorsoStats {
         let (n, units) = (h.nrows().max(1) as f64, h.ncols().max(1) as f64);
         let dead = dead_units(h).len() as f64 / units;
         let active = h.iter().filter(|&&x| x > 0.0).count() as f64 / (n * units);
@@ -291,9 +297,40 @@ impl TorsoStats {
             dead,
             active,
             feature_norm,
+            goal_share: goal_share(h, states),
             q_abs,
             q_spread,
         }
+    }
+}
+
+/// Within-state over total variance of the rows of `h` (see
+/// [`TorsoStats::goal_share`]).
+fn goal_share(h: &Mat, states: &[usize]) -> f64 {
+    let mut sums: std::collections::BTreeMap<usize, (nalgebra::RowDVector<f64>, f64)> =
+        Default::default();
+    let mut all = nalgebra::RowDVector::<f64>::zeros(h.ncols());
+    for (r, &s) in h.row_iter().zip(states) {
+        let r = r.map(f64::from);
+        let e = sums
+            .entry(s)
+            .or_insert_with(|| (nalgebra::RowDVector::zeros(h.ncols()), 0.0));
+        e.0 += &r;
+        e.1 += 1.0;
+        all += &r;
+    }
+    all /= h.nrows().max(1) as f64;
+    let (mut within, mut total) = (0.0, 0.0);
+    for (r, s) in h.row_iter().zip(states) {
+        let r = r.map(f64::from);
+        let (sum, count) = &sums[s];
+        within += (&r - sum / *count).norm_squared();
+        total += (&r - &all).norm_squared();
+    }
+    if total > 0.0 {
+        within / total
+    } else {
+        0.0
     }
 }
 
@@ -493,7 +530,7 @@ impl Dqn {
     /// `goals` (pairs): how a fine-tuning run's torso starts out.
     pub fn torso_stats(&mut self, states: &[usize], goals: &[Option<usize>]) -> Option<TorsoStats> {
         let (h, q) = self.q.hidden_and_q(states, goals)?;
-        Some(TorsoStats::of(&h, &q))
+        Some(TorsoStats::of(&h, &q, states))
     }
 
     /// Gives every hidden unit that is dead on the observations `states` ×
@@ -533,8 +570,8 @@ impl Dqn {
     ) -> Option<f64> {
         let (h, q) = self.q.hidden_and_q(states, goals)?;
         let (hf, qf) = fresh.hidden_and_q(states, goals)?;
-        let now = TorsoStats::of(&h, &q).feature_norm;
-        let want = TorsoStats::of(&hf, &qf).feature_norm;
+        let now = TorsoStats::of(&h, &q, states).feature_norm;
+        let want = TorsoStats::of(&hf, &qf, states).feature_norm;
         if !(now > 0.0 && want > 0.0) {
             return Some(1.0);
         }
