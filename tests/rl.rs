@@ -431,6 +431,18 @@ fn torso_stats_by_hand_and_on_a_cnn() {
     // States {0, 1} at 0/2 and 10/12: within 1 per row, total 26 per row.
     let t4 = TorsoStats::of(&h4, &Mat::zeros(4, 1), &[0, 0, 1, 1]);
     assert!((t4.goal_share - 1.0 / 26.0).abs() < 1e-12);
+    // srank: h4 is rank 1; diag(3, 1) needs both values for 99 % (3 of 4
+    // is 75 %), diag(1000, 1) only the first (1000/1001 > 99 %).
+    assert_eq!(t4.srank, 1);
+    let d = |a: f32, b: f32| Mat::from_row_slice(2, 2, &[a, 0.0, 0.0, b]);
+    assert_eq!(
+        TorsoStats::of(&d(3.0, 1.0), &Mat::zeros(2, 1), &[0, 1]).srank,
+        2
+    );
+    assert_eq!(
+        TorsoStats::of(&d(1000.0, 1.0), &Mat::zeros(2, 1), &[0, 1]).srank,
+        1
+    );
     assert_eq!(t.dead, 1.0 / 3.0);
     assert_eq!(t.active, 0.5);
     assert!((t.feature_norm - (3.0 + 17f64.sqrt()) / 2.0).abs() < 1e-6);

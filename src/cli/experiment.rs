@@ -310,25 +310,34 @@ fn write_start_q(
     let mut starts = starts.to_vec();
     starts.sort_by(|a, b| (&a.variant, a.seed, a.goal).cmp(&(&b.variant, b.seed, b.goal)));
     let mut csv = String::from(
-        "variant,seed,goal_row,goal_col,dead_units,active_units,feature_norm,goal_share,q_abs,q_spread\n",
+        "variant,seed,goal_row,goal_col,dead_units,active_units,feature_norm,goal_share,srank,q_abs,q_spread\n",
     );
     for s in &starts {
         let (gr, gc) = goal_columns(s.goal);
         let t = &s.stats;
         csv.push_str(&format!(
-            "{},{},{gr},{gc},{},{},{},{},{},{}\n",
-            s.variant, s.seed, t.dead, t.active, t.feature_norm, t.goal_share, t.q_abs, t.q_spread
+            "{},{},{gr},{gc},{},{},{},{},{},{},{}\n",
+            s.variant,
+            s.seed,
+            t.dead,
+            t.active,
+            t.feature_norm,
+            t.goal_share,
+            t.srank,
+            t.q_abs,
+            t.q_spread
         ));
     }
     let path = out.join("start_q.csv");
     std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     println!(
-        "{:<24} {:>11} {:>13} {:>13} {:>11} {:>9} {:>11}",
+        "{:<24} {:>11} {:>13} {:>13} {:>11} {:>6} {:>9} {:>11}",
         "Q-net at fine-tuning start",
         "dead units",
         "active units",
         "feature norm",
         "goal share",
+        "srank",
         "mean |Q|",
         "Q max−min"
     );
@@ -341,11 +350,12 @@ fn write_start_q(
             xs.iter().map(|s| f(&s.stats)).sum::<f64>() / xs.len() as f64
         };
         println!(
-            "{v:<24} {:>11.3} {:>13.3} {:>13.3} {:>11.3} {:>9.4} {:>11.4}",
+            "{v:<24} {:>11.3} {:>13.3} {:>13.3} {:>11.3} {:>6.1} {:>9.4} {:>11.4}",
             mean(|t| t.dead),
             mean(|t| t.active),
             mean(|t| t.feature_norm),
             mean(|t| t.goal_share),
+            mean(|t| t.srank as f64),
             mean(|t| t.q_abs),
             mean(|t| t.q_spread)
         );

@@ -272,6 +272,10 @@ pub struct TorsoStats {
     /// of its state's (over the goals), over that from the mean of all.
     /// 0: the features do not see the goal.
     pub goal_share: f64,
+    /// Effective rank (srank, Kumar et al. 2021): how many of the feature
+    /// matrix's singular values make up 99 % of their sum. A collapsed
+    /// representation has few.
+    pub srank: usize,
     /// Mean |Q| over observations and actions.
     pub q_abs: f64,
     /// Mean over observations of max Q − min Q (how much the head already
@@ -298,10 +302,36 @@ impl TorsoStats {
             active,
             feature_norm,
             goal_share: goal_share(h, states),
+            srank: srank(h, 0.01),
             q_abs,
             q_spread,
         }
     }
+}
+
+/// The fewest singular values of `h` whose sum reaches 1 − `delta` of
+/// all of theirs (from the eigenvalues of hᵀh, a units × units matrix).
+fn srank(h: &Mat, delta: f64) -> usize {
+    let hd = h.map(f64::from);
+    let gram = hd.transpose() * &hd;
+    let mut sv: Vec<f64> = gram
+        .symmetric_eigenvalues()
+        .iter()
+        .map(|&e| e.max(0.0).sqrt())
+        .collect();
+    sv.sort_by(|a, b| b.total_cmp(a));
+    let total: f64 = sv.iter().sum();
+    if total <= 0.0 {
+        return 0;
+    }
+    let mut acc = 0.0;
+    for (k, x) in sv.iter().enumerate() {
+        acc += x;
+        if acc >= (1.0 - delta) * total {
+            return k + 1;
+        }
+    }
+    sv.len()
 }
 
 /// Within-state over total variance of the rows of `h` (see
