@@ -242,7 +242,11 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
         .into_iter()
         .flatten();
     let mut streamed_all = false;
-    let mut last_seq: Option<u64> = None;
+    // The learner's publishers number their messages per process: a
+    // sequence number that does not grow is a restarted learner. The
+    // weights show it where their first message after the restart was
+    // recorded; the statistics (every update is recorded) in any case.
+    let (mut last_seq, mut last_stats_seq): (Option<u64>, Option<u64>) = (None, None);
     while next < events.len() {
         match &events[next] {
             Event::Weights {
@@ -257,6 +261,10 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 // (killed right after a checkpoint).
                 let restarted = last_seq.is_some_and(|l| *seq <= l);
                 last_seq = Some(*seq);
+                if restarted {
+                    // Seen here: its first update must not restart again.
+                    last_stats_seq = None;
+                }
                 if let Err(e) = replay.goto(phase, *phase_steps, restarted, &mut out) {
                     out.stopped = Some(stop_reason(e)?);
                     break;
@@ -322,7 +330,14 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     .map(|(k, v)| v.len() as u64 - u64::from(k == key))
                     .sum::<u64>();
                 pending = kept;
-                if let Err(e) = replay.update(s, &batches, &mut out) {
+                let restarted = last_stats_seq.is_some_and(|l| s.header.seq <= l);
+                last_stats_seq = Some(s.header.seq);
+                if restarted {
+                    // Seen here: the restarted learner's first recorded
+                    // weights must not restart again.
+                    last_seq = None;
+                }
+                if let Err(e) = replay.update(s, &batches, restarted, &mut out) {
                     out.stopped = Some(stop_reason(e)?);
                     break;
                 }
@@ -475,14 +490,17 @@ impl<'a> Replay<'a> {
         Ok(())
     }
 
+    /// Replays the update `s` on `batches`; `restarted`: the first update
+    /// of a restarted learner.
     fn update(
         &mut self,
         s: &TrainStats,
         batches: &[TransitionBatch],
+        restarted: bool,
         out: &mut Verification,
     ) -> Result<(), VerifyError> {
         let before = s.phase_env_steps.saturating_sub(s.transitions as u64);
-        self.goto(&s.phase, before, false, out)?;
+        self.goto(&s.phase, before, restarted, out)?;
         let n = self.world.num_states();
         let valid: Result<Vec<ValidBatch>, _> = batches
             .iter()
