@@ -256,8 +256,9 @@ impl QNet for CnnQ {
 }
 
 /// The Q-network's last hidden layer and outputs over a set of
-/// observations: dead units (lost plasticity) and the features' and
-/// Q-values' scale, the candidates for a torso that fine-tunes badly.
+/// observations: dead units (lost plasticity), the features' scale, how
+/// much they see the goal, their effective rank, and the Q-values' scale:
+/// the candidates for a torso that fine-tunes badly.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorsoStats {
     /// Share of the hidden units that are 0 on every observation (a ReLU
@@ -290,7 +291,6 @@ impl TorsoStats {
         let (n, units) = (h.nrows().max(1) as f64, h.ncols().max(1) as f64);
         let dead = dead_units(h).len() as f64 / units;
         let active = h.iter().filter(|&&x| x > 0.0).count() as f64 / (n * units);
-        let feature_norm = h.row_iter().map(|r| r.norm() as f64).sum::<f64>() / n;
         let q_abs = q.iter().map(|&x| x.abs() as f64).sum::<f64>() / (n * q.ncols().max(1) as f64);
         let q_spread = q
             .row_iter()
@@ -300,13 +300,18 @@ impl TorsoStats {
         TorsoStats {
             dead,
             active,
-            feature_norm,
+            feature_norm: feature_norm(h),
             goal_share: goal_share(h, states),
             srank: srank(h, 0.01),
             q_abs,
             q_spread,
         }
     }
+}
+
+/// Mean L2 norm of the rows of `h` (see [`TorsoStats::feature_norm`]).
+fn feature_norm(h: &Mat) -> f64 {
+    h.row_iter().map(|r| r.norm() as f64).sum::<f64>() / h.nrows().max(1) as f64
 }
 
 /// The fewest singular values of `h` whose sum reaches 1 − `delta` of
@@ -598,10 +603,10 @@ impl Dqn {
         states: &[usize],
         goals: &[Option<usize>],
     ) -> Option<f64> {
-        let (h, q) = self.q.hidden_and_q(states, goals)?;
-        let (hf, qf) = fresh.hidden_and_q(states, goals)?;
-        let now = TorsoStats::of(&h, &q, states).feature_norm;
-        let want = TorsoStats::of(&hf, &qf, states).feature_norm;
+        // Only the norms are needed: the whole TorsoStats (an eigen-
+        // decomposition for the rank) would be computed for nothing.
+        let now = feature_norm(&self.q.hidden_and_q(states, goals)?.0);
+        let want = feature_norm(&fresh.hidden_and_q(states, goals)?.0);
         if !(now > 0.0 && want > 0.0) {
             return Some(1.0);
         }
