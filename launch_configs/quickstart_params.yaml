@@ -14,10 +14,11 @@
     # Fine-tuning goal: the far corner of the bottom-right room.
     goal: [11, 11]
     seed: 1
-    # Phases in order, as parallel arrays (a list of {name, steps, init}
-    # works too, but rcl cannot load it). `pretrain` trains on the intrinsic
-    # reward; the others on the goal. `finetune` starts from the pre-trained
-    # weights, `scratch` from random ones (the baseline).
+    # Phases in order, as parallel arrays (a list of {name, steps, init,
+    # reward} works too, but rcl cannot load it). `pretrain` trains on the
+    # intrinsic reward, the others on the goal (`reward` left out: intrinsic
+    # for a phase named pretrain only). `finetune` starts from the
+    # pre-trained weights, `scratch` from random ones (the baseline).
     phases:
       name: [pretrain, finetune, scratch]
       steps: [1000000, 300000, 300000]

@@ -145,6 +145,18 @@ fn bad_files_are_refused_before_anything_starts() {
             "steps",
         ),
         (
+            "phase_names",
+            PARAMS.replace("name: finetune", "name: pretrain"),
+            NODES.into(),
+            "phases[1].name",
+        ),
+        (
+            "phase_reward",
+            PARAMS.replace("init: pretrain}", "init: pretrain, reward: empowerment}"),
+            NODES.into(),
+            "reward",
+        ),
+        (
             "eval_every",
             with("eval_every", "0"),
             NODES.into(),

@@ -322,6 +322,12 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     std::thread::sleep(Duration::from_millis(100));
     raw.publish(b"\x00\x01\x00\x00garbage").unwrap();
     std::thread::sleep(Duration::from_millis(100));
+    // Good weights of the run's learner, of a phase the run does not have.
+    let mut unknown = good.clone();
+    unknown.policy_version = 6;
+    unknown.phase = "warmup".into();
+    weights.publish(&mut unknown).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
     // Good weights of another run, and a `done` of another run.
     send(&good, 5, &mut foreign);
     let mut done = PolicyWeights {
@@ -332,7 +338,7 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     std::thread::sleep(Duration::from_millis(100));
     assert!(
         batches.try_recv().unwrap().is_none(),
-        "no batch from bad or foreign weights"
+        "no batch from bad, foreign or unknown-phase weights"
     );
     // The node is alive: good weights give exactly one batch of that version.
     send(&good, 4, &mut weights);

@@ -19,6 +19,7 @@ use empower::nodes::runtime::{keys, parse_counts, NodeState, RunKey, DRAIN_GRACE
 use empower::nodes::supervisor::{Action, Event, Exit, Outcome, Spec, Supervisor};
 use empower::nodes::{self, make_transport, NodeCtx, NodeKind};
 use empower::plot::{line_chart, Series};
+use empower::rl::agent::PhaseReward;
 use empower::transport::local::LocalTransport;
 use empower::transport::topics::Topics;
 use empower::transport::{Filter, Subscriber, Transport};
@@ -658,18 +659,21 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
     for e in evals {
         by_phase.entry(e.phase.clone()).or_default().push(e);
     }
-    let phases: Vec<String> = plan
+    let phases: Vec<(String, PhaseReward)> = plan
         .nodes
         .iter()
         .find(|n| n.kind == NodeKind::Learner)
-        .map(|n| n.params.run.phases.iter().map(|p| p.name.clone()).collect())
+        .map(|n| {
+            let phases = n.params.run.phases.iter();
+            phases.map(|p| (p.name.clone(), p.reward)).collect()
+        })
         .unwrap_or_default();
     println!(
         "{:<14} {:>6} {:>14} {:>14} {:>16}",
         "phase", "evals", "final return", "final/optimal", "AUC (/optimal)"
     );
     let mut series = Vec::new();
-    for name in &phases {
+    for (name, reward) in &phases {
         let Some(v) = by_phase.get_mut(name) else {
             println!("{name:<14} {:>6}", 0);
             continue;
@@ -688,8 +692,8 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
             auc
         );
         series.push(Series {
-            name: if name == "pretrain" {
-                "pretrain (intrinsic)".into()
+            name: if *reward == PhaseReward::Intrinsic {
+                format!("{name} (intrinsic)")
             } else {
                 name.clone()
             },

@@ -1,10 +1,12 @@
 //! env node: N environment copies acting with the newest policy received;
 //! exactly one batch per weights version, so the learner's on-policy
 //! updates see only data of the version they sent. Weights are accepted
-//! from the run's learner only; `done` ends the node's work.
+//! from the run's learner only, and only of the run's phases (others are
+//! dropped and counted); `done` ends the node's work.
 
+use super::params::WirePhase;
 use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
-use super::{NodeCtx, NodeKind, DONE};
+use super::{NodeCtx, NodeKind};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyWeights, Time, TransitionBatch};
@@ -58,6 +60,8 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // Where a worker's time goes, per batch (logged at the end).
     let mut split = [Duration::ZERO; 4];
     let mut batches = 0u32;
+    // Weights of a phase the run does not have (dropped, counted).
+    let mut unknown = 0u64;
     loop {
         let t0 = Instant::now();
         let Some(mut w) = newest(&mut policy)? else {
@@ -68,11 +72,19 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         };
         split[0] += t0.elapsed();
-        rt.dropped("policy", policy.rejected());
-        if w.phase == DONE {
-            ctx.log("run done");
-            break;
-        }
+        let reward = match run.wire_phase(&w.phase) {
+            Some(WirePhase::Done) => {
+                ctx.log("run done");
+                break;
+            }
+            Some(WirePhase::Train(_, p)) => p.reward,
+            None => {
+                unknown += 1;
+                rt.dropped("policy", policy.rejected() + unknown);
+                continue;
+            }
+        };
+        rt.dropped("policy", policy.rejected() + unknown);
         // Each weights message is acted on once (versions are never reused
         // by a learner; the stamp guards against a foreign replay).
         let key = (w.policy_version, w.header.stamp.clone());
@@ -93,7 +105,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             // Seeded by the learner's step count, not this worker's: a
             // batch of the old phase that the learner drops as stale (it
             // arrives or not, by timing) must not change the new phase.
-            let env = phase_env(ctx, &world, goal, &w.phase, env_seed ^ w.env_steps);
+            let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed ^ w.env_steps);
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
@@ -154,6 +166,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
+    let mut unknown = 0u64;
     loop {
         if rt.stopped() {
             return Ok(());
@@ -165,10 +178,19 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         }
         if let Some(w) = newest {
-            if w.phase == DONE {
-                ctx.log("run done");
-                break;
-            }
+            let reward = match run.wire_phase(&w.phase) {
+                Some(WirePhase::Done) => {
+                    ctx.log("run done");
+                    break;
+                }
+                Some(WirePhase::Train(_, p)) => p.reward,
+                None => {
+                    unknown += 1;
+                    rt.dropped("policy", policy.rejected() + unknown);
+                    continue;
+                }
+            };
+            rt.dropped("policy", policy.rejected() + unknown);
             let key = (w.policy_version, w.header.stamp.clone());
             if last.as_ref() != Some(&key) {
                 last = Some(key);
@@ -180,8 +202,8 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     Ok(()) => {
                         dqn.set_steps(w.phase_env_steps as usize);
                         if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
-                            let env =
-                                phase_env(ctx, &world, goal, &w.phase, env_seed ^ w.env_steps);
+                            let seed = env_seed ^ w.env_steps;
+                            let env = phase_env(ctx, &world, goal, &w.phase, reward, seed);
                             current = Some((w.phase.clone(), w.policy_version, env));
                         } else if let Some(c) = current.as_mut() {
                             c.1 = w.policy_version;
@@ -224,10 +246,17 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
 
 /// A fresh env for a phase. Rewards are the reward node's business (raw
 /// batches carry 0); the goal is shown only after pre-training.
-fn phase_env(ctx: &NodeCtx, world: &Gridworld, goal: usize, phase: &str, seed: u64) -> VecEnv {
+fn phase_env(
+    ctx: &NodeCtx,
+    world: &Gridworld,
+    goal: usize,
+    phase: &str,
+    reward: PhaseReward,
+    seed: u64,
+) -> VecEnv {
     let run = &ctx.params.run;
     let task = Task {
-        goal: (PhaseReward::of(phase) == PhaseReward::Goal).then_some(goal),
+        goal: (reward == PhaseReward::Goal).then_some(goal),
         reward: vec![0.0; world.num_states()],
     };
     ctx.log(format!("phase {phase}: {} envs", run.env.num_envs));

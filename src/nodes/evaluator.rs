@@ -1,11 +1,13 @@
 //! evaluator node: on weights the learner marked `evaluate` (step 0, every
 //! `eval_every` steps, the phase's last weights) runs the evaluation
 //! episodes (SPEC §1.3) and publishes the result, once per version.
-//! Pre-training is evaluated on the intrinsic reward, every other phase on
-//! the goal.
+//! Each phase is evaluated on its own reward (the intrinsic map or the
+//! goal's); weights of a phase the run does not have are dropped and
+//! counted.
 
+use super::params::WirePhase;
 use super::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
-use super::{NodeCtx, NodeKind, DONE};
+use super::{NodeCtx, NodeKind};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::gridworld::Gridworld;
 use crate::msgs::{EmpowermentMap, EvalResult, Message, PolicyWeights, Time, WeightsHead};
@@ -76,9 +78,15 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let Some(w) = WeightsHead::peek(&bytes) else {
             continue;
         };
-        if w.phase == DONE {
-            break;
-        }
+        let phase = match run.wire_phase(&w.phase) {
+            Some(WirePhase::Done) => break,
+            Some(WirePhase::Train(_, p)) => p,
+            None => {
+                foreign += 1;
+                rt.dropped("policy", foreign);
+                continue;
+            }
+        };
         let key = (w.policy_version, w.header.stamp.clone());
         if !w.evaluate || last.as_ref() == Some(&key) {
             continue;
@@ -106,12 +114,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.dropped("policy (stale)", stale);
             continue;
         }
-        let Some(phase) = run.phases.iter().find(|p| p.name == w.phase) else {
-            ctx.log(format!("weights of unknown phase {:?} ignored", w.phase));
-            last = Some(key);
-            continue;
-        };
-        if phase.reward() == PhaseReward::Intrinsic && intrinsic.is_none() {
+        if phase.reward == PhaseReward::Intrinsic && intrinsic.is_none() {
             // The reward node publishes the map once, latched: wait for it.
             held = Some(bytes);
             if rt.stopped() {
@@ -125,7 +128,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.set_state(NodeState::Running, "");
         }
         if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
-            let reward = if phase.reward() == PhaseReward::Intrinsic {
+            let reward = if phase.reward == PhaseReward::Intrinsic {
                 intrinsic.clone().unwrap_or_default()
             } else {
                 extrinsic.clone()
@@ -135,7 +138,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
             let task = Task {
-                goal: (phase.reward() == PhaseReward::Goal).then_some(goal),
+                goal: (phase.reward == PhaseReward::Goal).then_some(goal),
                 reward,
             };
             let env = eval_env(run, &world, task);

@@ -139,22 +139,54 @@ pub enum TransportKind {
 }
 
 /// One training phase of a run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Phase {
-    /// Label in messages, tables and plots. The phase named `pretrain`
-    /// trains on the intrinsic (empowerment) reward, every other phase on
-    /// the goal reward.
+    /// Label in messages, tables and plots (the `phase` field of every
+    /// message); `done` is reserved for the end of the run.
     pub name: String,
     /// Environment steps of this phase.
     pub steps: u64,
     /// Initial weights: `random`, or the final weights of a named phase.
-    #[serde(default = "random")]
     pub init: String,
+    /// What the phase trains and is evaluated on: `intrinsic` (the
+    /// empowerment map) or `goal`. Left out: `intrinsic` for a phase named
+    /// `pretrain`, `goal` for every other.
+    pub reward: PhaseReward,
+}
+
+/// What a message's `phase` field names, resolved against the run's
+/// phases (see [`RunParams::wire_phase`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WirePhase<'a> {
+    /// The phase at this index of `phases`.
+    Train(usize, &'a Phase),
+    /// The learner's end-of-run announcement ([`super::DONE`]).
+    Done,
 }
 
 fn random() -> String {
     "random".into()
+}
+
+/// A phase's reward when the file leaves it out.
+fn default_reward(name: &str) -> PhaseReward {
+    if name == "pretrain" {
+        PhaseReward::Intrinsic
+    } else {
+        PhaseReward::Goal
+    }
+}
+
+/// One phase as a list entry of the file.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PhaseEntry {
+    name: String,
+    steps: u64,
+    #[serde(default = "random")]
+    init: String,
+    #[serde(default)]
+    reward: Option<PhaseReward>,
 }
 
 /// Phases as parallel arrays (the form rcl can load).
@@ -165,25 +197,38 @@ struct PhaseColumns {
     steps: Vec<u64>,
     #[serde(default)]
     init: Vec<String>,
+    #[serde(default)]
+    reward: Vec<PhaseReward>,
 }
 
 fn phases_either<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<Phase>, D::Error> {
     use serde::de::Error;
     let v = serde_yaml_ng::Value::deserialize(d)?;
     if v.is_sequence() {
-        return serde_yaml_ng::from_value(v).map_err(D::Error::custom);
+        let list: Vec<PhaseEntry> = serde_yaml_ng::from_value(v).map_err(D::Error::custom)?;
+        return Ok(list
+            .into_iter()
+            .map(|e| Phase {
+                reward: e.reward.unwrap_or_else(|| default_reward(&e.name)),
+                name: e.name,
+                steps: e.steps,
+                init: e.init,
+            })
+            .collect());
     }
     let c: PhaseColumns = serde_yaml_ng::from_value(v).map_err(|e| {
         D::Error::custom(format!(
-            "expected a list of {{name, steps, init}} or parallel arrays {{name, steps, init}}: {e}"
+            "expected a list of {{name, steps, init, reward}} or parallel arrays {{name, steps, init, reward}}: {e}"
         ))
     })?;
     let n = c.name.len();
-    if c.steps.len() != n || !(c.init.is_empty() || c.init.len() == n) {
+    let optional = |len: usize| len == 0 || len == n;
+    if c.steps.len() != n || !optional(c.init.len()) || !optional(c.reward.len()) {
         return Err(D::Error::custom(format!(
-            "phases: name has {n} entries, steps {}, init {}: the arrays must be equally long (init may be left out)",
+            "phases: name has {n} entries, steps {}, init {}, reward {}: the arrays must be equally long (init and reward may be left out)",
             c.steps.len(),
-            c.init.len()
+            c.init.len(),
+            c.reward.len()
         )));
     }
     Ok((0..n)
@@ -191,12 +236,18 @@ fn phases_either<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<Phase>, D
             name: c.name[i].clone(),
             steps: c.steps[i],
             init: c.init.get(i).cloned().unwrap_or_else(random),
+            reward: c
+                .reward
+                .get(i)
+                .copied()
+                .unwrap_or_else(|| default_reward(&c.name[i])),
         })
         .collect())
 }
 
 /// `phases` in the form rcl can load: a list of sections becomes parallel
-/// arrays (`init` filled in). Other values are left as they are.
+/// arrays (`init` and `reward` filled in). Other values are left as they
+/// are.
 pub fn phases_as_columns(params: &mut serde_yaml_ng::Mapping) {
     use serde_yaml_ng::Value;
     let Some(Value::Sequence(list)) = params.get("phases") else {
@@ -221,17 +272,31 @@ pub fn phases_as_columns(params: &mut serde_yaml_ng::Mapping) {
     m.insert("name".into(), col("name", None));
     m.insert("steps".into(), col("steps", None));
     m.insert("init".into(), col("init", Some(random().into())));
+    let reward = list
+        .iter()
+        .map(|p| {
+            p.get("reward").cloned().unwrap_or_else(|| {
+                let name = p.get("name").and_then(Value::as_str).unwrap_or_default();
+                serde_yaml_ng::to_value(default_reward(name)).unwrap_or(Value::Null)
+            })
+        })
+        .collect();
+    m.insert("reward".into(), Value::Sequence(reward));
     params.insert("phases".into(), Value::Mapping(m));
 }
 
-impl Phase {
-    /// What the phase trains on.
-    pub fn reward(&self) -> PhaseReward {
-        PhaseReward::of(&self.name)
-    }
-}
-
 impl RunParams {
+    /// What a received message's `phase` names: one of the run's phases,
+    /// the end of the run, or (`None`) nothing this run knows, which a
+    /// node drops.
+    pub fn wire_phase(&self, name: &str) -> Option<WirePhase<'_>> {
+        if name == super::DONE {
+            return Some(WirePhase::Done);
+        }
+        let i = self.phases.iter().position(|p| p.name == name)?;
+        Some(WirePhase::Train(i, &self.phases[i]))
+    }
+
     /// The algorithms' settings, for the agent factory.
     pub fn configs(&self) -> Configs<'_> {
         Configs {
@@ -264,9 +329,10 @@ pub struct RunParams {
     pub lambda: f64,
     #[serde(rename = "H")]
     pub h: usize,
-    /// The phases in order: a list of `{name, steps, init}`, or (the form
-    /// rcl can load) parallel arrays `{name: [...], steps: [...], init:
-    /// [...]}` (`init` optional: `random`).
+    /// The phases in order: a list of `{name, steps, init, reward}`, or
+    /// (the form rcl can load) parallel arrays `{name: [...], steps: [...],
+    /// init: [...], reward: [...]}` (`init` optional: `random`; `reward`
+    /// optional, see [`Phase::reward`]).
     #[serde(deserialize_with = "phases_either")]
     pub phases: Vec<Phase>,
     /// Seed of the learner (workers add their id).
@@ -312,16 +378,19 @@ impl Default for RunParams {
                     name: "pretrain".into(),
                     steps: 1_000_000,
                     init: random(),
+                    reward: PhaseReward::Intrinsic,
                 },
                 Phase {
                     name: "finetune".into(),
                     steps: 400_000,
                     init: "pretrain".into(),
+                    reward: PhaseReward::Goal,
                 },
                 Phase {
                     name: "scratch".into(),
                     steps: 400_000,
                     init: random(),
+                    reward: PhaseReward::Goal,
                 },
             ],
             seed: 0,
@@ -584,8 +653,20 @@ impl NodeParams {
             return bad("phases", "needs at least one phase".into());
         }
         for (i, p) in r.phases.iter().enumerate() {
-            if p.name == "done" {
+            if p.name == super::DONE {
                 return bad(&format!("phases[{i}].name"), "`done` is reserved".into());
+            }
+            if r.phases[..i].iter().any(|q| q.name == p.name) {
+                return bad(
+                    &format!("phases[{i}].name"),
+                    format!(
+                        "`{}` names an earlier phase too (names must be unique)",
+                        p.name
+                    ),
+                );
+            }
+            if p.name.is_empty() {
+                return bad(&format!("phases[{i}].name"), "must not be empty".into());
             }
             if p.init != "random" && !r.phases[..i].iter().any(|q| q.name == p.init) {
                 return bad(
@@ -762,8 +843,67 @@ mod ros_parameter_tests {
             get("phases.init").string_array_value,
             vec!["random", "pretrain"]
         );
+        assert_eq!(
+            get("phases.reward").string_array_value,
+            vec!["intrinsic", "goal"]
+        );
         assert_eq!(get("checkpoint_every").kind, kind::INTEGER);
         // Sorted, each name once.
         assert!(ps.windows(2).all(|w| w[0].name < w[1].name));
+    }
+
+    /// A phase's reward: given in either form, else `intrinsic` for
+    /// `pretrain` only; a message's phase resolves to the run's phase, the
+    /// end, or nothing.
+    #[test]
+    fn phase_rewards_and_wire_phases() {
+        let parse = |phases: &str| {
+            let text = format!("/**:\n  ros__parameters:\n    phases: {phases}\n");
+            NodeParams::parse(&text, "t.yaml", "learner", "learner").map(|p| p.run.phases)
+        };
+        let rewards = |phases: &str| -> Vec<PhaseReward> {
+            parse(phases).unwrap().iter().map(|p| p.reward).collect()
+        };
+        use PhaseReward::{Goal, Intrinsic};
+        assert_eq!(
+            rewards("[{name: pretrain, steps: 1}, {name: warmup, steps: 1}]"),
+            [Intrinsic, Goal]
+        );
+        assert_eq!(
+            rewards("[{name: warmup, steps: 1, reward: intrinsic}, {name: pretrain, steps: 1, reward: goal}]"),
+            [Intrinsic, Goal]
+        );
+        assert_eq!(
+            rewards("{name: [a, pretrain], steps: [1, 1]}"),
+            [Goal, Intrinsic]
+        );
+        assert_eq!(
+            rewards("{name: [a, b], steps: [1, 1], reward: [intrinsic, goal]}"),
+            [Intrinsic, Goal]
+        );
+        let e = parse("{name: [a, b], steps: [1, 1], reward: [goal]}").unwrap_err();
+        assert!(e.to_string().contains("reward 1"), "{e}");
+        let e = parse("[{name: a, steps: 1, reward: maybe}]").unwrap_err();
+        assert!(e.to_string().contains("intrinsic"), "{e}");
+        // The rcl form of a list round-trips, rewards included.
+        let mut m: serde_yaml_ng::Mapping = serde_yaml_ng::from_str(
+            "phases: [{name: warmup, steps: 1, reward: intrinsic}, {name: b, steps: 2}]",
+        )
+        .unwrap();
+        phases_as_columns(&mut m);
+        let cols = &m["phases"];
+        assert!(cols["name"].is_sequence(), "{cols:?}");
+        let back = phases_either(cols.clone()).unwrap();
+        let back: Vec<PhaseReward> = back.iter().map(|p| p.reward).collect();
+        assert_eq!(back, [Intrinsic, Goal], "{cols:?}");
+
+        let run = RunParams::default();
+        assert_eq!(run.wire_phase(super::super::DONE), Some(WirePhase::Done));
+        assert_eq!(
+            run.wire_phase("finetune"),
+            Some(WirePhase::Train(1, &run.phases[1]))
+        );
+        assert_eq!(run.wire_phase("Finetune"), None);
+        assert_eq!(run.wire_phase(""), None);
     }
 }

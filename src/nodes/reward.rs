@@ -1,12 +1,14 @@
 //! reward node: computes the empowerment map once (published latched with
-//! the grid map), then rewrites each raw batch with the intrinsic reward
-//! (phase `pretrain`) or the goal reward (every other phase) of the state
-//! each transition reached, and recomputes the finished episodes' returns.
+//! the grid map), then rewrites each raw batch with the reward of its
+//! phase (the intrinsic map or the goal's) at the state each transition
+//! reached, and recomputes the finished episodes' returns; a batch of a
+//! phase the run does not have is dropped and counted.
 //! When the learner announces the end (its status carries final counts:
 //! the reward node does not read the 1 MB weights, which would wake it on
 //! every update), it forwards what the env workers published before they
 //! finished (their final counts say how much), then finishes.
 
+use super::params::WirePhase;
 use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
@@ -171,6 +173,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut from: BTreeMap<String, u64> = BTreeMap::new();
     let mut done = false;
     let mut grace = DrainGrace::default();
+    // Batches of a phase the run does not have (dropped, counted).
+    let mut unknown = 0u64;
     loop {
         if !done {
             done = rt
@@ -198,7 +202,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             next_view = Instant::now() + VISITS_EVERY;
         }
         let Some(b) = raw.try_recv()? else {
-            rt.dropped("transitions/raw", raw.rejected());
+            rt.dropped("transitions/raw", raw.rejected() + unknown);
             if rt.stopped() {
                 return Ok(());
             }
@@ -217,7 +221,15 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
         };
-        let (map_r, kind) = if PhaseReward::of(&b.phase) == PhaseReward::Intrinsic {
+        let reward = match ctx.params.run.wire_phase(&b.phase) {
+            Some(WirePhase::Train(_, p)) => p.reward,
+            _ => {
+                unknown += 1;
+                rt.dropped("transitions/raw", raw.rejected() + unknown);
+                continue;
+            }
+        };
+        let (map_r, kind) = if reward == PhaseReward::Intrinsic {
             (&intrinsic, TransitionBatch::REWARD_INTRINSIC)
         } else {
             (&extrinsic, TransitionBatch::REWARD_EXTRINSIC)

@@ -82,28 +82,14 @@ impl From<Empowerment> for EmpowermentSpec {
 }
 
 /// What a phase trains (and is evaluated) on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum PhaseReward {
     /// The normalised empowerment map (pre-training).
     Intrinsic,
     /// The goal's reward (fine-tuning, scratch).
     Goal,
 }
-
-impl PhaseReward {
-    /// The phase named `pretrain` trains on the intrinsic reward, every
-    /// other phase on the goal (the name travels in every message).
-    pub fn of(phase: &str) -> PhaseReward {
-        if phase == PRETRAIN {
-            PhaseReward::Intrinsic
-        } else {
-            PhaseReward::Goal
-        }
-    }
-}
-
-/// The name of the pre-training phase.
-pub const PRETRAIN: &str = "pretrain";
 
 /// Every algorithm's settings (each with the paper's defaults).
 #[derive(Debug, Clone, Copy)]
