@@ -101,6 +101,12 @@ fn unknown_and_bad_keys_are_named() {
             "rescale_features: true",
             "variants[0].rescale_features",
         ),
+        (
+            "reinforce",
+            "shrink_perturb: 1.0",
+            "variants[0].shrink_perturb",
+        ),
+        ("dqn", "shrink_perturb: .nan", "variants[0].shrink_perturb"),
     ] {
         let e = ExperimentConfig::parse(&variant(algorithm, extra), "x.yaml")
             .unwrap_err()
@@ -111,9 +117,17 @@ fn unknown_and_bad_keys_are_named() {
         ("reinforce", "fresh_head: true"),
         ("dqn_mlp", "finetune_eps_start: 0.1"),
         ("dqn", "recycle_dead: true, rescale_features: true"),
+        ("dqn", "fresh_head: true, shrink_perturb: 0.5"),
     ] {
         ExperimentConfig::parse(&variant(algorithm, extra), "x.yaml").unwrap();
     }
+    let e = ExperimentConfig::parse(
+        &BASE.replace("pretrain: none", "pretrain: none, shrink_perturb: 0.5"),
+        "x.yaml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("variants[0].shrink_perturb"), "{e}");
     let cfg = ExperimentConfig::parse(&BASE.replace("goals: 2", "goals: 99"), "x.yaml").unwrap();
     assert!(plan(&cfg, Shard::ALL)
         .unwrap_err()

@@ -590,3 +590,27 @@ fn params_take_another_networks_output_layer() {
     };
     assert!(a.with_output_layer_of(&other).is_none());
 }
+
+/// Shrink-and-perturb: every value is `keep · a + (1 − keep) · b` (with
+/// `keep` = 0.25 and these integers, exact in f32); other shapes refused.
+#[test]
+fn params_shrink_towards_a_fresh_network() {
+    use empower::nn::{Params, Shapes};
+    let shapes = Shapes(vec![(2, 3), (1, 3)]);
+    let a = Params {
+        shapes: shapes.clone(),
+        data: vec![4.0, 8.0, -4.0, 0.0, 12.0, 40.0, 1.0, 2.0, 3.0],
+    };
+    let b = Params {
+        shapes: shapes.clone(),
+        data: vec![0.0, 4.0, 4.0, -8.0, 0.0, 0.0, 1.0, 6.0, -1.0],
+    };
+    let c = a.shrunk_towards(&b, 0.25).unwrap();
+    assert_eq!(c.shapes, shapes);
+    assert_eq!(c.data, [1.0, 5.0, 2.0, -6.0, 3.0, 10.0, 1.0, 5.0, 0.0]);
+    let other = Params {
+        shapes: Shapes(vec![(3, 2), (1, 3)]),
+        data: vec![0.0; 9],
+    };
+    assert!(a.shrunk_towards(&other, 0.5).is_none());
+}

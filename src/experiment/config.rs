@@ -54,6 +54,12 @@ pub struct Variant {
     /// network's on the task's observations (which units fire is kept).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub rescale_features: bool,
+    /// Fine-tuning starts from `keep · pre-trained + (1 − keep) · fresh`
+    /// weights, value by value, `fresh` being the job's freshly
+    /// initialised network (shrink-and-perturb; after `fresh_head`). In
+    /// (0, 1); left out: the pre-trained weights as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shrink_perturb: Option<f64>,
 }
 
 fn default_emp() -> Empowerment {
@@ -244,6 +250,20 @@ impl ExperimentConfig {
                     return bad(
                         &format!("variants[{i}].{key}"),
                         "works on the hidden features of DQN's CNN (algorithm: dqn)".into(),
+                    );
+                }
+            }
+            if let Some(k) = v.shrink_perturb {
+                if !(k > 0.0 && k < 1.0) {
+                    return bad(
+                        &format!("variants[{i}].shrink_perturb"),
+                        format!("{k}: expected the share of pre-trained weights kept, in (0, 1)"),
+                    );
+                }
+                if v.pretrain == Pretrain::None {
+                    return bad(
+                        &format!("variants[{i}].shrink_perturb"),
+                        "needs pre-trained weights (pretrain: none)".into(),
                     );
                 }
             }

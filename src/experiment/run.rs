@@ -445,11 +445,17 @@ pub fn run_experiment(
                 _ => None,
             };
             if let Some(w) = &pretrained[&(job.seed, same_pretraining(cfg, job.variant))] {
+                let fresh = agent.export();
                 let w = if variant.fresh_head {
-                    w.with_output_layer_of(&agent.export())
-                        .expect("same architecture")
+                    w.with_output_layer_of(&fresh).expect("same architecture")
                 } else {
                     w.clone()
+                };
+                let w = match variant.shrink_perturb {
+                    Some(keep) => w
+                        .shrunk_towards(&fresh, keep as f32)
+                        .expect("same architecture"),
+                    None => w,
                 };
                 agent.import(&w).expect("same architecture");
             }

@@ -137,6 +137,26 @@ impl Params {
         Some(body.concat(&head))
     }
 
+    /// `keep · self + (1 − keep) · fresh`, value by value: shrink-and-
+    /// perturb towards a freshly initialised network of the same shapes
+    /// (the interpolation form of D'Oro et al., 2023); `None` if the shapes
+    /// differ.
+    pub fn shrunk_towards(&self, fresh: &Params, keep: F) -> Option<Params> {
+        if self.shapes != fresh.shapes || self.data.len() != fresh.data.len() {
+            return None;
+        }
+        let data = self
+            .data
+            .iter()
+            .zip(&fresh.data)
+            .map(|(&a, &b)| keep * a + (1.0 - keep) * b)
+            .collect();
+        Some(Params {
+            shapes: self.shapes.clone(),
+            data,
+        })
+    }
+
     pub fn concat(&self, other: &Params) -> Params {
         let mut shapes = self.shapes.0.clone();
         shapes.extend_from_slice(&other.shapes.0);
