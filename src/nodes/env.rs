@@ -245,7 +245,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
 }
 
 /// A fresh env for a phase. Rewards are the reward node's business (raw
-/// batches carry 0); the goal is shown only after pre-training.
+/// batches carry 0); the goal is shown only in phases that train on it.
 fn phase_env(
     ctx: &NodeCtx,
     world: &Gridworld,
