@@ -72,19 +72,11 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         };
         split[0] += t0.elapsed();
-        let reward = match run.wire_phase(&w.phase) {
-            Some(WirePhase::Done) => {
-                ctx.log("run done");
-                break;
-            }
-            Some(WirePhase::Train(_, p)) => p.reward,
-            None => {
-                unknown += 1;
-                rt.dropped("policy", policy.rejected() + unknown);
-                continue;
-            }
+        let reward = match weights_phase(ctx, rt, &policy, &mut unknown, &w.phase) {
+            Phase::Act(reward) => reward,
+            Phase::Done => break,
+            Phase::Drop => continue,
         };
-        rt.dropped("policy", policy.rejected() + unknown);
         // Each weights message is acted on once (versions are never reused
         // by a learner; the stamp guards against a foreign replay).
         let key = (w.policy_version, w.header.stamp.clone());
@@ -178,19 +170,11 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         }
         if let Some(w) = newest {
-            let reward = match run.wire_phase(&w.phase) {
-                Some(WirePhase::Done) => {
-                    ctx.log("run done");
-                    break;
-                }
-                Some(WirePhase::Train(_, p)) => p.reward,
-                None => {
-                    unknown += 1;
-                    rt.dropped("policy", policy.rejected() + unknown);
-                    continue;
-                }
+            let reward = match weights_phase(ctx, rt, &policy, &mut unknown, &w.phase) {
+                Phase::Act(reward) => reward,
+                Phase::Done => break,
+                Phase::Drop => continue,
             };
-            rt.dropped("policy", policy.rejected() + unknown);
             let key = (w.policy_version, w.header.stamp.clone());
             if last.as_ref() != Some(&key) {
                 last = Some(key);
@@ -242,6 +226,40 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
+}
+
+/// What a worker does with weights of a phase.
+enum Phase {
+    /// Act on them, for a phase that trains on this reward.
+    Act(PhaseReward),
+    /// The run is over.
+    Done,
+    /// Not a phase of this run: dropped.
+    Drop,
+}
+
+/// Resolves weights' phase against the run's phases; the status counts
+/// the dropped ones (`unknown`) with those the subscriber refused.
+fn weights_phase(
+    ctx: &NodeCtx,
+    rt: &Runtime,
+    policy: &Subscriber<PolicyWeights>,
+    unknown: &mut u64,
+    phase: &str,
+) -> Phase {
+    let what = match ctx.params.run.wire_phase(phase) {
+        Some(WirePhase::Train(_, p)) => Phase::Act(p.reward),
+        Some(WirePhase::Done) => {
+            ctx.log("run done");
+            Phase::Done
+        }
+        None => {
+            *unknown += 1;
+            Phase::Drop
+        }
+    };
+    rt.dropped("policy", policy.rejected() + *unknown);
+    what
 }
 
 /// A fresh env for a phase. Rewards are the reward node's business (raw
