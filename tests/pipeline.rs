@@ -32,9 +32,9 @@ learner:
     checkpoint_every: 16
 "#;
 
-fn launch_file(dir: &Path, transport: &str) -> PathBuf {
+fn launch_file(dir: &Path, transport: &str, params: &str) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(dir.join("params.yaml"), PARAMS).unwrap();
+    std::fs::write(dir.join("params.yaml"), params).unwrap();
     let text = format!(
         "run_id: tiny\nruns_dir: {}\ntransport: {transport}\nparams: params.yaml\nlaunch:\n  - node: {{exec: recorder}}\n  - node: {{exec: reward}}\n  - node: {{exec: evaluator}}\n  - node: {{exec: env, name: env_0}}\n  - node: {{exec: learner}}\n",
         dir.join("runs").display()
@@ -44,7 +44,8 @@ fn launch_file(dir: &Path, transport: &str) -> PathBuf {
     f
 }
 
-fn check_bag(bag: &Path, ns: &str) {
+/// `intrinsic`: the phase that trains on the intrinsic reward.
+fn check_bag(bag: &Path, ns: &str, intrinsic: &str) {
     let (msgs, truncated) = read_bag(bag).unwrap();
     assert!(truncated.is_none(), "bag complete: {truncated:?}");
     let (topics, _) = info(&msgs);
@@ -133,24 +134,31 @@ fn check_bag(bag: &Path, ns: &str) {
         assert!(states[n].contains("running"), "{n}: {:?}", states[n]);
     }
     // Rewarded batches carry the reward kind of their phase.
+    let mut of_intrinsic = 0;
     for m in msgs
         .iter()
         .filter(|m| m.topic == format!("{ns}/transitions/rewarded"))
     {
         let b = TransitionBatch::decode(&m.data).unwrap();
-        let want = if b.phase == "pretrain" {
+        let want = if b.phase == intrinsic {
+            of_intrinsic += 1;
             TransitionBatch::REWARD_INTRINSIC
         } else {
             TransitionBatch::REWARD_EXTRINSIC
         };
-        assert_eq!(b.reward_kind, want);
+        assert_eq!(b.reward_kind, want, "phase {}", b.phase);
     }
+    assert!(of_intrinsic >= 128, "{of_intrinsic} batches of {intrinsic}");
 }
 
 fn run_launch(transport: &str, ns: &str, tag: &str) {
+    run_launch_with(transport, ns, tag, PARAMS, "pretrain");
+}
+
+fn run_launch_with(transport: &str, ns: &str, tag: &str, params: &str, intrinsic: &str) {
     let dir = std::env::temp_dir().join(format!("empower_pipeline_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let f = launch_file(&dir, transport);
+    let f = launch_file(&dir, transport, params);
     let out = Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["launch", "--quiet"])
         .arg(&f)
@@ -170,7 +178,7 @@ fn run_launch(transport: &str, ns: &str, tag: &str) {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("finished"), "{stdout}");
-    check_bag(&dir.join("runs/tiny/run.mcap"), ns);
+    check_bag(&dir.join("runs/tiny/run.mcap"), ns, intrinsic);
     // The launcher drew the learning curves.
     assert!(dir.join("runs/tiny/curves.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
@@ -190,12 +198,21 @@ fn multi_process_launch_over_ros2_localhost() {
     );
 }
 
+/// Also: a phase's `reward` decides what it trains on, not its name (here
+/// the phase named `pretrain` is the goal phase).
 #[test]
 fn in_process_launch_over_local_threads() {
-    run_launch(
+    let params = PARAMS.replace(
+        "      - {name: pretrain, steps: 4096}\n      - {name: finetune, steps: 2048, init: pretrain}",
+        "      - {name: warmup, steps: 4096, reward: intrinsic}\n      - {name: pretrain, steps: 2048, init: warmup, reward: goal}",
+    );
+    assert_ne!(params, PARAMS);
+    run_launch_with(
         "{kind: local, namespace: /tiny_local}",
         "/tiny_local",
         "local",
+        &params,
+        "warmup",
     );
 }
 
