@@ -248,7 +248,7 @@ fn weights_phase(
     phase: &str,
 ) -> Phase {
     let what = match ctx.params.run.wire_phase(phase) {
-        Some(WirePhase::Train(_, p)) => Phase::Act(p.reward),
+        Some(WirePhase::Train(p)) => Phase::Act(p.reward),
         Some(WirePhase::Done) => {
             ctx.log("run done");
             Phase::Done

@@ -80,7 +80,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         };
         let phase = match run.wire_phase(&w.phase) {
             Some(WirePhase::Done) => break,
-            Some(WirePhase::Train(_, p)) => p,
+            Some(WirePhase::Train(p)) => p,
             None => {
                 foreign += 1;
                 rt.dropped("policy", foreign);

@@ -158,8 +158,8 @@ pub struct Phase {
 /// phases (see [`RunParams::wire_phase`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum WirePhase<'a> {
-    /// The phase at this index of `phases`.
-    Train(usize, &'a Phase),
+    /// One of the run's `phases`.
+    Train(&'a Phase),
     /// The learner's end-of-run announcement ([`super::DONE`]).
     Done,
 }
@@ -293,8 +293,10 @@ impl RunParams {
         if name == super::DONE {
             return Some(WirePhase::Done);
         }
-        let i = self.phases.iter().position(|p| p.name == name)?;
-        Some(WirePhase::Train(i, &self.phases[i]))
+        self.phases
+            .iter()
+            .find(|p| p.name == name)
+            .map(WirePhase::Train)
     }
 
     /// The algorithms' settings, for the agent factory.
@@ -901,7 +903,7 @@ mod ros_parameter_tests {
         assert_eq!(run.wire_phase(super::super::DONE), Some(WirePhase::Done));
         assert_eq!(
             run.wire_phase("finetune"),
-            Some(WirePhase::Train(1, &run.phases[1]))
+            Some(WirePhase::Train(&run.phases[1]))
         );
         assert_eq!(run.wire_phase("Finetune"), None);
         assert_eq!(run.wire_phase(""), None);

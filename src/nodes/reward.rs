@@ -222,7 +222,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             }
         };
         let reward = match ctx.params.run.wire_phase(&b.phase) {
-            Some(WirePhase::Train(_, p)) => p.reward,
+            Some(WirePhase::Train(p)) => p.reward,
             _ => {
                 unknown += 1;
                 rt.dropped("transitions/raw", raw.rejected() + unknown);
