@@ -515,3 +515,86 @@ fn torso_stats_by_hand_and_on_a_cnn() {
         assert!((now.w.column(j) - want_col).amax() < 1e-5, "unit {j}");
     }
 }
+
+/// An env worker's `act` draws the same actions as the learner's own
+/// `collect` (so a worker's batch is what the in-process loop would have
+/// collected) without computing the critic or baseline it never receives.
+#[test]
+fn act_collects_what_collect_does_without_the_critic() {
+    use empower::nn::OneHotNet;
+    use empower::rl::ppo::{Ppo, PpoConfig};
+    use std::time::Duration;
+    /// `make(seed)` builds the agent; `critic` reads its critic's forward
+    /// time where the agent shows its critic (PPO's nets are boxed).
+    fn check<A: OnPolicy + Send>(
+        name: &str,
+        make: impl Fn(u64) -> A,
+        critic: impl Fn(&A) -> Option<Duration>,
+    ) {
+        let mut learner = make(3);
+        // A few updates first, so that the policy is not uniform.
+        let (mut env, _) = tiny();
+        for _ in 0..5 {
+            let ro = learner.collect(&mut env);
+            learner.update(&ro);
+        }
+        let weights = learner.export_policy();
+        let (mut a, mut b) = (make(11), make(11));
+        a.import_policy(&weights).unwrap();
+        b.import_policy(&weights).unwrap();
+        let (mut env_a, _) = tiny();
+        let (mut env_b, _) = tiny();
+        // On a pool thread, where `collect` computes the critic's rows
+        // alongside the policy's (the in-process loops run there).
+        let (ra, rb) = rayon::scope(|_| (a.collect(&mut env_a), b.act(&mut env_b)));
+        assert_eq!(ra.obs, rb.obs, "{name}: states");
+        assert_eq!(ra.actions, rb.actions, "{name}: actions");
+        assert_eq!(ra.rewards, rb.rewards, "{name}: rewards");
+        assert_eq!(ra.last_obs, rb.last_obs, "{name}: last states");
+        assert!(
+            ra.actions.iter().any(|&x| x != ra.actions[0]),
+            "{name}: actions vary"
+        );
+        // A net's forward time stays zero until it computes a row.
+        if let (Some(ta), Some(tb)) = (critic(&a), critic(&b)) {
+            assert!(ta > Duration::ZERO, "{name}: collect computes the critic");
+            assert_eq!(tb, Duration::ZERO, "{name}: act leaves the critic alone");
+        }
+    }
+    let hidden = vec![32, 32];
+    let fwd = |n: &OneHotNet| n.times().forward;
+    check(
+        "reinforce+baseline",
+        |seed| {
+            let cfg = ReinforceConfig {
+                hidden: hidden.clone(),
+                baseline: true,
+                ..Default::default()
+            };
+            Reinforce::new(cfg, 25, seed)
+        },
+        |a| Some(fwd(a.baseline.as_ref().unwrap())),
+    );
+    check(
+        "actor-critic",
+        |seed| {
+            let cfg = ActorCriticConfig {
+                hidden: hidden.clone(),
+                ..Default::default()
+            };
+            ActorCritic::new(cfg, 25, seed)
+        },
+        |a| Some(fwd(&a.critic)),
+    );
+    check(
+        "ppo",
+        |seed| {
+            let cfg = PpoConfig {
+                hidden: hidden.clone(),
+                ..Default::default()
+            };
+            Ppo::new(cfg, 25, seed)
+        },
+        |_| None,
+    );
+}

@@ -110,7 +110,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.set_state(NodeState::Running, "");
         }
         let t2 = Instant::now();
-        let ro = agent.collect(env);
+        let ro = agent.act(env);
         let t3 = Instant::now();
         steps += ro.len() as u64;
         let mut b = batch_from_rollout(&ro, wid);

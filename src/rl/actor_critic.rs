@@ -83,6 +83,12 @@ impl ActorCritic {
         )
     }
 
+    /// [`Self::collect`] without the critic's rows (same actions).
+    pub fn act(&mut self, env: &mut VecEnv) -> Rollout {
+        let steps = self.cfg.steps_per_update;
+        sample_rollout(&mut self.actor, None, env, steps, &mut self.rng)
+    }
+
     /// TD(0): δ = r + γ V(s') − V(s). Episodes end only by the time limit,
     /// which is not part of the state, so s' is bootstrapped also at the
     /// limit (partial-episode bootstrapping, Pardo et al. 2018).

@@ -85,6 +85,11 @@ impl Default for PpoConfig {
 pub trait PpoNets: Send {
     /// Log-probabilities (B × 5) and values of a batch, without gradients.
     fn infer(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>);
+    /// The log-probabilities of `infer` alone (an actor's need: separate
+    /// nets skip the critic).
+    fn infer_policy(&mut self, s: &[usize], g: &[Option<usize>]) -> Mat {
+        self.infer(s, g).0
+    }
     /// Forward on a minibatch, kept for `backward`: (logits B × 5, values).
     fn forward(&mut self, s: &[usize], g: &[Option<usize>]) -> (Mat, Vec<F>);
     /// Zeroes gradients, then backward from d loss/d logits and d loss/d values.
@@ -126,6 +131,9 @@ impl MlpNets {
 impl PpoNets for MlpNets {
     fn infer(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
         (self.actor.log_probs_of(s), self.critic.values(s))
+    }
+    fn infer_policy(&mut self, s: &[usize], _: &[Option<usize>]) -> Mat {
+        self.actor.log_probs_of(s)
     }
     fn forward(&mut self, s: &[usize], _: &[Option<usize>]) -> (Mat, Vec<F>) {
         (self.actor.outputs_of(s), self.critic.values(s))
@@ -312,9 +320,18 @@ impl Ppo {
         })
     }
 
+    /// [`Self::collect`] without the critic where the nets allow it (same
+    /// actions).
+    pub fn act(&mut self, env: &mut VecEnv) -> Rollout {
+        let nets = &mut self.nets;
+        collect(env, self.cfg.steps_per_update, &mut self.rng, |s, g| {
+            probs_of(&nets.infer_policy(s, g))
+        })
+    }
+
     /// Action probabilities of a batch.
     pub fn probs(&mut self, s: &[usize], g: &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]> {
-        probs_of(&self.nets.infer(s, g).0)
+        probs_of(&self.nets.infer_policy(s, g))
     }
 
     /// GAE over the rollout. Episodes end only at the time limit, which the

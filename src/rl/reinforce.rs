@@ -98,6 +98,12 @@ impl Reinforce {
         )
     }
 
+    /// [`Self::collect`] without the baseline's rows (same actions).
+    pub fn act(&mut self, env: &mut VecEnv) -> Rollout {
+        let steps = self.cfg.steps_per_update;
+        sample_rollout(&mut self.policy, None, env, steps, &mut self.rng)
+    }
+
     /// Loss and update from a rollout of the current policy.
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
         let Reinforce {

@@ -16,6 +16,12 @@ use crate::nn::{NetTimes, ParamError, Params, F};
 /// What a node or a sweep needs from an on-policy learner.
 pub trait OnPolicy {
     fn collect(&mut self, env: &mut VecEnv) -> Rollout;
+    /// Collects as [`Self::collect`] does (the same actions from the same
+    /// draws) with the policy alone: what an env worker runs, whose critic
+    /// or baseline never receives weights, so computing it would be waste.
+    fn act(&mut self, env: &mut VecEnv) -> Rollout {
+        self.collect(env)
+    }
     fn update(&mut self, ro: &Rollout) -> Metrics;
     /// Per-state action table, for policies of the state alone.
     fn prob_table(&mut self) -> Option<Vec<[F; NUM_ACTIONS]>>;
@@ -38,6 +44,9 @@ macro_rules! on_policy {
         impl OnPolicy for $ty {
             fn collect(&mut self, env: &mut VecEnv) -> Rollout {
                 $ty::collect(self, env)
+            }
+            fn act(&mut self, env: &mut VecEnv) -> Rollout {
+                $ty::act(self, env)
             }
             fn update(&mut self, ro: &Rollout) -> Metrics {
                 $ty::update(self, ro)
@@ -68,6 +77,9 @@ on_policy!(ActorCritic, actor);
 impl OnPolicy for Ppo {
     fn collect(&mut self, env: &mut VecEnv) -> Rollout {
         Ppo::collect(self, env)
+    }
+    fn act(&mut self, env: &mut VecEnv) -> Rollout {
+        Ppo::act(self, env)
     }
     fn update(&mut self, ro: &Rollout) -> Metrics {
         Ppo::update(self, ro)
