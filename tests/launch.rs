@@ -696,3 +696,74 @@ fn shipped_launch_files_plan() {
     }
     assert!(n >= 4, "{n} launch files");
 }
+
+/// A run and an experiment of one setting train on the same numbers: the
+/// run's phases draw the streams of the experiment's jobs of their kind
+/// (its one env worker the in-process loop's), so each fine-tuning and
+/// scratch evaluation of the run equals the experiment's, bit for bit
+/// (REINFORCE and actor-critic; the two are independent code paths: nodes
+/// over the local transport against one in-process loop).
+#[test]
+fn a_run_equals_the_experiment_of_its_setting() {
+    for (algorithm, key) in [("reinforce", "reinforce"), ("actor_critic", "actor_critic")] {
+        let d = dir(&format!("equal_{algorithm}"));
+        let net = format!("{key}: {{hidden: [16, 16], steps_per_update: 8}}");
+        let params = format!(
+            "/**:\n  ros__parameters:\n    map: four_rooms\n    algorithm: {algorithm}\n    empowerment: discounted\n    lambda: 0.9\n    goal: [11, 11]\n    seed: 4\n    phases:\n      - {{name: pretrain, steps: 8192}}\n      - {{name: finetune, steps: 4096, init: pretrain}}\n      - {{name: scratch, steps: 4096}}\n    env: {{num_envs: 4, episode_length: 8, use_map_start: true}}\n    {net}\n    eval_every: 1024\n    eval_episodes: 5\n"
+        );
+        let f = launch_file(&d, "eq", &params, "{kind: local, namespace: /eq}", NODES);
+        let o = launch(&f, &[]);
+        assert!(o.status.success(), "{}", text(&o));
+        let exp = d.join("exp.yaml");
+        std::fs::write(
+            &exp,
+            format!(
+                "name: eq\nmap: four_rooms\nalgorithm: {algorithm}\nlambda: 0.9\nseeds: [4]\ngoals: [[11, 11]]\npretrain_steps: 8192\nfinetune_steps: 4096\neval_every: 1024\neval_episodes: 5\nenv: {{num_envs: 4, episode_length: 8, use_map_start: true}}\n{net}\nvariants:\n  - {{name: finetune, pretrain: maximising, empowerment: discounted}}\n  - {{name: scratch, pretrain: none}}\n"
+            ),
+        )
+        .unwrap();
+        let out = d.join("results");
+        let o = empower()
+            .arg("experiment")
+            .arg(&exp)
+            .arg("--out")
+            .arg(&out)
+            .output_in_time()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        // The experiment's rows: (variant, steps, mean return).
+        let csv = std::fs::read_to_string(out.join("evals.csv")).unwrap();
+        let mut head = csv.lines().next().unwrap().split(',');
+        let col = |name: &str| head.clone().position(|c| c == name).unwrap();
+        let (v, s, r) = (col("variant"), col("env_steps"), col("mean_return"));
+        head.next();
+        let expected: Vec<(String, u64, f64)> = csv
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (
+                    f[v].to_string(),
+                    f[s].parse().unwrap(),
+                    f[r].parse().unwrap(),
+                )
+            })
+            .collect();
+        // The run's evaluations of its goal phases, from its bag.
+        let (msgs, _) = read_bag(&d.join("runs/eq/run.mcap")).unwrap();
+        let got: Vec<(String, u64, f64)> = msgs
+            .iter()
+            .filter(|m| m.topic.ends_with("/eval"))
+            .map(|m| EvalResult::decode(&m.data).unwrap())
+            .filter(|e| e.phase != "pretrain")
+            .map(|e| (e.phase, e.phase_env_steps, e.mean_return))
+            .collect();
+        assert_eq!(
+            expected.len(),
+            2 * 5,
+            "{algorithm}: 5 evaluations per variant"
+        );
+        assert_eq!(got, expected, "{algorithm}: run vs experiment");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -398,7 +398,6 @@ fn seeds_split_one_root_into_distinct_streams() {
         Role::EvalEnv,
         Role::Eval,
         Role::Clone,
-        Role::Worker,
         Role::Explore,
     ];
     let all = |root: u64| -> Vec<u64> {

@@ -16,6 +16,7 @@ use crate::nodes::evaluator::{eval_env, evaluate_params};
 use crate::nodes::DONE;
 use crate::rl::agent::Agent;
 use crate::rl::env::Task;
+use crate::rl::seeds::JobKind;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -101,7 +102,9 @@ pub fn reevaluate(
         goal: Some(g),
         reward: goal_reward(&world, g, GoalReward::Dense),
     };
-    let env = eval_env(&run, &world, task);
+    // Seeded as the evaluator seeds a phase on this goal.
+    let job = JobKind::Goal(g);
+    let env = eval_env(&run, &world, task, job);
     let mut agent = Agent::new(run.algorithm, run.configs(), &world, run.seed);
     let mut rows = Vec::new();
     let mut seen = BTreeSet::new();
@@ -129,7 +132,7 @@ pub fn reevaluate(
                 message,
             };
             let p = w.take_params().map_err(|e| weights_err(e.to_string()))?;
-            let result = evaluate_params(&mut agent, &env, &run, &p, w.phase_env_steps)
+            let result = evaluate_params(&mut agent, &env, &run, &p, w.phase_env_steps, job)
                 .map_err(|e| weights_err(e.to_string()))?;
             let row = EvalRow {
                 phase: w.phase.clone(),

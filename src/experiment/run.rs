@@ -15,7 +15,7 @@ use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
 use crate::rl::eval::Evaluation;
 use crate::rl::nets::policy_net;
-use crate::rl::seeds::{Role, Seeds};
+use crate::rl::seeds::{JobKind, Role, Seeds};
 use crate::rl::train::{train_on_policy, EvalSpec};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -371,7 +371,8 @@ pub fn run_experiment(
         .map(|&(seed, vi)| {
             let v = &cfg.variants[vi];
             let seeds = Seeds::new(seed);
-            let mut agent = Learner::new(cfg, &world, seeds.of(Role::Agent, 0));
+            let pretrain = JobKind::Pretrain.index();
+            let mut agent = Learner::new(cfg, &world, seeds.of(Role::Agent, pretrain));
             let weights = match v.pretrain {
                 Pretrain::None => None,
                 Pretrain::Maximising => {
@@ -381,16 +382,16 @@ pub fn run_experiment(
                         reward.clone(),
                         None,
                         cfg.env.clone(),
-                        seeds.of(Role::Env, 0),
+                        seeds.of(Role::Env, pretrain),
                     );
-                    let eval_seed = seeds.of(Role::EvalEnv, 0);
+                    let eval_seed = seeds.of(Role::EvalEnv, pretrain);
                     let eval_env =
                         VecEnv::new(world.clone(), reward, None, cfg.env.clone(), eval_seed);
                     let spec = EvalSpec {
                         every: cfg.pretrain_steps.max(1),
                         episodes: cfg.eval_episodes,
                         deterministic: cfg.eval_deterministic,
-                        seed: seeds.of(Role::Eval, 0),
+                        seed: seeds.of(Role::Eval, pretrain),
                     };
                     agent.train(
                         &mut env,
@@ -421,9 +422,7 @@ pub fn run_experiment(
     let rows: Vec<Vec<EvalRow>> = jobs
         .par_iter()
         .map(|job| {
-            // Job streams: 0 is the pre-training's, 1 fine-tunes on every
-            // goal at once, 2 + g on goal g alone.
-            let index = job.goal.map_or(1, |g| 2 + g as u32);
+            let index = job.goal.map_or(JobKind::AllGoals, JobKind::Goal).index();
             let seeds = Seeds::new(job.seed);
             let variant = &cfg.variants[job.variant];
             let variant_cfg;

@@ -4,7 +4,7 @@
 //! from the run's learner only, and only of the run's phases (others are
 //! dropped and counted); `done` ends the node's work.
 
-use super::params::WirePhase;
+use super::params::{RunParams, WirePhase};
 use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::Gridworld;
@@ -13,7 +13,7 @@ use crate::msgs::{PolicyWeights, Time, TransitionBatch};
 use crate::rl::agent::{self, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::rollout::collect;
-use crate::rl::seeds::{Role, Seeds};
+use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::OnPolicy;
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
@@ -47,8 +47,6 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         goal,
         mut policy,
         mut out,
-        seed,
-        env_seed,
     } = Worker::open(ctx, rt)?;
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
@@ -91,13 +89,15 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             }
         };
         if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
-            let Some(agent) = agent::on_policy(run.algorithm, run.configs(), &world, seed) else {
+            // Seeded by the phase, not by this worker's history: a batch of
+            // the old phase that the learner drops as stale (it arrives or
+            // not, by timing) must not change the new phase.
+            let (actor_seed, env_seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
+            let Some(agent) = agent::on_policy(run.algorithm, run.configs(), &world, actor_seed)
+            else {
                 anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
             };
-            // Seeded by the learner's step count, not this worker's: a
-            // batch of the old phase that the learner drops as stale (it
-            // arrives or not, by timing) must not change the new phase.
-            let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed ^ w.env_steps);
+            let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed);
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
@@ -150,11 +150,11 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         goal,
         mut policy,
         mut out,
-        seed,
-        env_seed,
     } = Worker::open(ctx, rt)?;
-    let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &world, seed);
-    let mut rng = crate::nn::Rng::new(Seeds::new(run.seed).of(Role::Explore, wid));
+    // Its weights are always the learner's; only ε-greedy draws are its own.
+    let explore = run.seeds().of(Role::Explore, wid);
+    let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &world, explore);
+    let mut rng = crate::nn::Rng::new(explore);
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
@@ -186,7 +186,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     Ok(()) => {
                         dqn.set_steps(w.phase_env_steps as usize);
                         if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
-                            let seed = env_seed ^ w.env_steps;
+                            let (_, seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
                             let env = phase_env(ctx, &world, goal, &w.phase, reward, seed);
                             current = Some((w.phase.clone(), w.policy_version, env));
                         } else if let Some(c) = current.as_mut() {
@@ -288,10 +288,22 @@ struct Worker {
     goal: usize,
     policy: Subscriber<PolicyWeights>,
     out: Publisher<TransitionBatch>,
-    /// The worker's actor's stream.
-    seed: u64,
-    /// Its environments' stream (XOR the learner's step count per phase).
-    env_seed: u64,
+}
+
+/// A worker's (actor, environments) seeds in a phase: its share of the
+/// streams of the phase's job ([`JobKind::of_phase`]), so that worker 0 of a
+/// run draws what an experiment's in-process loop draws, XOR the phase's
+/// steps when the weights that start it were made, which is 0 unless the
+/// worker (re)started inside the phase (it then does not repeat the
+/// phase's first draws). The actor's seed is the learner's agent's: its
+/// generator, past the initial weights it draws and replaces, samples the
+/// actions the learner's own `collect` would.
+fn phase_seeds(run: &RunParams, reward: PhaseReward, goal: usize, wid: u32, at: u64) -> (u64, u64) {
+    let (seeds, job) = (run.seeds(), JobKind::of_phase(reward, goal).index());
+    (
+        seeds.of_worker(Role::Agent, job, wid) ^ at,
+        seeds.of_worker(Role::Env, job, wid) ^ at,
+    )
 }
 
 impl Worker {
@@ -317,8 +329,6 @@ impl Worker {
             world,
             policy,
             out,
-            seed: Seeds::new(run.seed).of(Role::Worker, wid),
-            env_seed: Seeds::new(run.seed).of(Role::Env, wid),
         })
     }
 }

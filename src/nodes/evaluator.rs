@@ -15,7 +15,7 @@ use crate::nn::{ParamError, Params};
 use crate::nodes::params::RunParams;
 use crate::rl::agent::{Agent, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
-use crate::rl::seeds::{Role, Seeds};
+use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::{evaluate_agent, EvalSpec};
 use crate::transport::{Publisher, Subscriber};
 use anyhow::Result;
@@ -50,7 +50,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.set_state(NodeState::Ready, "");
     let mut intrinsic: Option<Vec<f64>> = None;
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
-    let mut state: Option<(String, Agent, VecEnv)> = None;
+    let mut state: Option<(String, Agent, VecEnv, JobKind)> = None;
     let mut last: Option<(u64, Time)> = None;
     // A request waiting for the empowerment map.
     let mut held: Option<Vec<u8>> = None;
@@ -141,11 +141,12 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 goal: (phase.reward == PhaseReward::Goal).then_some(goal),
                 reward,
             };
-            let env = eval_env(run, &world, task);
+            let job = JobKind::of_phase(phase.reward, goal);
+            let env = eval_env(run, &world, task, job);
             let agent = Agent::new(run.algorithm, run.configs(), &world, run.seed);
-            state = Some((w.phase.clone(), agent, env));
+            state = Some((w.phase.clone(), agent, env, job));
         }
-        let (_, agent, env) = state.as_mut().expect("set above");
+        let (_, agent, env, job) = state.as_mut().expect("set above");
         let params = match PolicyWeights::decode(&bytes)
             .map_err(|e| e.to_string())
             .and_then(|mut full| full.take_params().map_err(|e| e.to_string()))
@@ -156,7 +157,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
         };
-        let r = match evaluate_params(agent, env, run, &params, w.phase_env_steps) {
+        let r = match evaluate_params(agent, env, run, &params, w.phase_env_steps, *job) {
             Ok(r) => r,
             Err(e) => {
                 ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
@@ -182,26 +183,28 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     Ok(())
 }
 
-/// The evaluation environment of `task`, seeded as the evaluator seeds it.
-pub fn eval_env(run: &RunParams, world: &Gridworld, task: Task) -> VecEnv {
+/// The evaluation environment of `task` in a phase of `job`, seeded as
+/// the evaluator seeds it (and as an experiment seeds its job's).
+pub fn eval_env(run: &RunParams, world: &Gridworld, task: Task, job: JobKind) -> VecEnv {
     VecEnv::with_tasks(
         world.clone(),
         Arc::new(vec![task]),
         run.env.clone(),
-        Seeds::new(run.seed).of(Role::EvalEnv, 0),
+        run.seeds().of(Role::EvalEnv, job.index()),
     )
 }
 
-/// Evaluates `params` (weights made at `phase_env_steps` of their phase)
-/// with `agent` on `env` as the evaluator does: `eval_episodes` episodes,
-/// seeded by the phase steps (`bag eval` re-evaluates recorded weights with
-/// it).
+/// Evaluates `params` (weights made at `phase_env_steps` of their phase,
+/// of `job`) with `agent` on `env` as the evaluator does: `eval_episodes`
+/// episodes, seeded by the job and the phase steps (`bag eval`
+/// re-evaluates recorded weights with it).
 pub fn evaluate_params(
     agent: &mut Agent,
     env: &VecEnv,
     run: &RunParams,
     params: &Params,
     phase_env_steps: u64,
+    job: JobKind,
 ) -> Result<crate::rl::eval::Evaluation, ParamError> {
     match agent {
         Agent::OnPolicy(a) => a.import_policy(params)?,
@@ -211,7 +214,7 @@ pub fn evaluate_params(
         every: run.eval_every.max(1),
         episodes: run.eval_episodes,
         deterministic: run.eval_deterministic,
-        seed: Seeds::new(run.seed).of(Role::Eval, 0),
+        seed: run.seeds().of(Role::Eval, job.index()),
     };
     let seed = spec.seed_at(phase_env_steps);
     Ok(match agent {

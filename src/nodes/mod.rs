@@ -119,13 +119,7 @@ impl NodeCtx {
 
     /// The goal state, or an error naming the cell.
     pub fn goal(&self, world: &Gridworld) -> Result<usize> {
-        let [r, c] = self.params.run.goal;
-        world.state_of(r, c).with_context(|| {
-            format!(
-                "goal [{r}, {c}] is not a free cell of map {}",
-                world.map.name
-            )
-        })
+        goal_state(&self.params.run, world)
     }
 
     /// The run graph's nodes of these kinds.
@@ -227,4 +221,15 @@ impl LearnerPorts {
             evals: Subscriber::filtered(t, topics.eval(), ctx.filter(&[NodeKind::Evaluator]))?,
         })
     }
+}
+
+/// The state of the run's goal in `world`.
+pub fn goal_state(run: &params::RunParams, world: &Gridworld) -> Result<usize> {
+    let [r, c] = run.goal;
+    world.state_of(r, c).with_context(|| {
+        format!(
+            "goal [{r}, {c}] is not a free cell of map {}",
+            world.map.name
+        )
+    })
 }

@@ -13,6 +13,7 @@
 //! errors naming the key, the file and the valid keys.
 
 use crate::rl::agent::{Algorithm, Configs, Empowerment, PhaseReward};
+use crate::rl::seeds::Seeds;
 
 use super::NodeKind;
 use crate::rl::actor_critic::ActorCriticConfig;
@@ -297,6 +298,11 @@ impl RunParams {
             .iter()
             .find(|p| p.name == name)
             .map(WirePhase::Train)
+    }
+
+    /// The seeds of `run.seed`.
+    pub fn seeds(&self) -> Seeds {
+        Seeds::new(self.seed)
     }
 
     /// The algorithms' settings, for the agent factory.

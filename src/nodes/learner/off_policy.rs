@@ -15,7 +15,7 @@ use crate::nn::Params;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
-use crate::rl::seeds::{Role, Seeds};
+use crate::rl::seeds::{JobKind, Role};
 use anyhow::{Context, Result};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -30,6 +30,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let node = &ctx.params.node;
     let world = ctx.world()?;
+    let goal = ctx.goal(&world)?;
     let n_states = world.num_states();
     let crate::nodes::LearnerPorts {
         weights: mut weights_pub,
@@ -51,7 +52,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.set_state(NodeState::Running, "");
     let mut finals: HashMap<String, Params> = HashMap::new();
     let (mut version, mut total) = (0u64, 0u64);
-    for (pi, phase) in run.phases.iter().enumerate() {
+    for phase in &run.phases {
         if rt.stopped() {
             break;
         }
@@ -59,7 +60,8 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             run.algorithm,
             &run.dqn,
             &world,
-            Seeds::new(run.seed).of(Role::Agent, pi as u32),
+            run.seeds()
+                .of(Role::Agent, JobKind::of_phase(phase.reward, goal).index()),
         );
         if phase.init != "random" {
             let p = finals.get(&phase.init).with_context(|| {

@@ -11,7 +11,7 @@ use crate::nodes::params::Phase;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
-use crate::rl::seeds::{Role, Seeds};
+use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::OnPolicy;
 use crate::transport::Publisher;
 use anyhow::{bail, Context, Result};
@@ -79,7 +79,7 @@ fn issue(
     Ok(st.version)
 }
 
-/// The agent of phase `index` as the learner starts it: seeded per phase,
+/// The agent of phase `index` as the learner starts it: seeded by its job,
 /// with the weights of a checkpoint inside the phase (`resume`), else the
 /// final weights of the phase it continues (`init`), else random ones.
 /// `bag verify` starts its replay with this very function.
@@ -91,11 +91,12 @@ pub fn phase_agent(
     finals: &HashMap<String, Params>,
 ) -> Result<Box<dyn OnPolicy + Send>> {
     let phase = &run.phases[index];
+    let job = JobKind::of_phase(phase.reward, crate::nodes::goal_state(run, world)?);
     let mut agent = agent::on_policy(
         run.algorithm,
         run.configs(),
         world,
-        Seeds::new(run.seed).of(Role::Agent, index as u32),
+        run.seeds().of(Role::Agent, job.index()),
     )
     .context("on-policy algorithm")?;
     let start = match resume {
