@@ -701,11 +701,15 @@ fn shipped_launch_files_plan() {
 /// run's phases draw the streams of the experiment's jobs of their kind
 /// (its one env worker the in-process loop's), so each fine-tuning and
 /// scratch evaluation of the run equals the experiment's, bit for bit
-/// (REINFORCE and actor-critic; the two are independent code paths: nodes
-/// over the local transport against one in-process loop).
+/// (REINFORCE ± baseline and actor-critic; the two are independent code
+/// paths: nodes over the local transport against one in-process loop).
 #[test]
 fn a_run_equals_the_experiment_of_its_setting() {
-    for (algorithm, key) in [("reinforce", "reinforce"), ("actor_critic", "actor_critic")] {
+    for (algorithm, key) in [
+        ("reinforce", "reinforce"),
+        ("reinforce_baseline", "reinforce"),
+        ("actor_critic", "actor_critic"),
+    ] {
         let d = dir(&format!("equal_{algorithm}"));
         let net = format!("{key}: {{hidden: [16, 16], steps_per_update: 8}}");
         let params = format!(
