@@ -384,13 +384,13 @@ fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
     assert!(other.import_policy(&w).is_err());
 }
 
-/// Every (role, index) stream of a root seed is its own: 7 roles × 900
-/// indices (a fine-tuning job per cell of the paper map) give 6300
+/// Every (role, index) stream of a root seed is its own: 6 roles × 900
+/// indices (a fine-tuning job per cell of the paper map) give 5400
 /// distinct seeds, the same ones again for the same root, and other ones
 /// for another root.
 #[test]
 fn seeds_split_one_root_into_distinct_streams() {
-    use empower::rl::seeds::{Role, Seeds};
+    use empower::rl::seeds::{JobKind, Role, Seeds};
     use std::collections::HashSet;
     let roles = [
         Role::Agent,
@@ -412,6 +412,25 @@ fn seeds_split_one_root_into_distinct_streams() {
     assert_eq!(all(7), a);
     let b: HashSet<u64> = all(8).into_iter().collect();
     assert!(a.iter().all(|x| !b.contains(x)));
+    // Workers: worker 0 draws the job's stream itself (what the in-process
+    // loop draws); the others distinct splits of it, new to the root.
+    let s = Seeds::new(7);
+    let job = JobKind::Goal(40).index();
+    assert_eq!(job, 42);
+    assert_eq!(s.of_worker(Role::Env, job, 0), s.of(Role::Env, job));
+    let workers: HashSet<u64> = (0..16).map(|w| s.of_worker(Role::Env, job, w)).collect();
+    assert_eq!(workers.len(), 16);
+    assert!((1..16).all(|w| !a.contains(&s.of_worker(Role::Env, job, w))));
+    // A phase on the intrinsic reward is the pre-training, one on the goal
+    // fine-tuning on that goal.
+    use empower::rl::agent::PhaseReward;
+    assert_eq!(
+        JobKind::of_phase(PhaseReward::Intrinsic, 40),
+        JobKind::Pretrain
+    );
+    assert_eq!(JobKind::of_phase(PhaseReward::Goal, 40), JobKind::Goal(40));
+    assert_eq!(JobKind::Pretrain.index(), 0);
+    assert_eq!(JobKind::AllGoals.index(), 1);
 }
 
 #[test]
