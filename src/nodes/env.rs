@@ -293,9 +293,10 @@ struct Worker {
 /// A worker's (actor, environments) seeds in a phase: its share of the
 /// streams of the phase's job ([`JobKind::of_phase`]), so that worker 0 of a
 /// run draws what an experiment's in-process loop draws, XOR the phase's
-/// steps when the weights that start it were made, which is 0 unless the
-/// worker (re)started inside the phase (it then does not repeat the
-/// phase's first draws). The actor's seed is the learner's agent's: its
+/// steps when the weights it starts the phase with were made: 0 for the
+/// phase's first weights (an on-policy worker always gets them, unless it
+/// (re)started inside the phase, when it then does not repeat the phase's
+/// first draws). The actor's seed is the learner's agent's: its
 /// generator, past the initial weights it draws and replaces, samples the
 /// actions the learner's own `collect` would.
 fn phase_seeds(run: &RunParams, reward: PhaseReward, goal: usize, wid: u32, at: u64) -> (u64, u64) {
