@@ -771,3 +771,39 @@ fn a_run_equals_the_experiment_of_its_setting() {
         let _ = std::fs::remove_dir_all(&d);
     }
 }
+
+/// Weights that diverge (a learning rate of 1e38 overflows within a few
+/// updates) fail the run at the learner, naming the phase, the step count
+/// and the first bad value; no receiver is ever sent them.
+#[test]
+fn diverged_weights_fail_the_run_naming_the_value() {
+    let d = dir("diverged");
+    let params = PARAMS.replace(
+        "reinforce: {hidden: [16, 16], steps_per_update: 8}",
+        "reinforce: {hidden: [16, 16], steps_per_update: 8, lr: 1.0e38}",
+    );
+    assert_ne!(params, PARAMS);
+    let f = launch_file(&d, "dv", &params, "{kind: local, namespace: /dv}", NODES);
+    let o = launch(&f, &[]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("FAILED (node learner)"), "{t}");
+    let line = t
+        .lines()
+        .find(|l| l.contains("the policy's weights diverged at"))
+        .unwrap_or_else(|| panic!("names the divergence: {t}"));
+    assert!(line.contains("phase pretrain"), "{line}");
+    assert!(
+        line.contains(" is NaN") || line.contains(" is inf") || line.contains(" is -inf"),
+        "{line}"
+    );
+    let (msgs, _) = read_bag(&d.join("runs/dv/run.mcap")).unwrap();
+    let weights: Vec<PolicyWeights> = msgs
+        .iter()
+        .filter(|m| m.topic.ends_with("/policy"))
+        .map(|m| PolicyWeights::decode(&m.data).unwrap())
+        .collect();
+    assert!(!weights.is_empty());
+    assert!(weights.iter().all(|w| w.data.iter().all(|x| x.is_finite())));
+    let _ = std::fs::remove_dir_all(&d);
+}
