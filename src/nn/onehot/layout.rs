@@ -6,7 +6,8 @@
 //! layer holds W as [`Mlp`] does (one output's weights contiguous).
 //! Gradients share the layout; Adam is elementwise, so it does not care.
 
-use crate::nn::{Linear, Mlp, ParamError, Params, Shapes, F};
+use super::transpose::transpose_into;
+use crate::nn::{Linear, Mlp, ParamError, Params, Shapes};
 
 /// Whether layer `l` of `n` is stored transposed.
 pub fn transposed(l: usize, n: usize) -> bool {
@@ -133,27 +134,4 @@ pub fn from_wire(net: &mut Mlp, p: &Params) -> Result<(), ParamError> {
         off += nb;
     }
     Ok(())
-}
-
-/// `dst` (cols × rows, column-major) = transpose of `src` (rows × cols,
-/// column-major), in blocks that keep both sides' lines in cache.
-fn transpose_into(src: &[F], rows: usize, cols: usize, dst: &mut [F]) {
-    // 32 × 32 blocks, each destination row written contiguously; measured
-    // 1.9× (835 × 256) to 2.2× (256 × 256) faster than 16 × 16 blocks with
-    // checked indexing, which cost ~0.15 ms of every pipeline update.
-    const B: usize = 32;
-    assert!(src.len() == rows * cols && dst.len() == rows * cols);
-    for c0 in (0..cols).step_by(B) {
-        let ce = (c0 + B).min(cols);
-        for r0 in (0..rows).step_by(B) {
-            for r in r0..(r0 + B).min(rows) {
-                let row = &mut dst[r * cols + c0..r * cols + ce];
-                for (k, d) in row.iter_mut().enumerate() {
-                    // SAFETY: r < rows and c0 + k < cols, so the index is
-                    // below rows · cols = src.len() (asserted above).
-                    *d = unsafe { *src.get_unchecked(r + (c0 + k) * rows) };
-                }
-            }
-        }
-    }
 }

@@ -24,6 +24,7 @@
 pub mod cache;
 pub mod kernels;
 pub mod layout;
+pub mod transpose;
 
 use crate::nn::{clip_grad_norm, Activation, Adam, Mat, Mlp, ParamError, Params, Rng, F};
 use cache::{RowCache, Tail};
