@@ -278,6 +278,14 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
             .join("learner.log");
         let rate = learner_rate(&log)?;
         println!("{label:<34} {rate:>9.0} env-steps/s");
+        // Where the time goes: the learner's and the env's own split of
+        // each update (their logs' last lines).
+        for (node, key) in [("learner", "per update: "), ("env_0", "per batch (")] {
+            let file = log.with_file_name(format!("{node}.log"));
+            if let Some(line) = split_line(&file, node, key) {
+                println!("    {node}: {line}");
+            }
+        }
         rates.push((label, rate));
     }
     let after = super::bench::reinforce_loop_rate("paper", steps)?;
@@ -294,6 +302,13 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// The last line of `node`'s `log` that has `key`, from `key` on.
+fn split_line(log: &Path, node: &str, key: &str) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text.lines().rev().find(|l| l.contains(key))?;
+    Some(line.split_once(&format!("{node}: "))?.1.to_string())
 }
 
 /// Env steps per second between the learner's phase start and `done`.
