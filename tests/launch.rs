@@ -737,10 +737,9 @@ fn a_run_equals_the_experiment_of_its_setting() {
         assert!(o.status.success(), "{}", text(&o));
         // The experiment's rows: (variant, steps, mean return).
         let csv = std::fs::read_to_string(out.join("evals.csv")).unwrap();
-        let mut head = csv.lines().next().unwrap().split(',');
+        let head = csv.lines().next().unwrap().split(',');
         let col = |name: &str| head.clone().position(|c| c == name).unwrap();
         let (v, s, r) = (col("variant"), col("env_steps"), col("mean_return"));
-        head.next();
         let expected: Vec<(String, u64, f64)> = csv
             .lines()
             .skip(1)

@@ -304,7 +304,8 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     Ok(())
 }
 
-/// The last line of `node`'s `log` that has `key`, from `key` on.
+/// The last line of `node`'s `log` that has `key`, without its time and
+/// node prefix.
 fn split_line(log: &Path, node: &str, key: &str) -> Option<String> {
     let text = std::fs::read_to_string(log).ok()?;
     let line = text.lines().rev().find(|l| l.contains(key))?;

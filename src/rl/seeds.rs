@@ -1,11 +1,13 @@
 //! Every random stream of a run, split from its one root seed with the
 //! generator's own stream splitting ([`Rng::stream`], xoshiro256**'s
-//! jump): one stream per role, and within a role one per index (a phase,
-//! a fine-tuning job, a worker). No two uses share a stream, and no
-//! constant is mixed into a seed. `empower experiment` and the nodes draw
-//! from the same roles and indices ([`JobKind`]): a run's phase uses the
+//! jump): one stream per role, and within a role one per index (a job,
+//! [`JobKind`]; a worker id; a cloning step), split once more per env
+//! worker. No constant is mixed into a seed. `empower experiment` and the
+//! nodes draw from the same roles and indices: a run's phase uses the
 //! streams of the experiment job of its kind, so a run and an experiment
-//! of one setting train on the same numbers.
+//! of one setting train on the same numbers. Streams are shared on
+//! purpose only: by phases (or variants) of one kind, whose comparison is
+//! then paired, and by env worker 0's actor with the learner's agent.
 
 use crate::nn::Rng;
 use crate::rl::agent::PhaseReward;
