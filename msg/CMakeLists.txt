@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EmpowermentMap.msg"
   "msg/TransitionBatch.msg"
   "msg/PolicyWeights.msg"
+  "msg/PolicyRows.msg"
   "msg/EvalResult.msg"
   "msg/TrainStats.msg"
   DEPENDENCIES builtin_interfaces

@@ -225,6 +225,7 @@ fn rosidl_generators_accept_every_message() {
         "GridMap",
         "LayerShape",
         "MsgHeader",
+        "PolicyRows",
         "PolicyWeights",
         "TrainStats",
         "TransitionBatch",

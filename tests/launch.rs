@@ -767,6 +767,16 @@ fn a_run_equals_the_experiment_of_its_setting() {
             "{algorithm}: 5 evaluations per variant"
         );
         assert_eq!(got, expected, "{algorithm}: run vs experiment");
+        // The learner trained on rows its env worker computed (so the
+        // equality covers them too).
+        let log = std::fs::read_to_string(d.join("runs/eq/logs/learner.log")).unwrap();
+        let taken: u64 = log
+            .split("policy rows: ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{algorithm}: no rows line in\n{log}"));
+        assert!(taken > 0, "{algorithm}: no rows taken\n{log}");
         let _ = std::fs::remove_dir_all(&d);
     }
 }

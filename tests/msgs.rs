@@ -275,6 +275,10 @@ fn structs_match_the_msg_files() {
         msg_fields(TrainStats::MSG_TEXT),
         struct_fields(&TrainStats::default())
     );
+    assert_eq!(
+        msg_fields(PolicyRows::MSG_TEXT),
+        struct_fields(&PolicyRows::default())
+    );
     let hdr = include_str!("../msg/msg/MsgHeader.msg");
     assert_eq!(msg_fields(hdr), struct_fields(&MsgHeader::default()));
     // Schema text as rosbag2 writes it, dependencies after separators.

@@ -517,6 +517,88 @@ fn onehot_net_wire_format_is_the_mlps() {
     assert_eq!(c.export().data, before.data);
 }
 
+/// An actor holding a learner's exported weights computes, while acting,
+/// exactly the learner's rows (bit for bit), so a learner that takes them
+/// instead of computing them updates to the same weights; rows of other
+/// weights, or altered in one bit, are refused and nothing is taken.
+#[test]
+fn onehot_net_takes_rows_of_the_same_weights_only() {
+    use empower::nn::{Activation, Adam, Head, Mat, OneHotNet, Rng, RowsError};
+    let net = |seed| {
+        OneHotNet::new(
+            37,
+            &[20, 33],
+            5,
+            Head::Softmax,
+            Activation::Relu,
+            0.5,
+            &mut Rng::new(seed),
+        )
+    };
+    let learner = net(4);
+    let mut actor = net(5);
+    actor.import(&learner.export()).unwrap();
+    // A batch with repeats; the actor acts on it.
+    let obs: Vec<usize> = (0..60).map(|i| (i * 7) % 29).collect();
+    let mut distinct = obs.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert!(distinct.len() < obs.len() && distinct.len() < 37);
+    actor.probs::<5>(&obs);
+    let rows = actor.cached_rows(&distinct).unwrap();
+    assert_eq!(rows.len(), distinct.len() * actor.row_len());
+    let unvisited = (0..37).find(|s| !distinct.contains(s)).unwrap();
+    assert!(actor.cached_rows(&[unvisited]).is_none());
+    // The learner's own rows are the actor's, bit for bit.
+    let mut own = learner.clone();
+    own.prefetch(&distinct);
+    let mine = own.cached_rows(&distinct).unwrap();
+    assert!(mine
+        .iter()
+        .zip(&rows)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
+    // Taking them changes nothing in the update.
+    let dout = Mat::from_fn(obs.len(), 5, |i, j| ((i * 3 + j) % 7) as f32 / 7.0 - 0.4);
+    let mut taker = learner.clone();
+    assert_eq!(taker.adopt_rows(&distinct, &rows, 2), Ok(distinct.len()));
+    for n in [&mut own, &mut taker] {
+        n.backward(&obs, &dout);
+        n.step(&mut Adam::new(0.01), None);
+    }
+    let (a, b) = (own.export().data, taker.export().data);
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    // Rows of other weights, or with one bit flipped in the checked row.
+    let mut other = net(6);
+    other.probs::<5>(&obs);
+    let foreign = other.cached_rows(&distinct).unwrap();
+    let mut flipped = rows.clone();
+    let at = 2 * actor.row_len() + 3;
+    flipped[at] = f32::from_bits(flipped[at].to_bits() ^ 1);
+    for (what, bad) in [("other weights", &foreign), ("one bit", &flipped)] {
+        let mut l = learner.clone();
+        assert_eq!(
+            l.adopt_rows(&distinct, bad, 2),
+            Err(RowsError::Mismatch { state: distinct[2] }),
+            "{what}"
+        );
+        assert!(
+            l.cached_rows(&distinct[..1]).is_none(),
+            "{what}: a row was taken"
+        );
+    }
+    let mut l = learner.clone();
+    assert!(matches!(
+        l.adopt_rows(&distinct, &rows[1..], 0),
+        Err(RowsError::Length { .. })
+    ));
+    let mut bad_state = distinct.clone();
+    bad_state[0] = 37;
+    assert_eq!(
+        l.adopt_rows(&bad_state, &rows, 1),
+        Err(RowsError::State { state: 37, n: 37 })
+    );
+}
+
 /// Changing weights through any door marks the row cache stale: after
 /// `update_weights`, `step` and `import`, every output equals a fresh
 /// evaluation of the same weights by the batch MLP (a stale row would keep

@@ -292,6 +292,22 @@ message!(
 );
 
 cdr_struct!(
+    /// `empower_msgs/PolicyRows`: the policy's per-state rows a worker
+    /// computed while acting, for the learner to take instead of
+    /// recomputing them.
+    PolicyRows {
+        header: MsgHeader,
+        worker_id: u32,
+        policy_version: u64,
+        phase: String,
+        row_len: u32,
+        states: Vec<u32>,
+        rows: Vec<f32>,
+    }
+);
+message!(PolicyRows, "PolicyRows.msg", [HEADER_DEP, TIME_DEP]);
+
+cdr_struct!(
     /// `empower_msgs/EvalResult`.
     EvalResult {
         header: MsgHeader,

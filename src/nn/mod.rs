@@ -19,7 +19,7 @@ pub mod xxh64;
 pub use adam::Adam;
 pub use linear::Linear;
 pub use mlp::{Activation, Input, Mlp, MlpCache};
-pub use onehot::{Head, NetTimes, OneHotNet};
+pub use onehot::{Head, NetTimes, OneHotNet, RowsError};
 pub use params::{ParamError, Params, Shapes};
 pub use rng::Rng;
 

@@ -9,7 +9,7 @@ use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::batch_from_rollout;
-use crate::msgs::{PolicyWeights, Time, TransitionBatch};
+use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch};
 use crate::rl::agent::{self, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::rollout::collect;
@@ -48,6 +48,19 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         mut policy,
         mut out,
     } = Worker::open(ctx, rt)?;
+    // Over one host's memory the rows the policy computed while acting go
+    // to the learner, which then need not compute them again (a copy of
+    // ~0.4 MB against ~0.5 ms of work); over DDS they would cost more than
+    // they save. Not waited for: a learner that misses them computes them.
+    let mut rows_out = match ctx.transport.one_host() {
+        true => Some(Publisher::<PolicyRows>::new(
+            ctx.transport.as_ref(),
+            ctx.topics().policy_rows(),
+            &run.run_id,
+            &ctx.name,
+        )?),
+        false => None,
+    };
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
@@ -113,6 +126,16 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let ro = agent.act(env);
         let t3 = Instant::now();
         steps += ro.len() as u64;
+        // Published before the batch, so that they are there when the
+        // batch reaches the learner (through the reward node).
+        if let Some(pub_) = rows_out.as_mut() {
+            if let Some(mut r) = policy_rows(agent.as_ref(), &ro.obs) {
+                r.worker_id = wid;
+                r.policy_version = w.policy_version;
+                r.phase = phase.clone();
+                pub_.publish(&mut r)?;
+            }
+        }
         let mut b = batch_from_rollout(&ro, wid);
         b.policy_version = w.policy_version;
         b.env_steps = steps;
@@ -137,6 +160,25 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
+}
+
+/// The rows of the distinct states of `obs` (in first-visit order) that
+/// acting left in the policy's cache, if it keeps such rows.
+fn policy_rows(agent: &dyn OnPolicy, obs: &[usize]) -> Option<PolicyRows> {
+    let row_len = agent.policy_row_len()?;
+    let mut seen = vec![false; obs.iter().max().map_or(0, |&m| m + 1)];
+    let states: Vec<usize> = obs
+        .iter()
+        .filter(|&&s| !std::mem::replace(&mut seen[s], true))
+        .copied()
+        .collect();
+    let rows = agent.policy_rows(&states)?;
+    Some(PolicyRows {
+        row_len: row_len as u32,
+        states: states.iter().map(|&s| s as u32).collect(),
+        rows,
+        ..Default::default()
+    })
 }
 
 /// DQN workers act ε-greedily with the newest Q-network they have and keep

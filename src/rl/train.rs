@@ -11,7 +11,7 @@ use super::reinforce::Reinforce;
 use super::rollout::Rollout;
 use super::Metrics;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{NetTimes, ParamError, Params, F};
+use crate::nn::{NetTimes, ParamError, Params, RowsError, F};
 
 /// What a node or a sweep needs from an on-policy learner.
 pub trait OnPolicy {
@@ -35,6 +35,28 @@ pub trait OnPolicy {
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError>;
     /// The networks' time so far (for `empower bench learn`).
     fn times(&self) -> NetTimes;
+    /// The policy's per-state rows of `states` as acting left them cached
+    /// for the current weights (one-hot policies; `None` otherwise, or if
+    /// one is not cached): what a learner holding the same weights takes
+    /// with [`Self::adopt_policy_rows`] instead of computing them again.
+    fn policy_rows(&self, _states: &[usize]) -> Option<Vec<F>> {
+        None
+    }
+    /// Floats in one of [`Self::policy_rows`]' rows.
+    fn policy_row_len(&self) -> Option<usize> {
+        None
+    }
+    /// Takes rows [`Self::policy_rows`] gave on an actor of these very
+    /// weights; the row of `states[check]` is recomputed and must match
+    /// bit for bit (see [`crate::nn::OneHotNet::adopt_rows`]).
+    fn adopt_policy_rows(
+        &mut self,
+        _states: &[usize],
+        _rows: &[F],
+        _check: usize,
+    ) -> Result<usize, RowsError> {
+        Err(RowsError::Unsupported)
+    }
 }
 
 /// Each learner already has these as inherent methods; the trait only
@@ -66,6 +88,20 @@ macro_rules! on_policy {
             }
             fn times(&self) -> NetTimes {
                 $ty::times(self)
+            }
+            fn policy_rows(&self, states: &[usize]) -> Option<Vec<F>> {
+                self.$policy.cached_rows(states)
+            }
+            fn policy_row_len(&self) -> Option<usize> {
+                Some(self.$policy.row_len())
+            }
+            fn adopt_policy_rows(
+                &mut self,
+                states: &[usize],
+                rows: &[F],
+                check: usize,
+            ) -> Result<usize, RowsError> {
+                self.$policy.adopt_rows(states, rows, check)
             }
         }
     };

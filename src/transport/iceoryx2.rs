@@ -354,6 +354,9 @@ impl Transport for Iceoryx2Transport {
     fn name(&self) -> &'static str {
         "iceoryx2"
     }
+    fn one_host(&self) -> bool {
+        true
+    }
 
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError> {
         let ps = self.pubsub(topic)?;

@@ -244,6 +244,9 @@ impl Transport for LocalTransport {
     fn name(&self) -> &'static str {
         "local"
     }
+    fn one_host(&self) -> bool {
+        true
+    }
 
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError> {
         let mut topics = self.bus.topics.lock().map_err(|_| TransportError::Closed)?;

@@ -156,6 +156,12 @@ pub trait RawSubscriber: Send {
 pub trait Transport: Send + Sync {
     /// Backend name (`local`, `iceoryx2`, `ros2`).
     fn name(&self) -> &'static str;
+    /// Whether every node of a run shares this host's memory (local,
+    /// iceoryx2): then a bulk message costs a copy, and sending what a peer
+    /// could compute pays.
+    fn one_host(&self) -> bool {
+        false
+    }
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError>;
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError>;
     /// Blocks until a subscriber of this transport may have a message, the

@@ -46,6 +46,13 @@ impl Qos {
         lossy: true,
         depth: 1,
     };
+    /// A hint that saves work when it arrives and nothing when it does
+    /// not (the policy rows of a batch): never makes a publisher wait.
+    pub const HINT: Qos = Qos {
+        latched: false,
+        lossy: true,
+        depth: 16,
+    };
     /// Node states (`/diagnostics`), repeated every second: a slow or
     /// stuck reader loses old ones and never blocks a publisher.
     pub const STATUS: Qos = Qos {
@@ -115,6 +122,10 @@ impl Topics {
     }
     pub fn policy(&self) -> Topic {
         self.topic::<crate::msgs::PolicyWeights>("policy", Qos::LATCHED)
+    }
+    /// The env workers' policy rows (not recorded: see `PolicyRows.msg`).
+    pub fn policy_rows(&self) -> Topic {
+        self.topic::<crate::msgs::PolicyRows>("policy_rows", Qos::HINT)
     }
     pub fn eval(&self) -> Topic {
         self.topic::<crate::msgs::EvalResult>("eval", Qos::MONITOR)

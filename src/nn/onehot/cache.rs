@@ -107,6 +107,20 @@ impl RowCache {
         true
     }
 
+    /// State `s`'s row, if it is cached for this weight version.
+    pub fn row(&self, s: usize) -> Option<&[F]> {
+        let stride = self.layout.stride;
+        (self.stamp[s] == self.version).then(|| &self.rows[s * stride..(s + 1) * stride])
+    }
+
+    /// Takes `row` as state `s`'s row for this weight version (computed
+    /// elsewhere from the same weights).
+    pub fn put(&mut self, s: usize, row: &[F]) {
+        let stride = self.layout.stride;
+        self.rows[s * stride..(s + 1) * stride].copy_from_slice(row);
+        self.stamp[s] = self.version;
+    }
+
     /// Every row (valid for the states `ensure` was given).
     pub fn rows(&self) -> &[F] {
         &self.rows

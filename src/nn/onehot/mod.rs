@@ -28,7 +28,7 @@ pub mod transpose;
 
 use crate::nn::{clip_grad_norm, Activation, Adam, Mat, Mlp, ParamError, Params, Rng, F};
 use cache::{RowCache, Tail};
-use kernels::backward_rows;
+use kernels::{backward_rows, forward_row, Scratch};
 use layout::{convert, from_wire, to_wire, RowLayout};
 use std::time::{Duration, Instant};
 
@@ -50,6 +50,19 @@ impl std::ops::Add for NetTimes {
             optimiser: self.optimiser + o.optimiser,
         }
     }
+}
+
+/// Why rows from another net were not taken ([`OneHotNet::adopt_rows`]).
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RowsError {
+    #[error("{got} row values, expected {expected}")]
+    Length { expected: usize, got: usize },
+    #[error("state {state} of a net over {n} states")]
+    State { state: usize, n: usize },
+    #[error("the row of state {state} differs from the one computed here")]
+    Mismatch { state: usize },
+    #[error("this policy keeps no per-state rows")]
+    Unsupported,
 }
 
 /// How a net's outputs are read.
@@ -146,6 +159,78 @@ impl OneHotNet {
 
     pub fn times(&self) -> NetTimes {
         self.times
+    }
+
+    /// Floats in one state's row (see [`cache`]).
+    pub fn row_len(&self) -> usize {
+        self.layout().stride
+    }
+
+    /// The rows of `states` as cached for the current weights, one after
+    /// the other; `None` if one of them is not cached.
+    pub fn cached_rows(&self, states: &[usize]) -> Option<Vec<F>> {
+        let mut out = Vec::with_capacity(states.len() * self.row_len());
+        for &s in states {
+            if s >= self.cache.n_states() {
+                return None;
+            }
+            out.extend_from_slice(self.cache.row(s)?);
+        }
+        Some(out)
+    }
+
+    /// Takes the rows of `states` that another net computed from these
+    /// very weights (an env worker acting on the weights this net
+    /// exported), for the states not cached yet, instead of computing them.
+    /// The row of `states[check]` is computed here first and must equal
+    /// the given one bit for bit (a worker of another build, or on another
+    /// CPU, may round differently); otherwise nothing is taken. Returns
+    /// the rows taken.
+    pub fn adopt_rows(
+        &mut self,
+        states: &[usize],
+        rows: &[F],
+        check: usize,
+    ) -> Result<usize, RowsError> {
+        let (len, n) = (self.row_len(), self.cache.n_states());
+        if rows.len() != states.len() * len {
+            return Err(RowsError::Length {
+                expected: states.len() * len,
+                got: rows.len(),
+            });
+        }
+        if let Some(&s) = states.iter().find(|&&s| s >= n) {
+            return Err(RowsError::State { state: s, n });
+        }
+        let Some(&s) = states.get(check) else {
+            return Ok(0);
+        };
+        let t = Instant::now();
+        let mut mine = vec![0.0; len];
+        forward_row(
+            &self.net,
+            self.layout(),
+            s,
+            &mut mine,
+            &mut Scratch::default(),
+        );
+        self.times.forward += t.elapsed();
+        let theirs = &rows[check * len..(check + 1) * len];
+        if mine
+            .iter()
+            .zip(theirs)
+            .any(|(a, b)| a.to_bits() != b.to_bits())
+        {
+            return Err(RowsError::Mismatch { state: s });
+        }
+        let mut taken = 0;
+        for (&s, row) in states.iter().zip(rows.chunks_exact(len)) {
+            if self.cache.row(s).is_none() {
+                self.cache.put(s, row);
+                taken += 1;
+            }
+        }
+        Ok(taken)
     }
 
     /// Computes the rows of `states` not cached for this weight version.

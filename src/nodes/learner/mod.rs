@@ -22,6 +22,7 @@
 mod checkpoint;
 mod off_policy;
 mod on_policy;
+mod rows;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 pub use on_policy::phase_agent;

@@ -126,6 +126,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         mut batches,
         mut evals,
     } = crate::nodes::LearnerPorts::open(ctx)?;
+    let mut rows = super::rows::SharedRows::open(ctx)?;
     let ck = Checkpoints::of_run(Path::new(&run.run_dir));
     let ck_on = node.checkpoint_every > 0;
     let mut st = CheckpointState {
@@ -185,6 +186,8 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // Where the learner's time goes per update: export + publish, waiting
     // for the batches, the update itself (logged at the end).
     let mut split = [Duration::ZERO; 4];
+    // The networks' share of the updates (summed over the phases' agents).
+    let mut nets = crate::nn::NetTimes::default();
     while st.phase_index < run.phases.len() && !rt.stopped() {
         let phase: &Phase = &run.phases[st.phase_index];
         let resumed = resume.take();
@@ -242,6 +245,9 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                         stale += 1;
                     }
                 }
+                if let Some(r) = rows.as_mut() {
+                    r.poll()?;
+                }
                 let live = if workers.is_empty() {
                     run.num_workers
                 } else {
@@ -290,6 +296,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 }
             }
             rt.dropped("transitions/rewarded", batches.rejected());
+            let from: Vec<u32> = got.keys().copied().collect();
             let list: Result<Vec<ValidBatch>, _> = got
                 .into_values()
                 .map(|b| ValidBatch::check(b, n_states))
@@ -303,6 +310,16 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             };
             let t_update = Instant::now();
             split[1] += t_update - t_wait;
+            if let Some(r) = rows.as_mut() {
+                r.adopt(
+                    ctx,
+                    rt,
+                    agent.as_mut(),
+                    version,
+                    &phase.name,
+                    from.into_iter(),
+                )?;
+            }
             let m = agent.update(&ro);
             split[2] += t_update.elapsed();
             st.phase_steps += ro.len() as u64;
@@ -335,6 +352,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 ck.save(&st, &agent.export_all())?;
             }
         }
+        nets = nets + agent.times();
         if rt.stopped() {
             break;
         }
@@ -365,11 +383,20 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     if st.updates > 0 {
         let ms = |d: Duration| d.as_secs_f64() * 1e3 / st.updates as f64;
         ctx.log(format!(
-            "per update: export+publish weights {:.3} ms (export {:.3}), wait for batches {:.3} ms, update {:.3} ms",
+            "per update: export+publish weights {:.3} ms (export {:.3}), wait for batches {:.3} ms, update {:.3} ms (nets: forward {:.3}, backward {:.3}, optimiser {:.3})",
             ms(split[0]),
             ms(split[3]),
             ms(split[1]),
-            ms(split[2])
+            ms(split[2]),
+            ms(nets.forward),
+            ms(nets.backward),
+            ms(nets.optimiser)
+        ));
+    }
+    if let Some(r) = &rows {
+        ctx.log(format!(
+            "policy rows: {} taken from the workers, {} batches' rows computed here",
+            r.taken, r.computed
         ));
     }
     st.version += 1;

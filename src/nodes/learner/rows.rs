@@ -1,0 +1,123 @@
+//! The policy rows env workers send beside their batches (`PolicyRows`,
+//! over one host's memory only): the learner takes them into its policy
+//! instead of computing them again for the update. They change no number:
+//! an env worker computes them with the same code from the very weights
+//! the learner exported, so they are the rows the learner would compute.
+//! That is checked, not assumed: one row of each message is recomputed
+//! and compared bit for bit, and a worker whose row differs (another
+//! build, another CPU) is not listened to again. Rows that are late,
+//! stale or missing cost only the time to compute them.
+
+use crate::msgs::PolicyRows;
+use crate::nn::RowsError;
+use crate::nodes::runtime::Runtime;
+use crate::nodes::{NodeCtx, NodeKind};
+use crate::rl::train::OnPolicy;
+use crate::transport::Subscriber;
+use anyhow::Result;
+use std::collections::{BTreeMap, BTreeSet};
+
+pub(super) struct SharedRows {
+    sub: Subscriber<PolicyRows>,
+    /// The newest rows of each worker (by worker id).
+    held: BTreeMap<u32, PolicyRows>,
+    /// Workers whose checked row differed from the learner's.
+    distrusted: BTreeSet<u32>,
+    /// Messages refused (malformed rows, mismatches).
+    refused: u64,
+    /// Rows taken, and batches whose rows the learner computed itself.
+    pub taken: u64,
+    pub computed: u64,
+}
+
+impl SharedRows {
+    /// Listens for rows where workers send them (transports of one host).
+    pub fn open(ctx: &NodeCtx) -> Result<Option<SharedRows>> {
+        if !ctx.transport.one_host() {
+            return Ok(None);
+        }
+        let sub = Subscriber::filtered(
+            ctx.transport.as_ref(),
+            ctx.topics().policy_rows(),
+            ctx.filter(&[NodeKind::Env]),
+        )?;
+        Ok(Some(SharedRows {
+            sub,
+            held: BTreeMap::new(),
+            distrusted: BTreeSet::new(),
+            refused: 0,
+            taken: 0,
+            computed: 0,
+        }))
+    }
+
+    /// Moves what has arrived into `held` (the newest per worker).
+    pub fn poll(&mut self) -> Result<()> {
+        while let Some(r) = self.sub.try_recv()? {
+            self.held.insert(r.worker_id, r);
+        }
+        Ok(())
+    }
+
+    /// Takes into `agent` the rows of `workers`' batches of `version` in
+    /// `phase` (the weights `agent` holds now), where they have arrived.
+    pub fn adopt(
+        &mut self,
+        ctx: &NodeCtx,
+        rt: &Runtime,
+        agent: &mut dyn OnPolicy,
+        version: u64,
+        phase: &str,
+        workers: impl Iterator<Item = u32>,
+    ) -> Result<()> {
+        self.poll()?;
+        for wid in workers {
+            let r = match self.held.remove(&wid) {
+                Some(r) if r.policy_version == version && r.phase == phase => r,
+                _ => {
+                    self.computed += 1;
+                    continue;
+                }
+            };
+            if self.distrusted.contains(&wid) {
+                self.computed += 1;
+                continue;
+            }
+            match take(agent, &r, version) {
+                Ok(n) => self.taken += n as u64,
+                Err(e) => {
+                    self.refused += 1;
+                    self.computed += 1;
+                    if matches!(e, RowsError::Mismatch { .. }) {
+                        self.distrusted.insert(wid);
+                        ctx.log(format!(
+                            "rows of worker {wid} v{version}: {e}; computing that worker's rows here from now on"
+                        ));
+                    } else if self.refused == 1 {
+                        ctx.log(format!("rows of worker {wid} v{version} refused: {e}"));
+                    }
+                }
+            }
+        }
+        rt.dropped("policy_rows", self.sub.rejected() + self.refused);
+        Ok(())
+    }
+}
+
+/// Checks the row of one state (which, by `version`, so that over a run
+/// every position is checked) and takes the others.
+fn take(agent: &mut dyn OnPolicy, r: &PolicyRows, version: u64) -> Result<usize, RowsError> {
+    let len = agent.policy_row_len().ok_or(RowsError::Unsupported)?;
+    if r.row_len as usize != len {
+        return Err(RowsError::Length {
+            expected: len,
+            got: r.row_len as usize,
+        });
+    }
+    if r.states.is_empty() {
+        return Ok(0);
+    }
+    let states: Vec<usize> = r.states.iter().map(|&s| s as usize).collect();
+    let check = (version % states.len() as u64) as usize;
+    agent.adopt_policy_rows(&states, &r.rows, check)
+}
