@@ -60,13 +60,16 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if let Some(m) = emp.try_recv()? {
             intrinsic = Some(m.reward);
         }
+        // Looked at in place: only weights to evaluate (and the end) are
+        // copied out; the others (all but a few) are 1 MB each.
         let mut newest = None;
-        while let Some(b) = policy.try_recv()? {
-            match WeightsHead::peek(&b) {
-                Some(h) if learners.reject(&h.header).is_none() => newest = Some(b),
-                _ => foreign += 1,
+        while policy.try_recv_with(&mut |b| match WeightsHead::peek(b) {
+            Some(h) if learners.reject(&h.header).is_none() => {
+                let train = matches!(run.wire_phase(&h.phase), Some(WirePhase::Train(_)));
+                newest = (h.evaluate || !train).then(|| b.to_vec());
             }
-        }
+            _ => foreign += 1,
+        })? {}
         rt.dropped("policy", foreign);
         let Some(bytes) = newest.or_else(|| held.take()) else {
             if rt.stopped() {

@@ -183,9 +183,10 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let workers = ctx.nodes_of(&[NodeKind::Env]);
     let mut stale = 0u64;
     let mut log_wait = Instant::now();
-    // Where the learner's time goes per update: export + publish, waiting
-    // for the batches, the update itself (logged at the end).
-    let mut split = [Duration::ZERO; 4];
+    // Where the learner's time goes per update: export + publish (with
+    // evaluation waits), waiting for the batches, the update itself, the
+    // export alone, the publication alone (logged at the end).
+    let mut split = [Duration::ZERO; 5];
     // The networks' share of the updates (summed over the phases' agents).
     let mut nets = crate::nn::NetTimes::default();
     while st.phase_index < run.phases.len() && !rt.stopped() {
@@ -217,6 +218,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 // weights from older ones a DDS late joiner is replayed.
                 rt.set_value(keys::AWAITING_EVAL, (st.version + 1).to_string());
             }
+            let t_issue = Instant::now();
             let mut version = issue(
                 &mut weights_pub,
                 &mut w,
@@ -224,6 +226,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 ck_on.then_some((&ck, &mut reserved)),
                 at,
             )?;
+            split[4] += t_issue.elapsed();
             // At an evaluation point: the evaluator's result of this version.
             if w.evaluate && peers.evaluated && !await_eval(rt, &mut peers, &mut evals, version)? {
                 return Ok(());
@@ -383,9 +386,10 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     if st.updates > 0 {
         let ms = |d: Duration| d.as_secs_f64() * 1e3 / st.updates as f64;
         ctx.log(format!(
-            "per update: export+publish weights {:.3} ms (export {:.3}), wait for batches {:.3} ms, update {:.3} ms (nets: forward {:.3}, backward {:.3}, optimiser {:.3})",
+            "per update: export+publish weights {:.3} ms (export {:.3}, publish {:.3}), wait for batches {:.3} ms, update {:.3} ms (nets: forward {:.3}, backward {:.3}, optimiser {:.3})",
             ms(split[0]),
             ms(split[3]),
+            ms(split[4]),
             ms(split[1]),
             ms(split[2]),
             ms(nets.forward),
