@@ -1,9 +1,10 @@
 # The policy network's rows an env worker computed while acting on one
 # weights version (one-hot policies: per distinct state, its hidden
-# activations, logits, log-softmax and softmax). A learner holding those
-# weights takes them instead of computing them again, after recomputing one
-# of them to check that they match. Published only over transports whose
-# nodes share one host's memory (local, iceoryx2), and not recorded.
+# activations after the first layer's, logits, log-softmax and softmax; the
+# first layer's are a lookup). A learner holding those weights takes them
+# instead of computing them again, after recomputing one of them to check
+# that they match. Published only over transports whose nodes share one
+# host's memory (local, iceoryx2), and not recorded.
 
 MsgHeader header
 uint32 worker_id

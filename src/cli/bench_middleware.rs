@@ -279,8 +279,13 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
         let rate = learner_rate(&log)?;
         println!("{label:<34} {rate:>9.0} env-steps/s");
         // Where the time goes: the learner's and the env's own split of
-        // each update (their logs' last lines).
-        for (node, key) in [("learner", "per update: "), ("env_0", "per batch (")] {
+        // each update, and the rows the learner took (their logs' last
+        // lines).
+        for (node, key) in [
+            ("learner", "per update: "),
+            ("learner", "policy rows: "),
+            ("env_0", "per batch ("),
+        ] {
             let file = log.with_file_name(format!("{node}.log"));
             if let Some(line) = split_line(&file, node, key) {
                 println!("    {node}: {line}");

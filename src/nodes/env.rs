@@ -50,8 +50,9 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     } = Worker::open(ctx, rt)?;
     // Over one host's memory the rows the policy computed while acting go
     // to the learner, which then need not compute them again (a copy of
-    // ~0.4 MB against ~0.5 ms of work); over DDS they would cost more than
-    // they save. Not waited for: a learner that misses them computes them.
+    // ~0.2 MB against ~0.5 ms of work); over DDS workers may be on other
+    // hosts, so nothing is sent. Not waited for: a learner that misses
+    // them computes them.
     let mut rows_out = match ctx.transport.one_host() {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
@@ -69,7 +70,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         ctx.topics().policy().name
     ));
     // Where a worker's time goes, per batch (logged at the end).
-    let mut split = [Duration::ZERO; 4];
+    let mut split = [Duration::ZERO; 5];
     let mut batches = 0u32;
     // Weights of a phase the run does not have (dropped, counted).
     let mut unknown = 0u64;
@@ -94,7 +95,10 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if last.as_ref() == Some(&key) {
             continue;
         }
-        let params = match w.take_params() {
+        let t_check = Instant::now();
+        let checked = w.take_params();
+        split[4] += t_check.elapsed();
+        let params = match checked {
             Ok(p) => p,
             Err(e) => {
                 ctx.log(format!("rejected weights: {e}"));
@@ -150,8 +154,9 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     if batches > 0 {
         let ms = |d: Duration| d.as_secs_f64() * 1e3 / batches as f64;
         ctx.log(format!(
-            "per batch ({batches}): receive+decode weights {:.3} ms, import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
+            "per batch ({batches}): receive+decode weights {:.3} ms, check (checksum, finite) {:.3} ms, import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
             ms(split[0]),
+            ms(split[4]),
             ms(split[1]),
             ms(split[2]),
             ms(split[3])

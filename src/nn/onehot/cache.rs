@@ -4,7 +4,7 @@
 //! time anything asks for it. The version is private to the net: every
 //! method that changes weights bumps it, so a stale row cannot be read.
 
-use super::kernels::{forward_row, worth_splitting, Scratch};
+use super::kernels::{first_layer, forward_row, worth_splitting, Scratch};
 use super::layout::RowLayout;
 use crate::nn::{Mat, Mlp, F};
 
@@ -113,11 +113,14 @@ impl RowCache {
         (self.stamp[s] == self.version).then(|| &self.rows[s * stride..(s + 1) * stride])
     }
 
-    /// Takes `row` as state `s`'s row for this weight version (computed
-    /// elsewhere from the same weights).
-    pub fn put(&mut self, s: usize, row: &[F]) {
-        let stride = self.layout.stride;
-        self.rows[s * stride..(s + 1) * stride].copy_from_slice(row);
+    /// Takes `part` as the shared part of state `s`'s row for this weight
+    /// version (computed elsewhere from the same weights), and computes
+    /// the rest (the first layer's lookup).
+    pub fn put(&mut self, net: &Mlp, s: usize, part: &[F]) {
+        let (stride, from) = (self.layout.stride, self.layout.shared_from());
+        let row = &mut self.rows[s * stride..(s + 1) * stride];
+        first_layer(net, &self.layout, s, row);
+        row[from..].copy_from_slice(part);
         self.stamp[s] = self.version;
     }
 

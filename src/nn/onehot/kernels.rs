@@ -50,17 +50,20 @@ fn nonzeros(h: &[F], idx: &mut Vec<u32>, val: &mut Vec<F>) {
     val.truncate(n);
 }
 
-/// One state's activations, outputs, log-softmax and softmax into `row`.
-pub fn forward_row(mlp: &Mlp, lay: &RowLayout, s: usize, row: &mut [F], sc: &mut Scratch) {
-    let (hid, out_at) = (&lay.hidden, lay.outputs);
-    let layers = &mlp.layers;
-    let last = layers.len() - 1;
-    let n_out = lay.n_out;
-    // Layer 0: the state's (contiguous) row of W0, plus the bias.
-    let first = &layers[0];
+/// Layer 0 of state `s`'s row: the state's (contiguous) row of W0 plus
+/// the bias, activated unless it is the output layer. A lookup, not a
+/// product: what a row shared between nets leaves out
+/// ([`RowLayout::shared_from`]).
+pub fn first_layer(mlp: &Mlp, lay: &RowLayout, s: usize, row: &mut [F]) {
+    let last = mlp.layers.len() - 1;
+    let first = &mlp.layers[0];
     let (_, width0) = dims(first, true);
     let (w0, b0) = (first.w.as_slice(), first.b.as_slice());
-    let dst0 = if last == 0 { out_at } else { hid[0] };
+    let dst0 = if last == 0 {
+        lay.outputs
+    } else {
+        lay.hidden[0]
+    };
     let w0s = &w0[s * width0..(s + 1) * width0];
     for ((v, &w), &b) in row[dst0..dst0 + width0].iter_mut().zip(w0s).zip(b0) {
         *v = w + b;
@@ -68,6 +71,15 @@ pub fn forward_row(mlp: &Mlp, lay: &RowLayout, s: usize, row: &mut [F], sc: &mut
     if last > 0 {
         activate(mlp.act, &mut row[dst0..dst0 + width0]);
     }
+}
+
+/// One state's activations, outputs, log-softmax and softmax into `row`.
+pub fn forward_row(mlp: &Mlp, lay: &RowLayout, s: usize, row: &mut [F], sc: &mut Scratch) {
+    let (hid, out_at) = (&lay.hidden, lay.outputs);
+    let layers = &mlp.layers;
+    let last = layers.len() - 1;
+    let n_out = lay.n_out;
+    first_layer(mlp, lay, s, row);
     // Hidden → hidden: z = b + Σ_{h_k ≠ 0} h_k W[k, :].
     for l in 1..last {
         let lin = &layers[l];

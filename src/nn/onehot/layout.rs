@@ -66,6 +66,18 @@ impl RowLayout {
     }
 }
 
+impl RowLayout {
+    /// Where the part of a row worth sending to another net starts: after
+    /// the first layer's activations, which are a lookup
+    /// ([`super::kernels::first_layer`]) and half the row of a 2×256 net.
+    pub fn shared_from(&self) -> usize {
+        match self.hidden.len() {
+            0 => 0,
+            _ => self.hidden.get(1).copied().unwrap_or(self.outputs),
+        }
+    }
+}
+
 /// Transposes the weights (and gradients) of the layers stored transposed:
 /// Mlp layout ↔ storage layout (the map is its own inverse).
 pub fn convert(mlp: &Mlp) -> Mlp {

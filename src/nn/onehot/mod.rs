@@ -161,31 +161,34 @@ impl OneHotNet {
         self.times
     }
 
-    /// Floats in one state's row (see [`cache`]).
+    /// Floats in the shared part of one state's row: all but the first
+    /// layer's activations ([`layout::RowLayout::shared_from`]).
     pub fn row_len(&self) -> usize {
-        self.layout().stride
+        self.layout().stride - self.layout().shared_from()
     }
 
-    /// The rows of `states` as cached for the current weights, one after
-    /// the other; `None` if one of them is not cached.
+    /// The shared parts of the rows of `states` as cached for the current
+    /// weights, one after the other; `None` if one is not cached.
     pub fn cached_rows(&self, states: &[usize]) -> Option<Vec<F>> {
+        let from = self.layout().shared_from();
         let mut out = Vec::with_capacity(states.len() * self.row_len());
         for &s in states {
             if s >= self.cache.n_states() {
                 return None;
             }
-            out.extend_from_slice(self.cache.row(s)?);
+            out.extend_from_slice(&self.cache.row(s)?[from..]);
         }
         Some(out)
     }
 
     /// Takes the rows of `states` that another net computed from these
     /// very weights (an env worker acting on the weights this net
-    /// exported), for the states not cached yet, instead of computing them.
-    /// The row of `states[check]` is computed here first and must equal
-    /// the given one bit for bit (a worker of another build, or on another
-    /// CPU, may round differently); otherwise nothing is taken. Returns
-    /// the rows taken.
+    /// exported), for the states not cached yet, instead of computing them:
+    /// their shared parts ([`Self::cached_rows`]), the first layer looked
+    /// up here. The row of `states[check]` is computed here first and must
+    /// equal the given one bit for bit (a worker of another build, or on
+    /// another CPU, may round differently); otherwise nothing is taken.
+    /// Returns the rows taken.
     pub fn adopt_rows(
         &mut self,
         states: &[usize],
@@ -206,7 +209,7 @@ impl OneHotNet {
             return Ok(0);
         };
         let t = Instant::now();
-        let mut mine = vec![0.0; len];
+        let mut mine = vec![0.0; self.layout().stride];
         forward_row(
             &self.net,
             self.layout(),
@@ -214,9 +217,9 @@ impl OneHotNet {
             &mut mine,
             &mut Scratch::default(),
         );
-        self.times.forward += t.elapsed();
+        let from = self.layout().shared_from();
         let theirs = &rows[check * len..(check + 1) * len];
-        if mine
+        if mine[from..]
             .iter()
             .zip(theirs)
             .any(|(a, b)| a.to_bits() != b.to_bits())
@@ -224,12 +227,13 @@ impl OneHotNet {
             return Err(RowsError::Mismatch { state: s });
         }
         let mut taken = 0;
-        for (&s, row) in states.iter().zip(rows.chunks_exact(len)) {
+        for (&s, part) in states.iter().zip(rows.chunks_exact(len)) {
             if self.cache.row(s).is_none() {
-                self.cache.put(s, row);
+                self.cache.put(&self.net, s, part);
                 taken += 1;
             }
         }
+        self.times.forward += t.elapsed();
         Ok(taken)
     }
 
