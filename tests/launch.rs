@@ -816,3 +816,82 @@ fn diverged_weights_fail_the_run_naming_the_value() {
     assert!(weights.iter().all(|w| w.data.iter().all(|x| x.is_finite())));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Policy rows forged in the env worker's name (this run, the version and
+/// phase the learner waits for, wrong values) change nothing: the learner
+/// recomputes one row of each message, catches them, stops taking that
+/// worker's rows and computes them itself. The summary equals a clean
+/// run's; the learner says what it caught.
+#[test]
+fn forged_policy_rows_change_nothing() {
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    use empower::transport::topics::Topics;
+    use empower::transport::{Publisher, Subscriber, Transport};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let d = dir("forged");
+    let clean = launch_file(
+        &d,
+        "clean",
+        PARAMS,
+        "{kind: iceoryx2, namespace: /forged_clean}",
+        NODES,
+    );
+    let o_clean = launch(&clean, &[]);
+    assert!(o_clean.status.success(), "{}", text(&o_clean));
+    let ns = format!("/forged_{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let (st, ns2) = (stop.clone(), ns.clone());
+    // Sent over and over for the newest version seen, so that some copies
+    // arrive after the worker's own rows of it, before the learner takes
+    // them.
+    let forger = std::thread::spawn(move || {
+        let t = Iceoryx2Transport::new(&format!("forger_{}", std::process::id())).unwrap();
+        let topics = Topics::new(&ns2);
+        let mut w = Subscriber::<PolicyWeights>::new(&t, topics.policy()).unwrap();
+        let mut out =
+            Publisher::<PolicyRows>::new(&t, topics.policy_rows(), "forged", "env_0").unwrap();
+        let (mut now, mut sent) = (None, 0u64);
+        while !st.load(Ordering::Relaxed) {
+            while let Some(m) = w.try_recv().unwrap() {
+                now = Some((m.policy_version, m.phase));
+            }
+            if let Some((v, phase)) = &now {
+                // hidden [16, 16]: 16 + 3 × 5 floats after the first layer.
+                out.publish(&mut PolicyRows {
+                    worker_id: 0,
+                    policy_version: *v,
+                    phase: phase.clone(),
+                    row_len: 31,
+                    states: (0..8).collect(),
+                    rows: vec![0.5; 8 * 31],
+                    ..Default::default()
+                })
+                .unwrap();
+                sent += 1;
+            }
+            t.wait(Duration::from_micros(200)).unwrap();
+        }
+        sent
+    });
+    let f = launch_file(
+        &d,
+        "forged",
+        PARAMS,
+        &format!("{{kind: iceoryx2, namespace: {ns}}}"),
+        NODES,
+    );
+    let o = launch(&f, &[]);
+    stop.store(true, Ordering::Relaxed);
+    let sent = forger.join().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(sent > 0, "the forger heard the run");
+    assert_eq!(summary(&o_clean), summary(&o));
+    assert_eq!(summary(&o).len(), 3);
+    let log = std::fs::read_to_string(d.join("runs/forged/logs/learner.log")).unwrap();
+    assert!(
+        log.contains("rows of worker 0") && log.contains("differs from the one computed here"),
+        "{log}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
