@@ -137,7 +137,12 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 r.worker_id = wid;
                 r.policy_version = w.policy_version;
                 r.phase = phase.clone();
-                pub_.publish(&mut r)?;
+                // Only a saving: a failure (rows above the message size
+                // limit, say) stops them, not the worker.
+                if let Err(e) = pub_.publish(&mut r) {
+                    ctx.log(format!("policy rows not sent from now on: {e}"));
+                    rows_out = None;
+                }
             }
         }
         let mut b = batch_from_rollout(&ro, wid);

@@ -397,7 +397,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             ms(nets.optimiser)
         ));
     }
-    if let Some(r) = &rows {
+    if let Some(r) = rows.as_ref().filter(|r| r.taken + r.computed > 0) {
         ctx.log(format!(
             "policy rows: {} taken from the workers, {} batches' rows computed here",
             r.taken, r.computed

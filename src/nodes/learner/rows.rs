@@ -71,6 +71,10 @@ impl SharedRows {
         workers: impl Iterator<Item = u32>,
     ) -> Result<()> {
         self.poll()?;
+        if agent.policy_row_len().is_none() {
+            // PPO: its workers send none.
+            return Ok(());
+        }
         for wid in workers {
             let r = match self.held.remove(&wid) {
                 Some(r) if r.policy_version == version && r.phase == phase => r,
