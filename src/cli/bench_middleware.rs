@@ -234,13 +234,17 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     );
     std::fs::write(dir.join("params.yaml"), params)?;
     println!("== bench pipeline: REINFORCE, map paper (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps; rate = env steps / learner wall time");
-    // The in-process training loop of `bench learn`, before and after the
-    // pipelines (the host's speed drifts: their mean is the reference).
-    let before = super::bench::reinforce_loop_rate("paper", steps)?;
-    println!(
-        "{:<34} {before:>9.0} env-steps/s",
-        "in-process training loop (before)"
-    );
+    // The in-process training loop of `bench learn` before, between and
+    // after the pipelines: the host's speed drifts within minutes, so each
+    // pipeline is held against the mean of the two loop runs beside it.
+    let mut loops = Vec::new();
+    let run_loop = |loops: &mut Vec<f64>| -> Result<()> {
+        let r = super::bench::reinforce_loop_rate("paper", steps)?;
+        println!("{:<34} {r:>9.0} env-steps/s", "in-process training loop");
+        loops.push(r);
+        Ok(())
+    };
+    run_loop(&mut loops)?;
     let mut rates = Vec::new();
     for (label, kind, recorder) in [
         ("nodes as threads (local)", "local", true),
@@ -292,17 +296,13 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
             }
         }
         rates.push((label, rate));
+        run_loop(&mut loops)?;
     }
-    let after = super::bench::reinforce_loop_rate("paper", steps)?;
-    println!(
-        "{:<34} {after:>9.0} env-steps/s",
-        "in-process training loop (after)"
-    );
-    let base = (before + after) / 2.0;
-    for (label, rate) in rates {
+    for (i, (label, rate)) in rates.into_iter().enumerate() {
+        let (a, b) = (loops[i], loops[i + 1]);
         println!(
-            "{label:<34} {:>8.0} % of the in-process training loop",
-            100.0 * rate / base
+            "{label:<34} {:>8.0} % of the in-process training loop (its runs beside it: {a:.0}, {b:.0})",
+            100.0 * rate / ((a + b) / 2.0)
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
