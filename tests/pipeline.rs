@@ -373,6 +373,101 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     h.join().unwrap().unwrap();
 }
 
+/// An env worker whose thread is a pool worker (as in its own process)
+/// checks weights beside importing them within a phase: weights that fail
+/// the check (a wrong checksum; a NaN under a matching checksum) arriving
+/// mid-phase give no batch and leave no trace, the worker's batches of the
+/// good weights around them equal those of a worker that never saw them.
+#[test]
+fn a_pooled_env_worker_leaves_no_trace_of_bad_weights() {
+    use empower::nodes::params::NodeParams;
+    use empower::nodes::{env, NodeCtx};
+    use empower::transport::local::LocalTransport;
+    use empower::transport::topics::Topics;
+    use empower::transport::{Publisher, Subscriber};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+    let params = NodeParams::parse(PARAMS, "p.yaml", "env", "env_0").unwrap();
+    let world = empower::gridworld::Gridworld::new(
+        empower::gridworld::Map::load("four_rooms").unwrap(),
+        0.0,
+    )
+    .unwrap();
+    let agent =
+        empower::rl::agent::on_policy(params.run.algorithm, params.run.configs(), &world, 1)
+            .unwrap();
+    let good = PolicyWeights::from_params(&agent.export_policy());
+    let mut bad_sum = good.clone();
+    bad_sum.checksum ^= 1;
+    let mut nan = good.clone();
+    nan.data[7] = f32::NAN;
+    nan.checksum = empower::nn::Params::checksum_of(&nan.data);
+    // (weights, whether a batch must follow), in order, versions 1, 2, ...
+    let run = |seq: &[(&PolicyWeights, bool)]| -> Vec<TransitionBatch> {
+        let bus = LocalTransport::new();
+        let mut p = params.clone();
+        p.run.transport.kind = empower::nodes::params::TransportKind::Local;
+        let ctx = NodeCtx {
+            name: "env_0".into(),
+            params: p.clone(),
+            transport: Arc::new(bus.handle()),
+            stop: Arc::new(AtomicBool::new(false)),
+            started: Instant::now(),
+            log_file: None,
+        };
+        let topics = Topics::default();
+        let mut batches =
+            Subscriber::<TransitionBatch>::new(&bus, topics.transitions_raw()).unwrap();
+        let mut weights =
+            Publisher::<PolicyWeights>::new(&bus, topics.policy(), &p.run.run_id, "learner")
+                .unwrap();
+        let stop = ctx.stop.clone();
+        let h = std::thread::spawn(move || {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap();
+            pool.install(|| env::run(&ctx))
+        });
+        let mut got = Vec::new();
+        for (i, (w, acted)) in seq.iter().enumerate() {
+            let mut w = (*w).clone();
+            w.policy_version = i as u64 + 1;
+            w.phase = "pretrain".into();
+            weights.publish(&mut w).unwrap();
+            if *acted {
+                let b = batches
+                    .recv_timeout(Duration::from_secs(5))
+                    .unwrap()
+                    .expect("a batch");
+                assert_eq!(b.policy_version, i as u64 + 1);
+                got.push(b);
+            } else {
+                // Time to take them (the topic keeps the newest only).
+                assert!(batches
+                    .recv_timeout(Duration::from_millis(200))
+                    .unwrap()
+                    .is_none());
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        h.join().unwrap().unwrap();
+        got
+    };
+    let with_bad = run(&[
+        (&good, true),
+        (&bad_sum, false),
+        (&nan, false),
+        (&good, true),
+    ]);
+    let clean = run(&[(&good, true), (&good, true)]);
+    let body = |b: &TransitionBatch| (b.states.clone(), b.actions.clone(), b.next_states.clone());
+    assert_eq!(with_bad.len(), 2);
+    assert_eq!(body(&with_bad[0]), body(&clean[0]));
+    assert_eq!(body(&with_bad[1]), body(&clean[1]));
+}
+
 #[test]
 fn a_restarted_learner_resumes_from_its_checkpoint() {
     use empower::nodes::params::{NodeParams, TransportKind};

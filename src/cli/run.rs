@@ -94,9 +94,11 @@ pub fn run(a: RunArgs) -> Result<()> {
         .map_err(|e| super::refuse(e.to_string()))?;
     super::init_logging();
     let stop = Arc::new(AtomicBool::new(false));
-    if kind == NodeKind::Learner {
-        // The learner's update is on the pipeline's critical path: make this
-        // thread a pool worker so that the nets' two-core splits apply.
+    if matches!(kind, NodeKind::Learner | NodeKind::Env) {
+        // The learner's update and the env's weights check and import are
+        // on the pipeline's critical path: make this thread a pool worker
+        // so that their two-core splits are cheap (the env's rollout stays
+        // on one core, `nn::serially`).
         rayon::ThreadPoolBuilder::new()
             .use_current_thread()
             .build_global()

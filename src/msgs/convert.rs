@@ -209,6 +209,13 @@ impl PolicyWeights {
     /// As [`Self::from_params`], moving the data instead of copying it (a
     /// weights message is ~1 MB and on every policy update's critical path).
     pub fn from_owned_params(p: Params) -> PolicyWeights {
+        let checksum = p.checksum();
+        PolicyWeights::with_checksum(p, checksum)
+    }
+
+    /// As [`Self::from_owned_params`] with the checksum of `p` computed
+    /// by the caller (the learner computes it beside its finite check).
+    pub fn with_checksum(p: Params, checksum: u64) -> PolicyWeights {
         PolicyWeights {
             shapes: p
                 .shapes
@@ -219,7 +226,7 @@ impl PolicyWeights {
                     cols: c as u32,
                 })
                 .collect(),
-            checksum: p.checksum(),
+            checksum,
             data: p.data,
             ..Default::default()
         }
@@ -234,6 +241,22 @@ impl PolicyWeights {
             shapes,
             data: self.data.clone(),
         })
+    }
+
+    /// The parameters moved out (the data left empty) before they are
+    /// checked, with the check to run on them ([`WeightsCheck::run`]): for
+    /// a receiver that checks while it loads them, and acts on them only
+    /// once the check passed.
+    pub fn take_params_unchecked(&mut self) -> (Params, WeightsCheck) {
+        let p = Params {
+            shapes: shape_list(&self.shapes),
+            data: std::mem::take(&mut self.data),
+        };
+        let check = WeightsCheck {
+            version: self.policy_version,
+            checksum: self.checksum,
+        };
+        (p, check)
     }
 
     /// As [`Self::to_params`], moving the data out (left empty).
@@ -256,6 +279,20 @@ impl WeightsView<'_> {
             shapes,
             data: self.data.to_vec(),
         })
+    }
+}
+
+/// What [`PolicyWeights::take_params_unchecked`] leaves to check.
+#[derive(Debug, Clone, Copy)]
+pub struct WeightsCheck {
+    version: u64,
+    checksum: u64,
+}
+
+impl WeightsCheck {
+    /// The checks of [`PolicyWeights::take_params`] on `p`.
+    pub fn run(&self, p: &Params) -> Result<(), WireError> {
+        check_weights(self.version, &p.shapes, &p.data, self.checksum)
     }
 }
 

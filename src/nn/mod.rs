@@ -35,6 +35,26 @@ pub fn in_pool() -> bool {
     rayon::current_thread_index().is_some()
 }
 
+thread_local! {
+    static SERIAL: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with the nets' passes on this thread left whole, also inside
+/// the pool: an env worker's rollout asks for a few new rows per step, too
+/// little to split across cores each time (measured slower), while the
+/// same worker splits its weights check and import.
+pub fn serially<R>(f: impl FnOnce() -> R) -> R {
+    let before = SERIAL.with(|s| s.replace(true));
+    let r = f();
+    SERIAL.with(|s| s.set(before));
+    r
+}
+
+/// Whether the nets' passes on this thread must not split ([`serially`]).
+pub fn serial() -> bool {
+    SERIAL.with(|s| s.get())
+}
+
 /// A strided read-only view of a matrix (for transposes without copies).
 #[derive(Debug, Clone, Copy)]
 pub struct View<'a> {

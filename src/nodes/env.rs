@@ -70,7 +70,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         ctx.topics().policy().name
     ));
     // Where a worker's time goes, per batch (logged at the end).
-    let mut split = [Duration::ZERO; 5];
+    let mut split = [Duration::ZERO; 4];
     let mut batches = 0u32;
     // Weights of a phase the run does not have (dropped, counted).
     let mut unknown = 0u64;
@@ -95,17 +95,25 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if last.as_ref() == Some(&key) {
             continue;
         }
-        let t_check = Instant::now();
-        let checked = w.take_params();
-        split[4] += t_check.elapsed();
-        let params = match checked {
-            Ok(p) => p,
-            Err(e) => {
-                ctx.log(format!("rejected weights: {e}"));
-                continue;
+        let same_phase = state.as_ref().map(|s| s.0.as_str()) == Some(w.phase.as_str());
+        let t1 = Instant::now();
+        // Within a phase the check runs beside the import, on the other
+        // core (the learner waits meanwhile); weights that fail it are never
+        // acted on, and a new phase's state is made only from weights that
+        // passed it.
+        let (params, check) = w.take_params_unchecked();
+        let (checked, imported) = match state.as_mut() {
+            Some((_, agent, _)) if same_phase && crate::nn::in_pool() => {
+                let (c, i) = rayon::join(|| check.run(&params), || agent.import_policy(&params));
+                (c, Some(i))
             }
+            _ => (check.run(&params), None),
         };
-        if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
+        if let Err(e) = checked {
+            ctx.log(format!("rejected weights: {e}"));
+            continue;
+        }
+        if !same_phase {
             // Seeded by the phase, not by this worker's history: a batch of
             // the old phase that the learner drops as stale (it arrives or
             // not, by timing) must not change the new phase.
@@ -118,8 +126,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             state = Some((w.phase.clone(), agent, env));
         }
         let (phase, agent, env) = state.as_mut().expect("set above");
-        let t1 = Instant::now();
-        if let Err(e) = agent.import_policy(&params) {
+        if let Err(e) = imported.unwrap_or_else(|| agent.import_policy(&params)) {
             ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
             continue;
         }
@@ -127,7 +134,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.set_state(NodeState::Running, "");
         }
         let t2 = Instant::now();
-        let ro = agent.act(env);
+        let ro = crate::nn::serially(|| agent.act(env));
         let t3 = Instant::now();
         steps += ro.len() as u64;
         // Published before the batch, so that they are there when the
@@ -159,9 +166,8 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     if batches > 0 {
         let ms = |d: Duration| d.as_secs_f64() * 1e3 / batches as f64;
         ctx.log(format!(
-            "per batch ({batches}): receive+decode weights {:.3} ms, check (checksum, finite) {:.3} ms, import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
+            "per batch ({batches}): receive+decode weights {:.3} ms, check (checksum, finite) + import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
             ms(split[0]),
-            ms(split[4]),
             ms(split[1]),
             ms(split[2]),
             ms(split[3])

@@ -14,7 +14,9 @@ use crate::nn::{Activation, Mlp, F};
 /// a join wakes the pool and keeps its threads spinning, and only big
 /// passes pay for that.
 pub fn worth_splitting(work: usize) -> bool {
-    if crate::nn::in_pool() {
+    if crate::nn::serial() {
+        false
+    } else if crate::nn::in_pool() {
         work >= 150_000
     } else {
         work >= 1 << 21

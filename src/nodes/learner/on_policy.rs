@@ -28,10 +28,20 @@ fn weights_msg(
     phase: &Phase,
     st: &CheckpointState,
 ) -> Result<PolicyWeights> {
-    let mut w = PolicyWeights::from_owned_params(agent.export_policy());
-    // A pass without early exit vectorises (~2× faster than `position` on
-    // 1 MB); the index is looked up only for the error.
-    if !w.data.iter().fold(true, |ok, x| ok & x.is_finite()) {
+    let p = agent.export_policy();
+    // The checksum and the finite check side by side where the join is
+    // cheap (a learner process's thread is a pool worker; a learner thread
+    // of the local transport is not). A pass without early exit vectorises
+    // (~2× faster than `position` on 1 MB); the index is looked up only
+    // for the error.
+    let finite = || p.data.iter().fold(true, |ok, x| ok & x.is_finite());
+    let (checksum, finite) = if crate::nn::in_pool() {
+        rayon::join(|| p.checksum(), finite)
+    } else {
+        (p.checksum(), finite())
+    };
+    let mut w = PolicyWeights::with_checksum(p, checksum);
+    if !finite {
         let i = w.data.iter().position(|x| !x.is_finite()).unwrap_or(0);
         bail!(
             "phase {}: the policy's weights diverged at {} env steps (value {i} is {})",
