@@ -19,7 +19,8 @@
 //! Threads: a pass big enough is split over two cores with `rayon::join`.
 //! Called from inside the rayon pool a split pays from 1.5·10⁵ multiply-adds;
 //! from any other thread (a node's own thread) only from ~2·10⁶, since
-//! there a join wakes the pool. Results are bit-identical either way.
+//! there a join wakes the pool; inside [`crate::nn::serially`] (an env
+//! worker's rollout) never. Results are bit-identical either way.
 
 pub mod cache;
 pub mod kernels;
