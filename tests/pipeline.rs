@@ -266,27 +266,35 @@ fn unknown_keys_are_named() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// An env node `env_0` on the local bus `bus`, with `params` (its thread
+/// is the test's to start).
+fn local_env(
+    bus: &empower::transport::local::LocalTransport,
+    params: &empower::nodes::params::NodeParams,
+) -> empower::nodes::NodeCtx {
+    let mut p = params.clone();
+    p.run.transport.kind = empower::nodes::params::TransportKind::Local;
+    empower::nodes::NodeCtx {
+        name: "env_0".into(),
+        params: p,
+        transport: std::sync::Arc::new(bus.handle()),
+        stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        started: std::time::Instant::now(),
+        log_file: None,
+    }
+}
+
 #[test]
 fn env_node_rejects_bad_weights_and_keeps_running() {
+    use empower::nodes::env;
     use empower::nodes::params::NodeParams;
-    use empower::nodes::{env, NodeCtx};
     use empower::transport::local::LocalTransport;
     use empower::transport::topics::Topics;
     use empower::transport::{Publisher, Subscriber, Transport};
-    use std::sync::atomic::AtomicBool;
-    use std::sync::Arc;
-    use std::time::{Duration, Instant};
+    use std::time::Duration;
     let bus = LocalTransport::new();
-    let mut params = NodeParams::parse(PARAMS, "p.yaml", "env", "env_0").unwrap();
-    params.run.transport.kind = empower::nodes::params::TransportKind::Local;
-    let ctx = NodeCtx {
-        name: "env_0".into(),
-        params: params.clone(),
-        transport: Arc::new(bus.handle()),
-        stop: Arc::new(AtomicBool::new(false)),
-        started: Instant::now(),
-        log_file: None,
-    };
+    let params = NodeParams::parse(PARAMS, "p.yaml", "env", "env_0").unwrap();
+    let ctx = local_env(&bus, &params);
     let topics = Topics::default();
     let mut batches = Subscriber::<TransitionBatch>::new(&bus, topics.transitions_raw()).unwrap();
     let run_id = params.run.run_id.clone();
@@ -380,14 +388,13 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
 /// good weights around them equal those of a worker that never saw them.
 #[test]
 fn a_pooled_env_worker_leaves_no_trace_of_bad_weights() {
+    use empower::nodes::env;
     use empower::nodes::params::NodeParams;
-    use empower::nodes::{env, NodeCtx};
     use empower::transport::local::LocalTransport;
     use empower::transport::topics::Topics;
     use empower::transport::{Publisher, Subscriber};
-    use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::Arc;
-    use std::time::{Duration, Instant};
+    use std::sync::atomic::Ordering;
+    use std::time::Duration;
     let params = NodeParams::parse(PARAMS, "p.yaml", "env", "env_0").unwrap();
     let world = empower::gridworld::Gridworld::new(
         empower::gridworld::Map::load("four_rooms").unwrap(),
@@ -406,16 +413,8 @@ fn a_pooled_env_worker_leaves_no_trace_of_bad_weights() {
     // (weights, whether a batch must follow), in order, versions 1, 2, ...
     let run = |seq: &[(&PolicyWeights, bool)]| -> Vec<TransitionBatch> {
         let bus = LocalTransport::new();
-        let mut p = params.clone();
-        p.run.transport.kind = empower::nodes::params::TransportKind::Local;
-        let ctx = NodeCtx {
-            name: "env_0".into(),
-            params: p.clone(),
-            transport: Arc::new(bus.handle()),
-            stop: Arc::new(AtomicBool::new(false)),
-            started: Instant::now(),
-            log_file: None,
-        };
+        let ctx = local_env(&bus, &params);
+        let p = ctx.params.clone();
         let topics = Topics::default();
         let mut batches =
             Subscriber::<TransitionBatch>::new(&bus, topics.transitions_raw()).unwrap();
