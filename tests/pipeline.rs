@@ -266,6 +266,20 @@ fn unknown_keys_are_named() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Weights of the architecture `params` ask for, from a fresh agent like
+/// an env worker's own.
+fn good_weights(params: &empower::nodes::params::NodeParams) -> PolicyWeights {
+    let world = empower::gridworld::Gridworld::new(
+        empower::gridworld::Map::load("four_rooms").unwrap(),
+        0.0,
+    )
+    .unwrap();
+    let agent =
+        empower::rl::agent::on_policy(params.run.algorithm, params.run.configs(), &world, 1)
+            .unwrap();
+    PolicyWeights::from_params(&agent.export_policy())
+}
+
 /// An env node `env_0` on the local bus `bus`, with `params` (its thread
 /// is the test's to start).
 fn local_env(
@@ -305,16 +319,7 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     let mut raw = bus.publisher(&topics.policy()).unwrap();
     let stop = ctx.stop.clone();
     let h = std::thread::spawn(move || env::run(&ctx));
-    // The right architecture, from an agent like the env's own.
-    let world = empower::gridworld::Gridworld::new(
-        empower::gridworld::Map::load("four_rooms").unwrap(),
-        0.0,
-    )
-    .unwrap();
-    let agent =
-        empower::rl::agent::on_policy(params.run.algorithm, params.run.configs(), &world, 1)
-            .unwrap();
-    let good = PolicyWeights::from_params(&agent.export_policy());
+    let good = good_weights(&params);
     let send = |w: &PolicyWeights, v: u64, p: &mut Publisher<PolicyWeights>| {
         let mut w = w.clone();
         w.policy_version = v;
@@ -396,15 +401,7 @@ fn a_pooled_env_worker_leaves_no_trace_of_bad_weights() {
     use std::sync::atomic::Ordering;
     use std::time::Duration;
     let params = NodeParams::parse(PARAMS, "p.yaml", "env", "env_0").unwrap();
-    let world = empower::gridworld::Gridworld::new(
-        empower::gridworld::Map::load("four_rooms").unwrap(),
-        0.0,
-    )
-    .unwrap();
-    let agent =
-        empower::rl::agent::on_policy(params.run.algorithm, params.run.configs(), &world, 1)
-            .unwrap();
-    let good = PolicyWeights::from_params(&agent.export_policy());
+    let good = good_weights(&params);
     let mut bad_sum = good.clone();
     bad_sum.checksum ^= 1;
     let mut nan = good.clone();

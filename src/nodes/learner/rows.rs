@@ -71,10 +71,10 @@ impl SharedRows {
         workers: impl Iterator<Item = u32>,
     ) -> Result<()> {
         self.poll()?;
-        if agent.policy_row_len().is_none() {
+        let Some(len) = agent.policy_row_len() else {
             // PPO: its workers send none.
             return Ok(());
-        }
+        };
         for wid in workers {
             let r = match self.held.remove(&wid) {
                 Some(r) if r.policy_version == version && r.phase == phase => r,
@@ -87,7 +87,7 @@ impl SharedRows {
                 self.computed += 1;
                 continue;
             }
-            match take(agent, &r, version) {
+            match take(agent, len, &r, version) {
                 Ok(n) => self.taken += n as u64,
                 Err(e) => {
                     self.refused += 1;
@@ -109,9 +109,14 @@ impl SharedRows {
 }
 
 /// Checks the row of one state (which, by `version`, so that over a run
-/// every position is checked) and takes the others.
-fn take(agent: &mut dyn OnPolicy, r: &PolicyRows, version: u64) -> Result<usize, RowsError> {
-    let len = agent.policy_row_len().ok_or(RowsError::Unsupported)?;
+/// every position is checked) and takes the others (`len`: the agent's
+/// row length).
+fn take(
+    agent: &mut dyn OnPolicy,
+    len: usize,
+    r: &PolicyRows,
+    version: u64,
+) -> Result<usize, RowsError> {
     if r.row_len as usize != len {
         return Err(RowsError::Length {
             expected: len,
