@@ -3,7 +3,8 @@
 //! ordering, latched late joiners (keep-last 1), large payloads, fan-out,
 //! matching, waiting on several inputs at once, a waker, in-place receive,
 //! the size limit, backpressure, closing, typed decoding that survives
-//! malformed input, and the run's isolation filter.
+//! malformed input, the run's isolation filter, and weights read in place
+//! through it.
 //!
 //! Each case gets two transports, as two nodes would: one publishes, the
 //! other subscribes.
@@ -421,6 +422,82 @@ pub fn isolation(t: Pair, ns: &str) {
     assert_eq!(sub.received, 1);
 }
 
+/// Weights read where they lie through a typed subscriber (what an env
+/// worker imports from): the run's filter and malformed input are dropped
+/// and counted as for decoded messages, and the view holds the message's
+/// head, data and checksum, which checks out.
+pub fn weights_in_place(t: Pair, ns: &str) {
+    use empower::nn::{Params, Shapes};
+    let tp = topic(ns, "weights_in_place", Qos::STREAM);
+    let mut sub = Subscriber::<PolicyWeights>::filtered(
+        t.1.as_ref(),
+        tp.clone(),
+        Filter::from("mine", ["learner".to_string()]),
+    )
+    .unwrap();
+    let mk = |run: &str, node: &str| {
+        Publisher::<PolicyWeights>::new(t.0.as_ref(), tp.clone(), run, node).unwrap()
+    };
+    let (mut other_run, mut impostor, mut ours) = (
+        mk("theirs", "learner"),
+        mk("mine", "env_0"),
+        mk("mine", "learner"),
+    );
+    let mut raw = t.0.publisher(&tp).unwrap();
+    matched(raw.as_mut(), 1);
+    connected(sub.raw(), 4);
+    let params = Params {
+        shapes: Shapes(vec![(10, 100)]),
+        data: (0..1000).map(|i| i as f32 * 0.25 - 7.0).collect(),
+    };
+    let mut w = PolicyWeights::from_params(&params);
+    w.policy_version = 3;
+    other_run.publish(&mut w.clone()).unwrap();
+    impostor.publish(&mut w.clone()).unwrap();
+    raw.publish(&cdr(b"not cdr!")).unwrap();
+    ours.publish(&mut w).unwrap();
+    let deadline = Instant::now() + WAIT;
+    let mut seen = None;
+    while seen.is_none() || sub.dropped.total() < 3 {
+        assert!(
+            Instant::now() < deadline,
+            "our weights and the three others arrive"
+        );
+        let got = sub
+            .try_recv_view(|v| {
+                let shapes = v.layer_shapes();
+                (
+                    v.head.clone(),
+                    v.data.to_vec(),
+                    v.checksum,
+                    v.check(&shapes),
+                )
+            })
+            .unwrap();
+        match got {
+            Some(g) => seen = Some(g),
+            None => t.1.wait(Duration::from_millis(100)).unwrap(),
+        }
+    }
+    let (head, data, checksum, check) = seen.unwrap();
+    assert_eq!(
+        (head.policy_version, head.header.run_id.as_str()),
+        (3, "mine")
+    );
+    assert_eq!(head.header.publisher, "learner");
+    assert_eq!(data, params.data);
+    assert_eq!(checksum, params.checksum());
+    assert_eq!(check, Ok(()));
+    assert_eq!(sub.dropped.other_run, 1);
+    assert_eq!(sub.dropped.publisher, 1);
+    assert_eq!(sub.dropped.malformed, 1);
+    assert_eq!(sub.received, 1);
+    assert!(sub
+        .try_recv_view(|_| panic!("only once"))
+        .unwrap()
+        .is_none());
+}
+
 /// A node hears its own process's publications, as any other's: a stream
 /// and a latched topic, published and subscribed on one transport.
 pub fn own_process(t: Pair, ns: &str) {
@@ -506,6 +583,7 @@ const CASES: &[&str] = &[
     "backpressure",
     "typed_messages_and_bad_input",
     "isolation",
+    "weights_in_place",
     "own_process",
 ];
 
@@ -524,6 +602,7 @@ conformance!(
         backpressure,
         typed_messages_and_bad_input,
         isolation,
+        weights_in_place,
         own_process,
     ]
 );
@@ -543,6 +622,7 @@ conformance!(
         backpressure,
         typed_messages_and_bad_input,
         isolation,
+        weights_in_place,
         own_process,
     ]
 );
@@ -561,6 +641,7 @@ conformance!(
         too_large,
         typed_messages_and_bad_input,
         isolation,
+        weights_in_place,
         own_process,
     ]
 );

@@ -91,6 +91,78 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<f64> {
     })
 }
 
+/// The pipeline's work on one weights version without the transport, in
+/// one process: what [`reinforce_loop_rate`] does, plus what the learner
+/// and an env worker do beside it — the learner exports its policy
+/// (checksum beside the finite check) and encodes the message into a
+/// buffer (the one copy shared memory needs), an actor checks and imports
+/// it there beside each other and acts with its rollout on one core, the
+/// learner takes the actor's rows and updates. No process, no wake-up, no
+/// reward node: a bound on what the node pipelines can reach.
+pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<f64> {
+    use empower::msgs::{Message, WeightsView};
+    use empower::nodes::env::{policy_rows, receive, Received};
+    use std::mem::MaybeUninit;
+    let world = Gridworld::load(map, 0.0)?;
+    let em = empowerment::compute(
+        &world,
+        &EmpowermentConfig {
+            horizons: vec![],
+            discounted: Some(Discount::default()),
+            ..Default::default()
+        },
+        None,
+    )?;
+    let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    rayon::scope(|_| {
+        let n = world.num_states();
+        let mut learner = Reinforce::new(ReinforceConfig::default(), n, 1);
+        let env = VecEnv::new(world.clone(), reward, None, EnvConfig::default(), 1);
+        let actor: Box<dyn OnPolicy + Send> =
+            Box::new(Reinforce::new(ReinforceConfig::default(), n, 2));
+        let mut state = Some(("pretrain".to_string(), actor, env));
+        let mut buf: Vec<MaybeUninit<u8>> = Vec::new();
+        let mut one = |learner: &mut Reinforce, version: u64| -> Result<usize> {
+            let mut w = empower::nodes::learner::export_weights(learner)
+                .map_err(|(i, x)| anyhow::anyhow!("weights diverged: value {i} is {x}"))?;
+            w.policy_version = version;
+            w.phase = "pretrain".into();
+            buf.resize(w.encoded_len(), MaybeUninit::new(0));
+            w.encode_into(&mut buf);
+            // SAFETY: encode_into wrote every byte of `buf`.
+            let bytes: &[u8] =
+                unsafe { std::slice::from_raw_parts(buf.as_ptr().cast::<u8>(), buf.len()) };
+            let view = WeightsView::parse(bytes)?;
+            let mut checking = Duration::ZERO;
+            match receive(view, &mut state, None, &mut checking) {
+                Received::Imported {
+                    outcome: Ok(()), ..
+                } => {}
+                _ => bail!("the actor refused the weights"),
+            }
+            let (_, actor, env) = state.as_mut().expect("set above");
+            let ro = empower::nn::serially(|| actor.act(env));
+            if let Some(r) = policy_rows(actor.as_ref(), &ro.obs) {
+                let states: Vec<usize> = r.states.iter().map(|&s| s as usize).collect();
+                let check = version as usize % states.len().max(1);
+                learner.adopt_policy_rows(&states, &r.rows, check)?;
+            }
+            learner.update(&ro);
+            Ok(ro.len())
+        };
+        for v in 0..5 {
+            one(&mut learner, v)?;
+        }
+        let t = Instant::now();
+        let (mut done, mut v) = (0u64, 5u64);
+        while done < steps {
+            done += one(&mut learner, v)? as u64;
+            v += 1;
+        }
+        Ok(done as f64 / t.elapsed().as_secs_f64())
+    })
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]

@@ -246,6 +246,13 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     };
     run_loop(&mut loops)?;
     let mut rates = Vec::new();
+    // The pipeline's work in one process, without the transport: the bound
+    // the pipelines below are held to.
+    let label = "the same work, one process";
+    let rate = super::bench::reinforce_handoff_rate("paper", steps)?;
+    println!("{label:<34} {rate:>9.0} env-steps/s  (export, check and import of every weights version, actor on one core, rows taken; no transport)");
+    rates.push((label, rate));
+    run_loop(&mut loops)?;
     for (label, kind, recorder) in [
         ("nodes as threads (local)", "local", true),
         ("iceoryx2 processes, no recorder", "iceoryx2", false),

@@ -280,6 +280,34 @@ impl WeightsView<'_> {
             data: self.data.to_vec(),
         })
     }
+
+    /// The layer shapes, as a network states them.
+    pub fn layer_shapes(&self) -> Shapes {
+        shape_list(&self.shapes)
+    }
+
+    /// The checks of [`PolicyWeights::take_params`] (`shapes` is
+    /// [`Self::layer_shapes`]), on the data where it lies.
+    pub fn check(&self, shapes: &Shapes) -> Result<(), WireError> {
+        check_weights(self.head.policy_version, shapes, &self.data, self.checksum)
+    }
+
+    /// The whole message, copied out.
+    pub fn to_weights(&self) -> PolicyWeights {
+        let h = self.head.clone();
+        PolicyWeights {
+            header: h.header,
+            policy_version: h.policy_version,
+            env_steps: h.env_steps,
+            phase_env_steps: h.phase_env_steps,
+            algorithm: h.algorithm,
+            phase: h.phase,
+            evaluate: h.evaluate,
+            shapes: self.shapes.clone(),
+            data: self.data.to_vec(),
+            checksum: self.checksum,
+        }
+    }
 }
 
 /// What [`PolicyWeights::take_params_unchecked`] leaves to check.

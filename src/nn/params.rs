@@ -49,6 +49,49 @@ impl Params {
     }
 }
 
+/// Parameters read where they lie (a received message's buffer, shared
+/// memory on iceoryx2): what an import needs, without a copy of the data.
+#[derive(Debug, Clone, Copy)]
+pub struct ParamsRef<'a> {
+    pub shapes: &'a Shapes,
+    pub data: &'a [F],
+}
+
+impl Params {
+    pub fn view(&self) -> ParamsRef<'_> {
+        ParamsRef {
+            shapes: &self.shapes,
+            data: &self.data,
+        }
+    }
+}
+
+impl ParamsRef<'_> {
+    pub fn to_params(&self) -> Params {
+        Params {
+            shapes: self.shapes.clone(),
+            data: self.data.to_vec(),
+        }
+    }
+
+    /// Whether these parameters fit a receiver of shapes `mine` exactly.
+    pub fn check_shapes(&self, mine: &Shapes) -> Result<(), ParamError> {
+        if mine != self.shapes {
+            return Err(ParamError::ShapeMismatch {
+                expected: mine.to_string(),
+                found: self.shapes.to_string(),
+            });
+        }
+        if self.data.len() != mine.len() {
+            return Err(ParamError::Length {
+                expected: mine.len(),
+                found: self.data.len(),
+            });
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum ParamError {
     #[error("weights have layer shapes {found}, this network expects {expected}")]
@@ -85,19 +128,7 @@ impl Params {
 
     /// Whether these parameters fit a receiver of shapes `mine` exactly.
     pub fn check_shapes(&self, mine: &Shapes) -> Result<(), ParamError> {
-        if *mine != self.shapes {
-            return Err(ParamError::ShapeMismatch {
-                expected: mine.to_string(),
-                found: self.shapes.to_string(),
-            });
-        }
-        if self.data.len() != mine.len() {
-            return Err(ParamError::Length {
-                expected: mine.len(),
-                found: self.data.len(),
-            });
-        }
-        Ok(())
+        self.view().check_shapes(mine)
     }
 
     /// Splits concatenated parameters after `n` tensors (e.g. actor | critic).

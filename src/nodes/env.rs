@@ -9,7 +9,8 @@ use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::batch_from_rollout;
-use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch};
+use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch, WeightsHead, WeightsView};
+use crate::nn::ParamsRef;
 use crate::rl::agent::{self, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::rollout::collect;
@@ -28,6 +29,72 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
         run_on_policy(ctx, &mut rt)
     };
     rt.conclude(ctx, r)
+}
+
+/// One weights message as an on-policy worker received it.
+pub enum Received {
+    /// Of the phase the worker is in: checked and imported where it lay;
+    /// an `Err` (the line to log) was refused and is never acted on.
+    Imported {
+        head: WeightsHead,
+        outcome: Result<(), String>,
+    },
+    /// The weights the worker acted on last, again.
+    Repeat,
+    /// Anything else (a new phase, the end, a phase the run lacks): copied
+    /// out, checked by the caller.
+    Copied(PolicyWeights),
+}
+
+/// Reads one weights message where it lies. Within the worker's phase the
+/// check (checksum, finite values) runs beside the import, on the other
+/// core, where the thread is a pool worker (the learner waits meanwhile):
+/// weights that fail it are never acted on, and the next good ones
+/// overwrite the whole import. `checking` sums the time of both.
+pub fn receive(
+    v: WeightsView<'_>,
+    state: &mut Option<(String, Box<dyn OnPolicy + Send>, VecEnv)>,
+    last: Option<&(u64, Time)>,
+    checking: &mut Duration,
+) -> Received {
+    // Each weights message is acted on once (versions are never reused by
+    // a learner; the stamp guards against a foreign replay).
+    if last
+        .is_some_and(|(ver, stamp)| *ver == v.head.policy_version && *stamp == v.head.header.stamp)
+    {
+        return Received::Repeat;
+    }
+    let agent = match state.as_mut() {
+        Some((phase, agent, _)) if *phase == v.head.phase => agent,
+        _ => return Received::Copied(v.to_weights()),
+    };
+    let t = Instant::now();
+    let shapes = v.layer_shapes();
+    let p = ParamsRef {
+        shapes: &shapes,
+        data: &v.data,
+    };
+    let version = v.head.policy_version;
+    let checked = || {
+        v.check(&shapes)
+            .map_err(|e| format!("rejected weights: {e}"))
+    };
+    let import = |agent: &mut Box<dyn OnPolicy + Send>| {
+        agent
+            .import_policy_view(p)
+            .map_err(|e| format!("rejected weights v{version}: {e}"))
+    };
+    let outcome = if crate::nn::in_pool() {
+        let (c, i) = rayon::join(checked, || import(agent));
+        c.and(i)
+    } else {
+        checked().and_then(|()| import(agent))
+    };
+    *checking += t.elapsed();
+    Received::Imported {
+        head: v.head.clone(),
+        outcome,
+    }
 }
 
 /// The newest weights waiting, if any (keep-last: older ones are skipped).
@@ -76,60 +143,71 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut unknown = 0u64;
     loop {
         let t0 = Instant::now();
-        let Some(mut w) = newest(&mut policy)? else {
+        // Read where they lie: within the worker's phase each message is
+        // checked and imported from the transport's buffer (`receive`).
+        let mut checking = Duration::ZERO;
+        let mut newest = None;
+        while let Some(r) =
+            policy.try_recv_view(|v| receive(v, &mut state, last.as_ref(), &mut checking))?
+        {
+            newest = Some(r);
+        }
+        let Some(got) = newest else {
             if rt.stopped() {
                 return Ok(());
             }
             rt.wait(None)?;
             continue;
         };
-        split[0] += t0.elapsed();
-        let reward = match weights_phase(ctx, rt, &policy, &mut unknown, &w.phase) {
-            Phase::Act(reward) => reward,
-            Phase::Done => break,
-            Phase::Drop => continue,
-        };
-        // Each weights message is acted on once (versions are never reused
-        // by a learner; the stamp guards against a foreign replay).
-        let key = (w.policy_version, w.header.stamp.clone());
-        if last.as_ref() == Some(&key) {
-            continue;
-        }
-        let same_phase = state.as_ref().map(|s| s.0.as_str()) == Some(w.phase.as_str());
-        let t1 = Instant::now();
-        // Within a phase the check runs beside the import, on the other
-        // core (the learner waits meanwhile); weights that fail it are never
-        // acted on, and a new phase's state is made only from weights that
-        // passed it.
-        let (params, check) = w.take_params_unchecked();
-        let (checked, imported) = match state.as_mut() {
-            Some((_, agent, _)) if same_phase && crate::nn::in_pool() => {
-                let (c, i) = rayon::join(|| check.run(&params), || agent.import_policy(&params));
-                (c, Some(i))
+        split[0] += t0.elapsed().saturating_sub(checking);
+        split[1] += checking;
+        let (version, stamp) = match got {
+            Received::Repeat => continue,
+            Received::Imported { head, outcome } => {
+                rt.dropped("policy", policy.rejected() + unknown);
+                if let Err(e) = outcome {
+                    ctx.log(e);
+                    continue;
+                }
+                (head.policy_version, head.header.stamp)
             }
-            _ => (check.run(&params), None),
+            Received::Copied(mut w) => {
+                let reward = match weights_phase(ctx, rt, &policy, &mut unknown, &w.phase) {
+                    Phase::Act(reward) => reward,
+                    Phase::Done => break,
+                    Phase::Drop => continue,
+                };
+                let t1 = Instant::now();
+                let params = match w.take_params() {
+                    Ok(p) => p,
+                    Err(e) => {
+                        ctx.log(format!("rejected weights: {e}"));
+                        continue;
+                    }
+                };
+                // A new phase's state is made only from weights that passed
+                // the check. Seeded by the phase, not by this worker's
+                // history: a batch of the old phase that the learner drops
+                // as stale (it arrives or not, by timing) must not change
+                // the new phase.
+                let (actor_seed, env_seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
+                let Some(mut agent) =
+                    agent::on_policy(run.algorithm, run.configs(), &world, actor_seed)
+                else {
+                    anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
+                };
+                if let Err(e) = agent.import_policy(&params) {
+                    ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
+                    continue;
+                }
+                let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed);
+                state = Some((w.phase.clone(), agent, env));
+                split[1] += t1.elapsed();
+                (w.policy_version, w.header.stamp)
+            }
         };
-        if let Err(e) = checked {
-            ctx.log(format!("rejected weights: {e}"));
-            continue;
-        }
-        if !same_phase {
-            // Seeded by the phase, not by this worker's history: a batch of
-            // the old phase that the learner drops as stale (it arrives or
-            // not, by timing) must not change the new phase.
-            let (actor_seed, env_seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
-            let Some(agent) = agent::on_policy(run.algorithm, run.configs(), &world, actor_seed)
-            else {
-                anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
-            };
-            let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed);
-            state = Some((w.phase.clone(), agent, env));
-        }
+        let key = (version, stamp);
         let (phase, agent, env) = state.as_mut().expect("set above");
-        if let Err(e) = imported.unwrap_or_else(|| agent.import_policy(&params)) {
-            ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
-            continue;
-        }
         if rt.state() != NodeState::Running {
             rt.set_state(NodeState::Running, "");
         }
@@ -142,7 +220,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if let Some(pub_) = rows_out.as_mut() {
             if let Some(mut r) = policy_rows(agent.as_ref(), &ro.obs) {
                 r.worker_id = wid;
-                r.policy_version = w.policy_version;
+                r.policy_version = version;
                 r.phase = phase.clone();
                 // Only a saving: a failure (rows above the message size
                 // limit, say) stops them, not the worker.
@@ -153,11 +231,10 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             }
         }
         let mut b = batch_from_rollout(&ro, wid);
-        b.policy_version = w.policy_version;
+        b.policy_version = version;
         b.env_steps = steps;
         b.phase = phase.clone();
         out.publish(&mut b)?;
-        split[1] += t2 - t1;
         split[2] += t3 - t2;
         split[3] += t3.elapsed();
         batches += 1;
@@ -180,7 +257,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
 
 /// The rows of the distinct states of `obs` (in first-visit order) that
 /// acting left in the policy's cache, if it keeps such rows.
-fn policy_rows(agent: &dyn OnPolicy, obs: &[usize]) -> Option<PolicyRows> {
+pub fn policy_rows(agent: &dyn OnPolicy, obs: &[usize]) -> Option<PolicyRows> {
     let row_len = agent.policy_row_len()?;
     let mut seen = vec![false; obs.iter().max().map_or(0, |&m| m + 1)];
     let states: Vec<usize> = obs

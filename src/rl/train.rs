@@ -11,7 +11,7 @@ use super::reinforce::Reinforce;
 use super::rollout::Rollout;
 use super::Metrics;
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{NetTimes, ParamError, Params, RowsError, F};
+use crate::nn::{NetTimes, ParamError, Params, ParamsRef, RowsError, F};
 
 /// What a node or a sweep needs from an on-policy learner.
 pub trait OnPolicy {
@@ -33,6 +33,12 @@ pub trait OnPolicy {
         self.export_policy()
     }
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError>;
+    /// As [`Self::import_policy`], from weights where they lie (an env
+    /// worker imports straight from the received message); one-hot
+    /// policies read them in place, others copy them first.
+    fn import_policy_view(&mut self, p: ParamsRef<'_>) -> Result<(), ParamError> {
+        self.import_policy(&p.to_params())
+    }
     /// The networks' time so far (for `empower bench learn`).
     fn times(&self) -> NetTimes;
     /// The policy's per-state rows of `states` as acting left them cached
@@ -85,6 +91,9 @@ macro_rules! on_policy {
             }
             fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
                 $ty::import_policy(self, p)
+            }
+            fn import_policy_view(&mut self, p: ParamsRef<'_>) -> Result<(), ParamError> {
+                self.$policy.import_view(p)
             }
             fn times(&self) -> NetTimes {
                 $ty::times(self)

@@ -5,7 +5,7 @@
 //! dropped and counted (and logged once per kind and topic), never acted on.
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError};
-use crate::msgs::{Cdr, CdrReader, Message, MsgHeader, Time};
+use crate::msgs::{Cdr, CdrReader, Message, MsgHeader, PolicyWeights, Time, WeightsView};
 use std::collections::BTreeSet;
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
@@ -244,6 +244,42 @@ impl<M: Message> Subscriber<M> {
     }
 }
 
+impl Subscriber<PolicyWeights> {
+    /// The next acceptable weights message if one is waiting (dropping the
+    /// others), handed to `f` where it lies: in the shared-memory sample on
+    /// iceoryx2, so a receiver that imports from it copies the 1 MB once.
+    pub fn try_recv_view<R>(
+        &mut self,
+        mut f: impl FnMut(WeightsView<'_>) -> R,
+    ) -> Result<Option<R>, TransportError> {
+        loop {
+            let mut out = None;
+            let (filter, dropped, name) = (&self.filter, &mut self.dropped, &self.topic.name);
+            let got = self.raw.try_recv_with(&mut |b| {
+                if !admit::<PolicyWeights>(b, filter, dropped, name) {
+                    return;
+                }
+                match WeightsView::parse(b) {
+                    Ok(v) => out = Some(f(v)),
+                    Err(e) => note::<PolicyWeights>(
+                        dropped,
+                        name,
+                        Dropped::Malformed,
+                        format!("{} bytes: {e}", b.len()),
+                    ),
+                }
+            })?;
+            if !got {
+                return Ok(None);
+            }
+            if out.is_some() {
+                self.received += 1;
+                return Ok(out);
+            }
+        }
+    }
+}
+
 /// Counts a dropped message (logging the first of each kind per topic).
 fn note<M: Message>(dropped: &mut DropCounts, topic: &str, why: Dropped, detail: String) {
     let (n, what) = match why {
@@ -260,6 +296,29 @@ fn note<M: Message>(dropped: &mut DropCounts, topic: &str, why: Dropped, detail:
     }
 }
 
+/// The run's isolation check on one message's header, before a (possibly
+/// 1 MB) body is decoded: false if it is dropped (and counted).
+fn admit<M: Message>(bytes: &[u8], filter: &Filter, dropped: &mut DropCounts, topic: &str) -> bool {
+    if !M::HAS_HEADER || *filter == Filter::any() {
+        return true;
+    }
+    match peek_header(bytes) {
+        Some(h) => match filter.reject(&h) {
+            Some(why) => {
+                let d = format!("run {:?}, publisher {:?}", h.run_id, h.publisher);
+                note::<M>(dropped, topic, why, d);
+                false
+            }
+            None => true,
+        },
+        None => {
+            let d = format!("{} bytes, no header", bytes.len());
+            note::<M>(dropped, topic, Dropped::Malformed, d);
+            false
+        }
+    }
+}
+
 /// Decodes and checks one message's bytes.
 fn accept<M: Message>(
     bytes: &[u8],
@@ -267,22 +326,8 @@ fn accept<M: Message>(
     dropped: &mut DropCounts,
     topic: &str,
 ) -> Option<M> {
-    // The header is checked before a (possibly 1 MB) body is decoded.
-    if M::HAS_HEADER && *filter != Filter::any() {
-        match peek_header(bytes) {
-            Some(h) => {
-                if let Some(why) = filter.reject(&h) {
-                    let d = format!("run {:?}, publisher {:?}", h.run_id, h.publisher);
-                    note::<M>(dropped, topic, why, d);
-                    return None;
-                }
-            }
-            None => {
-                let d = format!("{} bytes, no header", bytes.len());
-                note::<M>(dropped, topic, Dropped::Malformed, d);
-                return None;
-            }
-        }
+    if !admit::<M>(bytes, filter, dropped, topic) {
+        return None;
     }
     match M::decode(bytes) {
         Ok(m) => Some(m),

@@ -7,7 +7,7 @@
 //! Gradients share the layout; Adam is elementwise, so it does not care.
 
 use super::transpose::transpose_into;
-use crate::nn::{Linear, Mlp, ParamError, Params, Shapes};
+use crate::nn::{Linear, Mlp, ParamError, Params, ParamsRef, Shapes};
 
 /// Whether layer `l` of `n` is stored transposed.
 pub fn transposed(l: usize, n: usize) -> bool {
@@ -127,7 +127,7 @@ pub fn to_wire(net: &Mlp) -> Params {
 
 /// Loads wire-format weights into a storage-layout net; the shapes must
 /// match exactly (nothing is written otherwise).
-pub fn from_wire(net: &mut Mlp, p: &Params) -> Result<(), ParamError> {
+pub fn from_wire(net: &mut Mlp, p: ParamsRef<'_>) -> Result<(), ParamError> {
     p.check_shapes(&wire_shapes(net))?;
     let n = net.layers.len();
     let mut off = 0;

@@ -27,7 +27,9 @@ pub mod kernels;
 pub mod layout;
 pub mod transpose;
 
-use crate::nn::{clip_grad_norm, Activation, Adam, Mat, Mlp, ParamError, Params, Rng, F};
+use crate::nn::{
+    clip_grad_norm, Activation, Adam, Mat, Mlp, ParamError, Params, ParamsRef, Rng, F,
+};
 use cache::{RowCache, Tail};
 use kernels::{backward_rows, forward_row, Scratch};
 use layout::{convert, from_wire, to_wire, RowLayout};
@@ -136,6 +138,12 @@ impl OneHotNet {
 
     /// Loads [`Self::export`]-layout weights; the shapes must match exactly.
     pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.import_view(p.view())
+    }
+
+    /// As [`Self::import`], from weights where they lie (a received
+    /// message's buffer).
+    pub fn import_view(&mut self, p: ParamsRef<'_>) -> Result<(), ParamError> {
         from_wire(&mut self.net, p)?;
         self.cache.invalidate();
         Ok(())

@@ -25,7 +25,7 @@ mod on_policy;
 mod rows;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
-pub use on_policy::phase_agent;
+pub use on_policy::{export_weights, phase_agent};
 
 use super::runtime::{keys, NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};

@@ -6,7 +6,7 @@ use super::{
 };
 use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
-use crate::nn::Params;
+use crate::nn::{Params, F};
 use crate::nodes::params::Phase;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
@@ -28,6 +28,24 @@ fn weights_msg(
     phase: &Phase,
     st: &CheckpointState,
 ) -> Result<PolicyWeights> {
+    let mut w = match export_weights(agent) {
+        Ok(w) => w,
+        Err((i, x)) => bail!(
+            "phase {}: the policy's weights diverged at {} env steps (value {i} is {x})",
+            phase.name,
+            st.total_steps,
+        ),
+    };
+    w.env_steps = st.total_steps;
+    w.phase_env_steps = st.phase_steps;
+    w.algorithm = format!("{:?}", run.algorithm);
+    w.phase = phase.name.clone();
+    Ok(w)
+}
+
+/// The policy's weights with their checksum, or the first value that is
+/// not finite (its index and value).
+pub fn export_weights(agent: &dyn OnPolicy) -> std::result::Result<PolicyWeights, (usize, F)> {
     let p = agent.export_policy();
     // The checksum and the finite check side by side where the join is
     // cheap (a learner process's thread is a pool worker; a learner thread
@@ -40,21 +58,11 @@ fn weights_msg(
     } else {
         (p.checksum(), finite())
     };
-    let mut w = PolicyWeights::with_checksum(p, checksum);
     if !finite {
-        let i = w.data.iter().position(|x| !x.is_finite()).unwrap_or(0);
-        bail!(
-            "phase {}: the policy's weights diverged at {} env steps (value {i} is {})",
-            phase.name,
-            st.total_steps,
-            w.data[i]
-        );
+        let i = p.data.iter().position(|x| !x.is_finite()).unwrap_or(0);
+        return Err((i, p.data[i]));
     }
-    w.env_steps = st.total_steps;
-    w.phase_env_steps = st.phase_steps;
-    w.algorithm = format!("{:?}", run.algorithm);
-    w.phase = phase.name.clone();
-    Ok(w)
+    Ok(PolicyWeights::with_checksum(p, checksum))
 }
 
 /// Versions reserved by one write of the progress file.
