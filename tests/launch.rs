@@ -703,26 +703,35 @@ fn shipped_launch_files_plan() {
 /// scratch evaluation of the run equals the experiment's, bit for bit
 /// (REINFORCE ± baseline and actor-critic; the two are independent code
 /// paths: nodes over the local transport against one in-process loop).
+/// Over iceoryx2 too, with the paper's 2×256 net: there the env worker is
+/// a process of its own that imports the weights from shared memory and
+/// splits its rollout's rows over both cores.
 #[test]
 fn a_run_equals_the_experiment_of_its_setting() {
-    for (algorithm, key) in [
-        ("reinforce", "reinforce"),
-        ("reinforce_baseline", "reinforce"),
-        ("actor_critic", "actor_critic"),
+    for (algorithm, key, hidden, envs, kind) in [
+        ("reinforce", "reinforce", 16, 4, "local"),
+        ("reinforce_baseline", "reinforce", 16, 4, "local"),
+        ("actor_critic", "actor_critic", 16, 4, "local"),
+        // Enough new rows per step (16 envs) for the split to pay.
+        ("reinforce", "reinforce", 256, 16, "iceoryx2"),
     ] {
-        let d = dir(&format!("equal_{algorithm}"));
-        let net = format!("{key}: {{hidden: [16, 16], steps_per_update: 8}}");
+        let d = dir(&format!("equal_{algorithm}_{kind}"));
+        let net = format!("{key}: {{hidden: [{hidden}, {hidden}], steps_per_update: 8}}");
         let params = format!(
-            "/**:\n  ros__parameters:\n    map: four_rooms\n    algorithm: {algorithm}\n    empowerment: discounted\n    lambda: 0.9\n    goal: [11, 11]\n    seed: 4\n    phases:\n      - {{name: pretrain, steps: 8192}}\n      - {{name: finetune, steps: 4096, init: pretrain}}\n      - {{name: scratch, steps: 4096}}\n    env: {{num_envs: 4, episode_length: 8, use_map_start: true}}\n    {net}\n    eval_every: 1024\n    eval_episodes: 5\n"
+            "/**:\n  ros__parameters:\n    map: four_rooms\n    algorithm: {algorithm}\n    empowerment: discounted\n    lambda: 0.9\n    goal: [11, 11]\n    seed: 4\n    phases:\n      - {{name: pretrain, steps: 8192}}\n      - {{name: finetune, steps: 4096, init: pretrain}}\n      - {{name: scratch, steps: 4096}}\n    env: {{num_envs: {envs}, episode_length: 8, use_map_start: true}}\n    {net}\n    eval_every: 1024\n    eval_episodes: 5\n"
         );
-        let f = launch_file(&d, "eq", &params, "{kind: local, namespace: /eq}", NODES);
+        let transport = format!(
+            "{{kind: {kind}, namespace: /eq_{kind}_{}}}",
+            std::process::id()
+        );
+        let f = launch_file(&d, "eq", &params, &transport, NODES);
         let o = launch(&f, &[]);
         assert!(o.status.success(), "{}", text(&o));
         let exp = d.join("exp.yaml");
         std::fs::write(
             &exp,
             format!(
-                "name: eq\nmap: four_rooms\nalgorithm: {algorithm}\nlambda: 0.9\nseeds: [4]\ngoals: [[11, 11]]\npretrain_steps: 8192\nfinetune_steps: 4096\neval_every: 1024\neval_episodes: 5\nenv: {{num_envs: 4, episode_length: 8, use_map_start: true}}\n{net}\nvariants:\n  - {{name: finetune, pretrain: maximising, empowerment: discounted}}\n  - {{name: scratch, pretrain: none}}\n"
+                "name: eq\nmap: four_rooms\nalgorithm: {algorithm}\nlambda: 0.9\nseeds: [4]\ngoals: [[11, 11]]\npretrain_steps: 8192\nfinetune_steps: 4096\neval_every: 1024\neval_episodes: 5\nenv: {{num_envs: {envs}, episode_length: 8, use_map_start: true}}\n{net}\nvariants:\n  - {{name: finetune, pretrain: maximising, empowerment: discounted}}\n  - {{name: scratch, pretrain: none}}\n"
             ),
         )
         .unwrap();
@@ -766,7 +775,7 @@ fn a_run_equals_the_experiment_of_its_setting() {
             2 * 5,
             "{algorithm}: 5 evaluations per variant"
         );
-        assert_eq!(got, expected, "{algorithm}: run vs experiment");
+        assert_eq!(got, expected, "{algorithm} over {kind}: run vs experiment");
         // The learner trained on rows its env worker computed (so the
         // equality covers them too).
         let log = std::fs::read_to_string(d.join("runs/eq/logs/learner.log")).unwrap();
@@ -776,7 +785,7 @@ fn a_run_equals_the_experiment_of_its_setting() {
             .and_then(|r| r.split(' ').next())
             .and_then(|n| n.parse().ok())
             .unwrap_or_else(|| panic!("{algorithm}: no rows line in\n{log}"));
-        assert!(taken > 0, "{algorithm}: no rows taken\n{log}");
+        assert!(taken > 0, "{algorithm} over {kind}: no rows taken\n{log}");
         let _ = std::fs::remove_dir_all(&d);
     }
 }

@@ -60,8 +60,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
 
 /// The in-process training loop of `bench learn` for REINFORCE (map `map`,
 /// 16 envs, MLP 2×256, pre-training on E_λ) over about `steps` env steps,
-/// inside the thread pool as `bench learn` runs it: env steps per second.
-pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<f64> {
+/// inside the thread pool as `bench learn` runs it: env steps per second,
+/// and where an update's time went.
+pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
     let world = Gridworld::load(map, 0.0)?;
     let em = empowerment::compute(
         &world,
@@ -81,13 +82,26 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<f64> {
             agent.update(&ro);
         }
         let t = Instant::now();
-        let mut done = 0u64;
+        let (mut done, mut updates) = (0u64, 0u32);
+        // collect, update.
+        let mut split = [Duration::ZERO; 2];
         while done < steps {
+            let mut lap = Lap::new(&mut split);
             let ro = agent.collect(&mut env);
+            lap.next();
             agent.update(&ro);
+            lap.next();
             done += ro.len() as u64;
+            updates += 1;
         }
-        Ok(done as f64 / t.elapsed().as_secs_f64())
+        let secs = t.elapsed().as_secs_f64();
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / updates as f64;
+        let line = format!(
+            "per update: collect {:.3} ms, update {:.3}",
+            ms(split[0]),
+            ms(split[1])
+        );
+        Ok((done as f64 / secs, line))
     })
 }
 
@@ -96,10 +110,12 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<f64> {
 /// and an env worker do beside it — the learner exports its policy
 /// (checksum beside the finite check) and encodes the message into a
 /// buffer (the one copy shared memory needs), an actor checks and imports
-/// it there beside each other and acts with its rollout on one core, the
-/// learner takes the actor's rows and updates. No process, no wake-up, no
-/// reward node: a bound on what the node pipelines can reach.
-pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<f64> {
+/// it there beside each other and acts (as the run's only env worker
+/// does: its rows split over both cores), the learner takes the actor's
+/// rows and updates. No process, no wake-up, no
+/// reward node: a bound on what the node pipelines can reach. Returns
+/// env steps per second and where an update's time went.
+pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
     use empower::msgs::{Message, WeightsView};
     use empower::nodes::env::{policy_rows, receive, Received};
     use std::mem::MaybeUninit;
@@ -122,45 +138,85 @@ pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<f64> {
             Box::new(Reinforce::new(ReinforceConfig::default(), n, 2));
         let mut state = Some(("pretrain".to_string(), actor, env));
         let mut buf: Vec<MaybeUninit<u8>> = Vec::new();
-        let mut one = |learner: &mut Reinforce, version: u64| -> Result<usize> {
-            let mut w = empower::nodes::learner::export_weights(learner)
-                .map_err(|(i, x)| anyhow::anyhow!("weights diverged: value {i} is {x}"))?;
-            w.policy_version = version;
-            w.phase = "pretrain".into();
-            buf.resize(w.encoded_len(), MaybeUninit::new(0));
-            w.encode_into(&mut buf);
-            // SAFETY: encode_into wrote every byte of `buf`.
-            let bytes: &[u8] =
-                unsafe { std::slice::from_raw_parts(buf.as_ptr().cast::<u8>(), buf.len()) };
-            let view = WeightsView::parse(bytes)?;
-            let mut checking = Duration::ZERO;
-            match receive(view, &mut state, None, &mut checking) {
-                Received::Imported {
-                    outcome: Ok(()), ..
-                } => {}
-                _ => bail!("the actor refused the weights"),
-            }
-            let (_, actor, env) = state.as_mut().expect("set above");
-            let ro = empower::nn::serially(|| actor.act(env));
-            if let Some(r) = policy_rows(actor.as_ref(), &ro.obs) {
-                let states: Vec<usize> = r.states.iter().map(|&s| s as usize).collect();
-                let check = version as usize % states.len().max(1);
-                learner.adopt_policy_rows(&states, &r.rows, check)?;
-            }
-            learner.update(&ro);
-            Ok(ro.len())
-        };
+        // export, encode, check + import, rollout, rows taken, update.
+        let mut one =
+            |learner: &mut Reinforce, version: u64, split: &mut [Duration; 6]| -> Result<usize> {
+                let mut lap = Lap::new(split);
+                let mut w = empower::nodes::learner::export_weights(learner)
+                    .map_err(|(i, x)| anyhow::anyhow!("weights diverged: value {i} is {x}"))?;
+                w.policy_version = version;
+                w.phase = "pretrain".into();
+                lap.next();
+                buf.resize(w.encoded_len(), MaybeUninit::new(0));
+                w.encode_into(&mut buf);
+                // SAFETY: encode_into wrote every byte of `buf`.
+                let bytes: &[u8] =
+                    unsafe { std::slice::from_raw_parts(buf.as_ptr().cast::<u8>(), buf.len()) };
+                let view = WeightsView::parse(bytes)?;
+                lap.next();
+                let mut checking = Duration::ZERO;
+                match receive(view, &mut state, None, &mut checking) {
+                    Received::Imported {
+                        outcome: Ok(()), ..
+                    } => {}
+                    _ => bail!("the actor refused the weights"),
+                }
+                lap.next();
+                let (_, actor, env) = state.as_mut().expect("set above");
+                let ro = actor.act(env);
+                lap.next();
+                if let Some(r) = policy_rows(actor.as_ref(), &ro.obs) {
+                    let states: Vec<usize> = r.states.iter().map(|&s| s as usize).collect();
+                    let check = version as usize % states.len().max(1);
+                    learner.adopt_policy_rows(&states, &r.rows, check)?;
+                }
+                lap.next();
+                learner.update(&ro);
+                lap.next();
+                Ok(ro.len())
+            };
+        let mut split = [Duration::ZERO; 6];
         for v in 0..5 {
-            one(&mut learner, v)?;
+            one(&mut learner, v, &mut split)?;
         }
+        split = [Duration::ZERO; 6];
         let t = Instant::now();
         let (mut done, mut v) = (0u64, 5u64);
         while done < steps {
-            done += one(&mut learner, v)? as u64;
+            done += one(&mut learner, v, &mut split)? as u64;
             v += 1;
         }
-        Ok(done as f64 / t.elapsed().as_secs_f64())
+        let secs = t.elapsed().as_secs_f64();
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / (v - 5) as f64;
+        let line = format!(
+            "per update: export {:.3} ms, encode {:.3}, check + import {:.3}, rollout {:.3}, rows taken {:.3}, update {:.3}",
+            ms(split[0]), ms(split[1]), ms(split[2]), ms(split[3]), ms(split[4]), ms(split[5])
+        );
+        Ok((done as f64 / secs, line))
     })
+}
+
+/// Adds the time since the previous lap to the next slot of a split.
+struct Lap<'a, const N: usize> {
+    split: &'a mut [Duration; N],
+    at: Instant,
+    slot: usize,
+}
+
+impl<'a, const N: usize> Lap<'a, N> {
+    fn new(split: &'a mut [Duration; N]) -> Self {
+        Lap {
+            split,
+            at: Instant::now(),
+            slot: 0,
+        }
+    }
+
+    fn next(&mut self) {
+        let now = Instant::now();
+        self.split[self.slot] += now - self.at;
+        (self.at, self.slot) = (now, self.slot + 1);
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

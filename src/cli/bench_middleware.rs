@@ -239,8 +239,9 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     // pipeline is held against the mean of the two loop runs beside it.
     let mut loops = Vec::new();
     let run_loop = |loops: &mut Vec<f64>| -> Result<()> {
-        let r = super::bench::reinforce_loop_rate("paper", steps)?;
+        let (r, split) = super::bench::reinforce_loop_rate("paper", steps)?;
         println!("{:<34} {r:>9.0} env-steps/s", "in-process training loop");
+        println!("    {split}");
         loops.push(r);
         Ok(())
     };
@@ -249,8 +250,9 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     // The pipeline's work in one process, without the transport: the bound
     // the pipelines below are held to.
     let label = "the same work, one process";
-    let rate = super::bench::reinforce_handoff_rate("paper", steps)?;
-    println!("{label:<34} {rate:>9.0} env-steps/s  (export, check and import of every weights version, actor on one core, rows taken; no transport)");
+    let (rate, split) = super::bench::reinforce_handoff_rate("paper", steps)?;
+    println!("{label:<34} {rate:>9.0} env-steps/s  (export, check and import of every weights version, rows taken; no transport)");
+    println!("    {split}");
     rates.push((label, rate));
     run_loop(&mut loops)?;
     for (label, kind, recorder) in [

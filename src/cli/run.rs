@@ -95,10 +95,11 @@ pub fn run(a: RunArgs) -> Result<()> {
     super::init_logging();
     let stop = Arc::new(AtomicBool::new(false));
     if matches!(kind, NodeKind::Learner | NodeKind::Env) {
-        // The learner's update and the env's weights check and import are
-        // on the pipeline's critical path: make this thread a pool worker
-        // so that their two-core splits are cheap (the env's rollout stays
-        // on one core, `nn::serially`).
+        // The learner's update and the env's weights check, import and
+        // rollout are on the pipeline's critical path: make this thread a
+        // pool worker so that their two-core splits are cheap (an env
+        // worker among several keeps its rollout on one core,
+        // `nn::serially`).
         rayon::ThreadPoolBuilder::new()
             .use_current_thread()
             .build_global()

@@ -40,9 +40,10 @@ thread_local! {
 }
 
 /// Runs `f` with the nets' passes on this thread left whole, also inside
-/// the pool: an env worker's rollout asks for a few new rows per step, too
-/// little to split across cores each time (measured slower), while the
-/// same worker splits its weights check and import.
+/// the pool: an env worker that shares the host with other workers keeps
+/// its rollout's few new rows per step on one core (splitting them while
+/// the other workers split theirs measured no faster), while it still
+/// splits its weights check and import.
 pub fn serially<R>(f: impl FnOnce() -> R) -> R {
     let before = SERIAL.with(|s| s.replace(true));
     let r = f();

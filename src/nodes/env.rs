@@ -132,6 +132,11 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
+    // The run's only worker splits each rollout step's new rows over both
+    // cores, as the in-process loop does (measured 1.14× the pipeline's
+    // rate, median of six launches); several workers would contend for the
+    // cores (measured no faster), so each keeps its rollout on one.
+    let alone = run.num_workers == 1;
     ctx.log(format!(
         "worker {wid}: waiting for weights on {}",
         ctx.topics().policy().name
@@ -212,7 +217,10 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.set_state(NodeState::Running, "");
         }
         let t2 = Instant::now();
-        let ro = crate::nn::serially(|| agent.act(env));
+        let ro = match alone {
+            true => agent.act(env),
+            false => crate::nn::serially(|| agent.act(env)),
+        };
         let t3 = Instant::now();
         steps += ro.len() as u64;
         // Published before the batch, so that they are there when the
