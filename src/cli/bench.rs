@@ -58,11 +58,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// The in-process training loop of `bench learn` for REINFORCE (map `map`,
-/// 16 envs, MLP 2×256, pre-training on E_λ) over about `steps` env steps,
-/// inside the thread pool as `bench learn` runs it: env steps per second,
-/// and where an update's time went.
-pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
+/// Map `map` and its pre-training reward (normalised deterministic E_λ).
+fn pretraining(map: &str) -> Result<(Gridworld, Vec<f64>)> {
     let world = Gridworld::load(map, 0.0)?;
     let em = empowerment::compute(
         &world,
@@ -74,6 +71,15 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
         None,
     )?;
     let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    Ok((world, reward))
+}
+
+/// The in-process training loop of `bench learn` for REINFORCE (map `map`,
+/// 16 envs, MLP 2×256, pre-training on E_λ) over about `steps` env steps,
+/// inside the thread pool as `bench learn` runs it: env steps per second,
+/// and where an update's time went.
+pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
+    let (world, reward) = pretraining(map)?;
     rayon::scope(|_| {
         let mut agent = Reinforce::new(ReinforceConfig::default(), world.num_states(), 1);
         let mut env = VecEnv::new(world.clone(), reward, None, EnvConfig::default(), 1);
@@ -112,24 +118,14 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
 /// buffer (the one copy shared memory needs), an actor checks and imports
 /// it there beside each other and acts (as the run's only env worker
 /// does: its rows split over both cores), the learner takes the actor's
-/// rows and updates. No process, no wake-up, no
-/// reward node: a bound on what the node pipelines can reach. Returns
-/// env steps per second and where an update's time went.
+/// rows and updates. No process, no wake-up, no reward node: a bound on
+/// what the node pipelines can reach. Returns env steps per second and
+/// where an update's time went.
 pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
     use empower::msgs::{Message, WeightsView};
     use empower::nodes::env::{policy_rows, receive, Received};
     use std::mem::MaybeUninit;
-    let world = Gridworld::load(map, 0.0)?;
-    let em = empowerment::compute(
-        &world,
-        &EmpowermentConfig {
-            horizons: vec![],
-            discounted: Some(Discount::default()),
-            ..Default::default()
-        },
-        None,
-    )?;
-    let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    let (world, reward) = pretraining(map)?;
     rayon::scope(|_| {
         let n = world.num_states();
         let mut learner = Reinforce::new(ReinforceConfig::default(), n, 1);
@@ -385,20 +381,9 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
 }
 
 fn bench_learn(a: &BenchArgs) -> Result<()> {
-    let map = Map::load(&a.map)?;
-    let world = Gridworld::new(map, 0.0)?;
-    let n = world.num_states();
     // Pre-training phase: reward = normalised deterministic E_λ.
-    let em = empowerment::compute(
-        &world,
-        &EmpowermentConfig {
-            horizons: vec![],
-            discounted: Some(Discount::default()),
-            ..Default::default()
-        },
-        None,
-    )?;
-    let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    let (world, reward) = pretraining(&a.map)?;
+    let n = world.num_states();
     println!(
         "== bench learn: map '{}' ({n} cells, one-hot), 16 envs, MLP 2x256, 32 steps/env per update (512 transitions), pre-training on E_λ; {} threads (the nets' time sums the threads of nets that run side by side)",
         world.map.name,

@@ -243,22 +243,6 @@ impl PolicyWeights {
         })
     }
 
-    /// The parameters moved out (the data left empty) before they are
-    /// checked, with the check to run on them ([`WeightsCheck::run`]): for
-    /// a receiver that checks while it loads them, and acts on them only
-    /// once the check passed.
-    pub fn take_params_unchecked(&mut self) -> (Params, WeightsCheck) {
-        let p = Params {
-            shapes: shape_list(&self.shapes),
-            data: std::mem::take(&mut self.data),
-        };
-        let check = WeightsCheck {
-            version: self.policy_version,
-            checksum: self.checksum,
-        };
-        (p, check)
-    }
-
     /// As [`Self::to_params`], moving the data out (left empty).
     pub fn take_params(&mut self) -> Result<Params, WireError> {
         let shapes = shape_list(&self.shapes);
@@ -307,20 +291,6 @@ impl WeightsView<'_> {
             data: self.data.to_vec(),
             checksum: self.checksum,
         }
-    }
-}
-
-/// What [`PolicyWeights::take_params_unchecked`] leaves to check.
-#[derive(Debug, Clone, Copy)]
-pub struct WeightsCheck {
-    version: u64,
-    checksum: u64,
-}
-
-impl WeightsCheck {
-    /// The checks of [`PolicyWeights::take_params`] on `p`.
-    pub fn run(&self, p: &Params) -> Result<(), WireError> {
-        check_weights(self.version, &p.shapes, &p.data, self.checksum)
     }
 }
 
