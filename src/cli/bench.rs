@@ -124,6 +124,7 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
 pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
     use empower::msgs::{Message, WeightsView};
     use empower::nodes::env::{policy_rows, receive, Received};
+    use empower::nodes::learner::{export_weights, take_rows};
     use std::mem::MaybeUninit;
     let (world, reward) = pretraining(map)?;
     rayon::scope(|_| {
@@ -138,7 +139,7 @@ pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
         let mut one =
             |learner: &mut Reinforce, version: u64, split: &mut [Duration; 6]| -> Result<usize> {
                 let mut lap = Lap::new(split);
-                let mut w = empower::nodes::learner::export_weights(learner)
+                let mut w = export_weights(learner)
                     .map_err(|(i, x)| anyhow::anyhow!("weights diverged: value {i} is {x}"))?;
                 w.policy_version = version;
                 w.phase = "pretrain".into();
@@ -162,9 +163,8 @@ pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
                 let ro = actor.act(env);
                 lap.next();
                 if let Some(r) = policy_rows(actor.as_ref(), &ro.obs) {
-                    let states: Vec<usize> = r.states.iter().map(|&s| s as usize).collect();
-                    let check = version as usize % states.len().max(1);
-                    learner.adopt_policy_rows(&states, &r.rows, check)?;
+                    let len = learner.policy_row_len().expect("REINFORCE keeps rows");
+                    take_rows(learner, len, &r, version)?;
                 }
                 lap.next();
                 learner.update(&ro);

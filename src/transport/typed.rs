@@ -192,18 +192,27 @@ impl<M: Message> Subscriber<M> {
     /// The next acceptable message if one is waiting (dropping the others);
     /// decoded in place where the backend allows it (iceoryx2).
     pub fn try_recv(&mut self) -> Result<Option<M>, TransportError> {
+        self.next_accepted(accept::<M>)
+    }
+
+    /// What `take` makes of the first waiting message it accepts (it
+    /// drops and counts the others), reading each where it lies.
+    fn next_accepted<R>(
+        &mut self,
+        mut take: impl FnMut(&[u8], &Filter, &mut DropCounts, &str) -> Option<R>,
+    ) -> Result<Option<R>, TransportError> {
         loop {
             let mut out = None;
             let (filter, dropped, name) = (&self.filter, &mut self.dropped, &self.topic.name);
             let got = self
                 .raw
-                .try_recv_with(&mut |b| out = accept::<M>(b, filter, dropped, name))?;
+                .try_recv_with(&mut |b| out = take(b, filter, dropped, name))?;
             if !got {
                 return Ok(None);
             }
-            if let Some(m) = out {
+            if out.is_some() {
                 self.received += 1;
-                return Ok(Some(m));
+                return Ok(out);
             }
         }
     }
@@ -252,31 +261,19 @@ impl Subscriber<PolicyWeights> {
         &mut self,
         mut f: impl FnMut(WeightsView<'_>) -> R,
     ) -> Result<Option<R>, TransportError> {
-        loop {
-            let mut out = None;
-            let (filter, dropped, name) = (&self.filter, &mut self.dropped, &self.topic.name);
-            let got = self.raw.try_recv_with(&mut |b| {
-                if !admit::<PolicyWeights>(b, filter, dropped, name) {
-                    return;
-                }
-                match WeightsView::parse(b) {
-                    Ok(v) => out = Some(f(v)),
-                    Err(e) => note::<PolicyWeights>(
-                        dropped,
-                        name,
-                        Dropped::Malformed,
-                        format!("{} bytes: {e}", b.len()),
-                    ),
-                }
-            })?;
-            if !got {
-                return Ok(None);
+        self.next_accepted(|b, filter, dropped, name| {
+            if !admit::<PolicyWeights>(b, filter, dropped, name) {
+                return None;
             }
-            if out.is_some() {
-                self.received += 1;
-                return Ok(out);
+            match WeightsView::parse(b) {
+                Ok(v) => Some(f(v)),
+                Err(e) => {
+                    let d = format!("{} bytes: {e}", b.len());
+                    note::<PolicyWeights>(dropped, name, Dropped::Malformed, d);
+                    None
+                }
             }
-        }
+        })
     }
 }
 

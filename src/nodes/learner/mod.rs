@@ -26,6 +26,7 @@ mod rows;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 pub use on_policy::{export_weights, phase_agent};
+pub use rows::take as take_rows;
 
 use super::runtime::{keys, NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};

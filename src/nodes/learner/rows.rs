@@ -111,7 +111,7 @@ impl SharedRows {
 /// Checks the row of one state (which, by `version`, so that over a run
 /// every position is checked) and takes the others (`len`: the agent's
 /// row length).
-fn take(
+pub fn take(
     agent: &mut dyn OnPolicy,
     len: usize,
     r: &PolicyRows,
