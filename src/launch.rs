@@ -361,6 +361,9 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
         key: key.to_string(),
         message,
     };
+    // Fault injection for tests: a value no node could follow is refused.
+    crate::transport::faults::from_env()
+        .map_err(|m| bad(crate::transport::faults::VAR, format!("(environment) {m}")))?;
     if !plain_name(&plan.file.run_id) {
         return Err(bad(
             "run_id",

@@ -120,7 +120,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // ~0.2 MB against ~0.5 ms of work); over DDS workers may be on other
     // hosts, so nothing is sent. Not waited for: a learner that misses
     // them computes them.
-    let mut rows_out = match ctx.transport.one_host() {
+    let mut rows_out = match ctx.transport.one_host() && ctx.params.node.share_rows {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
             ctx.topics().policy_rows(),
@@ -131,6 +131,8 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     };
     let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
+    // The batch sent for `last`: the answer to those weights sent again.
+    let mut sent: Option<TransitionBatch> = None;
     let mut steps = 0u64;
     // The run's only worker splits each rollout step's new rows over both
     // cores, as the in-process loop does (measured 1.14× the pipeline's
@@ -167,7 +169,14 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         split[0] += t0.elapsed().saturating_sub(checking);
         split[1] += checking;
         let (version, stamp) = match got {
-            Received::Repeat => continue,
+            Received::Repeat => {
+                // The learner lacks this batch (lost here or at the reward
+                // node): the same bytes again, not a new rollout.
+                if let Some(b) = sent.as_ref() {
+                    out.resend(b)?;
+                }
+                continue;
+            }
             Received::Imported { head, outcome } => {
                 rt.dropped("policy", policy.rejected() + unknown);
                 if let Err(e) = outcome {
@@ -247,6 +256,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         split[3] += t3.elapsed();
         batches += 1;
         last = Some(key);
+        sent = Some(b);
     }
     if batches > 0 {
         let ms = |d: Duration| d.as_secs_f64() * 1e3 / batches as f64;

@@ -52,12 +52,18 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
     let mut state: Option<(String, Agent, VecEnv, JobKind)> = None;
     let mut last: Option<(u64, Time)> = None;
+    // The result published for `last`: the answer when those weights come
+    // again (the learner lacks the result).
+    let mut answer: Option<EvalResult> = None;
     // A request waiting for the empowerment map.
     let mut held: Option<Vec<u8>> = None;
     let mut foreign = 0u64;
     let mut stale = 0u64;
     loop {
         if let Some(m) = emp.try_recv()? {
+            if intrinsic.is_none() {
+                rt.set_value(keys::AWAITING, "");
+            }
             intrinsic = Some(m.reward);
         }
         // Looked at in place: only weights to evaluate (and the end) are
@@ -91,7 +97,13 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             }
         };
         let key = (w.policy_version, w.header.stamp.clone());
-        if !w.evaluate || last.as_ref() == Some(&key) {
+        if !w.evaluate {
+            continue;
+        }
+        if last.as_ref() == Some(&key) {
+            if let Some(r) = answer.as_ref().filter(|r| r.policy_version == key.0) {
+                out.resend(r)?;
+            }
             continue;
         }
         // Older than what the learner waits for: a replay (a DDS late
@@ -118,7 +130,9 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         }
         if phase.reward == PhaseReward::Intrinsic && intrinsic.is_none() {
-            // The reward node publishes the map once, latched: wait for it.
+            // The reward node publishes the map once, latched: wait for it
+            // (and say so: if it was lost, the reward node sends it again).
+            rt.set_value(keys::AWAITING, keys::AWAITING_EMPOWERMENT_MAP);
             held = Some(bytes);
             if rt.stopped() {
                 return Ok(());
@@ -167,7 +181,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
         };
-        out.publish(&mut EvalResult {
+        let mut result = EvalResult {
             policy_version: w.policy_version,
             env_steps: w.env_steps,
             phase_env_steps: w.phase_env_steps,
@@ -179,7 +193,9 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             success_rate: r.success_rate,
             episode_length: r.episode_length,
             ..Default::default()
-        })?;
+        };
+        out.publish(&mut result)?;
+        answer = Some(result);
     }
     rt.flushed("eval", out.flush(FINAL_FLUSH));
     rt.published(&[("eval", out.published())], true);

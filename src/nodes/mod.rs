@@ -11,6 +11,7 @@ pub mod evaluator;
 pub mod learner;
 pub mod params;
 pub mod recorder;
+pub mod retry;
 pub mod reward;
 pub mod rosout;
 pub mod runtime;

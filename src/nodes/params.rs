@@ -432,6 +432,18 @@ pub struct NodeSpecific {
     /// failed for this long fails the run (a launcher normally respawns or
     /// stops it sooner).
     pub peer_timeout_ms: u64,
+    /// learner: while it waits for an answer (batches, an evaluation, the
+    /// nodes' end), send the weights (or `done`) it waits on again after
+    /// this long, then at doubling gaps of at most 8 s: a lost message
+    /// costs time, never the run.
+    pub resend_ms: u64,
+    /// learner: after a worker's batch, wait at most this long for the
+    /// policy rows the worker computed while acting (local, iceoryx2),
+    /// then compute them here (0: never wait).
+    pub rows_wait_ms: u64,
+    /// env: send the policy rows computed while acting to the learner
+    /// (local, iceoryx2; a saving, never a number).
+    pub share_rows: bool,
     /// recorder: also record every n-th weights message (0 = only those an
     /// evaluation used).
     pub weights_every: u64,
@@ -454,6 +466,9 @@ impl Default for NodeSpecific {
             checkpoint_every: 100,
             worker_timeout_ms: 2000,
             peer_timeout_ms: 30_000,
+            resend_ms: 1000,
+            rows_wait_ms: 0,
+            share_rows: true,
             weights_every: 0,
             bag: String::new(),
             max_bag_size: 0,

@@ -9,7 +9,7 @@
 //! the recorder waits until every node's final counts have arrived, then
 //! closes the bag and reports `finished`.
 
-use super::runtime::{keys, Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE};
+use super::runtime::{keys, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::bag::{BagWriter, PARAMS_RECORD};
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
@@ -233,8 +233,11 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run_filter = Filter::run(&run.run_id);
     // The last sequence number (+ 1) received per (relative topic,
     // publisher): drained once it is the last the publisher announced
-    // (also after a restart of either side).
-    let mut received: BTreeMap<(String, String), u64> = BTreeMap::new();
+    // (also after a restart of either side); with the newest stamp, so
+    // that a message sent again (stamp and number unchanged) is recorded
+    // once.
+    let mut received: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
+    let mut repeats = 0u64;
     let mut other_runs = 0u64;
     let mut weights_seen = 0u64;
     let mut weights_kept = 0u64;
@@ -294,7 +297,15 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                             }
                             publish_time = h.stamp.nanos();
                             let rel = topics.relative(name).to_string();
-                            received.insert((rel, h.publisher.clone()), h.seq + 1);
+                            let k = (rel, h.publisher.clone());
+                            if received
+                                .get(&k)
+                                .is_some_and(|&(n, t)| h.seq < n && publish_time <= t)
+                            {
+                                repeats += 1;
+                                continue;
+                            }
+                            received.insert(k, (h.seq + 1, publish_time));
                             if is_policy {
                                 weights_kept += 1;
                                 if let Some(w) = WeightsHead::peek(&data) {
@@ -359,7 +370,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
     }
     ctx.log(format!(
-        "saw {weights_seen} weights messages, recorded {weights_kept}; {other_runs} messages of other runs not recorded"
+        "saw {weights_seen} weights messages, recorded {weights_kept}; {other_runs} messages of other runs not recorded; {repeats} messages sent again recorded once"
     ));
     bag.flush()?;
     drop(bag);
@@ -383,20 +394,22 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     Ok(())
 }
 
-/// What a drain still waits for: `None` while some node has not announced
-/// its final counts (and is not gone); else the counted streams whose last
-/// announced message has not been recorded, as `topic from publisher
-/// (have of want)`.
+/// What a drain still waits for: whether every node has announced its
+/// final counts (or is gone), and the counted streams whose last announced
+/// message has not been recorded, as `topic from publisher (have of want)`.
 fn missing(
     ctx: &NodeCtx,
     rt: &Runtime,
-    received: &BTreeMap<(String, String), u64>,
-) -> Option<Vec<String>> {
+    received: &BTreeMap<(String, String), (u64, u64)>,
+) -> Shortfall {
     let mut names = ctx.nodes_of(&NodeKind::ALL);
     if names.is_empty() {
         names = rt.peers.keys().cloned().collect();
     }
-    let mut out = Vec::new();
+    let mut out = Shortfall {
+        all_final: true,
+        missing: Vec::new(),
+    };
     for n in names.iter().filter(|n| **n != ctx.name) {
         if rt.peer_lost(n) {
             continue;
@@ -405,20 +418,18 @@ fn missing(
             continue;
         };
         if !p.final_counts {
-            return None;
+            out.all_final = false;
+            continue;
         }
         for t in COUNTED {
             let want = p.published.get(t).copied().unwrap_or(0);
-            let have = received
-                .get(&(t.to_string(), n.clone()))
-                .copied()
-                .unwrap_or(0);
+            let have = received.get(&(t.to_string(), n.clone())).map_or(0, |r| r.0);
             if have < want {
-                out.push(format!("{t} from {n} ({have} of {want})"));
+                out.missing.push(format!("{t} from {n} ({have} of {want})"));
             }
         }
     }
-    Some(out)
+    out
 }
 
 /// The receive loop's end of the writer thread.

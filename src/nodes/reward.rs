@@ -9,7 +9,9 @@
 //! finished (their final counts say how much), then finishes.
 
 use super::params::WirePhase;
-use super::runtime::{Drain, DrainGrace, NodeState, Runtime, DRAIN_GRACE, FINAL_FLUSH};
+use super::runtime::{
+    keys, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE, FINAL_FLUSH,
+};
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
 use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
@@ -100,7 +102,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         frame_id: "map".into(),
         ..Default::default()
     };
-    grid_pub.publish(&mut GridMap {
+    let mut grid = GridMap {
         header: in_map(),
         name: map.name.clone(),
         rows: map.rows as u32,
@@ -109,7 +111,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         slip: run.slip,
         start_row: map.start.map_or(-1, |s| s.0 as i32),
         start_col: map.start.map_or(-1, |s| s.1 as i32),
-    })?;
+    };
+    grid_pub.publish(&mut grid)?;
     let intervals: Vec<Option<crate::empowerment::Interval>> = em
         .states
         .iter()
@@ -126,7 +129,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         .iter()
         .map(|i| i.as_ref().map_or(f64::NAN, |i| i.upper))
         .collect();
-    emp_pub.publish(&mut EmpowermentMap {
+    let mut emp_msg = EmpowermentMap {
         header: in_map(),
         map_name: map.name.clone(),
         slip: run.slip,
@@ -140,7 +143,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         lower,
         upper,
         reward: intrinsic.clone(),
-    })?;
+    };
+    emp_pub.publish(&mut emp_msg)?;
     // The standard views: walls 100, free cells scaled 0–100.
     let view = |free: &dyn Fn(usize) -> f64| -> OccupancyGrid {
         let mut cells = vec![100i8; map.rows * map.cols];
@@ -175,7 +179,19 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut grace = DrainGrace::default();
     // Batches of a phase the run does not have (dropped, counted).
     let mut unknown = 0u64;
+    // Each env node's last batch (sequence number, stamp) and what was
+    // sent for it: a batch sent again is answered with the same bytes
+    // (its returns must not be counted twice).
+    let mut answered: HashMap<String, (u64, u64, TransitionBatch)> = HashMap::new();
+    let mut maps_sent = Instant::now();
     loop {
+        // A node that waits for the latched maps lost them: again.
+        if maps_sent.elapsed() >= MAPS_AGAIN && awaits_maps(rt) {
+            ctx.log("a node waits for the empowerment map: sending the maps again");
+            grid_pub.resend(&grid)?;
+            emp_pub.resend(&emp_msg)?;
+            maps_sent = Instant::now();
+        }
         if !done {
             done = rt
                 .peers
@@ -210,10 +226,18 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         };
         from.insert(b.header.publisher.clone(), b.header.seq + 1);
+        let id = (b.header.seq, b.header.stamp.nanos());
+        if let Some((_, _, again)) = answered
+            .get(&b.header.publisher)
+            .filter(|(seq, stamp, _)| (*seq, *stamp) == id)
+        {
+            out.resend(again)?;
+            continue;
+        }
         if rt.state() == NodeState::Ready {
             rt.set_state(NodeState::Running, "");
         }
-        let worker = b.worker_id;
+        let (worker, publisher) = (b.worker_id, b.header.publisher.clone());
         let mut b = match ValidBatch::check(b, world.num_states()) {
             Ok(b) => b.into_inner(),
             Err(e) => {
@@ -258,7 +282,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             visits[s as usize] += 1;
         }
         in_window += b.next_states.len();
-        window.push_back(std::mem::take(&mut b.next_states));
+        window.push_back(b.next_states.clone());
+        answered.insert(publisher, (id.0, id.1, b));
         if window.len() == 1 {
             next_view = Instant::now();
         }
@@ -277,11 +302,21 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     Ok(())
 }
 
-/// After `done`, what the drain still waits for: `None` while some env
-/// node (of the graph, or heard of) has not finished with its final counts
-/// (and is not gone); else the env nodes whose last message has not been
-/// received (`from`: last sequence number + 1).
-fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Option<Vec<String>> {
+/// How often at most the maps are sent again to a node that waits for them.
+const MAPS_AGAIN: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Whether a peer's status says it waits for the empowerment map.
+fn awaits_maps(rt: &Runtime) -> bool {
+    rt.peers.values().any(|p| {
+        p.values.get(keys::AWAITING).map(String::as_str) == Some(keys::AWAITING_EMPOWERMENT_MAP)
+    })
+}
+
+/// After `done`, what the drain still waits for: whether every env node
+/// (of the graph, or heard of) has finished with its final counts (or is
+/// gone), and the env nodes whose last message has not been received
+/// (`from`: last sequence number + 1).
+fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Shortfall {
     let mut envs = ctx.nodes_of(&[NodeKind::Env]);
     if envs.is_empty() {
         envs = rt
@@ -291,7 +326,10 @@ fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Option<
             .map(|(n, _)| n.clone())
             .collect();
     }
-    let mut out = Vec::new();
+    let mut out = Shortfall {
+        all_final: true,
+        missing: Vec::new(),
+    };
     for n in &envs {
         if rt.peer_lost(n) {
             continue;
@@ -300,13 +338,14 @@ fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Option<
             continue;
         };
         if !(p.state == NodeState::Finished && p.final_counts) {
-            return None;
+            out.all_final = false;
+            continue;
         }
         let have = from.get(n).copied().unwrap_or(0);
         let want = p.published.get("transitions/raw").copied().unwrap_or(0);
         if have < want {
-            out.push(format!("{n} ({have} of {want})"));
+            out.missing.push(format!("{n} ({have} of {want})"));
         }
     }
-    Some(out)
+    out
 }

@@ -60,23 +60,31 @@ pub struct DrainGrace {
     short_since: Option<Instant>,
 }
 
+/// What a drain has learnt so far: whether every peer it drains has
+/// announced its final counts, and what is announced but not arrived.
+pub struct Shortfall {
+    pub all_final: bool,
+    pub missing: Vec<String>,
+}
+
 impl DrainGrace {
-    /// `missing`: `None` while some peer's final counts are unknown, else
-    /// what has not arrived yet (empty: nothing).
-    pub fn check(&mut self, missing: Option<Vec<String>>) -> Drain {
-        match missing {
-            None => {
-                self.short_since = None;
+    /// The grace runs from the first moment something announced is
+    /// missing, also while other peers have yet to announce (so that the
+    /// drains of a chain of nodes wait out one grace, not one each).
+    pub fn check(&mut self, s: Shortfall) -> Drain {
+        if s.missing.is_empty() {
+            self.short_since = None;
+            return if s.all_final {
+                Drain::Done
+            } else {
                 Drain::Waiting
-            }
-            Some(m) if m.is_empty() => Drain::Done,
-            Some(m) => {
-                if self.short_since.get_or_insert_with(Instant::now).elapsed() > DRAIN_GRACE {
-                    Drain::GaveUp(m)
-                } else {
-                    Drain::Waiting
-                }
-            }
+            };
+        }
+        let since = self.short_since.get_or_insert_with(Instant::now);
+        if s.all_final && since.elapsed() > DRAIN_GRACE {
+            Drain::GaveUp(s.missing)
+        } else {
+            Drain::Waiting
         }
     }
 }
@@ -188,6 +196,11 @@ pub mod keys {
     /// The learner: the version whose evaluation it waits for (or waited
     /// for last), set before those weights go out.
     pub const AWAITING_EVAL: &str = "awaiting_eval";
+    /// What a node waits for from a peer and has not had (e.g. a latched
+    /// message it lost), so that the peer sends it again; empty: nothing.
+    pub const AWAITING: &str = "awaiting";
+    /// `awaiting`: the reward node's empowerment map.
+    pub const AWAITING_EMPOWERMENT_MAP: &str = "empowerment_map";
 }
 
 /// Parses `a=1;b=2`.
@@ -430,12 +443,21 @@ impl Runtime {
         }
     }
 
-    /// Sets a node-specific value of the status (published at once).
+    /// Sets a node-specific value of the status (published at once if it
+    /// changed: a node may set it on every turn of its loop, and its own
+    /// status wakes that loop).
     pub fn set_value(&self, key: &str, value: impl Into<String>) {
         let value = value.into();
-        self.update(|s| {
-            s.extra.insert(key.to_string(), value);
-        });
+        let same = self
+            .shared
+            .0
+            .lock()
+            .is_ok_and(|s| s.extra.get(key) == Some(&value));
+        if !same {
+            self.update(|s| {
+                s.extra.insert(key.to_string(), value);
+            });
+        }
     }
 
     /// Records dropped input on `topic`.

@@ -44,13 +44,35 @@ impl<M: Message> Publisher<M> {
             h.publisher.clone_from(&self.node);
             h.seq = self.seq;
         }
+        let len = if super::faults::drops(&self.node, &self.topic.name, self.seq) {
+            tracing::warn!(
+                "{}: {}: message {} dropped ({})",
+                self.node,
+                self.topic.name,
+                self.seq + 1,
+                super::faults::VAR
+            );
+            msg.encoded_len()
+        } else {
+            self.send(msg)?
+        };
+        self.seq += 1;
+        Ok(len)
+    }
+
+    /// Publishes `msg` again exactly as it went out (its stamp and sequence
+    /// number unchanged), so that receivers can tell the copy from a new
+    /// message: the answer to a peer that asked again for what it lost.
+    pub fn resend(&mut self, msg: &M) -> Result<usize, TransportError> {
+        self.send(msg)
+    }
+
+    fn send(&mut self, msg: &M) -> Result<usize, TransportError> {
         // Sized first, then written straight into the transport's memory.
         let len = msg.encoded_len();
-        let m: &M = msg;
         self.raw.publish_with(len, &mut |buf| {
-            m.encode_into(buf);
+            msg.encode_into(buf);
         })?;
-        self.seq += 1;
         Ok(len)
     }
 

@@ -28,6 +28,7 @@ pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 pub use on_policy::{export_weights, phase_agent};
 pub use rows::take as take_rows;
 
+use super::retry::Retry;
 use super::runtime::{keys, NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::msgs::{EvalResult, PolicyWeights};
@@ -249,12 +250,13 @@ impl Peers {
 }
 
 /// Announces the end: an empty weights message of phase `done` (latched,
-/// so a node that starts late still sees it).
+/// so a node that starts late still sees it); returned as sent, to be sent
+/// again while some node has not finished.
 pub(crate) fn publish_done(
     weights: &mut Publisher<PolicyWeights>,
     version: u64,
     env_steps: u64,
-) -> Result<()> {
+) -> Result<PolicyWeights> {
     let mut done = PolicyWeights::from_params(&Params {
         shapes: crate::nn::Shapes(vec![]),
         data: vec![],
@@ -263,7 +265,33 @@ pub(crate) fn publish_done(
     done.env_steps = env_steps;
     done.phase = DONE.into();
     weights.publish(&mut done)?;
-    Ok(())
+    Ok(done)
+}
+
+/// After `done`: waits until every node finished, draining `drain`
+/// meanwhile and sending `done` again whenever `retry` is due (a node
+/// that lost it would otherwise never end).
+pub(crate) fn await_end(
+    ctx: &NodeCtx,
+    rt: &mut Runtime,
+    peers: &mut Peers,
+    weights: &mut Publisher<PolicyWeights>,
+    done: &PolicyWeights,
+    retry: &mut Retry,
+    drain: &mut dyn FnMut() -> Result<()>,
+) -> Result<()> {
+    retry.restart();
+    peers.await_finished(ctx, rt, &mut || {
+        drain()?;
+        if retry.due() {
+            ctx.log(format!(
+                "not every node finished {} ms after done: sending done again",
+                retry.waited_ms()
+            ));
+            weights.resend(done)?;
+        }
+        Ok(())
+    })
 }
 
 /// Waits for the evaluator's result of `version`, and for every live
@@ -273,13 +301,19 @@ pub(crate) fn publish_done(
 /// A restarted evaluator needs nothing re-sent: the weights are latched, so
 /// it receives them (with `evaluate` set) as it starts. Returns `false` if
 /// stopped first.
+///
+/// Lost weights or a lost result are asked for again: `again` (sending
+/// the weights once more) runs whenever `retry` is due.
 pub(crate) fn await_eval(
     rt: &mut Runtime,
     peers: &mut Peers,
     evals: &mut Subscriber<EvalResult>,
     version: u64,
+    retry: &mut Retry,
+    again: &mut dyn FnMut(&Retry) -> Result<()>,
 ) -> Result<bool> {
     let mut evaluated = false;
+    retry.restart();
     loop {
         while let Some(e) = evals.try_recv()? {
             if e.policy_version == version {
@@ -302,7 +336,10 @@ pub(crate) fn await_eval(
         if rt.stopped() {
             return Ok(false);
         }
-        let ev = rt.wait(None)?;
+        if retry.due() {
+            again(retry)?;
+        }
+        let ev = rt.wait(Some(retry.deadline()))?;
         // Restarts are noted (a reward node's matters to the next update).
         peers.note(&ev);
         peers.check_failed(rt)?;

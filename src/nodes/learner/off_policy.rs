@@ -8,10 +8,11 @@
 //! work as for the on-policy learners. The replay buffer is not
 //! checkpointed.
 
-use super::{await_eval, publish_done, Peers};
+use super::{await_end, await_eval, publish_done, Peers};
 use crate::msgs::convert::ValidBatch;
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
+use crate::nodes::retry::Retry;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
@@ -52,6 +53,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.set_state(NodeState::Running, "");
     let mut finals: HashMap<String, Params> = HashMap::new();
     let (mut version, mut total) = (0u64, 0u64);
+    let mut retry = Retry::new(Duration::from_millis(node.resend_ms));
     for phase in &run.phases {
         if rt.stopped() {
             break;
@@ -92,14 +94,24 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             weights_pub.publish(&mut w)?;
             if w.evaluate
                 && peers.evaluated
-                && !await_eval(rt, &mut peers, &mut evals, w.policy_version)?
+                && !await_eval(rt, &mut peers, &mut evals, version, &mut retry, &mut |r| {
+                    ctx.log(format!(
+                        "evaluation of v{version}: no result after {} ms; sending v{version} again",
+                        r.waited_ms()
+                    ));
+                    weights_pub.resend(&w)?;
+                    Ok(())
+                })?
             {
                 return Ok(());
             }
             if steps >= phase.steps || rt.stopped() {
                 break;
             }
-            // The next batch of this phase, from any worker and version.
+            // The next batch of this phase, from any worker and version. A
+            // worker that lost the phase's first weights acts in the old
+            // phase: they are sent again until its batches come.
+            retry.restart();
             let b = loop {
                 if let Some(b) = batches.try_recv()? {
                     if b.phase == phase.name {
@@ -110,7 +122,15 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 if rt.stopped() {
                     break None;
                 }
-                rt.wait(None)?;
+                if retry.due() {
+                    ctx.log(format!(
+                        "v{version}: no batch of phase {} after {} ms; sending v{version} again",
+                        phase.name,
+                        retry.waited_ms()
+                    ));
+                    weights_pub.resend(&w)?;
+                }
+                rt.wait(Some(retry.deadline()))?;
                 peers.check_failed(rt)?;
             };
             let Some(b) = b else { break };
@@ -168,7 +188,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         return Ok(());
     }
     ctx.log(format!("done: {total} env steps"));
-    publish_done(&mut weights_pub, version + 1, total)?;
+    let done = publish_done(&mut weights_pub, version + 1, total)?;
     rt.flushed("stats", stats_pub.flush(FINAL_FLUSH));
     rt.published(
         &[
@@ -178,9 +198,17 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         true,
     );
     rt.dropped("transitions/rewarded", batches.rejected());
-    peers.await_finished(ctx, rt, &mut || {
-        while batches.try_recv()?.is_some() {}
-        while evals.try_recv()?.is_some() {}
-        Ok(())
-    })
+    await_end(
+        ctx,
+        rt,
+        &mut peers,
+        &mut weights_pub,
+        &done,
+        &mut retry,
+        &mut || {
+            while batches.try_recv()?.is_some() {}
+            while evals.try_recv()?.is_some() {}
+            Ok(())
+        },
+    )
 }

@@ -2,12 +2,14 @@
 //! batch per live worker for each weights version, then an update.
 
 use super::{
-    await_eval, publish_done, resume_params, CheckpointState, Checkpoints, Peers, Progress,
+    await_end, await_eval, publish_done, resume_params, CheckpointState, Checkpoints, Peers,
+    Progress,
 };
 use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::{Params, F};
 use crate::nodes::params::Phase;
+use crate::nodes::retry::Retry;
 use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
@@ -198,6 +200,8 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     peers.await_ready(ctx, rt)?;
     rt.set_state(NodeState::Running, "");
     let worker_timeout = Duration::from_millis(node.worker_timeout_ms.max(1));
+    let mut retry = Retry::new(Duration::from_millis(node.resend_ms));
+    let rows_wait = Duration::from_millis(node.rows_wait_ms);
     let workers = ctx.nodes_of(&[NodeKind::Env]);
     let mut stale = 0u64;
     let mut log_wait = Instant::now();
@@ -246,7 +250,17 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             )?;
             split[4] += t_issue.elapsed();
             // At an evaluation point: the evaluator's result of this version.
-            if w.evaluate && peers.evaluated && !await_eval(rt, &mut peers, &mut evals, version)? {
+            if w.evaluate
+                && peers.evaluated
+                && !await_eval(rt, &mut peers, &mut evals, version, &mut retry, &mut |r| {
+                    ctx.log(format!(
+                        "evaluation of v{version}: no result after {} ms; sending v{version} again",
+                        r.waited_ms()
+                    ));
+                    weights_pub.resend(&w)?;
+                    Ok(())
+                })?
+            {
                 return Ok(());
             }
             if st.phase_steps >= phase.steps || rt.stopped() {
@@ -257,6 +271,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             // This version's batches: one per live worker.
             let mut got: BTreeMap<u32, TransitionBatch> = BTreeMap::new();
             let mut first_at: Option<Instant> = None;
+            retry.restart();
             loop {
                 while let Some(b) = batches.try_recv()? {
                     if b.policy_version == version && b.phase == phase.name {
@@ -289,7 +304,23 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 if rt.stopped() {
                     return Ok(());
                 }
-                let ev = rt.wait(first_at.map(|f| f + worker_timeout))?;
+                if retry.due() {
+                    // The weights, a batch or a rewarded batch was lost:
+                    // every node answers the same weights again with what
+                    // it sent for them (or acts on them, if it never had
+                    // them).
+                    ctx.log(format!(
+                        "update v{version}: {} of {} batches after {} ms; sending v{version} again",
+                        got.len(),
+                        live.min(run.num_workers),
+                        retry.waited_ms()
+                    ));
+                    weights_pub.resend(&w)?;
+                }
+                let until = first_at.map_or(retry.deadline(), |f| {
+                    (f + worker_timeout).min(retry.deadline())
+                });
+                let ev = rt.wait(Some(until))?;
                 if let Some(n) = peers.reward_restarted(rt, &ev) {
                     // A batch it held may have died with it. The evaluation
                     // of these weights is done: the copy asks for none.
@@ -307,6 +338,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     )?;
                     got.clear();
                     first_at = None;
+                    retry.restart();
                 }
                 peers.check_failed(rt)?;
                 if first_at.is_none() && log_wait.elapsed() > Duration::from_secs(10) {
@@ -332,6 +364,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             let t_update = Instant::now();
             split[1] += t_update - t_wait;
             if let Some(r) = rows.as_mut() {
+                r.await_rows(rt, version, &phase.name, &from, rows_wait)?;
                 r.adopt(
                     ctx,
                     rt,
@@ -422,7 +455,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         ));
     }
     st.version += 1;
-    publish_done(&mut weights_pub, st.version, st.total_steps)?;
+    let done = publish_done(&mut weights_pub, st.version, st.total_steps)?;
     rt.flushed("stats", stats_pub.flush(FINAL_FLUSH));
     rt.published(
         &[
@@ -439,10 +472,17 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             }
         }
     }
-    peers.await_finished(ctx, rt, &mut || {
-        while batches.try_recv()?.is_some() {}
-        while evals.try_recv()?.is_some() {}
-        Ok(())
-    })?;
-    Ok(())
+    await_end(
+        ctx,
+        rt,
+        &mut peers,
+        &mut weights_pub,
+        &done,
+        &mut retry,
+        &mut || {
+            while batches.try_recv()?.is_some() {}
+            while evals.try_recv()?.is_some() {}
+            Ok(())
+        },
+    )
 }

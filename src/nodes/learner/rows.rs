@@ -59,6 +59,35 @@ impl SharedRows {
         Ok(())
     }
 
+    /// Waits at most `limit` until the rows of `workers`' batches of
+    /// `version` in `phase` are held (those of distrusted workers are not
+    /// waited for). With a zero limit nothing is waited for: late rows are
+    /// computed here.
+    pub fn await_rows(
+        &mut self,
+        rt: &mut Runtime,
+        version: u64,
+        phase: &str,
+        workers: &[u32],
+        limit: std::time::Duration,
+    ) -> Result<()> {
+        let until = std::time::Instant::now() + limit;
+        loop {
+            self.poll()?;
+            let have = |w: &u32| {
+                self.distrusted.contains(w)
+                    || self
+                        .held
+                        .get(w)
+                        .is_some_and(|r| r.policy_version == version && r.phase == phase)
+            };
+            if workers.iter().all(have) || std::time::Instant::now() >= until || rt.stopped() {
+                return Ok(());
+            }
+            rt.wait(Some(until))?;
+        }
+    }
+
     /// Takes into `agent` the rows of `workers`' batches of `version` in
     /// `phase` (the weights `agent` holds now), where they have arrived.
     pub fn adopt(

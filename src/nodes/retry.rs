@@ -1,0 +1,91 @@
+//! Asking again. A message of the run's protocol can be lost (a DDS
+//! repair that never comes, a publisher killed mid-send); the node that
+//! waits for its answer repeats its request on a timer, and every node
+//! answers a repeated message by repeating its own answer, byte for byte
+//! (`Publisher::resend`), never by computing it again. So a loss costs
+//! time, not a number: the run's table is the clean run's.
+//!
+//! The learner drives it: while it waits for batches, an evaluation or the
+//! nodes' end, it sends the weights (or `done`) it is waiting on again,
+//! first after `resend_ms`, then at doubling gaps of at most [`MAX_GAP`].
+//! A spurious repeat (the answer was on its way) costs a duplicate that
+//! receivers recognise by its unchanged stamp and sequence number.
+
+use std::time::{Duration, Instant};
+
+/// The longest gap between two repeats.
+pub const MAX_GAP: Duration = Duration::from_secs(8);
+
+/// The clock of one wait's repeats.
+#[derive(Debug, Clone)]
+pub struct Retry {
+    first: Duration,
+    gap: Duration,
+    next: Instant,
+    since: Instant,
+    /// Repeats since the wait began.
+    pub repeats: u32,
+}
+
+impl Retry {
+    /// The first repeat of a wait comes `first` after its start.
+    pub fn new(first: Duration) -> Retry {
+        let first = first.max(Duration::from_millis(1));
+        let now = Instant::now();
+        Retry {
+            first,
+            gap: first,
+            next: now + first,
+            since: now,
+            repeats: 0,
+        }
+    }
+
+    /// A new wait begins now.
+    pub fn restart(&mut self) {
+        self.gap = self.first;
+        self.since = Instant::now();
+        self.next = self.since + self.first;
+        self.repeats = 0;
+    }
+
+    /// When the next repeat is due.
+    pub fn deadline(&self) -> Instant {
+        self.next
+    }
+
+    /// Whether a repeat is due now; if so, the next one is set twice as
+    /// far off (at most [`MAX_GAP`]).
+    pub fn due(&mut self) -> bool {
+        let now = Instant::now();
+        if now < self.next {
+            return false;
+        }
+        self.repeats += 1;
+        self.gap = (self.gap * 2).min(MAX_GAP.max(self.first));
+        self.next = now + self.gap;
+        true
+    }
+
+    /// How long this wait has lasted, for log lines.
+    pub fn waited_ms(&self) -> u128 {
+        self.since.elapsed().as_millis()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repeats_back_off_to_the_cap() {
+        let mut r = Retry::new(Duration::from_millis(0));
+        assert!(r.due(), "due at once with a zero delay");
+        assert!(!r.due(), "not again before its gap");
+        r.restart();
+        assert_eq!(r.repeats, 0);
+        let mut r = Retry::new(Duration::from_secs(3));
+        assert!(!r.due());
+        assert!(r.deadline() > Instant::now() + Duration::from_secs(2));
+    }
+}

@@ -1,0 +1,103 @@
+//! Lost messages on purpose: `EMPOWER_DROP` makes publishers skip chosen
+//! messages, so that tests can cause the loss a real network causes rarely
+//! and prove that the run's protocol recovers from it.
+//!
+//! `EMPOWER_DROP=RULE[,RULE…]`, each rule `[NODE@]TOPIC:N`: the N-th
+//! message (1-based, i.e. sequence number N − 1) that a publisher of
+//! relative topic TOPIC (`policy`, `transitions/raw`, `diagnostics`, …)
+//! publishes is never sent; with `NODE@`, only that node's publisher skips
+//! it. The message is numbered as if it had been sent, so receivers see a
+//! gap, as after a real loss. A re-send of an earlier message
+//! ([`super::Publisher::resend`]) is never dropped. Unset: nothing is
+//! dropped. A launcher refuses a malformed value before anything starts.
+
+use std::sync::OnceLock;
+
+/// The variable's name.
+pub const VAR: &str = "EMPOWER_DROP";
+
+/// One rule of `EMPOWER_DROP`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DropRule {
+    /// Only this node's publisher (`None`: every node's).
+    pub node: Option<String>,
+    /// The topic's name relative to the run's namespace.
+    pub topic: String,
+    /// The message's 1-based index among the publisher's messages.
+    pub nth: u64,
+}
+
+/// Parses a value of `EMPOWER_DROP`.
+pub fn parse(value: &str) -> Result<Vec<DropRule>, String> {
+    value
+        .split(',')
+        .map(str::trim)
+        .filter(|r| !r.is_empty())
+        .map(|r| {
+            let bad = || format!("{VAR}: rule {r:?} is not [NODE@]TOPIC:N with N ≥ 1");
+            let (who, nth) = r.rsplit_once(':').ok_or_else(bad)?;
+            let nth: u64 = nth.parse().ok().filter(|&n| n >= 1).ok_or_else(bad)?;
+            let (node, topic) = match who.split_once('@') {
+                Some((n, t)) => (Some(n.to_string()), t),
+                None => (None, who),
+            };
+            let topic = topic.trim_matches('/');
+            if topic.is_empty() || node.as_deref() == Some("") {
+                return Err(bad());
+            }
+            Ok(DropRule {
+                node,
+                topic: topic.to_string(),
+                nth,
+            })
+        })
+        .collect()
+}
+
+/// The rules of this process's environment (read once; a malformed value
+/// is an error here and drops nothing in a node).
+pub fn from_env() -> Result<Vec<DropRule>, String> {
+    match std::env::var(VAR) {
+        Ok(v) => parse(&v),
+        Err(_) => Ok(Vec::new()),
+    }
+}
+
+fn rules() -> &'static [DropRule] {
+    static RULES: OnceLock<Vec<DropRule>> = OnceLock::new();
+    RULES.get_or_init(|| {
+        from_env().unwrap_or_else(|e| {
+            tracing::error!("{e}; dropping nothing");
+            Vec::new()
+        })
+    })
+}
+
+/// Whether `node`'s message `seq` on topic `name` (full name) is dropped.
+pub fn drops(node: &str, name: &str, seq: u64) -> bool {
+    rules().iter().any(|r| {
+        r.nth == seq + 1
+            && r.node.as_deref().is_none_or(|n| n == node)
+            && name
+                .strip_suffix(r.topic.as_str())
+                .is_some_and(|head| head.ends_with('/'))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rules_parse_and_refuse() {
+        let r = parse("policy:3, env_0@transitions/raw:1,").unwrap();
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[0].node, None);
+        assert_eq!((r[0].topic.as_str(), r[0].nth), ("policy", 3));
+        assert_eq!(r[1].node.as_deref(), Some("env_0"));
+        assert_eq!(r[1].topic, "transitions/raw");
+        for bad in ["policy", "policy:0", "policy:x", "@policy:1", ":2", "a@:1"] {
+            assert!(parse(bad).is_err(), "{bad}");
+        }
+    }
+}
