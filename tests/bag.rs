@@ -93,7 +93,7 @@ fn bag_play_republishes_every_message_in_order() {
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_empower"))
         .args(["bag", "play"])
         .arg(&path)
-        .args(["--rate", "0.5"])
+        .args(["--rate", "0.5", "--linger", "2"])
         .spawn()
         .unwrap();
     let mut got = Vec::new();
@@ -151,7 +151,7 @@ fn bag_play_selects_a_window_remaps_and_clocks() {
             "--rate",
             "0",
             "--linger",
-            "0.3",
+            "2",
             "--wait-for-subscribers",
             "1",
         ])
@@ -165,7 +165,8 @@ fn bag_play_selects_a_window_remaps_and_clocks() {
         .spawn()
         .unwrap();
     // Nobody subscribes yet: the player waits (at rate 0 it would
-    // otherwise be done within its 0.3 s linger).
+    // otherwise be done within its 2 s linger, which leaves this test the
+    // time to take every message even on a loaded machine).
     std::thread::sleep(Duration::from_millis(1000));
     assert!(
         child.try_wait().unwrap().is_none(),
@@ -198,7 +199,7 @@ fn bag_play_selects_a_window_remaps_and_clocks() {
             let nsec = u32::from_le_bytes(c[8..12].try_into().unwrap()) as u64;
             last_clock = Some(sec * 1_000_000_000 + nsec);
         }
-        if child.try_wait().unwrap().is_some() && got.len() >= 101 {
+        if got.len() >= 101 && last_clock == Some(t0 + 200_000_000) {
             break;
         }
         t.wait(Duration::from_millis(20)).unwrap();
@@ -593,7 +594,7 @@ fn bag_play_namespace_prefixes_every_topic() {
                 "--rate",
                 "0",
                 "--linger",
-                "0.3",
+                "2",
                 "--wait-for-subscribers",
                 "1",
             ])

@@ -353,7 +353,10 @@ fn dds_library_logs_reach_the_node_log() {
         "/**:\n  ros__parameters:\n    transport: {kind: ros2, namespace: /ddslog, domain_id: 96, localhost_only: true}\n",
     )
     .unwrap();
-    let run = |rust_log: Option<&str>| {
+    // Reads the node's stderr until a line passes `until` (or the deadline
+    // passes), then stops the node: what it printed up to then.
+    let run = |rust_log: Option<&str>, until: &dyn Fn(&str) -> bool| {
+        use std::io::BufRead;
         let mut c = Command::new(env!("CARGO_BIN_EXE_empower"));
         c.args(["run", "reward", "--params", f.to_str().unwrap()])
             .stdout(std::process::Stdio::null())
@@ -363,17 +366,41 @@ fn dds_library_logs_reach_the_node_log() {
             None => c.env_remove("RUST_LOG"),
         };
         let mut child = c.spawn().unwrap();
-        // The participant is up and discovering well within this.
-        std::thread::sleep(std::time::Duration::from_millis(1500));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let err = child.stderr.take().unwrap();
+        let reader = std::thread::spawn(move || {
+            for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        let deadline = std::time::Instant::now() + common::DEADLINE;
+        let mut seen = String::new();
+        while let Ok(l) =
+            rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now()))
+        {
+            seen.push_str(&l);
+            seen.push('\n');
+            if until(&l) {
+                break;
+            }
+        }
         child.kill().unwrap();
-        let out = child.wait_with_output().unwrap();
-        String::from_utf8_lossy(&out.stderr).into_owned()
+        child.wait().unwrap();
+        drop(rx);
+        let _ = reader.join();
+        seen
     };
-    let loud = run(Some("info,rustdds=debug"));
+    let loud = run(Some("info,rustdds=debug"), &|l| {
+        l.starts_with("[dds] DEBUG rustdds")
+    });
     assert!(
         loud.lines().any(|l| l.starts_with("[dds] DEBUG rustdds")),
         "{loud}"
     );
-    let quiet = run(None);
+    // By the map the participant is up and has discovered for a while.
+    let quiet = run(None, &|l| l.contains("empowerment map ("));
+    assert!(quiet.contains("empowerment map ("), "{quiet}");
     assert!(!quiet.contains("[dds]"), "{quiet}");
 }

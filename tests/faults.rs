@@ -136,6 +136,23 @@ fn pid_when_running(t: &dyn Transport, ns: &str, node: &str) -> Option<u32> {
     None
 }
 
+/// Waits until the run's learner has published stats of at least `steps`
+/// env steps (the subscriber goes with the call: it never holds the
+/// learner back afterwards).
+fn await_steps(t: &dyn Transport, ns: &str, steps: u64) {
+    let mut s = Subscriber::<TrainStats>::new(t, Topics::new(ns).stats()).unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < common::DEADLINE {
+        while let Some(m) = s.try_recv().unwrap() {
+            if m.env_steps >= steps {
+                return;
+            }
+        }
+        t.wait(Duration::from_millis(50)).unwrap();
+    }
+    panic!("{ns}: no stats of {steps} steps");
+}
+
 fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments: usize) {
     let base = std::env::temp_dir().join(format!("empower_faults_{kind}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
@@ -156,7 +173,9 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
     let mut rng = Lcg(0xFA17 + kind.len() as u64);
     for node in KINDS {
         for k in 0..moments {
-            let delay = Duration::from_millis(50 + rng.below(600));
+            // A moment of the run's progress (of its 400k steps), not of
+            // the clock: the same on a loaded machine as on an idle one.
+            let at = 10_000 + rng.below(340_000);
             let dir = base.join(format!("{node}_{k}"));
             let f = launch_file(&dir, transport);
             let child = Command::new(env!("CARGO_BIN_EXE_empower"))
@@ -167,22 +186,21 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
                 .spawn()
                 .unwrap();
             let pid = pid_when_running(probe, ns, node).expect("the node reports running");
-            std::thread::sleep(delay);
+            await_steps(probe, ns, at);
             // SAFETY: kill(2) on a node process this test's launcher started.
             let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) } == 0;
+            assert!(killed, "{kind}: {node} (pid {pid}) alive at {at} steps");
             let t0 = Instant::now();
             let o = child.wait_in_time().unwrap();
             let out = text(&o);
             assert!(
                 o.status.success(),
-                "{kind}: kill -9 {node} at +{delay:?}: {out}"
+                "{kind}: kill -9 {node} at {at} steps: {out}"
             );
-            if killed {
-                assert!(
-                    out.contains(&format!("node {node}: exited (signal 9)")),
-                    "{out}"
-                );
-            }
+            assert!(
+                out.contains(&format!("node {node}: exited (signal 9)")),
+                "{out}"
+            );
             assert_eq!(
                 summary_evals(&o),
                 want,
@@ -242,8 +260,7 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
             );
             let verified = report.lines().next().unwrap_or("").to_string();
             eprintln!(
-                "{kind}: kill -9 {node} {} ms after it ran: held ({} evaluation points, run ended {:.1} s after the kill; {verified})",
-                delay.as_millis(),
+                "{kind}: kill -9 {node} at {at} env steps: held ({} evaluation points, run ended {:.1} s after the kill; {verified})",
                 points.len(),
                 ended.as_secs_f64()
             );

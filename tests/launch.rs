@@ -240,7 +240,8 @@ fn bag_runs(bag: &Path) -> std::collections::BTreeSet<String> {
 #[test]
 fn concurrent_runs_are_isolated() {
     let d = dir("concurrent");
-    let long = PARAMS.replace("steps: 4096", "steps: 40960");
+    // Long enough to outlive the others: it is stopped once they ended.
+    let long = PARAMS.replace("steps: 4096", "steps: 40000000");
     let a = launch_file(
         &d,
         "run_a",
@@ -287,8 +288,17 @@ fn concurrent_runs_are_isolated() {
     );
     let o = launch(&c, &[]);
     assert!(o.status.success(), "{}", text(&o));
+    let mut first = first;
+    assert!(
+        first.try_wait().unwrap().is_none(),
+        "run_a was live all along"
+    );
+    // SAFETY: kill(2) on the launcher this test started.
+    unsafe {
+        libc::kill(first.id() as libc::pid_t, libc::SIGTERM);
+    }
     let first = first.wait_in_time().unwrap();
-    assert!(first.status.success(), "{}", text(&first));
+    assert_eq!(first.status.code(), Some(143), "{}", text(&first));
     assert_eq!(
         bag_runs(&d.join("runs/run_a/run.mcap")),
         ["run_a".to_string()].into()
@@ -440,6 +450,31 @@ fn pid_of(ns: &str, node: &str) -> u32 {
     }
 }
 
+/// Waits until the learner of a run on `ns` (iceoryx2) has published
+/// stats of at least `steps` env steps: a moment of the run's progress, not
+/// of the clock. The subscriber goes with the call, so it never holds the
+/// learner back afterwards.
+fn await_steps(ns: &str, steps: u64) {
+    use empower::transport::iceoryx2::Iceoryx2Transport;
+    use empower::transport::topics::Topics;
+    use empower::transport::{Subscriber, Transport};
+    let t = Iceoryx2Transport::new(&format!("steps_{}", std::process::id())).unwrap();
+    let mut s = Subscriber::<TrainStats>::new(&t, Topics::new(ns).stats()).unwrap();
+    let t0 = Instant::now();
+    loop {
+        assert!(
+            t0.elapsed() < common::DEADLINE,
+            "{ns}: no stats of {steps} steps"
+        );
+        while let Some(m) = s.try_recv().unwrap() {
+            if m.env_steps >= steps {
+                return;
+            }
+        }
+        t.wait(Duration::from_millis(100)).unwrap();
+    }
+}
+
 /// kill -9 of a node that is not respawned fails the run fast: every other
 /// node is stopped, the launcher names the node and exits non-zero.
 #[test]
@@ -516,11 +551,11 @@ fn a_killed_env_worker_is_respawned_and_the_run_completes() {
         .spawn()
         .unwrap();
     let pid = pid_of(ns, "env_0");
-    std::thread::sleep(Duration::from_millis(300));
+    // Killed mid-phase: 30k of pretrain's 200k steps.
+    await_steps(ns, 30_000);
     // SAFETY: kill(2) on a node process this test's launcher started.
-    unsafe {
-        libc::kill(pid as libc::pid_t, libc::SIGKILL);
-    }
+    let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    assert_eq!(killed, 0, "env_0 (pid {pid}) was alive to be killed");
     let o = child.wait_in_time().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("respawning"), "{}", text(&o));
@@ -597,8 +632,8 @@ fn sigterm_stops_the_run_with_143_and_a_readable_bag() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let _ = pid_of(ns, "learner");
-    std::thread::sleep(Duration::from_millis(500));
+    // Once the learner has trained (its stats must be in the bag).
+    await_steps(ns, 1);
     // SAFETY: kill(2) on the launcher this test started.
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
@@ -830,7 +865,11 @@ fn diverged_weights_fail_the_run_naming_the_value() {
 /// phase the learner waits for, wrong values) change nothing: the learner
 /// recomputes one row of each message, catches them, stops taking that
 /// worker's rows and computes them itself. The summary equals a clean
-/// run's; the learner says what it caught.
+/// run's; the learner says what it caught. Deterministic: the worker sends
+/// no rows of its own (`share_rows: false`), the forger answers each new
+/// weights version with rows of it, and the learner waits for a worker's
+/// rows before its update (`rows_wait_ms`), so the first update takes the
+/// forger's.
 #[test]
 fn forged_policy_rows_change_nothing() {
     use empower::transport::iceoryx2::Iceoryx2Transport;
@@ -851,26 +890,24 @@ fn forged_policy_rows_change_nothing() {
     let ns = format!("/forged_{}", std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
     let (st, ns2) = (stop.clone(), ns.clone());
-    // Sent over and over for the newest version seen, so that some copies
-    // arrive after the worker's own rows of it, before the learner takes
-    // them.
     let forger = std::thread::spawn(move || {
         let t = Iceoryx2Transport::new(&format!("forger_{}", std::process::id())).unwrap();
         let topics = Topics::new(&ns2);
         let mut w = Subscriber::<PolicyWeights>::new(&t, topics.policy()).unwrap();
         let mut out =
             Publisher::<PolicyRows>::new(&t, topics.policy_rows(), "forged", "env_0").unwrap();
-        let (mut now, mut sent) = (None, 0u64);
+        let (mut answered, mut sent) = (0u64, 0u64);
         while !st.load(Ordering::Relaxed) {
             while let Some(m) = w.try_recv().unwrap() {
-                now = Some((m.policy_version, m.phase));
-            }
-            if let Some((v, phase)) = &now {
+                if m.policy_version <= answered || m.phase == "done" {
+                    continue;
+                }
+                answered = m.policy_version;
                 // hidden [16, 16]: 16 + 3 × 5 floats after the first layer.
                 out.publish(&mut PolicyRows {
                     worker_id: 0,
-                    policy_version: *v,
-                    phase: phase.clone(),
+                    policy_version: m.policy_version,
+                    phase: m.phase.clone(),
                     row_len: 31,
                     states: (0..8).collect(),
                     rows: vec![0.5; 8 * 31],
@@ -879,14 +916,17 @@ fn forged_policy_rows_change_nothing() {
                 .unwrap();
                 sent += 1;
             }
-            t.wait(Duration::from_micros(200)).unwrap();
+            t.wait(Duration::from_millis(100)).unwrap();
         }
         sent
     });
+    let held = format!(
+        "{PARAMS}env_0:\n  ros__parameters:\n    share_rows: false\nlearner:\n  ros__parameters:\n    rows_wait_ms: 60000\n"
+    );
     let f = launch_file(
         &d,
         "forged",
-        PARAMS,
+        &held,
         &format!("{{kind: iceoryx2, namespace: {ns}}}"),
         NODES,
     );
@@ -899,7 +939,7 @@ fn forged_policy_rows_change_nothing() {
     assert_eq!(summary(&o).len(), 3);
     let log = std::fs::read_to_string(d.join("runs/forged/logs/learner.log")).unwrap();
     assert!(
-        log.contains("rows of worker 0") && log.contains("differs from the one computed here"),
+        log.contains("rows of worker 0 v1:") && log.contains("differs from the one computed here"),
         "{log}"
     );
     let _ = std::fs::remove_dir_all(&d);

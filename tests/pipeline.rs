@@ -298,6 +298,32 @@ fn local_env(
     }
 }
 
+/// Waits until env_0's status on `diag` counts `n` dropped weights
+/// messages: the node has read (and refused) each one sent so far.
+fn await_dropped(diag: &mut empower::transport::Subscriber<DiagnosticArray>, n: u64) {
+    let t0 = std::time::Instant::now();
+    loop {
+        assert!(
+            t0.elapsed() < common::DEADLINE,
+            "env_0 reports {n} dropped weights"
+        );
+        let Some(a) = diag
+            .recv_timeout(std::time::Duration::from_millis(100))
+            .unwrap()
+        else {
+            continue;
+        };
+        for s in a.status.iter().filter(|s| s.get("node") == Some("env_0")) {
+            let d = empower::nodes::runtime::parse_counts(s.get("dropped").unwrap_or_default());
+            let got = d.get("policy").copied().unwrap_or(0);
+            assert!(got <= n, "env_0 dropped {got} weights, expected {n}");
+            if got == n {
+                return;
+            }
+        }
+    }
+}
+
 #[test]
 fn env_node_rejects_bad_weights_and_keeps_running() {
     use empower::nodes::env;
@@ -317,55 +343,67 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     let mut foreign =
         Publisher::<PolicyWeights>::new(&bus, topics.policy(), "another_run", "learner").unwrap();
     let mut raw = bus.publisher(&topics.policy()).unwrap();
+    let mut diag = Subscriber::<DiagnosticArray>::new(&bus, Topics::diagnostics()).unwrap();
     let stop = ctx.stop.clone();
     let h = std::thread::spawn(move || env::run(&ctx));
     let good = good_weights(&params);
+    // The topic keeps the newest only: each bad message is sent once the
+    // node has counted the one before as dropped.
+    let mut dropped = 0;
+    let mut refused = |diag: &mut Subscriber<DiagnosticArray>| {
+        dropped += 1;
+        await_dropped(diag, dropped);
+    };
     let send = |w: &PolicyWeights, v: u64, p: &mut Publisher<PolicyWeights>| {
         let mut w = w.clone();
         w.policy_version = v;
         w.phase = "pretrain".into();
         p.publish(&mut w).unwrap();
-        std::thread::sleep(Duration::from_millis(100));
     };
     // Wrong checksum, wrong shapes, non-finite values (with a checksum that
     // matches them), truncated bytes, garbage.
     let mut bad = good.clone();
     bad.checksum ^= 1;
     send(&bad, 1, &mut weights);
+    refused(&mut diag);
     for v in [f32::NAN, f32::INFINITY] {
         let mut bad = good.clone();
         bad.data[7] = v;
         bad.checksum = empower::nn::Params::checksum_of(&bad.data);
         send(&bad, 1, &mut weights);
+        refused(&mut diag);
     }
     let mut bad = good.clone();
     bad.shapes[0].rows += 1;
     send(&bad, 2, &mut weights);
+    refused(&mut diag);
     let mut shapes_bad = PolicyWeights::from_params(&empower::nn::Params {
         shapes: empower::nn::Shapes(vec![(3, 3)]),
         data: vec![0.0; 9],
     });
     shapes_bad.phase = "pretrain".into();
     send(&shapes_bad, 3, &mut weights);
+    refused(&mut diag);
     let bytes = good.encode();
     raw.publish(&bytes[..bytes.len() - 100]).unwrap();
-    std::thread::sleep(Duration::from_millis(100));
+    refused(&mut diag);
     raw.publish(b"\x00\x01\x00\x00garbage").unwrap();
-    std::thread::sleep(Duration::from_millis(100));
+    refused(&mut diag);
     // Good weights of the run's learner, of a phase the run does not have.
     let mut unknown = good.clone();
     unknown.policy_version = 6;
     unknown.phase = "warmup".into();
     weights.publish(&mut unknown).unwrap();
-    std::thread::sleep(Duration::from_millis(100));
+    refused(&mut diag);
     // Good weights of another run, and a `done` of another run.
     send(&good, 5, &mut foreign);
+    refused(&mut diag);
     let mut done = PolicyWeights {
         phase: "done".into(),
         ..Default::default()
     };
     foreign.publish(&mut done).unwrap();
-    std::thread::sleep(Duration::from_millis(100));
+    refused(&mut diag);
     assert!(
         batches.try_recv().unwrap().is_none(),
         "no batch from bad, foreign or unknown-phase weights"
@@ -418,6 +456,8 @@ fn a_pooled_env_worker_leaves_no_trace_of_bad_weights() {
         let mut weights =
             Publisher::<PolicyWeights>::new(&bus, topics.policy(), &p.run.run_id, "learner")
                 .unwrap();
+        let mut diag = Subscriber::<DiagnosticArray>::new(&bus, Topics::diagnostics()).unwrap();
+        let mut dropped = 0;
         let stop = ctx.stop.clone();
         let h = std::thread::spawn(move || {
             let pool = rayon::ThreadPoolBuilder::new()
@@ -440,11 +480,11 @@ fn a_pooled_env_worker_leaves_no_trace_of_bad_weights() {
                 assert_eq!(b.policy_version, i as u64 + 1);
                 got.push(b);
             } else {
-                // Time to take them (the topic keeps the newest only).
-                assert!(batches
-                    .recv_timeout(Duration::from_millis(200))
-                    .unwrap()
-                    .is_none());
+                // Taken and refused before the next is sent (the topic
+                // keeps the newest only), and no batch of them.
+                dropped += 1;
+                await_dropped(&mut diag, dropped);
+                assert!(batches.try_recv().unwrap().is_none());
             }
         }
         stop.store(true, Ordering::Relaxed);
@@ -499,7 +539,12 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
             log_file: None,
         }
     };
-    let mut stats = Subscriber::<TrainStats>::new(&bus, Topics::default().stats()).unwrap();
+    // A queue of one, reliable: the learner cannot publish the next stats
+    // before this test took the last, so the test, not the scheduler,
+    // decides where the first learner stops.
+    let mut topic = Topics::default().stats();
+    topic.qos.depth = 1;
+    let mut stats = Subscriber::<TrainStats>::new(&bus, topic).unwrap();
     let others = Arc::new(AtomicBool::new(false));
     let (r, e) = (
         ctx("reward", "reward", &others),
@@ -510,31 +555,30 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     let stop1 = Arc::new(AtomicBool::new(false));
     let l1 = ctx("learner", "learner", &stop1);
     let h1 = std::thread::spawn(move || learner::run(&l1));
-    // Let it pass 2048 steps, then stop it (a crash, as far as the run is
-    // concerned: no `done` is published).
-    loop {
-        let s = stats
-            .recv_timeout(Duration::from_secs(10))
+    let next = |stats: &mut Subscriber<TrainStats>| {
+        stats
+            .recv_timeout(common::DEADLINE)
             .unwrap()
-            .expect("stats");
-        if s.env_steps >= 2048 {
-            break;
+            .expect("stats")
+    };
+    // Let it pass 2048 steps, then stop it (a crash, as far as the run is
+    // concerned: no `done` is published). It publishes at most one more
+    // update's stats, taken here, before it sees the stop.
+    while next(&mut stats).env_steps < 2048 {}
+    stop1.store(true, Ordering::Relaxed);
+    let mut stopped_at = 0;
+    while !h1.is_finished() {
+        if let Some(s) = stats.recv_timeout(Duration::from_millis(20)).unwrap() {
+            stopped_at = s.env_steps;
         }
     }
-    stop1.store(true, Ordering::Relaxed);
     h1.join().unwrap().unwrap();
-    while stats
-        .recv_timeout(Duration::from_millis(200))
-        .unwrap()
-        .is_some()
-    {}
+    assert!(stopped_at <= 2048 + 2 * 32, "stopped at {stopped_at}");
+    while stats.try_recv().unwrap().is_some() {}
     let stop2 = Arc::new(AtomicBool::new(false));
     let l2 = ctx("learner", "learner", &stop2);
     let h2 = std::thread::spawn(move || learner::run(&l2));
-    let first = stats
-        .recv_timeout(Duration::from_secs(10))
-        .unwrap()
-        .expect("stats after restart");
+    let first = next(&mut stats);
     // Checkpoints every 16 updates of 32 steps: resumed at a multiple of 512.
     assert!(
         first.env_steps > 512,
@@ -542,8 +586,14 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
         first.env_steps
     );
     assert_eq!(first.env_steps % 512, 32, "one update after a checkpoint");
+    // Every stats message until the learner is done.
     let mut last = first;
-    while let Some(s) = stats.recv_timeout(Duration::from_secs(5)).unwrap() {
+    while !h2.is_finished() {
+        if let Some(s) = stats.recv_timeout(Duration::from_millis(20)).unwrap() {
+            last = s;
+        }
+    }
+    while let Some(s) = stats.try_recv().unwrap() {
         last = s;
     }
     assert_eq!(last.env_steps, 4096 + 2048, "the run completes");

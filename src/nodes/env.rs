@@ -146,8 +146,10 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     // Where a worker's time goes, per batch (logged at the end).
     let mut split = [Duration::ZERO; 4];
     let mut batches = 0u32;
-    // Weights of a phase the run does not have (dropped, counted).
-    let mut unknown = 0u64;
+    // Weights refused: of a phase the run does not have, or failing their
+    // check (dropped, counted in the status with those the subscriber
+    // refused).
+    let mut refused = 0u64;
     loop {
         let t0 = Instant::now();
         // Read where they lie: within the worker's phase each message is
@@ -160,6 +162,8 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             newest = Some(r);
         }
         let Some(got) = newest else {
+            // What the subscriber refused shows at once, too.
+            rt.dropped("policy", policy.rejected() + refused);
             if rt.stopped() {
                 return Ok(());
             }
@@ -178,15 +182,19 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 continue;
             }
             Received::Imported { head, outcome } => {
-                rt.dropped("policy", policy.rejected() + unknown);
+                let failed = outcome.is_err();
                 if let Err(e) = outcome {
                     ctx.log(e);
+                    refused += 1;
+                }
+                rt.dropped("policy", policy.rejected() + refused);
+                if failed {
                     continue;
                 }
                 (head.policy_version, head.header.stamp)
             }
             Received::Copied(mut w) => {
-                let reward = match weights_phase(ctx, rt, &policy, &mut unknown, &w.phase) {
+                let reward = match weights_phase(ctx, rt, &policy, &mut refused, &w.phase) {
                     Phase::Act(reward) => reward,
                     Phase::Done => break,
                     Phase::Drop => continue,
@@ -196,6 +204,8 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                     Ok(p) => p,
                     Err(e) => {
                         ctx.log(format!("rejected weights: {e}"));
+                        refused += 1;
+                        rt.dropped("policy", policy.rejected() + refused);
                         continue;
                     }
                 };
@@ -212,6 +222,8 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 };
                 if let Err(e) = agent.import_policy(&params) {
                     ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
+                    refused += 1;
+                    rt.dropped("policy", policy.rejected() + refused);
                     continue;
                 }
                 let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed);
@@ -311,7 +323,8 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let mut current: Option<(String, u64, VecEnv)> = None;
     let mut last: Option<(u64, Time)> = None;
     let mut steps = 0u64;
-    let mut unknown = 0u64;
+    // Refused weights, as in `run_on_policy`.
+    let mut refused = 0u64;
     loop {
         if rt.stopped() {
             return Ok(());
@@ -323,7 +336,7 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         }
         if let Some(w) = newest {
-            let reward = match weights_phase(ctx, rt, &policy, &mut unknown, &w.phase) {
+            let reward = match weights_phase(ctx, rt, &policy, &mut refused, &w.phase) {
                 Phase::Act(reward) => reward,
                 Phase::Done => break,
                 Phase::Drop => continue,
@@ -346,7 +359,11 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                             c.1 = w.policy_version;
                         }
                     }
-                    Err(e) => ctx.log(format!("rejected weights v{}: {e}", w.policy_version)),
+                    Err(e) => {
+                        ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
+                        refused += 1;
+                        rt.dropped("policy", policy.rejected() + refused);
+                    }
                 }
             }
         }
@@ -392,12 +409,13 @@ enum Phase {
 }
 
 /// Resolves weights' phase against the run's phases; the status counts
-/// the dropped ones (`unknown`) with those the subscriber refused.
+/// the refused ones (`refused`, which counts those of unknown phases) with
+/// those the subscriber refused.
 fn weights_phase(
     ctx: &NodeCtx,
     rt: &Runtime,
     policy: &Subscriber<PolicyWeights>,
-    unknown: &mut u64,
+    refused: &mut u64,
     phase: &str,
 ) -> Phase {
     let what = match ctx.params.run.wire_phase(phase) {
@@ -407,11 +425,11 @@ fn weights_phase(
             Phase::Done
         }
         None => {
-            *unknown += 1;
+            *refused += 1;
             Phase::Drop
         }
     };
-    rt.dropped("policy", policy.rejected() + *unknown);
+    rt.dropped("policy", policy.rejected() + *refused);
     what
 }
 

@@ -57,7 +57,10 @@ impl Retry {
     /// Whether a repeat is due now; if so, the next one is set twice as
     /// far off (at most [`MAX_GAP`]).
     pub fn due(&mut self) -> bool {
-        let now = Instant::now();
+        self.due_at(Instant::now())
+    }
+
+    fn due_at(&mut self, now: Instant) -> bool {
         if now < self.next {
             return false;
         }
@@ -79,13 +82,23 @@ mod tests {
 
     #[test]
     fn repeats_back_off_to_the_cap() {
-        let mut r = Retry::new(Duration::from_millis(0));
-        assert!(r.due(), "due at once with a zero delay");
-        assert!(!r.due(), "not again before its gap");
+        let mut r = Retry::new(Duration::from_secs(1));
+        let t0 = r.since;
+        let s = Duration::from_secs;
+        assert!(!r.due_at(t0 + Duration::from_millis(999)));
+        // Due at 1 s, then 2, 4, 8, 8 s apart.
+        let mut at = t0;
+        for gap in [1, 2, 4, 8, 8] {
+            at += s(gap);
+            assert!(
+                !r.due_at(at - Duration::from_millis(1)),
+                "not before {gap} s"
+            );
+            assert!(r.due_at(at), "due after {gap} s");
+        }
+        assert_eq!(r.repeats, 5);
         r.restart();
         assert_eq!(r.repeats, 0);
-        let mut r = Retry::new(Duration::from_secs(3));
-        assert!(!r.due());
-        assert!(r.deadline() > Instant::now() + Duration::from_secs(2));
+        assert!(r.deadline() >= r.since + s(1));
     }
 }
