@@ -116,41 +116,66 @@ impl Lcg {
     }
 }
 
-/// Waits for `node` to report `running` on /diagnostics; its pid.
-fn pid_when_running(t: &dyn Transport, ns: &str, node: &str) -> Option<u32> {
-    let mut s = Subscriber::<DiagnosticArray>::new(t, Topics::diagnostics()).unwrap();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(30) {
-        while let Some(a) = s.try_recv().unwrap() {
-            for st in a.status {
-                if st.get("namespace") == Some(ns)
-                    && st.get("node") == Some(node)
-                    && st.get("state") == Some("running")
-                {
-                    return st.get("pid")?.parse().ok();
-                }
-            }
-        }
-        t.wait(Duration::from_millis(100)).unwrap();
-    }
-    None
+/// What a test watches of a run: the nodes' statuses and the learner's
+/// stats, subscribed before the run starts, so that discovery (ros2) goes
+/// on while the run's own nodes discover each other.
+struct Watch<'a> {
+    t: &'a dyn Transport,
+    ns: String,
+    diagnostics: Subscriber<DiagnosticArray>,
+    stats: Subscriber<TrainStats>,
 }
 
-/// Waits until the run's learner has published stats of at least `steps`
-/// env steps (the subscriber goes with the call: it never holds the
-/// learner back afterwards).
-fn await_steps(t: &dyn Transport, ns: &str, steps: u64) {
-    let mut s = Subscriber::<TrainStats>::new(t, Topics::new(ns).stats()).unwrap();
-    let t0 = Instant::now();
-    while t0.elapsed() < common::DEADLINE {
-        while let Some(m) = s.try_recv().unwrap() {
-            if m.env_steps >= steps {
-                return;
-            }
+/// How a kill at a moment went.
+enum Kill {
+    Done,
+    /// The run ended before the watch saw the moment (it saw the run late).
+    TooLate,
+}
+
+impl<'a> Watch<'a> {
+    fn new(t: &'a dyn Transport, ns: &str) -> Watch<'a> {
+        Watch {
+            t,
+            ns: ns.to_string(),
+            diagnostics: Subscriber::new(t, Topics::diagnostics()).unwrap(),
+            stats: Subscriber::new(t, Topics::new(ns).stats()).unwrap(),
         }
-        t.wait(Duration::from_millis(50)).unwrap();
     }
-    panic!("{ns}: no stats of {steps} steps");
+
+    /// Kills `node` (its pid from its `running` status) once the learner
+    /// reported `steps` env steps. Both subscribers are drained all along
+    /// (an iceoryx2 stats reader that does not take holds the learner
+    /// back) and dropped with the watch.
+    fn kill_at(mut self, node: &str, steps: u64) -> Kill {
+        let (mut pid, mut seen) = (None, 0);
+        let t0 = Instant::now();
+        while t0.elapsed() < common::DEADLINE {
+            while let Some(a) = self.diagnostics.try_recv().unwrap() {
+                for st in a.status {
+                    if st.get("namespace") == Some(self.ns.as_str())
+                        && st.get("node") == Some(node)
+                        && st.get("state") == Some("running")
+                    {
+                        pid = pid.or(st.get("pid").and_then(|p| p.parse::<u32>().ok()));
+                    }
+                }
+            }
+            while let Some(m) = self.stats.try_recv().unwrap() {
+                seen = seen.max(m.env_steps);
+            }
+            if let (Some(pid), true) = (pid, seen >= steps) {
+                // SAFETY: kill(2) on a node process this test's launcher started.
+                let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) } == 0;
+                return if killed { Kill::Done } else { Kill::TooLate };
+            }
+            self.t.wait(Duration::from_millis(50)).unwrap();
+        }
+        panic!(
+            "{}: {node} not running (pid {pid:?}) or no stats of {steps} steps (saw {seen})",
+            self.ns
+        );
+    }
 }
 
 fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments: usize) {
@@ -178,19 +203,31 @@ fn matrix(kind: &str, probe: &dyn Transport, transport: &str, ns: &str, moments:
             let at = 10_000 + rng.below(340_000);
             let dir = base.join(format!("{node}_{k}"));
             let f = launch_file(&dir, transport);
-            let child = Command::new(env!("CARGO_BIN_EXE_empower"))
-                .args(["launch", "--quiet"])
-                .arg(&f)
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap();
-            let pid = pid_when_running(probe, ns, node).expect("the node reports running");
-            await_steps(probe, ns, at);
-            // SAFETY: kill(2) on a node process this test's launcher started.
-            let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) } == 0;
-            assert!(killed, "{kind}: {node} (pid {pid}) alive at {at} steps");
-            let t0 = Instant::now();
+            // A watch that saw the run too late to kill at the moment (a
+            // ros2 discovery slower than the whole run) tries a new run.
+            let mut tries = 0;
+            let (child, t0) = loop {
+                tries += 1;
+                let watch = Watch::new(probe, ns);
+                let child = Command::new(env!("CARGO_BIN_EXE_empower"))
+                    .args(["launch", "--quiet", "--overwrite"])
+                    .arg(&f)
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .unwrap();
+                match watch.kill_at(node, at) {
+                    Kill::Done => break (child, Instant::now()),
+                    Kill::TooLate => {
+                        let o = child.wait_in_time().unwrap();
+                        assert!(
+                            tries < 3,
+                            "{kind}: {node} never alive at {at} steps: {}",
+                            text(&o)
+                        );
+                    }
+                }
+            };
             let o = child.wait_in_time().unwrap();
             let out = text(&o);
             assert!(

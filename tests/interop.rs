@@ -259,6 +259,26 @@ fn ros2_graph_attaches_topics_to_nodes() {
         &PARAMS.replace("steps: 4096}", "steps: 400000}"),
     );
     let probe = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/graph_probe.py");
+    // The probe waits until it has seen each of these (or its 30 s are up).
+    const EXPECTED: &[(&str, &str, &str)] = &[
+        ("learner", "pub", "/graph/policy"),
+        ("learner", "pub", "/graph/stats"),
+        ("learner", "pub", "/diagnostics"),
+        ("learner", "sub", "/graph/transitions/rewarded"),
+        ("learner", "sub", "/graph/eval"),
+        ("env_0", "pub", "/graph/transitions/raw"),
+        ("env_0", "sub", "/graph/policy"),
+        ("reward", "pub", "/graph/transitions/rewarded"),
+        ("reward", "pub", "/graph/map"),
+        ("reward", "sub", "/graph/transitions/raw"),
+        ("evaluator", "pub", "/graph/eval"),
+        ("recorder", "sub", "/graph/transitions/raw"),
+        ("recorder", "sub", "/diagnostics"),
+    ];
+    let expected: Vec<String> = EXPECTED
+        .iter()
+        .map(|(n, d, t)| format!("{n}:{d}:{t}"))
+        .collect();
     let script = format!(
         r#"
 ip link set lo up multicast on
@@ -266,7 +286,7 @@ ip route add 224.0.0.0/4 dev lo
 {exe} launch --quiet {d}/l.yaml > {d}/launch.out 2>&1 &
 L=$!
 RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=61 \
-  {py} {probe} /graph learner,env_0,reward,evaluator,recorder 30 > {d}/probe.json 2> {d}/probe.err
+  {py} {probe} /graph learner,env_0,reward,evaluator,recorder 30 {expected} > {d}/probe.json 2> {d}/probe.err
 echo "probe_exit=$?"
 wait $L
 echo "launch_exit=$?"
@@ -277,6 +297,7 @@ echo "alone_exit=$?"
         d = dir.display(),
         py = py.display(),
         probe = probe.display(),
+        expected = expected.join(","),
     );
     let o = Command::new("unshare")
         .args(["-n", "bash", "-c", &script])
@@ -294,21 +315,7 @@ echo "alone_exit=$?"
             .as_array()
             .is_some_and(|a| a.iter().any(|t| t == topic))
     };
-    for (node, dir_, topic) in [
-        ("learner", "pub", "/graph/policy"),
-        ("learner", "pub", "/graph/stats"),
-        ("learner", "pub", "/diagnostics"),
-        ("learner", "sub", "/graph/transitions/rewarded"),
-        ("learner", "sub", "/graph/eval"),
-        ("env_0", "pub", "/graph/transitions/raw"),
-        ("env_0", "sub", "/graph/policy"),
-        ("reward", "pub", "/graph/transitions/rewarded"),
-        ("reward", "pub", "/graph/map"),
-        ("reward", "sub", "/graph/transitions/raw"),
-        ("evaluator", "pub", "/graph/eval"),
-        ("recorder", "sub", "/graph/transitions/raw"),
-        ("recorder", "sub", "/diagnostics"),
-    ] {
+    for &(node, dir_, topic) in EXPECTED {
         assert!(has(node, dir_, topic), "{node} {dir_} {topic}: {seen}");
     }
     // The latched empowerment grid, as RViz and Foxglove receive it.

@@ -655,10 +655,13 @@ fn ros2_environment_is_honoured() {
     use empower::transport::topics::Topics;
     use empower::transport::{Subscriber, Transport};
     let d = dir("rosenv");
+    // A run long enough to be heard however late discovery is; it is
+    // ended (SIGTERM) once all its nodes were heard on domain 57.
+    let long = PARAMS.replace("steps: 4096", "steps: 40000000");
     let f = launch_file(
         &d,
         "envrun",
-        PARAMS,
+        &long,
         "{kind: ros2, namespace: /envrun}",
         NODES,
     );
@@ -670,31 +673,32 @@ fn ros2_environment_is_honoured() {
     })
     .unwrap();
     let mut s = Subscriber::<DiagnosticArray>::new(&probe, Topics::diagnostics()).unwrap();
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let st = stop.clone();
-    let h = std::thread::spawn(move || {
-        let mut nodes = std::collections::BTreeSet::new();
-        while !st.load(std::sync::atomic::Ordering::Relaxed) {
-            while let Some(a) = s.try_recv().unwrap() {
-                for x in a.status {
-                    if x.get("namespace") == Some("/envrun") {
-                        nodes.insert(x.get("node").unwrap().to_string());
-                    }
-                }
-            }
-            probe.wait(Duration::from_millis(100)).unwrap();
-        }
-        nodes
-    });
-    let o = empower()
+    let child = empower()
         .args(["launch", "--quiet"])
         .arg(&f)
         .env("ROS_DOMAIN_ID", "57")
-        .output_in_time()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap();
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let heard = h.join().unwrap();
-    assert!(o.status.success(), "{}", text(&o));
+    let mut heard = std::collections::BTreeSet::new();
+    let t0 = Instant::now();
+    while heard.len() < 5 && t0.elapsed() < Duration::from_secs(60) {
+        while let Some(a) = s.try_recv().unwrap() {
+            for x in a.status {
+                if x.get("namespace") == Some("/envrun") {
+                    heard.insert(x.get("node").unwrap().to_string());
+                }
+            }
+        }
+        probe.wait(Duration::from_millis(100)).unwrap();
+    }
+    // SAFETY: kill(2) on the launcher this test started.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let o = child.wait_in_time().unwrap();
+    assert_eq!(o.status.code(), Some(143), "{}", text(&o));
     assert_eq!(heard.len(), 5, "the run was on domain 57: {heard:?}");
     for (var, value) in [
         ("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF"),

@@ -36,8 +36,8 @@ const PARAMS: &str = r#"
 
 const NODES: &str = "  - node: {exec: recorder}\n  - node: {exec: reward}\n  - node: {exec: evaluator}\n  - node: {exec: env, name: env_0}\n  - node: {exec: learner}\n";
 
-/// A recovered run takes a resend delay (1 s) or a drain grace (10 s)
-/// longer than a clean one; an unrecovered one would hang past this.
+/// A recovered run takes a resend delay (1 s) longer than a clean one; an
+/// unrecovered one would hang past this.
 const LIMIT: Duration = Duration::from_secs(60);
 
 fn launch_file(d: &Path, run_id: &str, transport: &str) -> PathBuf {
@@ -188,11 +188,11 @@ fn matrix(kind: &str, transport: &str) {
         // Statuses are repeated every second; stats wait for nobody.
         ("diagnostics:2".into(), None),
         ("stats:2".into(), None),
-        // The run's last batch (of the final weights, trained on by no
-        // one): the drains end after their grace, naming it.
+        // The run's last batch (workers send none for a phase's last
+        // weights, so it is the last update's).
         (
             format!("transitions/raw:{raw_last}"),
-            Some("ending without the last batches of env_0"),
+            Some("of 1 batches after"),
         ),
     ];
     if kind == "iceoryx2" {

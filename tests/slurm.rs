@@ -10,6 +10,7 @@ mod common;
 
 use std::path::Path;
 use std::process::Command;
+use std::time::Duration;
 
 const EXPERIMENT: &str = "name: slurm_tiny
 map: small
@@ -71,9 +72,11 @@ fn a_slurm_job_array_merges_to_the_unsharded_results() {
     );
 
     // --kill-child and the PID namespace end every
-    // daemon with the script, even if the deadline kills it.
+    // daemon with the script, even if the deadline kills it. Two sweeps
+    // through a cluster's daemons on a loaded 2-core machine: a limit of
+    // its own, well past the minutes it takes.
     let results = dir.join("results");
-    let o = common::output(
+    let o = common::output_within(
         Command::new("unshare")
             .args(["-n", "-p", "-f", "--mount-proc", "--kill-child"])
             .arg(root.join("tests/slurm/local_cluster.sh"))
@@ -91,6 +94,7 @@ fn a_slurm_job_array_merges_to_the_unsharded_results() {
             .arg(&bad)
             .arg(dir.join("bad_results"))
             .env("EMPOWER", exe),
+        Duration::from_secs(600),
     );
     let logs = || {
         let mut s = String::new();

@@ -37,6 +37,15 @@ fn cdr(body: &[u8]) -> Vec<u8> {
     v
 }
 
+/// Keeps the subscriber taking (and dropping) until `done` holds, for at
+/// most `WAIT`: messages of different writers have no order among them.
+fn settle<M: Message>(sub: &mut Subscriber<M>, done: impl Fn(&Subscriber<M>) -> bool) {
+    let t0 = Instant::now();
+    while !done(sub) && t0.elapsed() < WAIT {
+        let _ = sub.recv_timeout(Duration::from_millis(50)).unwrap();
+    }
+}
+
 /// Waits until the publisher reaches `n` subscribers (discovery on ros2).
 fn matched(p: &mut dyn RawPublisher, n: usize) {
     let t0 = Instant::now();
@@ -308,9 +317,18 @@ pub fn backpressure(t: Pair, ns: &str) {
         }
         publ
     });
-    // The publisher gets about `depth` messages ahead, then waits.
+    // The publisher gets about `depth` messages ahead (however slow the
+    // machine, it is let get there), then waits: 300 ms later it is no
+    // further than before the end.
+    let mut ahead = 0u32;
+    let t0 = Instant::now();
+    while ahead < Qos::STREAM.depth as u32 - 1 && t0.elapsed() < WAIT {
+        if done_rx.recv_timeout(Duration::from_millis(50)).is_ok() {
+            ahead += 1;
+        }
+    }
     std::thread::sleep(Duration::from_millis(300));
-    let ahead = done_rx.try_iter().count() as u32;
+    ahead += done_rx.try_iter().count() as u32;
     assert!(
         ahead < n && ahead >= Qos::STREAM.depth as u32 - 1,
         "published {ahead} of {n} with nobody reading"
@@ -351,6 +369,38 @@ pub fn backpressure(t: Pair, ns: &str) {
     drop(sub);
 }
 
+/// A stream subscriber made after another of the same topic in the same
+/// transport gets only what is published after it matched, not what the
+/// first one received (RustDDS shares one cache per topic and
+/// participant).
+pub fn a_new_subscriber_starts_now(t: Pair, ns: &str) {
+    let tp = topic(ns, "fresh", Qos::STREAM);
+    let mut first = t.1.subscriber(&tp).unwrap();
+    let mut publ = t.0.publisher(&tp).unwrap();
+    pair_matched(publ.as_mut(), first.as_mut());
+    for i in 0u32..3 {
+        publ.publish(&cdr(&i.to_le_bytes())).unwrap();
+    }
+    for i in 0u32..3 {
+        let m = first
+            .recv_timeout(WAIT)
+            .unwrap()
+            .expect("the first gets all");
+        assert_eq!(m, cdr(&i.to_le_bytes()));
+    }
+    let mut second = t.1.subscriber(&tp).unwrap();
+    matched(publ.as_mut(), 2);
+    connected(second.as_mut(), 1);
+    publ.publish(&cdr(&7u32.to_le_bytes())).unwrap();
+    let m = second.recv_timeout(WAIT).unwrap().expect("the new message");
+    assert_eq!(m, cdr(&7u32.to_le_bytes()), "only what came after it");
+    assert!(second
+        .recv_timeout(Duration::from_millis(200))
+        .unwrap()
+        .is_none());
+    drop(first);
+}
+
 pub fn typed_messages_and_bad_input(t: Pair, ns: &str) {
     let tp = Topic {
         ros_type: PolicyWeights::ros_type(),
@@ -378,6 +428,8 @@ pub fn typed_messages_and_bad_input(t: Pair, ns: &str) {
         .recv_timeout(WAIT)
         .unwrap()
         .expect("the good message survives");
+    // Two writers: the bad messages may arrive after the good one.
+    settle(&mut sub, |s| s.dropped.malformed >= 2);
     assert_eq!(m.data, good.data);
     assert_eq!(m.header.run_id, "run-1");
     assert_eq!(m.header.publisher, "learner");
@@ -415,6 +467,8 @@ pub fn isolation(t: Pair, ns: &str) {
     e.policy_version = 2;
     ours.publish(&mut e).unwrap();
     let m = sub.recv_timeout(WAIT).unwrap().expect("our run's message");
+    // Three writers, no order among them: the others may come later.
+    settle(&mut sub, |s| s.dropped.total() >= 2);
     assert_eq!(m.policy_version, 2);
     assert_eq!(m.header.run_id, "mine");
     assert_eq!(sub.dropped.other_run, 1);
@@ -585,6 +639,7 @@ const CASES: &[&str] = &[
     "isolation",
     "weights_in_place",
     "own_process",
+    "a_new_subscriber_starts_now",
 ];
 
 conformance!(
@@ -604,6 +659,7 @@ conformance!(
         isolation,
         weights_in_place,
         own_process,
+        a_new_subscriber_starts_now,
     ]
 );
 
@@ -624,6 +680,7 @@ conformance!(
         isolation,
         weights_in_place,
         own_process,
+        a_new_subscriber_starts_now,
     ]
 );
 
@@ -643,6 +700,7 @@ conformance!(
         isolation,
         weights_in_place,
         own_process,
+        a_new_subscriber_starts_now,
     ]
 );
 

@@ -1,8 +1,10 @@
 //! env node: N environment copies acting with the newest policy received;
-//! exactly one batch per weights version, so the learner's on-policy
-//! updates see only data of the version they sent. Weights are accepted
-//! from the run's learner only, and only of the run's phases (others are
-//! dropped and counted); `done` ends the node's work.
+//! exactly one batch per weights version (none for a phase's last weights,
+//! which no update trains on), so the learner's on-policy updates see only
+//! data of the version they sent; weights that come again are answered
+//! with the same batch again (the learner asks again for what it lost).
+//! Weights are accepted from the run's learner only, and only of the run's
+//! phases (others are dropped and counted); `done` ends the node's work.
 
 use super::params::{RunParams, WirePhase};
 use super::runtime::{NodeState, Runtime, FINAL_FLUSH};
@@ -172,7 +174,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         };
         split[0] += t0.elapsed().saturating_sub(checking);
         split[1] += checking;
-        let (version, stamp) = match got {
+        let (version, stamp, at) = match got {
             Received::Repeat => {
                 // The learner lacks this batch (lost here or at the reward
                 // node): the same bytes again, not a new rollout.
@@ -191,7 +193,7 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 if failed {
                     continue;
                 }
-                (head.policy_version, head.header.stamp)
+                (head.policy_version, head.header.stamp, head.phase_env_steps)
             }
             Received::Copied(mut w) => {
                 let reward = match weights_phase(ctx, rt, &policy, &mut refused, &w.phase) {
@@ -229,11 +231,18 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                 let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed);
                 state = Some((w.phase.clone(), agent, env));
                 split[1] += t1.elapsed();
-                (w.policy_version, w.header.stamp)
+                (w.policy_version, w.header.stamp, w.phase_env_steps)
             }
         };
         let key = (version, stamp);
         let (phase, agent, env) = state.as_mut().expect("set above");
+        // A phase's last weights (evaluated, never trained on): no batch,
+        // so every batch a worker sends is one an update waits for.
+        if matches!(run.wire_phase(phase), Some(WirePhase::Train(p)) if at >= p.steps) {
+            last = Some(key);
+            sent = None;
+            continue;
+        }
         if rt.state() != NodeState::Running {
             rt.set_state(NodeState::Running, "");
         }

@@ -767,7 +767,7 @@ impl Transport for Ros2Transport {
             .register(&mut reader, token, Interest::READABLE)
             .map_err(|e| err(&topic.name, e))?;
         self.graph.change(reader.guid(), true, true);
-        Ok(Box::new(Ros2Subscriber {
+        let mut sub = Ros2Subscriber {
             graph: self.graph.clone(),
             reader,
             reactor: self.reactor.clone(),
@@ -776,7 +776,17 @@ impl Transport for Ros2Transport {
             matches: self.matches.clone(),
             loopback: self.loopback.clone(),
             local: self.loopback.subscribe(topic),
-        }))
+        };
+        // RustDDS keeps one sample cache per topic and participant, and a
+        // new reader starts reading it from the beginning: a subscriber
+        // made after an earlier one of the same topic would get what that
+        // one received (a finished run's statuses). Volatile means from
+        // now on: skip what is already there. (Latched topics keep it: a
+        // late joiner gets the newest sample anyway.)
+        if !topic.qos.latched {
+            while sub.take()?.is_some() {}
+        }
+        Ok(Box::new(sub))
     }
 
     fn wait(&self, timeout: Duration) -> Result<(), TransportError> {

@@ -14,13 +14,18 @@ pub const DEADLINE: Duration = Duration::from_secs(180);
 
 /// Runs `cmd` to its end, like `Command::output`, within `DEADLINE`.
 pub fn output(cmd: &mut Command) -> Output {
+    output_within(cmd, DEADLINE)
+}
+
+/// `output` with a limit of its own (a job that takes minutes by design).
+pub fn output_within(cmd: &mut Command, limit: Duration) -> Output {
     let child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("the command starts");
-    wait(child)
+    wait_for(child, limit)
 }
 
 /// Waits for a child started with piped stdout and stderr, like

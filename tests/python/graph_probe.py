@@ -1,14 +1,16 @@
 """An rclpy node (Fast DDS) looks at the ROS 2 graph while an empower run
 goes: for each node name given, the topics it publishes and subscribes, as
 rclpy's graph API (what `ros2 node info` uses) reports them. Prints JSON
-{node: {"pub": [...], "sub": [...]}} once every node shows publishers, or
-what it saw when the time is up; under "rosout", the logger names heard
+{node: {"pub": [...], "sub": [...]}} once every node shows publishers and
+every EXPECTED topic (NODE:pub|sub:TOPIC, comma-separated) is seen, or
+what it saw when the time is up (discovery announces a node's endpoints
+one by one, so "some publishers" is not yet "all of them"); under "rosout", the logger names heard
 on /rosout (rcl_interfaces/msg/Log) and their lines; under "params", what
 the first node's parameter services answer (`ros2 param list`, `get`,
 `describe`, and a `set` that must be refused); under "grid", the latched
 nav_msgs/OccupancyGrid of NAMESPACE/empowerment_grid.
 
-usage: graph_probe.py NAMESPACE NODE[,NODE...] TIMEOUT_S
+usage: graph_probe.py NAMESPACE NODE[,NODE...] TIMEOUT_S [EXPECTED]
 """
 import json
 import sys
@@ -23,6 +25,7 @@ from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterT
                                 ListParameters, SetParameters)
 
 ns, names, timeout = sys.argv[1], sys.argv[2].split(","), float(sys.argv[3])
+expected = [e.split(":", 2) for e in sys.argv[4].split(",")] if len(sys.argv) > 4 else []
 rclpy.init()
 probe = Node("empower_graph_probe")
 logs = {}
@@ -95,7 +98,8 @@ while time.time() < deadline:
             continue
         seen[n] = {"pub": sorted(t for t, _ in pubs), "sub": sorted(t for t, _ in subs)}
     heard = {k.rsplit(".", 1)[-1] for k in logs}
-    if all(n in seen and seen[n]["pub"] for n in names) and set(names) <= heard and grids:
+    have = all(n in seen and t in seen[n][d] for n, d, t in expected)
+    if all(n in seen and seen[n]["pub"] for n in names) and have and set(names) <= heard and grids:
         break
     rclpy.spin_once(probe, timeout_sec=0.1)
 seen["rosout"] = logs
