@@ -632,8 +632,12 @@ fn sigterm_stops_the_run_with_143_and_a_readable_bag() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Once the learner has trained (its stats must be in the bag).
-    await_steps(ns, 1);
+    // Past the second evaluation point (eval_every 1024): the learner
+    // moved on only after the recorder recorded those weights, and the
+    // recorder took them in a pass over its queues that also took every
+    // earlier statistics message (the first one seen here could still be
+    // in the recorder's queue when it stops).
+    await_steps(ns, 1025);
     // SAFETY: kill(2) on the launcher this test started.
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
