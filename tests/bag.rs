@@ -825,12 +825,12 @@ fn bag_eval_reproduces_the_recorded_evaluations_and_names_bad_settings() {
         OsStr::new("eval"),
         run.as_os_str(),
         OsStr::new("--map"),
-        OsStr::new("paper"),
+        OsStr::new("large"),
         OsStr::new("--goal"),
         OsStr::new("1,1"),
     ]);
     assert_ne!(code, Some(0));
-    assert!(out.contains("do not fit map paper (835 states)"), "{out}");
+    assert!(out.contains("do not fit map large (835 states)"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

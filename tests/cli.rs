@@ -68,6 +68,42 @@ fn map_writes_json_and_png() {
     assert_eq!(&bytes[1..4], b"PNG");
 }
 
+/// The paper's map as `empower map` reports it: 167 free cells and an E_32
+/// that is nearly flat (spread under 5 % of its max), its min and max those
+/// of log2 |cells within 32 moves| by BFS; `large` keeps the 835 cells.
+#[test]
+fn map_paper_has_167_cells_and_a_nearly_flat_e32() {
+    use empower::gridworld::{Gridworld, Map};
+    let (ok, stdout, stderr) = empower(&["map", "--map", "paper", "--horizons", "1,32", "--quiet"]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("167 free cells"), "{stdout}");
+    let row = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("E_32 "))
+        .unwrap_or_else(|| panic!("no E_32 row: {stdout}"));
+    let f: Vec<&str> = row.split_whitespace().collect();
+    let (min, max): (f64, f64) = (f[1].parse().unwrap(), f[2].parse().unwrap());
+    let spread: f64 = f[4].parse().unwrap();
+    assert!(
+        spread < 5.0 && (spread - 100.0 * (max - min) / max).abs() < 0.01,
+        "{row}"
+    );
+    let w = Gridworld::new(Map::load("paper").unwrap(), 0.0).unwrap();
+    let balls: Vec<f64> = (0..w.num_states())
+        .map(|s| (w.distances(s).iter().filter(|&&d| d <= 32).count() as f64).log2())
+        .collect();
+    let bmin = balls.iter().copied().fold(f64::INFINITY, f64::min);
+    let bmax = balls.iter().copied().fold(0.0, f64::max);
+    assert!(
+        (min - bmin).abs() < 1e-4 && (max - bmax).abs() < 1e-4,
+        "{row} vs BFS {bmin} {bmax}"
+    );
+    assert!(stdout.contains("π* at horizon 32: ba"), "{stdout}");
+    let (ok, stdout, stderr) = empower(&["map", "--map", "large", "--horizons", "1", "--quiet"]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("835 free cells"), "{stdout}");
+}
+
 #[test]
 fn nats_are_bits_times_ln2() {
     // `map` on the small slippery map, 2 steps, plus `extra`; its JSON.

@@ -1,6 +1,8 @@
 //! Empowerment engine against independent brute force.
 
-use empower::empowerment::{capacity, compute, BaOptions, Channel, Discount, EmpowermentConfig};
+use empower::empowerment::{
+    capacity, compute, BaOptions, Channel, Discount, EmpowermentConfig, PiStar,
+};
 use empower::gridworld::{Gridworld, Map, ACTIONS};
 use std::collections::HashSet;
 
@@ -100,6 +102,51 @@ fn deterministic_policy_achieves_capacity() {
     let m = compute(&w, &cfg(0.0, vec![1], 1e-4), None).unwrap();
     for p in m.states[c].policy {
         assert!((p - 0.2).abs() < 1e-12);
+    }
+}
+
+/// π* (`ba`, the default) is the first-action marginal of what the
+/// general Blahut–Arimoto solver returns for the explicit channel of all
+/// 5^n action sequences from the uniform input; `split` is a different
+/// capacity-achieving choice, so the two differ somewhere.
+#[test]
+fn ba_pi_star_is_blahut_arimotos_output_on_every_sequence() {
+    for (name, n) in [("small", 2), ("small", 4), ("four_rooms", 3)] {
+        let w = world(name, 0.0);
+        let mut c = cfg(0.0, vec![n], 1e-9);
+        c.policy_horizon = Some(n);
+        let ours = compute(&w, &c, None).unwrap();
+        c.pi_star = PiStar::Split;
+        let split = compute(&w, &c, None).unwrap();
+        let mut largest_gap: f64 = 0.0;
+        for s in 0..w.num_states() {
+            let rows = naive_rows(&w, s, n);
+            let ba = capacity(
+                &Channel::from_dense(&rows),
+                &BaOptions {
+                    tol_bits: 1e-9,
+                    ..Default::default()
+                },
+            );
+            // Sequence x's first action is its most significant base-5 digit.
+            let per_first = rows.len() / 5;
+            let mut marginal = [0.0; 5];
+            for (x, p) in ba.input.iter().enumerate() {
+                marginal[x / per_first] += p;
+            }
+            for (a, &want) in marginal.iter().enumerate() {
+                let got = ours.states[s].policy[a];
+                assert!(
+                    (got - want).abs() < 1e-9,
+                    "{name}, n = {n}, state {s}, action {a}: {got} vs BA's {want}"
+                );
+                largest_gap = largest_gap.max((split.states[s].policy[a] - got).abs());
+            }
+        }
+        assert!(
+            largest_gap > 1e-3,
+            "{name}, n = {n}: split equals BA ({largest_gap})"
+        );
     }
 }
 

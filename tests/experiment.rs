@@ -245,3 +245,77 @@ fn every_algorithm_runs_a_tiny_sweep() {
         .to_string();
     assert!(e.contains("variants[0].pretrain"), "{e}");
 }
+
+/// The paper's readings are the defaults, every other reading is a key, and
+/// each experiment states every setting that is not the paper's.
+#[test]
+fn paper_readings_are_keys_and_deviations_are_stated() {
+    use empower::experiment::deviations;
+    use empower::gridworld::rewards::{GoalReward, RewardNormalisation};
+    use empower::rl::eval::EvalPolicy;
+    let plain = ExperimentConfig::parse(BASE, "x.yaml").unwrap();
+    assert_eq!(plain.reward_normalisation, RewardNormalisation::Max);
+    assert_eq!(plain.eval_policy, EvalPolicy::Greedy);
+    let d = deviations(&plain);
+    for line in [
+        "map: small (paper: paper)",
+        "seeds: 1 (paper: 5)",
+        "finetune_steps: 10 (paper: 16000000)",
+        "goals: 2 drawn (paper: all)",
+        "eval_policy: greedy (the paper does not say)",
+    ] {
+        assert!(d.iter().any(|x| x == line), "{line:?} not in {d:?}");
+    }
+    assert!(
+        !d.iter()
+            .any(|x| x.starts_with("reward_normalisation") || x.starts_with("pi_star")),
+        "{d:?}"
+    );
+    let other = ExperimentConfig::parse(
+        &format!("{BASE}reward_normalisation: minmax\neval_policy: sample\ngoal_reward: sparse\npi_star: split\n"),
+        "x.yaml",
+    )
+    .unwrap();
+    assert_eq!(other.goal_reward, GoalReward::Sparse);
+    let d = deviations(&other);
+    for line in [
+        "reward_normalisation: minmax (paper: max)",
+        "goal_reward: sparse (paper: dense)",
+        "pi_star: split (paper: ba)",
+        "eval_policy: sample (the paper does not say)",
+    ] {
+        assert!(d.iter().any(|x| x == line), "{line:?} not in {d:?}");
+    }
+    let e = ExperimentConfig::parse(&format!("{BASE}reward_normalisation: stretch\n"), "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("x.yaml") && e.contains("stretch") && e.contains("minmax"),
+        "{e}"
+    );
+    let e = ExperimentConfig::parse(&format!("{BASE}pi_star: split\nslip: 0.2\n"), "x.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pi_star"), "{e}");
+    // DQN and PPO: the paper's 10 gradient steps and 1024 steps per env are
+    // the defaults; anything else is stated.
+    let dqn = BASE.replace("algorithm: reinforce", "algorithm: dqn_mlp");
+    let d = deviations(&ExperimentConfig::parse(&dqn, "x.yaml").unwrap());
+    assert!(
+        !d.iter().any(|x| x.starts_with("dqn.gradient_steps")),
+        "{d:?}"
+    );
+    let d = deviations(
+        &ExperimentConfig::parse(&format!("{dqn}dqn: {{gradient_steps: 1}}\n"), "x.yaml").unwrap(),
+    );
+    assert!(
+        d.iter().any(|x| x == "dqn.gradient_steps: 1 (paper: 10)"),
+        "{d:?}"
+    );
+    let ppo = BASE.replace("algorithm: reinforce", "algorithm: ppo_mlp");
+    let d = deviations(&ExperimentConfig::parse(&ppo, "x.yaml").unwrap());
+    assert!(
+        !d.iter().any(|x| x.starts_with("ppo.steps_per_update")),
+        "{d:?}"
+    );
+}

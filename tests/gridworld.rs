@@ -1,7 +1,9 @@
 //! Gridworld: parsing errors, kernel, distances, rewards, observations, VI.
 
 use empower::gridworld::observation::{one_hot, rgb, AGENT_RGB, GOAL_RGB, WALL_RGB};
-use empower::gridworld::rewards::{goal_reward, normalised, GoalReward};
+use empower::gridworld::rewards::{
+    goal_reward, normalise, GoalReward, NormalisationError, RewardNormalisation,
+};
 use empower::gridworld::value_iteration::optimal_return;
 use empower::gridworld::{Action, Gridworld, Map, MapError, ACTIONS};
 
@@ -95,18 +97,40 @@ fn comments_do_not_count_as_rows() {
 
 #[test]
 fn shipped_maps() {
-    let paper = Map::load("paper").unwrap();
-    let w = Gridworld::new(paper, 0.0).unwrap();
-    assert_eq!(w.num_states(), 835);
+    let large = Gridworld::new(Map::load("large").unwrap(), 0.0).unwrap();
+    assert_eq!(large.num_states(), 835);
     assert!(
-        w.distances(0).iter().all(|&d| d != u32::MAX),
-        "paper map is connected"
+        large.distances(0).iter().all(|&d| d != u32::MAX),
+        "large map is connected"
     );
     let fr = Gridworld::new(Map::load("four_rooms").unwrap(), 0.0).unwrap();
     assert_eq!(fr.num_states(), 104);
     assert!(fr.distances(0).iter().all(|&d| d != u32::MAX));
     let open = Gridworld::new(Map::load("open").unwrap(), 0.0).unwrap();
     assert_eq!(open.num_states(), open.map.rows * open.map.cols);
+}
+
+/// The paper's map as the paper describes it (835 runs = 5 seeds × 167
+/// goals; E_32 "mostly uniform ... most other states can be reached from
+/// any state in a horizon of 32 steps"), checked by BFS distances alone.
+#[test]
+fn paper_map_has_167_cells_most_within_32_moves() {
+    let w = Gridworld::new(Map::load("paper").unwrap(), 0.0).unwrap();
+    let n = w.num_states();
+    assert_eq!(n, 167);
+    let mut ball5 = std::collections::BTreeSet::new();
+    for s in 0..n {
+        let d = w.distances(s);
+        assert!(d.iter().all(|&x| x != u32::MAX), "paper map is connected");
+        let within32 = d.iter().filter(|&&x| x <= 32).count();
+        assert!(
+            within32 * 10 >= n * 9,
+            "cell {s}: only {within32} of {n} cells within 32 moves"
+        );
+        ball5.insert(d.iter().filter(|&&x| x <= 5).count());
+    }
+    // E_5 = log2 |ball of radius 5| must vary across cells.
+    assert!(ball5.len() > 10, "5-step balls: {ball5:?}");
 }
 
 #[test]
@@ -208,8 +232,24 @@ fn rewards_and_value_iteration() {
     // Sparse, undiscounted, 32 steps, deterministic: reach in d steps then stay.
     let v = optimal_return(&w, &sparse, 32, 1.0, &[corner]);
     assert!((v - (32.0 - 10.0 + 1.0)).abs() < 1e-9, "{v}");
-    let n = normalised(&[2.0, 4.0, 3.0]);
-    assert_eq!(n, vec![0.0, 1.0, 0.5]);
+    let minmax = normalise(&[2.0, 4.0, 3.0], RewardNormalisation::Minmax).unwrap();
+    assert_eq!(minmax, vec![0.0, 1.0, 0.5]);
+    let max = normalise(&[2.0, 4.0, 3.0], RewardNormalisation::Max).unwrap();
+    assert_eq!(max, vec![0.5, 1.0, 0.75]);
+    // A flat map: max keeps it flat (all 1), minmax refuses it.
+    let flat = [7.0; 3];
+    assert_eq!(
+        normalise(&flat, RewardNormalisation::Max).unwrap(),
+        [1.0; 3]
+    );
+    assert_eq!(
+        normalise(&flat, RewardNormalisation::Minmax),
+        Err(NormalisationError::Flat(7.0))
+    );
+    assert_eq!(
+        normalise(&[0.0], RewardNormalisation::Max),
+        Err(NormalisationError::NoEmpowerment(0.0))
+    );
     // Discounted, sparse: Σ_{t=d-1..T-1} γ^t.
     let gam: f64 = 0.9;
     let expected: f64 = (9..32).map(|t| gam.powi(t)).sum();

@@ -1,8 +1,8 @@
-# REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3), at the paper's scale (SPEC §1.4-1.5). Needs a cluster:
+# REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3 left), at the paper's scale (SPEC §1.4-1.5). Needs a cluster:
 # run shards with `empower experiment fig3_capacity.yaml --shard i/N` and join them
 # with `empower experiment merge results/fig3_capacity-shard-* --out results/fig3_capacity`.
 name: fig3_capacity
-description: "REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3)"
+description: "REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3 left)"
 map: paper
 slip: 0.0
 algorithm: reinforce

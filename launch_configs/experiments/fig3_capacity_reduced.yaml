@@ -1,7 +1,7 @@
-# REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3), reduced to finish on a 2-core machine.
+# REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3 left), reduced to finish on a 2-core machine.
 name: fig3_capacity_reduced
-description: "REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3)"
-reduction: "four_rooms (104 cells) instead of the 835-cell paper map; 3 seeds instead of 5; 8 random goals instead of every cell; 1M pre-training and 400k fine-tuning steps instead of 16M each; all other settings are the paper's"
+description: "REINFORCE: capacity-maximising vs capacity-achieving vs scratch (Figure 3 left)"
+reduction: "four_rooms (104 cells) instead of the 167-cell paper map; 3 seeds instead of 5; 8 random goals instead of every cell; 1M pre-training and 400k fine-tuning steps instead of 16M each; all other settings are the paper's"
 slip: 0.0
 algorithm: reinforce
 map: four_rooms
@@ -12,6 +12,9 @@ pretrain_steps: 1000000
 finetune_steps: 400000
 eval_every: 25000
 eval_episodes: 5
+# The readings docs/results.md's numbers were run with (not the paper's max and ba):
+reward_normalisation: minmax
+pi_star: split
 variants:
   - {name: maximising-E5, pretrain: maximising, empowerment: 5}
   - {name: achieving-E5, pretrain: achieving, empowerment: 5}

@@ -1,7 +1,7 @@
-# Why capacity-achieving fine-tunes faster here (Figure 3): does the cloned policy's content matter? Behaviour cloning of π* of horizons 1, 5 and 32 against RL on E_5, at fig3_capacity_reduced's scale (~2 min on 2 cores).
+# Why capacity-achieving fine-tunes faster here (Figure 3 left): does the cloned policy's content matter? Behaviour cloning of π* of horizons 1, 5 and 32 against RL on E_5, at fig3_capacity_reduced's scale (~2 min on 2 cores).
 name: fig3_cause_target_reduced
 description: "REINFORCE: capacity-achieving with π* of horizons 1, 5, 32 vs capacity-maximising (Figure 3, cause)"
-reduction: "four_rooms (104 cells) instead of the 835-cell paper map; 3 seeds instead of 5; 8 random goals instead of every cell; 1M pre-training and 400k fine-tuning steps instead of 16M each; all other settings are the paper's"
+reduction: "four_rooms (104 cells) instead of the 167-cell paper map; 3 seeds instead of 5; 8 random goals instead of every cell; 1M pre-training and 400k fine-tuning steps instead of 16M each; all other settings are the paper's"
 slip: 0.0
 algorithm: reinforce
 map: four_rooms
@@ -12,6 +12,9 @@ pretrain_steps: 1000000
 finetune_steps: 400000
 eval_every: 25000
 eval_episodes: 5
+# The readings docs/results.md's numbers were run with (not the paper's max and ba):
+reward_normalisation: minmax
+pi_star: split
 variants:
   - {name: maximising-E5, pretrain: maximising, empowerment: 5}
   - {name: achieving-E1, pretrain: achieving, empowerment: 1}

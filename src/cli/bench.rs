@@ -3,7 +3,7 @@
 use anyhow::{bail, Result};
 use clap::Args;
 use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable};
-use empower::gridworld::rewards::{normalised, GoalReward};
+use empower::gridworld::rewards::{normalise, GoalReward, RewardNormalisation};
 use empower::gridworld::{Gridworld, Map};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
 use empower::rl::dqn::{Dqn, DqnConfig};
@@ -19,7 +19,7 @@ pub struct BenchArgs {
     /// learn), transport, pipeline.
     pub what: Vec<String>,
     /// Map to measure on.
-    #[arg(long, default_value = "paper")]
+    #[arg(long, default_value = "large")]
     pub map: String,
     /// Repetitions for short runs (the median is printed).
     #[arg(long, default_value_t = 7)]
@@ -58,7 +58,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Map `map` and its pre-training reward (normalised deterministic E_λ).
+/// Map `map` and its pre-training reward (deterministic E_λ / max E_λ).
 fn pretraining(map: &str) -> Result<(Gridworld, Vec<f64>)> {
     let world = Gridworld::load(map, 0.0)?;
     let em = empowerment::compute(
@@ -66,11 +66,15 @@ fn pretraining(map: &str) -> Result<(Gridworld, Vec<f64>)> {
         &EmpowermentConfig {
             horizons: vec![],
             discounted: Some(Discount::default()),
+            policy: false,
             ..Default::default()
         },
         None,
     )?;
-    let reward = normalised(&em.discounted_values().expect("discounted computed"));
+    let reward = normalise(
+        &em.discounted_values().expect("discounted computed"),
+        RewardNormalisation::Max,
+    )?;
     Ok((world, reward))
 }
 

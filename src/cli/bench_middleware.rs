@@ -223,23 +223,23 @@ pub fn bench_transport() -> Result<()> {
     Ok(())
 }
 
-/// REINFORCE at the paper's settings (map `paper`, 16 envs, MLP 2×256) as
+/// REINFORCE at the paper's settings (map `large`, 16 envs, MLP 2×256) as
 /// the node pipeline: in-process threads (local), processes over iceoryx2
 /// without and with the recorder. Rate = env steps / learner wall time.
 pub fn bench_pipeline(steps: u64) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("empower_bench_pipeline_{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let params = format!(
-        "/**:\n  ros__parameters:\n    map: paper\n    algorithm: reinforce\n    goal: [1, 1]\n    phases: [{{name: pretrain, steps: {steps}}}]\n    eval_every: {steps}\n"
+        "/**:\n  ros__parameters:\n    map: large\n    algorithm: reinforce\n    goal: [1, 1]\n    phases: [{{name: pretrain, steps: {steps}}}]\n    eval_every: {steps}\n"
     );
     std::fs::write(dir.join("params.yaml"), params)?;
-    println!("== bench pipeline: REINFORCE, map paper (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps; rate = env steps / learner wall time");
+    println!("== bench pipeline: REINFORCE, map large (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps; rate = env steps / learner wall time");
     // The in-process training loop of `bench learn` before, between and
     // after the pipelines: the host's speed drifts within minutes, so each
     // pipeline is held against the mean of the two loop runs beside it.
     let mut loops = Vec::new();
     let run_loop = |loops: &mut Vec<f64>| -> Result<()> {
-        let (r, split) = super::bench::reinforce_loop_rate("paper", steps)?;
+        let (r, split) = super::bench::reinforce_loop_rate("large", steps)?;
         println!("{:<34} {r:>9.0} env-steps/s", "in-process training loop");
         println!("    {split}");
         loops.push(r);
@@ -250,7 +250,7 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     // The pipeline's work in one process, without the transport: the bound
     // the pipelines below are held to.
     let label = "the same work, one process";
-    let (rate, split) = super::bench::reinforce_handoff_rate("paper", steps)?;
+    let (rate, split) = super::bench::reinforce_handoff_rate("large", steps)?;
     println!("{label:<34} {rate:>9.0} env-steps/s  (export, check and import of every weights version, rows taken; no transport)");
     println!("    {split}");
     rates.push((label, rate));

@@ -114,6 +114,10 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     if let Some(r) = &cfg.reduction {
         println!("REDUCED SCALE: {r}");
     }
+    let deviations = empower::experiment::deviations(&cfg);
+    for d in &deviations {
+        println!("not the paper's: {d}");
+    }
     let total = total_steps(&cfg, &jobs);
     let progress = Progress::default();
     let t0 = Instant::now();
@@ -184,6 +188,8 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     let summary = write_results(&out, &title, &rows, &order)
         .with_context(|| format!("writing results to {}", out.display()))?;
     std::fs::write(out.join("experiment.yaml"), &text)
+        .with_context(|| format!("writing {}", out.display()))?;
+    std::fs::write(out.join("deviations.txt"), deviations.join("\n") + "\n")
         .with_context(|| format!("writing {}", out.display()))?;
     println!(
         "{} evaluations in {:.1} s ({:.0} env-steps/s); results in {}",

@@ -3,7 +3,7 @@
 use super::progress::DelayedBar;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable, Interval};
+use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable, Interval, PiStar};
 use empower::gridworld::rewards::{goal_reward, GoalReward};
 use empower::gridworld::{Gridworld, Map};
 use empower::plot::{heatmap_figure, Panel};
@@ -12,7 +12,7 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug, Clone)]
 pub struct MapArgs {
-    /// Built-in map name (open, four_rooms, paper, small) or a map file.
+    /// Built-in map name (open, four_rooms, paper, large, small) or a map file.
     #[arg(long)]
     pub map: String,
     /// Slip probability p: a move goes 90° left or right with p/2 each.
@@ -48,6 +48,11 @@ pub struct MapArgs {
     /// Horizon whose capacity-achieving policy π* is reported.
     #[arg(long)]
     pub policy_horizon: Option<usize>,
+    /// π* on a deterministic map: ba (Blahut–Arimoto's output from the
+    /// uniform input) or split (each endpoint's mass split over its first
+    /// actions). Both are printed, with their per-cell KL divergence.
+    #[arg(long, default_value = "ba", value_parser = parse_pi_star)]
+    pub pi_star: PiStar,
     /// Memory budget: stored nonzeros per level and neighbourhood before
     /// falling back to certified intervals.
     #[arg(long, default_value_t = 300_000)]
@@ -58,6 +63,14 @@ pub struct MapArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+fn parse_pi_star(s: &str) -> Result<PiStar, String> {
+    match s {
+        "ba" => Ok(PiStar::Ba),
+        "split" => Ok(PiStar::Split),
+        _ => Err(format!("expected ba or split, got {s:?}")),
+    }
 }
 
 pub fn units_factor(units: &str) -> Result<f64> {
@@ -117,6 +130,7 @@ pub fn config_from(a: &MapArgs) -> Result<EmpowermentConfig> {
         max_nnz: a.max_nnz,
         beam_rows: a.beam,
         policy_horizon: a.policy_horizon,
+        pi_star: a.pi_star,
         ..Default::default()
     })
 }
@@ -138,6 +152,9 @@ pub fn run(a: MapArgs) -> Result<()> {
     bar.finish();
     let em = result?;
     print_summary(&world, &cfg, &em, &a.units, factor);
+    if world.slip == 0.0 {
+        compare_pi_star(&world, &cfg, &em)?;
+    }
     if let Some(path) = &a.json {
         let v = to_json(&world, &cfg, &em, &a.units, factor);
         std::fs::write(path, serde_json::to_string_pretty(&v)?)
@@ -150,6 +167,58 @@ pub fn run(a: MapArgs) -> Result<()> {
             .with_context(|| format!("writing --png {}", path.display()))?;
         println!("wrote {}", path.display());
     }
+    Ok(())
+}
+
+/// The other π* reading on the same map: per-cell KL(ours ‖ other), so the
+/// choice's weight is visible wherever π* is printed.
+fn compare_pi_star(
+    world: &Gridworld,
+    cfg: &EmpowermentConfig,
+    em: &EmpowermentTable,
+) -> Result<()> {
+    let other = match cfg.pi_star {
+        PiStar::Ba => PiStar::Split,
+        PiStar::Split => PiStar::Ba,
+    };
+    let h = cfg.policy_horizon();
+    let alt = empowerment::compute(
+        world,
+        &EmpowermentConfig {
+            horizons: vec![h],
+            discounted: None,
+            policy_horizon: Some(h),
+            pi_star: other,
+            ..cfg.clone()
+        },
+        None,
+    )?;
+    let kl: Vec<f64> = em
+        .states
+        .iter()
+        .zip(&alt.states)
+        .map(|(p, q)| {
+            p.policy
+                .iter()
+                .zip(&q.policy)
+                .filter(|(&x, _)| x > 0.0)
+                .map(|(&x, &y)| x * (x / y).log2())
+                .sum()
+        })
+        .collect();
+    let mean = kl.iter().sum::<f64>() / kl.len() as f64;
+    let (worst, max) = kl
+        .iter()
+        .enumerate()
+        .fold((0, 0.0), |b, (s, &v)| if v > b.1 { (s, v) } else { b });
+    let (r, c) = world.cells[worst];
+    println!(
+        "π* at horizon {h}: {} (other reading: {}); KL({} ‖ {}) per cell: mean {mean:.4} bits, max {max:.4} bits at ({r},{c})",
+        cfg.pi_star.name(),
+        other.name(),
+        cfg.pi_star.name(),
+        other.name()
+    );
     Ok(())
 }
 
@@ -184,8 +253,8 @@ pub fn print_summary(
         em.seconds
     );
     println!(
-        "{:>10} {:>10} {:>10} {:>10} {:>12}  status",
-        "horizon", "min", "max", "mean", "mean width"
+        "{:>16} {:>10} {:>10} {:>10} {:>11} {:>12}  status",
+        "horizon", "min", "max", "mean", "spread/max", "mean width"
     );
     let mut rows: Vec<(String, Vec<Interval>)> = cfg
         .horizons
@@ -213,7 +282,12 @@ pub fn print_summary(
         } else {
             format!("certified interval at {inexact} states")
         };
-        println!("{name:>10} {min:>10.4} {max:>10.4} {mean:>10.4} {width:>12.2e}  {status}");
+        // (max − min) / max: how far from flat (a flat map is a trivial reward).
+        let spread = if max > 0.0 { (max - min) / max } else { 0.0 };
+        let spread = format!("{:.2} %", 100.0 * spread);
+        println!(
+            "{name:>16} {min:>10.4} {max:>10.4} {mean:>10.4} {spread:>11} {width:>12.2e}  {status}"
+        );
     }
 }
 
@@ -257,6 +331,7 @@ pub fn to_json(
         "discounted": cfg.discounted.is_some(),
         "tolerance_bits": cfg.tol_bits,
         "policy_horizon": cfg.policy_horizon(),
+        "pi_star": cfg.pi_star.name(),
         "exact_keys": em.exact_keys,
         "seconds": em.seconds,
         "states": states,

@@ -68,10 +68,62 @@ pub fn ball_sizes(dist: &Distances, s: usize, max_k: usize) -> Vec<u32> {
     counts
 }
 
-/// A capacity-achieving first-action distribution for horizon n: the output
-/// must be uniform over the ball; each endpoint's mass is split uniformly
-/// over the first actions from which it is still reachable in n − 1 moves.
-pub fn policy(world: &Gridworld, dist: &Distances, s: usize, n: usize) -> [f64; NUM_ACTIONS] {
+/// π* as Blahut–Arimoto leaves it for horizon n, started from the uniform
+/// input over the 5^n action sequences: one iteration makes the output
+/// uniform over the ball Y (p(x) = 1 / (|Y| N_y), N_y the sequences that end
+/// at y), and that is a fixed point. Its first-action marginal weights each
+/// first action by the share of y's sequences that start with it:
+/// π*(a) = (1/|Y|) Σ_y P_{n−1}(s_a → y) / Σ_a' P_{n−1}(s_a' → y), where
+/// P_k(u → y) is the chance that k uniformly random actions take u to y.
+pub fn policy_ba(world: &Gridworld, dist: &Distances, s: usize, n: usize) -> [f64; NUM_ACTIONS] {
+    let n = n.max(1);
+    let m = dist.n;
+    let lim = n as u16;
+    // Only cells of the ball matter: a walk of n − 1 steps from a neighbour
+    // of s never leaves it.
+    let ball: Vec<usize> = (0..m).filter(|&e| dist.get(s, e) <= lim).collect();
+    let mut index = vec![usize::MAX; m];
+    for (i, &e) in ball.iter().enumerate() {
+        index[e] = i;
+    }
+    let next: Vec<[usize; NUM_ACTIONS]> = ball
+        .iter()
+        .map(|&e| ACTIONS.map(|a| index[world.step_det(e, a)]))
+        .collect();
+    let walk = |u: usize| -> Vec<f64> {
+        let mut p = vec![0.0; ball.len()];
+        p[index[u]] = 1.0;
+        let mut q = vec![0.0; ball.len()];
+        for _ in 1..n {
+            q.iter_mut().for_each(|v| *v = 0.0);
+            for (i, &pi) in p.iter().enumerate() {
+                if pi != 0.0 {
+                    for &j in &next[i] {
+                        q[j] += pi / NUM_ACTIONS as f64;
+                    }
+                }
+            }
+            std::mem::swap(&mut p, &mut q);
+        }
+        p
+    };
+    let walks: [Vec<f64>; NUM_ACTIONS] = ACTIONS.map(|a| walk(world.step_det(s, a)));
+    let mut out = [0.0; NUM_ACTIONS];
+    for y in 0..ball.len() {
+        let total: f64 = walks.iter().map(|w| w[y]).sum();
+        for a in 0..NUM_ACTIONS {
+            out[a] += walks[a][y] / total;
+        }
+    }
+    out.iter_mut().for_each(|v| *v /= ball.len() as f64);
+    out
+}
+
+/// A capacity-achieving first-action distribution for horizon n (the
+/// `split` option, not BA's output): the output must be uniform over the
+/// ball; each endpoint's mass is split uniformly over the first actions
+/// from which it is still reachable in n − 1 moves.
+pub fn policy_split(world: &Gridworld, dist: &Distances, s: usize, n: usize) -> [f64; NUM_ACTIONS] {
     let n = n.max(1);
     let m = dist.n;
     let row = |t: usize| &dist.d[t * m..(t + 1) * m];

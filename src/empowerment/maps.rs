@@ -68,6 +68,33 @@ pub struct EmpowermentConfig {
     /// Compute π* (deterministic worlds can skip it to save time; the
     /// stochastic path gets it from BA for free).
     pub policy: bool,
+    /// Which π* a deterministic world reports (stochastic worlds: always
+    /// BA's).
+    pub pi_star: PiStar,
+}
+
+/// π* on a deterministic map, where the capacity-achieving input is not
+/// unique (SPEC §1.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PiStar {
+    /// Blahut–Arimoto's output from the uniform input: each first action
+    /// weighted by the sequences through it (the paper's "output of the
+    /// Blahut-Arimoto algorithm").
+    #[default]
+    Ba,
+    /// Each endpoint's mass split evenly over the first actions that can
+    /// still reach it (a shortcut; kept to measure the difference).
+    Split,
+}
+
+impl PiStar {
+    pub fn name(self) -> &'static str {
+        match self {
+            PiStar::Ba => "ba",
+            PiStar::Split => "split",
+        }
+    }
 }
 
 impl Default for EmpowermentConfig {
@@ -82,6 +109,7 @@ impl Default for EmpowermentConfig {
             beam_tol_bits: 1e-2,
             policy_horizon: None,
             policy: true,
+            pi_star: PiStar::Ba,
         }
     }
 }
@@ -248,10 +276,12 @@ pub fn compute(
                 let r = StateResult {
                     horizons,
                     discounted: None,
-                    policy: if cfg.policy {
-                        deterministic::policy(world, &dist, s, pol_h)
-                    } else {
-                        [0.2; NUM_ACTIONS]
+                    policy: match (cfg.policy, cfg.pi_star) {
+                        (true, PiStar::Ba) => deterministic::policy_ba(world, &dist, s, pol_h),
+                        (true, PiStar::Split) => {
+                            deterministic::policy_split(world, &dist, s, pol_h)
+                        }
+                        (false, _) => [0.2; NUM_ACTIONS],
                     },
                 };
                 if let Some(p) = progress {

@@ -9,5 +9,5 @@ pub mod symmetry;
 
 pub use blahut_arimoto::{capacity, BaOptions, BaResult, Channel};
 pub use maps::{
-    compute, Discount, EmpowermentConfig, EmpowermentError, EmpowermentTable, Interval,
+    compute, Discount, EmpowermentConfig, EmpowermentError, EmpowermentTable, Interval, PiStar,
 };

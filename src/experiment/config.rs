@@ -1,9 +1,12 @@
 //! Experiment files: sweeps of seeds × variants × goals for one algorithm.
 
+use crate::empowerment::PiStar;
+use crate::gridworld::rewards::{GoalReward, RewardNormalisation};
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::bc::BcConfig;
 use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
+use crate::rl::eval::EvalPolicy;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
 use serde::{Deserialize, Serialize};
@@ -113,9 +116,23 @@ pub struct ExperimentConfig {
     /// Episodes per evaluation (paper: 5 for REINFORCE/AC, 25 for PPO/DQN).
     #[serde(default = "default_eval_episodes")]
     pub eval_episodes: usize,
-    /// Greedy evaluation actions.
-    #[serde(default = "default_true")]
-    pub eval_deterministic: bool,
+    /// Evaluation actions: `greedy` (argmax) or `sample` (the paper does
+    /// not say which it used).
+    #[serde(default)]
+    pub eval_policy: EvalPolicy,
+    /// Intrinsic reward from E: `max` (E / max E, the paper's reading) or
+    /// `minmax` ((E − min E) / (max E − min E)).
+    #[serde(default)]
+    pub reward_normalisation: RewardNormalisation,
+    /// Fine-tuning reward: `dense` (1 − d(s, g) / max d, the paper's) or
+    /// `sparse` (1 at the goal).
+    #[serde(default)]
+    pub goal_reward: GoalReward,
+    /// π* of the capacity-achieving variants: `ba` (Blahut–Arimoto's
+    /// output from the uniform input, the paper's) or `split` (each
+    /// endpoint's mass split evenly over its first actions).
+    #[serde(default)]
+    pub pi_star: PiStar,
     /// Discounted-empowerment λ and H.
     #[serde(default = "default_lambda")]
     pub lambda: f64,
@@ -140,9 +157,6 @@ fn default_eval_every() -> u64 {
 }
 fn default_eval_episodes() -> usize {
     5
-}
-fn default_true() -> bool {
-    true
 }
 fn default_lambda() -> f64 {
     0.95
@@ -213,6 +227,12 @@ impl ExperimentConfig {
             return bad(
                 "slip",
                 format!("expected a probability in [0, 1], got {}", self.slip),
+            );
+        }
+        if self.pi_star == PiStar::Split && self.slip > 0.0 {
+            return bad(
+                "pi_star",
+                format!("split needs a deterministic map (slip 0, got {}); on a stochastic map π* is Blahut–Arimoto's output (ba)", self.slip),
             );
         }
         if self.eval_every == 0 {

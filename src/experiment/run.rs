@@ -4,7 +4,7 @@
 use super::config::{Algorithm, Empowerment, ExperimentConfig, Goals, Pretrain};
 use super::results::EvalRow;
 use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
-use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
+use crate::gridworld::rewards::{goal_reward, normalise, NormalisationError};
 use crate::gridworld::NUM_ACTIONS;
 use crate::gridworld::{Gridworld, WorldError};
 use crate::nn::{Params, Rng, F};
@@ -13,7 +13,7 @@ use crate::rl::bc::clone_policy;
 use crate::rl::dqn::{train_dqn, TorsoStats};
 use crate::rl::env::Task;
 use crate::rl::env::VecEnv;
-use crate::rl::eval::Evaluation;
+use crate::rl::eval::{EvalPolicy, Evaluation};
 use crate::rl::nets::policy_net;
 use crate::rl::seeds::{JobKind, Role, Seeds};
 use crate::rl::train::{train_on_policy, EvalSpec};
@@ -29,6 +29,8 @@ pub enum RunError {
     Map(#[from] crate::gridworld::MapError),
     #[error(transparent)]
     Empowerment(#[from] EmpowermentError),
+    #[error(transparent)]
+    Normalisation(#[from] NormalisationError),
     #[error("goal ({0}, {1}) is not a free cell of the map")]
     BadGoal(usize, usize),
     #[error("goals: asked for {asked} goals but the map has {cells} free cells")]
@@ -323,7 +325,7 @@ pub fn run_experiment(
     progress: &Progress,
 ) -> Result<Vec<EvalRow>, RunError> {
     let (world, goals, jobs) = plan(cfg, shard)?;
-    let goal_tasks = std::sync::Arc::new(Task::goals(&world, &goals, GoalReward::Dense));
+    let goal_tasks = std::sync::Arc::new(Task::goals(&world, &goals, cfg.goal_reward));
     let n = world.num_states();
     // Empowerment maps each variant needs (values for rewards, π* for BC).
     let mut needed: Vec<Empowerment> = cfg
@@ -347,12 +349,14 @@ pub fn run_experiment(
                     lambda: cfg.lambda,
                     h: cfg.h,
                 }),
+                pi_star: cfg.pi_star,
                 ..Default::default()
             },
             Empowerment::Horizon(h) => EmpowermentConfig {
                 slip: cfg.slip,
                 horizons: vec![h],
                 discounted: None,
+                pi_star: cfg.pi_star,
                 ..Default::default()
             },
         };
@@ -362,7 +366,7 @@ pub fn run_experiment(
             Empowerment::Horizon(h) => m.horizon_values(h).expect("horizon"),
         };
         let policy = m.states.iter().map(|s| s.policy).collect();
-        maps.insert(e, (normalised(&values), policy));
+        maps.insert(e, (normalise(&values, cfg.reward_normalisation)?, policy));
     }
     // Pre-train once per (seed, variant) that this shard needs.
     let keys = pretrain_keys(cfg, jobs.as_slice());
@@ -390,7 +394,7 @@ pub fn run_experiment(
                     let spec = EvalSpec {
                         every: cfg.pretrain_steps.max(1),
                         episodes: cfg.eval_episodes,
-                        deterministic: cfg.eval_deterministic,
+                        deterministic: cfg.eval_policy == EvalPolicy::Greedy,
                         seed: seeds.of(Role::Eval, pretrain),
                     };
                     agent.train(
@@ -476,7 +480,7 @@ pub fn run_experiment(
             let tasks = match job.goal {
                 Some(g) => std::sync::Arc::new(vec![Task {
                     goal: Some(g),
-                    reward: goal_reward(&world, g, GoalReward::Dense),
+                    reward: goal_reward(&world, g, cfg.goal_reward),
                 }]),
                 None => goal_tasks.clone(),
             };
@@ -512,7 +516,7 @@ pub fn run_experiment(
             let spec = EvalSpec {
                 every: cfg.eval_every,
                 episodes: cfg.eval_episodes,
-                deterministic: cfg.eval_deterministic,
+                deterministic: cfg.eval_policy == EvalPolicy::Greedy,
                 seed: seeds.of(Role::Eval, index),
             };
             let mut log = TrainLog::new(cfg.eval_every);

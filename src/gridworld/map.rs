@@ -71,6 +71,7 @@ pub const BUILTIN_MAPS: &[(&str, &str)] = &[
         "four_rooms",
         include_str!("../../launch_configs/maps/four_rooms.txt"),
     ),
+    ("large", include_str!("../../launch_configs/maps/large.txt")),
     ("paper", include_str!("../../launch_configs/maps/paper.txt")),
     ("small", include_str!("../../launch_configs/maps/small.txt")),
 ];

@@ -15,6 +15,7 @@ use crate::nn::{ParamError, Params};
 use crate::nodes::params::RunParams;
 use crate::rl::agent::{Agent, PhaseReward};
 use crate::rl::env::{Task, VecEnv};
+use crate::rl::eval::EvalPolicy;
 use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::{evaluate_agent, EvalSpec};
 use crate::transport::{Publisher, Subscriber};
@@ -232,7 +233,7 @@ pub fn evaluate_params(
     let spec = EvalSpec {
         every: run.eval_every.max(1),
         episodes: run.eval_episodes,
-        deterministic: run.eval_deterministic,
+        deterministic: run.eval_policy == EvalPolicy::Greedy,
         seed: run.seeds().of(Role::Eval, job.index()),
     };
     let seed = spec.seed_at(phase_env_steps);

@@ -16,9 +16,11 @@ use crate::rl::agent::{Algorithm, Configs, Empowerment, PhaseReward};
 use crate::rl::seeds::Seeds;
 
 use super::NodeKind;
+use crate::gridworld::rewards::RewardNormalisation;
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
+use crate::rl::eval::EvalPolicy;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::reinforce::ReinforceConfig;
 use serde::de::DeserializeOwned;
@@ -351,7 +353,10 @@ pub struct RunParams {
     pub num_workers: usize,
     pub eval_every: u64,
     pub eval_episodes: usize,
-    pub eval_deterministic: bool,
+    /// Evaluation actions: `greedy` or `sample`.
+    pub eval_policy: EvalPolicy,
+    /// Intrinsic reward from E: `max` (E / max E) or `minmax`.
+    pub reward_normalisation: RewardNormalisation,
     /// The run's nodes by name (the launcher fills it in): who must be
     /// ready before step 0, who may publish on which topic, who must
     /// finish before the run ends. Empty: nodes of any name are accepted
@@ -406,7 +411,8 @@ impl Default for RunParams {
             num_workers: 1,
             eval_every: 25_000,
             eval_episodes: 5,
-            eval_deterministic: true,
+            eval_policy: EvalPolicy::Greedy,
+            reward_normalisation: RewardNormalisation::Max,
             nodes: BTreeMap::new(),
             supervised: false,
             reinforce: ReinforceConfig::default(),

@@ -14,7 +14,7 @@ use super::runtime::{
 };
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
-use crate::gridworld::rewards::{goal_reward, normalised, GoalReward};
+use crate::gridworld::rewards::{goal_reward, normalise, GoalReward};
 use crate::msgs::convert::ValidBatch;
 use crate::msgs::{EmpowermentMap, GridMap, MsgHeader, OccupancyGrid, TransitionBatch};
 use crate::rl::agent::{Empowerment, PhaseReward};
@@ -80,6 +80,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             slip: run.slip,
             horizons,
             discounted,
+            // The reward needs E only, not π*.
+            policy: false,
             ..Default::default()
         },
         None,
@@ -88,7 +90,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         Empowerment::Discounted => em.discounted_values().unwrap_or_default(),
         Empowerment::Horizon(n) => em.horizon_values(n).unwrap_or_default(),
     };
-    let intrinsic = normalised(&values);
+    let intrinsic = normalise(&values, run.reward_normalisation)?;
     let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
     ctx.log(format!(
         "empowerment map ({:?}, {} cells) in {:.2} s",

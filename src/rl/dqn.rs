@@ -34,7 +34,8 @@ pub struct DqnConfig {
     pub batch: usize,
     /// Environment steps between updates (paper: 4).
     pub train_every: usize,
-    /// Gradient steps per update (SBX default 1; the paper's table lists 10).
+    /// Gradient steps per update (paper: "10 epochs per update", read as
+    /// 10 gradient steps every `train_every` steps; SBX's default is 1).
     pub gradient_steps: usize,
     /// Steps of uniform-random acting before learning (paper: 100).
     pub seed_steps: usize,
@@ -62,7 +63,7 @@ impl Default for DqnConfig {
             buffer_size: 1_000_000,
             batch: 32,
             train_every: 4,
-            gradient_steps: 1,
+            gradient_steps: 10,
             seed_steps: 100,
             eps_start: 1.0,
             eps_end: 0.01,

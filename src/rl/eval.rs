@@ -6,7 +6,27 @@ use crate::gridworld::value_iteration::optimal_values;
 use crate::gridworld::ACTIONS;
 use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{Rng, F};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+/// How evaluation picks actions (SPEC §1.3: the paper does not say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalPolicy {
+    /// The most likely action (ties: the first); the default.
+    #[default]
+    Greedy,
+    /// An action drawn from the policy's distribution.
+    Sample,
+}
+
+impl EvalPolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalPolicy::Greedy => "greedy",
+            EvalPolicy::Sample => "sample",
+        }
+    }
+}
 
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct Evaluation {

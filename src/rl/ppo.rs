@@ -36,8 +36,9 @@ pub struct PpoConfig {
     pub activation: Activation,
     /// Adam learning rate (paper: 1e-4).
     pub lr: F,
-    /// Steps per env between updates. Paper: "1024 steps between updates";
-    /// we read it as 1024 transitions per update = 256 steps × 4 envs.
+    /// Steps per env between updates (paper: "1024 steps between updates",
+    /// SB3/SBX's `n_steps`, counted per env: 4 envs × 1024 = 4,096
+    /// transitions a rollout).
     pub steps_per_update: usize,
     /// Minibatch size (paper: 64).
     pub minibatch: usize,
@@ -67,7 +68,7 @@ impl Default for PpoConfig {
             load_critic: true,
             activation: Activation::Relu,
             lr: 1e-4,
-            steps_per_update: 256,
+            steps_per_update: 1024,
             minibatch: 64,
             epochs: 10,
             gamma: 0.99,

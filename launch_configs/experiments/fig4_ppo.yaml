@@ -1,6 +1,6 @@
-# Deterministic grid, PPO on RGB with the Nature CNN: pre-trained vs scratch (Figure 5), paper scale.
-name: fig5_ppo
-description: "Deterministic grid, PPO (Nature CNN on RGB, goal drawn per episode): pre-trained vs scratch (Figure 5)"
+# Deterministic grid, PPO on RGB with the Nature CNN: pre-trained vs scratch (Figure 4), paper scale.
+name: fig4_ppo
+description: "Deterministic grid, PPO (Nature CNN on RGB, goal drawn per episode): pre-trained vs scratch (Figure 4)"
 slip: 0.0
 algorithm: ppo
 map: paper

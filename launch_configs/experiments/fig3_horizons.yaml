@@ -1,8 +1,8 @@
-# REINFORCE: pre-training horizon n in {1, 3, 5, 32} vs discounted vs scratch (Figure 4), at the paper's scale (SPEC §1.4-1.5). Needs a cluster:
-# run shards with `empower experiment fig4_horizons.yaml --shard i/N` and join them
-# with `empower experiment merge results/fig4_horizons-shard-* --out results/fig4_horizons`.
-name: fig4_horizons
-description: "REINFORCE: pre-training horizon n in {1, 3, 5, 32} vs discounted vs scratch (Figure 4)"
+# REINFORCE: pre-training horizon n in {1, 3, 5, 32} vs discounted vs scratch (Figure 3 right), at the paper's scale (SPEC §1.4-1.5). Needs a cluster:
+# run shards with `empower experiment fig3_horizons.yaml --shard i/N` and join them
+# with `empower experiment merge results/fig3_horizons-shard-* --out results/fig3_horizons`.
+name: fig3_horizons
+description: "REINFORCE: pre-training horizon n in {1, 3, 5, 32} vs discounted vs scratch (Figure 3 right)"
 map: paper
 slip: 0.0
 algorithm: reinforce

@@ -1,6 +1,6 @@
-# Deterministic grid, DQN on RGB with the Nature CNN: pre-trained vs scratch (Figure 5), paper scale.
-name: fig5_dqn
-description: "Deterministic grid, DQN (Nature CNN on RGB, goal drawn per episode): pre-trained vs scratch (Figure 5)"
+# Deterministic grid, DQN on RGB with the Nature CNN: pre-trained vs scratch (Figure 4), paper scale.
+name: fig4_dqn
+description: "Deterministic grid, DQN (Nature CNN on RGB, goal drawn per episode): pre-trained vs scratch (Figure 4)"
 slip: 0.0
 algorithm: dqn
 map: paper
