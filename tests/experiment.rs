@@ -199,6 +199,18 @@ fn tiny_experiment_runs_and_round_trips() {
             "{r:?} is not a run of the full experiment"
         );
     }
+    // So does a subset of the seeds (`--seeds`).
+    let seed = rows[0].seed;
+    let one = cfg.clone().only_seeds(&[seed], "tiny.yaml").unwrap();
+    let part = run_experiment(&one, Shard::ALL, &Progress::default()).unwrap();
+    let expected: Vec<_> = rows.iter().filter(|r| r.seed == seed).cloned().collect();
+    assert_eq!(part, expected);
+    let e = cfg
+        .clone()
+        .only_seeds(&[99], "tiny.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("tiny.yaml") && e.contains("99"), "{e}");
     let e = cfg
         .only_variants(&["m".to_string(), "z".to_string()], "tiny.yaml")
         .unwrap_err()
@@ -267,8 +279,10 @@ fn paper_readings_are_keys_and_deviations_are_stated() {
         assert!(d.iter().any(|x| x == line), "{line:?} not in {d:?}");
     }
     assert!(
-        !d.iter()
-            .any(|x| x.starts_with("reward_normalisation") || x.starts_with("pi_star")),
+        !d.iter().any(|x| x.starts_with("reward_normalisation")
+                || x.starts_with("pi_star")
+                // The learner's table entries are the paper's by default.
+                || x.starts_with("reinforce.")),
         "{d:?}"
     );
     let other = ExperimentConfig::parse(

@@ -24,6 +24,12 @@ pub struct ExperimentArgs {
     /// the full experiment's, so folders of subsets merge.
     #[arg(long, value_delimiter = ',')]
     pub variants: Option<Vec<String>>,
+    /// Run only these seeds (comma-separated, of the file's); a seed's runs
+    /// equal the full experiment's and its pre-trainings are done once, so
+    /// splitting by seed repeats no pre-training (`--shard` repeats it in
+    /// every shard).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Option<Vec<u64>>,
     /// Results folder (default: results/<name>[-shard-i-of-N]).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -75,6 +81,9 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     if let Some(names) = &a.variants {
         cfg = cfg.only_variants(names, file)?;
     }
+    if let Some(seeds) = &a.seeds {
+        cfg = cfg.only_seeds(seeds, file)?;
+    }
     let shard = a
         .shard
         .as_deref()
@@ -83,6 +92,10 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         .unwrap_or(Shard::ALL);
     let out = a.out.clone().unwrap_or_else(|| {
         let mut name = cfg.name.clone();
+        if let Some(seeds) = &a.seeds {
+            let s: Vec<String> = seeds.iter().map(u64::to_string).collect();
+            name.push_str(&format!("-seeds-{}", s.join("-")));
+        }
         if shard.count > 1 {
             name.push_str(&format!("-shard-{}-of-{}", shard.index, shard.count));
         }

@@ -209,6 +209,21 @@ impl ExperimentConfig {
         Ok(self)
     }
 
+    /// The experiment with only the given seeds, in the file's order
+    /// (`--seeds`); like [`Self::only_variants`], its runs equal the full
+    /// experiment's.
+    pub fn only_seeds(mut self, seeds: &[u64], file: &str) -> Result<Self, ConfigError> {
+        if let Some(s) = seeds.iter().find(|s| !self.seeds.contains(s)) {
+            return Err(ConfigError::Invalid {
+                file: file.to_string(),
+                key: "seeds".into(),
+                message: format!("--seeds names {s}, which is none of {:?}", self.seeds),
+            });
+        }
+        self.seeds.retain(|s| seeds.contains(s));
+        Ok(self)
+    }
+
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
         let bad = |key: &str, message: String| {
             Err(ConfigError::Invalid {

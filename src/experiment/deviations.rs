@@ -5,6 +5,7 @@
 use super::config::{Algorithm, ExperimentConfig, Goals};
 use crate::empowerment::PiStar;
 use crate::gridworld::rewards::{GoalReward, RewardNormalisation};
+use crate::nn::F;
 
 /// The paper's per-learner settings (its hyperparameter table).
 struct Paper {
@@ -115,16 +116,18 @@ pub fn deviations(cfg: &ExperimentConfig) -> Vec<String> {
 
 /// The learner's own table entries (SPEC §1.4).
 fn learner(cfg: &ExperimentConfig, differ: &mut impl FnMut(&str, String, String)) {
-    let s = |x: f64| format!("{x:e}");
+    // f32 settings against f32 literals, so 1e-4 reads as 1e-4 on both sides.
+    let s = |x: F| format!("{x:e}");
+    let s64 = |x: f64| format!("{x:e}");
     let hidden = |h: &[usize]| format!("{h:?}");
     match cfg.algorithm {
         Algorithm::Reinforce | Algorithm::ReinforceBaseline => {
             let r = &cfg.reinforce;
             differ("reinforce.hidden", hidden(&r.hidden), "[256, 256]".into());
-            differ("reinforce.lr", s(r.lr as f64), s(1e-4));
-            differ("reinforce.baseline_lr", s(r.baseline_lr as f64), s(3e-4));
-            differ("reinforce.entropy_coef", s(r.entropy_coef as f64), s(0.1));
-            differ("reinforce.gamma", s(r.gamma as f64), s(0.99));
+            differ("reinforce.lr", s(r.lr), s(1e-4));
+            differ("reinforce.baseline_lr", s(r.baseline_lr), s(3e-4));
+            differ("reinforce.entropy_coef", s(r.entropy_coef), s(0.1));
+            differ("reinforce.gamma", s(r.gamma), s(0.99));
         }
         Algorithm::ActorCritic => {
             let a = &cfg.actor_critic;
@@ -133,14 +136,10 @@ fn learner(cfg: &ExperimentConfig, differ: &mut impl FnMut(&str, String, String)
                 hidden(&a.hidden),
                 "[256, 256]".into(),
             );
-            differ("actor_critic.actor_lr", s(a.actor_lr as f64), s(1e-4));
-            differ("actor_critic.critic_lr", s(a.critic_lr as f64), s(1e-4));
-            differ(
-                "actor_critic.entropy_coef",
-                s(a.entropy_coef as f64),
-                s(0.1),
-            );
-            differ("actor_critic.gamma", s(a.gamma as f64), s(0.99));
+            differ("actor_critic.actor_lr", s(a.actor_lr), s(1e-4));
+            differ("actor_critic.critic_lr", s(a.critic_lr), s(1e-4));
+            differ("actor_critic.entropy_coef", s(a.entropy_coef), s(0.1));
+            differ("actor_critic.gamma", s(a.gamma), s(0.99));
         }
         Algorithm::Ppo | Algorithm::PpoMlp => {
             let p = &cfg.ppo;
@@ -151,7 +150,7 @@ fn learner(cfg: &ExperimentConfig, differ: &mut impl FnMut(&str, String, String)
                     "ppo (Nature CNN on RGB)".into(),
                 );
             }
-            differ("ppo.lr", s(p.lr as f64), s(1e-4));
+            differ("ppo.lr", s(p.lr), s(1e-4));
             differ(
                 "ppo.steps_per_update",
                 p.steps_per_update.to_string(),
@@ -159,12 +158,12 @@ fn learner(cfg: &ExperimentConfig, differ: &mut impl FnMut(&str, String, String)
             );
             differ("ppo.minibatch", p.minibatch.to_string(), "64".into());
             differ("ppo.epochs", p.epochs.to_string(), "10".into());
-            differ("ppo.clip", s(p.clip as f64), s(0.2));
-            differ("ppo.entropy_coef", s(p.entropy_coef as f64), s(0.01));
-            differ("ppo.vf_coef", s(p.vf_coef as f64), s(0.5));
-            differ("ppo.max_grad_norm", s(p.max_grad_norm as f64), s(0.5));
-            differ("ppo.gae_lambda", s(p.gae_lambda as f64), s(0.95));
-            differ("ppo.gamma", s(p.gamma as f64), s(0.99));
+            differ("ppo.clip", s(p.clip), s(0.2));
+            differ("ppo.entropy_coef", s(p.entropy_coef), s(0.01));
+            differ("ppo.vf_coef", s(p.vf_coef), s(0.5));
+            differ("ppo.max_grad_norm", s(p.max_grad_norm), s(0.5));
+            differ("ppo.gae_lambda", s(p.gae_lambda), s(0.95));
+            differ("ppo.gamma", s(p.gamma), s(0.99));
         }
         Algorithm::Dqn | Algorithm::DqnMlp => {
             let d = &cfg.dqn;
@@ -175,7 +174,7 @@ fn learner(cfg: &ExperimentConfig, differ: &mut impl FnMut(&str, String, String)
                     "dqn (Nature CNN on RGB)".into(),
                 );
             }
-            differ("dqn.lr", s(d.lr as f64), s(1e-4));
+            differ("dqn.lr", s(d.lr), s(1e-4));
             differ(
                 "dqn.buffer_size",
                 d.buffer_size.to_string(),
@@ -189,20 +188,20 @@ fn learner(cfg: &ExperimentConfig, differ: &mut impl FnMut(&str, String, String)
                 "10".into(),
             );
             differ("dqn.seed_steps", d.seed_steps.to_string(), "100".into());
-            differ("dqn.eps_start", s(d.eps_start), s(1.0));
-            differ("dqn.eps_end", s(d.eps_end), s(0.01));
+            differ("dqn.eps_start", s64(d.eps_start), s64(1.0));
+            differ("dqn.eps_end", s64(d.eps_end), s64(0.01));
             differ(
                 "dqn.eps_decay_steps",
                 d.eps_decay_steps.to_string(),
                 "100000".into(),
             );
-            differ("dqn.tau", s(d.tau as f64), s(0.95));
+            differ("dqn.tau", s(d.tau), s(0.95));
             differ(
                 "dqn.target_interval",
                 d.target_interval.to_string(),
                 "1000".into(),
             );
-            differ("dqn.gamma", s(d.gamma as f64), s(0.99));
+            differ("dqn.gamma", s(d.gamma), s(0.99));
         }
     }
 }
