@@ -333,3 +333,39 @@ fn paper_readings_are_keys_and_deviations_are_stated() {
         "{d:?}"
     );
 }
+
+/// The floor (a policy that never moves) against a closed form: on the
+/// dense reward 1 − d/M, standing at s earns T·(1 − d(s)/M); the optimal
+/// return walks straight to the goal, earning 1 − (d − k)/M at its k-th
+/// step, then 1 for the T − d steps left.
+#[test]
+fn floor_is_standing_still_over_walking_straight_to_the_goal() {
+    use empower::experiment::floor::floor_fraction;
+    use empower::gridworld::rewards::{goal_reward, GoalReward};
+    use empower::gridworld::{Gridworld, Map};
+    let w = Gridworld::new(Map::load("four_rooms").unwrap(), 0.0).unwrap();
+    let t = 32usize;
+    for goal in [0, 50, 103] {
+        let d = w.distances(goal);
+        let m = *d.iter().max().unwrap() as f64;
+        let (mut stay, mut best) = (0.0, 0.0);
+        for &ds in &d {
+            let ds = ds as usize;
+            stay += t as f64 * (1.0 - ds as f64 / m);
+            let walk = ds.min(t);
+            best += (1..=walk)
+                .map(|k| 1.0 - (ds - k) as f64 / m)
+                .sum::<f64>()
+                + (t - walk) as f64;
+        }
+        let starts: Vec<usize> = (0..w.num_states()).collect();
+        let reward = goal_reward(&w, goal, GoalReward::Dense);
+        let f = floor_fraction(&w, &reward, t, &starts);
+        assert!((f - stay / best).abs() < 1e-12, "goal {goal}: {f} vs {}", stay / best);
+        assert!(f > 0.3 && f < 0.9, "{f}");
+        // Sparse: standing still earns nothing unless it starts on the goal.
+        let sparse = goal_reward(&w, goal, GoalReward::Sparse);
+        let f = floor_fraction(&w, &sparse, t, &starts);
+        assert!(f > 0.0 && f < 0.1, "{f}");
+    }
+}

@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Result};
 use clap::Args;
-use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable};
+use empower::empowerment::{self, Discount, EmpowermentConfig, EmpowermentTable, PiStar};
 use empower::gridworld::rewards::{normalise, GoalReward, RewardNormalisation};
 use empower::gridworld::{Gridworld, Map};
 use empower::rl::actor_critic::{ActorCritic, ActorCriticConfig};
@@ -264,6 +264,14 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
     };
     let runs = a.runs.max(3) * 3;
     let (t_pi, _) = timed(&det, &cfg, runs)?;
+    let (t_split, _) = timed(
+        &det,
+        &EmpowermentConfig {
+            pi_star: PiStar::Split,
+            ..cfg.clone()
+        },
+        runs,
+    )?;
     let (t, _) = timed(
         &det,
         &EmpowermentConfig {
@@ -273,9 +281,10 @@ fn bench_empowerment(a: &BenchArgs) -> Result<()> {
         runs,
     )?;
     println!(
-        "(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33): median {:.2} ms; with π* (horizon 33) {:.2} ms; over {runs} runs",
+        "(a) deterministic E_λ (λ 0.95, H 32, horizons 1..33): median {:.2} ms; with π* (horizon 33) from BA {:.2} ms, by the split {:.2} ms; over {runs} runs",
         t * 1e3,
-        t_pi * 1e3
+        t_pi * 1e3,
+        t_split * 1e3
     );
 
     // (b) stochastic 5-step.

@@ -5,7 +5,8 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use empower::experiment::results::{goal_columns, read_csv, write_results};
 use empower::experiment::run::{plan, run_experiment, total_steps, Progress, Shard};
-use empower::experiment::ExperimentConfig;
+use empower::experiment::floor::{mean_floor, rows_floor};
+use empower::experiment::{EvalRow, ExperimentConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -36,6 +37,11 @@ pub struct ExperimentArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Print the floor of the planned runs (a policy that never moves, as
+    /// a fraction of optimal) and the settings that are not the paper's,
+    /// then stop without running anything.
+    #[arg(long)]
+    pub floor: bool,
 }
 
 /// How often progress goes to a log when stderr is not a terminal.
@@ -106,6 +112,19 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         std::env::set_var("MATMUL_NUM_THREADS", "1");
     }
     let (world, goals, jobs) = plan(&cfg, shard)?;
+    if a.floor {
+        for d in empower::experiment::deviations(&cfg) {
+            println!("not the paper's: {d}");
+        }
+        let cells = jobs.iter().map(|j| j.goal.map(|g| world.cells[g]));
+        let floor = mean_floor(&cfg, &world, &goals, cells).map_err(anyhow::Error::msg)?;
+        println!(
+            "{}: {} runs; floor (a policy that never moves): {floor:.3} of optimal",
+            cfg.name,
+            jobs.len()
+        );
+        return Ok(());
+    }
     let goal_text = if cfg.algorithm.random_goals() {
         format!("1 run (goal drawn per episode from {} cells)", goals.len())
     } else {
@@ -212,6 +231,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         out.display()
     );
     print_summary(&summary);
+    report_floor(&cfg, &rows, &out)?;
     let starts = progress
         .start_policies
         .lock()
@@ -417,9 +437,12 @@ fn merge(a: &ExperimentArgs) -> Result<()> {
         rows.extend(r);
     }
     // The figure's title: the experiment's name as its shards recorded it.
-    let name = std::fs::read_to_string(PathBuf::from(&dirs[0]).join("experiment.yaml"))
-        .ok()
-        .and_then(|t| ExperimentConfig::parse(&t, "experiment.yaml").ok())
+    let cfg_text = std::fs::read_to_string(PathBuf::from(&dirs[0]).join("experiment.yaml")).ok();
+    let cfg = cfg_text
+        .as_deref()
+        .and_then(|t| ExperimentConfig::parse(t, "experiment.yaml").ok());
+    let name = cfg
+        .as_ref()
         .map_or("merged".to_string(), |c| format!("{} (merged)", c.name));
     let summary = write_results(&out, &name, &rows, &order)?;
     // The shards' training metrics, where they have them, one after another.
@@ -455,5 +478,28 @@ fn merge(a: &ExperimentArgs) -> Result<()> {
         out.display()
     );
     print_summary(&summary);
+    if let (Some(cfg), Some(text)) = (&cfg, &cfg_text) {
+        // The merged folder is a results folder like its shards: it can be
+        // merged again, and its floor recomputed.
+        std::fs::write(out.join("experiment.yaml"), text)
+            .with_context(|| format!("writing {}", out.display()))?;
+        report_floor(cfg, &rows, &out)?;
+    }
+    Ok(())
+}
+
+/// Prints and writes (`floor.txt`) the floor under the table's AUCs: a
+/// policy that never moves, as a fraction of optimal, over the runs' goals.
+fn report_floor(cfg: &ExperimentConfig, rows: &[EvalRow], out: &std::path::Path) -> Result<()> {
+    let (world, goals, _) = plan(cfg, Shard::ALL)?;
+    let floor = rows_floor(cfg, &world, &goals, rows)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("the floor of {}", out.display()))?;
+    println!("floor (a policy that never moves): {floor:.3} of optimal, mean over the runs' goals");
+    std::fs::write(
+        out.join("floor.txt"),
+        format!("never_moving_fraction_of_optimal,{floor}\n"),
+    )
+    .with_context(|| format!("writing {}", out.join("floor.txt").display()))?;
     Ok(())
 }

@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod deviations;
+pub mod floor;
 pub mod results;
 pub mod run;
 

@@ -29,6 +29,15 @@ impl Task {
     }
 }
 
+/// The states an episode starts from, uniformly: the map's `S` when the
+/// config asks for it and the map has one, else every free cell.
+pub fn start_states(world: &Gridworld, cfg: &EnvConfig) -> Vec<usize> {
+    match (cfg.use_map_start, world.map.start) {
+        (true, Some((r, c))) => vec![world.state_of(r, c).expect("S is free")],
+        _ => (0..world.num_states()).collect(),
+    }
+}
+
 /// Environment settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -102,10 +111,7 @@ impl VecEnv {
         seed: u64,
     ) -> VecEnv {
         assert!(!tasks.is_empty(), "VecEnv needs at least one task");
-        let starts = match (cfg.use_map_start, world.map.start) {
-            (true, Some((r, c))) => vec![world.state_of(r, c).expect("S is free")],
-            _ => (0..world.num_states()).collect(),
-        };
+        let starts = start_states(&world, &cfg);
         let mut rng = Rng::new(seed);
         let mut states = Vec::with_capacity(cfg.num_envs);
         let mut task = Vec::with_capacity(cfg.num_envs);
