@@ -353,15 +353,16 @@ fn floor_is_standing_still_over_walking_straight_to_the_goal() {
             let ds = ds as usize;
             stay += t as f64 * (1.0 - ds as f64 / m);
             let walk = ds.min(t);
-            best += (1..=walk)
-                .map(|k| 1.0 - (ds - k) as f64 / m)
-                .sum::<f64>()
-                + (t - walk) as f64;
+            best += (1..=walk).map(|k| 1.0 - (ds - k) as f64 / m).sum::<f64>() + (t - walk) as f64;
         }
         let starts: Vec<usize> = (0..w.num_states()).collect();
         let reward = goal_reward(&w, goal, GoalReward::Dense);
         let f = floor_fraction(&w, &reward, t, &starts);
-        assert!((f - stay / best).abs() < 1e-12, "goal {goal}: {f} vs {}", stay / best);
+        assert!(
+            (f - stay / best).abs() < 1e-12,
+            "goal {goal}: {f} vs {}",
+            stay / best
+        );
         assert!(f > 0.3 && f < 0.9, "{f}");
         // Sparse: standing still earns nothing unless it starts on the goal.
         let sparse = goal_reward(&w, goal, GoalReward::Sparse);

@@ -3,9 +3,9 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use empower::experiment::floor::{mean_floor, rows_floor};
 use empower::experiment::results::{goal_columns, read_csv, write_results};
 use empower::experiment::run::{plan, run_experiment, total_steps, Progress, Shard};
-use empower::experiment::floor::{mean_floor, rows_floor};
 use empower::experiment::{EvalRow, ExperimentConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;

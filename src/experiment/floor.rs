@@ -43,6 +43,9 @@ pub fn goal_floors(
         .collect()
 }
 
+/// A run of a table: variant, seed, goal cell.
+type RunOf<'a> = (&'a str, u64, Option<(usize, usize)>);
+
 /// The floor of a results table: the mean over its runs of each run's
 /// goal's floor (runs whose goal is drawn per episode count the mean over
 /// every goal of the plan, `all_goals`). A goal that is not a free cell of
@@ -53,7 +56,7 @@ pub fn rows_floor(
     all_goals: &[usize],
     rows: &[EvalRow],
 ) -> Result<f64, String> {
-    let runs: BTreeSet<(&str, u64, Option<(usize, usize)>)> = rows
+    let runs: BTreeSet<RunOf> = rows
         .iter()
         .map(|r| (r.variant.as_str(), r.seed, r.goal))
         .collect();
@@ -72,7 +75,10 @@ pub fn mean_floor(
     let mut cells = Vec::new();
     for &(row, col) in run_goals.iter().flatten() {
         let g = world.state_of(row, col).ok_or_else(|| {
-            format!("goal [{row}, {col}] is not a free cell of map {}", world.map.name)
+            format!(
+                "goal [{row}, {col}] is not a free cell of map {}",
+                world.map.name
+            )
         })?;
         cells.push(g);
     }
