@@ -4,15 +4,15 @@
 # sections work too).
 /**:
   ros__parameters:
-    map: four_rooms
+    map: paper
     slip: 0.0
     algorithm: reinforce
     # Pre-training reward: normalised discounted empowerment (λ 0.95, H 32).
     empowerment: discounted
     lambda: 0.95
     H: 32
-    # Fine-tuning goal: the far corner of the bottom-right room.
-    goal: [11, 11]
+    # Fine-tuning goal: the bottom-right corner of the bottom-right room.
+    goal: [16, 13]
     seed: 1
     # Phases in order, as parallel arrays (a list of {name, steps, init,
     # reward} works too, but rcl cannot load it). `pretrain` trains on the
