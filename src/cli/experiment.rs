@@ -7,6 +7,7 @@ use empower::experiment::floor::{mean_floor, rows_floor};
 use empower::experiment::results::{goal_columns, read_csv, write_results};
 use empower::experiment::run::{plan, run_experiment, total_steps, Progress, Shard};
 use empower::experiment::{EvalRow, ExperimentConfig};
+use empower::gridworld::Gridworld;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -113,9 +114,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     }
     let (world, goals, jobs) = plan(&cfg, shard)?;
     if a.floor {
-        for d in empower::experiment::deviations(&cfg) {
-            println!("not the paper's: {d}");
-        }
+        print_deviations(&cfg);
         let cells = jobs.iter().map(|j| j.goal.map(|g| world.cells[g]));
         let floor = mean_floor(&cfg, &world, &goals, cells).map_err(anyhow::Error::msg)?;
         println!(
@@ -146,10 +145,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     if let Some(r) = &cfg.reduction {
         println!("REDUCED SCALE: {r}");
     }
-    let deviations = empower::experiment::deviations(&cfg);
-    for d in &deviations {
-        println!("not the paper's: {d}");
-    }
+    let deviations = print_deviations(&cfg);
     let total = total_steps(&cfg, &jobs);
     let progress = Progress::default();
     let t0 = Instant::now();
@@ -231,7 +227,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         out.display()
     );
     print_summary(&summary);
-    report_floor(&cfg, &rows, &out)?;
+    report_floor(&cfg, &world, &goals, &rows, &out)?;
     let starts = progress
         .start_policies
         .lock()
@@ -483,16 +479,32 @@ fn merge(a: &ExperimentArgs) -> Result<()> {
         // merged again, and its floor recomputed.
         std::fs::write(out.join("experiment.yaml"), text)
             .with_context(|| format!("writing {}", out.display()))?;
-        report_floor(cfg, &rows, &out)?;
+        let (world, goals, _) = plan(cfg, Shard::ALL)?;
+        report_floor(cfg, &world, &goals, &rows, &out)?;
     }
     Ok(())
 }
 
+/// Prints every setting of `cfg` that is not the paper's; returns them.
+fn print_deviations(cfg: &ExperimentConfig) -> Vec<String> {
+    let deviations = empower::experiment::deviations(cfg);
+    for d in &deviations {
+        println!("not the paper's: {d}");
+    }
+    deviations
+}
+
 /// Prints and writes (`floor.txt`) the floor under the table's AUCs: a
-/// policy that never moves, as a fraction of optimal, over the runs' goals.
-fn report_floor(cfg: &ExperimentConfig, rows: &[EvalRow], out: &std::path::Path) -> Result<()> {
-    let (world, goals, _) = plan(cfg, Shard::ALL)?;
-    let floor = rows_floor(cfg, &world, &goals, rows)
+/// policy that never moves, as a fraction of optimal, over the runs' goals
+/// (`goals`: the plan's, from which goals drawn per episode come).
+fn report_floor(
+    cfg: &ExperimentConfig,
+    world: &Gridworld,
+    goals: &[usize],
+    rows: &[EvalRow],
+    out: &std::path::Path,
+) -> Result<()> {
+    let floor = rows_floor(cfg, world, goals, rows)
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("the floor of {}", out.display()))?;
     println!("floor (a policy that never moves): {floor:.3} of optimal, mean over the runs' goals");

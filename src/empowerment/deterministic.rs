@@ -107,12 +107,21 @@ pub fn policy_ba(world: &Gridworld, dist: &Distances, s: usize, n: usize) -> [f6
         }
         p
     };
-    let walks: [Vec<f64>; NUM_ACTIONS] = ACTIONS.map(|a| walk(world.step_det(s, a)));
+    // Blocked moves and `stay` lead to the same cell: walk from each
+    // distinct successor once.
+    let succ = ACTIONS.map(|a| world.step_det(s, a));
+    let mut walks: Vec<(usize, Vec<f64>)> = Vec::with_capacity(NUM_ACTIONS);
+    for &u in &succ {
+        if !walks.iter().any(|(v, _)| *v == u) {
+            walks.push((u, walk(u)));
+        }
+    }
+    let of = succ.map(|u| walks.iter().position(|(v, _)| *v == u).expect("walked"));
     let mut out = [0.0; NUM_ACTIONS];
     for y in 0..ball.len() {
-        let total: f64 = walks.iter().map(|w| w[y]).sum();
+        let total: f64 = of.iter().map(|&w| walks[w].1[y]).sum();
         for a in 0..NUM_ACTIONS {
-            out[a] += walks[a][y] / total;
+            out[a] += walks[of[a]].1[y] / total;
         }
     }
     out.iter_mut().for_each(|v| *v /= ball.len() as f64);
