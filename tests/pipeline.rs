@@ -313,9 +313,12 @@ fn await_dropped(diag: &mut empower::transport::Subscriber<DiagnosticArray>, n: 
         else {
             continue;
         };
-        for s in a.status.iter().filter(|s| s.get("node") == Some("env_0")) {
-            let d = empower::nodes::runtime::parse_counts(s.get("dropped").unwrap_or_default());
-            let got = d.get("policy").copied().unwrap_or(0);
+        let statuses = a
+            .status
+            .iter()
+            .map(|s| empower::nodes::status::RunStatus::from_msg(s).unwrap());
+        for s in statuses.filter(|s| s.node == "env_0") {
+            let got = s.dropped.get("policy").copied().unwrap_or(0);
             assert!(got <= n, "env_0 dropped {got} weights, expected {n}");
             if got == n {
                 return;

@@ -15,7 +15,7 @@ use empower::launch::{plan, Plan, PlannedNode};
 use empower::msgs::{DiagnosticArray, EvalResult, TrainStats};
 use empower::nodes::learner::{resume_params, Checkpoints};
 use empower::nodes::params::TransportKind;
-use empower::nodes::runtime::{keys, parse_counts, NodeState, RunKey, DRAIN_GRACE};
+use empower::nodes::runtime::{NodeState, RunKey, RunStatus, DRAIN_GRACE};
 use empower::nodes::supervisor::{Action, Event, Exit, Outcome, Spec, Supervisor};
 use empower::nodes::{self, make_transport, NodeCtx, NodeKind};
 use empower::plot::{line_chart, Series};
@@ -554,17 +554,15 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
                 }
                 Input::Status(a) => {
                     let mut evs = Vec::new();
-                    for s in a.status.iter().filter(|s| key.owns(s)) {
-                        let (Some(node), Some(st)) = (s.get(keys::NODE), s.get(keys::STATE).and_then(NodeState::parse)) else { continue };
-                        if s.get(keys::KIND) == Some(NodeKind::Evaluator.name()) && s.get(keys::FINAL) == Some("true") {
-                            let n = parse_counts(s.get(keys::PUBLISHED).unwrap_or_default()).get("eval").copied().unwrap_or(0);
-                            evals_final.insert(node.to_string(), n);
+                    for s in a.status.iter().filter(|s| key.owns(s)).filter_map(|s| RunStatus::from_msg(s).ok()) {
+                        if s.kind == NodeKind::Evaluator && s.final_counts {
+                            evals_final.insert(s.node.clone(), s.published.get("eval").copied().unwrap_or(0));
                         }
-                        if states.insert(node.to_string(), st) != Some(st) {
-                            if st == NodeState::Failed {
-                                say(&format!("node {node} {}", s.message));
+                        if states.insert(s.node.clone(), s.state) != Some(s.state) {
+                            if s.state == NodeState::Failed {
+                                say(&format!("node {} {}", s.node, s.describe()));
                             }
-                            evs.push(Event::State { node: node.to_string(), state: st, message: s.message.trim_start_matches("failed: ").to_string() });
+                            evs.push(Event::State { node: s.node, state: s.state, message: s.reason });
                         }
                     }
                     for e in evs {

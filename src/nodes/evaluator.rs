@@ -6,7 +6,7 @@
 //! counted.
 
 use super::params::WirePhase;
-use super::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
+use super::runtime::{Awaiting, NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::gridworld::Gridworld;
@@ -63,7 +63,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     loop {
         if let Some(m) = emp.try_recv()? {
             if intrinsic.is_none() {
-                rt.set_value(keys::AWAITING, "");
+                rt.set(|s| s.awaiting = None);
             }
             intrinsic = Some(m.reward);
         }
@@ -112,8 +112,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         let awaited = rt
             .peers
             .values()
-            .filter(|p| p.kind == Some(NodeKind::Learner))
-            .find_map(|p| p.values.get(keys::AWAITING_EVAL)?.parse::<u64>().ok());
+            .filter(|p| p.status.kind == NodeKind::Learner)
+            .find_map(|p| p.status.awaiting_eval);
         if awaited.is_none() && !ctx.nodes_of(&[NodeKind::Learner]).is_empty() {
             // Not heard from the learner yet (this evaluator just started):
             // hold the weights until its status says which it waits for.
@@ -133,7 +133,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if phase.reward == PhaseReward::Intrinsic && intrinsic.is_none() {
             // The reward node publishes the map once, latched: wait for it
             // (and say so: if it was lost, the reward node sends it again).
-            rt.set_value(keys::AWAITING, keys::AWAITING_EMPOWERMENT_MAP);
+            rt.set(|s| s.awaiting = Some(Awaiting::EmpowermentMap));
             held = Some(bytes);
             if rt.stopped() {
                 return Ok(());

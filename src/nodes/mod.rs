@@ -16,6 +16,7 @@ pub mod reward;
 pub mod rosout;
 pub mod runtime;
 pub mod sections;
+pub mod status;
 pub mod supervisor;
 
 use crate::gridworld::Gridworld;

@@ -9,7 +9,7 @@
 //! the recorder waits until every node's final counts have arrived, then
 //! closes the bag and reports `finished`.
 
-use super::runtime::{keys, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE};
+use super::runtime::{Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::bag::{BagWriter, PARAMS_RECORD};
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
@@ -314,10 +314,8 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
                                     } else if w.evaluate {
                                         // The learner waits for this before it
                                         // moves past an evaluation point.
-                                        rt.set_value(
-                                            keys::RECORDED_VERSION,
-                                            w.policy_version.to_string(),
-                                        );
+                                        let v = w.policy_version;
+                                        rt.set(|s| s.recorded_version = Some(v));
                                     }
                                 }
                             }
@@ -417,12 +415,12 @@ fn missing(
         let Some(p) = rt.peers.get(n) else {
             continue;
         };
-        if !p.final_counts {
+        if !p.status.final_counts {
             out.all_final = false;
             continue;
         }
         for t in COUNTED {
-            let want = p.published.get(t).copied().unwrap_or(0);
+            let want = p.status.published.get(t).copied().unwrap_or(0);
             let have = received.get(&(t.to_string(), n.clone())).map_or(0, |r| r.0);
             if have < want {
                 out.missing.push(format!("{t} from {n} ({have} of {want})"));

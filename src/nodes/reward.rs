@@ -10,7 +10,7 @@
 
 use super::params::WirePhase;
 use super::runtime::{
-    keys, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE, FINAL_FLUSH,
+    Awaiting, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE, FINAL_FLUSH,
 };
 use super::{NodeCtx, NodeKind};
 use crate::empowerment::{self, Discount, EmpowermentConfig};
@@ -198,7 +198,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             done = rt
                 .peers
                 .values()
-                .any(|p| p.kind == Some(NodeKind::Learner) && p.final_counts);
+                .any(|p| p.status.kind == NodeKind::Learner && p.status.final_counts);
         }
         if done {
             match grace.check(missing(ctx, rt, &from)) {
@@ -309,9 +309,9 @@ const MAPS_AGAIN: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Whether a peer's status says it waits for the empowerment map.
 fn awaits_maps(rt: &Runtime) -> bool {
-    rt.peers.values().any(|p| {
-        p.values.get(keys::AWAITING).map(String::as_str) == Some(keys::AWAITING_EMPOWERMENT_MAP)
-    })
+    rt.peers
+        .values()
+        .any(|p| p.status.awaiting == Some(Awaiting::EmpowermentMap))
 }
 
 /// After `done`, what the drain still waits for: whether every env node
@@ -324,7 +324,7 @@ fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Shortfa
         envs = rt
             .peers
             .iter()
-            .filter(|(_, p)| p.kind == Some(NodeKind::Env))
+            .filter(|(_, p)| p.status.kind == NodeKind::Env)
             .map(|(n, _)| n.clone())
             .collect();
     }
@@ -339,12 +339,17 @@ fn missing(ctx: &NodeCtx, rt: &Runtime, from: &BTreeMap<String, u64>) -> Shortfa
         let Some(p) = rt.peers.get(n) else {
             continue;
         };
-        if !(p.state == NodeState::Finished && p.final_counts) {
+        if !(p.status.state == NodeState::Finished && p.status.final_counts) {
             out.all_final = false;
             continue;
         }
         let have = from.get(n).copied().unwrap_or(0);
-        let want = p.published.get("transitions/raw").copied().unwrap_or(0);
+        let want = p
+            .status
+            .published
+            .get("transitions/raw")
+            .copied()
+            .unwrap_or(0);
         if have < want {
             out.missing.push(format!("{n} ({have} of {want})"));
         }

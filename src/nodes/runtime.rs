@@ -25,8 +25,9 @@
 //! (`supervised`) nodes then wait to be stopped; alone, a node exits once
 //! the learner finished (or went silent).
 
+pub use super::status::{Awaiting, NodeState, RunKey, RunStatus};
 use super::{NodeCtx, NodeKind};
-use crate::msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use crate::msgs::DiagnosticArray;
 use crate::transport::topics::Topics;
 use crate::transport::{Publisher, Subscriber, TransportError};
 use anyhow::Result;
@@ -95,61 +96,10 @@ pub const PEER_TIMEOUT: Duration = Duration::from_millis(3500);
 /// While a node waits for its publishers to be matched.
 const MATCH_RECHECK: Duration = Duration::from_millis(10);
 
-/// A node's lifecycle state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum NodeState {
-    Starting,
-    Ready,
-    Running,
-    Finished,
-    Failed,
-}
-
-impl NodeState {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            NodeState::Starting => "starting",
-            NodeState::Ready => "ready",
-            NodeState::Running => "running",
-            NodeState::Finished => "finished",
-            NodeState::Failed => "failed",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<NodeState> {
-        [
-            NodeState::Starting,
-            NodeState::Ready,
-            NodeState::Running,
-            NodeState::Finished,
-            NodeState::Failed,
-        ]
-        .into_iter()
-        .find(|k| k.as_str() == s)
-    }
-
-    /// Ready or later (and not failed).
-    pub fn is_up(self) -> bool {
-        matches!(
-            self,
-            NodeState::Ready | NodeState::Running | NodeState::Finished
-        )
-    }
-}
-
-/// What a node announces.
-#[derive(Debug, Clone)]
-struct Status {
-    state: NodeState,
-    message: String,
-    /// Messages published per topic (relative name); `final_counts` once
-    /// the node will publish no more data.
-    published: BTreeMap<String, u64>,
-    final_counts: bool,
-    /// Dropped input: (topic, count).
-    dropped: BTreeMap<String, u64>,
-    /// Node-specific values (e.g. the learner's `awaiting_eval`).
-    extra: BTreeMap<String, String>,
+/// What the heartbeat thread publishes.
+#[derive(Debug)]
+struct Shared {
+    status: RunStatus,
     /// Bumped on every change, so the heartbeat thread publishes at once.
     version: u64,
     exit: bool,
@@ -158,16 +108,8 @@ struct Status {
 /// A peer's last status.
 #[derive(Debug, Clone)]
 pub struct Peer {
-    pub kind: Option<NodeKind>,
-    pub state: NodeState,
-    pub message: String,
-    pub incarnation: String,
+    pub status: RunStatus,
     pub last_seen: Instant,
-    pub published: BTreeMap<String, u64>,
-    pub final_counts: bool,
-    pub dropped: u64,
-    /// Every value of its status, by key.
-    pub values: BTreeMap<String, String>,
 }
 
 /// Something that changed about a peer.
@@ -177,107 +119,6 @@ pub enum PeerEvent {
     State(String, NodeState),
     /// A new incarnation (the node was restarted).
     Restarted(String),
-}
-
-/// The status line a node publishes, and the keys of its values.
-pub mod keys {
-    pub const RUN_ID: &str = "run_id";
-    pub const NAMESPACE: &str = "namespace";
-    pub const NODE: &str = "node";
-    pub const KIND: &str = "kind";
-    pub const STATE: &str = "state";
-    pub const INCARNATION: &str = "incarnation";
-    pub const PUBLISHED: &str = "published";
-    pub const FINAL: &str = "final";
-    /// recorder: the newest evaluated weights version it has recorded.
-    pub const RECORDED_VERSION: &str = "recorded_version";
-    pub const DROPPED: &str = "dropped";
-    pub const PID: &str = "pid";
-    /// The learner: the version whose evaluation it waits for (or waited
-    /// for last), set before those weights go out.
-    pub const AWAITING_EVAL: &str = "awaiting_eval";
-    /// What a node waits for from a peer and has not had (e.g. a latched
-    /// message it lost), so that the peer sends it again; empty: nothing.
-    pub const AWAITING: &str = "awaiting";
-    /// `awaiting`: the reward node's empowerment map.
-    pub const AWAITING_EMPOWERMENT_MAP: &str = "empowerment_map";
-}
-
-/// Parses `a=1;b=2`.
-/// A status's `published` value: messages per relative topic.
-pub fn parse_counts(s: &str) -> BTreeMap<String, u64> {
-    s.split(';')
-        .filter_map(|kv| {
-            let (k, v) = kv.split_once('=')?;
-            Some((k.to_string(), v.parse().ok()?))
-        })
-        .collect()
-}
-
-fn format_counts(m: &BTreeMap<String, u64>) -> String {
-    m.iter()
-        .map(|(k, v)| format!("{k}={v}"))
-        .collect::<Vec<_>>()
-        .join(";")
-}
-
-/// Identity of one run on the wire.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RunKey {
-    pub run_id: String,
-    pub namespace: String,
-}
-
-impl RunKey {
-    /// Whether a status belongs to this run.
-    pub fn owns(&self, s: &DiagnosticStatus) -> bool {
-        s.get(keys::RUN_ID) == Some(self.run_id.as_str())
-            && s.get(keys::NAMESPACE) == Some(self.namespace.as_str())
-    }
-}
-
-/// Builds one node's DiagnosticStatus.
-fn status_msg(
-    key: &RunKey,
-    node: &str,
-    kind: NodeKind,
-    incarnation: &str,
-    st: &Status,
-) -> DiagnosticStatus {
-    let level = match st.state {
-        NodeState::Failed => DiagnosticStatus::ERROR,
-        _ => DiagnosticStatus::OK,
-    };
-    let message = if st.message.is_empty() {
-        st.state.as_str().to_string()
-    } else {
-        format!("{}: {}", st.state.as_str(), st.message)
-    };
-    let kv = |k: &str, v: String| KeyValue {
-        key: k.to_string(),
-        value: v,
-    };
-    DiagnosticStatus {
-        level,
-        name: format!("{}/{node}", key.namespace.trim_end_matches('/')),
-        message,
-        hardware_id: hostname(),
-        values: vec![
-            kv(keys::RUN_ID, key.run_id.clone()),
-            kv(keys::NAMESPACE, key.namespace.clone()),
-            kv(keys::NODE, node.to_string()),
-            kv(keys::KIND, kind.name().to_string()),
-            kv(keys::STATE, st.state.as_str().to_string()),
-            kv(keys::INCARNATION, incarnation.to_string()),
-            kv(keys::PID, std::process::id().to_string()),
-            kv(keys::PUBLISHED, format_counts(&st.published)),
-            kv(keys::FINAL, st.final_counts.to_string()),
-            kv(keys::DROPPED, format_counts(&st.dropped)),
-        ]
-        .into_iter()
-        .chain(st.extra.iter().map(|(k, v)| kv(k, v.clone())))
-        .collect(),
-    }
 }
 
 fn hostname() -> String {
@@ -292,7 +133,7 @@ fn hostname() -> String {
 }
 
 /// The heartbeat thread's shared state.
-type Shared = Arc<(Mutex<Status>, Condvar)>;
+type SharedStatus = Arc<(Mutex<Shared>, Condvar)>;
 
 /// A node's side of the lifecycle: its status (published by a heartbeat
 /// thread), its peers, its event loop.
@@ -300,7 +141,7 @@ pub struct Runtime {
     pub name: String,
     pub kind: NodeKind,
     pub key: RunKey,
-    shared: Shared,
+    shared: SharedStatus,
     heartbeat: Option<std::thread::JoinHandle<()>>,
     diag: Subscriber<DiagnosticArray>,
     pub peers: BTreeMap<String, Peer>,
@@ -335,20 +176,17 @@ impl Runtime {
                 .duration_since(UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos())
         );
-        let shared: Shared = Arc::new((
-            Mutex::new(Status {
-                state: NodeState::Starting,
-                message: String::new(),
-                published: BTreeMap::new(),
-                final_counts: false,
-                dropped: BTreeMap::new(),
-                extra: BTreeMap::new(),
+        let mut status = RunStatus::starting(key.clone(), &ctx.name, kind, incarnation);
+        status.hostname = hostname();
+        let shared: SharedStatus = Arc::new((
+            Mutex::new(Shared {
+                status,
                 version: 0,
                 exit: false,
             }),
             Condvar::new(),
         ));
-        let (sh, k, node) = (shared.clone(), key.clone(), ctx.name.clone());
+        let (sh, node) = (shared.clone(), ctx.name.clone());
         let heartbeat = std::thread::Builder::new()
             .name(format!("{}-heartbeat", ctx.name))
             .spawn(move || {
@@ -356,7 +194,7 @@ impl Runtime {
                 let Ok(mut st) = lock.lock() else { return };
                 loop {
                     let mut msg = DiagnosticArray {
-                        status: vec![status_msg(&k, &node, kind, &incarnation, &st)],
+                        status: vec![st.status.to_msg()],
                         ..Default::default()
                     };
                     let seen = st.version;
@@ -394,7 +232,7 @@ impl Runtime {
         })
     }
 
-    fn update(&self, f: impl FnOnce(&mut Status)) {
+    fn update(&self, f: impl FnOnce(&mut Shared)) {
         let (lock, cv) = &*self.shared;
         if let Ok(mut st) = lock.lock() {
             f(&mut st);
@@ -403,17 +241,35 @@ impl Runtime {
         }
     }
 
+    /// Changes the node's status; published at once if it changed (a node
+    /// may set a value on every turn of its loop, and its own status wakes
+    /// that loop, so an unchanged one is not sent again).
+    pub fn set(&self, f: impl FnOnce(&mut RunStatus)) {
+        let (lock, cv) = &*self.shared;
+        if let Ok(mut st) = lock.lock() {
+            let before = st.status.clone();
+            f(&mut st.status);
+            if st.status != before {
+                st.version += 1;
+                cv.notify_all();
+            }
+        }
+    }
+
     /// Announces a new state (and reason).
-    pub fn set_state(&self, state: NodeState, message: impl Into<String>) {
-        let message = message.into();
+    pub fn set_state(&self, state: NodeState, reason: impl Into<String>) {
+        let reason = reason.into();
         self.update(|s| {
-            s.state = state;
-            s.message = message;
+            s.status.state = state;
+            s.status.reason = reason;
         });
     }
 
     pub fn state(&self) -> NodeState {
-        self.shared.0.lock().map_or(NodeState::Failed, |s| s.state)
+        self.shared
+            .0
+            .lock()
+            .map_or(NodeState::Failed, |s| s.status.state)
     }
 
     /// Records how many messages this node published on `topic` (relative
@@ -421,9 +277,9 @@ impl Runtime {
     pub fn published(&self, counts: &[(&str, u64)], final_counts: bool) {
         self.update(|s| {
             for (t, n) in counts {
-                s.published.insert(t.to_string(), *n);
+                s.status.published.insert(t.to_string(), *n);
             }
-            s.final_counts |= final_counts;
+            s.status.final_counts |= final_counts;
         });
     }
 
@@ -443,36 +299,13 @@ impl Runtime {
         }
     }
 
-    /// Sets a node-specific value of the status (published at once if it
-    /// changed: a node may set it on every turn of its loop, and its own
-    /// status wakes that loop).
-    pub fn set_value(&self, key: &str, value: impl Into<String>) {
-        let value = value.into();
-        let same = self
-            .shared
-            .0
-            .lock()
-            .is_ok_and(|s| s.extra.get(key) == Some(&value));
-        if !same {
-            self.update(|s| {
-                s.extra.insert(key.to_string(), value);
-            });
-        }
-    }
-
     /// Records dropped input on `topic`.
     pub fn dropped(&self, topic: &str, n: u64) {
-        let changed = self
-            .shared
-            .0
-            .lock()
-            .map(|s| s.dropped.get(topic).copied().unwrap_or(0) != n)
-            .unwrap_or(false);
-        if changed {
-            self.update(|s| {
+        self.set(|s| {
+            if s.dropped.get(topic).copied().unwrap_or(0) != n {
                 s.dropped.insert(topic.to_string(), n);
-            });
-        }
+            }
+        });
     }
 
     /// Whether the node was asked to stop (signal, launcher, test).
@@ -504,55 +337,35 @@ impl Runtime {
     pub fn poll_peers(&mut self) -> Result<Vec<PeerEvent>> {
         let mut events = Vec::new();
         while let Some(a) = self.diag.try_recv()? {
-            for s in &a.status {
-                if !self.key.owns(s) {
-                    continue;
-                }
-                let Some(name) = s.get(keys::NODE) else {
-                    continue;
+            for s in a.status.iter().filter(|s| self.key.owns(s)) {
+                let status = match RunStatus::from_msg(s) {
+                    Ok(st) if st.node != self.name => st,
+                    Ok(_) => continue,
+                    Err(e) => {
+                        tracing::debug!("{}: a status of {}: {e}", self.name, s.name);
+                        continue;
+                    }
                 };
-                if name == self.name {
-                    continue;
-                }
-                let Some(state) = s.get(keys::STATE).and_then(NodeState::parse) else {
-                    continue;
-                };
-                let inc = s.get(keys::INCARNATION).unwrap_or_default().to_string();
+                let (name, state) = (status.node.clone(), status.state);
+                let inc = status.incarnation.clone();
                 let peer = Peer {
-                    kind: s.get(keys::KIND).and_then(NodeKind::parse),
-                    state,
-                    message: s.message.clone(),
-                    incarnation: inc.clone(),
+                    status,
                     last_seen: Instant::now(),
-                    published: parse_counts(s.get(keys::PUBLISHED).unwrap_or_default()),
-                    final_counts: s.get(keys::FINAL) == Some("true"),
-                    dropped: parse_counts(s.get(keys::DROPPED).unwrap_or_default())
-                        .values()
-                        .sum(),
-                    values: s
-                        .values
-                        .iter()
-                        .map(|kv| (kv.key.clone(), kv.value.clone()))
-                        .collect(),
                 };
-                match self.peers.insert(name.to_string(), peer) {
+                match self.peers.insert(name.clone(), peer) {
                     None => {
                         tracing::debug!("{}: peer {name} is {}", self.name, state.as_str());
-                        events.push(PeerEvent::State(name.to_string(), state))
+                        events.push(PeerEvent::State(name, state))
                     }
-                    Some(old) => {
-                        if old.incarnation != inc {
-                            tracing::info!(
-                                "{}: peer {name} restarted ({})",
-                                self.name,
-                                state.as_str()
-                            );
-                            events.push(PeerEvent::Restarted(name.to_string()));
-                            events.push(PeerEvent::State(name.to_string(), state));
-                        } else if old.state != state {
-                            events.push(PeerEvent::State(name.to_string(), state));
-                        }
+                    Some(old) if old.status.incarnation != inc => {
+                        tracing::info!("{}: peer {name} restarted ({})", self.name, state.as_str());
+                        events.push(PeerEvent::Restarted(name.clone()));
+                        events.push(PeerEvent::State(name, state));
                     }
+                    Some(old) if old.status.state != state => {
+                        events.push(PeerEvent::State(name, state));
+                    }
+                    Some(_) => {}
                 }
             }
         }
@@ -562,7 +375,9 @@ impl Runtime {
     /// A peer heard from within [`PEER_TIMEOUT`], in a state at or past `s`.
     pub fn peer_is(&self, name: &str, s: NodeState) -> bool {
         self.peers.get(name).is_some_and(|p| {
-            p.last_seen.elapsed() < PEER_TIMEOUT && p.state >= s && p.state != NodeState::Failed
+            p.last_seen.elapsed() < PEER_TIMEOUT
+                && p.status.state >= s
+                && p.status.state != NodeState::Failed
         })
     }
 
@@ -645,7 +460,7 @@ impl Runtime {
                 let learners: Vec<&String> = self
                     .peers
                     .iter()
-                    .filter(|(_, p)| p.kind == Some(NodeKind::Learner))
+                    .filter(|(_, p)| p.status.kind == NodeKind::Learner)
                     .map(|(n, _)| n)
                     .collect();
                 let released = if self.kind == NodeKind::Learner {

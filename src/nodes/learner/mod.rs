@@ -29,7 +29,7 @@ pub use on_policy::{export_weights, phase_agent};
 pub use rows::take as take_rows;
 
 use super::retry::Retry;
-use super::runtime::{keys, NodeState, PeerEvent, Runtime};
+use super::runtime::{NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::msgs::{EvalResult, PolicyWeights};
 use crate::nn::Params;
@@ -132,7 +132,7 @@ impl Peers {
         let count = |k: NodeKind| {
             rt.peers
                 .iter()
-                .filter(|(n, p)| p.kind == Some(k) && rt.peer_is(n, NodeState::Ready))
+                .filter(|(n, p)| p.status.kind == k && rt.peer_is(n, NodeState::Ready))
                 .count()
         };
         let mut missing = Vec::new();
@@ -155,7 +155,7 @@ impl Peers {
             let gone = rt
                 .peers
                 .get(n)
-                .is_some_and(|p| p.state == NodeState::Failed)
+                .is_some_and(|p| p.status.state == NodeState::Failed)
                 || (rt.peers.contains_key(n) && rt.peer_lost(n));
             if gone {
                 let since = *self
@@ -166,7 +166,7 @@ impl Peers {
                     let why = rt
                         .peers
                         .get(n)
-                        .map(|p| p.message.clone())
+                        .map(|p| p.status.describe())
                         .unwrap_or_default();
                     bail!(
                         "node {n} has been gone for {} ms ({why})",
@@ -206,7 +206,7 @@ impl Peers {
                     && rt
                         .peers
                         .get(*n)
-                        .is_some_and(|p| p.kind == Some(NodeKind::Reward))
+                        .is_some_and(|p| p.status.kind == NodeKind::Reward)
             })
             .cloned()?;
         self.restarting.remove(&back);
@@ -322,12 +322,10 @@ pub(crate) fn await_eval(
         }
         let recorded = peers.recorders.iter().all(|n| {
             rt.peer_lost(n)
-                || rt.peers.get(n).is_some_and(|p| {
-                    p.values
-                        .get(keys::RECORDED_VERSION)
-                        .and_then(|v| v.parse::<u64>().ok())
-                        .is_some_and(|v| v >= version)
-                })
+                || rt
+                    .peers
+                    .get(n)
+                    .is_some_and(|p| p.status.recorded_version.is_some_and(|v| v >= version))
         });
         if evaluated && recorded {
             return Ok(true);

@@ -13,7 +13,7 @@ use crate::msgs::convert::ValidBatch;
 use crate::msgs::{PolicyWeights, TrainStats};
 use crate::nn::Params;
 use crate::nodes::retry::Retry;
-use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::seeds::{JobKind, Role};
@@ -89,7 +89,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             w.phase = phase.name.clone();
             w.evaluate = schedule.take(steps, phase.steps);
             if w.evaluate {
-                rt.set_value(keys::AWAITING_EVAL, version.to_string());
+                rt.set(|s| s.awaiting_eval = Some(version));
             }
             weights_pub.publish(&mut w)?;
             if w.evaluate

@@ -10,7 +10,7 @@ use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::{Params, F};
 use crate::nodes::params::Phase;
 use crate::nodes::retry::Retry;
-use crate::nodes::runtime::{keys, NodeState, Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::seeds::{JobKind, Role};
@@ -238,7 +238,7 @@ pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             if w.evaluate {
                 // Announced first, so that an evaluator can tell these
                 // weights from older ones a DDS late joiner is replayed.
-                rt.set_value(keys::AWAITING_EVAL, (st.version + 1).to_string());
+                rt.set(|s| s.awaiting_eval = Some(st.version + 1));
             }
             let t_issue = Instant::now();
             let mut version = issue(

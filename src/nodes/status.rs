@@ -1,0 +1,378 @@
+//! A node's status on `/diagnostics`, typed: the one place that encodes it
+//! to `diagnostic_msgs/DiagnosticStatus` and decodes it back. Nothing else
+//! reads or writes a status key.
+//!
+//! On the wire every field is a key/value pair, readable with `ros2 topic
+//! echo /diagnostics`: `run_id`, `namespace`, `node`, `kind`, `state`,
+//! `incarnation`, `pid`, `published` and `dropped` (`topic=count;…`),
+//! `final`, and the keys a node sets only when it has something to say
+//! (`recorded_version`, `awaiting_eval`, `awaiting`).
+
+use super::NodeKind;
+use crate::msgs::{DiagnosticStatus, KeyValue};
+use std::collections::BTreeMap;
+
+/// A node's lifecycle state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum NodeState {
+    Starting,
+    Ready,
+    Running,
+    Finished,
+    Failed,
+}
+
+impl NodeState {
+    pub const ALL: [NodeState; 5] = [
+        NodeState::Starting,
+        NodeState::Ready,
+        NodeState::Running,
+        NodeState::Finished,
+        NodeState::Failed,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NodeState::Starting => "starting",
+            NodeState::Ready => "ready",
+            NodeState::Running => "running",
+            NodeState::Finished => "finished",
+            NodeState::Failed => "failed",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<NodeState> {
+        NodeState::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+
+    /// Ready or later (and not failed).
+    pub fn is_up(self) -> bool {
+        matches!(
+            self,
+            NodeState::Ready | NodeState::Running | NodeState::Finished
+        )
+    }
+}
+
+/// What a node waits for from a peer and has not had (a latched message it
+/// lost), so that the peer sends it again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Awaiting {
+    /// The reward node's empowerment map.
+    EmpowermentMap,
+}
+
+impl Awaiting {
+    fn as_str(self) -> &'static str {
+        match self {
+            Awaiting::EmpowermentMap => "empowerment_map",
+        }
+    }
+}
+
+/// Messages per relative topic name (e.g. `transitions/raw`).
+pub type Counts = BTreeMap<String, u64>;
+
+/// Identity of one run on the wire.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunKey {
+    pub run_id: String,
+    pub namespace: String,
+}
+
+impl RunKey {
+    /// Whether a status message belongs to this run (without decoding the
+    /// rest of it: other runs' statuses may be of any shape).
+    pub fn owns(&self, s: &DiagnosticStatus) -> bool {
+        s.get(keys::RUN_ID) == Some(self.run_id.as_str())
+            && s.get(keys::NAMESPACE) == Some(self.namespace.as_str())
+    }
+}
+
+/// What one node says about itself.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunStatus {
+    pub key: RunKey,
+    pub node: String,
+    pub kind: NodeKind,
+    pub state: NodeState,
+    /// Why it is in that state (a failure's reason); empty: nothing to add.
+    pub reason: String,
+    pub hostname: String,
+    /// Pid and start time: a respawned node is a new incarnation.
+    pub incarnation: String,
+    pub pid: u32,
+    /// Messages published per topic; `final_counts` once the node will
+    /// publish no more data.
+    pub published: Counts,
+    pub final_counts: bool,
+    /// Input dropped, per topic.
+    pub dropped: Counts,
+    /// The recorder: the newest evaluated weights version it has recorded.
+    pub recorded_version: Option<u64>,
+    /// The learner: the version whose evaluation it waits for (or waited
+    /// for last), set before those weights go out.
+    pub awaiting_eval: Option<u64>,
+    pub awaiting: Option<Awaiting>,
+}
+
+/// A status message that is not a node's status of the expected shape.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum StatusError {
+    #[error("status key `{0}` is missing")]
+    Missing(&'static str),
+    #[error("status key `{key}` is `{value}`; expected {expected}")]
+    Bad {
+        key: &'static str,
+        value: String,
+        expected: &'static str,
+    },
+}
+
+mod keys {
+    pub const RUN_ID: &str = "run_id";
+    pub const NAMESPACE: &str = "namespace";
+    pub const NODE: &str = "node";
+    pub const KIND: &str = "kind";
+    pub const STATE: &str = "state";
+    pub const INCARNATION: &str = "incarnation";
+    pub const PID: &str = "pid";
+    pub const PUBLISHED: &str = "published";
+    pub const FINAL: &str = "final";
+    pub const DROPPED: &str = "dropped";
+    pub const RECORDED_VERSION: &str = "recorded_version";
+    pub const AWAITING_EVAL: &str = "awaiting_eval";
+    pub const AWAITING: &str = "awaiting";
+}
+
+impl RunStatus {
+    /// A node's first status: `starting`, nothing published.
+    pub fn starting(key: RunKey, node: &str, kind: NodeKind, incarnation: String) -> RunStatus {
+        RunStatus {
+            key,
+            node: node.to_string(),
+            kind,
+            state: NodeState::Starting,
+            reason: String::new(),
+            hostname: String::new(),
+            incarnation,
+            pid: std::process::id(),
+            published: Counts::new(),
+            final_counts: false,
+            dropped: Counts::new(),
+            recorded_version: None,
+            awaiting_eval: None,
+            awaiting: None,
+        }
+    }
+
+    /// Input dropped on every topic.
+    pub fn dropped_total(&self) -> u64 {
+        self.dropped.values().sum()
+    }
+
+    /// The state and its reason, as the status's message says them
+    /// (`failed: phase x: …`).
+    pub fn describe(&self) -> String {
+        if self.reason.is_empty() {
+            self.state.as_str().to_string()
+        } else {
+            format!("{}: {}", self.state.as_str(), self.reason)
+        }
+    }
+
+    /// The message on the wire: `name` is `namespace/node`, `message` the
+    /// state and its reason, and every field a key/value pair.
+    pub fn to_msg(&self) -> DiagnosticStatus {
+        let level = match self.state {
+            NodeState::Failed => DiagnosticStatus::ERROR,
+            _ => DiagnosticStatus::OK,
+        };
+        let message = self.describe();
+        let kv = |k: &str, v: String| KeyValue {
+            key: k.to_string(),
+            value: v,
+        };
+        let mut values = vec![
+            kv(keys::RUN_ID, self.key.run_id.clone()),
+            kv(keys::NAMESPACE, self.key.namespace.clone()),
+            kv(keys::NODE, self.node.clone()),
+            kv(keys::KIND, self.kind.name().to_string()),
+            kv(keys::STATE, self.state.as_str().to_string()),
+            kv(keys::INCARNATION, self.incarnation.clone()),
+            kv(keys::PID, self.pid.to_string()),
+            kv(keys::PUBLISHED, format_counts(&self.published)),
+            kv(keys::FINAL, self.final_counts.to_string()),
+            kv(keys::DROPPED, format_counts(&self.dropped)),
+        ];
+        if let Some(v) = self.recorded_version {
+            values.push(kv(keys::RECORDED_VERSION, v.to_string()));
+        }
+        if let Some(v) = self.awaiting_eval {
+            values.push(kv(keys::AWAITING_EVAL, v.to_string()));
+        }
+        if let Some(a) = self.awaiting {
+            values.push(kv(keys::AWAITING, a.as_str().to_string()));
+        }
+        DiagnosticStatus {
+            level,
+            name: format!("{}/{}", self.key.namespace.trim_end_matches('/'), self.node),
+            message,
+            hardware_id: self.hostname.clone(),
+            values,
+        }
+    }
+
+    /// Decodes a node's status; an error names the key that is missing or
+    /// malformed.
+    pub fn from_msg(s: &DiagnosticStatus) -> Result<RunStatus, StatusError> {
+        let get = |k: &'static str| s.get(k).ok_or(StatusError::Missing(k));
+        let bad = |key: &'static str, value: &str, expected: &'static str| StatusError::Bad {
+            key,
+            value: value.to_string(),
+            expected,
+        };
+        let parse_u64 = |k: &'static str| -> Result<Option<u64>, StatusError> {
+            s.get(k)
+                .map(|v| v.parse().map_err(|_| bad(k, v, "an unsigned integer")))
+                .transpose()
+        };
+        let kind = get(keys::KIND)?;
+        let kind = NodeKind::parse(kind).ok_or_else(|| bad(keys::KIND, kind, "a node kind"))?;
+        let state = get(keys::STATE)?;
+        let state =
+            NodeState::parse(state).ok_or_else(|| bad(keys::STATE, state, "a node state"))?;
+        let pid = get(keys::PID)?;
+        let awaiting = match s.get(keys::AWAITING) {
+            None | Some("") => None,
+            Some(v) if v == Awaiting::EmpowermentMap.as_str() => Some(Awaiting::EmpowermentMap),
+            Some(v) => return Err(bad(keys::AWAITING, v, "`empowerment_map` or nothing")),
+        };
+        let final_counts = match get(keys::FINAL)? {
+            "true" => true,
+            "false" => false,
+            v => return Err(bad(keys::FINAL, v, "true or false")),
+        };
+        let reason = s
+            .message
+            .strip_prefix(state.as_str())
+            .map_or(s.message.as_str(), |r| r.strip_prefix(": ").unwrap_or(r));
+        Ok(RunStatus {
+            key: RunKey {
+                run_id: get(keys::RUN_ID)?.to_string(),
+                namespace: get(keys::NAMESPACE)?.to_string(),
+            },
+            node: get(keys::NODE)?.to_string(),
+            kind,
+            state,
+            reason: reason.to_string(),
+            hostname: s.hardware_id.clone(),
+            incarnation: get(keys::INCARNATION)?.to_string(),
+            pid: pid
+                .parse()
+                .map_err(|_| bad(keys::PID, pid, "a process id"))?,
+            published: parse_counts(keys::PUBLISHED, get(keys::PUBLISHED)?)?,
+            final_counts,
+            dropped: parse_counts(keys::DROPPED, get(keys::DROPPED)?)?,
+            recorded_version: parse_u64(keys::RECORDED_VERSION)?,
+            awaiting_eval: parse_u64(keys::AWAITING_EVAL)?,
+            awaiting,
+        })
+    }
+}
+
+/// `a=1;b=2` (empty: no topic).
+fn parse_counts(key: &'static str, s: &str) -> Result<Counts, StatusError> {
+    s.split(';')
+        .filter(|kv| !kv.is_empty())
+        .map(|kv| {
+            let (k, v) = kv.split_once('=').ok_or_else(|| StatusError::Bad {
+                key,
+                value: s.to_string(),
+                expected: "topic=count pairs separated by `;`",
+            })?;
+            let n = v.parse().map_err(|_| StatusError::Bad {
+                key,
+                value: s.to_string(),
+                expected: "topic=count pairs separated by `;`",
+            })?;
+            Ok((k.to_string(), n))
+        })
+        .collect()
+}
+
+fn format_counts(m: &Counts) -> String {
+    m.iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(";")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> RunStatus {
+        let mut s = RunStatus::starting(
+            RunKey {
+                run_id: "r1".into(),
+                namespace: "/empower".into(),
+            },
+            "learner",
+            NodeKind::Learner,
+            "12-34".into(),
+        );
+        s.state = NodeState::Failed;
+        s.reason = "phase x: weights diverged".into();
+        s.hostname = "h".into();
+        s.published = [("policy".to_string(), 7), ("stats".to_string(), 3)].into();
+        s.dropped = [("eval".to_string(), 2)].into();
+        s.final_counts = true;
+        s.awaiting_eval = Some(5);
+        s.recorded_version = Some(4);
+        s.awaiting = Some(Awaiting::EmpowermentMap);
+        s
+    }
+
+    #[test]
+    fn a_status_decodes_to_what_was_encoded() {
+        let s = sample();
+        let m = s.to_msg();
+        assert_eq!(m.name, "/empower/learner");
+        assert_eq!(m.message, "failed: phase x: weights diverged");
+        assert_eq!(m.level, DiagnosticStatus::ERROR);
+        assert_eq!(m.get("published"), Some("policy=7;stats=3"));
+        assert_eq!(RunStatus::from_msg(&m), Ok(s.clone()));
+        let mut plain = s;
+        plain.state = NodeState::Running;
+        plain.reason.clear();
+        plain.published.clear();
+        plain.awaiting = None;
+        plain.awaiting_eval = None;
+        let m = plain.to_msg();
+        assert_eq!(m.message, "running");
+        assert_eq!(m.get("published"), Some(""));
+        assert_eq!(m.get("awaiting_eval"), None);
+        assert_eq!(RunStatus::from_msg(&m), Ok(plain));
+    }
+
+    #[test]
+    fn a_malformed_status_names_its_key() {
+        let m = sample().to_msg();
+        let with = |key: &str, value: &str| {
+            let mut m = m.clone();
+            m.values.iter_mut().find(|kv| kv.key == key).unwrap().value = value.into();
+            RunStatus::from_msg(&m).unwrap_err().to_string()
+        };
+        assert!(with("state", "sleeping").contains("`state` is `sleeping`"));
+        assert!(with("published", "policy:7").contains("`published`"));
+        assert!(with("awaiting_eval", "-1").contains("`awaiting_eval`"));
+        assert!(with("final", "yes").contains("`final`"));
+        let mut gone = m.clone();
+        gone.values.retain(|kv| kv.key != "kind");
+        assert_eq!(
+            RunStatus::from_msg(&gone),
+            Err(StatusError::Missing("kind"))
+        );
+    }
+}
