@@ -30,8 +30,12 @@ pub struct Retry {
 impl Retry {
     /// The first repeat of a wait comes `first` after its start.
     pub fn new(first: Duration) -> Retry {
+        Retry::starting(first, Instant::now())
+    }
+
+    /// A wait that began at `now`.
+    pub fn starting(first: Duration, now: Instant) -> Retry {
         let first = first.max(Duration::from_millis(1));
-        let now = Instant::now();
         Retry {
             first,
             gap: first,
@@ -43,8 +47,13 @@ impl Retry {
 
     /// A new wait begins now.
     pub fn restart(&mut self) {
+        self.restart_at(Instant::now());
+    }
+
+    /// A new wait began at `now`.
+    pub fn restart_at(&mut self, now: Instant) {
         self.gap = self.first;
-        self.since = Instant::now();
+        self.since = now;
         self.next = self.since + self.first;
         self.repeats = 0;
     }
@@ -60,7 +69,8 @@ impl Retry {
         self.due_at(Instant::now())
     }
 
-    fn due_at(&mut self, now: Instant) -> bool {
+    /// [`Retry::due`] at `now`.
+    pub fn due_at(&mut self, now: Instant) -> bool {
         if now < self.next {
             return false;
         }
@@ -72,7 +82,12 @@ impl Retry {
 
     /// How long this wait has lasted, for log lines.
     pub fn waited_ms(&self) -> u128 {
-        self.since.elapsed().as_millis()
+        self.waited_ms_at(Instant::now())
+    }
+
+    /// How long this wait had lasted at `now`.
+    pub fn waited_ms_at(&self, now: Instant) -> u128 {
+        now.saturating_duration_since(self.since).as_millis()
     }
 }
 

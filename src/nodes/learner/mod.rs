@@ -23,18 +23,19 @@ mod checkpoint;
 mod off_policy;
 mod on_policy;
 mod rows;
+pub mod rules;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 pub use on_policy::{export_weights, phase_agent};
 pub use rows::take as take_rows;
 
-use super::retry::Retry;
 use super::runtime::{NodeState, PeerEvent, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::msgs::{EvalResult, PolicyWeights};
 use crate::nn::Params;
 use crate::transport::{Publisher, Subscriber};
 use anyhow::{bail, Result};
+use rules::Next;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -63,6 +64,8 @@ pub(crate) struct Peers {
     reward_nodes: Vec<String>,
     /// The graph's recorders: evaluated weights wait for them too.
     recorders: Vec<String>,
+    /// The first repeat of a message waited on comes after this.
+    pub resend: Duration,
     last_log: Instant,
 }
 
@@ -86,6 +89,7 @@ impl Peers {
             restarting: Default::default(),
             reward_nodes: ctx.nodes_of(&[NodeKind::Reward]),
             recorders: ctx.nodes_of(&[NodeKind::Recorder]),
+            resend: Duration::from_millis(ctx.params.node.resend_ms),
             last_log: Instant::now(),
         }
     }
@@ -212,41 +216,6 @@ impl Peers {
         self.restarting.remove(&back);
         Some(back)
     }
-
-    /// After `done`: waits until every required node finished (or is
-    /// gone), draining with `drain` meanwhile.
-    pub fn await_finished(
-        &mut self,
-        ctx: &NodeCtx,
-        rt: &mut Runtime,
-        drain: &mut dyn FnMut() -> Result<()>,
-    ) -> Result<()> {
-        loop {
-            drain()?;
-            let open: Vec<&String> = self
-                .required
-                .iter()
-                .filter(|n| !rt.peer_is(n, NodeState::Finished) && !rt.peer_lost(n))
-                .collect();
-            if open.is_empty() {
-                let lost: Vec<&String> = self.required.iter().filter(|n| rt.peer_lost(n)).collect();
-                if !lost.is_empty() {
-                    ctx.log(format!(
-                        "ending without a final status from {}",
-                        lost.iter()
-                            .map(|s| s.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ));
-                }
-                return Ok(());
-            }
-            if rt.stopped() {
-                return Ok(());
-            }
-            rt.wait(None)?;
-        }
-    }
 }
 
 /// Announces the end: an empty weights message of phase `done` (latched,
@@ -268,78 +237,96 @@ pub(crate) fn publish_done(
     Ok(done)
 }
 
-/// After `done`: waits until every node finished, draining `drain`
-/// meanwhile and sending `done` again whenever `retry` is due (a node
-/// that lost it would otherwise never end).
+/// After `done`: waits until every node finished (or is gone; see
+/// [`rules::EndWait`]), draining `drain` meanwhile and sending `done` again
+/// on the retry clock.
 pub(crate) fn await_end(
     ctx: &NodeCtx,
     rt: &mut Runtime,
     peers: &mut Peers,
     weights: &mut Publisher<PolicyWeights>,
     done: &PolicyWeights,
-    retry: &mut Retry,
     drain: &mut dyn FnMut() -> Result<()>,
 ) -> Result<()> {
-    retry.restart();
-    peers.await_finished(ctx, rt, &mut || {
+    let mut end = rules::EndWait::new(peers.resend, Instant::now());
+    loop {
         drain()?;
-        if retry.due() {
-            ctx.log(format!(
-                "not every node finished {} ms after done: sending done again",
-                retry.waited_ms()
-            ));
-            weights.resend(done)?;
+        let open = peers
+            .required
+            .iter()
+            .filter(|n| !rt.peer_is(n, NodeState::Finished) && !rt.peer_lost(n))
+            .count();
+        let now = Instant::now();
+        match end.next(now, open) {
+            Next::Proceed | Next::Partial => break,
+            Next::Resend => {
+                ctx.log(format!(
+                    "not every node finished {} ms after done: sending done again",
+                    end.waited_ms(now)
+                ));
+                weights.resend(done)?;
+            }
+            Next::Wait(until) => {
+                if rt.stopped() {
+                    return Ok(());
+                }
+                rt.wait(Some(until))?;
+            }
         }
-        Ok(())
-    })
+    }
+    let lost: Vec<&str> = peers
+        .required
+        .iter()
+        .filter(|n| rt.peer_lost(n))
+        .map(String::as_str)
+        .collect();
+    if !lost.is_empty() {
+        ctx.log(format!(
+            "ending without a final status from {}",
+            lost.join(", ")
+        ));
+    }
+    Ok(())
 }
 
-/// Waits for the evaluator's result of `version`, and for every live
-/// recorder of the graph to have recorded those weights (its status value
-/// `recorded_version`): the policy topic keeps only the newest few, so the
-/// learner moving on could overwrite them before a busy recorder took them.
-/// A restarted evaluator needs nothing re-sent: the weights are latched, so
-/// it receives them (with `evaluate` set) as it starts. Returns `false` if
-/// stopped first.
-///
-/// Lost weights or a lost result are asked for again: `again` (sending
-/// the weights once more) runs whenever `retry` is due.
+/// Waits for the evaluation of `version` (see [`rules::EvalWait`]):
+/// the evaluator's result, and each live recorder of the graph having
+/// recorded those weights (its status's `recorded_version`). A restarted
+/// evaluator needs nothing re-sent: the weights are latched, so it receives
+/// them (with `evaluate` set) as it starts. Returns `false` if stopped
+/// first. `again(waited_ms)` sends the weights once more.
 pub(crate) fn await_eval(
     rt: &mut Runtime,
     peers: &mut Peers,
     evals: &mut Subscriber<EvalResult>,
     version: u64,
-    retry: &mut Retry,
-    again: &mut dyn FnMut(&Retry) -> Result<()>,
+    again: &mut dyn FnMut(u128) -> Result<()>,
 ) -> Result<bool> {
-    let mut evaluated = false;
-    retry.restart();
+    let mut wait = rules::EvalWait::new(version, peers.resend, Instant::now());
     loop {
         while let Some(e) = evals.try_recv()? {
-            if e.policy_version == version {
-                evaluated = true;
+            wait.result(e.policy_version);
+        }
+        let recorded: Vec<Option<u64>> = peers
+            .recorders
+            .iter()
+            .filter(|n| !rt.peer_lost(n))
+            .map(|n| rt.peers.get(n).and_then(|p| p.status.recorded_version))
+            .collect();
+        let now = Instant::now();
+        match wait.next(now, &recorded) {
+            Next::Proceed | Next::Partial => return Ok(true),
+            Next::Resend => again(wait.waited_ms(now))?,
+            Next::Wait(until) => {
+                rt.dropped("eval", evals.rejected());
+                if rt.stopped() {
+                    return Ok(false);
+                }
+                let ev = rt.wait(Some(until))?;
+                // Restarts are noted (a reward node's matters to the next update).
+                peers.note(&ev);
+                peers.check_failed(rt)?;
             }
         }
-        let recorded = peers.recorders.iter().all(|n| {
-            rt.peer_lost(n)
-                || rt
-                    .peers
-                    .get(n)
-                    .is_some_and(|p| p.status.recorded_version.is_some_and(|v| v >= version))
-        });
-        if evaluated && recorded {
-            return Ok(true);
-        }
-        rt.dropped("eval", evals.rejected());
-        if rt.stopped() {
-            return Ok(false);
-        }
-        if retry.due() {
-            again(retry)?;
-        }
-        let ev = rt.wait(Some(retry.deadline()))?;
-        // Restarts are noted (a reward node's matters to the next update).
-        peers.note(&ev);
-        peers.check_failed(rt)?;
     }
 }

@@ -9,13 +9,16 @@
 //! checkpointed.
 
 use super::{await_end, await_eval, publish_done, Peers};
+use crate::gridworld::Gridworld;
 use crate::msgs::convert::ValidBatch;
-use crate::msgs::{PolicyWeights, TrainStats};
+use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
+use crate::nodes::params::Phase;
 use crate::nodes::retry::Retry;
 use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
-use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
+use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
 use crate::rl::agent;
+use crate::rl::dqn::Dqn;
 use crate::rl::seeds::{JobKind, Role};
 use anyhow::{Context, Result};
 use std::collections::HashMap;
@@ -27,188 +30,251 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     rt.conclude(ctx, r)
 }
 
+/// The DQN learner node: its ports, the phases' final Q-networks, the
+/// newest version and the run's env steps.
+struct Learner<'a> {
+    ctx: &'a NodeCtx,
+    world: Gridworld,
+    goal: usize,
+    ports: LearnerPorts,
+    peers: Peers,
+    finals: HashMap<String, Params>,
+    version: u64,
+    total: u64,
+}
+
+/// One phase in progress.
+struct PhaseRun<'p> {
+    phase: &'p Phase,
+    dqn: Dqn,
+    steps: u64,
+    schedule: EvalSchedule,
+    window: (Instant, u64),
+    rate: f64,
+}
+
 fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let run = &ctx.params.run;
-    let node = &ctx.params.node;
     let world = ctx.world()?;
-    let goal = ctx.goal(&world)?;
-    let n_states = world.num_states();
-    let crate::nodes::LearnerPorts {
-        weights: mut weights_pub,
-        stats: mut stats_pub,
-        mut batches,
-        mut evals,
-    } = crate::nodes::LearnerPorts::open(ctx)?;
-    if node.checkpoint_every > 0 {
+    let mut l = Learner {
+        ctx,
+        goal: ctx.goal(&world)?,
+        world,
+        ports: LearnerPorts::open(ctx)?,
+        peers: Peers::new(ctx),
+        finals: HashMap::new(),
+        version: 0,
+        total: 0,
+    };
+    if ctx.params.node.checkpoint_every > 0 {
         ctx.log("DQN: checkpoints are not written (the replay buffer would have to be saved too)");
     }
+    let stats = &mut l.ports.stats;
     rt.await_matched(&mut [(
         "stats",
-        &mut || stats_pub.matched(),
+        &mut || stats.matched(),
         ctx.consumers(&[NodeKind::Recorder]),
     )])?;
     rt.set_state(NodeState::Ready, "");
-    let mut peers = Peers::new(ctx);
-    peers.await_ready(ctx, rt)?;
+    l.peers.await_ready(ctx, rt)?;
     rt.set_state(NodeState::Running, "");
-    let mut finals: HashMap<String, Params> = HashMap::new();
-    let (mut version, mut total) = (0u64, 0u64);
-    let mut retry = Retry::new(Duration::from_millis(node.resend_ms));
-    for phase in &run.phases {
-        if rt.stopped() {
-            break;
+    for phase in &ctx.params.run.phases {
+        if rt.stopped() || !l.run_phase(rt, phase)? {
+            return Ok(());
         }
-        let mut dqn = agent::off_policy(
-            run.algorithm,
-            &run.dqn,
-            &world,
-            run.seeds()
-                .of(Role::Agent, JobKind::of_phase(phase.reward, goal).index()),
-        );
-        if phase.init != "random" {
-            let p = finals.get(&phase.init).with_context(|| {
-                format!("phase {}: no final weights of {}", phase.name, phase.init)
-            })?;
-            dqn.import_q(p).map_err(anyhow::Error::msg)?;
-        }
-        ctx.log(format!(
-            "phase {} ({} steps, init {}, DQN)",
-            phase.name, phase.steps, phase.init
-        ));
-        let mut steps = 0u64;
-        let mut schedule = EvalSchedule::new(run.eval_every);
-        let mut window = (Instant::now(), 0u64);
-        let mut rate = 0.0;
-        loop {
-            version += 1;
-            let mut w = PolicyWeights::from_params(&dqn.export_q());
-            w.policy_version = version;
-            w.env_steps = total;
-            w.phase_env_steps = steps;
-            w.algorithm = format!("{:?}", run.algorithm);
-            w.phase = phase.name.clone();
-            w.evaluate = schedule.take(steps, phase.steps);
-            if w.evaluate {
-                rt.set(|s| s.awaiting_eval = Some(version));
-            }
-            weights_pub.publish(&mut w)?;
-            if w.evaluate
-                && peers.evaluated
-                && !await_eval(rt, &mut peers, &mut evals, version, &mut retry, &mut |r| {
-                    ctx.log(format!(
-                        "evaluation of v{version}: no result after {} ms; sending v{version} again",
-                        r.waited_ms()
-                    ));
-                    weights_pub.resend(&w)?;
-                    Ok(())
-                })?
-            {
-                return Ok(());
-            }
-            if steps >= phase.steps || rt.stopped() {
-                break;
-            }
-            // The next batch of this phase, from any worker and version. A
-            // worker that lost the phase's first weights acts in the old
-            // phase: they are sent again until its batches come.
-            retry.restart();
-            let b = loop {
-                if let Some(b) = batches.try_recv()? {
-                    if b.phase == phase.name {
-                        break Some(b);
-                    }
-                    continue;
-                }
-                if rt.stopped() {
-                    break None;
-                }
-                if retry.due() {
-                    ctx.log(format!(
-                        "v{version}: no batch of phase {} after {} ms; sending v{version} again",
-                        phase.name,
-                        retry.waited_ms()
-                    ));
-                    weights_pub.resend(&w)?;
-                }
-                rt.wait(Some(retry.deadline()))?;
-                peers.check_failed(rt)?;
-            };
-            let Some(b) = b else { break };
-            let worker = b.worker_id;
-            let b = match ValidBatch::check(b, n_states) {
-                Ok(b) => b,
-                Err(e) => {
-                    ctx.log(format!("rejected a batch from worker {worker}: {e}"));
-                    continue;
-                }
-            };
-            let e = b.num_envs as usize;
-            for k in 0..b.steps as usize {
-                let tr: Vec<_> = (k * e..(k + 1) * e)
-                    .map(|j| {
-                        (
-                            b.states[j] as usize,
-                            (b.goals[j] >= 0).then_some(b.goals[j] as usize),
-                            b.actions[j] as usize,
-                            b.rewards[j],
-                            b.next_states[j] as usize,
-                        )
-                    })
-                    .collect();
-                dqn.observe(&tr);
-            }
-            steps += b.len() as u64;
-            total += b.len() as u64;
-            window.1 += b.len() as u64;
-            if window.0.elapsed() > Duration::from_secs(1) {
-                rate = window.1 as f64 / window.0.elapsed().as_secs_f64();
-                window = (Instant::now(), 0);
-            }
-            stats_pub.publish(&mut TrainStats {
-                policy_version: version,
-                env_steps: total,
-                phase_env_steps: steps,
-                phase: phase.name.clone(),
-                transitions: b.len() as u32,
-                policy_loss: f32::NAN,
-                value_loss: f32::NAN,
-                entropy: f32::NAN,
-                sps: rate,
-                episodic_return: if b.episode_returns.is_empty() {
-                    f64::NAN
-                } else {
-                    b.episode_returns.iter().sum::<f64>() / b.episode_returns.len() as f64
-                },
-                ..Default::default()
-            })?;
-        }
-        finals.insert(phase.name.clone(), dqn.export_q());
     }
     if rt.stopped() {
         return Ok(());
     }
-    ctx.log(format!("done: {total} env steps"));
-    let done = publish_done(&mut weights_pub, version + 1, total)?;
-    rt.flushed("stats", stats_pub.flush(FINAL_FLUSH));
-    rt.published(
-        &[
-            ("policy", weights_pub.published()),
-            ("stats", stats_pub.published()),
-        ],
-        true,
-    );
-    rt.dropped("transitions/rewarded", batches.rejected());
-    await_end(
-        ctx,
-        rt,
-        &mut peers,
-        &mut weights_pub,
-        &done,
-        &mut retry,
-        &mut || {
+    l.finish(rt)
+}
+
+impl Learner<'_> {
+    /// Trains one phase; `false` if stopped.
+    fn run_phase(&mut self, rt: &mut Runtime, phase: &Phase) -> Result<bool> {
+        let run = &self.ctx.params.run;
+        let job = JobKind::of_phase(phase.reward, self.goal);
+        let seed = run.seeds().of(Role::Agent, job.index());
+        let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &self.world, seed);
+        if phase.init != "random" {
+            let p = self.finals.get(&phase.init).with_context(|| {
+                format!("phase {}: no final weights of {}", phase.name, phase.init)
+            })?;
+            dqn.import_q(p).map_err(anyhow::Error::msg)?;
+        }
+        self.ctx.log(format!(
+            "phase {} ({} steps, init {}, DQN)",
+            phase.name, phase.steps, phase.init
+        ));
+        let mut ph = PhaseRun {
+            phase,
+            dqn,
+            steps: 0,
+            schedule: EvalSchedule::new(run.eval_every),
+            window: (Instant::now(), 0),
+            rate: 0.0,
+        };
+        loop {
+            let Some(w) = self.publish(rt, &mut ph)? else {
+                return Ok(false);
+            };
+            if ph.steps >= phase.steps || rt.stopped() {
+                break;
+            }
+            let Some(b) = self.next_batch(rt, &w, phase)? else {
+                break;
+            };
+            self.observe(&mut ph, b)?;
+        }
+        self.finals.insert(phase.name.clone(), ph.dqn.export_q());
+        Ok(true)
+    }
+
+    /// The Q-network as the next version, and at an evaluation point the
+    /// wait for its evaluation; `None` if stopped during that wait.
+    fn publish(&mut self, rt: &mut Runtime, ph: &mut PhaseRun) -> Result<Option<PolicyWeights>> {
+        self.version += 1;
+        let version = self.version;
+        let mut w = PolicyWeights::from_params(&ph.dqn.export_q());
+        w.policy_version = version;
+        w.env_steps = self.total;
+        w.phase_env_steps = ph.steps;
+        w.algorithm = format!("{:?}", self.ctx.params.run.algorithm);
+        w.phase = ph.phase.name.clone();
+        w.evaluate = ph.schedule.take(ph.steps, ph.phase.steps);
+        if w.evaluate {
+            rt.set(|s| s.awaiting_eval = Some(version));
+        }
+        self.ports.weights.publish(&mut w)?;
+        if !(w.evaluate && self.peers.evaluated) {
+            return Ok(Some(w));
+        }
+        let (ctx, weights) = (self.ctx, &mut self.ports.weights);
+        let done = await_eval(
+            rt,
+            &mut self.peers,
+            &mut self.ports.evals,
+            version,
+            &mut |waited| {
+                ctx.log(format!(
+                    "evaluation of v{version}: no result after {waited} ms; sending v{version} again"
+                ));
+                weights.resend(&w)?;
+                Ok(())
+            },
+        )?;
+        Ok(done.then_some(w))
+    }
+
+    /// The next batch of this phase, from any worker and version; `None`
+    /// if stopped. A worker that lost the phase's first weights acts in the
+    /// old phase: they are sent again until its batches come.
+    fn next_batch(
+        &mut self,
+        rt: &mut Runtime,
+        w: &PolicyWeights,
+        phase: &Phase,
+    ) -> Result<Option<TransitionBatch>> {
+        let mut retry = Retry::new(self.peers.resend);
+        loop {
+            while let Some(b) = self.ports.batches.try_recv()? {
+                if b.phase == phase.name {
+                    return Ok(Some(b));
+                }
+            }
+            if rt.stopped() {
+                return Ok(None);
+            }
+            if retry.due() {
+                self.ctx.log(format!(
+                    "v{}: no batch of phase {} after {} ms; sending v{} again",
+                    w.policy_version,
+                    phase.name,
+                    retry.waited_ms(),
+                    w.policy_version
+                ));
+                self.ports.weights.resend(w)?;
+            }
+            rt.wait(Some(retry.deadline()))?;
+            self.peers.check_failed(rt)?;
+        }
+    }
+
+    /// Stores a batch in the replay buffer (training on schedule) and
+    /// publishes the statistics.
+    fn observe(&mut self, ph: &mut PhaseRun, b: TransitionBatch) -> Result<()> {
+        let worker = b.worker_id;
+        let b = match ValidBatch::check(b, self.world.num_states()) {
+            Ok(b) => b,
+            Err(e) => {
+                self.ctx
+                    .log(format!("rejected a batch from worker {worker}: {e}"));
+                return Ok(());
+            }
+        };
+        let e = b.num_envs as usize;
+        for k in 0..b.steps as usize {
+            let tr: Vec<_> = (k * e..(k + 1) * e)
+                .map(|j| {
+                    (
+                        b.states[j] as usize,
+                        (b.goals[j] >= 0).then_some(b.goals[j] as usize),
+                        b.actions[j] as usize,
+                        b.rewards[j],
+                        b.next_states[j] as usize,
+                    )
+                })
+                .collect();
+            ph.dqn.observe(&tr);
+        }
+        let n = b.len() as u64;
+        ph.steps += n;
+        self.total += n;
+        ph.window.1 += n;
+        if ph.window.0.elapsed() > Duration::from_secs(1) {
+            ph.rate = ph.window.1 as f64 / ph.window.0.elapsed().as_secs_f64();
+            ph.window = (Instant::now(), 0);
+        }
+        let returns = &b.episode_returns;
+        self.ports.stats.publish(&mut TrainStats {
+            policy_version: self.version,
+            env_steps: self.total,
+            phase_env_steps: ph.steps,
+            phase: ph.phase.name.clone(),
+            transitions: b.len() as u32,
+            policy_loss: f32::NAN,
+            value_loss: f32::NAN,
+            entropy: f32::NAN,
+            sps: ph.rate,
+            episodic_return: if returns.is_empty() {
+                f64::NAN
+            } else {
+                returns.iter().sum::<f64>() / returns.len() as f64
+            },
+            ..Default::default()
+        })?;
+        Ok(())
+    }
+
+    /// The run's end: `done`, the final counts, the wait for every node.
+    fn finish(mut self, rt: &mut Runtime) -> Result<()> {
+        let ctx = self.ctx;
+        ctx.log(format!("done: {} env steps", self.total));
+        let p = &mut self.ports;
+        let done = publish_done(&mut p.weights, self.version + 1, self.total)?;
+        rt.flushed("stats", p.stats.flush(FINAL_FLUSH));
+        rt.published(
+            &[
+                ("policy", p.weights.published()),
+                ("stats", p.stats.published()),
+            ],
+            true,
+        );
+        rt.dropped("transitions/rewarded", p.batches.rejected());
+        let (batches, evals) = (&mut p.batches, &mut p.evals);
+        await_end(ctx, rt, &mut self.peers, &mut p.weights, &done, &mut || {
             while batches.try_recv()?.is_some() {}
             while evals.try_recv()?.is_some() {}
             Ok(())
-        },
-    )
+        })
+    }
 }

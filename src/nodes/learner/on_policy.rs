@@ -1,23 +1,24 @@
 //! The on-policy learners (REINFORCE ± baseline, actor-critic, PPO): one
 //! batch per live worker for each weights version, then an update.
 
+use super::rows::SharedRows;
+use super::rules::{self, Gather, Next};
 use super::{
     await_end, await_eval, publish_done, resume_params, CheckpointState, Checkpoints, Peers,
     Progress,
 };
+use crate::gridworld::Gridworld;
 use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
-use crate::nn::{Params, F};
+use crate::nn::{NetTimes, Params, F};
 use crate::nodes::params::Phase;
-use crate::nodes::retry::Retry;
 use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
-use crate::nodes::{EvalSchedule, NodeCtx, NodeKind};
+use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::OnPolicy;
-use crate::transport::Publisher;
 use anyhow::{bail, Context, Result};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -67,41 +68,6 @@ pub fn export_weights(agent: &dyn OnPolicy) -> std::result::Result<PolicyWeights
     Ok(PolicyWeights::with_checksum(p, checksum))
 }
 
-/// Versions reserved by one write of the progress file.
-const VERSION_LEASE: u64 = 1024;
-
-/// Publishes `w` as a new version, first recording progress where needed:
-/// at an evaluation point (`evaluated`: its phase steps), in a new phase,
-/// or when the reserved versions run out.
-fn issue(
-    pub_: &mut Publisher<PolicyWeights>,
-    w: &mut PolicyWeights,
-    st: &mut CheckpointState,
-    ck: Option<(&Checkpoints, &mut Progress)>,
-    evaluated: Option<u64>,
-) -> Result<u64> {
-    st.version += 1;
-    w.policy_version = st.version;
-    if let Some((ck, p)) = ck {
-        let mut write = st.version >= p.version;
-        if p.phase_index != st.phase_index {
-            p.phase_index = st.phase_index;
-            p.evaluated = None;
-            write = true;
-        }
-        if evaluated.is_some() {
-            p.evaluated = evaluated;
-            write = true;
-        }
-        if write {
-            p.version = st.version + VERSION_LEASE;
-            ck.save_progress(p)?;
-        }
-    }
-    pub_.publish(w)?;
-    Ok(st.version)
-}
-
 /// The agent of phase `index` as the learner starts it: seeded by its job,
 /// with the weights of a checkpoint inside the phase (`resume`), else the
 /// final weights of the phase it continues (`init`), else random ones.
@@ -135,354 +101,512 @@ pub fn phase_agent(
     Ok(agent)
 }
 
+/// Where the learner's time goes, summed over its updates: export and
+/// publication of the weights (with evaluation waits), the export alone,
+/// the publication alone, waiting for the batches, the update itself.
+#[derive(Debug, Default, Clone, Copy)]
+struct UpdateTimes {
+    issue: Duration,
+    export: Duration,
+    publish: Duration,
+    wait: Duration,
+    update: Duration,
+}
+
+/// Whether the learner goes on.
+enum Flow {
+    Continue,
+    Stopped,
+}
+
+/// One phase in progress: its agent, evaluation points and step rate.
+struct PhaseRun {
+    agent: Box<dyn OnPolicy + Send>,
+    schedule: EvalSchedule,
+    window: (Instant, u64),
+    rate: f64,
+}
+
+/// The on-policy learner node: its ports, its progress through the phases
+/// (what a checkpoint holds), and its waits on the other nodes. The rules
+/// of each wait are `rules`' machines; this is their adapter.
+struct Learner<'a> {
+    ctx: &'a NodeCtx,
+    world: Gridworld,
+    ports: LearnerPorts,
+    rows: Option<SharedRows>,
+    ck: Checkpoints,
+    ck_on: bool,
+    st: CheckpointState,
+    finals: HashMap<String, Params>,
+    /// Weights of a checkpoint inside the phase to resume.
+    resume: Option<Params>,
+    /// The newest evaluation point passed before a restart.
+    evaluated: Option<u64>,
+    /// Versions reserved in the progress file.
+    reserved: Progress,
+    peers: Peers,
+    workers: Vec<String>,
+    stale: u64,
+    log_wait: Instant,
+    times: UpdateTimes,
+    /// The networks' share of the updates (summed over the phases' agents).
+    nets: NetTimes,
+}
+
 pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let run = &ctx.params.run;
-    let node = &ctx.params.node;
-    let world = ctx.world()?;
-    let n_states = world.num_states();
-    let crate::nodes::LearnerPorts {
-        weights: mut weights_pub,
-        stats: mut stats_pub,
-        mut batches,
-        mut evals,
-    } = crate::nodes::LearnerPorts::open(ctx)?;
-    let mut rows = super::rows::SharedRows::open(ctx)?;
-    let ck = Checkpoints::of_run(Path::new(&run.run_dir));
-    let ck_on = node.checkpoint_every > 0;
-    let mut st = CheckpointState {
-        params: resume_params(run),
-        ..Default::default()
-    };
-    let mut finals: HashMap<String, Params> = HashMap::new();
-    let mut resume: Option<Params> = None;
-    let mut evaluated: Option<u64> = None;
-    let mut reserved = Progress::default();
-    if ck_on {
-        if let Some((s, current, f)) = ck.load()? {
-            if s.params != st.params {
+    let mut l = Learner::open(ctx)?;
+    l.start(rt)?;
+    while l.st.phase_index < ctx.params.run.phases.len() && !rt.stopped() {
+        if let Flow::Stopped = l.run_phase(rt)? {
+            return Ok(());
+        }
+    }
+    if rt.stopped() {
+        return Ok(());
+    }
+    l.finish(rt)
+}
+
+impl<'a> Learner<'a> {
+    fn open(ctx: &'a NodeCtx) -> Result<Learner<'a>> {
+        let run = &ctx.params.run;
+        let mut l = Learner {
+            ctx,
+            world: ctx.world()?,
+            ports: LearnerPorts::open(ctx)?,
+            rows: SharedRows::open(ctx)?,
+            ck: Checkpoints::of_run(Path::new(&run.run_dir)),
+            ck_on: ctx.params.node.checkpoint_every > 0,
+            st: CheckpointState {
+                params: resume_params(run),
+                ..Default::default()
+            },
+            finals: HashMap::new(),
+            resume: None,
+            evaluated: None,
+            reserved: Progress::default(),
+            peers: Peers::new(ctx),
+            workers: ctx.nodes_of(&[NodeKind::Env]),
+            stale: 0,
+            log_wait: Instant::now(),
+            times: UpdateTimes::default(),
+            nets: NetTimes::default(),
+        };
+        if l.ck_on {
+            l.resume()?;
+        }
+        Ok(l)
+    }
+
+    /// Picks up from the run's checkpoint and progress file, if any.
+    fn resume(&mut self) -> Result<()> {
+        if let Some((s, current, f)) = self.ck.load()? {
+            if s.params != self.st.params {
                 bail!(
                     "checkpoint {} was made with other parameters; refusing to resume from it",
-                    ck.dir.display()
+                    self.ck.dir.display()
                 );
             }
-            ctx.log(format!(
+            self.ctx.log(format!(
                 "resuming from checkpoint: phase {} at {} steps, version {}",
                 s.phase_index, s.phase_steps, s.version
             ));
             // At a phase boundary the next phase starts from its init.
-            resume = (s.phase_steps > 0).then_some(current);
-            st = s;
-            finals = f;
+            self.resume = (s.phase_steps > 0).then_some(current);
+            self.st = s;
+            self.finals = f;
         }
         // Versions published after the checkpoint are never reused, nor
         // evaluation points passed after it repeated; also when the learner
         // died before its first checkpoint (it starts over, but what it
         // published and had evaluated is in the bag already).
-        if let Some(p) = ck.progress() {
-            st.version = st.version.max(p.version);
-            if p.phase_index == st.phase_index {
-                evaluated = p.evaluated;
+        if let Some(p) = self.ck.progress() {
+            self.st.version = self.st.version.max(p.version);
+            if p.phase_index == self.st.phase_index {
+                self.evaluated = p.evaluated;
             }
             // The next publication reserves versions anew.
-            reserved = Progress {
-                version: st.version,
+            self.reserved = Progress {
+                version: self.st.version,
                 ..p
             };
         }
+        Ok(())
     }
-    rt.await_matched(&mut [(
-        "stats",
-        &mut || stats_pub.matched(),
-        ctx.consumers(&[NodeKind::Recorder]),
-    )])?;
-    rt.set_state(NodeState::Ready, "");
-    let mut peers = Peers::new(ctx);
-    peers.await_ready(ctx, rt)?;
-    rt.set_state(NodeState::Running, "");
-    let worker_timeout = Duration::from_millis(node.worker_timeout_ms.max(1));
-    let mut retry = Retry::new(Duration::from_millis(node.resend_ms));
-    let rows_wait = Duration::from_millis(node.rows_wait_ms);
-    let workers = ctx.nodes_of(&[NodeKind::Env]);
-    let mut stale = 0u64;
-    let mut log_wait = Instant::now();
-    // Where the learner's time goes per update: export + publish (with
-    // evaluation waits), waiting for the batches, the update itself, the
-    // export alone, the publication alone (logged at the end).
-    let mut split = [Duration::ZERO; 5];
-    // The networks' share of the updates (summed over the phases' agents).
-    let mut nets = crate::nn::NetTimes::default();
-    while st.phase_index < run.phases.len() && !rt.stopped() {
-        let phase: &Phase = &run.phases[st.phase_index];
-        let resumed = resume.take();
+
+    /// Step 0: ready once the stats reach the recorder, running once
+    /// every node is ready.
+    fn start(&mut self, rt: &mut Runtime) -> Result<()> {
+        let stats = &mut self.ports.stats;
+        rt.await_matched(&mut [(
+            "stats",
+            &mut || stats.matched(),
+            self.ctx.consumers(&[NodeKind::Recorder]),
+        )])?;
+        rt.set_state(NodeState::Ready, "");
+        self.peers.await_ready(self.ctx, rt)?;
+        rt.set_state(NodeState::Running, "");
+        Ok(())
+    }
+
+    fn run_phase(&mut self, rt: &mut Runtime) -> Result<Flow> {
+        let run = &self.ctx.params.run;
+        let phase = &run.phases[self.st.phase_index];
+        let resumed = self.resume.take();
         if resumed.is_none() {
-            st.phase_steps = 0;
+            self.st.phase_steps = 0;
         }
-        let mut agent = phase_agent(run, &world, st.phase_index, resumed.as_ref(), &finals)?;
-        ctx.log(format!(
+        let agent = phase_agent(
+            run,
+            &self.world,
+            self.st.phase_index,
+            resumed.as_ref(),
+            &self.finals,
+        )?;
+        self.ctx.log(format!(
             "phase {} ({} steps, init {})",
             phase.name, phase.steps, phase.init
         ));
         let mut schedule = EvalSchedule::new(run.eval_every);
-        if let Some(e) = evaluated.take() {
+        if let Some(e) = self.evaluated.take() {
             // The points up to `e` were evaluated before the restart.
             schedule.resume(e);
         }
-        let mut window = (Instant::now(), 0u64);
-        let mut rate = 0.0;
+        let mut ph = PhaseRun {
+            agent,
+            schedule,
+            window: (Instant::now(), 0),
+            rate: 0.0,
+        };
         loop {
-            let t_pub = Instant::now();
-            let mut w = weights_msg(agent.as_ref(), run, phase, &st)?;
-            split[3] += t_pub.elapsed();
-            w.evaluate = schedule.take(st.phase_steps, phase.steps);
-            let at = w.evaluate.then_some(st.phase_steps);
-            if w.evaluate {
-                // Announced first, so that an evaluator can tell these
-                // weights from older ones a DDS late joiner is replayed.
-                rt.set(|s| s.awaiting_eval = Some(st.version + 1));
-            }
             let t_issue = Instant::now();
-            let mut version = issue(
-                &mut weights_pub,
-                &mut w,
-                &mut st,
-                ck_on.then_some((&ck, &mut reserved)),
-                at,
-            )?;
-            split[4] += t_issue.elapsed();
-            // At an evaluation point: the evaluator's result of this version.
-            if w.evaluate
-                && peers.evaluated
-                && !await_eval(rt, &mut peers, &mut evals, version, &mut retry, &mut |r| {
-                    ctx.log(format!(
-                        "evaluation of v{version}: no result after {} ms; sending v{version} again",
-                        r.waited_ms()
-                    ));
-                    weights_pub.resend(&w)?;
-                    Ok(())
-                })?
-            {
-                return Ok(());
-            }
-            if st.phase_steps >= phase.steps || rt.stopped() {
+            let Some(mut w) = self.publish(rt, &mut ph, phase)? else {
+                return Ok(Flow::Stopped);
+            };
+            if self.st.phase_steps >= phase.steps || rt.stopped() {
                 break;
             }
-            split[0] += t_pub.elapsed();
+            self.times.issue += t_issue.elapsed();
             let t_wait = Instant::now();
-            // This version's batches: one per live worker.
-            let mut got: BTreeMap<u32, TransitionBatch> = BTreeMap::new();
-            let mut first_at: Option<Instant> = None;
-            retry.restart();
-            loop {
-                while let Some(b) = batches.try_recv()? {
-                    if b.policy_version == version && b.phase == phase.name {
-                        first_at.get_or_insert_with(Instant::now);
-                        got.insert(b.worker_id, b);
-                    } else {
-                        stale += 1;
-                    }
-                }
-                if let Some(r) = rows.as_mut() {
-                    r.poll()?;
-                }
-                let live = if workers.is_empty() {
-                    run.num_workers
-                } else {
-                    workers.iter().filter(|n| !rt.peer_lost(n)).count().max(1)
-                };
-                if got.len() >= live.min(run.num_workers) {
-                    break;
-                }
-                if first_at.is_some_and(|f| f.elapsed() >= worker_timeout) {
-                    ctx.log(format!(
-                        "update v{version}: {} of {} workers answered within {} ms; training on those",
-                        got.len(),
-                        run.num_workers,
-                        worker_timeout.as_millis()
-                    ));
-                    break;
-                }
-                if rt.stopped() {
-                    return Ok(());
-                }
-                if retry.due() {
-                    // The weights, a batch or a rewarded batch was lost:
-                    // every node answers the same weights again with what
-                    // it sent for them (or acts on them, if it never had
-                    // them).
-                    ctx.log(format!(
-                        "update v{version}: {} of {} batches after {} ms; sending v{version} again",
-                        got.len(),
-                        live.min(run.num_workers),
-                        retry.waited_ms()
-                    ));
-                    weights_pub.resend(&w)?;
-                }
-                let until = first_at.map_or(retry.deadline(), |f| {
-                    (f + worker_timeout).min(retry.deadline())
-                });
-                let ev = rt.wait(Some(until))?;
-                if let Some(n) = peers.reward_restarted(rt, &ev) {
-                    // A batch it held may have died with it. The evaluation
-                    // of these weights is done: the copy asks for none.
-                    ctx.log(format!(
-                        "{n} restarted and is ready: re-issuing v{version} as v{}",
-                        st.version + 1
-                    ));
-                    w.evaluate = false;
-                    version = issue(
-                        &mut weights_pub,
-                        &mut w,
-                        &mut st,
-                        ck_on.then_some((&ck, &mut reserved)),
-                        None,
-                    )?;
-                    got.clear();
-                    first_at = None;
-                    retry.restart();
-                }
-                peers.check_failed(rt)?;
-                if first_at.is_none() && log_wait.elapsed() > Duration::from_secs(10) {
-                    ctx.log(format!(
-                        "update v{version}: no batch for 10 s, still waiting"
-                    ));
-                    log_wait = Instant::now();
-                }
+            let Some(got) = self.gather(rt, &mut w, phase)? else {
+                return Ok(Flow::Stopped);
+            };
+            self.update(rt, &mut ph, phase, got, t_wait)?;
+        }
+        self.nets = self.nets + ph.agent.times();
+        if rt.stopped() {
+            return Ok(Flow::Stopped);
+        }
+        self.end_phase(ph.agent.export_all())?;
+        Ok(Flow::Continue)
+    }
+
+    /// The agent's weights as the next version, and at an evaluation point
+    /// the wait for its evaluation; `None` if stopped during that wait.
+    fn publish(
+        &mut self,
+        rt: &mut Runtime,
+        ph: &mut PhaseRun,
+        phase: &Phase,
+    ) -> Result<Option<PolicyWeights>> {
+        let t = Instant::now();
+        let mut w = weights_msg(ph.agent.as_ref(), &self.ctx.params.run, phase, &self.st)?;
+        self.times.export += t.elapsed();
+        w.evaluate = ph.schedule.take(self.st.phase_steps, phase.steps);
+        let at = w.evaluate.then_some(self.st.phase_steps);
+        if w.evaluate {
+            // Announced first, so that an evaluator can tell these
+            // weights from older ones a DDS late joiner is replayed.
+            let next = self.st.version + 1;
+            rt.set(|s| s.awaiting_eval = Some(next));
+        }
+        let t = Instant::now();
+        let version = self.issue(&mut w, at)?;
+        self.times.publish += t.elapsed();
+        if !(w.evaluate && self.peers.evaluated) {
+            return Ok(Some(w));
+        }
+        let (ctx, weights) = (self.ctx, &mut self.ports.weights);
+        let done = await_eval(
+            rt,
+            &mut self.peers,
+            &mut self.ports.evals,
+            version,
+            &mut |waited| {
+                ctx.log(format!(
+                    "evaluation of v{version}: no result after {waited} ms; sending v{version} again"
+                ));
+                weights.resend(&w)?;
+                Ok(())
+            },
+        )?;
+        Ok(done.then_some(w))
+    }
+
+    /// Publishes `w` as a new version, first recording progress where the
+    /// rules say so (see [`rules::progress_due`]).
+    fn issue(&mut self, w: &mut PolicyWeights, evaluated: Option<u64>) -> Result<u64> {
+        self.st.version += 1;
+        w.policy_version = self.st.version;
+        if self.ck_on
+            && rules::progress_due(
+                &mut self.reserved,
+                self.st.version,
+                self.st.phase_index,
+                evaluated,
+            )
+        {
+            self.ck.save_progress(&self.reserved)?;
+        }
+        self.ports.weights.publish(w)?;
+        Ok(self.st.version)
+    }
+
+    /// Workers the current version waits for: the graph's env nodes not
+    /// gone silent (at least one), or `num_workers` with the graph unknown.
+    fn live_workers(&self, rt: &Runtime) -> usize {
+        let n = self.ctx.params.run.num_workers;
+        if self.workers.is_empty() {
+            return n;
+        }
+        let live = self.workers.iter().filter(|w| !rt.peer_lost(w)).count();
+        live.max(1).min(n)
+    }
+
+    /// The batches of `w`'s version (see [`rules::Gather`]); `None` if
+    /// stopped first. A reward node that restarted gets the same weights
+    /// again as a new version.
+    fn gather(
+        &mut self,
+        rt: &mut Runtime,
+        w: &mut PolicyWeights,
+        phase: &Phase,
+    ) -> Result<Option<Gather<TransitionBatch>>> {
+        let node = &self.ctx.params.node;
+        let timeout = Duration::from_millis(node.worker_timeout_ms.max(1));
+        let resend = Duration::from_millis(node.resend_ms);
+        let mut g = Gather::new(
+            w.policy_version,
+            &phase.name,
+            timeout,
+            resend,
+            Instant::now(),
+        );
+        loop {
+            while let Some(b) = self.ports.batches.try_recv()? {
+                g.offer(b, Instant::now());
             }
-            rt.dropped("transitions/rewarded", batches.rejected());
-            let from: Vec<u32> = got.keys().copied().collect();
-            let list: Result<Vec<ValidBatch>, _> = got
-                .into_values()
-                .map(|b| ValidBatch::check(b, n_states))
-                .collect();
-            let ro = match list.and_then(|l| rollout_from_batches(&l)) {
-                Ok(r) => r,
-                Err(e) => {
-                    ctx.log(format!("update v{version}: rejected batches: {e}"));
+            if let Some(r) = self.rows.as_mut() {
+                r.poll()?;
+            }
+            let (now, want) = (Instant::now(), self.live_workers(rt));
+            let until = match g.next(now, want) {
+                Next::Proceed => break,
+                Next::Partial => {
+                    self.ctx.log(format!(
+                        "update v{}: {} of {} workers answered within {} ms; training on those",
+                        g.version(),
+                        g.count(),
+                        self.ctx.params.run.num_workers,
+                        timeout.as_millis()
+                    ));
+                    break;
+                }
+                Next::Resend => {
+                    self.ctx.log(format!(
+                        "update v{v}: {} of {want} batches after {} ms; sending v{v} again",
+                        g.count(),
+                        g.waited_ms(now),
+                        v = g.version(),
+                    ));
+                    self.ports.weights.resend(w)?;
                     continue;
                 }
+                Next::Wait(until) => until,
             };
-            let t_update = Instant::now();
-            split[1] += t_update - t_wait;
-            if let Some(r) = rows.as_mut() {
-                r.await_rows(rt, version, &phase.name, &from, rows_wait)?;
-                r.adopt(
-                    ctx,
-                    rt,
-                    agent.as_mut(),
-                    version,
-                    &phase.name,
-                    from.into_iter(),
-                )?;
+            if rt.stopped() {
+                return Ok(None);
             }
-            let m = agent.update(&ro);
-            split[2] += t_update.elapsed();
-            st.phase_steps += ro.len() as u64;
-            st.total_steps += ro.len() as u64;
-            st.updates += 1;
-            window.1 += ro.len() as u64;
-            if window.0.elapsed() > Duration::from_secs(1) {
-                rate = window.1 as f64 / window.0.elapsed().as_secs_f64();
-                window = (Instant::now(), 0);
+            let ev = rt.wait(Some(until))?;
+            if let Some(n) = self.peers.reward_restarted(rt, &ev) {
+                // A batch it held may have died with it. The evaluation
+                // of these weights is done: the copy asks for none.
+                self.ctx.log(format!(
+                    "{n} restarted and is ready: re-issuing v{} as v{}",
+                    g.version(),
+                    self.st.version + 1
+                ));
+                w.evaluate = false;
+                let v = self.issue(w, None)?;
+                g.reissued(v, Instant::now());
             }
-            let mean_ret = if ro.episode_returns.is_empty() {
+            self.peers.check_failed(rt)?;
+            if !g.started() && self.log_wait.elapsed() > Duration::from_secs(10) {
+                self.ctx.log(format!(
+                    "update v{}: no batch for 10 s, still waiting",
+                    g.version()
+                ));
+                self.log_wait = Instant::now();
+            }
+        }
+        self.stale += g.stale;
+        rt.dropped("transitions/rewarded", self.ports.batches.rejected());
+        Ok(Some(g))
+    }
+
+    /// Trains on the gathered batches (after adopting the workers' policy
+    /// rows), then publishes the statistics and checkpoints on schedule.
+    fn update(
+        &mut self,
+        rt: &mut Runtime,
+        ph: &mut PhaseRun,
+        phase: &Phase,
+        g: Gather<TransitionBatch>,
+        t_wait: Instant,
+    ) -> Result<()> {
+        let version = g.version();
+        let got = g.into_batches();
+        let from: Vec<u32> = got.keys().copied().collect();
+        let n_states = self.world.num_states();
+        let list: Result<Vec<ValidBatch>, _> = got
+            .into_values()
+            .map(|b| ValidBatch::check(b, n_states))
+            .collect();
+        let ro = match list.and_then(|l| rollout_from_batches(&l)) {
+            Ok(r) => r,
+            Err(e) => {
+                self.ctx
+                    .log(format!("update v{version}: rejected batches: {e}"));
+                return Ok(());
+            }
+        };
+        let t_update = Instant::now();
+        self.times.wait += t_update - t_wait;
+        if let Some(r) = self.rows.as_mut() {
+            let rows_wait = Duration::from_millis(self.ctx.params.node.rows_wait_ms);
+            r.await_rows(rt, version, &phase.name, &from, rows_wait)?;
+            let agent = ph.agent.as_mut();
+            r.adopt(self.ctx, rt, agent, version, &phase.name, from.into_iter())?;
+        }
+        let m = ph.agent.update(&ro);
+        self.times.update += t_update.elapsed();
+        let n = ro.len() as u64;
+        self.st.phase_steps += n;
+        self.st.total_steps += n;
+        self.st.updates += 1;
+        ph.window.1 += n;
+        if ph.window.0.elapsed() > Duration::from_secs(1) {
+            ph.rate = ph.window.1 as f64 / ph.window.0.elapsed().as_secs_f64();
+            ph.window = (Instant::now(), 0);
+        }
+        let returns = &ro.episode_returns;
+        self.ports.stats.publish(&mut TrainStats {
+            policy_version: version,
+            env_steps: self.st.total_steps,
+            phase_env_steps: self.st.phase_steps,
+            phase: phase.name.clone(),
+            transitions: m.transitions as u32,
+            policy_loss: m.policy_loss,
+            value_loss: m.value_loss,
+            entropy: m.entropy,
+            sps: ph.rate,
+            episodic_return: if returns.is_empty() {
                 f64::NAN
             } else {
-                ro.episode_returns.iter().sum::<f64>() / ro.episode_returns.len() as f64
-            };
-            stats_pub.publish(&mut TrainStats {
-                policy_version: version,
-                env_steps: st.total_steps,
-                phase_env_steps: st.phase_steps,
-                phase: phase.name.clone(),
-                transitions: m.transitions as u32,
-                policy_loss: m.policy_loss,
-                value_loss: m.value_loss,
-                entropy: m.entropy,
-                sps: rate,
-                episodic_return: mean_ret,
-                ..Default::default()
-            })?;
-            if ck_on && st.updates.is_multiple_of(node.checkpoint_every) {
-                ck.save(&st, &agent.export_all())?;
-            }
+                returns.iter().sum::<f64>() / returns.len() as f64
+            },
+            ..Default::default()
+        })?;
+        if self.ck_on
+            && rules::checkpoint_due(self.st.updates, self.ctx.params.node.checkpoint_every)
+        {
+            self.ck.save(&self.st, &ph.agent.export_all())?;
         }
-        nets = nets + agent.times();
-        if rt.stopped() {
-            break;
-        }
-        let fin = agent.export_all();
-        if ck_on {
-            ck.save_final(&phase.name, &fin)?;
-        }
-        finals.insert(phase.name.clone(), fin);
-        st.finished.push(phase.name.clone());
-        st.phase_index += 1;
-        st.phase_steps = 0;
-        if ck_on && st.phase_index < run.phases.len() {
-            ck.save(&st, &finals[&phase.name])?;
-        }
+        Ok(())
     }
-    if stale > 0 {
-        ctx.log(format!(
-            "dropped {stale} stale batches (other policy versions)"
-        ));
+
+    /// A phase's end: its final weights are kept (and checkpointed).
+    fn end_phase(&mut self, fin: Params) -> Result<()> {
+        let run = &self.ctx.params.run;
+        let name = run.phases[self.st.phase_index].name.clone();
+        if self.ck_on {
+            self.ck.save_final(&name, &fin)?;
+        }
+        self.finals.insert(name.clone(), fin);
+        self.st.finished.push(name.clone());
+        self.st.phase_index += 1;
+        self.st.phase_steps = 0;
+        if self.ck_on && self.st.phase_index < run.phases.len() {
+            self.ck.save(&self.st, &self.finals[&name])?;
+        }
+        Ok(())
     }
-    if rt.stopped() {
-        return Ok(());
-    }
-    ctx.log(format!(
-        "done: {} updates, {} env steps",
-        st.updates, st.total_steps
-    ));
-    if st.updates > 0 {
-        let ms = |d: Duration| d.as_secs_f64() * 1e3 / st.updates as f64;
-        ctx.log(format!(
+
+    /// Where the time went, per update.
+    fn log_times(&self) {
+        if self.st.updates == 0 {
+            return;
+        }
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / self.st.updates as f64;
+        let (t, nets) = (&self.times, &self.nets);
+        self.ctx.log(format!(
             "per update: export+publish weights {:.3} ms (export {:.3}, publish {:.3}), wait for batches {:.3} ms, update {:.3} ms (nets: forward {:.3}, backward {:.3}, optimiser {:.3})",
-            ms(split[0]),
-            ms(split[3]),
-            ms(split[4]),
-            ms(split[1]),
-            ms(split[2]),
+            ms(t.issue),
+            ms(t.export),
+            ms(t.publish),
+            ms(t.wait),
+            ms(t.update),
             ms(nets.forward),
             ms(nets.backward),
             ms(nets.optimiser)
         ));
     }
-    if let Some(r) = rows.as_ref().filter(|r| r.taken + r.computed > 0) {
+
+    /// The run's end: `done`, the final counts and checkpoint, then the
+    /// wait for every node to finish.
+    fn finish(mut self, rt: &mut Runtime) -> Result<()> {
+        let ctx = self.ctx;
+        if self.stale > 0 {
+            let stale = self.stale;
+            ctx.log(format!(
+                "dropped {stale} stale batches (other policy versions)"
+            ));
+        }
         ctx.log(format!(
-            "policy rows: {} taken from the workers, {} batches' rows computed here",
-            r.taken, r.computed
+            "done: {} updates, {} env steps",
+            self.st.updates, self.st.total_steps
         ));
-    }
-    st.version += 1;
-    let done = publish_done(&mut weights_pub, st.version, st.total_steps)?;
-    rt.flushed("stats", stats_pub.flush(FINAL_FLUSH));
-    rt.published(
-        &[
-            ("policy", weights_pub.published()),
-            ("stats", stats_pub.published()),
-        ],
-        true,
-    );
-    if ck_on {
-        st.run_finished = true;
-        if let Some(last) = run.phases.last() {
-            if let Some(p) = finals.get(&last.name) {
-                ck.save(&st, p)?;
+        self.log_times();
+        if let Some(r) = self.rows.as_ref().filter(|r| r.taken + r.computed > 0) {
+            ctx.log(format!(
+                "policy rows: {} taken from the workers, {} batches' rows computed here",
+                r.taken, r.computed
+            ));
+        }
+        self.st.version += 1;
+        let p = &mut self.ports;
+        let done = publish_done(&mut p.weights, self.st.version, self.st.total_steps)?;
+        rt.flushed("stats", p.stats.flush(FINAL_FLUSH));
+        rt.published(
+            &[
+                ("policy", p.weights.published()),
+                ("stats", p.stats.published()),
+            ],
+            true,
+        );
+        if self.ck_on {
+            self.st.run_finished = true;
+            let last = ctx.params.run.phases.last();
+            if let Some(w) = last.and_then(|l| self.finals.get(&l.name)) {
+                self.ck.save(&self.st, w)?;
             }
         }
-    }
-    await_end(
-        ctx,
-        rt,
-        &mut peers,
-        &mut weights_pub,
-        &done,
-        &mut retry,
-        &mut || {
+        let (batches, evals) = (&mut p.batches, &mut p.evals);
+        await_end(ctx, rt, &mut self.peers, &mut p.weights, &done, &mut || {
             while batches.try_recv()?.is_some() {}
             while evals.try_recv()?.is_some() {}
             Ok(())
-        },
-    )
+        })
+    }
 }
