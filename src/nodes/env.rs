@@ -14,6 +14,7 @@ use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch, WeightsHead, WeightsView};
 use crate::nn::ParamsRef;
 use crate::rl::agent::{self, PhaseReward};
+use crate::rl::dqn::Dqn;
 use crate::rl::env::{Task, VecEnv};
 use crate::rl::rollout::collect;
 use crate::rl::seeds::{JobKind, Role};
@@ -108,21 +109,65 @@ fn newest(policy: &mut Subscriber<PolicyWeights>) -> Result<Option<PolicyWeights
     Ok(w)
 }
 
+/// Where a worker's time goes, summed over its batches: receiving and
+/// decoding weights, checking and importing them, the rollout, encoding
+/// and publishing the batch.
+#[derive(Debug, Default, Clone, Copy)]
+struct BatchTimes {
+    receive: Duration,
+    check: Duration,
+    rollout: Duration,
+    publish: Duration,
+}
+
+/// A worker's phase: its name, its actor and its environments.
+type PhaseState = (String, Box<dyn OnPolicy + Send>, VecEnv);
+
+/// What the newest weights ask of an on-policy worker.
+enum Step {
+    /// Act on them: (version, stamp, phase steps).
+    Act(u64, Time, u64),
+    /// Nothing to act on (no weights, a repeat, refused weights).
+    Skip,
+    /// The run is over.
+    Done,
+    /// Asked to stop.
+    Stopped,
+}
+
+/// An on-policy worker: one batch per weights version.
+struct OnPolicyWorker<'a> {
+    ctx: &'a NodeCtx,
+    w: Worker,
+    /// The policy rows a rollout computed, for the learner (one host only).
+    rows_out: Option<Publisher<PolicyRows>>,
+    state: Option<PhaseState>,
+    /// The weights acted on last.
+    last: Option<(u64, Time)>,
+    /// The batch sent for `last`: the answer to those weights sent again.
+    sent: Option<TransitionBatch>,
+    steps: u64,
+    /// The run's only worker splits each rollout step's new rows over both
+    /// cores, as the in-process loop does; several workers would contend
+    /// for the cores, so each keeps its rollout on one.
+    alone: bool,
+    times: BatchTimes,
+    batches: u32,
+    /// Weights refused: of a phase the run does not have, or failing their
+    /// check (dropped, counted in the status with those the subscriber
+    /// refused).
+    refused: u64,
+}
+
 fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
-    let Worker {
-        wid,
-        world,
-        goal,
-        mut policy,
-        mut out,
-    } = Worker::open(ctx, rt)?;
+    let w = Worker::open(ctx, rt)?;
     // Over one host's memory the rows the policy computed while acting go
-    // to the learner, which then need not compute them again (a copy of
-    // ~0.2 MB against ~0.5 ms of work); over DDS workers may be on other
-    // hosts, so nothing is sent. Not waited for: a learner that misses
-    // them computes them.
-    let mut rows_out = match ctx.transport.one_host() && ctx.params.node.share_rows {
+    // to the learner, which then need not compute them again (a copy
+    // against the work of computing them); over DDS workers may be on
+    // other hosts, so nothing is sent. Not waited for: a learner that
+    // misses them computes them.
+    let rows_out = match ctx.transport.one_host() && ctx.params.node.share_rows {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
             ctx.topics().policy_rows(),
@@ -131,167 +176,201 @@ fn run_on_policy(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         )?),
         false => None,
     };
-    let mut state: Option<(String, Box<dyn OnPolicy + Send>, VecEnv)> = None;
-    let mut last: Option<(u64, Time)> = None;
-    // The batch sent for `last`: the answer to those weights sent again.
-    let mut sent: Option<TransitionBatch> = None;
-    let mut steps = 0u64;
-    // The run's only worker splits each rollout step's new rows over both
-    // cores, as the in-process loop does (measured 1.14× the pipeline's
-    // rate, median of six launches); several workers would contend for the
-    // cores (measured no faster), so each keeps its rollout on one.
-    let alone = run.num_workers == 1;
     ctx.log(format!(
-        "worker {wid}: waiting for weights on {}",
+        "worker {}: waiting for weights on {}",
+        w.wid,
         ctx.topics().policy().name
     ));
-    // Where a worker's time goes, per batch (logged at the end).
-    let mut split = [Duration::ZERO; 4];
-    let mut batches = 0u32;
-    // Weights refused: of a phase the run does not have, or failing their
-    // check (dropped, counted in the status with those the subscriber
-    // refused).
-    let mut refused = 0u64;
+    let mut worker = OnPolicyWorker {
+        ctx,
+        w,
+        rows_out,
+        state: None,
+        last: None,
+        sent: None,
+        steps: 0,
+        alone: run.num_workers == 1,
+        times: BatchTimes::default(),
+        batches: 0,
+        refused: 0,
+    };
     loop {
+        match worker.receive(rt)? {
+            Step::Act(version, stamp, at) => worker.act(rt, version, stamp, at)?,
+            Step::Skip => {}
+            Step::Done => break,
+            Step::Stopped => return Ok(()),
+        }
+    }
+    worker.log_times();
+    let out = &mut worker.w.out;
+    rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
+    rt.published(&[("transitions/raw", out.published())], true);
+    Ok(())
+}
+
+impl OnPolicyWorker<'_> {
+    /// Reads the newest weights where they lie: within the worker's phase
+    /// each message is checked and imported from the transport's buffer
+    /// (`receive`); waits if there are none.
+    fn receive(&mut self, rt: &mut Runtime) -> Result<Step> {
         let t0 = Instant::now();
-        // Read where they lie: within the worker's phase each message is
-        // checked and imported from the transport's buffer (`receive`).
         let mut checking = Duration::ZERO;
         let mut newest = None;
-        while let Some(r) =
-            policy.try_recv_view(|v| receive(v, &mut state, last.as_ref(), &mut checking))?
+        let (state, last) = (&mut self.state, self.last.as_ref());
+        while let Some(r) = self
+            .w
+            .policy
+            .try_recv_view(|v| receive(v, state, last, &mut checking))?
         {
             newest = Some(r);
         }
         let Some(got) = newest else {
             // What the subscriber refused shows at once, too.
-            rt.dropped("policy", policy.rejected() + refused);
+            self.count_refused(rt, 0);
             if rt.stopped() {
-                return Ok(());
+                return Ok(Step::Stopped);
             }
             rt.wait(None)?;
-            continue;
+            return Ok(Step::Skip);
         };
-        split[0] += t0.elapsed().saturating_sub(checking);
-        split[1] += checking;
-        let (version, stamp, at) = match got {
+        self.times.receive += t0.elapsed().saturating_sub(checking);
+        self.times.check += checking;
+        match got {
             Received::Repeat => {
                 // The learner lacks this batch (lost here or at the reward
                 // node): the same bytes again, not a new rollout.
-                if let Some(b) = sent.as_ref() {
-                    out.resend(b)?;
+                if let Some(b) = self.sent.as_ref() {
+                    self.w.out.resend(b)?;
                 }
-                continue;
+                Ok(Step::Skip)
             }
             Received::Imported { head, outcome } => {
-                let failed = outcome.is_err();
                 if let Err(e) = outcome {
-                    ctx.log(e);
-                    refused += 1;
+                    self.ctx.log(e);
+                    self.count_refused(rt, 1);
+                    return Ok(Step::Skip);
                 }
-                rt.dropped("policy", policy.rejected() + refused);
-                if failed {
-                    continue;
-                }
-                (head.policy_version, head.header.stamp, head.phase_env_steps)
+                self.count_refused(rt, 0);
+                let (v, stamp, at) = (head.policy_version, head.header.stamp, head.phase_env_steps);
+                Ok(Step::Act(v, stamp, at))
             }
-            Received::Copied(mut w) => {
-                let reward = match weights_phase(ctx, rt, &policy, &mut refused, &w.phase) {
-                    Phase::Act(reward) => reward,
-                    Phase::Done => break,
-                    Phase::Drop => continue,
-                };
-                let t1 = Instant::now();
-                let params = match w.take_params() {
-                    Ok(p) => p,
-                    Err(e) => {
-                        ctx.log(format!("rejected weights: {e}"));
-                        refused += 1;
-                        rt.dropped("policy", policy.rejected() + refused);
-                        continue;
-                    }
-                };
-                // A new phase's state is made only from weights that passed
-                // the check. Seeded by the phase, not by this worker's
-                // history: a batch of the old phase that the learner drops
-                // as stale (it arrives or not, by timing) must not change
-                // the new phase.
-                let (actor_seed, env_seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
-                let Some(mut agent) =
-                    agent::on_policy(run.algorithm, run.configs(), &world, actor_seed)
-                else {
-                    anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
-                };
-                if let Err(e) = agent.import_policy(&params) {
-                    ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
-                    refused += 1;
-                    rt.dropped("policy", policy.rejected() + refused);
-                    continue;
-                }
-                let env = phase_env(ctx, &world, goal, &w.phase, reward, env_seed);
-                state = Some((w.phase.clone(), agent, env));
-                split[1] += t1.elapsed();
-                (w.policy_version, w.header.stamp, w.phase_env_steps)
+            Received::Copied(w) => self.enter_phase(rt, w),
+        }
+    }
+
+    /// Counts `n` more refused weights in the status.
+    fn count_refused(&mut self, rt: &Runtime, n: u64) {
+        self.refused += n;
+        rt.dropped("policy", self.w.policy.rejected() + self.refused);
+    }
+
+    /// Weights of another phase (or the end): a new phase's actor and
+    /// environments, made only from weights that passed the check.
+    fn enter_phase(&mut self, rt: &Runtime, mut w: PolicyWeights) -> Result<Step> {
+        let (ctx, run) = (self.ctx, &self.ctx.params.run);
+        let reward = match weights_phase(ctx, rt, &self.w.policy, &mut self.refused, &w.phase) {
+            Phase::Act(reward) => reward,
+            Phase::Done => return Ok(Step::Done),
+            Phase::Drop => return Ok(Step::Skip),
+        };
+        let t1 = Instant::now();
+        let params = match w.take_params() {
+            Ok(p) => p,
+            Err(e) => {
+                ctx.log(format!("rejected weights: {e}"));
+                self.count_refused(rt, 1);
+                return Ok(Step::Skip);
             }
         };
-        let key = (version, stamp);
-        let (phase, agent, env) = state.as_mut().expect("set above");
-        // A phase's last weights (evaluated, never trained on): no batch,
-        // so every batch a worker sends is one an update waits for.
+        // Seeded by the phase, not by this worker's history: a batch of
+        // the old phase that the learner drops as stale (it arrives or not,
+        // by timing) must not change the new phase.
+        let (world, goal, wid) = (&self.w.world, self.w.goal, self.w.wid);
+        let (actor_seed, env_seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
+        let Some(mut agent) = agent::on_policy(run.algorithm, run.configs(), world, actor_seed)
+        else {
+            anyhow::bail!("algorithm {:?} has no on-policy actor", run.algorithm);
+        };
+        if let Err(e) = agent.import_policy(&params) {
+            ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
+            self.count_refused(rt, 1);
+            return Ok(Step::Skip);
+        }
+        let env = phase_env(ctx, world, goal, &w.phase, reward, env_seed);
+        self.state = Some((w.phase.clone(), agent, env));
+        self.times.check += t1.elapsed();
+        Ok(Step::Act(
+            w.policy_version,
+            w.header.stamp,
+            w.phase_env_steps,
+        ))
+    }
+
+    /// One rollout with the weights of `version`, published as its batch
+    /// (none for a phase's last weights: evaluated, never trained on, so
+    /// every batch a worker sends is one an update waits for).
+    fn act(&mut self, rt: &Runtime, version: u64, stamp: Time, at: u64) -> Result<()> {
+        let run = &self.ctx.params.run;
+        let (phase, agent, env) = self.state.as_mut().expect("a phase to act in");
+        self.last = Some((version, stamp));
         if matches!(run.wire_phase(phase), Some(WirePhase::Train(p)) if at >= p.steps) {
-            last = Some(key);
-            sent = None;
-            continue;
+            self.sent = None;
+            return Ok(());
         }
         if rt.state() != NodeState::Running {
             rt.set_state(NodeState::Running, "");
         }
         let t2 = Instant::now();
-        let ro = match alone {
+        let ro = match self.alone {
             true => agent.act(env),
             false => crate::nn::serially(|| agent.act(env)),
         };
         let t3 = Instant::now();
-        steps += ro.len() as u64;
+        self.steps += ro.len() as u64;
         // Published before the batch, so that they are there when the
         // batch reaches the learner (through the reward node).
-        if let Some(pub_) = rows_out.as_mut() {
+        if let Some(pub_) = self.rows_out.as_mut() {
             if let Some(mut r) = policy_rows(agent.as_ref(), &ro.obs) {
-                r.worker_id = wid;
+                r.worker_id = self.w.wid;
                 r.policy_version = version;
                 r.phase = phase.clone();
                 // Only a saving: a failure (rows above the message size
                 // limit, say) stops them, not the worker.
                 if let Err(e) = pub_.publish(&mut r) {
-                    ctx.log(format!("policy rows not sent from now on: {e}"));
-                    rows_out = None;
+                    self.ctx
+                        .log(format!("policy rows not sent from now on: {e}"));
+                    self.rows_out = None;
                 }
             }
         }
-        let mut b = batch_from_rollout(&ro, wid);
+        let mut b = batch_from_rollout(&ro, self.w.wid);
         b.policy_version = version;
-        b.env_steps = steps;
+        b.env_steps = self.steps;
         b.phase = phase.clone();
-        out.publish(&mut b)?;
-        split[2] += t3 - t2;
-        split[3] += t3.elapsed();
-        batches += 1;
-        last = Some(key);
-        sent = Some(b);
+        self.w.out.publish(&mut b)?;
+        self.times.rollout += t3 - t2;
+        self.times.publish += t3.elapsed();
+        self.batches += 1;
+        self.sent = Some(b);
+        Ok(())
     }
-    if batches > 0 {
-        let ms = |d: Duration| d.as_secs_f64() * 1e3 / batches as f64;
-        ctx.log(format!(
-            "per batch ({batches}): receive+decode weights {:.3} ms, check (checksum, finite) + import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
-            ms(split[0]),
-            ms(split[1]),
-            ms(split[2]),
-            ms(split[3])
+
+    fn log_times(&self) {
+        if self.batches == 0 {
+            return;
+        }
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / self.batches as f64;
+        let t = &self.times;
+        self.ctx.log(format!(
+            "per batch ({}): receive+decode weights {:.3} ms, check (checksum, finite) + import {:.3} ms, rollout {:.3} ms, encode+publish {:.3} ms",
+            self.batches,
+            ms(t.receive),
+            ms(t.check),
+            ms(t.rollout),
+            ms(t.publish)
         ));
     }
-    rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
-    rt.published(&[("transitions/raw", out.published())], true);
-    Ok(())
 }
 
 /// The rows of the distinct states of `obs` (in first-visit order) that
@@ -345,35 +424,22 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             continue;
         }
         if let Some(w) = newest {
-            let reward = match weights_phase(ctx, rt, &policy, &mut refused, &w.phase) {
-                Phase::Act(reward) => reward,
-                Phase::Done => break,
-                Phase::Drop => continue,
-            };
-            let key = (w.policy_version, w.header.stamp.clone());
-            if last.as_ref() != Some(&key) {
-                last = Some(key);
-                match w
-                    .to_params()
-                    .map_err(|e| e.to_string())
-                    .and_then(|p| dqn.import_q(&p).map_err(|e| e.to_string()))
-                {
-                    Ok(()) => {
-                        dqn.set_steps(w.phase_env_steps as usize);
-                        if current.as_ref().map(|c| c.0.as_str()) != Some(w.phase.as_str()) {
-                            let (_, seed) = phase_seeds(run, reward, goal, wid, w.phase_env_steps);
-                            let env = phase_env(ctx, &world, goal, &w.phase, reward, seed);
-                            current = Some((w.phase.clone(), w.policy_version, env));
-                        } else if let Some(c) = current.as_mut() {
-                            c.1 = w.policy_version;
-                        }
-                    }
-                    Err(e) => {
+            match weights_phase(ctx, rt, &policy, &mut refused, &w.phase) {
+                Phase::Act(reward) => {
+                    let q = DqnWorker {
+                        ctx,
+                        wid,
+                        world: &world,
+                        goal,
+                    };
+                    if let Err(e) = q.adopt(&mut dqn, &mut current, &mut last, &w, reward) {
                         ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
                         refused += 1;
                         rt.dropped("policy", policy.rejected() + refused);
                     }
                 }
+                Phase::Done => break,
+                Phase::Drop => continue,
             }
         }
         let Some((phase, version, env)) = current.as_mut() else {
@@ -405,6 +471,47 @@ fn run_dqn(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
+}
+
+/// What a DQN worker's weights adoption needs to know.
+struct DqnWorker<'a> {
+    ctx: &'a NodeCtx,
+    wid: u32,
+    world: &'a Gridworld,
+    goal: usize,
+}
+
+impl DqnWorker<'_> {
+    /// Adopts weights not acted on yet: the Q-network and ε's step count,
+    /// and in a new phase fresh environments; an error names what was
+    /// wrong with them.
+    fn adopt(
+        &self,
+        dqn: &mut Dqn,
+        current: &mut Option<(String, u64, VecEnv)>,
+        last: &mut Option<(u64, Time)>,
+        w: &PolicyWeights,
+        reward: PhaseReward,
+    ) -> Result<(), String> {
+        let key = (w.policy_version, w.header.stamp.clone());
+        if last.as_ref() == Some(&key) {
+            return Ok(());
+        }
+        *last = Some(key);
+        let p = w.to_params().map_err(|e| e.to_string())?;
+        dqn.import_q(&p).map_err(|e| e.to_string())?;
+        dqn.set_steps(w.phase_env_steps as usize);
+        match current.as_mut() {
+            Some(c) if c.0 == w.phase => c.1 = w.policy_version,
+            _ => {
+                let run = &self.ctx.params.run;
+                let (_, seed) = phase_seeds(run, reward, self.goal, self.wid, w.phase_env_steps);
+                let env = phase_env(self.ctx, self.world, self.goal, &w.phase, reward, seed);
+                *current = Some((w.phase.clone(), w.policy_version, env));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// What a worker does with weights of a phase.
