@@ -18,7 +18,7 @@ use crate::rl::env::{Task, VecEnv};
 use crate::rl::eval::EvalPolicy;
 use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::{evaluate_agent, EvalSpec};
-use crate::transport::{Publisher, Subscriber};
+use crate::transport::{Publisher, RawSubscriber, Subscriber};
 use anyhow::Result;
 use std::sync::Arc;
 
@@ -28,56 +28,78 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     rt.conclude(ctx, r)
 }
 
+/// What the evaluator does with one request.
+enum Handled {
+    /// Evaluated, answered again, or dropped.
+    Next,
+    /// To be looked at again once something changed (the learner's status
+    /// or the empowerment map came).
+    Hold(Vec<u8>),
+    /// The run is over.
+    Done,
+}
+
+/// The evaluator's state: its phase's agent and environments, and what it
+/// answered last.
+struct Evaluator<'a> {
+    ctx: &'a NodeCtx,
+    world: Gridworld,
+    goal: usize,
+    out: Publisher<EvalResult>,
+    intrinsic: Option<Vec<f64>>,
+    extrinsic: Vec<f64>,
+    state: Option<(String, Agent, VecEnv, JobKind)>,
+    last: Option<(u64, Time)>,
+    /// The result published for `last`: the answer when those weights
+    /// come again (the learner lacks the result).
+    answer: Option<EvalResult>,
+    /// Weights of another run, publisher or phase: dropped, counted.
+    foreign: u64,
+    stale: u64,
+}
+
 fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let run = &ctx.params.run;
     let world = ctx.world()?;
     let goal = ctx.goal(&world)?;
     let t = ctx.transport.as_ref();
     let topics = ctx.topics();
     // Weights are decoded only at evaluation points.
     let mut policy = t.subscriber(&topics.policy())?;
-    let learners = ctx.filter(&[NodeKind::Learner]);
     let mut emp = Subscriber::<EmpowermentMap>::filtered(
         t,
         topics.empowerment_map(),
         ctx.filter(&[NodeKind::Reward]),
     )?;
-    let mut out = Publisher::<EvalResult>::new(t, topics.eval(), &run.run_id, &ctx.name)?;
+    let mut e = Evaluator {
+        ctx,
+        out: Publisher::new(t, topics.eval(), &ctx.params.run.run_id, &ctx.name)?,
+        intrinsic: None,
+        extrinsic: goal_reward(&world, goal, GoalReward::Dense),
+        world,
+        goal,
+        state: None,
+        last: None,
+        answer: None,
+        foreign: 0,
+        stale: 0,
+    };
+    let out = &mut e.out;
     rt.await_matched(&mut [(
         "eval",
         &mut || out.matched(),
         ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
     )])?;
     rt.set_state(NodeState::Ready, "");
-    let mut intrinsic: Option<Vec<f64>> = None;
-    let extrinsic = goal_reward(&world, goal, GoalReward::Dense);
-    let mut state: Option<(String, Agent, VecEnv, JobKind)> = None;
-    let mut last: Option<(u64, Time)> = None;
-    // The result published for `last`: the answer when those weights come
-    // again (the learner lacks the result).
-    let mut answer: Option<EvalResult> = None;
-    // A request waiting for the empowerment map.
+    // A request waiting for the learner's status or the empowerment map.
     let mut held: Option<Vec<u8>> = None;
-    let mut foreign = 0u64;
-    let mut stale = 0u64;
     loop {
         if let Some(m) = emp.try_recv()? {
-            if intrinsic.is_none() {
+            if e.intrinsic.is_none() {
                 rt.set(|s| s.awaiting = None);
             }
-            intrinsic = Some(m.reward);
+            e.intrinsic = Some(m.reward);
         }
-        // Looked at in place: only weights to evaluate (and the end) are
-        // copied out; the others (all but a few) are 1 MB each.
-        let mut newest = None;
-        while policy.try_recv_with(&mut |b| match WeightsHead::peek(b) {
-            Some(h) if learners.reject(&h.header).is_none() => {
-                let train = matches!(run.wire_phase(&h.phase), Some(WirePhase::Train(_)));
-                newest = (h.evaluate || !train).then(|| b.to_vec());
-            }
-            _ => foreign += 1,
-        })? {}
-        rt.dropped("policy", foreign);
+        let newest = e.newest(rt, policy.as_mut())?;
         let Some(bytes) = newest.or_else(|| held.take()) else {
             if rt.stopped() {
                 return Ok(());
@@ -85,30 +107,70 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             rt.wait(None)?;
             continue;
         };
+        match e.handle(rt, bytes)? {
+            Handled::Next => {}
+            Handled::Hold(bytes) => {
+                held = Some(bytes);
+                if rt.stopped() {
+                    return Ok(());
+                }
+                rt.wait(None)?;
+            }
+            Handled::Done => break,
+        }
+    }
+    rt.flushed("eval", e.out.flush(FINAL_FLUSH));
+    rt.published(&[("eval", e.out.published())], true);
+    Ok(())
+}
+
+impl Evaluator<'_> {
+    /// The newest weights to evaluate (or the end), looked at in place:
+    /// only those are copied out; the others (all but a few) are 1 MB each.
+    fn newest(&mut self, rt: &Runtime, policy: &mut dyn RawSubscriber) -> Result<Option<Vec<u8>>> {
+        let run = &self.ctx.params.run;
+        let learners = self.ctx.filter(&[NodeKind::Learner]);
+        let mut newest = None;
+        let foreign = &mut self.foreign;
+        while policy.try_recv_with(&mut |b| match WeightsHead::peek(b) {
+            Some(h) if learners.reject(&h.header).is_none() => {
+                let train = matches!(run.wire_phase(&h.phase), Some(WirePhase::Train(_)));
+                newest = (h.evaluate || !train).then(|| b.to_vec());
+            }
+            _ => *foreign += 1,
+        })? {}
+        rt.dropped("policy", self.foreign);
+        Ok(newest)
+    }
+
+    /// Weights to evaluate: evaluated once per version (a repeat is
+    /// answered with the same result), unless older than what the learner
+    /// waits for (a replay: a DDS late joiner may be sent a writer's
+    /// history, evaluated long ago).
+    fn handle(&mut self, rt: &Runtime, bytes: Vec<u8>) -> Result<Handled> {
+        let (ctx, run) = (self.ctx, &self.ctx.params.run);
         let Some(w) = WeightsHead::peek(&bytes) else {
-            continue;
+            return Ok(Handled::Next);
         };
         let phase = match run.wire_phase(&w.phase) {
-            Some(WirePhase::Done) => break,
+            Some(WirePhase::Done) => return Ok(Handled::Done),
             Some(WirePhase::Train(p)) => p,
             None => {
-                foreign += 1;
-                rt.dropped("policy", foreign);
-                continue;
+                self.foreign += 1;
+                rt.dropped("policy", self.foreign);
+                return Ok(Handled::Next);
             }
         };
         let key = (w.policy_version, w.header.stamp.clone());
         if !w.evaluate {
-            continue;
+            return Ok(Handled::Next);
         }
-        if last.as_ref() == Some(&key) {
-            if let Some(r) = answer.as_ref().filter(|r| r.policy_version == key.0) {
-                out.resend(r)?;
+        if self.last.as_ref() == Some(&key) {
+            if let Some(r) = self.answer.as_ref().filter(|r| r.policy_version == key.0) {
+                self.out.resend(r)?;
             }
-            continue;
+            return Ok(Handled::Next);
         }
-        // Older than what the learner waits for: a replay (a DDS late
-        // joiner may be sent a writer's history), evaluated long ago.
         let awaited = rt
             .peers
             .values()
@@ -117,69 +179,76 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         if awaited.is_none() && !ctx.nodes_of(&[NodeKind::Learner]).is_empty() {
             // Not heard from the learner yet (this evaluator just started):
             // hold the weights until its status says which it waits for.
-            held = Some(bytes);
-            if rt.stopped() {
-                return Ok(());
-            }
-            rt.wait(None)?;
-            continue;
+            return Ok(Handled::Hold(bytes));
         }
         if awaited.is_some_and(|a| w.policy_version < a) {
-            last = Some(key);
-            stale += 1;
-            rt.dropped("policy (stale)", stale);
-            continue;
+            self.last = Some(key);
+            self.stale += 1;
+            rt.dropped("policy (stale)", self.stale);
+            return Ok(Handled::Next);
         }
-        if phase.reward == PhaseReward::Intrinsic && intrinsic.is_none() {
+        if phase.reward == PhaseReward::Intrinsic && self.intrinsic.is_none() {
             // The reward node publishes the map once, latched: wait for it
             // (and say so: if it was lost, the reward node sends it again).
             rt.set(|s| s.awaiting = Some(Awaiting::EmpowermentMap));
-            held = Some(bytes);
-            if rt.stopped() {
-                return Ok(());
-            }
-            rt.wait(None)?;
-            continue;
+            return Ok(Handled::Hold(bytes));
         }
-        last = Some(key);
+        self.last = Some(key);
         if rt.state() == NodeState::Ready {
             rt.set_state(NodeState::Running, "");
         }
-        if state.as_ref().map(|s| s.0.as_str()) != Some(w.phase.as_str()) {
-            let reward = if phase.reward == PhaseReward::Intrinsic {
-                intrinsic.clone().unwrap_or_default()
-            } else {
-                extrinsic.clone()
-            };
-            if reward.len() != world.num_states() {
-                ctx.log("empowerment map does not match the world; skipping".to_string());
-                continue;
-            }
-            let task = Task {
-                goal: (phase.reward == PhaseReward::Goal).then_some(goal),
-                reward,
-            };
-            let job = JobKind::of_phase(phase.reward, goal);
-            let env = eval_env(run, &world, task, job);
-            let agent = Agent::new(run.algorithm, run.configs(), &world, run.seed);
-            state = Some((w.phase.clone(), agent, env, job));
+        if self.enter_phase(&w.phase, phase.reward) {
+            self.evaluate(&bytes, &w)?;
         }
-        let (_, agent, env, job) = state.as_mut().expect("set above");
-        let params = match PolicyWeights::decode(&bytes)
+        Ok(Handled::Next)
+    }
+
+    /// The phase's agent and environments (kept while the phase lasts);
+    /// `false` if its reward map does not fit the world.
+    fn enter_phase(&mut self, name: &str, reward: PhaseReward) -> bool {
+        if self.state.as_ref().is_some_and(|s| s.0 == name) {
+            return true;
+        }
+        let run = &self.ctx.params.run;
+        let map = if reward == PhaseReward::Intrinsic {
+            self.intrinsic.clone().unwrap_or_default()
+        } else {
+            self.extrinsic.clone()
+        };
+        if map.len() != self.world.num_states() {
+            self.ctx
+                .log("empowerment map does not match the world; skipping".to_string());
+            return false;
+        }
+        let task = Task {
+            goal: (reward == PhaseReward::Goal).then_some(self.goal),
+            reward: map,
+        };
+        let job = JobKind::of_phase(reward, self.goal);
+        let env = eval_env(run, &self.world, task, job);
+        let agent = Agent::new(run.algorithm, run.configs(), &self.world, run.seed);
+        self.state = Some((name.to_string(), agent, env, job));
+        true
+    }
+
+    /// Decodes the weights, runs the evaluation episodes, publishes the
+    /// result (refused weights are logged, not answered).
+    fn evaluate(&mut self, bytes: &[u8], w: &WeightsHead) -> Result<()> {
+        let run = &self.ctx.params.run;
+        let (_, agent, env, job) = self.state.as_mut().expect("a phase to evaluate in");
+        let r = PolicyWeights::decode(bytes)
             .map_err(|e| e.to_string())
             .and_then(|mut full| full.take_params().map_err(|e| e.to_string()))
-        {
-            Ok(p) => p,
-            Err(e) => {
-                ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
-                continue;
-            }
-        };
-        let r = match evaluate_params(agent, env, run, &params, w.phase_env_steps, *job) {
+            .and_then(|p| {
+                evaluate_params(agent, env, run, &p, w.phase_env_steps, *job)
+                    .map_err(|e| e.to_string())
+            });
+        let r = match r {
             Ok(r) => r,
             Err(e) => {
-                ctx.log(format!("rejected weights v{}: {e}", w.policy_version));
-                continue;
+                self.ctx
+                    .log(format!("rejected weights v{}: {e}", w.policy_version));
+                return Ok(());
             }
         };
         let mut result = EvalResult {
@@ -195,12 +264,10 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
             episode_length: r.episode_length,
             ..Default::default()
         };
-        out.publish(&mut result)?;
-        answer = Some(result);
+        self.out.publish(&mut result)?;
+        self.answer = Some(result);
+        Ok(())
     }
-    rt.flushed("eval", out.flush(FINAL_FLUSH));
-    rt.published(&[("eval", out.published())], true);
-    Ok(())
 }
 
 /// The evaluation environment of `task` in a phase of `job`, seeded as
