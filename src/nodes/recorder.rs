@@ -13,7 +13,7 @@ use super::runtime::{Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRA
 use super::{NodeCtx, NodeKind, DONE};
 use crate::bag::{BagWriter, PARAMS_RECORD};
 use crate::msgs::{all_schemas, DiagnosticArray, Message, WeightsHead};
-use crate::transport::topics::Topics;
+use crate::transport::topics::{Topic, Topics};
 use crate::transport::typed::peek_header;
 use crate::transport::{Filter, RawSubscriber};
 use anyhow::{Context, Result};
@@ -130,26 +130,11 @@ fn params_record(run_dir: &Path) -> BTreeMap<String, String> {
 /// The stream topics whose counts a drain checks (relative names).
 const COUNTED: [&str; 4] = ["transitions/raw", "transitions/rewarded", "eval", "stats"];
 
-fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let run = &ctx.params.run;
-    let node = &ctx.params.node;
-    let topics = ctx.topics();
-    let mut all = topics.all();
-    all.push(Topics::diagnostics());
-    let path = if node.bag.is_empty() {
-        recover_earlier(ctx, Path::new(&run.run_dir));
-        free_bag_path(Path::new(&run.run_dir))
-    } else {
-        PathBuf::from(&node.bag)
-    };
-    let mut subs: Vec<(String, Box<dyn RawSubscriber>)> = Vec::new();
-    // Standard messages (the OccupancyGrid views) carry no run header.
-    let ours: BTreeSet<String> = all
-        .iter()
-        .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
-        .map(|t| t.name.clone())
-        .collect();
-    for t in &all {
+/// The run's subscribers, by topic name: deep queues, so that a busy
+/// moment neither loses weights nor blocks publishers.
+fn open_subscribers(ctx: &NodeCtx, all: &[Topic]) -> Result<Vec<(String, Box<dyn RawSubscriber>)>> {
+    let mut subs = Vec::new();
+    for t in all {
         let mut t = t.clone();
         if t.qos.latched {
             // Queue a few latched messages: weights must not be overwritten
@@ -162,201 +147,144 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
     }
-    // Every bag file starts with the run's parameters.
-    let params = params_record(Path::new(&run.run_dir));
-    let open_bag =
-        move |path: &Path, topics: &[crate::transport::topics::Topic]| -> Result<BagWriter> {
-            let mut bag = BagWriter::create_new(path, topics, &all_schemas())
-                .with_context(|| format!("creating bag {}", path.display()))?;
-            bag.add_metadata(PARAMS_RECORD, params.clone())?;
-            Ok(bag)
-        };
-    let bag = open_bag(&path, &all)?;
+    Ok(subs)
+}
+
+/// The bag's files as the writer thread leaves them: the files written, in
+/// order, and what it learnt of them for the folder's metadata.yaml.
+type Written = Result<(Vec<PathBuf>, crate::bag::folder::MetadataCache)>;
+
+/// Starts the thread that compresses and writes (so that receiving never
+/// falls behind: latched weights would be overwritten), rotating files on
+/// `split`. Every file starts with the run's parameters.
+fn spawn_writer(
+    ctx: &NodeCtx,
+    path: &Path,
+    all: &[Topic],
+) -> Result<(Sink, std::thread::JoinHandle<Written>)> {
+    let node = &ctx.params.node;
+    let params = params_record(Path::new(&ctx.params.run.run_dir));
+    let open_bag = move |path: &Path, topics: &[Topic]| -> Result<BagWriter> {
+        let mut bag = BagWriter::create_new(path, topics, &all_schemas())
+            .with_context(|| format!("creating bag {}", path.display()))?;
+        bag.add_metadata(PARAMS_RECORD, params.clone())?;
+        Ok(bag)
+    };
+    let bag = open_bag(path, all)?;
     let split = Split {
         max_bytes: node.max_bag_size,
         max_ns: node.max_bag_duration.saturating_mul(1_000_000_000),
     };
-    let (first_path, topics_all) = (path.clone(), all.clone());
-    // Compression and disk writes happen on their own thread so that
-    // receiving never falls behind (latched weights would be overwritten).
+    let (first_path, topics_all) = (path.to_path_buf(), all.to_vec());
     let (tx, rx) = std::sync::mpsc::channel::<Vec<Record>>();
-    // Returns the files written, in order, and what it learnt of them for
-    // the folder's metadata.yaml.
-    let writer = std::thread::spawn(
-        move || -> Result<(Vec<PathBuf>, crate::bag::folder::MetadataCache)> {
-            // Compression is background work: the training loop's nodes get
-            // the cores first. Only this thread (Linux applies nice per thread).
-            #[cfg(target_os = "linux")]
-            // SAFETY: setpriority only changes the calling thread's nice value.
-            unsafe {
-                libc::setpriority(libc::PRIO_PROCESS, 0, 10);
-            }
-            let (mut bag, mut path) = (bag, first_path);
-            let mut files = vec![path.clone()];
-            let (mut first, mut last) = (None, 0u64);
-            let mut listed = crate::bag::folder::MetadataCache::default();
-            for batch in rx {
-                // Rotated when the next messages come, so no file is empty.
-                if !batch.is_empty() && split.due(&path, first, last) {
-                    // The next file of the bag; the folder's metadata.yaml
-                    // lists the finished ones at once.
-                    let next = free_path(&path);
-                    let new = open_bag(&next, &topics_all)?;
-                    std::mem::replace(&mut bag, new).finish()?;
-                    if let Some(dir) = path.parent() {
-                        let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);
-                    }
-                    (path, first) = (next, None);
-                    files.push(path.clone());
+    let writer = std::thread::spawn(move || -> Written {
+        // Compression is background work: the training loop's nodes get
+        // the cores first. Only this thread (Linux applies nice per thread).
+        #[cfg(target_os = "linux")]
+        // SAFETY: setpriority only changes the calling thread's nice value.
+        unsafe {
+            libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+        }
+        let (mut bag, mut path) = (bag, first_path);
+        let mut files = vec![path.clone()];
+        let (mut first, mut last) = (None, 0u64);
+        let mut listed = crate::bag::folder::MetadataCache::default();
+        for batch in rx {
+            // Rotated when the next messages come, so no file is empty.
+            if !batch.is_empty() && split.due(&path, first, last) {
+                // The next file of the bag; the folder's metadata.yaml
+                // lists the finished ones at once.
+                let next = free_path(&path);
+                let new = open_bag(&next, &topics_all)?;
+                std::mem::replace(&mut bag, new).finish()?;
+                if let Some(dir) = path.parent() {
+                    let _ = crate::bag::folder::write_metadata_with(dir, &mut listed);
                 }
-                for (topic, log_time, publish_time, data) in batch {
-                    bag.write(&topic, log_time, publish_time, &data)?;
-                    first.get_or_insert(log_time);
-                    last = last.max(log_time);
-                }
+                (path, first) = (next, None);
+                files.push(path.clone());
             }
-            bag.finish()?;
-            Ok((files, listed))
-        },
-    );
-    let mut bag = Sink {
+            for (topic, log_time, publish_time, data) in batch {
+                bag.write(&topic, log_time, publish_time, &data)?;
+                first.get_or_insert(log_time);
+                last = last.max(log_time);
+            }
+        }
+        bag.finish()?;
+        Ok((files, listed))
+    });
+    let sink = Sink {
         tx,
         batch: Vec::new(),
     };
+    Ok((sink, writer))
+}
+
+/// What the recorder has seen of the run.
+struct Recorder<'a> {
+    ctx: &'a NodeCtx,
+    topics: Topics,
+    policy: String,
+    /// Our messages (standard ones, the OccupancyGrid views, carry no run
+    /// header).
+    ours: BTreeSet<String>,
+    run_filter: Filter,
+    /// The last sequence number (+ 1) received per (relative topic,
+    /// publisher): drained once it is the last the publisher announced
+    /// (also after a restart of either side); with the newest stamp, so
+    /// that a message sent again (stamp and number unchanged) is recorded
+    /// once.
+    received: BTreeMap<(String, String), (u64, u64)>,
+    repeats: u64,
+    other_runs: u64,
+    weights_seen: u64,
+    weights_kept: u64,
+    /// `done` was recorded.
+    done: bool,
+}
+
+fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
+    let (run, node) = (&ctx.params.run, &ctx.params.node);
+    let topics = ctx.topics();
+    let mut all = topics.all();
+    all.push(Topics::diagnostics());
+    let path = if node.bag.is_empty() {
+        recover_earlier(ctx, Path::new(&run.run_dir));
+        free_bag_path(Path::new(&run.run_dir))
+    } else {
+        PathBuf::from(&node.bag)
+    };
+    let mut subs = open_subscribers(ctx, &all)?;
+    let (mut bag, writer) = spawn_writer(ctx, &path, &all)?;
     rt.set_state(NodeState::Ready, "");
     ctx.log(format!(
         "recording {} topics to {}",
         all.len(),
         path.display()
     ));
-    let policy = topics.policy().name;
-    let run_filter = Filter::run(&run.run_id);
-    // The last sequence number (+ 1) received per (relative topic,
-    // publisher): drained once it is the last the publisher announced
-    // (also after a restart of either side); with the newest stamp, so
-    // that a message sent again (stamp and number unchanged) is recorded
-    // once.
-    let mut received: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
-    let mut repeats = 0u64;
-    let mut other_runs = 0u64;
-    let mut weights_seen = 0u64;
-    let mut weights_kept = 0u64;
-    let mut done = false;
+    let mut r = Recorder {
+        ctx,
+        policy: topics.policy().name,
+        ours: all
+            .iter()
+            .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
+            .map(|t| t.name.clone())
+            .collect(),
+        topics,
+        run_filter: Filter::run(&run.run_id),
+        received: BTreeMap::new(),
+        repeats: 0,
+        other_runs: 0,
+        weights_seen: 0,
+        weights_kept: 0,
+        done: false,
+    };
     let mut grace = DrainGrace::default();
     loop {
-        let mut any = false;
-        for (name, sub) in subs.iter_mut() {
-            loop {
-                let mut kept: Option<Vec<u8>> = None;
-                let is_policy = *name == policy;
-                let got = sub.try_recv_with(&mut |b: &[u8]| {
-                    // Weights are looked at in place, copied only if kept.
-                    let keep = if is_policy {
-                        weights_seen += 1;
-                        match WeightsHead::peek(b) {
-                            Some(h) => {
-                                let every = node.weights_every;
-                                h.evaluate
-                                    || h.phase == DONE
-                                    || (every > 0 && weights_seen.is_multiple_of(every))
-                            }
-                            None => true,
-                        }
-                    } else {
-                        true
-                    };
-                    if keep {
-                        kept = Some(b.to_vec());
-                    }
-                })?;
-                if !got {
-                    break;
-                }
-                any = true;
-                let Some(data) = kept else { continue };
-                let log_time = now_ns();
-                let publish_time;
-                if name == crate::transport::topics::DIAGNOSTICS {
-                    // Only this run's statuses.
-                    let Ok(a) = DiagnosticArray::decode(&data) else {
-                        continue;
-                    };
-                    if !a.status.iter().any(|s| rt.key.owns(s)) {
-                        continue;
-                    }
-                    publish_time = a.header.stamp.nanos();
-                } else if !ours.contains(name.as_str()) {
-                    // A standard message on this run's namespace.
-                    publish_time = log_time;
-                } else {
-                    match peek_header(&data) {
-                        Some(h) => {
-                            if run_filter.reject(&h).is_some() {
-                                other_runs += 1;
-                                continue;
-                            }
-                            publish_time = h.stamp.nanos();
-                            let rel = topics.relative(name).to_string();
-                            let k = (rel, h.publisher.clone());
-                            if received
-                                .get(&k)
-                                .is_some_and(|&(n, t)| h.seq < n && publish_time <= t)
-                            {
-                                repeats += 1;
-                                continue;
-                            }
-                            received.insert(k, (h.seq + 1, publish_time));
-                            if is_policy {
-                                weights_kept += 1;
-                                if let Some(w) = WeightsHead::peek(&data) {
-                                    if w.phase == DONE {
-                                        done = true;
-                                    } else if w.evaluate {
-                                        // The learner waits for this before it
-                                        // moves past an evaluation point.
-                                        let v = w.policy_version;
-                                        rt.set(|s| s.recorded_version = Some(v));
-                                    }
-                                }
-                            }
-                        }
-                        None => {
-                            ctx.log(format!("unreadable message on {name} recorded as is"));
-                            publish_time = log_time;
-                        }
-                    }
-                }
-                bag.write(name, log_time, publish_time, data);
-                if rt.state() == NodeState::Ready && !name.starts_with("/diagnostics") {
-                    rt.set_state(NodeState::Running, "");
-                }
-            }
-        }
+        let any = r.round(rt, &mut subs, &mut bag)?;
         bag.flush()?;
-        rt.dropped("other runs", other_runs);
-        if done {
-            // Everyone announced their last message and some never arrived:
-            // after the grace the bag is closed with the loss named (a run
-            // never hangs on its recorder).
-            match grace.check(missing(ctx, rt, &received)) {
-                Drain::Done => break,
-                Drain::GaveUp(m) => {
-                    let matched: Vec<String> = subs
-                        .iter_mut()
-                        .filter(|(n, _)| COUNTED.iter().any(|t| n.ends_with(t)))
-                        .map(|(n, s)| format!("{n}: {}", s.matched()))
-                        .collect();
-                    ctx.log(format!(
-                        "closing the bag without the last messages of {} (announced, not received within {:?}; publishers matched: {})",
-                        m.join(", "),
-                        DRAIN_GRACE,
-                        matched.join(", ")
-                    ));
-                    rt.dropped("never received", m.len() as u64);
-                    break;
-                }
-                Drain::Waiting => {}
-            }
+        rt.dropped("other runs", r.other_runs);
+        if r.done && r.drained(rt, &mut grace, &mut subs) {
+            break;
         }
         if !any {
             if rt.stopped() {
@@ -368,18 +296,24 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
     }
     ctx.log(format!(
-        "saw {weights_seen} weights messages, recorded {weights_kept}; {other_runs} messages of other runs not recorded; {repeats} messages sent again recorded once"
+        "saw {} weights messages, recorded {}; {} messages of other runs not recorded; {} messages sent again recorded once",
+        r.weights_seen, r.weights_kept, r.other_runs, r.repeats
     ));
     bag.flush()?;
     drop(bag);
+    close(ctx, writer, &path)
+}
+
+/// Waits for the writer, then lists the run folder as a rosbag2 bag folder
+/// (every complete file so far; the files finished at splits are not read
+/// again).
+fn close(ctx: &NodeCtx, writer: std::thread::JoinHandle<Written>, path: &Path) -> Result<()> {
     let (files, mut listed) = writer
         .join()
         .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
     for f in &files {
         ctx.log(format!("bag closed: {}", f.display()));
     }
-    // The run folder as a rosbag2 bag folder (every complete file so far;
-    // the files finished at splits are not read again).
     if let Some(dir) = path.parent() {
         match crate::bag::folder::write_metadata_with(dir, &mut listed) {
             Ok(n) => ctx.log(format!(
@@ -390,6 +324,155 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
     }
     Ok(())
+}
+
+impl Recorder<'_> {
+    /// Takes everything waiting on every subscriber; whether anything was.
+    fn round(
+        &mut self,
+        rt: &Runtime,
+        subs: &mut [(String, Box<dyn RawSubscriber>)],
+        bag: &mut Sink,
+    ) -> Result<bool> {
+        let every = self.ctx.params.node.weights_every;
+        let mut any = false;
+        for (name, sub) in subs.iter_mut() {
+            let is_policy = *name == self.policy;
+            loop {
+                let mut kept: Option<Vec<u8>> = None;
+                let seen = &mut self.weights_seen;
+                let got = sub.try_recv_with(&mut |b: &[u8]| {
+                    // Weights are looked at in place, copied only if kept.
+                    let keep = !is_policy || {
+                        *seen += 1;
+                        WeightsHead::peek(b).is_none_or(|h| {
+                            h.evaluate
+                                || h.phase == DONE
+                                || (every > 0 && seen.is_multiple_of(every))
+                        })
+                    };
+                    if keep {
+                        kept = Some(b.to_vec());
+                    }
+                })?;
+                if !got {
+                    break;
+                }
+                any = true;
+                if let Some(data) = kept {
+                    self.take(rt, name, data, bag);
+                }
+            }
+        }
+        Ok(any)
+    }
+
+    /// One message: recorded with its publication time, unless it belongs
+    /// to another run or is a repeat of one recorded.
+    fn take(&mut self, rt: &Runtime, name: &str, data: Vec<u8>, bag: &mut Sink) {
+        let log_time = now_ns();
+        let publish_time = if name == crate::transport::topics::DIAGNOSTICS {
+            // Only this run's statuses.
+            let Ok(a) = DiagnosticArray::decode(&data) else {
+                return;
+            };
+            if !a.status.iter().any(|s| rt.key.owns(s)) {
+                return;
+            }
+            a.header.stamp.nanos()
+        } else if !self.ours.contains(name) {
+            // A standard message on this run's namespace.
+            log_time
+        } else {
+            match self.ours_time(rt, name, &data) {
+                Ours::Record(t) => t,
+                Ours::Skip => return,
+                Ours::Unreadable => {
+                    self.ctx
+                        .log(format!("unreadable message on {name} recorded as is"));
+                    log_time
+                }
+            }
+        };
+        bag.write(name, log_time, publish_time, data);
+        if rt.state() == NodeState::Ready && !name.starts_with("/diagnostics") {
+            rt.set_state(NodeState::Running, "");
+        }
+    }
+
+    /// One of our messages: its publication time, or skipped (another
+    /// run's, a repeat); weights marked for evaluation are announced as
+    /// recorded (the learner waits for that before it moves past an
+    /// evaluation point).
+    fn ours_time(&mut self, rt: &Runtime, name: &str, data: &[u8]) -> Ours {
+        let Some(h) = peek_header(data) else {
+            return Ours::Unreadable;
+        };
+        if self.run_filter.reject(&h).is_some() {
+            self.other_runs += 1;
+            return Ours::Skip;
+        }
+        let publish_time = h.stamp.nanos();
+        let k = (self.topics.relative(name).to_string(), h.publisher.clone());
+        if self
+            .received
+            .get(&k)
+            .is_some_and(|&(n, t)| h.seq < n && publish_time <= t)
+        {
+            self.repeats += 1;
+            return Ours::Skip;
+        }
+        self.received.insert(k, (h.seq + 1, publish_time));
+        if name == self.policy {
+            self.weights_kept += 1;
+            if let Some(w) = WeightsHead::peek(data) {
+                if w.phase == DONE {
+                    self.done = true;
+                } else if w.evaluate {
+                    let v = w.policy_version;
+                    rt.set(|s| s.recorded_version = Some(v));
+                }
+            }
+        }
+        Ours::Record(publish_time)
+    }
+
+    /// After `done`: whether every announced message was recorded. If some
+    /// never arrived, after the grace the bag is closed with the loss named
+    /// (a run never hangs on its recorder).
+    fn drained(
+        &self,
+        rt: &Runtime,
+        grace: &mut DrainGrace,
+        subs: &mut [(String, Box<dyn RawSubscriber>)],
+    ) -> bool {
+        match grace.check(missing(self.ctx, rt, &self.received)) {
+            Drain::Done => true,
+            Drain::GaveUp(m) => {
+                let matched: Vec<String> = subs
+                    .iter_mut()
+                    .filter(|(n, _)| COUNTED.iter().any(|t| n.ends_with(t)))
+                    .map(|(n, s)| format!("{n}: {}", s.matched()))
+                    .collect();
+                self.ctx.log(format!(
+                    "closing the bag without the last messages of {} (announced, not received within {:?}; publishers matched: {})",
+                    m.join(", "),
+                    DRAIN_GRACE,
+                    matched.join(", ")
+                ));
+                rt.dropped("never received", m.len() as u64);
+                true
+            }
+            Drain::Waiting => false,
+        }
+    }
+}
+
+/// One of our messages, as the recorder takes it.
+enum Ours {
+    Record(u64),
+    Skip,
+    Unreadable,
 }
 
 /// What a drain still waits for: whether every node has announced its
