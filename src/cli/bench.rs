@@ -127,8 +127,7 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
 /// where an update's time went.
 pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
     use empower::msgs::{Message, WeightsView};
-    use empower::nodes::env::{policy_rows, receive, Received};
-    use empower::nodes::learner::{export_weights, take_rows};
+    use empower::nodes::handoff::{export_weights, policy_rows, receive, take_rows, Received};
     use std::mem::MaybeUninit;
     let (world, reward) = pretraining(map)?;
     rayon::scope(|_| {

@@ -4,9 +4,11 @@ use anyhow::{bail, Context, Result};
 use empower::msgs::{Message, PolicyWeights, TransitionBatch, WeightsView};
 use empower::nodes::make_transport;
 use empower::nodes::params::{TransportKind, TransportParams};
+use empower::nodes::status::RunStatus;
 use empower::transport::local::LocalTransport;
 use empower::transport::topics::Topics;
 use empower::transport::{Publisher, Subscriber, Transport};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
 use std::sync::Arc;
@@ -284,24 +286,21 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
                 String::from_utf8_lossy(&out.stdout)
             );
         }
-        let log = dir
+        let status = dir
             .join("runs")
             .join(&run_id)
-            .join("logs")
-            .join("learner.log");
-        let rate = learner_rate(&log)?;
+            .join(super::launch::STATUS_FILE);
+        let nodes = read_status(&status)?;
+        let rate = learner_rate(&nodes).with_context(|| format!("in {}", status.display()))?;
         println!("{label:<34} {rate:>9.0} env-steps/s");
         // Where the time goes: the learner's and the env's own split of
-        // each update, and the rows the learner took (their logs' last
-        // lines).
-        for (node, key) in [
-            ("learner", "per update: "),
-            ("learner", "policy rows: "),
-            ("env_0", "per batch ("),
-        ] {
-            let file = log.with_file_name(format!("{node}.log"));
-            if let Some(line) = split_line(&file, node, key) {
-                println!("    {node}: {line}");
+        // each update (their final statuses).
+        for node in ["learner", "env_0"] {
+            if let Some(t) = nodes.get(node).and_then(|s| s.timings.as_ref()) {
+                println!("    {node}: {}", t.describe());
+                let counts: Vec<String> =
+                    t.counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+                println!("    {node}: {}", counts.join(", "));
             }
         }
         rates.push((label, rate));
@@ -318,41 +317,25 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     Ok(())
 }
 
-/// The last line of `node`'s `log` that has `key`, without its time and
-/// node prefix.
-fn split_line(log: &Path, node: &str, key: &str) -> Option<String> {
-    let text = std::fs::read_to_string(log).ok()?;
-    let line = text.lines().rev().find(|l| l.contains(key))?;
-    Some(line.split_once(&format!("{node}: "))?.1.to_string())
+/// A run folder's `status.json`: every node's last status.
+fn read_status(f: &Path) -> Result<BTreeMap<String, RunStatus>> {
+    let text = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", f.display()))
 }
 
-/// Env steps per second between the learner's phase start and `done`.
-fn learner_rate(log: &Path) -> Result<f64> {
-    let text =
-        std::fs::read_to_string(log).with_context(|| format!("reading {}", log.display()))?;
-    let time = |l: &str| -> Option<f64> {
-        l.trim_start_matches('[')
-            .split(']')
-            .next()?
-            .trim()
-            .parse()
-            .ok()
+/// Env steps per second of the learner's training (its final status: the
+/// steps, and the wall time from its first phase's start to the end).
+fn learner_rate(nodes: &BTreeMap<String, RunStatus>) -> Result<f64> {
+    let t = nodes
+        .get("learner")
+        .and_then(|s| s.timings.as_ref())
+        .context("no timings in the learner's last status")?;
+    let count = |k: &str| {
+        t.counts
+            .get(k)
+            .copied()
+            .with_context(|| format!("no `{k}` count"))
     };
-    let start = text
-        .lines()
-        .find(|l| l.contains("learner: phase"))
-        .and_then(time)
-        .context("no phase start in learner log")?;
-    let done = text
-        .lines()
-        .find(|l| l.contains("learner: done"))
-        .context("no `done` in learner log")?;
-    let t = time(done).context("bad log time")?;
-    let steps: f64 = done
-        .split(" updates, ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .context("no step count")?;
-    Ok(steps / (t - start).max(1e-9))
+    let (steps, us) = (count("env_steps")?, count("train_us")?);
+    Ok(steps as f64 / (us as f64 * 1e-6).max(1e-9))
 }

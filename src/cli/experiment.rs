@@ -1,5 +1,6 @@
 //! `empower experiment <file.yaml> [--shard i/N] [--variants A,B] [--out DIR]` and
-//! `empower experiment merge <dir>... --out DIR`.
+//! `empower experiment merge <dir>... --out DIR` and
+//! `empower experiment compare DIR:VARIANT DIR:VARIANT`.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -16,7 +17,9 @@ use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct ExperimentArgs {
-    /// An experiment YAML file, or `merge` followed by shard result folders.
+    /// An experiment YAML file; or `merge` followed by shard result folders;
+    /// or `compare DIR:VARIANT DIR:VARIANT`: the second variant's runs held
+    /// against the first's with the same seed and goal (paired AUC).
     #[arg(required = true)]
     pub args: Vec<String>,
     /// Run only slice i of N (0-based), e.g. `--shard 2/8`.
@@ -75,6 +78,9 @@ fn parse_shard(s: &str) -> Result<Shard> {
 pub fn run(a: ExperimentArgs) -> Result<()> {
     if a.args[0] == "merge" {
         return merge(&a);
+    }
+    if a.args[0] == "compare" {
+        return compare(&a);
     }
     if a.args.len() != 1 {
         bail!(
@@ -409,6 +415,35 @@ fn print_summary(summary: &[empower::experiment::Summary]) {
             s.variant, s.runs, s.auc, s.auc_sem, s.final_fraction, s.final_sem
         );
     }
+}
+
+/// `experiment compare DIR:VARIANT DIR:VARIANT`.
+fn compare(a: &ExperimentArgs) -> Result<()> {
+    let [_, x, y] = &a.args[..] else {
+        bail!("experiment compare: give two DIR:VARIANT, e.g. results/fig3_capacity_1m:maximising results/fig3_capacity_1m:achieving");
+    };
+    let load = |s: &str| -> Result<(String, Vec<EvalRow>)> {
+        let (dir, variant) = s
+            .rsplit_once(':')
+            .with_context(|| format!("experiment compare: {s:?} is not DIR:VARIANT"))?;
+        let rows = read_csv(&PathBuf::from(dir).join("evals.csv")).map_err(anyhow::Error::msg)?;
+        Ok((variant.to_string(), rows))
+    };
+    let ((va, ra), (vb, rb)) = (load(x)?, load(y)?);
+    let c = empower::experiment::compare::compare(&ra, &va, &rb, &vb)
+        .with_context(|| format!("experiment compare {x} {y}"))?;
+    println!("{} runs (seed, goal) in both", c.pairs);
+    for (label, s) in [(x, &c.a), (y, &c.b)] {
+        println!(
+            "{label:<56} AUC {:.3} ± {:.3}  final {:.3} ± {:.3}",
+            s.auc, s.auc_sem, s.final_fraction, s.final_sem
+        );
+    }
+    println!(
+        "paired AUC, second − first: {:+.4} ± {:.4}; the second ahead in {} of {} runs ({} ties)",
+        c.diff, c.diff_sem, c.b_ahead, c.pairs, c.ties
+    );
+    Ok(())
 }
 
 fn merge(a: &ExperimentArgs) -> Result<()> {

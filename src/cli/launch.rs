@@ -244,6 +244,43 @@ struct Launcher<'a> {
 }
 
 impl Launcher<'_> {
+    /// Each node's parameters file (`<run_dir>/params/<node>.yaml`), written
+    /// before any node starts.
+    fn write_params(&mut self) -> Result<()> {
+        for n in &self.plan.nodes {
+            let f = self
+                .plan
+                .run_dir
+                .join("params")
+                .join(format!("{}.yaml", n.name));
+            std::fs::write(&f, &n.params_yaml)
+                .with_context(|| format!("writing {}", f.display()))?;
+            self.params_files.insert(n.name.clone(), f);
+        }
+        Ok(())
+    }
+
+    /// Does what the supervisor says; a node that cannot be started counts
+    /// as exited (its follow-up actions are returned).
+    fn act(&mut self, sup: &mut Supervisor, act: Action, say: &dyn Fn(&str)) -> Vec<Action> {
+        match act {
+            Action::Start(n) => {
+                if let Err(e) = self.start(&n) {
+                    say(&format!("could not start {n}: {e:#}"));
+                    let exit = Event::Exited {
+                        node: n,
+                        status: Exit::Code(-1),
+                    };
+                    return sup.handle(Instant::now(), exit);
+                }
+            }
+            Action::Stop(n) => self.signal(&n, libc::SIGTERM),
+            Action::Kill(n) => self.signal(&n, libc::SIGKILL),
+            Action::Say(s) => say(&s),
+        }
+        Vec::new()
+    }
+
     fn node(&self, name: &str) -> Option<&PlannedNode> {
         self.plan.nodes.iter().find(|n| n.name == name)
     }
@@ -366,106 +403,147 @@ fn last_error_line(log: &Path) -> Option<String> {
         .map(|l| l.trim().to_string())
 }
 
-async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
-    let kind = plan.file.transport.kind;
-    let run_id = plan.file.run_id.clone();
-    let learner = plan
-        .nodes
-        .iter()
-        .find(|n| n.kind == NodeKind::Learner)
-        .context("plan has a learner")?;
-    let learner_params = learner.params.run.clone();
-    let total: u64 = learner_params.phases.iter().map(|p| p.steps).sum();
-    println!(
-        "launch: run {} over {:?}, {} nodes, {} phases ({} env steps); run folder {}",
-        run_id,
-        kind,
-        plan.nodes.len(),
-        learner_params.phases.len(),
-        total,
-        plan.run_dir.display()
-    );
-    let local = LocalTransport::new();
-    let transport: Arc<dyn Transport> =
-        make_transport(&plan.file.transport, "launcher", Some(&local))?;
-    let topics = Topics::new(&plan.file.transport.namespace);
-    let (tx, mut rx) = unbounded_channel::<Input>();
-    // The topics, read by a thread that waits on the transport.
-    let reader_stop = Arc::new(AtomicBool::new(false));
-    let reader = {
-        let t = transport.clone();
-        let mut stats = Subscriber::<TrainStats>::filtered(
-            t.as_ref(),
-            topics.stats(),
-            Filter::from(&run_id, [learner.name.clone()]),
-        )?;
-        let evaluators = plan
-            .nodes
-            .iter()
-            .filter(|n| n.kind == NodeKind::Evaluator)
-            .map(|n| n.name.clone());
-        let mut evals = Subscriber::<EvalResult>::filtered(
-            t.as_ref(),
-            topics.eval(),
-            Filter::from(&run_id, evaluators),
-        )?;
-        let mut diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
-        let (tx, stop) = (tx.clone(), reader_stop.clone());
-        std::thread::Builder::new()
-            .name("launcher-topics".into())
-            .spawn(move || -> Result<()> {
-                loop {
-                    // Read once more after the stop: what arrived last counts.
-                    let stopping = stop.load(Ordering::Relaxed);
-                    let mut any = false;
-                    while let Some(m) = stats.try_recv()? {
-                        any = true;
-                        let _ = tx.send(Input::Stats(m));
-                    }
-                    while let Some(m) = evals.try_recv()? {
-                        any = true;
-                        let _ = tx.send(Input::Eval(m));
-                    }
-                    if stopping {
-                        break;
-                    }
-                    while let Some(m) = diag.try_recv()? {
-                        any = true;
-                        let _ = tx.send(Input::Status(m));
-                    }
-                    if !any {
-                        t.wait(Duration::from_secs(1))?;
-                    }
+/// The file of a run folder with every node's last status.
+pub const STATUS_FILE: &str = "status.json";
+
+/// What the launcher has heard of the run.
+struct Heard {
+    key: RunKey,
+    evals: Vec<EvalResult>,
+    /// Per evaluator: the evaluations its final status says it published,
+    /// and the last sequence number (+ 1) received from it.
+    evals_final: BTreeMap<String, u64>,
+    evals_seen: BTreeMap<String, u64>,
+    last_stats: Option<TrainStats>,
+    states: BTreeMap<String, NodeState>,
+    /// Every node's last status, kept in the run folder (`status.json`).
+    last_status: BTreeMap<String, RunStatus>,
+}
+
+impl Heard {
+    /// Takes a status array; returns the state changes, for the supervisor.
+    fn statuses(&mut self, a: &DiagnosticArray, say: &dyn Fn(&str)) -> Vec<Event> {
+        let mut evs = Vec::new();
+        let ours = a.status.iter().filter(|s| self.key.owns(s));
+        for s in ours.filter_map(|s| RunStatus::from_msg(s).ok()) {
+            if s.kind == NodeKind::Evaluator && s.final_counts {
+                let n = s.published.get("eval").copied().unwrap_or(0);
+                self.evals_final.insert(s.node.clone(), n);
+            }
+            if self.states.insert(s.node.clone(), s.state) != Some(s.state) {
+                if s.state == NodeState::Failed {
+                    say(&format!("node {} {}", s.node, s.describe()));
                 }
-                Ok(())
-            })?
-    };
-    let mut l = Launcher {
-        plan,
-        kind,
-        local,
-        tx: tx.clone(),
-        handles: BTreeMap::new(),
-        params_files: BTreeMap::new(),
-    };
-    for n in &plan.nodes {
-        let f = plan.run_dir.join("params").join(format!("{}.yaml", n.name));
-        std::fs::write(&f, &n.params_yaml).with_context(|| format!("writing {}", f.display()))?;
-        l.params_files.insert(n.name.clone(), f);
+                evs.push(Event::State {
+                    node: s.node.clone(),
+                    state: s.state,
+                    message: s.reason.clone(),
+                });
+            }
+            self.last_status.insert(s.node.clone(), s);
+        }
+        evs
     }
-    let specs = plan
+
+    /// Keeps an evaluation for the summary, noting how far its evaluator got.
+    fn eval(&mut self, e: EvalResult) {
+        self.evals_seen
+            .insert(e.header.publisher.clone(), e.header.seq + 1);
+        self.evals.push(e);
+    }
+
+    /// Whether an evaluator's final status announced evaluations that
+    /// have not arrived.
+    fn evals_missing(&self) -> bool {
+        self.evals_final
+            .iter()
+            .any(|(n, want)| self.evals_seen.get(n).copied().unwrap_or(0) < *want)
+    }
+
+    /// The progress bar's message: phase, last evaluation, node states.
+    fn progress(&self, plan: &Plan, b: &ProgressBar) {
+        let stats = self.last_stats.as_ref();
+        b.set_position(stats.map_or(0, |s| s.env_steps));
+        let phase = stats.map_or("starting".into(), |s| s.phase.clone());
+        let ev = self
+            .evals
+            .last()
+            .map(|e| {
+                format!(
+                    " | eval {}: return {:.2} ({:.0}% of optimal)",
+                    e.phase,
+                    e.mean_return,
+                    e.fraction_of_optimal * 100.0
+                )
+            })
+            .unwrap_or_default();
+        b.set_message(format!(
+            "{phase}{ev} | {}",
+            node_summary(plan, &self.states)
+        ));
+    }
+}
+
+/// The thread that reads the run's topics (stats, evaluations, statuses)
+/// and forwards them to the event loop; it stops once `stop` is set, after
+/// one more read of stats and evaluations (what arrived last counts).
+fn spawn_reader(
+    plan: &Plan,
+    transport: Arc<dyn Transport>,
+    learner: &str,
+    tx: UnboundedSender<Input>,
+    stop: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<Result<()>>> {
+    let (t, run_id) = (transport, &plan.file.run_id);
+    let topics = Topics::new(&plan.file.transport.namespace);
+    let mut stats = Subscriber::<TrainStats>::filtered(
+        t.as_ref(),
+        topics.stats(),
+        Filter::from(run_id, [learner.to_string()]),
+    )?;
+    let evaluators = plan
         .nodes
         .iter()
-        .filter(|n| !n.remote)
-        .map(|n| Spec {
-            name: n.name.clone(),
-            respawn: n.respawn,
-            respawn_delay: Duration::from_secs_f64(n.respawn_delay),
-            max_restarts: n.respawn_max,
-        })
-        .collect();
-    let (mut sup, first) = Supervisor::new(specs, GRACE);
-    let bar = (!quiet).then(|| {
+        .filter(|n| n.kind == NodeKind::Evaluator)
+        .map(|n| n.name.clone());
+    let mut evals = Subscriber::<EvalResult>::filtered(
+        t.as_ref(),
+        topics.eval(),
+        Filter::from(run_id, evaluators),
+    )?;
+    let mut diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
+    Ok(std::thread::Builder::new()
+        .name("launcher-topics".into())
+        .spawn(move || -> Result<()> {
+            loop {
+                let stopping = stop.load(Ordering::Relaxed);
+                let mut any = false;
+                while let Some(m) = stats.try_recv()? {
+                    any = true;
+                    let _ = tx.send(Input::Stats(m));
+                }
+                while let Some(m) = evals.try_recv()? {
+                    any = true;
+                    let _ = tx.send(Input::Eval(m));
+                }
+                if stopping {
+                    break;
+                }
+                while let Some(m) = diag.try_recv()? {
+                    any = true;
+                    let _ = tx.send(Input::Status(m));
+                }
+                if !any {
+                    t.wait(Duration::from_secs(1))?;
+                }
+            }
+            Ok(())
+        })?)
+}
+
+/// The progress bar (none with `--quiet`).
+fn progress_bar(total: u64, quiet: bool) -> Option<ProgressBar> {
+    (!quiet).then(|| {
         let b = ProgressBar::new(total.max(1));
         b.set_style(
             ProgressStyle::with_template(
@@ -474,68 +552,150 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         b
-    });
+    })
+}
+
+/// The supervisor's nodes: those this launcher starts (remote ones are
+/// started elsewhere).
+fn specs(plan: &Plan) -> Vec<Spec> {
+    plan.nodes
+        .iter()
+        .filter(|n| !n.remote)
+        .map(|n| Spec {
+            name: n.name.clone(),
+            respawn: n.respawn,
+            respawn_delay: Duration::from_secs_f64(n.respawn_delay),
+            max_restarts: n.respawn_max,
+        })
+        .collect()
+}
+
+async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
+    let kind = plan.file.transport.kind;
+    let run_id = plan.file.run_id.clone();
+    let learner = plan
+        .nodes
+        .iter()
+        .find(|n| n.kind == NodeKind::Learner)
+        .context("plan has a learner")?;
+    let phases = &learner.params.run.phases;
+    let total: u64 = phases.iter().map(|p| p.steps).sum();
+    println!(
+        "launch: run {} over {:?}, {} nodes, {} phases ({} env steps); run folder {}",
+        run_id,
+        kind,
+        plan.nodes.len(),
+        phases.len(),
+        total,
+        plan.run_dir.display()
+    );
+    let local = LocalTransport::new();
+    let transport: Arc<dyn Transport> =
+        make_transport(&plan.file.transport, "launcher", Some(&local))?;
+    let (tx, mut rx) = unbounded_channel::<Input>();
+    let reader_stop = Arc::new(AtomicBool::new(false));
+    let reader = spawn_reader(
+        plan,
+        transport.clone(),
+        &learner.name,
+        tx.clone(),
+        reader_stop.clone(),
+    )?;
+    let mut l = Launcher {
+        plan,
+        kind,
+        local,
+        tx,
+        handles: BTreeMap::new(),
+        params_files: BTreeMap::new(),
+    };
+    l.write_params()?;
+    let (mut sup, first) = Supervisor::new(specs(plan), GRACE);
+    let bar = progress_bar(total, quiet);
     let say = |line: &str| match &bar {
         Some(b) => b.println(line),
         None => println!("{line}"),
     };
-    let key = RunKey {
-        run_id: run_id.clone(),
-        namespace: topics.namespace.clone(),
+    let mut heard = Heard {
+        key: RunKey {
+            run_id: run_id.clone(),
+            namespace: Topics::new(&plan.file.transport.namespace).namespace,
+        },
+        evals: Vec::new(),
+        evals_final: BTreeMap::new(),
+        evals_seen: BTreeMap::new(),
+        last_stats: None,
+        states: BTreeMap::new(),
+        last_status: BTreeMap::new(),
     };
-    let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
-    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    let mut all_evals: Vec<EvalResult> = Vec::new();
-    // Per evaluator: the evaluations its final status says it published,
-    // and the last sequence number (+ 1) received from it.
-    let mut evals_final: BTreeMap<String, u64> = BTreeMap::new();
-    let mut evals_seen: BTreeMap<String, u64> = BTreeMap::new();
-    let mut last_stats: Option<TrainStats> = None;
-    let mut states: BTreeMap<String, NodeState> = BTreeMap::new();
-    let mut failed_node: Option<String> = None;
     let t0 = Instant::now();
+    run_loop(&mut l, &mut sup, first, &mut rx, &mut heard, &bar, &say).await?;
+    // A finished run's summary has every evaluation the evaluators say they
+    // published (the last may still be on its way); bounded by the drain
+    // grace, as the nodes' own drains are.
+    if matches!(sup.outcome(), Some(Outcome::Finished)) {
+        let until = tokio::time::Instant::now() + DRAIN_GRACE;
+        while heard.evals_missing() {
+            match tokio::time::timeout_at(until, rx.recv()).await {
+                Ok(Some(i)) => take_input(&mut heard, i, &say),
+                _ => break,
+            }
+        }
+    }
+    reader_stop.store(true, Ordering::Relaxed);
+    transport.waker().wake();
+    let _ = reader.join();
+    // What arrived with the last messages.
+    while let Ok(i) = rx.try_recv() {
+        take_input(&mut heard, i, &say);
+    }
+    write_status(plan, &heard.last_status)?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let outcome = sup.outcome().cloned().unwrap_or(Outcome::Finished);
+    report(&l, &outcome, t0)?;
+    summary(plan, &heard.evals)?;
+    Ok(outcome)
+}
+
+/// An input that is not the supervisor's business (after the loop).
+fn take_input(heard: &mut Heard, i: Input, say: &dyn Fn(&str)) {
+    match i {
+        Input::Eval(e) => heard.eval(e),
+        Input::Status(a) => {
+            heard.statuses(&a, say);
+        }
+        Input::Stats(s) => heard.last_stats = Some(s),
+        Input::Exited(..) => {}
+    }
+}
+
+/// The event loop: the supervisor's actions, then the next input (a child
+/// exit, a status, stats, an evaluation), a signal or the supervisor's
+/// timer, until the supervisor has an outcome.
+async fn run_loop(
+    l: &mut Launcher<'_>,
+    sup: &mut Supervisor,
+    first: Vec<Action>,
+    rx: &mut tokio::sync::mpsc::UnboundedReceiver<Input>,
+    heard: &mut Heard,
+    bar: &Option<ProgressBar>,
+    say: &dyn Fn(&str),
+) -> Result<()> {
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut sigint = signal(SignalKind::interrupt())?;
+    let mut sigterm = signal(SignalKind::terminate())?;
     let mut pending = first;
     loop {
         for act in std::mem::take(&mut pending) {
-            match act {
-                Action::Start(n) => {
-                    if let Err(e) = l.start(&n) {
-                        say(&format!("could not start {n}: {e:#}"));
-                        pending.extend(sup.handle(
-                            Instant::now(),
-                            Event::Exited {
-                                node: n,
-                                status: Exit::Code(-1),
-                            },
-                        ));
-                    }
-                }
-                Action::Stop(n) => l.signal(&n, libc::SIGTERM),
-                Action::Kill(n) => l.signal(&n, libc::SIGKILL),
-                Action::Say(s) => say(&s),
-            }
+            pending.extend(l.act(sup, act, say));
         }
         if sup.outcome().is_some() {
-            break;
+            return Ok(());
         }
-        if let Some(b) = &bar {
-            let steps = last_stats.as_ref().map_or(0, |s| s.env_steps);
-            b.set_position(steps);
-            let phase = last_stats
-                .as_ref()
-                .map_or("starting".into(), |s| s.phase.clone());
-            let ev = all_evals
-                .last()
-                .map(|e| {
-                    format!(
-                        " | eval {}: return {:.2} ({:.0}% of optimal)",
-                        e.phase,
-                        e.mean_return,
-                        e.fraction_of_optimal * 100.0
-                    )
-                })
-                .unwrap_or_default();
-            b.set_message(format!("{phase}{ev} | {}", node_summary(plan, &states)));
+        if let Some(b) = bar {
+            heard.progress(l.plan, b);
         }
         let deadline = sup.next_deadline();
         let sleep = async {
@@ -546,32 +706,17 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
         };
         let ev = tokio::select! {
             Some(i) = rx.recv() => match i {
-                Input::Exited(node, status) => {
-                    if !status.success() && failed_node.is_none() {
-                        failed_node = Some(node.clone());
-                    }
-                    Some(Event::Exited { node, status })
-                }
+                Input::Exited(node, status) => Some(Event::Exited { node, status }),
                 Input::Status(a) => {
-                    let mut evs = Vec::new();
-                    for s in a.status.iter().filter(|s| key.owns(s)).filter_map(|s| RunStatus::from_msg(s).ok()) {
-                        if s.kind == NodeKind::Evaluator && s.final_counts {
-                            evals_final.insert(s.node.clone(), s.published.get("eval").copied().unwrap_or(0));
-                        }
-                        if states.insert(s.node.clone(), s.state) != Some(s.state) {
-                            if s.state == NodeState::Failed {
-                                say(&format!("node {} {}", s.node, s.describe()));
-                            }
-                            evs.push(Event::State { node: s.node, state: s.state, message: s.reason });
-                        }
-                    }
-                    for e in evs {
+                    for e in heard.statuses(&a, say) {
                         pending.extend(sup.handle(Instant::now(), e));
                     }
                     None
                 }
-                Input::Stats(s) => { last_stats = Some(s); None }
-                Input::Eval(e) => { take_eval(&mut evals_seen, &mut all_evals, e); None }
+                other => {
+                    take_input(heard, other, say);
+                    None
+                }
             },
             _ = sigint.recv() => Some(Event::Signal(libc::SIGINT)),
             _ = sigterm.recv() => Some(Event::Signal(libc::SIGTERM)),
@@ -579,68 +724,44 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
         };
         if let Some(ev) = ev {
             if let Event::Exited { node, .. } = &ev {
-                states.remove(node);
+                heard.states.remove(node);
             }
             pending.extend(sup.handle(Instant::now(), ev));
         }
     }
-    // A finished run's summary has every evaluation the evaluators say they
-    // published (the last may still be on its way); bounded by the drain
-    // grace, as the nodes' own drains are.
-    if matches!(sup.outcome(), Some(Outcome::Finished)) {
-        let until = tokio::time::Instant::now() + DRAIN_GRACE;
-        while evals_final
-            .iter()
-            .any(|(n, want)| evals_seen.get(n).copied().unwrap_or(0) < *want)
-        {
-            match tokio::time::timeout_at(until, rx.recv()).await {
-                Ok(Some(Input::Eval(e))) => take_eval(&mut evals_seen, &mut all_evals, e),
-                Ok(Some(_)) => {}
-                _ => break,
-            }
-        }
-    }
-    reader_stop.store(true, Ordering::Relaxed);
-    transport.waker().wake();
-    let _ = reader.join();
-    // Evaluations that arrived with the last messages.
-    while let Ok(i) = rx.try_recv() {
-        if let Input::Eval(e) = i {
-            all_evals.push(e);
-        }
-    }
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    let outcome = sup.outcome().cloned().unwrap_or(Outcome::Finished);
+}
+
+/// The run's outcome line (and a failed node's last error line).
+fn report(l: &Launcher, outcome: &Outcome, t0: Instant) -> Result<()> {
+    let plan = l.plan;
     println!(
         "run {} {} in {:.1} s",
-        run_id,
-        match &outcome {
+        plan.file.run_id,
+        match outcome {
             Outcome::Finished => "finished".to_string(),
             Outcome::Failed { node, .. } => format!("FAILED (node {node})"),
             Outcome::Interrupted { signal } => format!("interrupted (signal {signal})"),
         },
         t0.elapsed().as_secs_f64()
     );
-    if let Outcome::Failed { node, .. } = &outcome {
-        let log = l.log_path(node);
-        if let Some(line) = last_error_line(&log) {
+    if let Outcome::Failed { node, .. } = outcome {
+        if let Some(line) = last_error_line(&l.log_path(node)) {
             println!("{node}: {line}");
         }
         println!("logs: {}", plan.run_dir.join("logs").display());
     }
-    summary(plan, &all_evals)?;
-    Ok(outcome)
+    Ok(())
+}
+
+/// Every node's last status as `<run_dir>/status.json` (what it published,
+/// dropped, and where its time went), for tools that read numbers.
+fn write_status(plan: &Plan, last: &BTreeMap<String, RunStatus>) -> Result<()> {
+    let f = plan.run_dir.join(STATUS_FILE);
+    let text = serde_json::to_string_pretty(last)?;
+    std::fs::write(&f, text).with_context(|| format!("writing {}", f.display()))
 }
 
 /// `6 running` / `4 running, 1 starting, 1 failed`.
-/// Keeps an evaluation for the summary, noting how far its evaluator got.
-fn take_eval(seen: &mut BTreeMap<String, u64>, all: &mut Vec<EvalResult>, e: EvalResult) {
-    seen.insert(e.header.publisher.clone(), e.header.seq + 1);
-    all.push(e);
-}
-
 fn node_summary(plan: &Plan, states: &BTreeMap<String, NodeState>) -> String {
     let mut by: BTreeMap<&str, usize> = BTreeMap::new();
     for n in &plan.nodes {

@@ -1,6 +1,7 @@
 //! `empower experiment`: pre-train → fine-tune sweeps, results as CSV and
 //! learning curves (SPEC §1.3, §1.5).
 
+pub mod compare;
 pub mod config;
 pub mod deviations;
 pub mod floor;

@@ -8,6 +8,7 @@
 pub mod dds_log;
 pub mod env;
 pub mod evaluator;
+pub mod handoff;
 pub mod learner;
 pub mod params;
 pub mod recorder;

@@ -6,14 +6,17 @@
 //! echo /diagnostics`: `run_id`, `namespace`, `node`, `kind`, `state`,
 //! `incarnation`, `pid`, `published` and `dropped` (`topic=count;…`),
 //! `final`, and the keys a node sets only when it has something to say
-//! (`recorded_version`, `awaiting_eval`, `awaiting`).
+//! (`recorded_version`, `awaiting_eval`, `awaiting`, and at its end where
+//! its time went: `timed`, `timed_ms`, `timed_counts`).
 
 use super::NodeKind;
 use crate::msgs::{DiagnosticStatus, KeyValue};
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// A node's lifecycle state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum NodeState {
     Starting,
     Ready,
@@ -56,7 +59,8 @@ impl NodeState {
 
 /// What a node waits for from a peer and has not had (a latched message it
 /// lost), so that the peer sends it again.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Awaiting {
     /// The reward node's empowerment map.
     EmpowermentMap,
@@ -74,7 +78,7 @@ impl Awaiting {
 pub type Counts = BTreeMap<String, u64>;
 
 /// Identity of one run on the wire.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RunKey {
     pub run_id: String,
     pub namespace: String,
@@ -89,8 +93,35 @@ impl RunKey {
     }
 }
 
+/// Where a node's time went, as numbers (a node sets it as it ends): the
+/// units of work it did (the learner's updates, a worker's batches), the
+/// milliseconds per unit of each part, and counts.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    /// What one unit is (`update`, `batch`) and how many there were.
+    pub unit: String,
+    pub units: u64,
+    /// Milliseconds per unit, by part, in the order the node names them.
+    pub ms: Vec<(String, f64)>,
+    /// Counts, by name (e.g. the learner's `env_steps` and its training's
+    /// wall time in `train_us`).
+    pub counts: Counts,
+}
+
+impl Timings {
+    /// `unit: a 0.101 ms, b 2.000 ms` in the parts' order.
+    pub fn describe(&self) -> String {
+        let parts: Vec<String> = self
+            .ms
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.3} ms"))
+            .collect();
+        format!("per {} ({}): {}", self.unit, self.units, parts.join(", "))
+    }
+}
+
 /// What one node says about itself.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunStatus {
     pub key: RunKey,
     pub node: String,
@@ -114,6 +145,8 @@ pub struct RunStatus {
     /// for last), set before those weights go out.
     pub awaiting_eval: Option<u64>,
     pub awaiting: Option<Awaiting>,
+    /// Where its time went (set at its end; empty before).
+    pub timings: Option<Timings>,
 }
 
 /// A status message that is not a node's status of the expected shape.
@@ -143,6 +176,9 @@ mod keys {
     pub const RECORDED_VERSION: &str = "recorded_version";
     pub const AWAITING_EVAL: &str = "awaiting_eval";
     pub const AWAITING: &str = "awaiting";
+    pub const TIMED: &str = "timed";
+    pub const TIMED_MS: &str = "timed_ms";
+    pub const TIMED_COUNTS: &str = "timed_counts";
 }
 
 impl RunStatus {
@@ -163,6 +199,7 @@ impl RunStatus {
             recorded_version: None,
             awaiting_eval: None,
             awaiting: None,
+            timings: None,
         }
     }
 
@@ -213,6 +250,12 @@ impl RunStatus {
         }
         if let Some(a) = self.awaiting {
             values.push(kv(keys::AWAITING, a.as_str().to_string()));
+        }
+        if let Some(t) = &self.timings {
+            values.push(kv(keys::TIMED, format!("{}={}", t.unit, t.units)));
+            let ms: Vec<String> = t.ms.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            values.push(kv(keys::TIMED_MS, ms.join(";")));
+            values.push(kv(keys::TIMED_COUNTS, format_counts(&t.counts)));
         }
         DiagnosticStatus {
             level,
@@ -277,8 +320,44 @@ impl RunStatus {
             recorded_version: parse_u64(keys::RECORDED_VERSION)?,
             awaiting_eval: parse_u64(keys::AWAITING_EVAL)?,
             awaiting,
+            timings: parse_timings(s)?,
         })
     }
+}
+
+/// The `timed*` keys, if the status has them.
+fn parse_timings(s: &DiagnosticStatus) -> Result<Option<Timings>, StatusError> {
+    let Some(timed) = s.get(keys::TIMED) else {
+        return Ok(None);
+    };
+    let bad = |key: &'static str, value: &str, expected: &'static str| StatusError::Bad {
+        key,
+        value: value.to_string(),
+        expected,
+    };
+    let (unit, units) = timed
+        .split_once('=')
+        .and_then(|(u, n)| Some((u.to_string(), n.parse().ok()?)))
+        .ok_or_else(|| bad(keys::TIMED, timed, "unit=count"))?;
+    let ms_text = s.get(keys::TIMED_MS).unwrap_or_default();
+    let ms = ms_text
+        .split(';')
+        .filter(|kv| !kv.is_empty())
+        .map(|kv| {
+            kv.split_once('=')
+                .and_then(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
+                .ok_or_else(|| bad(keys::TIMED_MS, ms_text, "part=milliseconds pairs"))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(Some(Timings {
+        unit,
+        units,
+        ms,
+        counts: parse_counts(
+            keys::TIMED_COUNTS,
+            s.get(keys::TIMED_COUNTS).unwrap_or_default(),
+        )?,
+    }))
 }
 
 /// `a=1;b=2` (empty: no topic).
@@ -331,6 +410,16 @@ mod tests {
         s.awaiting_eval = Some(5);
         s.recorded_version = Some(4);
         s.awaiting = Some(Awaiting::EmpowermentMap);
+        s.timings = Some(Timings {
+            unit: "update".into(),
+            units: 12,
+            // Values that need every digit to come back the same.
+            ms: vec![
+                ("wait".to_string(), 0.1 + 0.2),
+                ("update".to_string(), 1.0 / 3.0),
+            ],
+            counts: [("env_steps".to_string(), 98_304)].into(),
+        });
         s
     }
 
@@ -349,6 +438,7 @@ mod tests {
         plain.published.clear();
         plain.awaiting = None;
         plain.awaiting_eval = None;
+        plain.timings = None;
         let m = plain.to_msg();
         assert_eq!(m.message, "running");
         assert_eq!(m.get("published"), Some(""));
@@ -368,6 +458,7 @@ mod tests {
         assert!(with("published", "policy:7").contains("`published`"));
         assert!(with("awaiting_eval", "-1").contains("`awaiting_eval`"));
         assert!(with("final", "yes").contains("`final`"));
+        assert!(with("timed_ms", "wait=fast").contains("`timed_ms`"));
         let mut gone = m.clone();
         gone.values.retain(|kv| kv.key != "kind");
         assert_eq!(

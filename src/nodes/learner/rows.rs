@@ -10,6 +10,7 @@
 
 use crate::msgs::PolicyRows;
 use crate::nn::RowsError;
+use crate::nodes::handoff::take_rows;
 use crate::nodes::runtime::Runtime;
 use crate::nodes::{NodeCtx, NodeKind};
 use crate::rl::train::OnPolicy;
@@ -116,7 +117,7 @@ impl SharedRows {
                 self.computed += 1;
                 continue;
             }
-            match take(agent, len, &r, version) {
+            match take_rows(agent, len, &r, version) {
                 Ok(n) => self.taken += n as u64,
                 Err(e) => {
                     self.refused += 1;
@@ -135,27 +136,4 @@ impl SharedRows {
         rt.dropped("policy_rows", self.sub.rejected() + self.refused);
         Ok(())
     }
-}
-
-/// Checks the row of one state (which, by `version`, so that over a run
-/// every position is checked) and takes the others (`len`: the agent's
-/// row length).
-pub fn take(
-    agent: &mut dyn OnPolicy,
-    len: usize,
-    r: &PolicyRows,
-    version: u64,
-) -> Result<usize, RowsError> {
-    if r.row_len as usize != len {
-        return Err(RowsError::Length {
-            expected: len,
-            got: r.row_len as usize,
-        });
-    }
-    if r.states.is_empty() {
-        return Ok(0);
-    }
-    let states: Vec<usize> = r.states.iter().map(|&s| s as usize).collect();
-    let check = (version % states.len() as u64) as usize;
-    agent.adopt_policy_rows(&states, &r.rows, check)
 }

@@ -1,0 +1,276 @@
+//! recorder node: every topic of the run into one MCAP bag, the bytes
+//! exactly as they travelled, plus the run's statuses from `/diagnostics`.
+//! Weights are large, so only those the learner marked for evaluation, the
+//! final `done` and every `weights_every`-th are kept (looked at in place,
+//! copied only if kept). Messages of other runs are not recorded.
+//!
+//! The bag never replaces a file: if `run.mcap` exists (a resumed run, a
+//! respawned recorder), the next free `run.<k>.mcap` is used. After `done`
+//! the recorder waits until every node's final counts have arrived, then
+//! closes the bag and reports `finished`.
+
+mod drain;
+mod files;
+
+use super::runtime::{DrainGrace, NodeState, Runtime};
+use super::{NodeCtx, NodeKind, DONE};
+use crate::msgs::{DiagnosticArray, Message, WeightsHead};
+use crate::transport::topics::{Topic, Topics};
+use crate::transport::typed::peek_header;
+use crate::transport::{Filter, RawSubscriber};
+use anyhow::Result;
+use files::{free_bag_path, now_ns, recover_earlier, spawn_writer, Sink, Written};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+pub fn run(ctx: &NodeCtx) -> Result<()> {
+    let mut rt = Runtime::start(ctx, NodeKind::Recorder)?;
+    let r = record(ctx, &mut rt);
+    rt.conclude(ctx, r)
+}
+
+/// The run's subscribers, by topic name: deep queues, so that a busy
+/// moment neither loses weights nor blocks publishers.
+fn open_subscribers(ctx: &NodeCtx, all: &[Topic]) -> Result<Vec<(String, Box<dyn RawSubscriber>)>> {
+    let mut subs = Vec::new();
+    for t in all {
+        let mut t = t.clone();
+        if t.qos.latched {
+            // Queue a few latched messages: weights must not be overwritten
+            // before the recorder has seen them.
+            t.qos.depth = 16;
+        } else if !t.qos.lossy {
+            // Deep stream queues ride out a busy moment without blocking
+            // publishers.
+            t.qos.depth = t.qos.depth.max(64);
+        }
+        subs.push((t.name.clone(), ctx.transport.subscriber(&t)?));
+    }
+    Ok(subs)
+}
+
+/// What the recorder has seen of the run.
+struct Recorder<'a> {
+    ctx: &'a NodeCtx,
+    topics: Topics,
+    policy: String,
+    /// Our messages (standard ones, the OccupancyGrid views, carry no run
+    /// header).
+    ours: BTreeSet<String>,
+    run_filter: Filter,
+    /// The last sequence number (+ 1) received per (relative topic,
+    /// publisher): drained once it is the last the publisher announced
+    /// (also after a restart of either side); with the newest stamp, so
+    /// that a message sent again (stamp and number unchanged) is recorded
+    /// once.
+    received: BTreeMap<(String, String), (u64, u64)>,
+    repeats: u64,
+    other_runs: u64,
+    weights_seen: u64,
+    weights_kept: u64,
+    /// `done` was recorded.
+    done: bool,
+}
+
+fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
+    let (run, node) = (&ctx.params.run, &ctx.params.node);
+    let topics = ctx.topics();
+    let mut all = topics.all();
+    all.push(Topics::diagnostics());
+    let path = if node.bag.is_empty() {
+        recover_earlier(ctx, Path::new(&run.run_dir));
+        free_bag_path(Path::new(&run.run_dir))
+    } else {
+        PathBuf::from(&node.bag)
+    };
+    let mut subs = open_subscribers(ctx, &all)?;
+    let (mut bag, writer) = spawn_writer(ctx, &path, &all)?;
+    rt.set_state(NodeState::Ready, "");
+    ctx.log(format!(
+        "recording {} topics to {}",
+        all.len(),
+        path.display()
+    ));
+    let mut r = Recorder {
+        ctx,
+        policy: topics.policy().name,
+        ours: all
+            .iter()
+            .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
+            .map(|t| t.name.clone())
+            .collect(),
+        topics,
+        run_filter: Filter::run(&run.run_id),
+        received: BTreeMap::new(),
+        repeats: 0,
+        other_runs: 0,
+        weights_seen: 0,
+        weights_kept: 0,
+        done: false,
+    };
+    let mut grace = DrainGrace::default();
+    loop {
+        let any = r.round(rt, &mut subs, &mut bag)?;
+        bag.flush()?;
+        rt.dropped("other runs", r.other_runs);
+        if r.done && r.drained(rt, &mut grace, &mut subs) {
+            break;
+        }
+        if !any {
+            if rt.stopped() {
+                break;
+            }
+            rt.wait(None)?;
+        } else {
+            rt.poll_peers()?;
+        }
+    }
+    ctx.log(format!(
+        "saw {} weights messages, recorded {}; {} messages of other runs not recorded; {} messages sent again recorded once",
+        r.weights_seen, r.weights_kept, r.other_runs, r.repeats
+    ));
+    bag.flush()?;
+    drop(bag);
+    close(ctx, writer, &path)
+}
+
+/// Waits for the writer, then lists the run folder as a rosbag2 bag folder
+/// (every complete file so far; the files finished at splits are not read
+/// again).
+fn close(ctx: &NodeCtx, writer: std::thread::JoinHandle<Written>, path: &Path) -> Result<()> {
+    let (files, mut listed) = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
+    for f in &files {
+        ctx.log(format!("bag closed: {}", f.display()));
+    }
+    if let Some(dir) = path.parent() {
+        match crate::bag::folder::write_metadata_with(dir, &mut listed) {
+            Ok(n) => ctx.log(format!(
+                "{}: {n} bag files listed",
+                dir.join("metadata.yaml").display()
+            )),
+            Err(e) => ctx.log(format!("metadata.yaml not written: {e}")),
+        }
+    }
+    Ok(())
+}
+
+impl Recorder<'_> {
+    /// Takes everything waiting on every subscriber; whether anything was.
+    fn round(
+        &mut self,
+        rt: &Runtime,
+        subs: &mut [(String, Box<dyn RawSubscriber>)],
+        bag: &mut Sink,
+    ) -> Result<bool> {
+        let every = self.ctx.params.node.weights_every;
+        let mut any = false;
+        for (name, sub) in subs.iter_mut() {
+            let is_policy = *name == self.policy;
+            loop {
+                let mut kept: Option<Vec<u8>> = None;
+                let seen = &mut self.weights_seen;
+                let got = sub.try_recv_with(&mut |b: &[u8]| {
+                    // Weights are looked at in place, copied only if kept.
+                    let keep = !is_policy || {
+                        *seen += 1;
+                        WeightsHead::peek(b).is_none_or(|h| {
+                            h.evaluate
+                                || h.phase == DONE
+                                || (every > 0 && seen.is_multiple_of(every))
+                        })
+                    };
+                    if keep {
+                        kept = Some(b.to_vec());
+                    }
+                })?;
+                if !got {
+                    break;
+                }
+                any = true;
+                if let Some(data) = kept {
+                    self.take(rt, name, data, bag);
+                }
+            }
+        }
+        Ok(any)
+    }
+
+    /// One message: recorded with its publication time, unless it belongs
+    /// to another run or is a repeat of one recorded.
+    fn take(&mut self, rt: &Runtime, name: &str, data: Vec<u8>, bag: &mut Sink) {
+        let log_time = now_ns();
+        let publish_time = if name == crate::transport::topics::DIAGNOSTICS {
+            // Only this run's statuses.
+            let Ok(a) = DiagnosticArray::decode(&data) else {
+                return;
+            };
+            if !a.status.iter().any(|s| rt.key.owns(s)) {
+                return;
+            }
+            a.header.stamp.nanos()
+        } else if !self.ours.contains(name) {
+            // A standard message on this run's namespace.
+            log_time
+        } else {
+            match self.ours_time(rt, name, &data) {
+                Ours::Record(t) => t,
+                Ours::Skip => return,
+                Ours::Unreadable => {
+                    self.ctx
+                        .log(format!("unreadable message on {name} recorded as is"));
+                    log_time
+                }
+            }
+        };
+        bag.write(name, log_time, publish_time, data);
+        if rt.state() == NodeState::Ready && !name.starts_with("/diagnostics") {
+            rt.set_state(NodeState::Running, "");
+        }
+    }
+
+    /// One of our messages: its publication time, or skipped (another
+    /// run's, a repeat); weights marked for evaluation are announced as
+    /// recorded (the learner waits for that before it moves past an
+    /// evaluation point).
+    fn ours_time(&mut self, rt: &Runtime, name: &str, data: &[u8]) -> Ours {
+        let Some(h) = peek_header(data) else {
+            return Ours::Unreadable;
+        };
+        if self.run_filter.reject(&h).is_some() {
+            self.other_runs += 1;
+            return Ours::Skip;
+        }
+        let publish_time = h.stamp.nanos();
+        let k = (self.topics.relative(name).to_string(), h.publisher.clone());
+        if self
+            .received
+            .get(&k)
+            .is_some_and(|&(n, t)| h.seq < n && publish_time <= t)
+        {
+            self.repeats += 1;
+            return Ours::Skip;
+        }
+        self.received.insert(k, (h.seq + 1, publish_time));
+        if name == self.policy {
+            self.weights_kept += 1;
+            if let Some(w) = WeightsHead::peek(data) {
+                if w.phase == DONE {
+                    self.done = true;
+                } else if w.evaluate {
+                    let v = w.policy_version;
+                    rt.set(|s| s.recorded_version = Some(v));
+                }
+            }
+        }
+        Ours::Record(publish_time)
+    }
+}
+
+/// One of our messages, as the recorder takes it.
+enum Ours {
+    Record(u64),
+    Skip,
+    Unreadable,
+}
