@@ -289,52 +289,57 @@ impl Launcher<'_> {
         self.plan.run_dir.join("logs").join(format!("{name}.log"))
     }
 
+    /// Starts a node: a thread over the local transport, else a process
+    /// (`empower run`) whose output goes to its log.
     fn start(&mut self, name: &str) -> Result<()> {
         let n = self.node(name).context("unknown node")?.clone();
-        let params_file = self.params_files[name].clone();
         let log = self.log_path(name);
-        if self.kind == TransportKind::Local {
-            let file = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&log)
-                .with_context(|| format!("opening {}", log.display()))?;
-            let stop = Arc::new(AtomicBool::new(false));
-            let transport = make_transport(&n.params.run.transport, &n.name, Some(&self.local))?;
-            let ctx = NodeCtx {
-                name: n.name.clone(),
-                params: n.params.clone(),
-                transport: transport.clone(),
-                stop: stop.clone(),
-                started: Instant::now(),
-                log_file: Some(Arc::new(Mutex::new(file))),
-            };
-            let (k, tx, nm) = (n.kind, self.tx.clone(), n.name.clone());
-            std::thread::Builder::new()
-                .name(n.name.clone())
-                .spawn(move || {
-                    let r = nodes::run(k, &ctx);
-                    if let Err(e) = &r {
-                        ctx.log(format!("error: {e:#}"));
-                    }
-                    let code = if r.is_ok() { 0 } else { 1 };
-                    let _ = tx.send(Input::Exited(nm, Exit::Code(code)));
-                })?;
-            self.handles
-                .insert(n.name.clone(), Handle::Thread { stop, transport });
-            return Ok(());
-        }
         let out = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
+        let handle = if self.kind == TransportKind::Local {
+            self.start_thread(&n, out)?
+        } else {
+            self.start_process(&n, out)?
+        };
+        self.handles.insert(n.name.clone(), handle);
+        Ok(())
+    }
+
+    fn start_thread(&self, n: &PlannedNode, log: std::fs::File) -> Result<Handle> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let transport = make_transport(&n.params.run.transport, &n.name, Some(&self.local))?;
+        let ctx = NodeCtx {
+            name: n.name.clone(),
+            params: n.params.clone(),
+            transport: transport.clone(),
+            stop: stop.clone(),
+            started: Instant::now(),
+            log_file: Some(Arc::new(Mutex::new(log))),
+        };
+        let (k, tx, nm) = (n.kind, self.tx.clone(), n.name.clone());
+        std::thread::Builder::new()
+            .name(n.name.clone())
+            .spawn(move || {
+                let r = nodes::run(k, &ctx);
+                if let Err(e) = &r {
+                    ctx.log(format!("error: {e:#}"));
+                }
+                let code = if r.is_ok() { 0 } else { 1 };
+                let _ = tx.send(Input::Exited(nm, Exit::Code(code)));
+            })?;
+        Ok(Handle::Thread { stop, transport })
+    }
+
+    fn start_process(&self, n: &PlannedNode, out: std::fs::File) -> Result<Handle> {
         let exe = std::env::current_exe().context("locating the empower binary")?;
         let mut cmd = tokio::process::Command::new(exe);
         cmd.arg("run")
             .arg(n.kind.name())
             .arg("--params")
-            .arg(&params_file)
+            .arg(&self.params_files[&n.name])
             .arg("--name")
             .arg(&n.name)
             .stdin(std::process::Stdio::null())
@@ -358,22 +363,18 @@ impl Launcher<'_> {
         let pid = child.id().unwrap_or(0);
         let (tx, nm) = (self.tx.clone(), n.name.clone());
         tokio::spawn(async move {
-            let st = child.wait().await;
-            let exit = match st {
-                Ok(s) => {
-                    use std::os::unix::process::ExitStatusExt;
-                    match (s.code(), s.signal()) {
-                        (Some(c), _) => Exit::Code(c),
-                        (None, Some(sig)) => Exit::Signal(sig),
-                        _ => Exit::Code(-1),
-                    }
-                }
+            use std::os::unix::process::ExitStatusExt;
+            let exit = match child.wait().await {
+                Ok(s) => match (s.code(), s.signal()) {
+                    (Some(c), _) => Exit::Code(c),
+                    (None, Some(sig)) => Exit::Signal(sig),
+                    _ => Exit::Code(-1),
+                },
                 Err(_) => Exit::Code(-1),
             };
             let _ = tx.send(Input::Exited(nm, exit));
         });
-        self.handles.insert(n.name.clone(), Handle::Process(pid));
-        Ok(())
+        Ok(Handle::Process(pid))
     }
 
     fn signal(&self, name: &str, sig: i32) {
@@ -421,6 +422,21 @@ struct Heard {
 }
 
 impl Heard {
+    fn new(plan: &Plan) -> Heard {
+        Heard {
+            key: RunKey {
+                run_id: plan.file.run_id.clone(),
+                namespace: Topics::new(&plan.file.transport.namespace).namespace,
+            },
+            evals: Vec::new(),
+            evals_final: BTreeMap::new(),
+            evals_seen: BTreeMap::new(),
+            last_stats: None,
+            states: BTreeMap::new(),
+            last_status: BTreeMap::new(),
+        }
+    }
+
     /// Takes a status array; returns the state changes, for the supervisor.
     fn statuses(&mut self, a: &DiagnosticArray, say: &dyn Fn(&str)) -> Vec<Event> {
         let mut evs = Vec::new();
@@ -572,7 +588,6 @@ fn specs(plan: &Plan) -> Vec<Spec> {
 
 async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     let kind = plan.file.transport.kind;
-    let run_id = plan.file.run_id.clone();
     let learner = plan
         .nodes
         .iter()
@@ -581,12 +596,10 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     let phases = &learner.params.run.phases;
     let total: u64 = phases.iter().map(|p| p.steps).sum();
     println!(
-        "launch: run {} over {:?}, {} nodes, {} phases ({} env steps); run folder {}",
-        run_id,
-        kind,
+        "launch: run {} over {kind:?}, {} nodes, {} phases ({total} env steps); run folder {}",
+        plan.file.run_id,
         plan.nodes.len(),
         phases.len(),
-        total,
         plan.run_dir.display()
     );
     let local = LocalTransport::new();
@@ -616,18 +629,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
         Some(b) => b.println(line),
         None => println!("{line}"),
     };
-    let mut heard = Heard {
-        key: RunKey {
-            run_id: run_id.clone(),
-            namespace: Topics::new(&plan.file.transport.namespace).namespace,
-        },
-        evals: Vec::new(),
-        evals_final: BTreeMap::new(),
-        evals_seen: BTreeMap::new(),
-        last_stats: None,
-        states: BTreeMap::new(),
-        last_status: BTreeMap::new(),
-    };
+    let mut heard = Heard::new(plan);
     let t0 = Instant::now();
     run_loop(&mut l, &mut sup, first, &mut rx, &mut heard, &bar, &say).await?;
     // A finished run's summary has every evaluation the evaluators say they

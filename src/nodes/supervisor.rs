@@ -239,101 +239,127 @@ impl Supervisor {
     }
 
     pub fn handle(&mut self, now: Instant, ev: Event) -> Vec<Action> {
-        let mut out = Vec::new();
         match ev {
             Event::State {
                 node,
                 state,
                 message,
-            } => {
-                let Some(s) = self.slots.get_mut(&node) else {
-                    return out;
+            } => self.on_state(now, &node, state, message),
+            Event::Exited { node, status } => self.on_exit(now, node, status),
+            Event::Signal(sig) => self.on_signal(now, sig),
+            Event::Tick => self.on_tick(now),
+        }
+    }
+
+    /// A node's new state: the run finished once every node has.
+    fn on_state(
+        &mut self,
+        now: Instant,
+        node: &str,
+        state: NodeState,
+        message: String,
+    ) -> Vec<Action> {
+        let Some(s) = self.slots.get_mut(node) else {
+            return Vec::new();
+        };
+        if state == NodeState::Failed && !message.is_empty() {
+            s.last_error = message;
+        }
+        s.state = Some(state);
+        let all_finished = self
+            .slots
+            .values()
+            .all(|s| s.state == Some(NodeState::Finished));
+        if self.phase == Phase::Running && all_finished {
+            return self.end(now, Outcome::Finished);
+        }
+        Vec::new()
+    }
+
+    /// A node exited: before the run finished it is respawned (while it
+    /// has restarts left) or fails the run.
+    fn on_exit(&mut self, now: Instant, node: String, status: Exit) -> Vec<Action> {
+        let mut out = Vec::new();
+        let Some(s) = self.slots.get_mut(&node) else {
+            return out;
+        };
+        s.proc = Proc::Exited;
+        let finished = s.state == Some(NodeState::Finished) && status.success();
+        if self.phase == Phase::Running && !finished {
+            let reason = if s.last_error.is_empty() {
+                format!("exited ({status}) before the run finished")
+            } else {
+                format!("{} ({status})", s.last_error)
+            };
+            if s.spec.respawn && s.restarts < s.spec.max_restarts {
+                s.proc = Proc::RespawnAt(now + s.spec.respawn_delay);
+                s.state = None;
+                out.push(Action::Say(format!(
+                    "node {node}: {reason}; respawning in {:.1} s (restart {} of {})",
+                    s.spec.respawn_delay.as_secs_f64(),
+                    s.restarts + 1,
+                    s.spec.max_restarts
+                )));
+                s.last_error.clear();
+            } else {
+                let reason = if s.spec.respawn {
+                    format!("{reason}; no restarts left ({})", s.spec.max_restarts)
+                } else {
+                    reason
                 };
-                if state == NodeState::Failed && !message.is_empty() {
-                    s.last_error = message;
-                }
-                s.state = Some(state);
-                if self.phase == Phase::Running
-                    && self
-                        .slots
-                        .values()
-                        .all(|s| s.state == Some(NodeState::Finished))
-                {
-                    out.extend(self.end(now, Outcome::Finished));
-                }
+                out.extend(self.end(now, Outcome::Failed { node, reason }));
             }
-            Event::Exited { node, status } => {
-                let Some(s) = self.slots.get_mut(&node) else {
-                    return out;
-                };
-                s.proc = Proc::Exited;
-                let finished = s.state == Some(NodeState::Finished) && status.success();
-                if self.phase == Phase::Running && !finished {
-                    let reason = if s.last_error.is_empty() {
-                        format!("exited ({status}) before the run finished")
-                    } else {
-                        format!("{} ({status})", s.last_error)
-                    };
-                    if s.spec.respawn && s.restarts < s.spec.max_restarts {
-                        s.proc = Proc::RespawnAt(now + s.spec.respawn_delay);
-                        s.state = None;
-                        out.push(Action::Say(format!(
-                            "node {node}: {reason}; respawning in {:.1} s (restart {} of {})",
-                            s.spec.respawn_delay.as_secs_f64(),
-                            s.restarts + 1,
-                            s.spec.max_restarts
-                        )));
-                        s.last_error.clear();
-                    } else {
-                        let reason = if s.spec.respawn {
-                            format!("{reason}; no restarts left ({})", s.spec.max_restarts)
-                        } else {
-                            reason
-                        };
-                        out.extend(self.end(now, Outcome::Failed { node, reason }));
+        }
+        self.check_done();
+        out
+    }
+
+    /// The first signal stops every node; a second kills them.
+    fn on_signal(&mut self, now: Instant, sig: i32) -> Vec<Action> {
+        match &mut self.phase {
+            Phase::Running => {
+                let mut out = vec![Action::Say(format!(
+                    "signal {sig}: stopping every node (the bag is being closed)"
+                ))];
+                out.extend(self.end(now, Outcome::Interrupted { signal: sig }));
+                out
+            }
+            Phase::Ending { killed, .. } if !*killed => {
+                *killed = true;
+                self.running().map(|n| Action::Kill(n.clone())).collect()
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    /// Respawns that are due; once ending, kills what outlived the grace.
+    fn on_tick(&mut self, now: Instant) -> Vec<Action> {
+        let mut out = Vec::new();
+        match &mut self.phase {
+            Phase::Running => {
+                for (n, s) in self.slots.iter_mut() {
+                    if matches!(s.proc, Proc::RespawnAt(t) if t <= now) {
+                        s.proc = Proc::Running;
+                        s.restarts += 1;
+                        out.push(Action::Start(n.clone()));
                     }
                 }
-                self.check_done();
             }
-            Event::Signal(sig) => match &mut self.phase {
-                Phase::Running => {
-                    out.push(Action::Say(format!(
-                        "signal {sig}: stopping every node (the bag is being closed)"
-                    )));
-                    out.extend(self.end(now, Outcome::Interrupted { signal: sig }));
-                }
-                Phase::Ending { killed, .. } if !*killed => {
+            Phase::Ending { since, killed, .. } => {
+                if !*killed && now >= *since + self.grace {
                     *killed = true;
-                    out.extend(self.running().map(|n| Action::Kill(n.clone())));
-                }
-                _ => {}
-            },
-            Event::Tick => match &mut self.phase {
-                Phase::Running => {
-                    for (n, s) in self.slots.iter_mut() {
-                        if matches!(s.proc, Proc::RespawnAt(t) if t <= now) {
-                            s.proc = Proc::Running;
-                            s.restarts += 1;
-                            out.push(Action::Start(n.clone()));
-                        }
+                    let late: Vec<String> = self.running().cloned().collect();
+                    if !late.is_empty() {
+                        out.push(Action::Say(format!(
+                            "killing {} (still running {:.0} s after being asked to stop)",
+                            late.join(", "),
+                            self.grace.as_secs_f64()
+                        )));
                     }
+                    out.extend(late.into_iter().map(Action::Kill));
                 }
-                Phase::Ending { since, killed, .. } => {
-                    if !*killed && now >= *since + self.grace {
-                        *killed = true;
-                        let late: Vec<String> = self.running().cloned().collect();
-                        if !late.is_empty() {
-                            out.push(Action::Say(format!(
-                                "killing {} (still running {:.0} s after being asked to stop)",
-                                late.join(", "),
-                                self.grace.as_secs_f64()
-                            )));
-                        }
-                        out.extend(late.into_iter().map(Action::Kill));
-                    }
-                }
-                Phase::Done(_) => {}
-            },
+            }
+            Phase::Done(_) => {}
         }
         out
     }
