@@ -820,15 +820,16 @@ fn a_run_equals_the_experiment_of_its_setting() {
         );
         assert_eq!(got, expected, "{algorithm} over {kind}: run vs experiment");
         // The learner trained on rows its env worker computed (so the
-        // equality covers them too).
-        let log = std::fs::read_to_string(d.join("runs/eq/logs/learner.log")).unwrap();
-        let taken: u64 = log
-            .split("policy rows: ")
-            .nth(1)
-            .and_then(|r| r.split(' ').next())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or_else(|| panic!("{algorithm}: no rows line in\n{log}"));
-        assert!(taken > 0, "{algorithm} over {kind}: no rows taken\n{log}");
+        // equality covers them too): its last status says how many.
+        let status = std::fs::read_to_string(d.join("runs/eq/status.json")).unwrap();
+        let nodes: serde_json::Value = serde_json::from_str(&status).unwrap();
+        let taken = nodes["learner"]["timings"]["counts"]["rows_taken"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{algorithm}: no rows count in\n{status}"));
+        assert!(
+            taken > 0,
+            "{algorithm} over {kind}: no rows taken\n{status}"
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 }

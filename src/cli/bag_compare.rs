@@ -35,7 +35,7 @@ pub fn compare(bags: &[PathBuf], label: Option<&str>, out: Option<PathBuf>) -> R
     for b in bags {
         let mut runs: BTreeMap<String, Curve> = BTreeMap::new();
         let mut run_id = None;
-        super::bag::stream(std::slice::from_ref(b), |m| {
+        super::bag_files::stream(std::slice::from_ref(b), |m| {
             if m.ros_type != EvalResult::ros_type() {
                 return;
             }

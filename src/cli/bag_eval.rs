@@ -10,7 +10,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 pub fn eval(bag: &Path, params: Option<&Path>, t: &Transfer, out: Option<PathBuf>) -> Result<()> {
-    let files = super::bag::files(bag)?;
+    let files = super::bag_files::files(bag)?;
     let tty = std::io::stderr().is_terminal();
     let mut n = 0usize;
     let (setting, rows) = reevaluate(&files, params, t, |r| {

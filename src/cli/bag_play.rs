@@ -176,8 +176,8 @@ pub fn play(a: &PlayArgs) -> Result<()> {
         }
     }
     let sel = Selection::new(a)?;
-    let files = super::bag::files(&a.bag)?;
-    let (from, until) = super::bag::window(&files, a.start_offset, a.duration)?;
+    let files = super::bag_files::files(&a.bag)?;
+    let (from, until) = super::bag_files::window(&files, a.start_offset, a.duration)?;
     let t = make_transport(
         &TransportParams {
             kind,

@@ -38,7 +38,7 @@ pub fn read(bags: &[PathBuf]) -> Result<Visits> {
     let mut emp: Option<EmpowermentMap> = None;
     let mut batches: Vec<TransitionBatch> = Vec::new();
     let mut bad = 0u64;
-    super::bag::stream(bags, |m| {
+    super::bag_files::stream(bags, |m| {
         if m.ros_type == GridMap::ros_type() && map.is_none() {
             map = GridMap::decode(&m.data).ok();
         } else if m.ros_type == EmpowermentMap::ros_type() && emp.is_none() {

@@ -241,7 +241,7 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     // pipeline is held against the mean of the two loop runs beside it.
     let mut loops = Vec::new();
     let run_loop = |loops: &mut Vec<f64>| -> Result<()> {
-        let (r, split) = super::bench::reinforce_loop_rate("large", steps)?;
+        let (r, split) = super::bench_loops::reinforce_loop_rate("large", steps)?;
         println!("{:<34} {r:>9.0} env-steps/s", "in-process training loop");
         println!("    {split}");
         loops.push(r);
@@ -252,7 +252,7 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     // The pipeline's work in one process, without the transport: the bound
     // the pipelines below are held to.
     let label = "the same work, one process";
-    let (rate, split) = super::bench::reinforce_handoff_rate("large", steps)?;
+    let (rate, split) = super::bench_loops::reinforce_handoff_rate("large", steps)?;
     println!("{label:<34} {rate:>9.0} env-steps/s  (export, check and import of every weights version, rows taken; no transport)");
     println!("    {split}");
     rates.push((label, rate));

@@ -3,9 +3,11 @@
 mod bag;
 mod bag_compare;
 mod bag_eval;
+mod bag_files;
 mod bag_play;
 mod bag_visits;
 mod bench;
+mod bench_loops;
 mod bench_middleware;
 mod experiment;
 mod launch;

@@ -199,7 +199,7 @@ pub fn run(kind: NodeKind, ctx: &NodeCtx) -> Result<()> {
 /// Weights messages with this phase end the run.
 pub const DONE: &str = "done";
 
-pub use crate::rl::agent::EvalSchedule;
+pub use crate::rl::eval::EvalSchedule;
 
 /// What a learner publishes and reads.
 pub struct LearnerPorts {

@@ -139,3 +139,103 @@ pub fn evaluate_with(
             / episodes as f64,
     }
 }
+
+/// Evaluation schedule.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalSpec {
+    /// Evaluate every this many environment steps (paper: 25,000).
+    pub every: u64,
+    /// Episodes per evaluation (paper: 5 for REINFORCE/AC).
+    pub episodes: usize,
+    /// Greedy actions during evaluation.
+    pub deterministic: bool,
+    pub seed: u64,
+}
+
+impl EvalSpec {
+    /// The seed of the evaluation at `steps` of a phase (the evaluator
+    /// node seeds its evaluations the same way).
+    pub fn seed_at(&self, steps: u64) -> u64 {
+        self.seed ^ steps
+    }
+}
+
+/// When evaluations happen (SPEC §1.3): within a phase, the first
+/// weights at or past every multiple of `every` phase steps (step 0
+/// included) and the phase's last weights. One per phase; the learner node
+/// follows it and marks those weights `evaluate`, and the in-process
+/// training loops (`train_on_policy`, `train_dqn`) evaluate by it.
+#[derive(Debug, Clone)]
+pub struct EvalSchedule {
+    next: u64,
+    every: u64,
+}
+
+impl EvalSchedule {
+    pub fn new(every: u64) -> EvalSchedule {
+        EvalSchedule {
+            next: 0,
+            every: every.max(1),
+        }
+    }
+
+    /// Whether weights at `steps` of the phase's `total` are due.
+    pub fn due(&self, steps: u64, total: u64) -> bool {
+        steps >= self.next || steps >= total
+    }
+
+    /// Continues a phase whose points up to `steps` were evaluated
+    /// already (a restarted learner).
+    pub fn resume(&mut self, steps: u64) {
+        self.done(steps);
+    }
+
+    /// Marks the evaluation at `steps` done.
+    pub fn done(&mut self, steps: u64) {
+        while self.next <= steps {
+            self.next += self.every;
+        }
+    }
+
+    /// [`Self::due`], and if so [`Self::done`].
+    pub fn take(&mut self, steps: u64, total: u64) -> bool {
+        let due = self.due(steps, total);
+        if due {
+            self.done(steps);
+        }
+        due
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EvalSchedule;
+
+    /// Updates of 96 steps over a 1000-step phase, evaluating every 250:
+    /// the first weights at or past 0, 250, 500, 750 and the last (1056 is
+    /// past the end); with `every` 300 the last weights (1056) are due
+    /// although no multiple of 300 falls between 960 and them.
+    #[test]
+    fn eval_schedule_picks_the_first_weights_past_each_point() {
+        let mut s = EvalSchedule::new(250);
+        let due: Vec<u64> = (0..12)
+            .map(|k| k * 96)
+            .filter(|&t| s.take(t, 1000))
+            .collect();
+        assert_eq!(due, vec![0, 288, 576, 768, 1056]);
+        let mut s = EvalSchedule::new(300);
+        let due: Vec<u64> = (0..12)
+            .map(|k| k * 96)
+            .filter(|&t| s.take(t, 1000))
+            .collect();
+        assert_eq!(due, vec![0, 384, 672, 960, 1056]);
+        // A restart that had evaluated through 288 continues at 576.
+        let mut r = EvalSchedule::new(250);
+        r.resume(288);
+        let due: Vec<u64> = (2..12)
+            .map(|k| k * 96)
+            .filter(|&t| r.take(t, 1000))
+            .collect();
+        assert_eq!(due, vec![576, 768, 1056]);
+    }
+}

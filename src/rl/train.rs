@@ -3,9 +3,9 @@
 //! arguments).
 
 use super::actor_critic::ActorCritic;
-use super::agent::EvalSchedule;
 use super::env::VecEnv;
-use super::eval::{evaluate, evaluate_with, Evaluation};
+pub use super::eval::EvalSpec;
+use super::eval::{evaluate, evaluate_with, EvalSchedule, Evaluation};
 use super::ppo::Ppo;
 use super::reinforce::Reinforce;
 use super::rollout::Rollout;
@@ -167,26 +167,6 @@ pub fn evaluate_agent(
             steps,
             |s, g| agent.probs(s, g),
         ),
-    }
-}
-
-/// Evaluation schedule.
-#[derive(Debug, Clone, Copy)]
-pub struct EvalSpec {
-    /// Evaluate every this many environment steps (paper: 25,000).
-    pub every: u64,
-    /// Episodes per evaluation (paper: 5 for REINFORCE/AC).
-    pub episodes: usize,
-    /// Greedy actions during evaluation.
-    pub deterministic: bool,
-    pub seed: u64,
-}
-
-impl EvalSpec {
-    /// The seed of the evaluation at `steps` of a phase (the evaluator
-    /// node seeds its evaluations the same way).
-    pub fn seed_at(&self, steps: u64) -> u64 {
-        self.seed ^ steps
     }
 }
 
