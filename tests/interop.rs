@@ -318,6 +318,28 @@ echo "alone_exit=$?"
     for &(node, dir_, topic) in EXPECTED {
         assert!(has(node, dir_, topic), "{node} {dir_} {topic}: {seen}");
     }
+    // `ros2 lifecycle get` on every node while the run goes: each is a
+    // managed node, active while it trains, with the transitions rclcpp
+    // offers from there; the run drives its own lifecycle, so a change
+    // asked from outside is refused.
+    let lc = &seen["lifecycle"];
+    for n in ["learner", "env_0", "reward", "evaluator", "recorder"] {
+        assert_eq!(
+            lc[n]["state"],
+            serde_json::json!([3, "active"]),
+            "{n}: {lc}"
+        );
+        let want = serde_json::json!(["deactivate", "shutdown"]);
+        assert_eq!(lc[n]["transitions"], want, "{n}: {lc}");
+        assert_eq!(lc[n]["states"], 11, "{n}: {lc}");
+        assert_eq!(lc[n]["change_accepted"], false, "{n}: {lc}");
+    }
+    // The learner's transition events as they happened (the probe may join
+    // after the first): each goes from the state the last one reached.
+    let ev = seen["events"].as_array().expect("events");
+    for w in ev.windows(2) {
+        assert_eq!(w[0][2], w[1][0], "{ev:?}");
+    }
     // The latched empowerment grid, as RViz and Foxglove receive it.
     let grid = &seen["grid"];
     assert_eq!(grid["frame_id"], "map", "{grid}");

@@ -46,6 +46,10 @@ pub struct ExperimentArgs {
     /// then stop without running anything.
     #[arg(long)]
     pub floor: bool,
+    /// `compare` only: pair only the runs (seed, goal) that DIR:VARIANT
+    /// also has (e.g. the goals of a reduced config, read off a full run).
+    #[arg(long, value_name = "DIR:VARIANT")]
+    pub runs_of: Option<String>,
 }
 
 /// How often progress goes to a log when stderr is not a terminal.
@@ -429,7 +433,20 @@ fn compare(a: &ExperimentArgs) -> Result<()> {
         let rows = read_csv(&PathBuf::from(dir).join("evals.csv")).map_err(anyhow::Error::msg)?;
         Ok((variant.to_string(), rows))
     };
-    let ((va, ra), (vb, rb)) = (load(x)?, load(y)?);
+    let ((va, mut ra), (vb, mut rb)) = (load(x)?, load(y)?);
+    if let Some(only) = &a.runs_of {
+        let (vo, ro) = load(only)?;
+        let keep: std::collections::BTreeSet<_> = ro
+            .iter()
+            .filter(|r| r.variant == vo)
+            .map(|r| (r.seed, r.goal))
+            .collect();
+        if keep.is_empty() {
+            bail!("--runs-of {only}: no runs of variant {vo}");
+        }
+        ra.retain(|r| keep.contains(&(r.seed, r.goal)));
+        rb.retain(|r| keep.contains(&(r.seed, r.goal)));
+    }
     let c = empower::experiment::compare::compare(&ra, &va, &rb, &vb)
         .with_context(|| format!("experiment compare {x} {y}"))?;
     println!("{} runs (seed, goal) in both", c.pairs);

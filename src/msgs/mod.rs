@@ -153,6 +153,7 @@ macro_rules! message {
     };
 }
 
+pub mod lifecycle;
 pub mod parameters;
 pub mod ros;
 

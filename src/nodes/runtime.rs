@@ -29,7 +29,7 @@ pub use super::status::{Awaiting, NodeState, RunKey, RunStatus};
 use super::{NodeCtx, NodeKind};
 use crate::msgs::DiagnosticArray;
 use crate::transport::topics::Topics;
-use crate::transport::{Publisher, Subscriber, TransportError};
+use crate::transport::{LifecycleCell, Publisher, Subscriber, TransportError};
 use anyhow::Result;
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
@@ -148,6 +148,9 @@ pub struct Runtime {
     transport: Arc<dyn crate::transport::Transport>,
     stop: Arc<std::sync::atomic::AtomicBool>,
     started: Instant,
+    /// The managed-node lifecycle state the node's state stands for
+    /// (served over ros2).
+    lifecycle: Arc<LifecycleCell>,
 }
 
 impl Runtime {
@@ -160,8 +163,12 @@ impl Runtime {
             namespace: topics.namespace.clone(),
         };
         let t = ctx.transport.clone();
-        // `ros2 param list/get` on the node (ros2; the others have none).
+        // `ros2 param list/get` and `ros2 lifecycle get` on the node (ros2;
+        // the others have no services: the status shows the state).
         t.serve_parameters(crate::nodes::params::ros_parameters(&ctx.params))?;
+        let lifecycle = Arc::new(LifecycleCell::default());
+        lifecycle.set(NodeState::Starting.lifecycle());
+        t.serve_lifecycle(lifecycle.clone())?;
         let diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
         let mut publ = Publisher::<DiagnosticArray>::new(
             t.as_ref(),
@@ -229,6 +236,7 @@ impl Runtime {
             transport: t,
             stop: ctx.stop.clone(),
             started: Instant::now(),
+            lifecycle,
         })
     }
 
@@ -263,6 +271,7 @@ impl Runtime {
             s.status.state = state;
             s.status.reason = reason;
         });
+        self.lifecycle.set(state.lifecycle());
     }
 
     pub fn state(&self) -> NodeState {
@@ -480,6 +489,7 @@ impl Runtime {
 
     /// Ends the heartbeat with a last status.
     pub fn shutdown(&mut self) {
+        self.lifecycle.set(crate::msgs::lifecycle::state::FINALIZED);
         self.update(|s| s.exit = true);
         if let Some(h) = self.heartbeat.take() {
             let _ = h.join();

@@ -5,7 +5,8 @@
 //! On the wire every field is a key/value pair, readable with `ros2 topic
 //! echo /diagnostics`: `run_id`, `namespace`, `node`, `kind`, `state`,
 //! `incarnation`, `pid`, `published` and `dropped` (`topic=count;…`),
-//! `final`, and the keys a node sets only when it has something to say
+//! `final`, `lifecycle` (the ROS 2 managed-node state it stands for, as
+//! `ros2 lifecycle get` names it), and the keys a node sets only when it has something to say
 //! (`recorded_version`, `awaiting_eval`, `awaiting`, and at its end where
 //! its time went: `timed`, `timed_ms`, `timed_counts`).
 
@@ -46,6 +47,21 @@ impl NodeState {
 
     pub fn parse(s: &str) -> Option<NodeState> {
         NodeState::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+
+    /// The ROS 2 managed-node lifecycle state of a node in this state (a
+    /// `lifecycle_msgs/msg/State` id): starting is `configuring` (ports
+    /// opened, subscribers awaited), ready `inactive`, running `active`,
+    /// finished `inactive` again (its work done, it waits to be stopped),
+    /// failed `errorprocessing`; a node that ends is `finalized`.
+    pub fn lifecycle(self) -> u8 {
+        use crate::msgs::lifecycle::state;
+        match self {
+            NodeState::Starting => state::CONFIGURING,
+            NodeState::Ready | NodeState::Finished => state::INACTIVE,
+            NodeState::Running => state::ACTIVE,
+            NodeState::Failed => state::ERRORPROCESSING,
+        }
     }
 
     /// Ready or later (and not failed).
@@ -168,6 +184,7 @@ mod keys {
     pub const NODE: &str = "node";
     pub const KIND: &str = "kind";
     pub const STATE: &str = "state";
+    pub const LIFECYCLE: &str = "lifecycle";
     pub const INCARNATION: &str = "incarnation";
     pub const PID: &str = "pid";
     pub const PUBLISHED: &str = "published";
@@ -236,6 +253,10 @@ impl RunStatus {
             kv(keys::NODE, self.node.clone()),
             kv(keys::KIND, self.kind.name().to_string()),
             kv(keys::STATE, self.state.as_str().to_string()),
+            kv(
+                keys::LIFECYCLE,
+                crate::msgs::lifecycle::state::label(self.state.lifecycle()).into(),
+            ),
             kv(keys::INCARNATION, self.incarnation.clone()),
             kv(keys::PID, self.pid.to_string()),
             kv(keys::PUBLISHED, format_counts(&self.published)),
@@ -431,6 +452,7 @@ mod tests {
         assert_eq!(m.message, "failed: phase x: weights diverged");
         assert_eq!(m.level, DiagnosticStatus::ERROR);
         assert_eq!(m.get("published"), Some("policy=7;stats=3"));
+        assert_eq!(m.get("lifecycle"), Some("errorprocessing"));
         assert_eq!(RunStatus::from_msg(&m), Ok(s.clone()));
         let mut plain = s;
         plain.state = NodeState::Running;
@@ -441,6 +463,7 @@ mod tests {
         plain.timings = None;
         let m = plain.to_msg();
         assert_eq!(m.message, "running");
+        assert_eq!(m.get("lifecycle"), Some("active"));
         assert_eq!(m.get("published"), Some(""));
         assert_eq!(m.get("awaiting_eval"), None);
         assert_eq!(RunStatus::from_msg(&m), Ok(plain));

@@ -183,6 +183,50 @@ pub trait Transport: Send + Sync {
     ) -> Result<(), TransportError> {
         Ok(())
     }
+
+    /// Offers the node's ROS 2 managed-node lifecycle services where the
+    /// backend has services (ros2: `ros2 lifecycle get` on the transport's
+    /// node), reading the state from `state` (a `lifecycle_msgs/msg/State`
+    /// id the node's runtime keeps current); the other backends show the
+    /// state in the run status only.
+    fn serve_lifecycle(&self, _state: std::sync::Arc<LifecycleCell>) -> Result<(), TransportError> {
+        Ok(())
+    }
+}
+
+/// A node's lifecycle state (a `lifecycle_msgs/msg/State` id), set by the
+/// node's runtime and read by a transport that serves it; a change calls
+/// what the transport installed (ros2: the `transition_event` topic).
+#[derive(Default)]
+pub struct LifecycleCell {
+    id: std::sync::atomic::AtomicU8,
+    #[allow(clippy::type_complexity)]
+    on_change: std::sync::Mutex<Option<Box<dyn Fn(u8, u8) + Send>>>,
+}
+
+impl LifecycleCell {
+    pub fn get(&self) -> u8 {
+        self.id.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Sets the state; a change calls `on_change(from, to)`.
+    pub fn set(&self, id: u8) {
+        let old = self.id.swap(id, std::sync::atomic::Ordering::Relaxed);
+        if old != id {
+            if let Ok(f) = self.on_change.lock() {
+                if let Some(f) = f.as_ref() {
+                    f(old, id);
+                }
+            }
+        }
+    }
+
+    /// What a change of state calls (replacing what was there).
+    pub fn on_change(&self, f: Box<dyn Fn(u8, u8) + Send>) {
+        if let Ok(mut g) = self.on_change.lock() {
+            *g = Some(f);
+        }
+    }
 }
 
 /// Refuses messages above [`MAX_MESSAGE_BYTES`] (every backend calls this).

@@ -17,7 +17,9 @@
 //! a write is retried, never treated as a failure, until the transport
 //! closes.
 
+mod lifecycle;
 mod params;
+mod services;
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use mio::{Events, Interest, Poll, Token};
@@ -470,7 +472,8 @@ pub struct Ros2Transport {
     retired: Retired,
     /// The node's fully qualified ROS name (`/empower/learner`).
     node: String,
-    parameters: Mutex<Option<params::ParamServer>>,
+    parameters: Mutex<Option<services::Server>>,
+    lifecycle: Mutex<Option<services::Server>>,
 }
 
 /// Reliable everywhere. Latched = transient-local keep-last 1 (a late
@@ -564,6 +567,7 @@ impl Ros2Transport {
             retired: Arc::default(),
             node: ros_node_name(&cfg.node_namespace, &cfg.node_name).fully_qualified_name(),
             parameters: Mutex::new(None),
+            lifecycle: Mutex::new(None),
         })
     }
 
@@ -729,6 +733,19 @@ impl RawSubscriber for Ros2Subscriber {
     }
 }
 
+impl Ros2Transport {
+    /// The endpoints the node's services are served on.
+    fn dds(&self) -> services::Dds<'_> {
+        services::Dds {
+            dp: &self.dp,
+            publisher: &self.publisher,
+            subscriber: &self.subscriber,
+            graph: &self.graph,
+            matches: self.matches.clone(),
+        }
+    }
+}
+
 impl Transport for Ros2Transport {
     fn name(&self) -> &'static str {
         "ros2"
@@ -809,18 +826,21 @@ impl Transport for Ros2Transport {
         &self,
         parameters: Vec<crate::msgs::parameters::Parameter>,
     ) -> Result<(), TransportError> {
-        let server = params::start(
-            &self.dp,
-            &self.publisher,
-            &self.subscriber,
-            &self.graph,
-            self.matches.clone(),
-            &self.node,
-            parameters,
-        )?;
+        let server = params::start(self.dds(), &self.node, parameters)?;
         // A second call replaces the first set (its thread ends).
         if let Ok(mut p) = self.parameters.lock() {
             *p = Some(server);
+        }
+        Ok(())
+    }
+
+    fn serve_lifecycle(
+        &self,
+        state: Arc<crate::transport::LifecycleCell>,
+    ) -> Result<(), TransportError> {
+        let server = lifecycle::start(self.dds(), &self.node, state)?;
+        if let Ok(mut l) = self.lifecycle.lock() {
+            *l = Some(server);
         }
         Ok(())
     }

@@ -7,8 +7,12 @@ what it saw when the time is up (discovery announces a node's endpoints
 one by one, so "some publishers" is not yet "all of them"); under "rosout", the logger names heard
 on /rosout (rcl_interfaces/msg/Log) and their lines; under "params", what
 the first node's parameter services answer (`ros2 param list`, `get`,
-`describe`, and a `set` that must be refused); under "grid", the latched
-nav_msgs/OccupancyGrid of NAMESPACE/empowerment_grid.
+`describe`, and a `set` that must be refused); under "lifecycle", what
+every node's lifecycle services answer (`ros2 lifecycle get` and `list`:
+its state, the transitions available from it, whether a `change_state`
+is accepted) and the transition events heard on the first node's
+`transition_event`; under "grid", the latched nav_msgs/OccupancyGrid of
+NAMESPACE/empowerment_grid.
 
 usage: graph_probe.py NAMESPACE NODE[,NODE...] TIMEOUT_S [EXPECTED]
 """
@@ -23,6 +27,8 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import Log, Parameter, ParameterValue
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterTypes,
                                 ListParameters, SetParameters)
+from lifecycle_msgs.msg import Transition, TransitionEvent
+from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
 
 ns, names, timeout = sys.argv[1], sys.argv[2].split(","), float(sys.argv[3])
 expected = [e.split(":", 2) for e in sys.argv[4].split(",")] if len(sys.argv) > 4 else []
@@ -46,11 +52,18 @@ probe.create_subscription(
     QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                durability=DurabilityPolicy.TRANSIENT_LOCAL),
 )
+events = []
+probe.create_subscription(
+    TransitionEvent,
+    f"{ns}/{names[0]}/transition_event",
+    lambda m: events.append([m.start_state.label, m.transition.label, m.goal_state.label]),
+    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+)
 deadline = time.time() + timeout
 
 
-def call(srv, name, request):
-    client = probe.create_client(srv, f"{ns}/{names[0]}/{name}")
+def call(srv, name, request, node=None):
+    client = probe.create_client(srv, f"{ns}/{node or names[0]}/{name}")
     if not client.wait_for_service(timeout_sec=max(1.0, deadline - time.time())):
         return None
     future = client.call_async(request)
@@ -86,6 +99,29 @@ if listed is not None:
                 SetParameters.Request(parameters=[Parameter(name="seed", value=value)]))
     params["set"] = [r.successful for r in done.results] if done else None
 
+# The lifecycle services of every node (`ros2 lifecycle get NODE`).
+lifecycle = {}
+for n in names:
+    # A node is active once its run is under way: asked until it is (10 s).
+    until = time.time() + 10.0
+    got = call(GetState, "get_state", GetState.Request(), n)
+    while got is not None and got.current_state.label != "active" and time.time() < until:
+        time.sleep(0.1)
+        got = call(GetState, "get_state", GetState.Request(), n)
+    if got is None:
+        continue
+    trans = call(GetAvailableTransitions, "get_available_transitions",
+                 GetAvailableTransitions.Request(), n)
+    states = call(GetAvailableStates, "get_available_states", GetAvailableStates.Request(), n)
+    change = call(ChangeState, "change_state",
+                  ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)), n)
+    lifecycle[n] = {
+        "state": [got.current_state.id, got.current_state.label],
+        "transitions": sorted(t.transition.label for t in trans.available_transitions) if trans else None,
+        "states": len(states.available_states) if states else None,
+        "change_accepted": change.success if change else None,
+    }
+
 # The graph, while the run goes.
 seen = {}
 while time.time() < deadline:
@@ -104,6 +140,9 @@ while time.time() < deadline:
     rclpy.spin_once(probe, timeout_sec=0.1)
 seen["rosout"] = logs
 seen["params"] = params
+rclpy.spin_once(probe, timeout_sec=0.1)
+seen["lifecycle"] = lifecycle
+seen["events"] = events
 seen["grid"] = grids[-1] if grids else None
 print(json.dumps(seen, sort_keys=True))
 probe.destroy_node()

@@ -1,29 +1,11 @@
 //! Read-only ROS 2 parameter services for the transport's node: the six
 //! `rcl_interfaces` services that `ros2 param list/get/describe/dump` and
-//! rqt call (`rq/<node>/<service>Request`, `rr/<node>/<service>Reply`),
-//! answered from a thread of their own so that a busy node still answers.
-//!
-//! Request/reply as rmw_fastrtps maps it (the "enhanced" mapping of DDS-RPC):
-//! plain CDR payloads; a reply carries the request's sample identity (its
-//! writer and sequence number) as `related_sample_identity` inline QoS,
-//! which is how the client pairs it with its request. A reply is written
-//! once the client's reply reader is matched (it is announced with the
-//! request writer, but may be discovered a moment later): a reliable,
-//! volatile write is not delivered to a reader matched after it.
+//! rqt call (served by `services`).
 
-use super::{err, qos_reliable, Graph, Matches, RawAdapter, RawCdr};
-use crate::msgs::cdr::ENCAPSULATION_LE;
+use super::services::{self, Dds, Server, Service as Served};
 use crate::msgs::parameters::{self as p, Parameter};
 use crate::transport::TransportError;
-use mio::{Events, Interest, Poll, Token};
-use rustdds::no_key::{DataWriter, SimpleDataReader};
-use rustdds::{RTPSEntity, SampleIdentity, TopicKind, WriteOptionsBuilder};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
-
-/// How long a reply waits for the client's reply reader to be matched.
-const MATCH_WAIT: Duration = Duration::from_secs(2);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Service {
@@ -58,20 +40,6 @@ impl Service {
     }
 }
 
-/// Stops the service thread when dropped (with the transport).
-pub(super) struct ParamServer {
-    closed: Arc<AtomicBool>,
-    waker: Arc<mio::Waker>,
-}
-
-impl Drop for ParamServer {
-    fn drop(&mut self) {
-        self.closed.store(true, Ordering::Relaxed);
-        let _ = self.waker.wake();
-    }
-}
-
-const WAKE: Token = Token(usize::MAX);
 const READ_ONLY: &str =
     "empower's parameters are read-only while a node runs: set them in the run's parameters file";
 
@@ -173,111 +141,28 @@ fn answer(
     })
 }
 
-type Endpoints = Vec<(
-    Service,
-    SimpleDataReader<RawCdr, RawAdapter>,
-    DataWriter<RawCdr, RawAdapter>,
-)>;
-
-/// Creates the six services of node `fqn` (e.g. `/empower/learner`),
-/// announces their endpoints in the graph and answers them until dropped.
+/// Serves the six services of node `fqn` (e.g. `/empower/learner`) until
+/// the returned server is dropped.
 pub(super) fn start(
-    dp: &rustdds::DomainParticipant,
-    publisher: &rustdds::Publisher,
-    subscriber: &rustdds::Subscriber,
-    graph: &Graph,
-    matches: Arc<Matches>,
+    dds: Dds<'_>,
     fqn: &str,
     params: Vec<Parameter>,
-) -> Result<ParamServer, TransportError> {
-    let poll = Poll::new().map_err(|e| err("parameter services", e))?;
-    let waker = Arc::new(mio::Waker::new(poll.registry(), WAKE).map_err(|e| err("poll", e))?);
-    let qos = qos_reliable(16);
-    let mut endpoints: Endpoints = Vec::new();
-    for (i, s) in Service::ALL.into_iter().enumerate() {
-        let (name, ty) = s.names();
-        let topic = |dir: &str, suffix: &str, part: &str| {
-            dp.create_topic(
-                format!("{dir}{fqn}/{name}{suffix}"),
-                format!("rcl_interfaces::srv::dds_::{ty}_{part}_"),
-                &qos,
-                TopicKind::NoKey,
-            )
-            .map_err(|e| err(name, e))
-        };
-        let mut reader = subscriber
-            .create_simple_datareader_no_key::<RawCdr, RawAdapter>(
-                &topic("rq", "Request", "Request")?,
-                Some(qos.clone()),
-            )
-            .map_err(|e| err(name, e))?;
-        let writer = publisher
-            .create_datawriter_no_key::<RawCdr, RawAdapter>(
-                &topic("rr", "Reply", "Response")?,
-                Some(qos.clone()),
-            )
-            .map_err(|e| err(name, e))?;
-        poll.registry()
-            .register(&mut reader, Token(i), Interest::READABLE)
-            .map_err(|e| err(name, e))?;
-        graph.change(reader.guid(), true, true);
-        graph.change(writer.guid(), false, true);
-        endpoints.push((s, reader, writer));
-    }
-    let closed = Arc::new(AtomicBool::new(false));
-    let stop = closed.clone();
-    std::thread::Builder::new()
-        .name("ros-params".into())
-        .spawn(move || serve(poll, endpoints, &matches, &params, &stop))
-        .map_err(|e| err("parameter services", e))?;
-    Ok(ParamServer { closed, waker })
-}
-
-fn serve(
-    mut poll: Poll,
-    endpoints: Endpoints,
-    matches: &Matches,
-    params: &[Parameter],
-    closed: &AtomicBool,
-) {
-    let mut events = Events::with_capacity(16);
-    while !closed.load(Ordering::Relaxed) {
-        if let Err(e) = poll.poll(&mut events, None) {
-            if e.kind() != std::io::ErrorKind::Interrupted {
-                return;
-            }
-        }
-        for (service, reader, writer) in &endpoints {
-            reader.drain_read_notifications();
-            while let Ok(Some(cc)) = reader.try_take_one() {
-                let mut request = ENCAPSULATION_LE.to_vec();
-                request.extend_from_slice(&cc.sample.0);
+) -> Result<Server, TransportError> {
+    let params = Arc::new(params);
+    let served = Service::ALL
+        .into_iter()
+        .map(|s| {
+            let (name, ty) = s.names();
+            let params = params.clone();
+            Served {
+                name,
+                dds_type: format!("rcl_interfaces::srv::dds_::{ty}"),
                 // Not a request of this service: nothing to answer.
-                let Ok(reply) = answer(*service, params, &request) else {
-                    continue;
-                };
-                let client = cc.writer_guid;
-                let deadline = Instant::now() + MATCH_WAIT;
-                while !matches.matched_with(writer.guid(), client) && Instant::now() < deadline {
-                    // Wakes for new requests and for the end too.
-                    let _ = poll.poll(&mut events, Some(Duration::from_millis(20)));
-                    if closed.load(Ordering::Relaxed) {
-                        return;
-                    }
-                }
-                let id = SampleIdentity {
-                    writer_guid: cc.writer_guid,
-                    sequence_number: cc.sequence_number,
-                };
-                let options = WriteOptionsBuilder::new()
-                    .related_sample_identity(id)
-                    .source_timestamp(rustdds::Timestamp::now())
-                    .build();
-                let payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&reply[4..]));
-                let _ = writer.write_with_options(payload, options);
+                answer: Box::new(move |req: &[u8]| answer(s, &params, req).ok()),
             }
-        }
-    }
+        })
+        .collect();
+    services::start(dds, fqn, served, "ros-params")
 }
 
 #[cfg(test)]
