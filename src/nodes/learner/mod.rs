@@ -31,10 +31,10 @@ pub use on_policy::phase_agent;
 pub(crate) use peers::Peers;
 
 use super::runtime::{NodeState, Runtime};
-use super::{NodeCtx, NodeKind, DONE};
-use crate::msgs::{EvalResult, PolicyWeights};
+use super::{LearnerPorts, NodeCtx, NodeKind, DONE};
+use crate::msgs::PolicyWeights;
 use crate::nn::Params;
-use crate::transport::{Publisher, Subscriber};
+use crate::transport::Publisher;
 use anyhow::Result;
 use rules::Next;
 use std::time::Instant;
@@ -119,22 +119,24 @@ pub(crate) fn await_end(
     Ok(())
 }
 
-/// Waits for the evaluation of `version` (see [`rules::EvalWait`]):
-/// the evaluator's result, and each live recorder of the graph having
-/// recorded those weights (its status's `recorded_version`). A restarted
-/// evaluator needs nothing re-sent: the weights are latched, so it receives
-/// them (with `evaluate` set) as it starts. Returns `false` if stopped
-/// first. `again(waited_ms)` sends the weights once more.
+/// Waits for the evaluation of the weights `w` just published (see
+/// [`rules::EvalWait`]): the evaluator's result, and each live recorder of
+/// the graph having recorded those weights (its status's
+/// `recorded_version`); lost weights or a lost result: `w` goes out again.
+/// A restarted evaluator needs nothing re-sent: the weights are latched,
+/// so it receives them (with `evaluate` set) as it starts. Returns `false`
+/// if stopped first.
 pub(crate) fn await_eval(
+    ctx: &NodeCtx,
     rt: &mut Runtime,
     peers: &mut Peers,
-    evals: &mut Subscriber<EvalResult>,
-    version: u64,
-    again: &mut dyn FnMut(u128) -> Result<()>,
+    ports: &mut LearnerPorts,
+    w: &PolicyWeights,
 ) -> Result<bool> {
+    let version = w.policy_version;
     let mut wait = rules::EvalWait::new(version, peers.resend, Instant::now());
     loop {
-        while let Some(e) = evals.try_recv()? {
+        while let Some(e) = ports.evals.try_recv()? {
             wait.result(e.policy_version);
         }
         let recorded: Vec<Option<u64>> = peers
@@ -146,9 +148,15 @@ pub(crate) fn await_eval(
         let now = Instant::now();
         match wait.next(now, &recorded) {
             Next::Proceed | Next::Partial => return Ok(true),
-            Next::Resend => again(wait.waited_ms(now))?,
+            Next::Resend => {
+                ctx.log(format!(
+                    "evaluation of v{version}: no result after {} ms; sending v{version} again",
+                    wait.waited_ms(now)
+                ));
+                ports.weights.resend(w)?;
+            }
             Next::Wait(until) => {
-                rt.dropped("eval", evals.rejected());
+                rt.dropped("eval", ports.evals.rejected());
                 if rt.stopped() {
                     return Ok(false);
                 }

@@ -148,20 +148,7 @@ impl Learner<'_> {
         if !(w.evaluate && self.peers.evaluated) {
             return Ok(Some(w));
         }
-        let (ctx, weights) = (self.ctx, &mut self.ports.weights);
-        let done = await_eval(
-            rt,
-            &mut self.peers,
-            &mut self.ports.evals,
-            version,
-            &mut |waited| {
-                ctx.log(format!(
-                    "evaluation of v{version}: no result after {waited} ms; sending v{version} again"
-                ));
-                weights.resend(&w)?;
-                Ok(())
-            },
-        )?;
+        let done = await_eval(self.ctx, rt, &mut self.peers, &mut self.ports, &w)?;
         Ok(done.then_some(w))
     }
 

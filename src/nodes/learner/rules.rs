@@ -45,6 +45,15 @@ pub enum Next {
     Wait(Instant),
 }
 
+/// Nothing complete: a repeat if one is due, else a wait until the next.
+fn resend_or_wait(retry: &mut Retry, now: Instant) -> Next {
+    if retry.due_at(now) {
+        Next::Resend
+    } else {
+        Next::Wait(retry.deadline())
+    }
+}
+
 /// The batches of one weights version: one per live worker. Once the first
 /// has come, the others get `worker_timeout`; until one comes, the weights
 /// are sent again on the retry clock (they, a batch or a rewarded batch
@@ -180,10 +189,7 @@ impl EvalWait {
         if self.evaluated && all {
             return Next::Proceed;
         }
-        if self.retry.due_at(now) {
-            return Next::Resend;
-        }
-        Next::Wait(self.retry.deadline())
+        resend_or_wait(&mut self.retry, now)
     }
 
     pub fn waited_ms(&self, now: Instant) -> u128 {
@@ -211,10 +217,7 @@ impl EndWait {
         if open == 0 {
             return Next::Proceed;
         }
-        if self.retry.due_at(now) {
-            return Next::Resend;
-        }
-        Next::Wait(self.retry.deadline())
+        resend_or_wait(&mut self.retry, now)
     }
 
     pub fn waited_ms(&self, now: Instant) -> u128 {

@@ -36,25 +36,12 @@ impl Learner<'_> {
             rt.set(|s| s.awaiting_eval = Some(next));
         }
         let t = Instant::now();
-        let version = self.issue(&mut w, at)?;
+        self.issue(&mut w, at)?;
         self.times.publish += t.elapsed();
         if !(w.evaluate && self.peers.evaluated) {
             return Ok(Some(w));
         }
-        let (ctx, weights) = (self.ctx, &mut self.ports.weights);
-        let done = await_eval(
-            rt,
-            &mut self.peers,
-            &mut self.ports.evals,
-            version,
-            &mut |waited| {
-                ctx.log(format!(
-                    "evaluation of v{version}: no result after {waited} ms; sending v{version} again"
-                ));
-                weights.resend(&w)?;
-                Ok(())
-            },
-        )?;
+        let done = await_eval(self.ctx, rt, &mut self.peers, &mut self.ports, &w)?;
         Ok(done.then_some(w))
     }
 
