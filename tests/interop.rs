@@ -417,6 +417,88 @@ echo "alone_exit=$?"
 /// A recorder with rosbag2's `max_bag_size` splits the bag into
 /// `run.mcap`, `run.1.mcap`, … — each a complete file — and the run folder
 /// opens in `rosbags` as one bag holding every message once.
+/// An rclpy lifecycle client pauses the env worker of a running ros2 run
+/// (`deactivate`), holds it 3 s and resumes it (`activate`): the node
+/// reports each state, refuses what it does not take, no timeout fires,
+/// and the run's table is the table of the same run without a pause.
+#[test]
+fn a_paused_env_changes_nothing() {
+    let Some(py) = venv_or_skip() else { return };
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root for a network namespace (unshare -n)");
+        return;
+    }
+    let dir = run_folder(
+        "pause",
+        "pause",
+        "{kind: ros2, namespace: /pause, domain_id: 62, localhost_only: true}",
+        "{exec: recorder}",
+        &PARAMS.replace("steps: 4096}", "steps: 400000}"),
+    );
+    let client = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/lifecycle_pause.py");
+    let script = format!(
+        r#"
+ip link set lo up multicast on
+ip route add 224.0.0.0/4 dev lo
+{exe} launch --quiet {d}/l.yaml > {d}/launch.out 2>&1 &
+L=$!
+RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=62 \
+  {py} {client} /pause env_0 3 > {d}/client.json 2> {d}/client.err
+echo "client_exit=$?"
+wait $L
+echo "launch_exit=$?"
+{exe} launch --quiet {d}/l.yaml --run-dir {d}/alone > {d}/alone.out 2>&1
+echo "alone_exit=$?"
+"#,
+        exe = env!("CARGO_BIN_EXE_empower"),
+        d = dir.display(),
+        py = py.display(),
+        client = client.display(),
+    );
+    let o = Command::new("unshare")
+        .args(["-n", "bash", "-c", &script])
+        .output_in_time()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let err = std::fs::read_to_string(dir.join("client.err")).unwrap_or_default();
+    let launch = std::fs::read_to_string(dir.join("launch.out")).unwrap_or_default();
+    assert!(out.contains("client_exit=0"), "{out}\n{err}");
+    assert!(out.contains("launch_exit=0"), "{out}\n{launch}");
+    let seen: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("client.json")).unwrap()).unwrap();
+    for (k, want) in [
+        ("active_first", true),
+        ("deactivate", true),
+        ("inactive", true),
+        ("second_deactivate", false),
+        ("learner_activate", false),
+        ("activate", true),
+        ("active_again", true),
+    ] {
+        assert_eq!(seen[k], want, "{k}: {seen}");
+    }
+    assert_eq!(seen["still_inactive"], "inactive", "{seen}");
+    let events = seen["events"].to_string();
+    assert!(
+        events.contains(r#"["active","deactivate","inactive"]"#)
+            && events.contains(r#"["inactive","activate","active"]"#),
+        "{events}"
+    );
+    // The learner waited out the pause: no worker timeout, no partial update.
+    let learner = std::fs::read_to_string(dir.join("runs/pause/logs/learner.log")).unwrap();
+    assert!(!learner.contains("workers answered within"), "{learner}");
+    let table = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.starts_with("pretrain") || l.starts_with("finetune"))
+            .map(str::to_string)
+            .collect()
+    };
+    let alone = std::fs::read_to_string(dir.join("alone.out")).unwrap_or_default();
+    assert!(out.contains("alone_exit=0"), "{out}\n{alone}");
+    assert_eq!(table(&launch).len(), 2, "{launch}");
+    assert_eq!(table(&launch), table(&alone), "{launch}\n{alone}");
+}
+
 #[test]
 fn a_split_bag_is_one_rosbag2_folder() {
     let Some(py) = venv_or_skip() else { return };

@@ -151,6 +151,8 @@ pub struct Runtime {
     /// The managed-node lifecycle state the node's state stands for
     /// (served over ros2).
     lifecycle: Arc<LifecycleCell>,
+    /// Whether a lifecycle client may pause the node.
+    pausable: bool,
 }
 
 impl Runtime {
@@ -237,6 +239,7 @@ impl Runtime {
             stop: ctx.stop.clone(),
             started: Instant::now(),
             lifecycle,
+            pausable: false,
         })
     }
 
@@ -267,11 +270,57 @@ impl Runtime {
     /// Announces a new state (and reason).
     pub fn set_state(&self, state: NodeState, reason: impl Into<String>) {
         let reason = reason.into();
+        let mut lifecycle = state.lifecycle();
         self.update(|s| {
             s.status.state = state;
             s.status.reason = reason;
+            lifecycle = s.status.lifecycle();
         });
-        self.lifecycle.set(state.lifecycle());
+        self.lifecycle.set(lifecycle);
+    }
+
+    /// The node may be paused from outside while it runs (a lifecycle
+    /// client's `deactivate`, then `activate` to resume; over ros2).
+    pub fn pausable(&mut self) {
+        self.pausable = true;
+        self.accept_transitions();
+    }
+
+    /// Whether a lifecycle client paused the node.
+    pub fn paused(&self) -> bool {
+        self.shared.0.lock().is_ok_and(|s| s.status.paused)
+    }
+
+    fn accept_transitions(&self) {
+        use crate::msgs::lifecycle::{state, transition};
+        let accepts = if !self.pausable {
+            vec![]
+        } else if self.paused() {
+            vec![(transition::ACTIVATE, state::INACTIVE)]
+        } else {
+            vec![(transition::DEACTIVATE, state::ACTIVE)]
+        };
+        self.lifecycle.accept(accepts, self.transport.waker());
+    }
+
+    /// Takes the transitions a lifecycle client asked for.
+    fn take_lifecycle_requests(&mut self) {
+        use crate::msgs::lifecycle::transition;
+        for t in self.lifecycle.take_requests() {
+            let pause = t == transition::DEACTIVATE;
+            tracing::info!(
+                "{}: {} by a lifecycle client",
+                self.name,
+                if pause { "paused" } else { "resumed" }
+            );
+            let mut lifecycle = 0;
+            self.update(|s| {
+                s.status.paused = pause;
+                lifecycle = s.status.lifecycle();
+            });
+            self.lifecycle.set(lifecycle);
+            self.accept_transitions();
+        }
     }
 
     pub fn state(&self) -> NodeState {
@@ -339,6 +388,7 @@ impl Runtime {
                 self.transport.wait(left)?;
             }
         }
+        self.take_lifecycle_requests();
         self.poll_peers()
     }
 

@@ -7,7 +7,7 @@
 //! `incarnation`, `pid`, `published` and `dropped` (`topic=count;…`),
 //! `final`, `lifecycle` (the ROS 2 managed-node state it stands for, as
 //! `ros2 lifecycle get` names it), and the keys a node sets only when it has something to say
-//! (`recorded_version`, `awaiting_eval`, `awaiting`, and at its end where
+//! (`recorded_version`, `awaiting_eval`, `awaiting`, `paused`, and at its end where
 //! its time went: `timed`, `timed_ms`, `timed_counts`).
 
 use super::NodeKind;
@@ -161,6 +161,9 @@ pub struct RunStatus {
     /// for last), set before those weights go out.
     pub awaiting_eval: Option<u64>,
     pub awaiting: Option<Awaiting>,
+    /// Paused by a lifecycle client (`deactivate`; an env worker): it
+    /// acts on nothing until `activate`.
+    pub paused: bool,
     /// Where its time went (set at its end; empty before).
     pub timings: Option<Timings>,
 }
@@ -193,6 +196,7 @@ mod keys {
     pub const RECORDED_VERSION: &str = "recorded_version";
     pub const AWAITING_EVAL: &str = "awaiting_eval";
     pub const AWAITING: &str = "awaiting";
+    pub const PAUSED: &str = "paused";
     pub const TIMED: &str = "timed";
     pub const TIMED_MS: &str = "timed_ms";
     pub const TIMED_COUNTS: &str = "timed_counts";
@@ -216,7 +220,18 @@ impl RunStatus {
             recorded_version: None,
             awaiting_eval: None,
             awaiting: None,
+            paused: false,
             timings: None,
+        }
+    }
+
+    /// The managed-node lifecycle state the node is in: its state's (see
+    /// [`NodeState::lifecycle`]), `inactive` while paused.
+    pub fn lifecycle(&self) -> u8 {
+        if self.paused && self.state == NodeState::Running {
+            crate::msgs::lifecycle::state::INACTIVE
+        } else {
+            self.state.lifecycle()
         }
     }
 
@@ -255,7 +270,7 @@ impl RunStatus {
             kv(keys::STATE, self.state.as_str().to_string()),
             kv(
                 keys::LIFECYCLE,
-                crate::msgs::lifecycle::state::label(self.state.lifecycle()).into(),
+                crate::msgs::lifecycle::state::label(self.lifecycle()).into(),
             ),
             kv(keys::INCARNATION, self.incarnation.clone()),
             kv(keys::PID, self.pid.to_string()),
@@ -271,6 +286,9 @@ impl RunStatus {
         }
         if let Some(a) = self.awaiting {
             values.push(kv(keys::AWAITING, a.as_str().to_string()));
+        }
+        if self.paused {
+            values.push(kv(keys::PAUSED, "true".into()));
         }
         if let Some(t) = &self.timings {
             values.push(kv(keys::TIMED, format!("{}={}", t.unit, t.units)));
@@ -341,6 +359,11 @@ impl RunStatus {
             recorded_version: parse_u64(keys::RECORDED_VERSION)?,
             awaiting_eval: parse_u64(keys::AWAITING_EVAL)?,
             awaiting,
+            paused: match s.get(keys::PAUSED) {
+                None | Some("false") => false,
+                Some("true") => true,
+                Some(v) => return Err(bad(keys::PAUSED, v, "true or false")),
+            },
             timings: parse_timings(s)?,
         })
     }
@@ -431,6 +454,7 @@ mod tests {
         s.awaiting_eval = Some(5);
         s.recorded_version = Some(4);
         s.awaiting = Some(Awaiting::EmpowermentMap);
+        s.paused = true;
         s.timings = Some(Timings {
             unit: "update".into(),
             units: 12,
@@ -461,6 +485,7 @@ mod tests {
         plain.awaiting = None;
         plain.awaiting_eval = None;
         plain.timings = None;
+        plain.paused = false;
         let m = plain.to_msg();
         assert_eq!(m.message, "running");
         assert_eq!(m.get("lifecycle"), Some("active"));

@@ -196,12 +196,18 @@ pub trait Transport: Send + Sync {
 
 /// A node's lifecycle state (a `lifecycle_msgs/msg/State` id), set by the
 /// node's runtime and read by a transport that serves it; a change calls
-/// what the transport installed (ros2: the `transition_event` topic).
+/// what the transport installed (ros2: the `transition_event` topic). A
+/// lifecycle client's `change_state` is queued here for the runtime, which
+/// says which transitions it takes (`accepts`).
 #[derive(Default)]
 pub struct LifecycleCell {
     id: std::sync::atomic::AtomicU8,
     #[allow(clippy::type_complexity)]
     on_change: std::sync::Mutex<Option<Box<dyn Fn(u8, u8) + Send>>>,
+    /// Transition ids the node takes from outside, from which state each.
+    accepts: std::sync::Mutex<Vec<(u8, u8)>>,
+    requests: std::sync::Mutex<Vec<u8>>,
+    waker: std::sync::Mutex<Option<Waker>>,
 }
 
 impl LifecycleCell {
@@ -226,6 +232,46 @@ impl LifecycleCell {
         if let Ok(mut g) = self.on_change.lock() {
             *g = Some(f);
         }
+    }
+
+    /// The transitions (id, from state) the node takes from outside, and
+    /// what wakes it when one is asked for.
+    pub fn accept(&self, transitions: Vec<(u8, u8)>, waker: Waker) {
+        if let Ok(mut a) = self.accepts.lock() {
+            *a = transitions;
+        }
+        if let Ok(mut w) = self.waker.lock() {
+            *w = Some(waker);
+        }
+    }
+
+    /// A lifecycle client asks for `transition`: queued (and the node
+    /// woken) if the node takes it from its current state.
+    pub fn request(&self, transition: u8) -> bool {
+        let now = self.get();
+        let ok = self
+            .accepts
+            .lock()
+            .is_ok_and(|a| a.contains(&(transition, now)));
+        if ok {
+            if let Ok(mut r) = self.requests.lock() {
+                r.push(transition);
+            }
+            if let Ok(w) = self.waker.lock() {
+                if let Some(w) = w.as_ref() {
+                    w.wake();
+                }
+            }
+        }
+        ok
+    }
+
+    /// The transitions asked for since the last call.
+    pub fn take_requests(&self) -> Vec<u8> {
+        self.requests
+            .lock()
+            .map(|mut r| std::mem::take(&mut *r))
+            .unwrap_or_default()
     }
 }
 

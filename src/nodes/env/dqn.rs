@@ -35,6 +35,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         mut policy,
         mut out,
     } = Worker::open(ctx, rt)?;
+    rt.pausable();
     // Its weights are always the learner's; only ε-greedy draws are its own.
     let explore = run.seeds().of(Role::Explore, wid);
     let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &world, explore);
@@ -47,6 +48,11 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     loop {
         if rt.stopped() {
             return Ok(());
+        }
+        if rt.paused() {
+            // Paused by a lifecycle client: no batch until resumed.
+            rt.wait(None)?;
+            continue;
         }
         // Wait for the first weights; afterwards only look for newer ones.
         let newest = newest(&mut policy)?;

@@ -68,6 +68,7 @@ struct OnPolicyWorker<'a> {
 pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     let run = &ctx.params.run;
     let w = Worker::open(ctx, rt)?;
+    rt.pausable();
     // Over one host's memory the rows the policy computed while acting go
     // to the learner, which then need not compute them again (a copy
     // against the work of computing them); over DDS workers may be on
@@ -122,6 +123,15 @@ impl OnPolicyWorker<'_> {
     /// each message is checked and imported from the transport's buffer
     /// (`receive`); waits if there are none.
     fn receive(&mut self, rt: &mut Runtime) -> Result<Step> {
+        if rt.paused() {
+            // Paused by a lifecycle client: the weights wait where they
+            // are (the newest is kept), and so does the learner.
+            if rt.stopped() {
+                return Ok(Step::Stopped);
+            }
+            rt.wait(None)?;
+            return Ok(Step::Skip);
+        }
         let t0 = Instant::now();
         let mut checking = Duration::ZERO;
         let mut newest = None;

@@ -105,10 +105,18 @@ impl<B: Answer> Gather<B> {
         }
     }
 
-    /// With `want` live workers: train, resend or wait.
-    pub fn next(&mut self, now: Instant, want: usize) -> Next {
+    /// With `want` live workers: train, resend or wait. `held`: a worker
+    /// is paused (by a lifecycle client), so no timeout runs: the others'
+    /// starts again from when it resumes, and a pause changes no update.
+    pub fn next(&mut self, now: Instant, want: usize, held: bool) -> Next {
         if self.got.len() >= want.max(1) {
             return Next::Proceed;
+        }
+        if held {
+            if self.first_at.is_some() {
+                self.first_at = Some(now);
+            }
+            return resend_or_wait(&mut self.retry, now);
         }
         if let Some(f) = self.first_at {
             if now >= f + self.worker_timeout {
@@ -292,14 +300,14 @@ mod tests {
     fn every_live_worker_answers_then_the_update_runs() {
         let t0 = Instant::now();
         let mut g = gather(t0);
-        assert_eq!(g.next(t0, 2), Next::Wait(t0 + 1000 * MS));
+        assert_eq!(g.next(t0, 2, false), Next::Wait(t0 + 1000 * MS));
         g.offer(B(1, 7, "pretrain", "b1"), t0 + 3 * MS);
-        assert_eq!(g.next(t0 + 3 * MS, 2), Next::Wait(t0 + 53 * MS));
+        assert_eq!(g.next(t0 + 3 * MS, 2, false), Next::Wait(t0 + 53 * MS));
         // A worker's repeat replaces its first answer: still one of two.
         g.offer(B(1, 7, "pretrain", "b1'"), t0 + 4 * MS);
         assert_eq!(g.count(), 1);
         g.offer(B(0, 7, "pretrain", "b0"), t0 + 5 * MS);
-        assert_eq!(g.next(t0 + 5 * MS, 2), Next::Proceed);
+        assert_eq!(g.next(t0 + 5 * MS, 2, false), Next::Proceed);
         let held: Vec<&str> = g.into_batches().values().map(|b| b.3).collect();
         assert_eq!(held, ["b0", "b1'"]);
     }
@@ -319,8 +327,22 @@ mod tests {
         let t0 = Instant::now();
         let mut g = gather(t0);
         g.offer(B(0, 7, "pretrain", "b0"), t0 + 10 * MS);
-        assert_eq!(g.next(t0 + 59 * MS, 2), Next::Wait(t0 + 60 * MS));
-        assert_eq!(g.next(t0 + 60 * MS, 2), Next::Partial);
+        assert_eq!(g.next(t0 + 59 * MS, 2, false), Next::Wait(t0 + 60 * MS));
+        assert_eq!(g.next(t0 + 60 * MS, 2, false), Next::Partial);
+    }
+
+    #[test]
+    fn a_paused_worker_holds_the_timeout() {
+        let t0 = Instant::now();
+        let mut g = gather(t0);
+        g.offer(B(0, 7, "pretrain", "b0"), t0);
+        // Worker 1 is paused past the 50 ms timeout: nothing is given up.
+        assert!(matches!(g.next(t0 + 400 * MS, 2, true), Next::Wait(_)));
+        assert_eq!(g.next(t0 + 900 * MS, 2, true), Next::Wait(t0 + 1000 * MS));
+        // Resumed at 900 ms: its batch gets the timeout from then.
+        assert_eq!(g.next(t0 + 901 * MS, 2, false), Next::Wait(t0 + 950 * MS));
+        g.offer(B(1, 7, "pretrain", "b1"), t0 + 920 * MS);
+        assert_eq!(g.next(t0 + 920 * MS, 2, false), Next::Proceed);
     }
 
     #[test]
@@ -329,7 +351,7 @@ mod tests {
         let mut g = gather(t0);
         g.offer(B(0, 7, "pretrain", "b0"), t0);
         // Its peer went silent: one worker is live, and it answered.
-        assert_eq!(g.next(t0 + MS, 1), Next::Proceed);
+        assert_eq!(g.next(t0 + MS, 1, false), Next::Proceed);
     }
 
     #[test]
@@ -339,7 +361,7 @@ mod tests {
         let mut resent = Vec::new();
         let mut t = t0;
         while t < t0 + 8000 * MS {
-            if g.next(t, 1) == Next::Resend {
+            if g.next(t, 1, false) == Next::Resend {
                 resent.push((t - t0).as_millis());
             }
             t += MS;
@@ -358,11 +380,11 @@ mod tests {
         assert_eq!(g.count(), 0);
         // The timeout of the old first batch no longer runs, the retry
         // clock starts again from the reissue.
-        assert_eq!(g.next(t0 + 100 * MS, 1), Next::Wait(t0 + 1020 * MS));
+        assert_eq!(g.next(t0 + 100 * MS, 1, false), Next::Wait(t0 + 1020 * MS));
         g.offer(B(0, 7, "pretrain", "late b0 of v7"), t0 + 101 * MS);
         assert_eq!((g.count(), g.stale), (0, 1));
         g.offer(B(0, 8, "pretrain", "b0 of v8"), t0 + 102 * MS);
-        assert_eq!(g.next(t0 + 102 * MS, 1), Next::Proceed);
+        assert_eq!(g.next(t0 + 102 * MS, 1, false), Next::Proceed);
     }
 
     #[test]

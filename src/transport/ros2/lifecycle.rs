@@ -3,8 +3,9 @@
 //! `get_available_transitions`, `get_transition_graph` and `change_state`,
 //! the services `ros2 lifecycle` and nav2's lifecycle manager call, and the
 //! `transition_event` topic. The state is the node's (the runtime sets it);
-//! a run drives its nodes' lifecycle itself, so `change_state` is answered
-//! `success: false`.
+//! a run drives its nodes' lifecycle itself, so `change_state` succeeds
+//! only for the transitions the node takes from outside (an env worker:
+//! `deactivate` pauses it, `activate` resumes it), else `success: false`.
 
 use super::services::{self, Dds, Server, Service};
 use super::{err, qos_reliable, RawAdapter, RawCdr};
@@ -25,7 +26,7 @@ pub(super) fn start(
     let ty = |t: &str| format!("lifecycle_msgs::srv::dds_::{t}");
     let now = move |s: &Arc<LifecycleCell>| s.get();
     let empty = |req: &[u8]| decode::<lc::EmptyRequest>(req, "lifecycle request").is_ok();
-    let (s1, s2) = (state.clone(), state);
+    let (s1, s2, s3) = (state.clone(), state.clone(), state);
     let list: Vec<Service> = vec![
         Service {
             name: "get_state",
@@ -85,7 +86,11 @@ pub(super) fn start(
             answer: Box::new(move |req| {
                 decode::<lc::ChangeStateRequest>(req, "ChangeState_Request")
                     .ok()
-                    .map(|_| encode(&lc::ChangeStateResponse { success: false }))
+                    .map(|r| {
+                        encode(&lc::ChangeStateResponse {
+                            success: s3.request(r.transition.id),
+                        })
+                    })
             }),
         },
     ];

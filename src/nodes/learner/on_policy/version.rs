@@ -11,6 +11,7 @@ use crate::nodes::learner::rules::{self, Gather, Next};
 use crate::nodes::learner::CheckpointState;
 use crate::nodes::params::Phase;
 use crate::nodes::runtime::Runtime;
+use crate::nodes::NodeKind;
 use crate::rl::train::OnPolicy;
 use anyhow::{bail, Result};
 use std::time::{Duration, Instant};
@@ -75,6 +76,13 @@ impl Learner<'_> {
         live.max(1).min(n)
     }
 
+    /// Whether an env worker is paused by a lifecycle client.
+    pub(super) fn worker_paused(&self, rt: &Runtime) -> bool {
+        rt.peers.iter().any(|(n, p)| {
+            p.status.paused && (self.workers.contains(n) || p.status.kind == NodeKind::Env)
+        })
+    }
+
     /// The batches of `w`'s version (see [`rules::Gather`]); `None` if
     /// stopped first. A reward node that restarted gets the same weights
     /// again as a new version.
@@ -102,7 +110,7 @@ impl Learner<'_> {
                 r.poll()?;
             }
             let (now, want) = (Instant::now(), self.live_workers(rt));
-            let until = match g.next(now, want) {
+            let until = match g.next(now, want, self.worker_paused(rt)) {
                 Next::Proceed => break,
                 Next::Partial => {
                     self.ctx.log(format!(

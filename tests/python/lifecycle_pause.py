@@ -1,0 +1,75 @@
+"""An rclpy lifecycle client pauses an env worker of a running empower run
+and resumes it, as `ros2 lifecycle set NODE deactivate` / `activate` would:
+waits until NODE is active, asks `deactivate`, waits until it is inactive,
+holds the pause for PAUSE_S seconds (also asking what a node refuses: an
+`activate` of the learner, a second `deactivate`), asks `activate`, waits
+until it is active again. Prints JSON of what each step answered and the
+transition events heard on NODE's transition_event.
+
+usage: lifecycle_pause.py NAMESPACE NODE PAUSE_S
+"""
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from lifecycle_msgs.msg import Transition, TransitionEvent
+from lifecycle_msgs.srv import ChangeState, GetState
+
+ns, node, pause = sys.argv[1], sys.argv[2], float(sys.argv[3])
+rclpy.init()
+probe = Node("empower_lifecycle_client")
+events = []
+probe.create_subscription(
+    TransitionEvent, f"{ns}/{node}/transition_event",
+    lambda m: events.append([m.start_state.label, m.transition.label, m.goal_state.label]),
+    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+
+
+def call(srv, name, request, who=node, timeout=30.0):
+    client = probe.create_client(srv, f"{ns}/{who}/{name}")
+    if not client.wait_for_service(timeout_sec=timeout):
+        return None
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(probe, future, timeout_sec=10.0)
+    return future.result()
+
+
+def state(who=node):
+    r = call(GetState, "get_state", GetState.Request(), who)
+    return r.current_state.label if r else None
+
+
+def until(label, seconds):
+    end = time.time() + seconds
+    while time.time() < end:
+        if state() == label:
+            return True
+        rclpy.spin_once(probe, timeout_sec=0.05)
+    return False
+
+
+def change(tid, who=node):
+    r = call(ChangeState, "change_state", ChangeState.Request(transition=Transition(id=tid)), who)
+    return r.success if r else None
+
+
+out = {"active_first": until("active", 60.0)}
+out["deactivate"] = change(Transition.TRANSITION_DEACTIVATE)
+out["inactive"] = until("inactive", 10.0)
+out["second_deactivate"] = change(Transition.TRANSITION_DEACTIVATE)
+out["learner_activate"] = change(Transition.TRANSITION_ACTIVATE, "learner")
+end = time.time() + pause
+while time.time() < end:
+    rclpy.spin_once(probe, timeout_sec=0.1)
+out["still_inactive"] = state()
+out["activate"] = change(Transition.TRANSITION_ACTIVATE)
+out["active_again"] = until("active", 10.0)
+for _ in range(10):
+    rclpy.spin_once(probe, timeout_sec=0.05)
+out["events"] = events
+print(json.dumps(out))
+probe.destroy_node()
+rclpy.shutdown()
