@@ -102,6 +102,8 @@ impl Learner<'_> {
             resend,
             Instant::now(),
         );
+        // A long wait is logged once every 10 s of it.
+        self.log_wait = Instant::now();
         loop {
             while let Some(b) = self.ports.batches.try_recv()? {
                 g.offer(b, Instant::now());
