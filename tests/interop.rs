@@ -417,10 +417,11 @@ echo "alone_exit=$?"
 /// A recorder with rosbag2's `max_bag_size` splits the bag into
 /// `run.mcap`, `run.1.mcap`, … — each a complete file — and the run folder
 /// opens in `rosbags` as one bag holding every message once.
-/// An rclpy lifecycle client pauses the env worker of a running ros2 run
-/// (`deactivate`), holds it 3 s and resumes it (`activate`): the node
-/// reports each state, refuses what it does not take, no timeout fires,
-/// and the run's table is the table of the same run without a pause.
+/// An rclpy lifecycle client pauses the env worker of the quickstart run
+/// over ros2 (`deactivate`), holds it 3 s and resumes it (`activate`): the
+/// node reports each state, refuses what it does not take, no timeout
+/// fires, and the run's table is, bit for bit, the quickstart's without a
+/// pause.
 #[test]
 fn a_paused_env_changes_nothing() {
     let Some(py) = venv_or_skip() else { return };
@@ -433,7 +434,10 @@ fn a_paused_env_changes_nothing() {
         "pause",
         "{kind: ros2, namespace: /pause, domain_id: 62, localhost_only: true}",
         "{exec: recorder}",
-        &PARAMS.replace("steps: 4096}", "steps: 400000}"),
+        &std::fs::read_to_string(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("launch_configs/quickstart_params.yaml"),
+        )
+        .unwrap(),
     );
     let client = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/lifecycle_pause.py");
     let script = format!(
@@ -489,13 +493,17 @@ echo "alone_exit=$?"
     assert!(!learner.contains("workers answered within"), "{learner}");
     let table = |text: &str| -> Vec<String> {
         text.lines()
-            .filter(|l| l.starts_with("pretrain") || l.starts_with("finetune"))
+            .filter(|l| {
+                ["pretrain", "finetune", "scratch"]
+                    .iter()
+                    .any(|p| l.starts_with(p))
+            })
             .map(str::to_string)
             .collect()
     };
     let alone = std::fs::read_to_string(dir.join("alone.out")).unwrap_or_default();
     assert!(out.contains("alone_exit=0"), "{out}\n{alone}");
-    assert_eq!(table(&launch).len(), 2, "{launch}");
+    assert_eq!(table(&launch).len(), 3, "{launch}");
     assert_eq!(table(&launch), table(&alone), "{launch}\n{alone}");
 }
 

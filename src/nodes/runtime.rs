@@ -132,6 +132,48 @@ fn hostname() -> String {
     String::from_utf8_lossy(&buf[..n]).into_owned()
 }
 
+/// The thread that publishes the node's status: at once on every change,
+/// and every [`HEARTBEAT`] (so a long computation does not look like a
+/// dead node), until the status says `exit`.
+fn spawn_heartbeat(
+    sh: SharedStatus,
+    mut publ: Publisher<DiagnosticArray>,
+    node: &str,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    let node = node.to_string();
+    std::thread::Builder::new()
+        .name(format!("{node}-heartbeat"))
+        .spawn(move || {
+            let (lock, cv) = &*sh;
+            let Ok(mut st) = lock.lock() else { return };
+            loop {
+                let mut msg = DiagnosticArray {
+                    status: vec![st.status.to_msg()],
+                    ..Default::default()
+                };
+                let seen = st.version;
+                let exit = st.exit;
+                drop(st);
+                if let Err(e) = publ.publish(&mut msg) {
+                    if !matches!(e, TransportError::Closed) {
+                        tracing::warn!("{node}: /diagnostics: {e}");
+                    }
+                }
+                if exit {
+                    return;
+                }
+                let Ok(g) = lock.lock() else { return };
+                // A timer, not coordination: wakes on any change.
+                let Ok((g, _)) =
+                    cv.wait_timeout_while(g, HEARTBEAT, |s| s.version == seen && !s.exit)
+                else {
+                    return;
+                };
+                st = g;
+            }
+        })
+}
+
 /// The heartbeat thread's shared state.
 type SharedStatus = Arc<(Mutex<Shared>, Condvar)>;
 
@@ -172,7 +214,7 @@ impl Runtime {
         lifecycle.set(NodeState::Starting.lifecycle());
         t.serve_lifecycle(lifecycle.clone())?;
         let diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
-        let mut publ = Publisher::<DiagnosticArray>::new(
+        let publ = Publisher::<DiagnosticArray>::new(
             t.as_ref(),
             Topics::diagnostics(),
             &run.run_id,
@@ -195,38 +237,7 @@ impl Runtime {
             }),
             Condvar::new(),
         ));
-        let (sh, node) = (shared.clone(), ctx.name.clone());
-        let heartbeat = std::thread::Builder::new()
-            .name(format!("{}-heartbeat", ctx.name))
-            .spawn(move || {
-                let (lock, cv) = &*sh;
-                let Ok(mut st) = lock.lock() else { return };
-                loop {
-                    let mut msg = DiagnosticArray {
-                        status: vec![st.status.to_msg()],
-                        ..Default::default()
-                    };
-                    let seen = st.version;
-                    let exit = st.exit;
-                    drop(st);
-                    if let Err(e) = publ.publish(&mut msg) {
-                        if !matches!(e, TransportError::Closed) {
-                            tracing::warn!("{node}: /diagnostics: {e}");
-                        }
-                    }
-                    if exit {
-                        return;
-                    }
-                    let Ok(g) = lock.lock() else { return };
-                    // A timer, not coordination: wakes on any change.
-                    let Ok((g, _)) =
-                        cv.wait_timeout_while(g, HEARTBEAT, |s| s.version == seen && !s.exit)
-                    else {
-                        return;
-                    };
-                    st = g;
-                }
-            })?;
+        let heartbeat = spawn_heartbeat(shared.clone(), publ, &ctx.name)?;
         Ok(Runtime {
             name: ctx.name.clone(),
             kind,
@@ -388,12 +399,13 @@ impl Runtime {
                 self.transport.wait(left)?;
             }
         }
-        self.take_lifecycle_requests();
         self.poll_peers()
     }
 
-    /// Reads the peers' statuses that arrived (without waiting).
+    /// Takes what a lifecycle client asked for, and reads the peers'
+    /// statuses that arrived (without waiting).
     pub fn poll_peers(&mut self) -> Result<Vec<PeerEvent>> {
+        self.take_lifecycle_requests();
         let mut events = Vec::new();
         while let Some(a) = self.diag.try_recv()? {
             for s in a.status.iter().filter(|s| self.key.owns(s)) {

@@ -10,7 +10,7 @@ the first node's parameter services answer (`ros2 param list`, `get`,
 `describe`, and a `set` that must be refused); under "lifecycle", what
 every node's lifecycle services answer (`ros2 lifecycle get` and `list`:
 its state, the transitions available from it, whether a `change_state`
-is accepted) and the transition events heard on the first node's
+is accepted: a `cleanup`, which none takes while active) and the transition events heard on the first node's
 `transition_event`; under "grid", the latched nav_msgs/OccupancyGrid of
 NAMESPACE/empowerment_grid.
 
@@ -113,8 +113,9 @@ for n in names:
     trans = call(GetAvailableTransitions, "get_available_transitions",
                  GetAvailableTransitions.Request(), n)
     states = call(GetAvailableStates, "get_available_states", GetAvailableStates.Request(), n)
+    # A transition no node takes from `active` (pausing is tested apart).
     change = call(ChangeState, "change_state",
-                  ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)), n)
+                  ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CLEANUP)), n)
     lifecycle[n] = {
         "state": [got.current_state.id, got.current_state.label],
         "transitions": sorted(t.transition.label for t in trans.available_transitions) if trans else None,

@@ -88,18 +88,8 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         // Statuses of peers are read between batches (no wait: DQN
         // workers stream).
         rt.poll_peers()?;
-        // ε-greedy choices as one-hot distributions: the shared rollout
-        // collector then records exactly those actions.
-        let ro = collect(env, run.env.episode_length, &mut rng, |states, goals| {
-            let actions = dqn.act(states, goals);
-            dqn.set_steps(dqn.steps() + states.len());
-            actions
-                .into_iter()
-                .map(|a| std::array::from_fn(|k| if k == a { 1.0 } else { 0.0 }))
-                .collect()
-        });
-        steps += ro.len() as u64;
-        let mut b = batch_from_rollout(&ro, wid);
+        let mut b = episode(&mut dqn, env, run.env.episode_length, &mut rng, wid);
+        steps += b.len() as u64;
         b.policy_version = *version;
         b.env_steps = steps;
         b.phase = phase.clone();
@@ -108,6 +98,27 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
     rt.published(&[("transitions/raw", out.published())], true);
     Ok(())
+}
+
+/// One episode length of ε-greedy steps as a batch. The choices go in as
+/// one-hot distributions: the shared rollout collector then records
+/// exactly those actions.
+fn episode(
+    dqn: &mut Dqn,
+    env: &mut VecEnv,
+    length: usize,
+    rng: &mut crate::nn::Rng,
+    wid: u32,
+) -> crate::msgs::TransitionBatch {
+    let ro = collect(env, length, rng, |states, goals| {
+        let actions = dqn.act(states, goals);
+        dqn.set_steps(dqn.steps() + states.len());
+        actions
+            .into_iter()
+            .map(|a| std::array::from_fn(|k| if k == a { 1.0 } else { 0.0 }))
+            .collect()
+    });
+    batch_from_rollout(&ro, wid)
 }
 
 /// What a DQN worker's weights adoption needs to know.
