@@ -36,10 +36,12 @@ fn current_default() -> String {
     "current.cdr".into()
 }
 
-/// Written at evaluation points and every [`VERSION_LEASE`] versions: a
-/// bound on the versions already used and the evaluation points already
-/// passed, so a restarted learner neither reuses a version nor evaluates a
-/// point twice (writing it on every publication cost ~0.5 ms an update).
+/// Written at evaluation points and every
+/// [`VERSION_LEASE`](super::rules::VERSION_LEASE) versions (see
+/// [`super::rules::progress_due`]): a bound on the versions already used
+/// and the evaluation points already passed, so a restarted learner
+/// neither reuses a version nor evaluates a point twice (not on every
+/// publication: a file write per update would slow every update).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Progress {
     /// No version at or above this has been published.
