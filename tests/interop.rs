@@ -256,7 +256,7 @@ fn ros2_graph_attaches_topics_to_nodes() {
         "graph",
         "{kind: ros2, namespace: /graph, domain_id: 61, localhost_only: true}",
         "{exec: recorder}",
-        &PARAMS.replace("steps: 4096}", "steps: 400000}"),
+        &PARAMS.replace("steps: 4096}", "steps: 600000}"),
     );
     let probe = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/graph_probe.py");
     // The probe waits until it has seen each of these (or its 30 s are up).
@@ -383,7 +383,7 @@ echo "alone_exit=$?"
     );
     assert_eq!(
         get["phases.steps"],
-        serde_json::json!([400000, 2048]),
+        serde_json::json!([600000, 2048]),
         "{params}"
     );
     assert!(get["no_such_parameter"].is_null(), "{params}");

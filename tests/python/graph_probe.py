@@ -62,9 +62,17 @@ probe.create_subscription(
 deadline = time.time() + timeout
 
 
-def call(srv, name, request, node=None):
-    client = probe.create_client(srv, f"{ns}/{node or names[0]}/{name}")
-    if not client.wait_for_service(timeout_sec=max(1.0, deadline - time.time())):
+clients = {}
+
+
+def call(srv, name, request, node=None, until=None):
+    """One service call; a client is made once per node and service (each
+    new client waits for its own discovery)."""
+    key = (node or names[0], name)
+    if key not in clients:
+        clients[key] = probe.create_client(srv, f"{ns}/{key[0]}/{name}")
+    client = clients[key]
+    if not client.wait_for_service(timeout_sec=max(1.0, (until or deadline) - time.time())):
         return None
     future = client.call_async(request)
     rclpy.spin_until_future_complete(probe, future, timeout_sec=10.0)
@@ -99,30 +107,6 @@ if listed is not None:
                 SetParameters.Request(parameters=[Parameter(name="seed", value=value)]))
     params["set"] = [r.successful for r in done.results] if done else None
 
-# The lifecycle services of every node (`ros2 lifecycle get NODE`).
-lifecycle = {}
-for n in names:
-    # A node is active once its run is under way: asked until it is (10 s).
-    until = time.time() + 10.0
-    got = call(GetState, "get_state", GetState.Request(), n)
-    while got is not None and got.current_state.label != "active" and time.time() < until:
-        time.sleep(0.1)
-        got = call(GetState, "get_state", GetState.Request(), n)
-    if got is None:
-        continue
-    trans = call(GetAvailableTransitions, "get_available_transitions",
-                 GetAvailableTransitions.Request(), n)
-    states = call(GetAvailableStates, "get_available_states", GetAvailableStates.Request(), n)
-    # A transition no node takes from `active` (pausing is tested apart).
-    change = call(ChangeState, "change_state",
-                  ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CLEANUP)), n)
-    lifecycle[n] = {
-        "state": [got.current_state.id, got.current_state.label],
-        "transitions": sorted(t.transition.label for t in trans.available_transitions) if trans else None,
-        "states": len(states.available_states) if states else None,
-        "change_accepted": change.success if change else None,
-    }
-
 # The graph, while the run goes.
 seen = {}
 while time.time() < deadline:
@@ -139,6 +123,33 @@ while time.time() < deadline:
     if all(n in seen and seen[n]["pub"] for n in names) and have and set(names) <= heard and grids:
         break
     rclpy.spin_once(probe, timeout_sec=0.1)
+# The lifecycle services of every node (`ros2 lifecycle get NODE`).
+lifecycle = {}
+lc_deadline = time.time() + 30.0
+for n in names:
+    # A node is active once its run is under way: asked until it is (10 s).
+    until = time.time() + 10.0
+    got = call(GetState, "get_state", GetState.Request(), n, lc_deadline)
+    while got is not None and got.current_state.label != "active" and time.time() < until:
+        time.sleep(0.1)
+        got = call(GetState, "get_state", GetState.Request(), n, lc_deadline)
+    if got is None:
+        continue
+    trans = call(GetAvailableTransitions, "get_available_transitions",
+                 GetAvailableTransitions.Request(), n, lc_deadline)
+    states = call(GetAvailableStates, "get_available_states", GetAvailableStates.Request(),
+                  n, lc_deadline)
+    # A transition no node takes from `active` (pausing is tested apart).
+    change = call(ChangeState, "change_state",
+                  ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CLEANUP)), n,
+                  lc_deadline)
+    lifecycle[n] = {
+        "state": [got.current_state.id, got.current_state.label],
+        "transitions": sorted(t.transition.label for t in trans.available_transitions) if trans else None,
+        "states": len(states.available_states) if states else None,
+        "change_accepted": change.success if change else None,
+    }
+
 seen["rosout"] = logs
 seen["params"] = params
 rclpy.spin_once(probe, timeout_sec=0.1)

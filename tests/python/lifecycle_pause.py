@@ -28,8 +28,15 @@ probe.create_subscription(
     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
 
+clients = {}
+
+
 def call(srv, name, request, who=node, timeout=30.0):
-    client = probe.create_client(srv, f"{ns}/{who}/{name}")
+    """One service call; a client is made once per node and service (each
+    new client waits for its own discovery)."""
+    if (who, name) not in clients:
+        clients[(who, name)] = probe.create_client(srv, f"{ns}/{who}/{name}")
+    client = clients[(who, name)]
     if not client.wait_for_service(timeout_sec=timeout):
         return None
     future = client.call_async(request)
