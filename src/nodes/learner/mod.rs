@@ -37,7 +37,7 @@ use crate::nn::Params;
 use crate::transport::Publisher;
 use anyhow::Result;
 use rules::Next;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
     if ctx.params.run.algorithm.is_dqn() {
@@ -46,6 +46,43 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut rt = Runtime::start(ctx, NodeKind::Learner)?;
     let r = on_policy::train(ctx, &mut rt);
     rt.conclude(ctx, r)
+}
+
+/// Env steps per second, measured over windows of at least a second (the
+/// `sps` of the learner's statistics); one per phase.
+pub(crate) struct StepRate {
+    since: Instant,
+    steps: u64,
+    rate: f64,
+}
+
+impl StepRate {
+    pub fn new() -> StepRate {
+        StepRate {
+            since: Instant::now(),
+            steps: 0,
+            rate: 0.0,
+        }
+    }
+
+    /// Counts `n` more steps; the rate of the last full window.
+    pub fn add(&mut self, n: u64) -> f64 {
+        self.steps += n;
+        if self.since.elapsed() > Duration::from_secs(1) {
+            self.rate = self.steps as f64 / self.since.elapsed().as_secs_f64();
+            (self.since, self.steps) = (Instant::now(), 0);
+        }
+        self.rate
+    }
+}
+
+/// The mean of the episode returns an update saw (NaN for none).
+pub(crate) fn mean_return(returns: &[f64]) -> f64 {
+    if returns.is_empty() {
+        f64::NAN
+    } else {
+        returns.iter().sum::<f64>() / returns.len() as f64
+    }
 }
 
 /// Announces the end: an empty weights message of phase `done` (latched,

@@ -8,7 +8,7 @@
 //! work as for the on-policy learners. The replay buffer is not
 //! checkpointed.
 
-use super::{await_end, await_eval, publish_done, Peers};
+use super::{await_end, await_eval, mean_return, publish_done, Peers, StepRate};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::ValidBatch;
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
@@ -22,7 +22,6 @@ use crate::rl::dqn::Dqn;
 use crate::rl::seeds::{JobKind, Role};
 use anyhow::{Context, Result};
 use std::collections::HashMap;
-use std::time::{Duration, Instant};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
     let mut rt = Runtime::start(ctx, NodeKind::Learner)?;
@@ -49,8 +48,7 @@ struct PhaseRun<'p> {
     dqn: Dqn,
     steps: u64,
     schedule: EvalSchedule,
-    window: (Instant, u64),
-    rate: f64,
+    rate: StepRate,
 }
 
 fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
@@ -110,8 +108,7 @@ impl Learner<'_> {
             dqn,
             steps: 0,
             schedule: EvalSchedule::new(run.eval_every),
-            window: (Instant::now(), 0),
-            rate: 0.0,
+            rate: StepRate::new(),
         };
         loop {
             let Some(w) = self.publish(rt, &mut ph)? else {
@@ -216,11 +213,7 @@ impl Learner<'_> {
         let n = b.len() as u64;
         ph.steps += n;
         self.total += n;
-        ph.window.1 += n;
-        if ph.window.0.elapsed() > Duration::from_secs(1) {
-            ph.rate = ph.window.1 as f64 / ph.window.0.elapsed().as_secs_f64();
-            ph.window = (Instant::now(), 0);
-        }
+        let sps = ph.rate.add(n);
         let returns = &b.episode_returns;
         self.ports.stats.publish(&mut TrainStats {
             policy_version: self.version,
@@ -231,12 +224,8 @@ impl Learner<'_> {
             policy_loss: f32::NAN,
             value_loss: f32::NAN,
             entropy: f32::NAN,
-            sps: ph.rate,
-            episodic_return: if returns.is_empty() {
-                f64::NAN
-            } else {
-                returns.iter().sum::<f64>() / returns.len() as f64
-            },
+            sps,
+            episodic_return: mean_return(returns),
             ..Default::default()
         })?;
         Ok(())

@@ -5,7 +5,7 @@ mod end;
 mod version;
 
 use super::rows::SharedRows;
-use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress};
+use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress, StepRate};
 use crate::gridworld::Gridworld;
 use crate::nn::{NetTimes, Params};
 use crate::nodes::runtime::{NodeState, Runtime};
@@ -73,8 +73,7 @@ enum Flow {
 struct PhaseRun {
     agent: Box<dyn OnPolicy + Send>,
     schedule: EvalSchedule,
-    window: (Instant, u64),
-    rate: f64,
+    rate: StepRate,
 }
 
 /// The on-policy learner node: its ports, its progress through the phases
@@ -230,8 +229,7 @@ impl<'a> Learner<'a> {
         let mut ph = PhaseRun {
             agent,
             schedule,
-            window: (Instant::now(), 0),
-            rate: 0.0,
+            rate: StepRate::new(),
         };
         loop {
             let t_issue = Instant::now();

@@ -6,9 +6,9 @@ use super::{Learner, PhaseRun};
 use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nodes::handoff::export_weights;
-use crate::nodes::learner::await_eval;
 use crate::nodes::learner::rules::{self, Gather, Next};
 use crate::nodes::learner::CheckpointState;
+use crate::nodes::learner::{await_eval, mean_return};
 use crate::nodes::params::Phase;
 use crate::nodes::runtime::Runtime;
 use crate::nodes::NodeKind;
@@ -206,11 +206,7 @@ impl Learner<'_> {
         self.st.phase_steps += n;
         self.st.total_steps += n;
         self.st.updates += 1;
-        ph.window.1 += n;
-        if ph.window.0.elapsed() > Duration::from_secs(1) {
-            ph.rate = ph.window.1 as f64 / ph.window.0.elapsed().as_secs_f64();
-            ph.window = (Instant::now(), 0);
-        }
+        let sps = ph.rate.add(n);
         let returns = &ro.episode_returns;
         self.ports.stats.publish(&mut TrainStats {
             policy_version: version,
@@ -221,12 +217,8 @@ impl Learner<'_> {
             policy_loss: m.policy_loss,
             value_loss: m.value_loss,
             entropy: m.entropy,
-            sps: ph.rate,
-            episodic_return: if returns.is_empty() {
-                f64::NAN
-            } else {
-                returns.iter().sum::<f64>() / returns.len() as f64
-            },
+            sps,
+            episodic_return: mean_return(returns),
             ..Default::default()
         })?;
         if self.ck_on
