@@ -323,16 +323,20 @@ echo "alone_exit=$?"
     // offers from there; the run drives its own lifecycle, so a change
     // asked from outside is refused.
     let lc = &seen["lifecycle"];
+    let lc_s = &seen["lifecycle_s"];
     for n in ["learner", "env_0", "reward", "evaluator", "recorder"] {
         assert_eq!(
             lc[n]["state"],
             serde_json::json!([3, "active"]),
-            "{n}: {lc}"
+            "{n} (after {lc_s} s): {lc}"
         );
         let want = serde_json::json!(["deactivate", "shutdown"]);
-        assert_eq!(lc[n]["transitions"], want, "{n}: {lc}");
-        assert_eq!(lc[n]["states"], 11, "{n}: {lc}");
-        assert_eq!(lc[n]["change_accepted"], false, "{n}: {lc}");
+        assert_eq!(lc[n]["transitions"], want, "{n} (after {lc_s} s): {lc}");
+        assert_eq!(lc[n]["states"], 11, "{n} (after {lc_s} s): {lc}");
+        assert_eq!(
+            lc[n]["change_accepted"], false,
+            "{n} (after {lc_s} s): {lc}"
+        );
     }
     // The learner's transition events as they happened (the probe may join
     // after the first): each goes from the state the last one reached.

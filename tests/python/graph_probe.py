@@ -65,13 +65,19 @@ deadline = time.time() + timeout
 clients = {}
 
 
-def call(srv, name, request, node=None, until=None):
-    """One service call; a client is made once per node and service (each
-    new client waits for its own discovery)."""
-    key = (node or names[0], name)
+def client_for(srv, name, node):
+    """The client of a node's service, made once (each new client waits for
+    its own discovery)."""
+    key = (node, name)
     if key not in clients:
-        clients[key] = probe.create_client(srv, f"{ns}/{key[0]}/{name}")
-    client = clients[key]
+        clients[key] = probe.create_client(srv, f"{ns}/{node}/{name}")
+    return clients[key]
+
+
+def call(srv, name, request, node=None, until=None):
+    """One service call, or None if the service is not found by `until`
+    (default: the probe's deadline) or does not answer in 10 s."""
+    client = client_for(srv, name, node or names[0])
     if not client.wait_for_service(timeout_sec=max(1.0, (until or deadline) - time.time())):
         return None
     future = client.call_async(request)
@@ -86,6 +92,15 @@ def plain(v):
              9: "string_array_value"}.get(v.type)
     return None if field is None else list(getattr(v, field)) if v.type >= 6 else getattr(v, field)
 
+
+# Every lifecycle client is made now, so that their discovery goes on while
+# the graph is looked at (made one by one later, 20 of them took more than
+# 30 s on a loaded machine).
+LIFECYCLE = [(GetState, "get_state"), (GetAvailableTransitions, "get_available_transitions"),
+             (GetAvailableStates, "get_available_states"), (ChangeState, "change_state")]
+for n in names:
+    for srv, name in LIFECYCLE:
+        client_for(srv, name, n)
 
 # First the parameter services (the learner's run may be short).
 params = {}
@@ -125,7 +140,8 @@ while time.time() < deadline:
     rclpy.spin_once(probe, timeout_sec=0.1)
 # The lifecycle services of every node (`ros2 lifecycle get NODE`).
 lifecycle = {}
-lc_deadline = time.time() + 30.0
+lc_start = time.time()
+lc_deadline = lc_start + 30.0
 for n in names:
     # A node is active once its run is under way: asked until it is (10 s).
     until = time.time() + 10.0
@@ -154,6 +170,7 @@ seen["rosout"] = logs
 seen["params"] = params
 rclpy.spin_once(probe, timeout_sec=0.1)
 seen["lifecycle"] = lifecycle
+seen["lifecycle_s"] = round(time.time() - lc_start, 2)  # of its 30 s
 seen["events"] = events
 seen["grid"] = grids[-1] if grids else None
 print(json.dumps(seen, sort_keys=True))

@@ -44,6 +44,12 @@ def call(srv, name, request, who=node, timeout=30.0):
     return future.result()
 
 
+# The clients first: their discovery goes on while NODE comes up.
+for srv, name, who in [(GetState, "get_state", node), (ChangeState, "change_state", node),
+                       (ChangeState, "change_state", "learner")]:
+    clients[(who, name)] = probe.create_client(srv, f"{ns}/{who}/{name}")
+
+
 def state(who=node):
     r = call(GetState, "get_state", GetState.Request(), who)
     return r.current_state.label if r else None

@@ -20,8 +20,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// How long a reply waits for the client's reply reader to be matched.
-const MATCH_WAIT: Duration = Duration::from_secs(2);
+/// How long a reply waits for the client's reply reader to be matched
+/// (discovery of a new client takes seconds on a loaded machine); other
+/// requests are answered meanwhile.
+const MATCH_WAIT: Duration = Duration::from_secs(10);
 
 /// The reply (whole CDR) to a request (whole CDR); `None`: not a request
 /// of this service, nothing to answer.
@@ -121,15 +123,26 @@ pub(super) fn start(
     Ok(Server { closed, waker })
 }
 
+/// A reply whose client's reply reader is not matched yet.
+struct Pending {
+    endpoint: usize,
+    id: SampleIdentity,
+    reply: Vec<u8>,
+    until: Instant,
+}
+
 fn serve(mut poll: Poll, endpoints: Endpoints, matches: &Matches, closed: &AtomicBool) {
     let mut events = Events::with_capacity(16);
+    let mut pending: Vec<Pending> = Vec::new();
     while !closed.load(Ordering::Relaxed) {
-        if let Err(e) = poll.poll(&mut events, None) {
+        // While a reply waits for its match, look again every 20 ms.
+        let timeout = (!pending.is_empty()).then(|| Duration::from_millis(20));
+        if let Err(e) = poll.poll(&mut events, timeout) {
             if e.kind() != std::io::ErrorKind::Interrupted {
                 return;
             }
         }
-        for (service, reader, writer) in &endpoints {
+        for (i, (service, reader, _)) in endpoints.iter().enumerate() {
             reader.drain_read_notifications();
             while let Ok(Some(cc)) = reader.try_take_one() {
                 let mut request = ENCAPSULATION_LE.to_vec();
@@ -137,26 +150,33 @@ fn serve(mut poll: Poll, endpoints: Endpoints, matches: &Matches, closed: &Atomi
                 let Some(reply) = (service.answer)(&request) else {
                     continue;
                 };
-                let client = cc.writer_guid;
-                let deadline = Instant::now() + MATCH_WAIT;
-                while !matches.matched_with(writer.guid(), client) && Instant::now() < deadline {
-                    // Wakes for new requests and for the end too.
-                    let _ = poll.poll(&mut events, Some(Duration::from_millis(20)));
-                    if closed.load(Ordering::Relaxed) {
-                        return;
-                    }
-                }
-                let id = SampleIdentity {
-                    writer_guid: cc.writer_guid,
-                    sequence_number: cc.sequence_number,
-                };
-                let options = WriteOptionsBuilder::new()
-                    .related_sample_identity(id)
-                    .source_timestamp(rustdds::Timestamp::now())
-                    .build();
-                let payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&reply[4..]));
-                let _ = writer.write_with_options(payload, options);
+                pending.push(Pending {
+                    endpoint: i,
+                    id: SampleIdentity {
+                        writer_guid: cc.writer_guid,
+                        sequence_number: cc.sequence_number,
+                    },
+                    reply,
+                    until: Instant::now() + MATCH_WAIT,
+                });
             }
         }
+        // Replies go out in the order asked, each once its client can
+        // hear it (or unmatched when its wait is over: DDS may still
+        // deliver it, and the client's own timeout decides).
+        let now = Instant::now();
+        pending.retain(|p| {
+            let writer = &endpoints[p.endpoint].2;
+            if !matches.matched_with(writer.guid(), p.id.writer_guid) && now < p.until {
+                return true;
+            }
+            let options = WriteOptionsBuilder::new()
+                .related_sample_identity(p.id)
+                .source_timestamp(rustdds::Timestamp::now())
+                .build();
+            let payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&p.reply[4..]));
+            let _ = writer.write_with_options(payload, options);
+            false
+        });
     }
 }
