@@ -15,7 +15,7 @@
 //! launcher writes the merged file into the run folder and validates it
 //! before anything starts.
 
-use crate::nodes::params::{NodeParams, ParamsError, TransportParams};
+use crate::nodes::params::{LifecycleMode, NodeParams, ParamsError, TransportParams};
 use crate::nodes::sections::{self, node_sections};
 use crate::nodes::NodeKind;
 use serde::{Deserialize, Serialize};
@@ -113,6 +113,12 @@ pub struct LaunchFile {
     /// Params file for every node (relative to the launch file).
     #[serde(default)]
     pub params: Option<String>,
+    /// `auto` (default): the nodes configure and activate themselves;
+    /// `managed`: they wait for an outside lifecycle manager's `configure`
+    /// and `activate` (ros2 only). `managed` is given to every node (a
+    /// params file may also set `lifecycle` per node).
+    #[serde(default)]
+    pub lifecycle: LifecycleMode,
     pub launch: Vec<LaunchItem>,
 }
 
@@ -305,6 +311,10 @@ pub fn plan_text(
         all.insert("run_dir".into(), run_dir.display().to_string().into());
         all.insert("nodes".into(), serde_yaml_ng::Value::Mapping(graph.clone()));
         all.insert("supervised".into(), (!n.remote).into());
+        if lf.lifecycle == LifecycleMode::Managed {
+            // (`auto` leaves a params file's own `lifecycle` as it is.)
+            all.insert("lifecycle".into(), "managed".into());
+        }
         all.insert(
             "transport".into(),
             serde_yaml_ng::to_value(&lf.transport).map_err(|e| node_err(e.to_string()))?,
@@ -504,11 +514,7 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
             ));
         }
     }
-    if run.algorithm.random_goals() {
-        let cnn = match run.algorithm {
-            crate::rl::agent::Algorithm::Ppo => &run.ppo.cnn,
-            _ => &run.dqn.cnn,
-        };
+    if let Some(cnn) = run.configs().cnn(run.algorithm) {
         cnn.layers_for(&world).map_err(|e| bad("cnn", e))?;
     }
     Ok(())

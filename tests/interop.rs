@@ -9,7 +9,7 @@
 mod common;
 use common::InTime;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const PARAMS: &str = r#"
@@ -159,6 +159,84 @@ fn run_folder(tag: &str, run_id: &str, transport: &str, recorder: &str, params: 
     dir
 }
 
+/// What [`beside_rclpy`] saw.
+struct Beside {
+    /// The rclpy script's JSON.
+    client: serde_json::Value,
+    /// The output of the run it watched, and of the same run alone.
+    launch: String,
+    alone: String,
+}
+
+impl Beside {
+    /// The summary table's rows (lines starting with a phase's name).
+    fn table(text: &str) -> Vec<String> {
+        text.lines()
+            .filter(|l| {
+                ["pretrain", "finetune", "scratch"]
+                    .iter()
+                    .any(|p| l.starts_with(p))
+            })
+            .map(str::to_string)
+            .collect()
+    }
+}
+
+/// In a network namespace of its own (loopback, multicast on; needs root):
+/// `empower launch dir/LAUNCH` over ros2 on `domain` with the rclpy
+/// (Fast DDS) script `tests/python/SCRIPT ARGS` beside it, then the run of
+/// `dir/l.yaml` alone, with no other participant on the domain. Asserts
+/// that all three exit 0. `None` (skipped) without the venv or root.
+fn beside_rclpy(dir: &Path, launch: &str, domain: u32, script: &str, args: &str) -> Option<Beside> {
+    let py = venv_or_skip()?;
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root for a network namespace (unshare -n)");
+        return None;
+    }
+    let client = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/python")
+        .join(script);
+    let sh = format!(
+        r#"
+ip link set lo up multicast on
+ip route add 224.0.0.0/4 dev lo
+{exe} launch --quiet {d}/{launch} > {d}/launch.out 2>&1 &
+L=$!
+RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID={domain} \
+  {py} {client} {args} > {d}/client.json 2> {d}/client.err
+echo "client_exit=$?"
+wait $L
+echo "launch_exit=$?"
+{exe} launch --quiet {d}/l.yaml --run-dir {d}/alone > {d}/alone.out 2>&1
+echo "alone_exit=$?"
+"#,
+        exe = env!("CARGO_BIN_EXE_empower"),
+        d = dir.display(),
+        py = py.display(),
+        client = client.display(),
+    );
+    let o = Command::new("unshare")
+        .args(["-n", "bash", "-c", &sh])
+        .output_in_time()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+    let (launch, alone) = (read("launch.out"), read("alone.out"));
+    assert!(
+        out.contains("client_exit=0"),
+        "{out}\n{}",
+        read("client.err")
+    );
+    assert!(out.contains("launch_exit=0"), "{out}\n{launch}");
+    assert!(out.contains("alone_exit=0"), "{out}\n{alone}");
+    let client = serde_json::from_str(&read("client.json")).expect("the script's JSON");
+    Some(Beside {
+        client,
+        launch,
+        alone,
+    })
+}
+
 /// `rosbags` on a run folder (`tests/python/read_folder.py`): the messages
 /// it read per topic, which must be what the folder's metadata.yaml
 /// declares, and the files that metadata lists.
@@ -245,11 +323,6 @@ fn rosidl_generators_accept_every_message() {
 /// namespace of its own (needs root, like CI).
 #[test]
 fn ros2_graph_attaches_topics_to_nodes() {
-    let Some(py) = venv_or_skip() else { return };
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!("skipped: needs root for a network namespace (unshare -n)");
-        return;
-    }
     // Long enough for the probe to look while the run goes.
     let dir = run_folder(
         "graph",
@@ -258,7 +331,6 @@ fn ros2_graph_attaches_topics_to_nodes() {
         "{exec: recorder}",
         &PARAMS.replace("steps: 4096}", "steps: 600000}"),
     );
-    let probe = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/graph_probe.py");
     // The probe waits until it has seen each of these (or its 30 s are up).
     const EXPECTED: &[(&str, &str, &str)] = &[
         ("learner", "pub", "/graph/policy"),
@@ -279,37 +351,14 @@ fn ros2_graph_attaches_topics_to_nodes() {
         .iter()
         .map(|(n, d, t)| format!("{n}:{d}:{t}"))
         .collect();
-    let script = format!(
-        r#"
-ip link set lo up multicast on
-ip route add 224.0.0.0/4 dev lo
-{exe} launch --quiet {d}/l.yaml > {d}/launch.out 2>&1 &
-L=$!
-RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=61 \
-  {py} {probe} /graph learner,env_0,reward,evaluator,recorder 30 {expected} > {d}/probe.json 2> {d}/probe.err
-echo "probe_exit=$?"
-wait $L
-echo "launch_exit=$?"
-{exe} launch --quiet {d}/l.yaml --run-dir {d}/alone > {d}/alone.out 2>&1
-echo "alone_exit=$?"
-"#,
-        exe = env!("CARGO_BIN_EXE_empower"),
-        d = dir.display(),
-        py = py.display(),
-        probe = probe.display(),
-        expected = expected.join(","),
+    let args = format!(
+        "/graph learner,env_0,reward,evaluator,recorder 30 {}",
+        expected.join(",")
     );
-    let o = Command::new("unshare")
-        .args(["-n", "bash", "-c", &script])
-        .output_in_time()
-        .unwrap();
-    let out = String::from_utf8_lossy(&o.stdout).to_string();
-    let err = std::fs::read_to_string(dir.join("probe.err")).unwrap_or_default();
-    let launch = std::fs::read_to_string(dir.join("launch.out")).unwrap_or_default();
-    assert!(out.contains("probe_exit=0"), "{out}\n{err}");
-    assert!(out.contains("launch_exit=0"), "{out}\n{launch}");
-    let seen: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("probe.json")).unwrap()).unwrap();
+    let Some(ran) = beside_rclpy(&dir, "l.yaml", 61, "graph_probe.py", &args) else {
+        return;
+    };
+    let seen = &ran.client;
     let has = |node: &str, dir: &str, topic: &str| {
         seen[node][dir]
             .as_array()
@@ -351,16 +400,13 @@ echo "alone_exit=$?"
     assert_eq!(grid["cells"], 13 * 13, "{grid}");
     assert_eq!(grid["max"], 100, "{grid}");
     // The same run without the rclpy node on the domain: the same table.
-    assert!(out.contains("alone_exit=0"), "{out}");
-    let table = |text: &str| -> Vec<String> {
-        text.lines()
-            .filter(|l| l.starts_with("pretrain") || l.starts_with("finetune"))
-            .map(str::to_string)
-            .collect()
-    };
-    let alone = std::fs::read_to_string(dir.join("alone.out")).unwrap_or_default();
-    assert_eq!(table(&launch).len(), 2, "{launch}");
-    assert_eq!(table(&launch), table(&alone), "{launch}\n{alone}");
+    let (launch, alone) = (&ran.launch, &ran.alone);
+    assert_eq!(Beside::table(launch).len(), 2, "{launch}");
+    assert_eq!(
+        Beside::table(launch),
+        Beside::table(alone),
+        "{launch}\n{alone}"
+    );
     // `ros2 param` on the learner: every run and node setting listed and
     // readable, typed as ROS 2 types, read-only.
     let params = &seen["params"];
@@ -418,21 +464,17 @@ echo "alone_exit=$?"
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A recorder with rosbag2's `max_bag_size` splits the bag into
-/// `run.mcap`, `run.1.mcap`, … — each a complete file — and the run folder
-/// opens in `rosbags` as one bag holding every message once.
-/// An rclpy lifecycle client pauses the env worker of the quickstart run
-/// over ros2 (`deactivate`), holds it 3 s and resumes it (`activate`): the
+/// An rclpy lifecycle client drives the quickstart run over ros2, launched
+/// with `lifecycle: managed`: it configures every node, finds them held
+/// (inactive, nothing published), activates them; then it pauses the env
+/// worker (`deactivate`), holds it 3 s and resumes it (`activate`). Each
 /// node reports each state, refuses what it does not take, no timeout
-/// fires, and the run's table is, bit for bit, the quickstart's without a
-/// pause.
+/// fires, and the run's table is, bit for bit, that of the quickstart
+/// launched as usual (activating itself, never paused).
 #[test]
-fn a_paused_env_changes_nothing() {
-    let Some(py) = venv_or_skip() else { return };
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!("skipped: needs root for a network namespace (unshare -n)");
-        return;
-    }
+fn a_managed_run_and_a_paused_env_change_nothing() {
+    // In the order a lifecycle manager would bring them up.
+    const NODES: [&str; 5] = ["recorder", "reward", "evaluator", "env_0", "learner"];
     let dir = run_folder(
         "pause",
         "pause",
@@ -443,37 +485,33 @@ fn a_paused_env_changes_nothing() {
         )
         .unwrap(),
     );
-    let client = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/lifecycle_pause.py");
-    let script = format!(
-        r#"
-ip link set lo up multicast on
-ip route add 224.0.0.0/4 dev lo
-{exe} launch --quiet {d}/l.yaml > {d}/launch.out 2>&1 &
-L=$!
-RMW_IMPLEMENTATION=rmw_fastrtps_cpp ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=62 \
-  {py} {client} /pause env_0 3 > {d}/client.json 2> {d}/client.err
-echo "client_exit=$?"
-wait $L
-echo "launch_exit=$?"
-{exe} launch --quiet {d}/l.yaml --run-dir {d}/alone > {d}/alone.out 2>&1
-echo "alone_exit=$?"
-"#,
-        exe = env!("CARGO_BIN_EXE_empower"),
-        d = dir.display(),
-        py = py.display(),
-        client = client.display(),
-    );
-    let o = Command::new("unshare")
-        .args(["-n", "bash", "-c", &script])
-        .output_in_time()
-        .unwrap();
-    let out = String::from_utf8_lossy(&o.stdout).to_string();
-    let err = std::fs::read_to_string(dir.join("client.err")).unwrap_or_default();
-    let launch = std::fs::read_to_string(dir.join("launch.out")).unwrap_or_default();
-    assert!(out.contains("client_exit=0"), "{out}\n{err}");
-    assert!(out.contains("launch_exit=0"), "{out}\n{launch}");
-    let seen: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("client.json")).unwrap()).unwrap();
+    let l = dir.join("l.yaml");
+    let managed = std::fs::read_to_string(&l)
+        .unwrap()
+        .replace("params: p.yaml\n", "params: p.yaml\nlifecycle: managed\n");
+    std::fs::write(dir.join("managed.yaml"), managed).unwrap();
+    let args = format!("/pause env_0 3 {} 2", NODES.join(","));
+    let Some(ran) = beside_rclpy(&dir, "managed.yaml", 62, "lifecycle_pause.py", &args) else {
+        return;
+    };
+    let seen = &ran.client;
+    // The bring-up, as nav2's lifecycle manager does it.
+    let up = &seen["bringup"];
+    let all = |v: serde_json::Value| vec![v; NODES.len()];
+    for (k, want) in [
+        ("unconfigured", all(true.into())),
+        ("configure", all(true.into())),
+        ("inactive", all(true.into())),
+        ("held", all("inactive".into())),
+        ("activate", all(true.into())),
+        ("active", all(true.into())),
+    ] {
+        assert_eq!(up[k], serde_json::Value::from(want), "{k}: {up}");
+    }
+    // Held: neither the learner nor the env sent a message.
+    for n in ["learner", "env_0"] {
+        assert_eq!(up["published_while_held"][n], "", "{n}: {up}");
+    }
     for (k, want) in [
         ("active_first", true),
         ("deactivate", true),
@@ -488,29 +526,26 @@ echo "alone_exit=$?"
     assert_eq!(seen["still_inactive"], "inactive", "{seen}");
     let events = seen["events"].to_string();
     assert!(
-        events.contains(r#"["active","deactivate","inactive"]"#)
+        events.contains(r#"["unconfigured","configure","configuring"]"#)
+            && events.contains(r#"["active","deactivate","inactive"]"#)
             && events.contains(r#"["inactive","activate","active"]"#),
         "{events}"
     );
     // The learner waited out the pause: no worker timeout, no partial update.
     let learner = std::fs::read_to_string(dir.join("runs/pause/logs/learner.log")).unwrap();
     assert!(!learner.contains("workers answered within"), "{learner}");
-    let table = |text: &str| -> Vec<String> {
-        text.lines()
-            .filter(|l| {
-                ["pretrain", "finetune", "scratch"]
-                    .iter()
-                    .any(|p| l.starts_with(p))
-            })
-            .map(str::to_string)
-            .collect()
-    };
-    let alone = std::fs::read_to_string(dir.join("alone.out")).unwrap_or_default();
-    assert!(out.contains("alone_exit=0"), "{out}\n{alone}");
-    assert_eq!(table(&launch).len(), 3, "{launch}");
-    assert_eq!(table(&launch), table(&alone), "{launch}\n{alone}");
+    let (launch, alone) = (&ran.launch, &ran.alone);
+    assert_eq!(Beside::table(launch).len(), 3, "{launch}");
+    assert_eq!(
+        Beside::table(launch),
+        Beside::table(alone),
+        "{launch}\n{alone}"
+    );
 }
 
+/// A recorder with rosbag2's `max_bag_size` splits the bag into
+/// `run.mcap`, `run.1.mcap`, … — each a complete file — and the run folder
+/// opens in `rosbags` as one bag holding every message once.
 #[test]
 fn a_split_bag_is_one_rosbag2_folder() {
     let Some(py) = venv_or_skip() else { return };

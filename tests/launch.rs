@@ -168,6 +168,20 @@ fn bad_files_are_refused_before_anything_starts() {
             NODES.into(),
             "/refused/lerner",
         ),
+        // No one could configure or activate the nodes: only ros2 serves
+        // the lifecycle services.
+        (
+            "managed_iox",
+            with("lifecycle", "managed"),
+            NODES.into(),
+            "lifecycle: `managed` needs transport kind `ros2`",
+        ),
+        (
+            "lifecycle",
+            with("lifecycle", "manual"),
+            NODES.into(),
+            "manual",
+        ),
     ];
     for (tag, params, nodes, key) in cases {
         let f = launch_file(&d, tag, &params, iox, &nodes);
@@ -183,6 +197,17 @@ fn bad_files_are_refused_before_anything_starts() {
         assert!(!d.join("runs").join(tag).exists(), "{tag}: nothing started");
         assert!(t0.elapsed() < Duration::from_secs(20), "{tag}: no hang");
     }
+    // The same from the launch file's own `lifecycle: managed`.
+    let managed = format!("{iox}\nlifecycle: managed");
+    let f = launch_file(&d, "managed_launch", PARAMS, &managed, NODES);
+    let o = launch(&f, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("lifecycle: `managed` needs transport kind `ros2`"),
+        "{}",
+        text(&o)
+    );
+    assert!(text(&o).contains("managed_launch.yaml"), "{}", text(&o));
     // Sections as rcl reads them: `/**/<node>` and the fully qualified
     // `<namespace>/<node>` apply to that node only (and win).
     let p = format!(

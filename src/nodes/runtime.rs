@@ -13,6 +13,10 @@
 //!   look like a dead node). The status carries the run id, namespace, node
 //!   kind, an incarnation (pid and start time: a respawned node is a new
 //!   incarnation), what it has published per topic, and what it dropped.
+//!   Each state is also a managed-node lifecycle state (served over ros2);
+//!   under `lifecycle: managed` a node is held `unconfigured` until a
+//!   lifecycle client's `configure`, and `inactive` until its `activate`
+//!   ([`Runtime::ready`]).
 //! * **Peers.** Each node reads the others' statuses of the same run and
 //!   namespace: who is ready, who finished, who restarted, who went silent
 //!   for [`PEER_TIMEOUT`].
@@ -25,6 +29,7 @@
 //! (`supervised`) nodes then wait to be stopped; alone, a node exits once
 //! the learner finished (or went silent).
 
+use super::params::LifecycleMode;
 pub use super::status::{Awaiting, NodeState, RunKey, RunStatus};
 use super::{NodeCtx, NodeKind};
 use crate::msgs::DiagnosticArray;
@@ -195,6 +200,12 @@ pub struct Runtime {
     lifecycle: Arc<LifecycleCell>,
     /// Whether a lifecycle client may pause the node.
     pausable: bool,
+    /// `lifecycle: managed`: an outside manager configures and activates
+    /// the node.
+    managed: bool,
+    /// What the peers did while the node was held (see [`Runtime::hold`]),
+    /// for its next [`Runtime::poll_peers`].
+    held_events: Vec<PeerEvent>,
 }
 
 impl Runtime {
@@ -210,8 +221,12 @@ impl Runtime {
         // `ros2 param list/get` and `ros2 lifecycle get` on the node (ros2;
         // the others have no services: the status shows the state).
         t.serve_parameters(crate::nodes::params::ros_parameters(&ctx.params))?;
+        let managed = run.lifecycle == LifecycleMode::Managed;
+        let mut status = RunStatus::starting(key.clone(), &ctx.name, kind, String::new());
+        // Managed: held `unconfigured` until a manager's `configure`.
+        status.paused = managed;
         let lifecycle = Arc::new(LifecycleCell::default());
-        lifecycle.set(NodeState::Starting.lifecycle());
+        lifecycle.set(status.lifecycle());
         t.serve_lifecycle(lifecycle.clone())?;
         let diag = Subscriber::<DiagnosticArray>::new(t.as_ref(), Topics::diagnostics())?;
         let publ = Publisher::<DiagnosticArray>::new(
@@ -227,7 +242,7 @@ impl Runtime {
                 .duration_since(UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos())
         );
-        let mut status = RunStatus::starting(key.clone(), &ctx.name, kind, incarnation);
+        status.incarnation = incarnation;
         status.hostname = hostname();
         let shared: SharedStatus = Arc::new((
             Mutex::new(Shared {
@@ -238,7 +253,7 @@ impl Runtime {
             Condvar::new(),
         ));
         let heartbeat = spawn_heartbeat(shared.clone(), publ, &ctx.name)?;
-        Ok(Runtime {
+        let mut rt = Runtime {
             name: ctx.name.clone(),
             kind,
             key,
@@ -251,7 +266,59 @@ impl Runtime {
             started: Instant::now(),
             lifecycle,
             pausable: false,
-        })
+            managed,
+            held_events: Vec::new(),
+        };
+        rt.hold()?;
+        Ok(rt)
+    }
+
+    /// Announces `ready` (its ports open, its subscribers matched). Under
+    /// `lifecycle: managed` the node then waits, `inactive`, for a
+    /// manager's `activate`, and is `running` (`active`) from there.
+    pub fn ready(&mut self) -> Result<()> {
+        self.set_state(NodeState::Ready, "");
+        if self.managed {
+            self.hold()?;
+            if !self.stopped() {
+                self.set_state(NodeState::Running, "");
+            }
+        }
+        Ok(())
+    }
+
+    /// Under `lifecycle: managed`: holds the node where it is
+    /// (`unconfigured` while starting, `inactive` when ready) until a
+    /// lifecycle client asks for the next transition or the node is
+    /// stopped. Peers are read meanwhile (their silence is noticed as
+    /// always) and what they did is kept for the node's next wait.
+    fn hold(&mut self) -> Result<()> {
+        if !self.managed {
+            return Ok(());
+        }
+        let mut lifecycle = 0;
+        self.update(|s| {
+            s.status.paused = true;
+            lifecycle = s.status.lifecycle();
+        });
+        self.lifecycle.set(lifecycle);
+        self.accept_transitions();
+        tracing::info!(
+            "{}: {} until a lifecycle manager asks it to {}",
+            self.name,
+            crate::msgs::lifecycle::state::label(lifecycle),
+            if lifecycle == crate::msgs::lifecycle::state::UNCONFIGURED {
+                "configure"
+            } else {
+                "activate"
+            }
+        );
+        while self.paused() && !self.stopped() {
+            self.transport.wait(HEARTBEAT)?;
+            let events = self.read_peers()?;
+            self.held_events.extend(events);
+        }
+        Ok(())
     }
 
     fn update(&self, f: impl FnOnce(&mut Shared)) {
@@ -302,14 +369,20 @@ impl Runtime {
         self.shared.0.lock().is_ok_and(|s| s.status.paused)
     }
 
+    /// The transitions a lifecycle client may ask for now: the next step
+    /// of a managed node held on its way up, or a pausable node's pause
+    /// and resume.
     fn accept_transitions(&self) {
         use crate::msgs::lifecycle::{state, transition};
-        let accepts = if !self.pausable {
-            vec![]
-        } else if self.paused() {
+        let held = self.paused() && self.state() < NodeState::Running;
+        let accepts = if held && self.state() == NodeState::Starting {
+            vec![(transition::CONFIGURE, state::UNCONFIGURED)]
+        } else if held || (self.pausable && self.paused()) {
             vec![(transition::ACTIVATE, state::INACTIVE)]
-        } else {
+        } else if self.pausable {
             vec![(transition::DEACTIVATE, state::ACTIVE)]
+        } else {
+            vec![]
         };
         self.lifecycle.accept(accepts, self.transport.waker());
     }
@@ -318,11 +391,13 @@ impl Runtime {
     fn take_lifecycle_requests(&mut self) {
         use crate::msgs::lifecycle::transition;
         for t in self.lifecycle.take_requests() {
+            // `deactivate` pauses; `configure` and `activate` let the node
+            // go on.
             let pause = t == transition::DEACTIVATE;
             tracing::info!(
                 "{}: {} by a lifecycle client",
                 self.name,
-                if pause { "paused" } else { "resumed" }
+                transition::label(t)
             );
             let mut lifecycle = 0;
             self.update(|s| {
@@ -405,6 +480,12 @@ impl Runtime {
     /// Takes what a lifecycle client asked for, and reads the peers'
     /// statuses that arrived (without waiting).
     pub fn poll_peers(&mut self) -> Result<Vec<PeerEvent>> {
+        let mut events = std::mem::take(&mut self.held_events);
+        events.extend(self.read_peers()?);
+        Ok(events)
+    }
+
+    fn read_peers(&mut self) -> Result<Vec<PeerEvent>> {
         self.take_lifecycle_requests();
         let mut events = Vec::new();
         while let Some(a) = self.diag.try_recv()? {

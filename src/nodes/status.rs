@@ -226,12 +226,15 @@ impl RunStatus {
     }
 
     /// The managed-node lifecycle state the node is in: its state's (see
-    /// [`NodeState::lifecycle`]), `inactive` while paused.
+    /// [`NodeState::lifecycle`]); while paused (or held by `lifecycle:
+    /// managed`), `unconfigured` if starting and `inactive` if ready or
+    /// running.
     pub fn lifecycle(&self) -> u8 {
-        if self.paused && self.state == NodeState::Running {
-            crate::msgs::lifecycle::state::INACTIVE
-        } else {
-            self.state.lifecycle()
+        use crate::msgs::lifecycle::state;
+        match (self.paused, self.state) {
+            (true, NodeState::Starting) => state::UNCONFIGURED,
+            (true, NodeState::Ready | NodeState::Running) => state::INACTIVE,
+            (_, s) => s.lifecycle(),
         }
     }
 
@@ -492,6 +495,34 @@ mod tests {
         assert_eq!(m.get("published"), Some(""));
         assert_eq!(m.get("awaiting_eval"), None);
         assert_eq!(RunStatus::from_msg(&m), Ok(plain));
+    }
+
+    /// rclcpp's states for each of ours: a managed node held on its way up
+    /// is `unconfigured`, then `inactive`; a paused one `inactive`.
+    #[test]
+    fn each_state_is_a_managed_node_state() {
+        use crate::msgs::lifecycle::state::*;
+        let mut s = sample();
+        for (node, paused, want) in [
+            (NodeState::Starting, false, CONFIGURING),
+            (NodeState::Starting, true, UNCONFIGURED),
+            (NodeState::Ready, false, INACTIVE),
+            (NodeState::Ready, true, INACTIVE),
+            (NodeState::Running, false, ACTIVE),
+            (NodeState::Running, true, INACTIVE),
+            (NodeState::Finished, false, INACTIVE),
+            (NodeState::Failed, true, ERRORPROCESSING),
+        ] {
+            (s.state, s.paused) = (node, paused);
+            assert_eq!(
+                label(s.lifecycle()),
+                label(want),
+                "{node:?} paused {paused}"
+            );
+            let m = s.to_msg();
+            assert_eq!(m.get("lifecycle"), Some(label(want)));
+            assert_eq!(RunStatus::from_msg(&m).map(|d| d.lifecycle()), Ok(want));
+        }
     }
 
     #[test]

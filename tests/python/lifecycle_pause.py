@@ -6,7 +6,14 @@ holds the pause for PAUSE_S seconds (also asking what a node refuses: an
 until it is active again. Prints JSON of what each step answered and the
 transition events heard on NODE's transition_event.
 
-usage: lifecycle_pause.py NAMESPACE NODE PAUSE_S
+With MANAGED (a run launched with `lifecycle: managed`), it first brings
+the run up as nav2's lifecycle manager does: for each node in order, waits
+until it is `unconfigured`, asks `configure`, waits until it is
+`inactive`; checks that the run stays held for HOLD_S seconds (every node
+still inactive, and what each says it published on /diagnostics); then asks each `activate` in
+order and waits until it is `active`. Its answers go under "bringup".
+
+usage: lifecycle_pause.py NAMESPACE NODE PAUSE_S [MANAGED,NODE,...] [HOLD_S]
 """
 import json
 import sys
@@ -15,10 +22,13 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition, TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetState
 
 ns, node, pause = sys.argv[1], sys.argv[2], float(sys.argv[3])
+managed = sys.argv[4].split(",") if len(sys.argv) > 4 else []
+hold = float(sys.argv[5]) if len(sys.argv) > 5 else 2.0
 rclpy.init()
 probe = Node("empower_lifecycle_client")
 events = []
@@ -44,10 +54,23 @@ def call(srv, name, request, who=node, timeout=30.0):
     return future.result()
 
 
-# The clients first: their discovery goes on while NODE comes up.
-for srv, name, who in [(GetState, "get_state", node), (ChangeState, "change_state", node),
-                       (ChangeState, "change_state", "learner")]:
-    clients[(who, name)] = probe.create_client(srv, f"{ns}/{who}/{name}")
+# The clients first: their discovery goes on while the nodes come up.
+for who in set([node, "learner"] + managed):
+    for srv, name in [(GetState, "get_state"), (ChangeState, "change_state")]:
+        clients[(who, name)] = probe.create_client(srv, f"{ns}/{who}/{name}")
+# What each node says it published (its status on /diagnostics).
+published = {}
+
+
+def heard(array):
+    for st in array.status:
+        values = {kv.key: kv.value for kv in st.values}
+        if "published" in values:
+            published[st.name.rsplit("/", 1)[-1]] = values["published"]
+
+
+probe.create_subscription(DiagnosticArray, "/diagnostics", heard,
+                          QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
 
 def state(who=node):
@@ -55,13 +78,29 @@ def state(who=node):
     return r.current_state.label if r else None
 
 
-def until(label, seconds):
+def until(label, seconds, who=node):
     end = time.time() + seconds
     while time.time() < end:
-        if state() == label:
+        if state(who) == label:
             return True
         rclpy.spin_once(probe, timeout_sec=0.05)
     return False
+
+
+def bringup():
+    """nav2's lifecycle manager, by hand: configure all, then activate all."""
+    up = {"unconfigured": [until("unconfigured", 60.0, n) for n in managed],
+          "configure": [change(Transition.TRANSITION_CONFIGURE, n) for n in managed],
+          "inactive": [until("inactive", 30.0, n) for n in managed]}
+    # Every node configured: still held, and nothing trains.
+    end = time.time() + hold
+    while time.time() < end:
+        rclpy.spin_once(probe, timeout_sec=0.1)
+    up["held"] = [state(n) for n in managed]
+    up["published_while_held"] = dict(published)
+    up["activate"] = [change(Transition.TRANSITION_ACTIVATE, n) for n in managed]
+    up["active"] = [until("active", 30.0, n) for n in managed]
+    return up
 
 
 def change(tid, who=node):
@@ -69,7 +108,8 @@ def change(tid, who=node):
     return r.success if r else None
 
 
-out = {"active_first": until("active", 60.0)}
+out = {"bringup": bringup()} if managed else {}
+out["active_first"] = until("active", 60.0)
 out["deactivate"] = change(Transition.TRANSITION_DEACTIVATE)
 out["inactive"] = until("inactive", 10.0)
 out["second_deactivate"] = change(Transition.TRANSITION_DEACTIVATE)

@@ -10,7 +10,7 @@ mod dqn;
 mod on_policy;
 
 use super::params::{RunParams, WirePhase};
-use super::runtime::{NodeState, Runtime};
+use super::runtime::Runtime;
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::Gridworld;
 use crate::msgs::{PolicyWeights, TransitionBatch};
@@ -127,7 +127,7 @@ impl Worker {
             &mut || out.matched(),
             ctx.consumers(&[NodeKind::Reward, NodeKind::Recorder]),
         )])?;
-        rt.set_state(NodeState::Ready, "");
+        rt.ready()?;
         Ok(Worker {
             wid,
             goal,

@@ -88,7 +88,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         &mut || out.matched(),
         ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
     )])?;
-    rt.set_state(NodeState::Ready, "");
+    rt.ready()?;
     // A request waiting for the learner's status or the empowerment map.
     let mut held: Option<Vec<u8>> = None;
     loop {

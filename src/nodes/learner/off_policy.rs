@@ -72,7 +72,7 @@ fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         &mut || stats.matched(),
         ctx.consumers(&[NodeKind::Recorder]),
     )])?;
-    rt.set_state(NodeState::Ready, "");
+    rt.ready()?;
     l.peers.await_ready(ctx, rt)?;
     rt.set_state(NodeState::Running, "");
     for phase in &ctx.params.run.phases {

@@ -136,6 +136,10 @@ pub struct RunParams {
     /// (so the launcher reads everything first) instead of exiting when
     /// the learner finished.
     pub supervised: bool,
+    /// Who moves the nodes through the managed-node lifecycle: `auto`
+    /// (the run itself, the default) or `managed` (an outside lifecycle
+    /// manager; ros2 only).
+    pub lifecycle: LifecycleMode,
     pub reinforce: ReinforceConfig,
     pub actor_critic: ActorCriticConfig,
     pub ppo: PpoConfig,
@@ -184,12 +188,27 @@ impl Default for RunParams {
             reward_normalisation: RewardNormalisation::Max,
             nodes: BTreeMap::new(),
             supervised: false,
+            lifecycle: LifecycleMode::Auto,
             reinforce: ReinforceConfig::default(),
             actor_critic: ActorCriticConfig::default(),
             ppo: PpoConfig::default(),
             dqn: DqnConfig::default(),
         }
     }
+}
+
+/// Who moves a node through the managed-node lifecycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LifecycleMode {
+    /// The node configures and activates itself (a launched run starts on
+    /// its own).
+    #[default]
+    Auto,
+    /// The node waits, `unconfigured`, for a lifecycle client's
+    /// `configure`, and then, `inactive`, for its `activate` (as nav2's
+    /// lifecycle manager or `ros2 lifecycle set` drive nodes).
+    Managed,
 }
 
 /// Per-kind settings (each kind's own section).
@@ -472,6 +491,15 @@ impl NodeParams {
                     format!("`{}` is neither `random` nor an earlier phase", p.init),
                 );
             }
+        }
+        if r.lifecycle == LifecycleMode::Managed && r.transport.kind != TransportKind::Ros2 {
+            return bad(
+                "lifecycle",
+                format!(
+                    "`managed` needs transport kind `ros2` (only ros2 serves the lifecycle services a manager drives; this run's is `{}`)",
+                    format!("{:?}", r.transport.kind).to_lowercase()
+                ),
+            );
         }
         if r.num_workers == 0 {
             return bad("num_workers", "must be ≥ 1".into());

@@ -85,7 +85,7 @@ fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
     };
     let mut subs = open_subscribers(ctx, &all)?;
     let (mut bag, writer) = spawn_writer(ctx, &path, &all)?;
-    rt.set_state(NodeState::Ready, "");
+    rt.ready()?;
     ctx.log(format!(
         "recording {} topics to {}",
         all.len(),

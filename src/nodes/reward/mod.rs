@@ -106,7 +106,7 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         &mut || out.matched(),
         ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
     )])?;
-    rt.set_state(NodeState::Ready, "");
+    rt.ready()?;
     let (mut done, mut grace) = (false, DrainGrace::default());
     loop {
         s.maps_again(rt)?;

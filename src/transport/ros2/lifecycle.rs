@@ -103,7 +103,7 @@ fn transition(from: u8, to: u8) -> u8 {
     use lc::{state, transition as t};
     match (from, to) {
         (state::ACTIVE, state::INACTIVE) => t::DEACTIVATE,
-        (_, state::INACTIVE) => t::CONFIGURE,
+        (_, state::CONFIGURING | state::INACTIVE) => t::CONFIGURE,
         (_, state::ACTIVE) => t::ACTIVATE,
         (state::ACTIVE, state::FINALIZED) => t::ACTIVE_SHUTDOWN,
         (state::INACTIVE, state::FINALIZED) => t::INACTIVE_SHUTDOWN,

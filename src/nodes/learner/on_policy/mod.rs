@@ -196,7 +196,7 @@ impl<'a> Learner<'a> {
             &mut || stats.matched(),
             self.ctx.consumers(&[NodeKind::Recorder]),
         )])?;
-        rt.set_state(NodeState::Ready, "");
+        rt.ready()?;
         self.peers.await_ready(self.ctx, rt)?;
         rt.set_state(NodeState::Running, "");
         Ok(())
