@@ -179,6 +179,16 @@ pub enum ConfigError {
 }
 
 impl ExperimentConfig {
+    /// Every algorithm's settings, as the agents take them.
+    pub fn configs(&self) -> crate::rl::agent::Configs<'_> {
+        crate::rl::agent::Configs {
+            reinforce: &self.reinforce,
+            actor_critic: &self.actor_critic,
+            ppo: &self.ppo,
+            dqn: &self.dqn,
+        }
+    }
+
     pub fn parse(text: &str, file: &str) -> Result<ExperimentConfig, ConfigError> {
         let cfg: ExperimentConfig =
             serde_yaml_ng::from_str(text).map_err(|e| ConfigError::Parse {

@@ -1,14 +1,14 @@
 //! Running an experiment: one pre-training per (seed, variant), then one
 //! fine-tuning run per goal from those same weights, all in parallel.
 
-use super::config::{Algorithm, Empowerment, ExperimentConfig, Goals, Pretrain};
+use super::config::{Empowerment, ExperimentConfig, Goals, Pretrain};
 use super::results::EvalRow;
 use crate::empowerment::{self, Discount, EmpowermentConfig, EmpowermentError};
 use crate::gridworld::rewards::{goal_reward, normalise, NormalisationError};
 use crate::gridworld::NUM_ACTIONS;
 use crate::gridworld::{Gridworld, WorldError};
 use crate::nn::{Params, Rng, F};
-use crate::rl::agent::{Agent, Configs};
+use crate::rl::agent::Agent;
 use crate::rl::bc::clone_policy;
 use crate::rl::dqn::{train_dqn, TorsoStats};
 use crate::rl::env::Task;
@@ -88,11 +88,7 @@ pub fn plan(
             .map(|&[r, c]| world.state_of(r, c).ok_or(RunError::BadGoal(r, c)))
             .collect::<Result<_, _>>()?,
     };
-    if cfg.algorithm.random_goals() {
-        let cnn = match cfg.algorithm {
-            Algorithm::Ppo => &cfg.ppo.cnn,
-            _ => &cfg.dqn.cnn,
-        };
+    if let Some(cnn) = cfg.configs().cnn(cfg.algorithm) {
         cnn.layers_for(&world).map_err(RunError::Config)?;
     }
     let per_run: Vec<Option<usize>> = if cfg.algorithm.random_goals() {
@@ -126,7 +122,7 @@ struct Learner(Agent);
 
 impl Learner {
     fn new(cfg: &ExperimentConfig, world: &Gridworld, seed: u64) -> Learner {
-        Learner(Agent::new(cfg.algorithm, configs(cfg), world, seed))
+        Learner(Agent::new(cfg.algorithm, cfg.configs(), world, seed))
     }
 
     fn train(
@@ -161,16 +157,6 @@ impl Learner {
 
     fn import(&mut self, p: &Params) -> Result<(), crate::nn::ParamError> {
         self.0.import(p)
-    }
-}
-
-/// The algorithm settings of an experiment file.
-fn configs(cfg: &ExperimentConfig) -> Configs<'_> {
-    Configs {
-        reinforce: &cfg.reinforce,
-        actor_critic: &cfg.actor_critic,
-        ppo: &cfg.ppo,
-        dqn: &cfg.dqn,
     }
 }
 
@@ -409,10 +395,11 @@ pub fn run_experiment(
                 }
                 Pretrain::Achieving => {
                     let target = &maps[&v.empowerment].1;
+                    let (hidden, activation) = cfg.configs().mlp(cfg.algorithm);
                     let mut net = policy_net(
                         n,
-                        &hidden(cfg),
-                        activation(cfg),
+                        hidden,
+                        activation,
                         &mut Rng::new(seeds.of(Role::Clone, 0)),
                     );
                     clone_policy(&mut net, target, &cfg.bc, seeds.of(Role::Clone, 1));
@@ -550,24 +537,6 @@ pub fn run_experiment(
         })
         .collect();
     Ok(rows.into_iter().flatten().collect())
-}
-
-fn hidden(cfg: &ExperimentConfig) -> Vec<usize> {
-    match cfg.algorithm {
-        Algorithm::ActorCritic => cfg.actor_critic.hidden.clone(),
-        Algorithm::PpoMlp => cfg.ppo.hidden.clone(),
-        Algorithm::DqnMlp => cfg.dqn.hidden.clone(),
-        _ => cfg.reinforce.hidden.clone(),
-    }
-}
-
-fn activation(cfg: &ExperimentConfig) -> crate::nn::Activation {
-    match cfg.algorithm {
-        Algorithm::ActorCritic => cfg.actor_critic.activation,
-        Algorithm::PpoMlp => cfg.ppo.activation,
-        Algorithm::DqnMlp => cfg.dqn.activation,
-        _ => cfg.reinforce.activation,
-    }
 }
 
 /// Total environment steps this shard will run (for progress bars).

@@ -5,11 +5,12 @@
 
 use super::actor_critic::{ActorCritic, ActorCriticConfig};
 use super::dqn::{Dqn, DqnConfig};
+use super::pixels::CnnConfig;
 use super::ppo::{Ppo, PpoConfig};
 use super::reinforce::{Reinforce, ReinforceConfig};
 use super::train::OnPolicy;
 use crate::gridworld::Gridworld;
-use crate::nn::{ParamError, Params};
+use crate::nn::{Activation, ParamError, Params};
 use serde::{Deserialize, Serialize};
 
 /// The learning algorithm (SPEC §1.4).
@@ -98,6 +99,30 @@ pub struct Configs<'a> {
     pub actor_critic: &'a ActorCriticConfig,
     pub ppo: &'a PpoConfig,
     pub dqn: &'a DqnConfig,
+}
+
+impl<'a> Configs<'a> {
+    /// The CNN of an algorithm that sees RGB images (`None`: an MLP on
+    /// one-hot states).
+    pub fn cnn(&self, algorithm: Algorithm) -> Option<&'a CnnConfig> {
+        match algorithm {
+            Algorithm::Ppo => Some(&self.ppo.cnn),
+            Algorithm::Dqn => Some(&self.dqn.cnn),
+            _ => None,
+        }
+    }
+
+    /// The MLP an algorithm's policy (DQN-MLP: its Q-network) is built as:
+    /// hidden layers and activation; REINFORCE's for the CNN algorithms.
+    /// A behaviour-cloned start (capacity-achieving) is built the same.
+    pub fn mlp(&self, algorithm: Algorithm) -> (&'a [usize], Activation) {
+        match algorithm {
+            Algorithm::ActorCritic => (&self.actor_critic.hidden, self.actor_critic.activation),
+            Algorithm::PpoMlp => (&self.ppo.hidden, self.ppo.activation),
+            Algorithm::DqnMlp => (&self.dqn.hidden, self.dqn.activation),
+            _ => (&self.reinforce.hidden, self.reinforce.activation),
+        }
+    }
 }
 
 /// An agent: on-policy (REINFORCE ± baseline, actor-critic, PPO) or
