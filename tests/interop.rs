@@ -508,10 +508,13 @@ fn a_managed_run_and_a_paused_env_change_nothing() {
     ] {
         assert_eq!(up[k], serde_json::Value::from(want), "{k}: {up}");
     }
-    // Held: neither the learner nor the env sent a message.
-    for n in ["learner", "env_0"] {
+    // Held: no node sent a message, not even the latched maps, which come
+    // once the reward node is active.
+    for n in NODES {
         assert_eq!(up["published_while_held"][n], "", "{n}: {up}");
     }
+    assert_eq!(up["grids_while_held"], 0, "{up}");
+    assert!(up["grids_once_active"].as_u64() >= Some(1), "{up}");
     for (k, want) in [
         ("active_first", true),
         ("deactivate", true),

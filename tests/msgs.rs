@@ -1,5 +1,5 @@
 //! empower_msgs: CDR bytes against a hand-derived layout, round trips,
-//! malformed input, and agreement with the `.msg` files.
+//! malformed input, and agreement with the `.msg` files and with serde CDR.
 
 use empower::msgs::convert::{ValidBatch, WireError};
 use empower::msgs::*;
@@ -163,6 +163,29 @@ fn every_message_round_trips() {
     assert_eq!(EvalResult::decode(&s[2]).unwrap().encode(), s[2]);
     assert_eq!(TrainStats::decode(&s[3]).unwrap().encode(), s[3]);
     assert_eq!(EmpowermentMap::decode(&s[4]).unwrap().encode(), s[4]);
+}
+
+/// An independent CDR codec, serde's (`cdr-encoding`, what RustDDS and
+/// ros2-client use for typed endpoints), gives every message the bytes of
+/// ours (after our 4-byte encapsulation header) and reads ours back.
+#[test]
+fn serde_cdr_gives_our_bytes() {
+    use byteorder::LittleEndian;
+    use rustdds::cdr_encoding::{from_bytes, to_vec};
+    fn same<T: Message + serde::Serialize + serde::de::DeserializeOwned>(bytes: &[u8]) {
+        let ours = T::decode(bytes).unwrap();
+        let theirs = to_vec::<T, LittleEndian>(&ours).unwrap();
+        assert_eq!(theirs, bytes[4..], "{}", T::NAME);
+        let (back, _) = from_bytes::<T, LittleEndian>(&bytes[4..]).unwrap();
+        assert_eq!(back.encode(), bytes, "{}", T::NAME);
+    }
+    let s = samples();
+    same::<TransitionBatch>(&s[0]);
+    same::<GridMap>(&s[1]);
+    same::<EvalResult>(&s[2]);
+    same::<TrainStats>(&s[3]);
+    same::<EmpowermentMap>(&s[4]);
+    same::<PolicyWeights>(&s[5]);
 }
 
 #[test]

@@ -17,7 +17,8 @@ use std::time::{Duration, Instant};
 #[derive(Args, Debug)]
 pub struct BenchArgs {
     /// What to measure: empowerment (default), learn, rgb (the CNN part of
-    /// learn), transport, pipeline.
+    /// learn), transport, pipeline, cdr (the weights message by our codec
+    /// and by serde CDR).
     pub what: Vec<String>,
     /// Map to measure on.
     #[arg(long, default_value = "large")]
@@ -51,8 +52,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             "rgb" => bench_rgb(&Gridworld::load(&a.map, 0.0)?)?,
             "transport" => super::bench_middleware::bench_transport()?,
             "pipeline" => super::bench_middleware::bench_pipeline(a.steps)?,
+            "cdr" => super::bench_cdr::bench_cdr(&Gridworld::load(&a.map, 0.0)?, a.runs)?,
             other => bail!(
-                "unknown bench {other:?}: expected empowerment, learn, rgb, transport or pipeline"
+                "unknown bench {other:?}: expected empowerment, learn, rgb, transport, pipeline or cdr"
             ),
         }
     }

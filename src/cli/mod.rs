@@ -7,6 +7,7 @@ mod bag_files;
 mod bag_play;
 mod bag_visits;
 mod bench;
+mod bench_cdr;
 mod bench_loops;
 mod bench_middleware;
 mod experiment;

@@ -10,7 +10,8 @@ With MANAGED (a run launched with `lifecycle: managed`), it first brings
 the run up as nav2's lifecycle manager does: for each node in order, waits
 until it is `unconfigured`, asks `configure`, waits until it is
 `inactive`; checks that the run stays held for HOLD_S seconds (every node
-still inactive, and what each says it published on /diagnostics); then asks each `activate` in
+still inactive, what each says it published on /diagnostics, and no
+latched empowerment grid yet); then asks each `activate` in
 order and waits until it is `active`. Its answers go under "bringup".
 
 usage: lifecycle_pause.py NAMESPACE NODE PAUSE_S [MANAGED,NODE,...] [HOLD_S]
@@ -21,8 +22,9 @@ import time
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import OccupancyGrid
 from lifecycle_msgs.msg import Transition, TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetState
 
@@ -71,6 +73,12 @@ def heard(array):
 
 probe.create_subscription(DiagnosticArray, "/diagnostics", heard,
                           QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+# The reward node's latched empowerment grid (it is sent once the node is
+# active, and kept for late subscribers).
+grids = []
+probe.create_subscription(OccupancyGrid, f"{ns}/empowerment_grid", lambda m: grids.append(1),
+                          QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                     durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
 
 def state(who=node):
@@ -98,8 +106,13 @@ def bringup():
         rclpy.spin_once(probe, timeout_sec=0.1)
     up["held"] = [state(n) for n in managed]
     up["published_while_held"] = dict(published)
+    up["grids_while_held"] = len(grids)
     up["activate"] = [change(Transition.TRANSITION_ACTIVATE, n) for n in managed]
     up["active"] = [until("active", 30.0, n) for n in managed]
+    end = time.time() + 10.0
+    while not grids and time.time() < end:
+        rclpy.spin_once(probe, timeout_sec=0.1)
+    up["grids_once_active"] = len(grids)
     return up
 
 

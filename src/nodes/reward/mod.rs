@@ -99,7 +99,6 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         unknown: 0,
         maps_sent: Instant::now(),
     };
-    s.publish_maps()?;
     let out = &mut s.ports.rewarded;
     rt.await_matched(&mut [(
         "transitions/rewarded",
@@ -107,6 +106,9 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
     )])?;
     rt.ready()?;
+    // Latched, so whoever comes later has them; sent once active (a
+    // managed node held inactive sends nothing).
+    s.publish_maps()?;
     let (mut done, mut grace) = (false, DrainGrace::default());
     loop {
         s.maps_again(rt)?;
