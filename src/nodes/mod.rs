@@ -10,6 +10,7 @@ pub mod env;
 pub mod evaluator;
 pub mod handoff;
 pub mod learner;
+pub mod node;
 pub mod params;
 pub mod recorder;
 pub mod retry;

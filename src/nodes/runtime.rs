@@ -29,6 +29,7 @@
 //! (`supervised`) nodes then wait to be stopped; alone, a node exits once
 //! the learner finished (or went silent).
 
+use super::node::Stream;
 use super::params::LifecycleMode;
 pub use super::status::{Awaiting, NodeState, RunKey, RunStatus};
 use super::{NodeCtx, NodeKind};
@@ -276,7 +277,7 @@ impl Runtime {
     /// Announces `ready` (its ports open, its subscribers matched). Under
     /// `lifecycle: managed` the node then waits, `inactive`, for a
     /// manager's `activate`, and is `running` (`active`) from there.
-    pub fn ready(&mut self) -> Result<()> {
+    pub(super) fn ready(&mut self) -> Result<()> {
         self.set_state(NodeState::Ready, "");
         if self.managed {
             self.hold()?;
@@ -540,22 +541,16 @@ impl Runtime {
             .is_none_or(|p| p.last_seen.elapsed() >= PEER_TIMEOUT)
     }
 
-    /// Waits until each publisher reaches its expected number of
-    /// subscribers (`(label, matched, expected)`): a stream message sent
-    /// before that would be lost on discovery-based transports.
-    pub fn await_matched(
-        &mut self,
-        checks: &mut [(&str, &mut dyn FnMut() -> usize, usize)],
-    ) -> Result<()> {
+    /// Waits until each of a node's streams (asked again on every turn)
+    /// reaches its expected number of subscribers.
+    pub fn await_streams(&mut self, streams: &mut dyn FnMut() -> Vec<Stream>) -> Result<()> {
         let t0 = Instant::now();
         let mut logged = false;
         loop {
-            let missing: Vec<String> = checks
-                .iter_mut()
-                .filter_map(|(n, f, want)| {
-                    let m = f();
-                    (m < *want).then(|| format!("{n} ({m} of {want} subscribers)"))
-                })
+            let missing: Vec<String> = streams()
+                .iter()
+                .filter(|s| s.matched < s.expected)
+                .map(|s| format!("{} ({} of {} subscribers)", s.label, s.matched, s.expected))
                 .collect();
             if missing.is_empty() {
                 return Ok(());

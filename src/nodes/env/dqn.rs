@@ -26,7 +26,7 @@ fn newest(policy: &mut Subscriber<PolicyWeights>) -> Result<Option<PolicyWeights
 /// DQN workers act ε-greedily with the newest Q-network they have and keep
 /// streaming batches (one episode length per batch) without waiting for new
 /// weights; a full learner queue slows them down (reliable stream).
-pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
+pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     let run = &ctx.params.run;
     let Worker {
         wid,
@@ -34,8 +34,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         goal,
         mut policy,
         mut out,
-    } = Worker::open(ctx, rt)?;
-    rt.pausable();
+    } = w;
     // Its weights are always the learner's; only ε-greedy draws are its own.
     let explore = run.seeds().of(Role::Explore, wid);
     let mut dqn = agent::off_policy(run.algorithm, &run.dqn, &world, explore);

@@ -9,6 +9,7 @@
 mod dqn;
 mod on_policy;
 
+use super::node::{Node, Stream};
 use super::params::{RunParams, WirePhase};
 use super::runtime::Runtime;
 use super::{NodeCtx, NodeKind};
@@ -22,13 +23,41 @@ use anyhow::Result;
 use std::sync::Arc;
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
-    let mut rt = Runtime::start(ctx, NodeKind::Env)?;
-    let r = if ctx.params.run.algorithm.is_dqn() {
-        dqn::run(ctx, &mut rt)
-    } else {
-        on_policy::run(ctx, &mut rt)
-    };
-    rt.conclude(ctx, r)
+    super::node::run::<Env>(ctx)
+}
+
+/// The env node: its worker, on-policy or DQN by the run's algorithm.
+struct Env<'a> {
+    ctx: &'a NodeCtx,
+    w: Worker,
+}
+
+impl<'a> Node<'a> for Env<'a> {
+    const KIND: NodeKind = NodeKind::Env;
+
+    fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
+        Ok(Env {
+            ctx,
+            w: Worker::open(ctx)?,
+        })
+    }
+
+    fn streams(&mut self) -> Vec<Stream> {
+        vec![Stream {
+            label: "transitions/raw",
+            matched: self.w.out.matched(),
+            expected: self.ctx.consumers(&[NodeKind::Reward, NodeKind::Recorder]),
+        }]
+    }
+
+    fn serve(self, rt: &mut Runtime) -> Result<()> {
+        rt.pausable();
+        if self.ctx.params.run.algorithm.is_dqn() {
+            dqn::run(self.ctx, rt, self.w)
+        } else {
+            on_policy::run(self.ctx, rt, self.w)
+        }
+    }
 }
 
 /// What a worker does with weights of a phase.
@@ -112,22 +141,15 @@ fn phase_seeds(run: &RunParams, reward: PhaseReward, goal: usize, wid: u32, at: 
 }
 
 impl Worker {
-    /// Opens the endpoints and reports `ready` once the raw stream reaches
-    /// the reward node (and recorder).
-    fn open(ctx: &NodeCtx, rt: &mut Runtime) -> Result<Worker> {
+    /// Opens the endpoints.
+    fn open(ctx: &NodeCtx) -> Result<Worker> {
         let run = &ctx.params.run;
         let wid = ctx.params.node.worker_id;
         let world = ctx.world()?;
         let goal = ctx.goal(&world)?;
         let (t, topics) = (ctx.transport.as_ref(), ctx.topics());
         let policy = Subscriber::filtered(t, topics.policy(), ctx.filter(&[NodeKind::Learner]))?;
-        let mut out = Publisher::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
-        rt.await_matched(&mut [(
-            "transitions/raw",
-            &mut || out.matched(),
-            ctx.consumers(&[NodeKind::Reward, NodeKind::Recorder]),
-        )])?;
-        rt.ready()?;
+        let out = Publisher::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
         Ok(Worker {
             wid,
             goal,

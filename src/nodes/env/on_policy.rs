@@ -65,10 +65,8 @@ struct OnPolicyWorker<'a> {
     refused: u64,
 }
 
-pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
+pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     let run = &ctx.params.run;
-    let w = Worker::open(ctx, rt)?;
-    rt.pausable();
     // Over one host's memory the rows the policy computed while acting go
     // to the learner, which then need not compute them again (a copy
     // against the work of computing them); over DDS workers may be on

@@ -9,6 +9,7 @@ mod episodes;
 
 pub use episodes::{eval_env, evaluate_params};
 
+use super::node::{Node, Stream};
 use super::params::WirePhase;
 use super::runtime::{Awaiting, NodeState, Runtime, FINAL_FLUSH};
 use super::{NodeCtx, NodeKind};
@@ -22,9 +23,7 @@ use crate::transport::{Publisher, RawSubscriber, Subscriber};
 use anyhow::Result;
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
-    let mut rt = Runtime::start(ctx, NodeKind::Evaluator)?;
-    let r = serve(ctx, &mut rt);
-    rt.conclude(ctx, r)
+    super::node::run::<EvalNode>(ctx)
 }
 
 /// What the evaluator does with one request.
@@ -57,38 +56,67 @@ struct Evaluator<'a> {
     stale: u64,
 }
 
-fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let world = ctx.world()?;
-    let goal = ctx.goal(&world)?;
-    let t = ctx.transport.as_ref();
-    let topics = ctx.topics();
-    // Weights are decoded only at evaluation points.
-    let mut policy = t.subscriber(&topics.policy())?;
-    let mut emp = Subscriber::<EmpowermentMap>::filtered(
-        t,
-        topics.empowerment_map(),
-        ctx.filter(&[NodeKind::Reward]),
-    )?;
-    let mut e = Evaluator {
-        ctx,
-        out: Publisher::new(t, topics.eval(), &ctx.params.run.run_id, &ctx.name)?,
-        intrinsic: None,
-        extrinsic: goal_reward(&world, goal, GoalReward::Dense),
-        world,
-        goal,
-        state: None,
-        last: None,
-        answer: None,
-        foreign: 0,
-        stale: 0,
-    };
-    let out = &mut e.out;
-    rt.await_matched(&mut [(
-        "eval",
-        &mut || out.matched(),
-        ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
-    )])?;
-    rt.ready()?;
+/// The evaluator node: the evaluator and what it reads.
+struct EvalNode<'a> {
+    e: Evaluator<'a>,
+    /// Weights, decoded only at evaluation points.
+    policy: Box<dyn RawSubscriber>,
+    emp: Subscriber<EmpowermentMap>,
+}
+
+impl<'a> Node<'a> for EvalNode<'a> {
+    const KIND: NodeKind = NodeKind::Evaluator;
+
+    fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
+        let world = ctx.world()?;
+        let goal = ctx.goal(&world)?;
+        let t = ctx.transport.as_ref();
+        let topics = ctx.topics();
+        Ok(EvalNode {
+            policy: t.subscriber(&topics.policy())?,
+            emp: Subscriber::filtered(
+                t,
+                topics.empowerment_map(),
+                ctx.filter(&[NodeKind::Reward]),
+            )?,
+            e: Evaluator {
+                ctx,
+                out: Publisher::new(t, topics.eval(), &ctx.params.run.run_id, &ctx.name)?,
+                intrinsic: None,
+                extrinsic: goal_reward(&world, goal, GoalReward::Dense),
+                world,
+                goal,
+                state: None,
+                last: None,
+                answer: None,
+                foreign: 0,
+                stale: 0,
+            },
+        })
+    }
+
+    fn streams(&mut self) -> Vec<Stream> {
+        vec![Stream {
+            label: "eval",
+            matched: self.e.out.matched(),
+            expected: self
+                .e
+                .ctx
+                .consumers(&[NodeKind::Learner, NodeKind::Recorder]),
+        }]
+    }
+
+    fn serve(self, rt: &mut Runtime) -> Result<()> {
+        serve(self, rt)
+    }
+}
+
+fn serve(n: EvalNode, rt: &mut Runtime) -> Result<()> {
+    let EvalNode {
+        mut e,
+        mut policy,
+        mut emp,
+    } = n;
     // A request waiting for the learner's status or the empowerment map.
     let mut held: Option<Vec<u8>> = None;
     loop {

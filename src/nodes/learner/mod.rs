@@ -31,7 +31,7 @@ pub use on_policy::phase_agent;
 pub(crate) use peers::Peers;
 
 use super::runtime::{NodeState, Runtime};
-use super::{LearnerPorts, NodeCtx, NodeKind, DONE};
+use super::{LearnerPorts, NodeCtx, DONE};
 use crate::msgs::PolicyWeights;
 use crate::nn::Params;
 use crate::transport::Publisher;
@@ -41,11 +41,10 @@ use std::time::{Duration, Instant};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
     if ctx.params.run.algorithm.is_dqn() {
-        return off_policy::run(ctx);
+        super::node::run::<off_policy::Learner>(ctx)
+    } else {
+        super::node::run::<on_policy::Learner>(ctx)
     }
-    let mut rt = Runtime::start(ctx, NodeKind::Learner)?;
-    let r = on_policy::train(ctx, &mut rt);
-    rt.conclude(ctx, r)
 }
 
 /// Env steps per second, measured over windows of at least a second (the

@@ -13,6 +13,7 @@ use crate::gridworld::Gridworld;
 use crate::msgs::convert::ValidBatch;
 use crate::msgs::{PolicyWeights, TrainStats, TransitionBatch};
 use crate::nn::Params;
+use crate::nodes::node::{Node, Stream};
 use crate::nodes::params::Phase;
 use crate::nodes::retry::Retry;
 use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
@@ -23,15 +24,9 @@ use crate::rl::seeds::{JobKind, Role};
 use anyhow::{Context, Result};
 use std::collections::HashMap;
 
-pub fn run(ctx: &NodeCtx) -> Result<()> {
-    let mut rt = Runtime::start(ctx, NodeKind::Learner)?;
-    let r = train(ctx, &mut rt);
-    rt.conclude(ctx, r)
-}
-
 /// The DQN learner node: its ports, the phases' final Q-networks, the
 /// newest version and the run's env steps.
-struct Learner<'a> {
+pub(super) struct Learner<'a> {
     ctx: &'a NodeCtx,
     world: Gridworld,
     goal: usize,
@@ -51,39 +46,51 @@ struct PhaseRun<'p> {
     rate: StepRate,
 }
 
-fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let world = ctx.world()?;
-    let mut l = Learner {
-        ctx,
-        goal: ctx.goal(&world)?,
-        world,
-        ports: LearnerPorts::open(ctx)?,
-        peers: Peers::new(ctx),
-        finals: HashMap::new(),
-        version: 0,
-        total: 0,
-    };
-    if ctx.params.node.checkpoint_every > 0 {
-        ctx.log("DQN: checkpoints are not written (the replay buffer would have to be saved too)");
+impl<'a> Node<'a> for Learner<'a> {
+    const KIND: NodeKind = NodeKind::Learner;
+
+    fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
+        let world = ctx.world()?;
+        if ctx.params.node.checkpoint_every > 0 {
+            ctx.log(
+                "DQN: checkpoints are not written (the replay buffer would have to be saved too)",
+            );
+        }
+        Ok(Learner {
+            ctx,
+            goal: ctx.goal(&world)?,
+            world,
+            ports: LearnerPorts::open(ctx)?,
+            peers: Peers::new(ctx),
+            finals: HashMap::new(),
+            version: 0,
+            total: 0,
+        })
     }
-    let stats = &mut l.ports.stats;
-    rt.await_matched(&mut [(
-        "stats",
-        &mut || stats.matched(),
-        ctx.consumers(&[NodeKind::Recorder]),
-    )])?;
-    rt.ready()?;
-    l.peers.await_ready(ctx, rt)?;
-    rt.set_state(NodeState::Running, "");
-    for phase in &ctx.params.run.phases {
-        if rt.stopped() || !l.run_phase(rt, phase)? {
+
+    /// The stats must reach the recorder.
+    fn streams(&mut self) -> Vec<Stream> {
+        vec![Stream {
+            label: "stats",
+            matched: self.ports.stats.matched(),
+            expected: self.ctx.consumers(&[NodeKind::Recorder]),
+        }]
+    }
+
+    /// Step 0 once every node is ready; then the phases, then the end.
+    fn serve(mut self, rt: &mut Runtime) -> Result<()> {
+        self.peers.await_ready(self.ctx, rt)?;
+        rt.set_state(NodeState::Running, "");
+        for phase in &self.ctx.params.run.phases {
+            if rt.stopped() || !self.run_phase(rt, phase)? {
+                return Ok(());
+            }
+        }
+        if rt.stopped() {
             return Ok(());
         }
+        self.finish(rt)
     }
-    if rt.stopped() {
-        return Ok(());
-    }
-    l.finish(rt)
 }
 
 impl Learner<'_> {

@@ -12,6 +12,7 @@
 mod drain;
 mod files;
 
+use super::node::Node;
 use super::runtime::{DrainGrace, NodeState, Runtime};
 use super::{NodeCtx, NodeKind, DONE};
 use crate::msgs::{DiagnosticArray, Message, WeightsHead};
@@ -24,9 +25,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
-    let mut rt = Runtime::start(ctx, NodeKind::Recorder)?;
-    let r = record(ctx, &mut rt);
-    rt.conclude(ctx, r)
+    super::node::run::<RecorderNode>(ctx)
 }
 
 /// The run's subscribers, by topic name: deep queues, so that a busy
@@ -72,42 +71,78 @@ struct Recorder<'a> {
     done: bool,
 }
 
-fn record(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let (run, node) = (&ctx.params.run, &ctx.params.node);
-    let topics = ctx.topics();
-    let mut all = topics.all();
-    all.push(Topics::diagnostics());
-    let path = if node.bag.is_empty() {
-        recover_earlier(ctx, Path::new(&run.run_dir));
-        free_bag_path(Path::new(&run.run_dir))
-    } else {
-        PathBuf::from(&node.bag)
-    };
-    let mut subs = open_subscribers(ctx, &all)?;
-    let (mut bag, writer) = spawn_writer(ctx, &path, &all)?;
-    rt.ready()?;
+/// The recorder node: the recorder, its subscribers and its bag.
+struct RecorderNode<'a> {
+    r: Recorder<'a>,
+    subs: Vec<(String, Box<dyn RawSubscriber>)>,
+    bag: Sink,
+    writer: std::thread::JoinHandle<Written>,
+    path: PathBuf,
+}
+
+impl<'a> Node<'a> for RecorderNode<'a> {
+    const KIND: NodeKind = NodeKind::Recorder;
+
+    /// Subscribes to every topic of the run and opens the bag (no stream
+    /// of its own to match).
+    fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
+        let (run, node) = (&ctx.params.run, &ctx.params.node);
+        let topics = ctx.topics();
+        let mut all = topics.all();
+        all.push(Topics::diagnostics());
+        let path = if node.bag.is_empty() {
+            recover_earlier(ctx, Path::new(&run.run_dir));
+            free_bag_path(Path::new(&run.run_dir))
+        } else {
+            PathBuf::from(&node.bag)
+        };
+        let subs = open_subscribers(ctx, &all)?;
+        let (bag, writer) = spawn_writer(ctx, &path, &all)?;
+        let r = Recorder {
+            ctx,
+            policy: topics.policy().name,
+            ours: all
+                .iter()
+                .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
+                .map(|t| t.name.clone())
+                .collect(),
+            topics,
+            run_filter: Filter::run(&run.run_id),
+            received: BTreeMap::new(),
+            repeats: 0,
+            other_runs: 0,
+            weights_seen: 0,
+            weights_kept: 0,
+            done: false,
+        };
+        Ok(RecorderNode {
+            r,
+            subs,
+            bag,
+            writer,
+            path,
+        })
+    }
+
+    fn serve(self, rt: &mut Runtime) -> Result<()> {
+        record(self, rt)
+    }
+}
+
+fn record(n: RecorderNode, rt: &mut Runtime) -> Result<()> {
+    let RecorderNode {
+        mut r,
+        mut subs,
+        mut bag,
+        writer,
+        path,
+    } = n;
+    let ctx = r.ctx;
     ctx.log(format!(
         "recording {} topics to {}",
-        all.len(),
+        subs.len(),
         path.display()
     ));
-    let mut r = Recorder {
-        ctx,
-        policy: topics.policy().name,
-        ours: all
-            .iter()
-            .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
-            .map(|t| t.name.clone())
-            .collect(),
-        topics,
-        run_filter: Filter::run(&run.run_id),
-        received: BTreeMap::new(),
-        repeats: 0,
-        other_runs: 0,
-        weights_seen: 0,
-        weights_kept: 0,
-        done: false,
-    };
     let mut grace = DrainGrace::default();
     loop {
         let any = r.round(rt, &mut subs, &mut bag)?;

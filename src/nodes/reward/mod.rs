@@ -11,6 +11,7 @@
 mod maps;
 mod rewarder;
 
+use super::node::{Node, Stream};
 use super::params::WirePhase;
 use super::runtime::{
     Awaiting, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE, FINAL_FLUSH,
@@ -27,9 +28,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant};
 
 pub fn run(ctx: &NodeCtx) -> Result<()> {
-    let mut rt = Runtime::start(ctx, NodeKind::Reward)?;
-    let r = serve(ctx, &mut rt);
-    rt.conclude(ctx, r)
+    super::node::run::<Serve>(ctx)
 }
 
 /// What the reward node publishes.
@@ -77,35 +76,48 @@ struct Serve<'a> {
     /// Batches of a phase the run does not have (dropped, counted).
     unknown: u64,
     maps_sent: Instant,
+    raw: Subscriber<TransitionBatch>,
 }
 
-fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let world = ctx.world()?;
-    let goal = ctx.goal(&world)?;
-    let mut raw = Subscriber::<TransitionBatch>::filtered(
-        ctx.transport.as_ref(),
-        ctx.topics().transitions_raw(),
-        ctx.filter(&[NodeKind::Env]),
-    )?;
-    let mut s = Serve {
-        ctx,
-        ports: Ports::open(ctx)?,
-        maps: Maps::compute(ctx, &world, goal)?,
-        visits: Visits::new(world.num_states()),
-        world,
-        rewarder: Rewarder::default(),
-        from: BTreeMap::new(),
-        answered: HashMap::new(),
-        unknown: 0,
-        maps_sent: Instant::now(),
-    };
-    let out = &mut s.ports.rewarded;
-    rt.await_matched(&mut [(
-        "transitions/rewarded",
-        &mut || out.matched(),
-        ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
-    )])?;
-    rt.ready()?;
+impl<'a> Node<'a> for Serve<'a> {
+    const KIND: NodeKind = NodeKind::Reward;
+
+    fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
+        let world = ctx.world()?;
+        let goal = ctx.goal(&world)?;
+        Ok(Serve {
+            ctx,
+            ports: Ports::open(ctx)?,
+            maps: Maps::compute(ctx, &world, goal)?,
+            visits: Visits::new(world.num_states()),
+            world,
+            rewarder: Rewarder::default(),
+            from: BTreeMap::new(),
+            answered: HashMap::new(),
+            unknown: 0,
+            maps_sent: Instant::now(),
+            raw: Subscriber::filtered(
+                ctx.transport.as_ref(),
+                ctx.topics().transitions_raw(),
+                ctx.filter(&[NodeKind::Env]),
+            )?,
+        })
+    }
+
+    fn streams(&mut self) -> Vec<Stream> {
+        vec![Stream {
+            label: "transitions/rewarded",
+            matched: self.ports.rewarded.matched(),
+            expected: self.ctx.consumers(&[NodeKind::Learner, NodeKind::Recorder]),
+        }]
+    }
+
+    fn serve(self, rt: &mut Runtime) -> Result<()> {
+        serve(self, rt)
+    }
+}
+
+fn serve(mut s: Serve, rt: &mut Runtime) -> Result<()> {
     // Latched, so whoever comes later has them; sent once active (a
     // managed node held inactive sends nothing).
     s.publish_maps()?;
@@ -123,8 +135,8 @@ fn serve(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
         }
         s.visits
             .publish(&s.world, &mut s.ports.visits_view, false)?;
-        let Some(b) = raw.try_recv()? else {
-            rt.dropped("transitions/raw", raw.rejected() + s.unknown);
+        let Some(b) = s.raw.try_recv()? else {
+            rt.dropped("transitions/raw", s.raw.rejected() + s.unknown);
             if rt.stopped() {
                 return Ok(());
             }

@@ -8,6 +8,7 @@ use super::rows::SharedRows;
 use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress, StepRate};
 use crate::gridworld::Gridworld;
 use crate::nn::{NetTimes, Params};
+use crate::nodes::node::{Node, Stream};
 use crate::nodes::runtime::{NodeState, Runtime};
 use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
 use crate::rl::agent;
@@ -79,7 +80,7 @@ struct PhaseRun {
 /// The on-policy learner node: its ports, its progress through the phases
 /// (what a checkpoint holds), and its waits on the other nodes. The rules
 /// of each wait are `rules`' machines; this is their adapter.
-struct Learner<'a> {
+pub(super) struct Learner<'a> {
     ctx: &'a NodeCtx,
     world: Gridworld,
     ports: LearnerPorts,
@@ -105,18 +106,36 @@ struct Learner<'a> {
     started: Option<Instant>,
 }
 
-pub(super) fn train(ctx: &NodeCtx, rt: &mut Runtime) -> Result<()> {
-    let mut l = Learner::open(ctx)?;
-    l.start(rt)?;
-    while l.st.phase_index < ctx.params.run.phases.len() && !rt.stopped() {
-        if let Flow::Stopped = l.run_phase(rt)? {
+impl<'a> Node<'a> for Learner<'a> {
+    const KIND: NodeKind = NodeKind::Learner;
+
+    fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
+        Learner::open(ctx)
+    }
+
+    /// The stats must reach the recorder.
+    fn streams(&mut self) -> Vec<Stream> {
+        vec![Stream {
+            label: "stats",
+            matched: self.ports.stats.matched(),
+            expected: self.ctx.consumers(&[NodeKind::Recorder]),
+        }]
+    }
+
+    /// Step 0 once every node is ready; then the phases, then the end.
+    fn serve(mut self, rt: &mut Runtime) -> Result<()> {
+        self.peers.await_ready(self.ctx, rt)?;
+        rt.set_state(NodeState::Running, "");
+        while self.st.phase_index < self.ctx.params.run.phases.len() && !rt.stopped() {
+            if let Flow::Stopped = self.run_phase(rt)? {
+                return Ok(());
+            }
+        }
+        if rt.stopped() {
             return Ok(());
         }
+        self.finish(rt)
     }
-    if rt.stopped() {
-        return Ok(());
-    }
-    l.finish(rt)
 }
 
 impl<'a> Learner<'a> {
@@ -184,21 +203,6 @@ impl<'a> Learner<'a> {
                 ..p
             };
         }
-        Ok(())
-    }
-
-    /// Step 0: ready once the stats reach the recorder, running once
-    /// every node is ready.
-    fn start(&mut self, rt: &mut Runtime) -> Result<()> {
-        let stats = &mut self.ports.stats;
-        rt.await_matched(&mut [(
-            "stats",
-            &mut || stats.matched(),
-            self.ctx.consumers(&[NodeKind::Recorder]),
-        )])?;
-        rt.ready()?;
-        self.peers.await_ready(self.ctx, rt)?;
-        rt.set_state(NodeState::Running, "");
         Ok(())
     }
 
