@@ -31,7 +31,8 @@ pub use on_policy::phase_agent;
 pub(crate) use peers::Peers;
 
 use super::runtime::{NodeState, Runtime};
-use super::{LearnerPorts, NodeCtx, DONE};
+use super::node::Stream;
+use super::{LearnerPorts, NodeCtx, NodeKind, DONE};
 use crate::msgs::PolicyWeights;
 use crate::nn::Params;
 use crate::transport::Publisher;
@@ -45,6 +46,22 @@ pub fn run(ctx: &NodeCtx) -> Result<()> {
     } else {
         super::node::run::<on_policy::Learner>(ctx)
     }
+}
+
+/// Both learners' stream: their statistics must reach the recorder.
+fn streams(ctx: &NodeCtx, ports: &mut LearnerPorts) -> Vec<Stream> {
+    vec![Stream {
+        label: "stats",
+        matched: ports.stats.matched(),
+        expected: ctx.consumers(&[NodeKind::Recorder]),
+    }]
+}
+
+/// Step 0: once every node of the run is ready.
+fn step_zero(ctx: &NodeCtx, rt: &mut Runtime, peers: &mut Peers) -> Result<()> {
+    peers.await_ready(ctx, rt)?;
+    rt.set_state(NodeState::Running, "");
+    Ok(())
 }
 
 /// Env steps per second, measured over windows of at least a second (the

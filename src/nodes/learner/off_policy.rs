@@ -16,7 +16,7 @@ use crate::nn::Params;
 use crate::nodes::node::{Node, Stream};
 use crate::nodes::params::Phase;
 use crate::nodes::retry::Retry;
-use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::{Runtime, FINAL_FLUSH};
 use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::dqn::Dqn;
@@ -68,19 +68,13 @@ impl<'a> Node<'a> for Learner<'a> {
         })
     }
 
-    /// The stats must reach the recorder.
     fn streams(&mut self) -> Vec<Stream> {
-        vec![Stream {
-            label: "stats",
-            matched: self.ports.stats.matched(),
-            expected: self.ctx.consumers(&[NodeKind::Recorder]),
-        }]
+        super::streams(self.ctx, &mut self.ports)
     }
 
     /// Step 0 once every node is ready; then the phases, then the end.
     fn serve(mut self, rt: &mut Runtime) -> Result<()> {
-        self.peers.await_ready(self.ctx, rt)?;
-        rt.set_state(NodeState::Running, "");
+        super::step_zero(self.ctx, rt, &mut self.peers)?;
         for phase in &self.ctx.params.run.phases {
             if rt.stopped() || !self.run_phase(rt, phase)? {
                 return Ok(());

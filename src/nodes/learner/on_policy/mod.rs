@@ -9,7 +9,7 @@ use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress, StepRa
 use crate::gridworld::Gridworld;
 use crate::nn::{NetTimes, Params};
 use crate::nodes::node::{Node, Stream};
-use crate::nodes::runtime::{NodeState, Runtime};
+use crate::nodes::runtime::Runtime;
 use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::seeds::{JobKind, Role};
@@ -113,19 +113,13 @@ impl<'a> Node<'a> for Learner<'a> {
         Learner::open(ctx)
     }
 
-    /// The stats must reach the recorder.
     fn streams(&mut self) -> Vec<Stream> {
-        vec![Stream {
-            label: "stats",
-            matched: self.ports.stats.matched(),
-            expected: self.ctx.consumers(&[NodeKind::Recorder]),
-        }]
+        super::streams(self.ctx, &mut self.ports)
     }
 
     /// Step 0 once every node is ready; then the phases, then the end.
     fn serve(mut self, rt: &mut Runtime) -> Result<()> {
-        self.peers.await_ready(self.ctx, rt)?;
-        rt.set_state(NodeState::Running, "");
+        super::step_zero(self.ctx, rt, &mut self.peers)?;
         while self.st.phase_index < self.ctx.params.run.phases.len() && !rt.stopped() {
             if let Flow::Stopped = self.run_phase(rt)? {
                 return Ok(());
