@@ -30,8 +30,8 @@ pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 pub use on_policy::phase_agent;
 pub(crate) use peers::Peers;
 
-use super::runtime::{NodeState, Runtime};
 use super::node::Stream;
+use super::runtime::{NodeState, Runtime};
 use super::{LearnerPorts, NodeCtx, NodeKind, DONE};
 use crate::msgs::PolicyWeights;
 use crate::nn::Params;
