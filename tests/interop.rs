@@ -180,6 +180,17 @@ impl Beside {
             .map(str::to_string)
             .collect()
     }
+
+    /// The watched run printed `rows` table rows, the same as the run alone.
+    fn assert_same_table(&self, rows: usize) {
+        let (launch, alone) = (&self.launch, &self.alone);
+        assert_eq!(Beside::table(launch).len(), rows, "{launch}");
+        assert_eq!(
+            Beside::table(launch),
+            Beside::table(alone),
+            "{launch}\n{alone}"
+        );
+    }
 }
 
 /// In a network namespace of its own (loopback, multicast on; needs root):
@@ -400,13 +411,7 @@ fn ros2_graph_attaches_topics_to_nodes() {
     assert_eq!(grid["cells"], 13 * 13, "{grid}");
     assert_eq!(grid["max"], 100, "{grid}");
     // The same run without the rclpy node on the domain: the same table.
-    let (launch, alone) = (&ran.launch, &ran.alone);
-    assert_eq!(Beside::table(launch).len(), 2, "{launch}");
-    assert_eq!(
-        Beside::table(launch),
-        Beside::table(alone),
-        "{launch}\n{alone}"
-    );
+    ran.assert_same_table(2);
     // `ros2 param` on the learner: every run and node setting listed and
     // readable, typed as ROS 2 types, read-only.
     let params = &seen["params"];
@@ -537,13 +542,7 @@ fn a_managed_run_and_a_paused_env_change_nothing() {
     // The learner waited out the pause: no worker timeout, no partial update.
     let learner = std::fs::read_to_string(dir.join("runs/pause/logs/learner.log")).unwrap();
     assert!(!learner.contains("workers answered within"), "{learner}");
-    let (launch, alone) = (&ran.launch, &ran.alone);
-    assert_eq!(Beside::table(launch).len(), 3, "{launch}");
-    assert_eq!(
-        Beside::table(launch),
-        Beside::table(alone),
-        "{launch}\n{alone}"
-    );
+    ran.assert_same_table(3);
 }
 
 /// A recorder with rosbag2's `max_bag_size` splits the bag into
