@@ -180,6 +180,32 @@ pub(super) fn spawn_writer(
     Ok((sink, writer))
 }
 
+/// Waits for the writer, then lists the run folder as a rosbag2 bag folder
+/// (every complete file so far; the files finished at splits are not read
+/// again).
+pub(super) fn close(
+    ctx: &NodeCtx,
+    writer: std::thread::JoinHandle<Written>,
+    path: &Path,
+) -> Result<()> {
+    let (files, mut listed) = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
+    for f in &files {
+        ctx.log(format!("bag closed: {}", f.display()));
+    }
+    if let Some(dir) = path.parent() {
+        match crate::bag::folder::write_metadata_with(dir, &mut listed) {
+            Ok(n) => ctx.log(format!(
+                "{}: {n} bag files listed",
+                dir.join("metadata.yaml").display()
+            )),
+            Err(e) => ctx.log(format!("metadata.yaml not written: {e}")),
+        }
+    }
+    Ok(())
+}
+
 /// The receive loop's end of the writer thread.
 type Record = (String, u64, u64, Vec<u8>);
 

@@ -20,7 +20,7 @@ use crate::transport::topics::{Topic, Topics};
 use crate::transport::typed::peek_header;
 use crate::transport::{Filter, RawSubscriber};
 use anyhow::Result;
-use files::{free_bag_path, now_ns, recover_earlier, spawn_writer, Sink, Written};
+use files::{close, free_bag_path, now_ns, recover_earlier, spawn_writer, Sink, Written};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -167,28 +167,6 @@ fn record(n: RecorderNode, rt: &mut Runtime) -> Result<()> {
     bag.flush()?;
     drop(bag);
     close(ctx, writer, &path)
-}
-
-/// Waits for the writer, then lists the run folder as a rosbag2 bag folder
-/// (every complete file so far; the files finished at splits are not read
-/// again).
-fn close(ctx: &NodeCtx, writer: std::thread::JoinHandle<Written>, path: &Path) -> Result<()> {
-    let (files, mut listed) = writer
-        .join()
-        .map_err(|_| anyhow::anyhow!("bag writer panicked"))??;
-    for f in &files {
-        ctx.log(format!("bag closed: {}", f.display()));
-    }
-    if let Some(dir) = path.parent() {
-        match crate::bag::folder::write_metadata_with(dir, &mut listed) {
-            Ok(n) => ctx.log(format!(
-                "{}: {n} bag files listed",
-                dir.join("metadata.yaml").display()
-            )),
-            Err(e) => ctx.log(format!("metadata.yaml not written: {e}")),
-        }
-    }
-    Ok(())
 }
 
 impl Recorder<'_> {
