@@ -297,13 +297,7 @@ impl Runtime {
         if !self.managed {
             return Ok(());
         }
-        let mut lifecycle = 0;
-        self.update(|s| {
-            s.status.paused = true;
-            lifecycle = s.status.lifecycle();
-        });
-        self.lifecycle.set(lifecycle);
-        self.accept_transitions();
+        let lifecycle = self.set_paused(true);
         tracing::info!(
             "{}: {} until a lifecycle manager asks it to {}",
             self.name,
@@ -400,14 +394,21 @@ impl Runtime {
                 self.name,
                 transition::label(t)
             );
-            let mut lifecycle = 0;
-            self.update(|s| {
-                s.status.paused = pause;
-                lifecycle = s.status.lifecycle();
-            });
-            self.lifecycle.set(lifecycle);
-            self.accept_transitions();
+            self.set_paused(pause);
         }
+    }
+
+    /// Pauses (or holds) the node or lets it go on: its status, its
+    /// managed-node state (returned) and the transitions it takes next.
+    fn set_paused(&self, paused: bool) -> u8 {
+        let mut lifecycle = 0;
+        self.update(|s| {
+            s.status.paused = paused;
+            lifecycle = s.status.lifecycle();
+        });
+        self.lifecycle.set(lifecycle);
+        self.accept_transitions();
+        lifecycle
     }
 
     pub fn state(&self) -> NodeState {
