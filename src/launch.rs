@@ -265,6 +265,12 @@ pub fn plan_text(
             index: i,
             message,
         };
+        if !(n.respawn_delay >= 0.0 && n.respawn_delay.is_finite()) {
+            return Err(node_err(format!(
+                "respawn_delay: {} is not a delay (expected seconds ≥ 0)",
+                n.respawn_delay
+            )));
+        }
         if let Some(pkg) = &n.pkg {
             if pkg != "empower" {
                 return Err(node_err(format!(
@@ -339,7 +345,7 @@ pub fn plan_text(
             params,
             params_yaml,
             respawn: n.respawn,
-            respawn_delay: n.respawn_delay.max(0.0),
+            respawn_delay: n.respawn_delay,
             respawn_max: n.respawn_max,
             remote: n.remote,
         });
@@ -503,7 +509,7 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     }
     let mut ids = std::collections::BTreeMap::new();
     for n in &envs {
-        let id = n.params.node.worker_id;
+        let id = n.params.node.env.worker_id;
         if let Some(other) = ids.insert(id, n.name.clone()) {
             return Err(bad(
                 "worker_id",

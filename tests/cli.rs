@@ -322,6 +322,51 @@ fn params_files_and_overrides_merge_as_rcl() {
     );
 }
 
+/// Each node kind takes its own keys: another kind's key in a section
+/// for every node is left to that kind, in the node's own section or
+/// `-p` it is an error naming the kind it belongs to.
+#[test]
+fn each_node_kind_takes_its_own_keys() {
+    use empower::nodes::params::NodeParams;
+    let f = tmp("pk.yaml");
+    std::fs::write(
+        &f,
+        "/**:\n  ros__parameters: {seed: 1, worker_id: 3, checkpoint_every: 7, bag: b.mcap}\nenv:\n  ros__parameters: {share_rows: false}\n",
+    )
+    .unwrap();
+    let files = std::slice::from_ref(&f);
+    let e = NodeParams::load_all(files, &[], "env", "env_1").unwrap();
+    assert_eq!((e.node.env.worker_id, e.node.env.share_rows), (3, false));
+    let l = NodeParams::load_all(files, &[], "learner", "learner").unwrap();
+    assert_eq!(l.node.learner.checkpoint_every, 7);
+    let r = NodeParams::load_all(files, &[], "recorder", "recorder").unwrap();
+    assert_eq!(r.node.recorder.bag, "b.mcap");
+    // Not what the env reads: its parts of other kinds stay at defaults.
+    assert_eq!(e.node.learner.checkpoint_every, 100);
+    assert!(e.node.recorder.bag.is_empty());
+    let err = NodeParams::load_all(files, &[("bag".into(), "x".into())], "env", "env_1")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("`bag` is a key of recorder nodes, not of env nodes")
+            && err.contains("worker_id")
+            && !err.contains("checkpoint_every"),
+        "{err}"
+    );
+    let err = NodeParams::parse(
+        "learner:\n  ros__parameters: {share_rows: true}\n",
+        "pl.yaml",
+        "learner",
+        "learner",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.starts_with("pl.yaml: node learner: `share_rows` is a key of env nodes"),
+        "{err}"
+    );
+}
+
 /// `empower run` refuses bad `--ros-args` and a file with no section for
 /// the node before it starts (exit 2), naming what is wrong.
 #[test]

@@ -162,6 +162,28 @@ fn bad_files_are_refused_before_anything_starts() {
             NODES.into(),
             "eval_every",
         ),
+        // ROS 2's name rules, and delays that are delays.
+        (
+            "node_name",
+            PARAMS.into(),
+            NODES.replace("name: env_0", "name: \"env 0\""),
+            "node name \"env 0\": ' ' is not allowed",
+        ),
+        (
+            "respawn_delay",
+            PARAMS.into(),
+            NODES.replace(
+                "{exec: learner}",
+                "{exec: learner, respawn: true, respawn_delay: -5}",
+            ),
+            "respawn_delay: -5 is not a delay",
+        ),
+        (
+            "foreign",
+            format!("{PARAMS}env:\n  ros__parameters: {{checkpoint_every: 5}}\n"),
+            NODES.into(),
+            "`checkpoint_every` is a key of learner nodes, not of env nodes",
+        ),
         (
             "section",
             format!("{PARAMS}/refused/lerner:\n  ros__parameters: {{seed: 4}}\n"),
@@ -197,6 +219,21 @@ fn bad_files_are_refused_before_anything_starts() {
         assert!(!d.join("runs").join(tag).exists(), "{tag}: nothing started");
         assert!(t0.elapsed() < Duration::from_secs(20), "{tag}: no hang");
     }
+    // A namespace ROS 2 would refuse.
+    let f = launch_file(
+        &d,
+        "namespace",
+        PARAMS,
+        "{kind: iceoryx2, namespace: /my run}",
+        NODES,
+    );
+    let o = launch(&f, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("transport.namespace: namespace \"/my run\": ' ' is not allowed"),
+        "{}",
+        text(&o)
+    );
     // The same from the launch file's own `lifecycle: managed`.
     let managed = format!("{iox}\nlifecycle: managed");
     let f = launch_file(&d, "managed_launch", PARAMS, &managed, NODES);
@@ -209,17 +246,27 @@ fn bad_files_are_refused_before_anything_starts() {
     );
     assert!(text(&o).contains("managed_launch.yaml"), "{}", text(&o));
     // Sections as rcl reads them: `/**/<node>` and the fully qualified
-    // `<namespace>/<node>` apply to that node only (and win).
+    // `<namespace>/<node>` apply to that node only (and win); a learner's
+    // key for every node is the learner's alone.
     let p = format!(
-        "{PARAMS}/**/env_0:\n  ros__parameters: {{worker_timeout_ms: 5}}\n/refused/learner:\n  ros__parameters: {{checkpoint_every: 7}}\nlearner:\n  ros__parameters: {{checkpoint_every: 9}}\n"
+        "{PARAMS}/refused/*:\n  ros__parameters: {{worker_timeout_ms: 5}}\n/**/env_0:\n  ros__parameters: {{share_rows: false}}\n/refused/learner:\n  ros__parameters: {{checkpoint_every: 7}}\nlearner:\n  ros__parameters: {{checkpoint_every: 9}}\n"
     );
     let f = launch_file(&d, "full_names", &p, iox, NODES);
     let plan = empower::launch::plan(&f, None).unwrap();
-    let node = |n: &str| &plan.nodes.iter().find(|x| x.name == n).unwrap().params.node;
-    assert_eq!(node("learner").checkpoint_every, 7);
-    assert_eq!(node("env_0").checkpoint_every, 100);
-    assert_eq!(node("env_0").worker_timeout_ms, 5);
-    assert_eq!(node("learner").worker_timeout_ms, 2000);
+    let node = |n: &str| &plan.nodes.iter().find(|x| x.name == n).unwrap().params;
+    assert_eq!(node("learner").node.learner.checkpoint_every, 7);
+    assert_eq!(node("learner").node.learner.worker_timeout_ms, 5);
+    assert!(!node("env_0").node.env.share_rows);
+    let env_file = &plan
+        .nodes
+        .iter()
+        .find(|x| x.name == "env_0")
+        .unwrap()
+        .params_yaml;
+    assert!(
+        env_file.contains("share_rows") && !env_file.contains("worker_timeout_ms"),
+        "{env_file}"
+    );
     // A run id that would escape the runs folder.
     let f = launch_file(&d, "escape", PARAMS, iox, NODES);
     let t = std::fs::read_to_string(&f)
@@ -523,6 +570,10 @@ fn a_killed_node_fails_the_run_fast() {
             .spawn()
             .unwrap();
         let pid = pid_of(&ns, node);
+        if node == "recorder" {
+            // Whole chunks (4 MB before compression) on disk first.
+            await_steps(&ns, 400_000);
+        }
         let t0 = Instant::now();
         // SAFETY: kill(2) on a node process this test's launcher started.
         unsafe {
@@ -530,6 +581,9 @@ fn a_killed_node_fails_the_run_fast() {
         }
         let o = child.wait_in_time().unwrap();
         let took = t0.elapsed();
+        if node == "recorder" {
+            whole_after_a_kill(&d.join("runs").join(node), &o);
+        }
         assert_eq!(o.status.code(), Some(1), "{node}: {}", text(&o));
         assert!(
             text(&o).contains(&format!("node {node}")),
@@ -546,6 +600,40 @@ fn a_killed_node_fails_the_run_fast() {
         );
     }
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The bag of a recorder killed for good: made whole by the launcher, with
+/// every message the killed file held, read by the independent Python
+/// reader too (when the venv is there); the killed file kept beside it.
+fn whole_after_a_kill(run: &Path, o: &Output) {
+    let (bag, kept) = (run.join("run.mcap"), run.join("run.mcap.truncated"));
+    let (held, stopped) = read_bag(&kept).unwrap();
+    assert!(stopped.is_some(), "the killed file has no end");
+    assert!(!held.is_empty(), "the killed file held messages");
+    assert!(empower::bag::is_complete(&bag).unwrap(), "{}", text(o));
+    assert_eq!(read_bag(&bag).unwrap().0.len(), held.len());
+    assert!(text(o).contains("launch: recovered"), "{}", text(o));
+    let listed = std::fs::read_to_string(run.join("metadata.yaml")).unwrap();
+    assert!(listed.contains("run.mcap"), "{listed}");
+    let py = std::env::var_os("EMPOWER_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv"))
+        .join("bin/python");
+    if py.exists() {
+        let o = Command::new(&py)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/python/read_bag.py"
+            ))
+            .arg(&bag)
+            .output_in_time()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let counts: std::collections::BTreeMap<String, usize> =
+            serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(counts.values().sum::<usize>(), held.len());
+    }
+    eprintln!("kill -9 recorder: {} messages made whole", held.len());
 }
 
 /// kill -9 of a respawned env worker: it restarts, rejoins, and the run

@@ -7,6 +7,7 @@
 
 pub mod eval;
 pub mod folder;
+pub mod mend;
 pub mod params;
 pub mod reader;
 pub mod stats;

@@ -232,7 +232,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
     events.sort_by_key(Event::key);
 
     // Pass 2: the batches, streamed; the replay follows the events.
-    let mut replay = Replay::new(&run, &world, p.node.checkpoint_every)?;
+    let mut replay = Replay::new(&run, &world, p.node.learner.checkpoint_every)?;
     let mut next = 0usize;
     let mut pending: BTreeMap<(u64, String), Vec<TransitionBatch>> = BTreeMap::new();
     let mut stream = files

@@ -652,6 +652,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
         take_input(&mut heard, i, &say);
     }
     write_status(plan, &heard.last_status)?;
+    mend_bags(plan, &say);
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -659,6 +660,32 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     report(&l, &outcome, t0)?;
     summary(plan, &heard.evals)?;
     Ok(outcome)
+}
+
+/// Every node of this launcher has ended: a bag its recorder left without
+/// an end (killed, not respawned) is made whole, and the folder's rosbag2
+/// metadata lists it, so stock readers need no `bag recover`.
+fn mend_bags(plan: &Plan, say: &dyn Fn(&str)) {
+    for n in plan.nodes.iter() {
+        if n.kind != NodeKind::Recorder || n.remote {
+            continue;
+        }
+        let bag = &n.params.node.recorder.bag;
+        let bags = if bag.is_empty() {
+            empower::bag::folder::bag_files(&plan.run_dir).unwrap_or_default()
+        } else {
+            vec![PathBuf::from(bag)]
+        };
+        let mended = empower::bag::mend::make_whole(&bags);
+        for m in &mended {
+            say(&format!("launch: {m}"));
+        }
+        if !mended.is_empty() && bag.is_empty() {
+            if let Err(e) = empower::bag::folder::write_metadata(&plan.run_dir) {
+                say(&format!("launch: the bag folder's metadata.yaml: {e}"));
+            }
+        }
+    }
 }
 
 /// An input that is not the supervisor's business (after the loop).

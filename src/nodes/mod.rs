@@ -15,6 +15,7 @@ pub mod params;
 pub mod recorder;
 pub mod retry;
 pub mod reward;
+pub mod ros_names;
 pub mod rosout;
 pub mod runtime;
 pub mod sections;

@@ -8,6 +8,10 @@
 //! another wildcard pattern (`*` one name, `**` any number, as rcl);
 //! the node's kind (ours: `env` for every worker); its bare name; its fully
 //! qualified name `<namespace>/<name>`.
+//!
+//! A section that applies to every node (`/**`, a pattern ending in a
+//! wildcard) may hold keys of other node kinds: a node leaves those out
+//! (see [`super::params::foreign_owner`]).
 
 use serde_yaml_ng::{Mapping, Value};
 
@@ -117,18 +121,37 @@ fn glob(pattern: &str, fqn: &str) -> bool {
 
 /// The parameters of every section that applies, merged by precedence
 /// (file order within one precedence; key by key, into sections too, as
-/// rcl's flat parameter names merge); and whether any applied.
+/// rcl's flat parameter names merge); and whether any applied. Other
+/// kinds' keys are left out of the sections that apply to every node.
 pub fn merge(sections: &[(String, Mapping)], kind: &str, name: &str, fqn: &str) -> (Mapping, bool) {
-    let mut ranked: Vec<(u8, &Mapping)> = sections
+    let mut ranked: Vec<(u8, &String, &Mapping)> = sections
         .iter()
-        .filter_map(|(p, m)| rank(p, kind, name, fqn).map(|r| (r, m)))
+        .filter_map(|(p, m)| rank(p, kind, name, fqn).map(|r| (r, p, m)))
         .collect();
-    ranked.sort_by_key(|(r, _)| *r);
+    ranked.sort_by_key(|(r, _, _)| *r);
+    let kind_of = super::NodeKind::parse(kind);
     let mut out = Mapping::new();
-    for (_, m) in &ranked {
-        deep_merge(&mut out, (*m).clone());
+    for (_, pattern, m) in &ranked {
+        let mut m = (*m).clone();
+        if let Some(kind) = kind_of.filter(|_| applies_to_all(pattern)) {
+            m.retain(|k, _| {
+                k.as_str()
+                    .is_none_or(|k| super::params::foreign_owner(kind, k).is_none())
+            });
+        }
+        deep_merge(&mut out, m);
     }
     (out, !ranked.is_empty())
+}
+
+/// Whether a pattern applies to every node (of a namespace): `/**`, or a
+/// pattern whose last name is a wildcard (`/empower/*`), not one that ends
+/// in a node's name (`/**/learner`).
+fn applies_to_all(pattern: &str) -> bool {
+    pattern
+        .rsplit('/')
+        .find(|s| !s.is_empty())
+        .is_none_or(|last| last.contains('*'))
 }
 
 /// `over` into `base`, key by key; sections (mappings) merge recursively.
@@ -176,5 +199,24 @@ mod tests {
         assert_eq!(m.get("map").and_then(Value::as_str), Some("b"));
         let (_, any) = merge(&s[1..2], "env", "env_0", "/empower/env_0");
         assert!(!any);
+    }
+
+    /// Another kind's key: left to its nodes from a section for every
+    /// node, kept (for the node to reject) from one that names the node.
+    #[test]
+    fn other_kinds_keys_stay_in_sections_for_every_node() {
+        let doc: Value = serde_yaml_ng::from_str(
+            "/**:\n  ros__parameters: {seed: 1, bag: a.mcap}\n/empower/*:\n  ros__parameters: {worker_id: 2}\n/**/learner:\n  ros__parameters: {weights_every: 3}\n",
+        )
+        .unwrap();
+        let s = node_sections(&doc).unwrap();
+        let (m, _) = merge(&s, "learner", "learner", "/empower/learner");
+        let keys: Vec<&str> = m.keys().filter_map(Value::as_str).collect();
+        assert_eq!(keys, ["seed", "weights_every"]);
+        let (m, _) = merge(&s, "recorder", "recorder", "/empower/recorder");
+        let keys: Vec<&str> = m.keys().filter_map(Value::as_str).collect();
+        assert_eq!(keys, ["seed", "bag"]);
+        assert!(applies_to_all("/**") && applies_to_all("/empower/*"));
+        assert!(!applies_to_all("/**/learner") && !applies_to_all("learner"));
     }
 }

@@ -144,7 +144,7 @@ impl Worker {
     /// Opens the endpoints.
     fn open(ctx: &NodeCtx) -> Result<Worker> {
         let run = &ctx.params.run;
-        let wid = ctx.params.node.worker_id;
+        let wid = ctx.params.node.env.worker_id;
         let world = ctx.world()?;
         let goal = ctx.goal(&world)?;
         let (t, topics) = (ctx.transport.as_ref(), ctx.topics());

@@ -72,7 +72,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     // against the work of computing them); over DDS workers may be on
     // other hosts, so nothing is sent. Not waited for: a learner that
     // misses them computes them.
-    let rows_out = match ctx.transport.one_host() && ctx.params.node.share_rows {
+    let rows_out = match ctx.transport.one_host() && ctx.params.node.env.share_rows {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
             ctx.topics().policy_rows(),

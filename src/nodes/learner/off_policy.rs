@@ -51,7 +51,7 @@ impl<'a> Node<'a> for Learner<'a> {
 
     fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
         let world = ctx.world()?;
-        if ctx.params.node.checkpoint_every > 0 {
+        if ctx.params.node.learner.checkpoint_every > 0 {
             ctx.log(
                 "DQN: checkpoints are not written (the replay buffer would have to be saved too)",
             );

@@ -43,12 +43,12 @@ impl Peers {
             evaluated: run.nodes.is_empty()
                 || run.nodes.values().any(|k| *k == NodeKind::Evaluator),
             required,
-            peer_timeout: Duration::from_millis(ctx.params.node.peer_timeout_ms.max(1)),
+            peer_timeout: Duration::from_millis(ctx.params.node.learner.peer_timeout_ms.max(1)),
             missing_since: BTreeMap::new(),
             restarting: Default::default(),
             reward_nodes: ctx.nodes_of(&[NodeKind::Reward]),
             recorders: ctx.nodes_of(&[NodeKind::Recorder]),
-            resend: Duration::from_millis(ctx.params.node.resend_ms),
+            resend: Duration::from_millis(ctx.params.node.learner.resend_ms),
             last_log: Instant::now(),
         }
     }

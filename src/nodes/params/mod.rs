@@ -12,10 +12,12 @@
 //! wildcards, kind, name, full name (the last wins). Unknown keys are
 //! errors naming the key, the file and the valid keys.
 
+mod kinds;
 mod phases;
 mod ros;
 mod transport;
 
+pub use kinds::{foreign_owner, own_keys, EnvKeys, LearnerKeys, NodeSpecific, RecorderKeys};
 pub use phases::{phases_as_columns, Phase, WirePhase};
 use phases::{phases_either, random};
 pub use ros::ros_parameters;
@@ -46,6 +48,15 @@ pub enum ParamsError {
         file: String,
         node: String,
         key: String,
+        valid: String,
+    },
+    #[error("{file}: node {node}: `{key}` is a key of {0} nodes, not of {1} nodes; {1} nodes take: {valid}", .owner.name(), .kind.name())]
+    ForeignKey {
+        file: String,
+        node: String,
+        key: String,
+        owner: NodeKind,
+        kind: NodeKind,
         valid: String,
     },
     #[error("{file}: node {node}: {key}: {message}")]
@@ -211,70 +222,12 @@ pub enum LifecycleMode {
     Managed,
 }
 
-/// Per-kind settings (each kind's own section).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NodeSpecific {
-    /// env: this worker's id (seeds and logs differ per worker).
-    pub worker_id: u32,
-    /// learner: checkpoint every this many updates (0 = never).
-    pub checkpoint_every: u64,
-    /// learner: after the first batch of an update, wait at most this long
-    /// for the other workers' batches, then train on what arrived.
-    pub worker_timeout_ms: u64,
-    /// learner: a node of the run's graph that is silent (no status) or
-    /// failed for this long fails the run (a launcher normally respawns or
-    /// stops it sooner).
-    pub peer_timeout_ms: u64,
-    /// learner: while it waits for an answer (batches, an evaluation, the
-    /// nodes' end), send the weights (or `done`) it waits on again after
-    /// this long, then at doubling gaps of at most 8 s: a lost message
-    /// costs time, never the run.
-    pub resend_ms: u64,
-    /// learner: after a worker's batch, wait at most this long for the
-    /// policy rows the worker computed while acting (local, iceoryx2),
-    /// then compute them here (0: never wait).
-    pub rows_wait_ms: u64,
-    /// env: send the policy rows computed while acting to the learner
-    /// (local, iceoryx2; a saving, never a number).
-    pub share_rows: bool,
-    /// recorder: also record every n-th weights message (0 = only those an
-    /// evaluation used).
-    pub weights_every: u64,
-    /// recorder: bag file (default `<run_dir>/run.mcap`).
-    pub bag: String,
-    /// recorder: start the next bag file (`run.<k>.mcap`) once the current
-    /// one has this many bytes on disk, as rosbag2's `max_bag_size`
-    /// (0 = never; checked as chunks are written, so a file may pass it by
-    /// up to one chunk).
-    pub max_bag_size: u64,
-    /// recorder: start the next bag file once the current one spans this
-    /// many seconds, as rosbag2's `max_bag_duration` (0 = never).
-    pub max_bag_duration: u64,
-}
-
-impl Default for NodeSpecific {
-    fn default() -> Self {
-        NodeSpecific {
-            worker_id: 0,
-            checkpoint_every: 100,
-            worker_timeout_ms: 2000,
-            peer_timeout_ms: 30_000,
-            resend_ms: 1000,
-            rows_wait_ms: 0,
-            share_rows: true,
-            weights_every: 0,
-            bag: String::new(),
-            max_bag_size: 0,
-            max_bag_duration: 0,
-        }
-    }
-}
-
 /// Everything a node reads.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeParams {
     pub run: RunParams,
+    /// The kind of node these are for (whose own keys `node` holds).
+    pub kind: NodeKind,
     pub node: NodeSpecific,
 }
 
@@ -313,7 +266,7 @@ impl NodeParams {
         name: &str,
     ) -> Result<NodeParams, ParamsError> {
         let merged = Self::sections(text, file, kind, name)??;
-        Self::from_merged(merged, file, name)
+        Self::from_merged(merged, file, kind, name)
     }
 
     /// Several params files (later ones win key by key), then `-p
@@ -374,7 +327,7 @@ impl NodeParams {
             at.insert(parts[parts.len() - 1].into(), value);
             origin.push(format!("-p {k}"));
         }
-        Self::from_merged(merged, &origin.join(" + "), name)
+        Self::from_merged(merged, &origin.join(" + "), kind, name)
     }
 
     /// The `ros__parameters` of every section of `text` that applies to
@@ -425,10 +378,22 @@ impl NodeParams {
     fn from_merged(
         merged: serde_yaml_ng::Mapping,
         file: &str,
+        kind: &str,
         name: &str,
     ) -> Result<NodeParams, ParamsError> {
+        let kind = NodeKind::parse(kind).ok_or_else(|| ParamsError::Parse {
+            file: file.to_string(),
+            message: format!(
+                "node {name}: unknown node kind `{kind}`; expected one of env, reward, learner, evaluator, recorder"
+            ),
+        })?;
         let run_keys = keys::<RunParams>();
-        let node_keys = keys::<NodeSpecific>();
+        let node_keys = own_keys(kind);
+        let valid = || {
+            let mut valid: Vec<String> = run_keys.iter().chain(&node_keys).cloned().collect();
+            valid.sort();
+            valid.join(", ")
+        };
         let (mut run_map, mut node_map) =
             (serde_yaml_ng::Mapping::new(), serde_yaml_ng::Mapping::new());
         for (k, v) in merged {
@@ -437,20 +402,28 @@ impl NodeParams {
                 run_map.insert(k, v);
             } else if node_keys.contains(&ks) {
                 node_map.insert(k, v);
+            } else if let Some(owner) = foreign_owner(kind, &ks) {
+                return Err(ParamsError::ForeignKey {
+                    file: file.to_string(),
+                    node: name.to_string(),
+                    key: ks,
+                    owner,
+                    kind,
+                    valid: valid(),
+                });
             } else {
-                let mut valid: Vec<String> = run_keys.iter().chain(&node_keys).cloned().collect();
-                valid.sort();
                 return Err(ParamsError::UnknownKey {
                     file: file.to_string(),
                     node: name.to_string(),
                     key: ks,
-                    valid: valid.join(", "),
+                    valid: valid(),
                 });
             }
         }
         let p = NodeParams {
             run: from_map(run_map, file)?,
-            node: from_map(node_map, file)?,
+            kind,
+            node: NodeSpecific::parse(kind, node_map, file)?,
         };
         p.validate(file, name)?;
         Ok(p)
@@ -466,6 +439,14 @@ impl NodeParams {
             })
         };
         let r = &self.run;
+        // Names ROS 2 tools would refuse, on every transport (a run's
+        // names are the same on all three).
+        if let Err(m) = super::ros_names::node_name(node) {
+            return bad("name", m);
+        }
+        if let Err(m) = super::ros_names::namespace(&r.transport.namespace) {
+            return bad("transport.namespace", m);
+        }
         if r.phases.is_empty() {
             return bad("phases", "needs at least one phase".into());
         }

@@ -3,7 +3,7 @@
 use super::*;
 
 /// A node's parameters as ROS 2 parameters (what `ros2 param list/get`
-/// shows): the run's and the node's settings, nested sections as dotted
+/// shows): the run's and the node's kind's own settings, nested sections as dotted
 /// names (`env.num_envs`), lists as arrays, and the phases as the parallel
 /// arrays rcl can represent (`phases.name`, `phases.steps`,
 /// `phases.init`, as [`phases_as_columns`] writes them). Unset values are
@@ -11,8 +11,8 @@ use super::*;
 pub fn ros_parameters(p: &NodeParams) -> Vec<crate::msgs::parameters::Parameter> {
     let mut out = Vec::new();
     for mut v in [
-        serde_yaml_ng::to_value(&p.run),
-        serde_yaml_ng::to_value(&p.node),
+        serde_yaml_ng::to_value(&p.run).ok(),
+        p.node.to_value(p.kind),
     ]
     .into_iter()
     .flatten()
@@ -174,6 +174,8 @@ mod ros_parameter_tests {
             vec!["intrinsic", "goal"]
         );
         assert_eq!(get("checkpoint_every").kind, kind::INTEGER);
+        // The learner's own keys, no other kind's.
+        assert!(!ps.iter().any(|q| q.name == "bag" || q.name == "worker_id"));
         // Sorted, each name once.
         assert!(ps.windows(2).all(|w| w[0].name < w[1].name));
     }

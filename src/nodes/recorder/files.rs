@@ -54,41 +54,12 @@ impl Split {
 }
 
 /// A bag of this run folder left without its end by a killed recorder is
-/// made whole before recording goes on in the next file: its readable
-/// messages into a complete `<name>.mcap`, the original kept as
-/// `<name>.mcap.truncated` (nothing is deleted).
+/// made whole before recording goes on in the next file (see
+/// [`crate::bag::mend`]).
 pub(super) fn recover_earlier(ctx: &NodeCtx, dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    let mut bags: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    bags.sort();
-    for bag in bags {
-        if crate::bag::is_complete(&bag).unwrap_or(true) {
-            continue;
-        }
-        let kept = bag.with_extension("mcap.truncated");
-        if kept.exists() || std::fs::rename(&bag, &kept).is_err() {
-            ctx.log(format!(
-                "{} is incomplete and could not be set aside",
-                bag.display()
-            ));
-            continue;
-        }
-        match crate::bag::recover(&kept, &bag) {
-            Ok(r) => ctx.log(format!(
-                "recovered {}: {} messages on {} topics from the killed recorder's file (kept as {})",
-                bag.display(),
-                r.messages,
-                r.topics,
-                kept.display()
-            )),
-            Err(e) => ctx.log(format!("could not recover {}: {e}", kept.display())),
-        }
+    let bags = crate::bag::folder::bag_files(dir).unwrap_or_default();
+    for m in crate::bag::mend::make_whole(&bags) {
+        ctx.log(m.to_string());
     }
 }
 
@@ -123,7 +94,7 @@ pub(super) fn spawn_writer(
     path: &Path,
     all: &[Topic],
 ) -> Result<(Sink, std::thread::JoinHandle<Written>)> {
-    let node = &ctx.params.node;
+    let node = &ctx.params.node.recorder;
     let params = params_record(Path::new(&ctx.params.run.run_dir));
     let open_bag = move |path: &Path, topics: &[Topic]| -> Result<BagWriter> {
         let mut bag = BagWriter::create_new(path, topics, &all_schemas())

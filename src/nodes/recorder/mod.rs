@@ -86,7 +86,7 @@ impl<'a> Node<'a> for RecorderNode<'a> {
     /// Subscribes to every topic of the run and opens the bag (no stream
     /// of its own to match).
     fn open(ctx: &'a NodeCtx, _: &mut Runtime) -> Result<Self> {
-        let (run, node) = (&ctx.params.run, &ctx.params.node);
+        let (run, node) = (&ctx.params.run, &ctx.params.node.recorder);
         let topics = ctx.topics();
         let mut all = topics.all();
         all.push(Topics::diagnostics());
@@ -177,7 +177,7 @@ impl Recorder<'_> {
         subs: &mut [(String, Box<dyn RawSubscriber>)],
         bag: &mut Sink,
     ) -> Result<bool> {
-        let every = self.ctx.params.node.weights_every;
+        let every = self.ctx.params.node.recorder.weights_every;
         let mut any = false;
         for (name, sub) in subs.iter_mut() {
             let is_policy = *name == self.policy;

@@ -141,7 +141,7 @@ impl<'a> Learner<'a> {
             ports: LearnerPorts::open(ctx)?,
             rows: SharedRows::open(ctx)?,
             ck: Checkpoints::of_run(Path::new(&run.run_dir)),
-            ck_on: ctx.params.node.checkpoint_every > 0,
+            ck_on: ctx.params.node.learner.checkpoint_every > 0,
             st: CheckpointState {
                 params: resume_params(run),
                 ..Default::default()

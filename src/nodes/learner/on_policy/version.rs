@@ -92,7 +92,7 @@ impl Learner<'_> {
         w: &mut PolicyWeights,
         phase: &Phase,
     ) -> Result<Option<Gather<TransitionBatch>>> {
-        let node = &self.ctx.params.node;
+        let node = &self.ctx.params.node.learner;
         let timeout = Duration::from_millis(node.worker_timeout_ms.max(1));
         let resend = Duration::from_millis(node.resend_ms);
         let mut g = Gather::new(
@@ -195,7 +195,7 @@ impl Learner<'_> {
         let t_update = Instant::now();
         self.times.wait += t_update - t_wait;
         if let Some(r) = self.rows.as_mut() {
-            let rows_wait = Duration::from_millis(self.ctx.params.node.rows_wait_ms);
+            let rows_wait = Duration::from_millis(self.ctx.params.node.learner.rows_wait_ms);
             r.await_rows(rt, version, &phase.name, &from, rows_wait)?;
             let agent = ph.agent.as_mut();
             r.adopt(self.ctx, rt, agent, version, &phase.name, from.into_iter())?;
@@ -222,7 +222,10 @@ impl Learner<'_> {
             ..Default::default()
         })?;
         if self.ck_on
-            && rules::checkpoint_due(self.st.updates, self.ctx.params.node.checkpoint_every)
+            && rules::checkpoint_due(
+                self.st.updates,
+                self.ctx.params.node.learner.checkpoint_every,
+            )
         {
             self.ck.save(&self.st, &ph.agent.export_all())?;
         }
