@@ -429,6 +429,22 @@ impl Runtime {
         });
     }
 
+    /// The end of a node's output: `out` flushed (its subscribers'
+    /// acknowledgements awaited, at most [`FINAL_FLUSH`]), then its final
+    /// count announced together with `also`'s (streams that need no
+    /// flush), in one status, so that no peer drains on part of them.
+    pub fn end_stream<M: crate::msgs::Message>(
+        &self,
+        label: &str,
+        out: &mut crate::transport::typed::Publisher<M>,
+        also: &[(&str, u64)],
+    ) {
+        self.flushed(label, out.flush(FINAL_FLUSH));
+        let mut counts = vec![(label, out.published())];
+        counts.extend_from_slice(also);
+        self.published(&counts, true);
+    }
+
     /// Logs a final flush that did not complete (see
     /// [`crate::transport::RawPublisher::flush`]): a subscriber that did not
     /// acknowledge in [`FINAL_FLUSH`] is dead or unreachable, and its

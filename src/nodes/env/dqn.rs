@@ -4,7 +4,7 @@ use super::{phase_env, phase_seeds, weights_phase, Phase, Worker};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyWeights, Time};
-use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::{NodeState, Runtime};
 use crate::nodes::NodeCtx;
 use crate::rl::agent::{self, PhaseReward};
 use crate::rl::dqn::Dqn;
@@ -94,8 +94,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
         b.phase = phase.clone();
         out.publish(&mut b)?;
     }
-    rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
-    rt.published(&[("transitions/raw", out.published())], true);
+    rt.end_stream("transitions/raw", &mut out, &[]);
     Ok(())
 }
 

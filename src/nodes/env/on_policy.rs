@@ -5,7 +5,7 @@ use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch};
 use crate::nodes::handoff::{policy_rows, receive, Received};
 use crate::nodes::params::WirePhase;
-use crate::nodes::runtime::{NodeState, Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::{NodeState, Runtime};
 use crate::nodes::status::Timings;
 use crate::nodes::NodeCtx;
 use crate::rl::agent;
@@ -110,9 +110,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     let timings = worker.timings();
     ctx.log(timings.describe());
     rt.set(|s| s.timings = Some(timings));
-    let out = &mut worker.w.out;
-    rt.flushed("transitions/raw", out.flush(FINAL_FLUSH));
-    rt.published(&[("transitions/raw", out.published())], true);
+    rt.end_stream("transitions/raw", &mut worker.w.out, &[]);
     Ok(())
 }
 

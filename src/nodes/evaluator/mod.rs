@@ -11,7 +11,7 @@ pub use episodes::{eval_env, evaluate_params};
 
 use super::node::{Node, Stream};
 use super::params::WirePhase;
-use super::runtime::{Awaiting, NodeState, Runtime, FINAL_FLUSH};
+use super::runtime::{Awaiting, NodeState, Runtime};
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::rewards::{goal_reward, GoalReward};
 use crate::gridworld::Gridworld;
@@ -146,8 +146,7 @@ fn serve(n: EvalNode, rt: &mut Runtime) -> Result<()> {
             Handled::Done => break,
         }
     }
-    rt.flushed("eval", e.out.flush(FINAL_FLUSH));
-    rt.published(&[("eval", e.out.published())], true);
+    rt.end_stream("eval", &mut e.out, &[]);
     Ok(())
 }
 

@@ -16,7 +16,7 @@ use crate::nn::Params;
 use crate::nodes::node::{Node, Stream};
 use crate::nodes::params::Phase;
 use crate::nodes::retry::Retry;
-use crate::nodes::runtime::{Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::Runtime;
 use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
 use crate::rl::agent;
 use crate::rl::dqn::Dqn;
@@ -238,14 +238,7 @@ impl Learner<'_> {
         ctx.log(format!("done: {} env steps", self.total));
         let p = &mut self.ports;
         let done = publish_done(&mut p.weights, self.version + 1, self.total)?;
-        rt.flushed("stats", p.stats.flush(FINAL_FLUSH));
-        rt.published(
-            &[
-                ("policy", p.weights.published()),
-                ("stats", p.stats.published()),
-            ],
-            true,
-        );
+        rt.end_stream("stats", &mut p.stats, &[("policy", p.weights.published())]);
         rt.dropped("transitions/rewarded", p.batches.rejected());
         let (batches, evals) = (&mut p.batches, &mut p.evals);
         await_end(ctx, rt, &mut self.peers, &mut p.weights, &done, &mut || {

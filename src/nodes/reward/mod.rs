@@ -13,9 +13,7 @@ mod rewarder;
 
 use super::node::{Node, Stream};
 use super::params::WirePhase;
-use super::runtime::{
-    Awaiting, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE, FINAL_FLUSH,
-};
+use super::runtime::{Awaiting, Drain, DrainGrace, NodeState, Runtime, Shortfall, DRAIN_GRACE};
 use super::{NodeCtx, NodeKind};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::ValidBatch;
@@ -147,8 +145,7 @@ fn serve(mut s: Serve, rt: &mut Runtime) -> Result<()> {
     }
     let p = &mut s.ports;
     s.visits.publish(&s.world, &mut p.visits_view, true)?;
-    rt.flushed("transitions/rewarded", p.rewarded.flush(FINAL_FLUSH));
-    rt.published(&[("transitions/rewarded", p.rewarded.published())], true);
+    rt.end_stream("transitions/rewarded", &mut p.rewarded, &[]);
     Ok(())
 }
 

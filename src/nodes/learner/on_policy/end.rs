@@ -3,7 +3,7 @@
 
 use super::Learner;
 use crate::nodes::learner::{await_end, publish_done};
-use crate::nodes::runtime::{Runtime, FINAL_FLUSH};
+use crate::nodes::runtime::Runtime;
 use crate::nodes::status::Timings;
 use anyhow::Result;
 use std::time::Duration;
@@ -62,14 +62,7 @@ impl Learner<'_> {
         self.st.version += 1;
         let p = &mut self.ports;
         let done = publish_done(&mut p.weights, self.st.version, self.st.total_steps)?;
-        rt.flushed("stats", p.stats.flush(FINAL_FLUSH));
-        rt.published(
-            &[
-                ("policy", p.weights.published()),
-                ("stats", p.stats.published()),
-            ],
-            true,
-        );
+        rt.end_stream("stats", &mut p.stats, &[("policy", p.weights.published())]);
         if self.ck_on {
             self.st.run_finished = true;
             let last = ctx.params.run.phases.last();
