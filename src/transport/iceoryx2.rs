@@ -17,6 +17,12 @@
 //!   sample discarded, so a killed node never stalls the others. Closing the
 //!   transport ends any retry.
 //! * Resources of killed processes are removed when a transport is created.
+//! * **Private to its user**: every file is under a root path and a prefix
+//!   of the user's own (`/tmp/iceoryx2_u<uid>/`, `/dev/shm/iox2_u<uid>_…`),
+//!   and the one file iceoryx2 creates world-writable (its global
+//!   management segment, a node counter every user may share) is made the
+//!   user's own (mode 600), so no other user can open, write or remove a
+//!   run's files ([`config`]).
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use ::iceoryx2::port::listener::Listener;
@@ -132,14 +138,17 @@ impl Iceoryx2Transport {
     /// A node named `name` (ASCII); cleans up after dead processes first.
     pub fn new(name: &str) -> Result<Iceoryx2Transport, TransportError> {
         set_log_level(LogLevel::Error);
+        check_root()?;
         remove_dead_nodes();
         let node_name = NodeName::new(name).map_err(|e| err(name, e))?;
         let node = NodeBuilder::new()
+            .config(config())
             .name(&node_name)
             // Signals belong to the application (Ctrl-C must stop nodes).
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<S>()
             .map_err(|e| err(name, e))?;
+        own_global_segment();
         Ok(Iceoryx2Transport {
             node: Mutex::new(node),
             listeners: Mutex::new(Vec::new()),
@@ -191,9 +200,90 @@ impl Iceoryx2Transport {
     }
 }
 
+/// The user's own iceoryx2 world: iceoryx2's defaults with a root path
+/// and a file prefix of this user's (iceoryx2 makes its directories
+/// owner-only and its segments mode 600 but one, see
+/// [`own_global_segment`]).
+fn config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        let mut c = Config::global_config().clone();
+        // SAFETY: getuid(2) has no preconditions.
+        let uid = unsafe { libc::getuid() };
+        let root = format!("/tmp/iceoryx2_u{uid}/");
+        match iceoryx2_bb_system_types::path::Path::new(root.as_bytes()) {
+            Ok(p) => c.global.set_root_path(&p),
+            Err(e) => tracing::warn!("iceoryx2 root path {root}: {e:?}; using the default"),
+        }
+        let prefix = user_prefix();
+        match iceoryx2_bb_system_types::file_name::FileName::new(prefix.as_bytes()) {
+            Ok(f) => c.global.prefix = f,
+            Err(e) => tracing::warn!("iceoryx2 prefix {prefix}: {e:?}; using the default"),
+        }
+        c
+    })
+}
+
+/// A root folder that another user made (or may write to) could be read
+/// by that user: refused, naming it, rather than used.
+fn check_root() -> Result<(), TransportError> {
+    use std::os::unix::fs::MetadataExt;
+    let root = String::from_utf8_lossy(config().global.root_path().as_bytes()).to_string();
+    let Ok(m) = std::fs::symlink_metadata(&root) else {
+        return Ok(()); // iceoryx2 makes it, the user's own
+    };
+    // SAFETY: getuid(2) has no preconditions.
+    let uid = unsafe { libc::getuid() };
+    if !m.is_dir() || m.uid() != uid || m.mode() & 0o022 != 0 {
+        return Err(TransportError::Setup {
+            backend: "iceoryx2",
+            message: format!(
+                "{root} is not this user's own (uid {}, mode {:o}; expected a folder of uid {uid} that only it may write): refusing to put the run's files there",
+                m.uid(),
+                m.mode() & 0o7777
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// This user's file prefix: iceoryx2's own (`iox2_`) and the uid.
+pub fn user_prefix() -> String {
+    // SAFETY: getuid(2) has no preconditions.
+    format!("iox2_u{}_", unsafe { libc::getuid() })
+}
+
+/// The shared-memory folder iceoryx2's segments live in.
+const SHM: &str = "/dev/shm";
+
+/// iceoryx2 creates its global management segment readable and writable
+/// by everyone (so that every user's processes can count nodes in it);
+/// under this user's prefix only this user's processes use it, so it is
+/// made the user's own. Owned by another user (who made the file first
+/// under our prefix): left alone; iceoryx2's own checks then decide.
+fn own_global_segment() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = user_prefix();
+    let Ok(entries) = std::fs::read_dir(SHM) else {
+        return;
+    };
+    // SAFETY: getuid(2) has no preconditions.
+    let uid = unsafe { libc::getuid() };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if !(name.starts_with(&prefix) && name.ends_with("global_mgmt")) {
+            continue;
+        }
+        let Ok(m) = e.metadata() else { continue };
+        if m.uid() == uid && m.mode() & 0o077 != 0 {
+            let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600));
+        }
+    }
+}
+
 /// Removes what processes that died without cleaning up left behind.
 fn remove_dead_nodes() {
-    let _ = Node::<S>::list(Config::global_config(), |state| {
+    let _ = Node::<S>::list(config(), |state| {
         if let NodeState::Dead(view) = state {
             let _ = view.try_remove_stale_resources();
         }
@@ -216,7 +306,7 @@ fn receiver_alive(ps: &PubSub, receiver: u128) -> bool {
     let Some(id) = node_id else {
         return false;
     };
-    match Node::<S>::state_of(Config::global_config(), id) {
+    match Node::<S>::state_of(config(), id) {
         Ok(Some(NodeState::Dead(view))) => {
             let _ = view.try_remove_stale_resources();
             false

@@ -52,6 +52,12 @@ pub enum TransportError {
         topic: String,
         message: String,
     },
+    /// The backend cannot start here (before any topic).
+    #[error("transport {backend}: {message}")]
+    Setup {
+        backend: &'static str,
+        message: String,
+    },
     #[error("topic {topic}: message of {size} bytes exceeds the {max}-byte limit")]
     TooLarge {
         topic: String,
