@@ -331,10 +331,7 @@ fn recover_makes_truncated_bags_whole() {
     }
     w.finish().unwrap();
     let bytes = std::fs::read(&full).unwrap();
-    let py = std::env::var_os("EMPOWER_VENV")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv"))
-        .join("bin/python");
+    let py = common::venv_python();
     let mut cuts = 0;
     for k in 1..24 {
         let cut = bytes.len() * k / 24;
@@ -355,19 +352,9 @@ fn recover_makes_truncated_bags_whole() {
         for (i, m) in after.iter().enumerate() {
             assert_eq!(EvalResult::decode(&m.data).unwrap().header.seq, i as u64);
         }
-        if py.exists() {
-            let o = std::process::Command::new(&py)
-                .arg(concat!(
-                    env!("CARGO_MANIFEST_DIR"),
-                    "/tests/python/read_bag.py"
-                ))
-                .arg(&out)
-                .output_in_time()
-                .unwrap();
-            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-            let counts: std::collections::BTreeMap<String, usize> =
-                serde_json::from_slice(&o.stdout).unwrap();
-            assert_eq!(counts.values().sum::<usize>(), before.len(), "cut {k}");
+        if let Some(py) = &py {
+            let counts = common::python_bag_counts(py, &out);
+            assert_eq!(counts.values().sum::<u64>(), before.len() as u64, "cut {k}");
         }
         cuts += 1;
     }

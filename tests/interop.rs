@@ -7,7 +7,7 @@
 //! `<repo>/.venv`); without it the test says so and skips. CI makes it.
 
 mod common;
-use common::InTime;
+use common::{venv_python, InTime};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -42,14 +42,7 @@ fn python_readers_decode_every_recorded_message() {
     );
     launch(&dir);
     let bag = dir.join("runs/py/run.mcap");
-    let o = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_bag.py"))
-        .arg(&bag)
-        .output_in_time()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let theirs: std::collections::BTreeMap<String, u64> =
-        serde_json::from_slice(&o.stdout).unwrap();
+    let theirs = common::python_bag_counts(&py, &bag);
     let (msgs, truncated) = empower::bag::read_bag(&bag).unwrap();
     assert!(truncated.is_none());
     let mut ours = std::collections::BTreeMap::new();
@@ -119,15 +112,6 @@ fn the_python_analysis_example_reprints_the_launchers_table() {
         "the curve is drawn"
     );
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// The venv's python, if the venv exists.
-pub fn venv_python() -> Option<PathBuf> {
-    let venv = std::env::var_os("EMPOWER_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv"));
-    let py = venv.join("bin/python");
-    py.exists().then_some(py)
 }
 
 /// The venv's python; without it (outside CI) the test says so and skips.

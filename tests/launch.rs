@@ -615,23 +615,9 @@ fn whole_after_a_kill(run: &Path, o: &Output) {
     assert!(text(o).contains("launch: recovered"), "{}", text(o));
     let listed = std::fs::read_to_string(run.join("metadata.yaml")).unwrap();
     assert!(listed.contains("run.mcap"), "{listed}");
-    let py = std::env::var_os("EMPOWER_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv"))
-        .join("bin/python");
-    if py.exists() {
-        let o = Command::new(&py)
-            .arg(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/tests/python/read_bag.py"
-            ))
-            .arg(&bag)
-            .output_in_time()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let counts: std::collections::BTreeMap<String, usize> =
-            serde_json::from_slice(&o.stdout).unwrap();
-        assert_eq!(counts.values().sum::<usize>(), held.len());
+    if let Some(py) = common::venv_python() {
+        let counts = common::python_bag_counts(&py, &bag);
+        assert_eq!(counts.values().sum::<u64>(), held.len() as u64);
     }
     eprintln!("kill -9 recorder: {} messages made whole", held.len());
 }

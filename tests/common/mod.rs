@@ -4,7 +4,9 @@
 
 #![allow(dead_code)]
 
+use std::collections::BTreeMap;
 use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -104,4 +106,27 @@ impl WaitInTime for Child {
     fn wait_in_time(self) -> std::io::Result<Output> {
         Ok(wait(self))
     }
+}
+
+/// The test venv's python (`EMPOWER_VENV`, else the checkout's `.venv`),
+/// if the venv exists.
+pub fn venv_python() -> Option<PathBuf> {
+    let venv = std::env::var_os("EMPOWER_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv"));
+    let py = venv.join("bin/python");
+    py.exists().then_some(py)
+}
+
+/// Every message of `bag` decoded by the independent Python readers
+/// (`tests/python/read_bag.py`: mcap + mcap-ros2-support), counted by
+/// topic; panics with the reader's error if it fails.
+pub fn python_bag_counts(py: &Path, bag: &Path) -> BTreeMap<String, u64> {
+    let o = output(
+        Command::new(py)
+            .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_bag.py"))
+            .arg(bag),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
 }
