@@ -444,12 +444,6 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     }
     let run = &first.params.run;
     let map = crate::gridworld::Map::load(&run.map).map_err(|e| bad("map", e.to_string()))?;
-    if !(0.0..=1.0).contains(&run.slip) || run.slip.is_nan() {
-        return Err(bad(
-            "slip",
-            format!("expected a probability in [0, 1], got {}", run.slip),
-        ));
-    }
     let world =
         crate::gridworld::Gridworld::new(map, run.slip).map_err(|e| bad("slip", e.to_string()))?;
     let [r, c] = run.goal;
@@ -462,32 +456,8 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
             ),
         ));
     }
-    if !(run.lambda > 0.0 && run.lambda <= 1.0) {
-        return Err(bad(
-            "lambda",
-            format!("expected a value in (0, 1], got {}", run.lambda),
-        ));
-    }
-    if run.h == 0 {
-        return Err(bad("H", "expected a horizon ≥ 1".into()));
-    }
-    if let crate::rl::agent::Empowerment::Horizon(0) = run.empowerment {
-        return Err(bad(
-            "empowerment",
-            "expected `discounted` or a horizon ≥ 1".into(),
-        ));
-    }
-    for (i, p) in run.phases.iter().enumerate() {
-        if p.steps == 0 {
-            return Err(bad(&format!("phases[{i}].steps"), "expected ≥ 1".into()));
-        }
-    }
-    if run.eval_every == 0 || run.eval_episodes == 0 {
-        return Err(bad(
-            "eval_every",
-            "eval_every and eval_episodes must be ≥ 1".into(),
-        ));
-    }
+    // The run's own values (ranges, phases, names) were checked as each
+    // node's parameters were read (`nodes::params`).
     let envs: Vec<&PlannedNode> = plan
         .nodes
         .iter()

@@ -322,6 +322,42 @@ fn params_files_and_overrides_merge_as_rcl() {
     );
 }
 
+/// A node started alone (`empower run`) refuses the values a launch
+/// refuses: out of range, a phase of no steps, a name ROS 2 refuses.
+#[test]
+fn a_node_alone_refuses_what_a_launch_refuses() {
+    use empower::nodes::params::NodeParams;
+    let f = tmp("pv.yaml");
+    std::fs::write(
+        &f,
+        "/**:\n  ros__parameters: {seed: 1, phases: {name: [pretrain], steps: [5]}}\n",
+    )
+    .unwrap();
+    let refuse = |k: &str, v: &str, name: &str| {
+        NodeParams::load_all(
+            std::slice::from_ref(&f),
+            &[(k.into(), v.into())],
+            "env",
+            name,
+        )
+        .unwrap_err()
+        .to_string()
+    };
+    let e = refuse("slip", "1.5", "env_0");
+    assert!(
+        e.contains("slip: expected a probability in [0, 1], got 1.5"),
+        "{e}"
+    );
+    let e = refuse("phases.steps", "[0]", "env_0");
+    assert!(e.contains("phases[0].steps: expected ≥ 1"), "{e}");
+    let e = refuse("lambda", "0", "env_0");
+    assert!(e.contains("lambda: expected a value in (0, 1]"), "{e}");
+    let e = refuse("transport.namespace", "/a b", "env_0");
+    assert!(e.contains("transport.namespace: namespace \"/a b\""), "{e}");
+    let e = refuse("seed", "2", "env-0");
+    assert!(e.contains("name: node name \"env-0\""), "{e}");
+}
+
 /// Each node kind takes its own keys: another kind's key in a section
 /// for every node is left to that kind, in the node's own section or
 /// `-p` it is an error naming the kind it belongs to.

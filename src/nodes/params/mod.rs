@@ -16,6 +16,7 @@ mod kinds;
 mod phases;
 mod ros;
 mod transport;
+mod validate;
 
 pub use kinds::{foreign_owner, own_keys, EnvKeys, LearnerKeys, NodeSpecific, RecorderKeys};
 pub use phases::{phases_as_columns, Phase, WirePhase};
@@ -430,64 +431,11 @@ impl NodeParams {
     }
 
     fn validate(&self, file: &str, node: &str) -> Result<(), ParamsError> {
-        let bad = |key: &str, message: String| {
-            Err(ParamsError::Invalid {
-                file: file.to_string(),
-                node: node.to_string(),
-                key: key.to_string(),
-                message,
-            })
-        };
-        let r = &self.run;
-        // Names ROS 2 tools would refuse, on every transport (a run's
-        // names are the same on all three).
-        if let Err(m) = super::ros_names::node_name(node) {
-            return bad("name", m);
-        }
-        if let Err(m) = super::ros_names::namespace(&r.transport.namespace) {
-            return bad("transport.namespace", m);
-        }
-        if r.phases.is_empty() {
-            return bad("phases", "needs at least one phase".into());
-        }
-        for (i, p) in r.phases.iter().enumerate() {
-            if p.name == super::DONE {
-                return bad(&format!("phases[{i}].name"), "`done` is reserved".into());
-            }
-            if r.phases[..i].iter().any(|q| q.name == p.name) {
-                return bad(
-                    &format!("phases[{i}].name"),
-                    format!(
-                        "`{}` names an earlier phase too (names must be unique)",
-                        p.name
-                    ),
-                );
-            }
-            if p.name.is_empty() {
-                return bad(&format!("phases[{i}].name"), "must not be empty".into());
-            }
-            if p.init != "random" && !r.phases[..i].iter().any(|q| q.name == p.init) {
-                return bad(
-                    &format!("phases[{i}].init"),
-                    format!("`{}` is neither `random` nor an earlier phase", p.init),
-                );
-            }
-        }
-        if r.lifecycle == LifecycleMode::Managed && r.transport.kind != TransportKind::Ros2 {
-            return bad(
-                "lifecycle",
-                format!(
-                    "`managed` needs transport kind `ros2` (only ros2 serves the lifecycle services a manager drives; this run's is `{}`)",
-                    format!("{:?}", r.transport.kind).to_lowercase()
-                ),
-            );
-        }
-        if r.num_workers == 0 {
-            return bad("num_workers", "must be ≥ 1".into());
-        }
-        if r.env.num_envs == 0 || r.env.episode_length == 0 {
-            return bad("env", "num_envs and episode_length must be ≥ 1".into());
-        }
-        Ok(())
+        validate::run(&self.run, node).map_err(|(key, message)| ParamsError::Invalid {
+            file: file.to_string(),
+            node: node.to_string(),
+            key,
+            message,
+        })
     }
 }
