@@ -1,6 +1,7 @@
 //! What a crash leaves behind: kill -9 of the launcher takes every node
-//! down within seconds (parent-death signal), and iceoryx2 files left by
-//! processes killed outright are removed when the next run starts.
+//! down within seconds (parent-death signal), and the nodes, ending,
+//! remove the files the launcher left; iceoryx2 files left by processes
+//! killed outright are removed when the next run starts.
 //!
 //! And another user can neither open nor change a live run's files.
 //!
@@ -72,7 +73,7 @@ mkdir -p {iox}
 mount -t tmpfs tmpfs /dev/shm
 mount -t tmpfs -o mode=0750 tmpfs {iox}
 # iceoryx2's management segment (one per user, by design) aside.
-count() {{ echo $(( $(find /dev/shm {iox} -type f ! -name '*global_mgmt' | wc -l) )); }}
+count() {{ echo $(( $(find /dev/shm {iox} \( -type f -o -type s \) ! -name '*global_mgmt' | wc -l) )); }}
 echo "before=$(count)"
 {exe} launch --quiet {d}/long.yaml > {d}/long.out 2>&1 &
 L=$!
@@ -96,6 +97,8 @@ done
 t1=$(date +%s.%N)
 echo "alive_after=$alive"
 echo "exit_seconds=$(echo "$t1 - $t0" | bc)"
+# What the killed launcher left, once its nodes ended on its death.
+echo "after_exit=$(count)"
 # A crash: kill -9 whatever is left, files stay behind.
 for p in $nodes; do kill -9 $p 2>/dev/null; done
 sleep 0.2
@@ -128,6 +131,11 @@ echo "left=$(find /dev/shm {iox} -type f | tr '\n' ' ')"
         get("alive_after"),
         "0",
         "every node exited after the launcher was killed"
+    );
+    assert_eq!(
+        get("after_exit"),
+        "0",
+        "the nodes removed what the killed launcher left:\n{out}"
     );
     let secs: f64 = get("exit_seconds").parse().unwrap();
     assert!(secs < 10.0, "within seconds: {secs}");

@@ -130,6 +130,9 @@ pub fn run(a: RunArgs) -> Result<()> {
     };
     ctx.log(format!("started ({} transport)", ctx.transport.name()));
     let r = nodes::run(kind, &ctx);
+    // Its ports are dropped: what else the transport holds goes now (the
+    // signal handler keeps the transport itself to the process's end).
+    ctx.transport.release();
     match &r {
         Ok(()) => ctx.log("exited"),
         Err(e) => ctx.log(format!("error: {e:#}")),

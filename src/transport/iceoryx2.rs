@@ -16,7 +16,9 @@
 //!   iceoryx2's node liveness, its resources removed, and its share of the
 //!   sample discarded, so a killed node never stalls the others. Closing the
 //!   transport ends any retry.
-//! * Resources of killed processes are removed when a transport is created.
+//! * Resources of killed processes are removed when a transport is created
+//!   or released (so the nodes of a launcher killed with SIGKILL, ending
+//!   on its death, remove what it left).
 //! * **Private to its user**: every file is under a root path and a prefix
 //!   of the user's own (`/tmp/iceoryx2_u<uid>/`, `/dev/shm/iox2_u<uid>_…`),
 //!   and the one file iceoryx2 creates world-writable (its global
@@ -126,7 +128,8 @@ impl Drop for EventFd {
 }
 
 pub struct Iceoryx2Transport {
-    node: Mutex<Node<S>>,
+    /// `None` once released.
+    node: Mutex<Option<Node<S>>>,
     /// Every live subscriber's listener (poll set of `wait`) and port (which
     /// `wait` connects to publishers that appeared).
     listeners: Mutex<Vec<Port>>,
@@ -150,7 +153,7 @@ impl Iceoryx2Transport {
             .map_err(|e| err(name, e))?;
         own_global_segment();
         Ok(Iceoryx2Transport {
-            node: Mutex::new(node),
+            node: Mutex::new(Some(node)),
             listeners: Mutex::new(Vec::new()),
             waker: Arc::new(EventFd::new()?),
             closing: Arc::new(AtomicBool::new(false)),
@@ -164,6 +167,7 @@ impl Iceoryx2Transport {
     fn pubsub(&self, topic: &Topic) -> Result<PubSub, TransportError> {
         let name = Self::service_name(&topic.name)?;
         let node = self.node.lock().map_err(|_| TransportError::Closed)?;
+        let node = node.as_ref().ok_or(TransportError::Closed)?;
         let (pubs, subs, nodes) = limits(topic);
         // The service admits the deepest queue any subscriber may ask for.
         let buffer = if topic.qos.latched {
@@ -189,6 +193,7 @@ impl Iceoryx2Transport {
     fn events(&self, topic: &Topic, name: &str) -> Result<Events, TransportError> {
         let sname = Self::service_name(name)?;
         let node = self.node.lock().map_err(|_| TransportError::Closed)?;
+        let node = node.as_ref().ok_or(TransportError::Closed)?;
         let (pubs, subs, nodes) = limits(topic);
         node.service_builder(&sname)
             .event()
@@ -651,5 +656,16 @@ impl Transport for Iceoryx2Transport {
     fn close(&self) {
         self.closing.store(true, Ordering::Relaxed);
         self.waker.raise();
+    }
+
+    fn release(&self) {
+        // The node's own files go with it (its ports are gone already);
+        // then what dead processes left (a launcher killed outright, whose
+        // nodes end on its death) goes too, instead of waiting for the
+        // next run.
+        if let Ok(mut n) = self.node.lock() {
+            drop(n.take());
+        }
+        remove_dead_nodes();
     }
 }

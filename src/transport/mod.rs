@@ -180,6 +180,11 @@ pub trait Transport: Send + Sync {
     /// Ends every wait for room of this transport's publishers (the node
     /// is stopping): they return [`TransportError::Closed`].
     fn close(&self);
+    /// The node has ended and dropped its ports: the backend lets go of
+    /// what the process holds beyond them (iceoryx2: its node, whose files
+    /// would otherwise outlive a process that exits without dropping the
+    /// transport). Nothing may be opened after it.
+    fn release(&self) {}
     /// Offers the node's parameters, read-only, where the backend has
     /// parameter services (ros2: `ros2 param list/get` on the transport's
     /// node); the other backends have none and ignore them.
