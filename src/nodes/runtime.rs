@@ -418,21 +418,11 @@ impl Runtime {
             .map_or(NodeState::Failed, |s| s.status.state)
     }
 
-    /// Records how many messages this node published on `topic` (relative
-    /// name, e.g. `transitions/raw`); `final_counts`: it will publish no more.
-    pub fn published(&self, counts: &[(&str, u64)], final_counts: bool) {
-        self.update(|s| {
-            for (t, n) in counts {
-                s.status.published.insert(t.to_string(), *n);
-            }
-            s.status.final_counts |= final_counts;
-        });
-    }
-
     /// The end of a node's output: `out` flushed (its subscribers'
     /// acknowledgements awaited, at most [`FINAL_FLUSH`]), then its final
     /// count announced together with `also`'s (streams that need no
-    /// flush), in one status, so that no peer drains on part of them.
+    /// flush; topics by relative name, e.g. `transitions/raw`), in one
+    /// status, so that no peer drains on part of them.
     pub fn end_stream<M: crate::msgs::Message>(
         &self,
         label: &str,
@@ -440,16 +430,20 @@ impl Runtime {
         also: &[(&str, u64)],
     ) {
         self.flushed(label, out.flush(FINAL_FLUSH));
-        let mut counts = vec![(label, out.published())];
-        counts.extend_from_slice(also);
-        self.published(&counts, true);
+        let n = out.published();
+        self.update(|s| {
+            for (t, n) in std::iter::once((label, n)).chain(also.iter().copied()) {
+                s.status.published.insert(t.to_string(), n);
+            }
+            s.status.final_counts = true;
+        });
     }
 
     /// Logs a final flush that did not complete (see
     /// [`crate::transport::RawPublisher::flush`]): a subscriber that did not
     /// acknowledge in [`FINAL_FLUSH`] is dead or unreachable, and its
     /// drain will rely on the node's lifecycle instead.
-    pub fn flushed(&self, topic: &str, r: Result<bool, TransportError>) {
+    fn flushed(&self, topic: &str, r: Result<bool, TransportError>) {
         match r {
             Ok(true) => {}
             Ok(false) => tracing::info!(
