@@ -213,9 +213,7 @@ fn config() -> &'static Config {
     static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
     CONFIG.get_or_init(|| {
         let mut c = Config::global_config().clone();
-        // SAFETY: getuid(2) has no preconditions.
-        let uid = unsafe { libc::getuid() };
-        let root = format!("/tmp/iceoryx2_u{uid}/");
+        let root = user_root();
         match iceoryx2_bb_system_types::path::Path::new(root.as_bytes()) {
             Ok(p) => c.global.set_root_path(&p),
             Err(e) => tracing::warn!("iceoryx2 root path {root}: {e:?}; using the default"),
@@ -233,12 +231,10 @@ fn config() -> &'static Config {
 /// by that user: refused, naming it, rather than used.
 fn check_root() -> Result<(), TransportError> {
     use std::os::unix::fs::MetadataExt;
-    let root = String::from_utf8_lossy(config().global.root_path().as_bytes()).to_string();
+    let (root, uid) = (user_root(), uid());
     let Ok(m) = std::fs::symlink_metadata(&root) else {
         return Ok(()); // iceoryx2 makes it, the user's own
     };
-    // SAFETY: getuid(2) has no preconditions.
-    let uid = unsafe { libc::getuid() };
     if !m.is_dir() || m.uid() != uid || m.mode() & 0o022 != 0 {
         return Err(TransportError::Setup {
             backend: "iceoryx2",
@@ -252,10 +248,20 @@ fn check_root() -> Result<(), TransportError> {
     Ok(())
 }
 
-/// This user's file prefix: iceoryx2's own (`iox2_`) and the uid.
-pub fn user_prefix() -> String {
+/// This process's user.
+fn uid() -> u32 {
     // SAFETY: getuid(2) has no preconditions.
-    format!("iox2_u{}_", unsafe { libc::getuid() })
+    unsafe { libc::getuid() }
+}
+
+/// This user's root folder for iceoryx2's files.
+fn user_root() -> String {
+    format!("/tmp/iceoryx2_u{}/", uid())
+}
+
+/// This user's file prefix: iceoryx2's own (`iox2_`) and the uid.
+fn user_prefix() -> String {
+    format!("iox2_u{}_", uid())
 }
 
 /// The shared-memory folder iceoryx2's segments live in.
@@ -272,8 +278,7 @@ fn own_global_segment() {
     let Ok(entries) = std::fs::read_dir(SHM) else {
         return;
     };
-    // SAFETY: getuid(2) has no preconditions.
-    let uid = unsafe { libc::getuid() };
+    let uid = uid();
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
         if !(name.starts_with(&prefix) && name.ends_with("global_mgmt")) {
