@@ -51,20 +51,42 @@ fn write_run(dir: &Path, name: &str, steps: u64) {
     .unwrap();
 }
 
-#[test]
-fn a_killed_launcher_takes_its_nodes_and_leaves_no_iceoryx2_files() {
+/// An empty folder for test `tag`; `None` (the test says what it needs
+/// and skips) without root.
+fn fresh_dir(tag: &str, needs: &str) -> Option<std::path::PathBuf> {
     if unsafe { libc::geteuid() } != 0 {
-        eprintln!("skipped: needs root for a private mount namespace (unshare -m)");
-        return;
+        eprintln!("skipped: needs root for {needs}");
+        return None;
     }
-    let dir = std::env::temp_dir().join(format!("empower_cleanup_{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("empower_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
+    Some(dir)
+}
+
+/// Shell lines that wait until every node of run `run` in `dir` runs (its
+/// log says so).
+fn await_nodes(dir: &Path, run: &str) -> String {
+    format!(
+        r#"for i in $(seq 1 300); do
+  n=$(grep -l "phase pretrain\|recording\|empowerment map" {}/runs/{run}/logs/*.log 2>/dev/null | wc -l)
+  [ "$n" -ge 4 ] && break
+  sleep 0.05
+done"#,
+        dir.display()
+    )
+}
+
+#[test]
+fn a_killed_launcher_takes_its_nodes_and_leaves_no_iceoryx2_files() {
+    let Some(dir) = fresh_dir("cleanup", "a private mount namespace (unshare -m)") else {
+        return;
+    };
     write_run(&dir, "long", 40_000_000);
     write_run(&dir, "next", 2048);
     let exe = env!("CARGO_BIN_EXE_empower");
     let d = dir.display();
-    let iox = ICEORYX2_ROOT;
+    let (iox, wait) = (ICEORYX2_ROOT, await_nodes(&dir, "long"));
     // Everything below happens inside the namespace; the script prints
     // `key=value` lines the test checks.
     let script = format!(
@@ -77,12 +99,7 @@ count() {{ echo $(( $(find /dev/shm {iox} \( -type f -o -type s \) ! -name '*glo
 echo "before=$(count)"
 {exe} launch --quiet {d}/long.yaml > {d}/long.out 2>&1 &
 L=$!
-# until every node runs (its log says so)
-for i in $(seq 1 300); do
-  n=$(grep -l "phase pretrain\|recording\|empowerment map" {d}/runs/long/logs/*.log 2>/dev/null | wc -l)
-  [ "$n" -ge 4 ] && break
-  sleep 0.05
-done
+{wait}
 nodes=$(pgrep -f "^{exe} run [a-z]+ --params {d}/runs/long/params" | tr '\n' ' ')
 echo "nodes=$nodes"
 echo "during=$(count)"
@@ -152,17 +169,13 @@ echo "left=$(find /dev/shm {iox} -type f | tr '\n' ' ')"
 /// files that another user could write to is refused.
 #[test]
 fn another_user_can_neither_open_nor_change_a_live_run() {
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!("skipped: needs root for a private mount namespace and a second user");
+    let Some(dir) = fresh_dir("private", "a private mount namespace and a second user") else {
         return;
-    }
-    let dir = std::env::temp_dir().join(format!("empower_private_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    };
     write_run(&dir, "private", 600_000);
     let exe = env!("CARGO_BIN_EXE_empower");
     let d = dir.display();
-    let iox = ICEORYX2_ROOT;
+    let (iox, wait) = (ICEORYX2_ROOT, await_nodes(&dir, "private"));
     let intruder = r#"
 tried=0; opened=0; listed=0; removed=0
 for f in $(cat "$1"); do
@@ -180,11 +193,7 @@ echo "tried=$tried opened=$opened listed=$listed removed=$removed""#;
 mount -t tmpfs tmpfs /dev/shm
 {exe} launch --quiet {d}/private.yaml > {d}/private.out 2>&1 &
 L=$!
-for i in $(seq 1 300); do
-  n=$(grep -l "phase pretrain\|recording\|empowerment map" {d}/runs/private/logs/*.log 2>/dev/null | wc -l)
-  [ "$n" -ge 4 ] && break
-  sleep 0.05
-done
+{wait}
 find /dev/shm {iox} -type f > {d}/files.txt
 find {iox} -type d > {d}/dirs.txt
 chmod 755 {d}; chmod 644 {d}/files.txt {d}/dirs.txt {d}/intruder.sh
