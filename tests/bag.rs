@@ -180,6 +180,7 @@ fn bag_play_selects_a_window_remaps_and_clocks() {
             latched: false,
             lossy: true,
             depth: 1,
+            never_waits: false,
         },
     };
     let mut clock = t.subscriber(&clock_topic).unwrap();

@@ -4,13 +4,13 @@
 //! `empower run`. ros2 with discovery beyond loopback (`localhost_only:
 //! false`, multicast on the bridge). The run completes with every
 //! evaluation point; then the same run with host 3's link cut for 5 s
-//! mid-run: it completes too, and the cut worker's batches come in again
-//! after the link returns. (During the cut the run waits: RustDDS's
-//! reliable writers wait for every matched reader's acknowledgement, and a
-//! reader behind a cut link stays matched until its participant's lease,
-//! 50 s, runs out; the test prints how many batches the other worker
-//! delivered meanwhile.) Needs root (`ip netns`); says so and skips
-//! without. Prints what it measured (`-- --nocapture`).
+//! mid-run: it completes too; during the cut the other worker goes on at
+//! 40 % or more of its rate before the cut (each worker reads the weights
+//! from a topic of its own, which the learner never waits for: a reliable
+//! DDS writer would wait for the cut reader's acknowledgement until its
+//! participant's lease, 50 s, ran out), and the cut worker's batches come
+//! in again after the link returns. Needs root (`ip netns`); says so and
+//! skips without. Prints what it measured (`-- --nocapture`).
 
 mod common;
 use common::InTime;
@@ -189,13 +189,25 @@ fn three_hosts_complete_a_run_and_survive_a_link_cut() {
     let after = batches
         .get(&1)
         .map_or(0, |t| t.iter().filter(|&&t| t as f64 / 1e9 > back).count());
-    let during0 = batches.get(&0).map_or(0, |t| {
-        t.iter()
-            .filter(|&&t| (t as f64 / 1e9) > cut_at && (t as f64 / 1e9) < back)
-            .count()
-    });
+    let of0 = |from: f64, to: f64| {
+        batches.get(&0).map_or(0, |t| {
+            t.iter()
+                .filter(|&&t| (t as f64 / 1e9) > from && (t as f64 / 1e9) < to)
+                .count()
+        })
+    };
+    // Worker 0's batches a second: in the 2 s before the cut, and during it.
+    let before = of0(cut_at - 2.0, cut_at) as f64 / 2.0;
+    let during = of0(cut_at, back) as f64 / (back - cut_at);
     eprintln!(
-        "link cut 5 s: worker 0 delivered {during0} batches during the cut; worker 1 delivered {after} after the link returned"
+        "link cut {:.1} s: worker 0 delivered {before:.1} batches/s before the cut, {during:.1}/s during it ({:.0} %); worker 1 delivered {after} after the link returned",
+        back - cut_at,
+        100.0 * during / before
+    );
+    assert!(before > 0.0, "worker 0 delivered before the cut");
+    assert!(
+        during >= 0.4 * before,
+        "worker 0 went on during the cut: {during:.1}/s against {before:.1}/s before"
     );
     assert!(after > 0, "the cut worker rejoined");
     let _ = std::fs::remove_dir_all(&dir);

@@ -376,6 +376,7 @@ pub fn qos_of(metadata: &BTreeMap<String, String>) -> crate::transport::Qos {
         latched,
         lossy: latched,
         depth,
+        never_waits: false,
     }
 }
 

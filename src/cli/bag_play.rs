@@ -232,6 +232,7 @@ pub fn play(a: &PlayArgs) -> Result<()> {
                     latched: false,
                     lossy: true,
                     depth: 1,
+                    never_waits: false,
                 },
             })?,
             Duration::from_secs_f64(1.0 / hz),

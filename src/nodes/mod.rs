@@ -98,6 +98,15 @@ impl NodeCtx {
         Topics::new(&self.params.run.transport.namespace)
     }
 
+    /// Whether each env worker reads the weights from a topic of its own
+    /// (`policy/worker_<id>`): in ros2 runs of several workers, so that a
+    /// worker behind a cut link holds back none of the others (see
+    /// `learner::weights_out`). On one host's memory nothing is cut.
+    pub fn own_weights_topics(&self) -> bool {
+        let run = &self.params.run;
+        run.transport.kind == TransportKind::Ros2 && run.num_workers > 1
+    }
+
     /// One log line on stderr (the launcher sends it to the node's file).
     pub fn log(&self, msg: impl std::fmt::Display) {
         let line = format!(
@@ -205,7 +214,7 @@ pub use crate::rl::eval::EvalSchedule;
 
 /// What a learner publishes and reads.
 pub struct LearnerPorts {
-    pub weights: crate::transport::Publisher<crate::msgs::PolicyWeights>,
+    pub weights: learner::WeightsOut,
     pub stats: crate::transport::Publisher<crate::msgs::TrainStats>,
     pub batches: crate::transport::Subscriber<crate::msgs::TransitionBatch>,
     pub evals: crate::transport::Subscriber<crate::msgs::EvalResult>,
@@ -216,7 +225,7 @@ impl LearnerPorts {
         use crate::transport::{Publisher, Subscriber};
         let (t, topics, run) = (ctx.transport.as_ref(), ctx.topics(), &ctx.params.run);
         Ok(LearnerPorts {
-            weights: Publisher::new(t, topics.policy(), &run.run_id, &ctx.name)?,
+            weights: learner::WeightsOut::open(ctx)?,
             stats: Publisher::new(t, topics.stats(), &run.run_id, &ctx.name)?,
             batches: Subscriber::filtered(
                 t,

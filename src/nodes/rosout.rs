@@ -24,6 +24,7 @@ pub fn topic() -> Topic {
             latched: true,
             lossy: true,
             depth: 1000,
+            never_waits: false,
         },
     }
 }

@@ -34,6 +34,7 @@
 pub mod faults;
 pub mod iceoryx2;
 pub mod local;
+pub mod newest;
 pub mod ros2;
 pub mod topics;
 pub mod typed;
@@ -116,6 +117,21 @@ pub trait RawPublisher: Send {
         // SAFETY: `fill` initialised all `len` bytes (the contract above).
         unsafe { buf.set_len(len) };
         self.publish(&buf)
+    }
+
+    /// One attempt at sending: `Ok(false)` if the transport could not take
+    /// the message now (a reliable subscriber has no room; the attempt
+    /// may wait a moment first). What a never-waiting publisher
+    /// ([`Qos::never_waits`]) calls until the message, or a newer one, goes.
+    fn try_publish(&mut self, bytes: &[u8]) -> Result<bool, TransportError> {
+        self.publish(bytes).map(|()| true)
+    }
+
+    /// How long the oldest message not yet handed to the transport has
+    /// waited (`None`: nothing is waiting). Only a never-waiting publisher
+    /// holds messages back; the others return from `publish` when sent.
+    fn blocked_for(&self) -> Option<Duration> {
+        None
     }
 
     /// Subscribers a message published now would reach.

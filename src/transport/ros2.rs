@@ -15,7 +15,9 @@
 //! reader has not acknowledged (a reader whose process died stays matched
 //! until its participant's lease, 50 s for RustDDS peers, runs out); such
 //! a write is retried, never treated as a failure, until the transport
-//! closes.
+//! closes. A publisher of a never-waiting topic (`Qos::never_waits`: one
+//! env worker's weights) hands its writes to a sender thread instead
+//! (`newest`), so that a reader behind a cut link holds back only itself.
 
 mod lifecycle;
 mod params;
@@ -508,6 +510,26 @@ fn qos(topic: &Topic) -> QosPolicies {
     }
 }
 
+/// A writer's QoS: the topic's; for a never-waiting topic also a send
+/// window of one sample (RustDDS's default lets 8192 go out
+/// unacknowledged), so that a reader that acknowledges nothing shows at
+/// the next write: it cannot be admitted, and the sender thread's
+/// message waits (`blocked_for`).
+fn qos_writer(topic: &Topic) -> QosPolicies {
+    let q = qos(topic);
+    if !topic.qos.never_waits {
+        return q;
+    }
+    let one = QosPolicyBuilder::new()
+        .resource_limits(policy::ResourceLimits {
+            max_samples: 1,
+            max_instances: 1,
+            max_samples_per_instance: 1,
+        })
+        .build();
+    q.modify_by(&one)
+}
+
 /// Reliable, volatile, keep-last `depth` (ROS 2's services profile).
 fn qos_reliable(depth: i32) -> QosPolicies {
     QosPolicyBuilder::new()
@@ -617,6 +639,13 @@ impl Ros2Publisher {
     fn writer(&self) -> &DataWriter<RawCdr, RawAdapter> {
         self.writer.as_ref().expect("taken only on drop")
     }
+
+    /// To this process's own subscribers of the topic.
+    fn deliver_here(&self, bytes: &[u8]) {
+        if self.loopback.deliver(&self.spec, bytes) {
+            let _ = self.waker.wake();
+        }
+    }
 }
 
 impl RawPublisher for Ros2Publisher {
@@ -625,9 +654,7 @@ impl RawPublisher for Ros2Publisher {
         if bytes.len() < 4 {
             return Err(err(&self.topic, "message shorter than its CDR header"));
         }
-        if self.loopback.deliver(&self.spec, bytes) {
-            let _ = self.waker.wake();
-        }
+        self.deliver_here(bytes);
         let mut payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
         loop {
             match self.writer().write(payload, None) {
@@ -647,6 +674,27 @@ impl RawPublisher for Ros2Publisher {
                 }
                 Err(e) => return Err(err(&self.topic, e)),
             }
+        }
+    }
+
+    /// One write, waiting at most the QoS's blocking time for room; this
+    /// process's own subscribers get the message once DDS took it.
+    fn try_publish(&mut self, bytes: &[u8]) -> Result<bool, TransportError> {
+        super::check_size(&self.topic, bytes.len())?;
+        if bytes.len() < 4 {
+            return Err(err(&self.topic, "message shorter than its CDR header"));
+        }
+        if self.closing.load(Ordering::Relaxed) {
+            return Err(TransportError::Closed);
+        }
+        let payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
+        match self.writer().write(payload, None) {
+            Ok(()) => {
+                self.deliver_here(bytes);
+                Ok(true)
+            }
+            Err(rustdds::dds::WriteError::WouldBlock { .. }) => Ok(false),
+            Err(e) => Err(err(&self.topic, e)),
         }
     }
 
@@ -755,11 +803,11 @@ impl Transport for Ros2Transport {
         let t = self.dds_topic(topic)?;
         let writer = self
             .publisher
-            .create_datawriter_no_key::<RawCdr, RawAdapter>(&t, Some(qos(topic)))
+            .create_datawriter_no_key::<RawCdr, RawAdapter>(&t, Some(qos_writer(topic)))
             .map_err(|e| err(&topic.name, e))?;
         self.loopback.add_publisher(&topic.name, 1);
         self.graph.change(writer.guid(), false, true);
-        Ok(Box::new(Ros2Publisher {
+        let p = Box::new(Ros2Publisher {
             graph: self.graph.clone(),
             writer: Some(writer),
             retired: self.retired.clone(),
@@ -769,7 +817,14 @@ impl Transport for Ros2Transport {
             closing: self.closing.clone(),
             loopback: self.loopback.clone(),
             waker: self.reactor.waker.clone(),
-        }))
+        });
+        if topic.qos.never_waits && topic.qos.latched {
+            return Ok(Box::new(super::newest::NewestPublisher::new(
+                p,
+                &topic.name,
+            )?));
+        }
+        Ok(p)
     }
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {

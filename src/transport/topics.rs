@@ -14,6 +14,12 @@ pub struct Qos {
     /// waits (reliable); for latched topics 1 (the newest only), or a few
     /// for a recorder that must not miss any.
     pub depth: usize,
+    /// Latched topics only: a publish never waits. A message the transport
+    /// cannot send yet is held back (replaced by a newer one) and sent
+    /// when it can, so one unreachable subscriber holds back only itself
+    /// (ros2: a sender thread per publisher; local and iceoryx2 latched
+    /// topics never wait anyway).
+    pub never_waits: bool,
 }
 
 impl Qos {
@@ -33,6 +39,7 @@ impl Qos {
         // connected to a new publisher (iceoryx2 drops what does not fit
         // then; a connected subscriber gets backpressure instead).
         depth: 64,
+        never_waits: false,
     };
     /// Small messages watched by monitors that poll (stats, evaluations):
     /// deep queues, so a slow viewer never stalls training.
@@ -40,11 +47,22 @@ impl Qos {
         latched: false,
         lossy: false,
         depth: 256,
+        never_waits: false,
     };
     pub const LATCHED: Qos = Qos {
         latched: true,
         lossy: true,
         depth: 1,
+        never_waits: false,
+    };
+    /// One env worker's own copy of the weights (`policy/worker_<id>`,
+    /// ros2 runs of several workers): latched, and the learner never waits
+    /// for it, so a worker behind a cut link holds back only itself.
+    pub const OWN_LATCHED: Qos = Qos {
+        latched: true,
+        lossy: true,
+        depth: 1,
+        never_waits: true,
     };
     /// A hint that saves work when it arrives and nothing when it does
     /// not (the policy rows of a batch): never makes a publisher wait.
@@ -52,6 +70,7 @@ impl Qos {
         latched: false,
         lossy: true,
         depth: 16,
+        never_waits: false,
     };
     /// Node states (`/diagnostics`), repeated every second: a slow or
     /// stuck reader loses old ones and never blocks a publisher.
@@ -59,6 +78,7 @@ impl Qos {
         latched: false,
         lossy: true,
         depth: 64,
+        never_waits: false,
     };
 }
 
@@ -122,6 +142,11 @@ impl Topics {
     }
     pub fn policy(&self) -> Topic {
         self.topic::<crate::msgs::PolicyWeights>("policy", Qos::LATCHED)
+    }
+    /// Worker `id`'s own weights: what `policy` carries, for that worker
+    /// alone (see [`Qos::OWN_LATCHED`]; not recorded, a copy).
+    pub fn policy_of(&self, id: u32) -> Topic {
+        self.topic::<crate::msgs::PolicyWeights>(&format!("policy/worker_{id}"), Qos::OWN_LATCHED)
     }
     /// The env workers' policy rows (not recorded: see `PolicyRows.msg`).
     pub fn policy_rows(&self) -> Topic {

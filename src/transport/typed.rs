@@ -91,6 +91,12 @@ impl<M: Message> Publisher<M> {
     pub fn matched(&mut self) -> usize {
         self.raw.matched()
     }
+
+    /// How long the oldest message not yet sent has waited (see
+    /// [`super::RawPublisher::blocked_for`]).
+    pub fn blocked_for(&self) -> Option<std::time::Duration> {
+        self.raw.blocked_for()
+    }
 }
 
 /// Which messages a subscriber accepts: those of one run, and optionally

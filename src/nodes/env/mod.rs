@@ -148,7 +148,12 @@ impl Worker {
         let world = ctx.world()?;
         let goal = ctx.goal(&world)?;
         let (t, topics) = (ctx.transport.as_ref(), ctx.topics());
-        let policy = Subscriber::filtered(t, topics.policy(), ctx.filter(&[NodeKind::Learner]))?;
+        let weights = if ctx.own_weights_topics() {
+            topics.policy_of(wid)
+        } else {
+            topics.policy()
+        };
+        let policy = Subscriber::filtered(t, weights, ctx.filter(&[NodeKind::Learner]))?;
         let out = Publisher::new(t, topics.transitions_raw(), &run.run_id, &ctx.name)?;
         Ok(Worker {
             wid,

@@ -83,8 +83,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     };
     ctx.log(format!(
         "worker {}: waiting for weights on {}",
-        w.wid,
-        ctx.topics().policy().name
+        w.wid, w.policy.topic.name
     ));
     let mut worker = OnPolicyWorker {
         ctx,

@@ -25,17 +25,18 @@ mod on_policy;
 mod peers;
 mod rows;
 pub mod rules;
+mod weights_out;
 
 pub use checkpoint::{resume_params, CheckpointState, Checkpoints, Progress};
 pub use on_policy::phase_agent;
 pub(crate) use peers::Peers;
+pub use weights_out::WeightsOut;
 
 use super::node::Stream;
 use super::runtime::{NodeState, Runtime};
 use super::{LearnerPorts, NodeCtx, NodeKind, DONE};
 use crate::msgs::PolicyWeights;
 use crate::nn::Params;
-use crate::transport::Publisher;
 use anyhow::Result;
 use rules::Next;
 use std::time::{Duration, Instant};
@@ -105,7 +106,7 @@ pub(crate) fn mean_return(returns: &[f64]) -> f64 {
 /// so a node that starts late still sees it); returned as sent, to be sent
 /// again while some node has not finished.
 pub(crate) fn publish_done(
-    weights: &mut Publisher<PolicyWeights>,
+    weights: &mut WeightsOut,
     version: u64,
     env_steps: u64,
 ) -> Result<PolicyWeights> {
@@ -127,7 +128,7 @@ pub(crate) fn await_end(
     ctx: &NodeCtx,
     rt: &mut Runtime,
     peers: &mut Peers,
-    weights: &mut Publisher<PolicyWeights>,
+    weights: &mut WeightsOut,
     done: &PolicyWeights,
     drain: &mut dyn FnMut() -> Result<()>,
 ) -> Result<()> {

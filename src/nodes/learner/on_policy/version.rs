@@ -66,14 +66,22 @@ impl Learner<'_> {
     }
 
     /// Workers the current version waits for: the graph's env nodes not
-    /// gone silent (at least one), or `num_workers` with the graph unknown.
-    pub(super) fn live_workers(&self, rt: &Runtime) -> usize {
+    /// gone silent, or `num_workers` with the graph unknown; but no more
+    /// than those whose own copy of the weights went out (at least one).
+    /// With it, when the next worker's copy would count as unreachable.
+    pub(super) fn live_workers(&self, rt: &Runtime, now: Instant) -> (usize, Option<Instant>) {
         let n = self.ctx.params.run.num_workers;
-        if self.workers.is_empty() {
-            return n;
-        }
-        let live = self.workers.iter().filter(|w| !rt.peer_lost(w)).count();
-        live.max(1).min(n)
+        let live = if self.workers.is_empty() {
+            n
+        } else {
+            self.workers
+                .iter()
+                .filter(|w| !rt.peer_lost(w))
+                .count()
+                .min(n)
+        };
+        let (cut, next) = self.ports.weights.unreachable(now);
+        (live.min(n.saturating_sub(cut)).max(1), next)
     }
 
     /// Whether an env worker is paused by a lifecycle client.
@@ -111,7 +119,8 @@ impl Learner<'_> {
             if let Some(r) = self.rows.as_mut() {
                 r.poll()?;
             }
-            let (now, want) = (Instant::now(), self.live_workers(rt));
+            let now = Instant::now();
+            let (want, recheck) = self.live_workers(rt, now);
             let until = match g.next(now, want, self.worker_paused(rt)) {
                 Next::Proceed => break,
                 Next::Partial => {
@@ -134,7 +143,7 @@ impl Learner<'_> {
                     self.ports.weights.resend(w)?;
                     continue;
                 }
-                Next::Wait(until) => until,
+                Next::Wait(until) => recheck.map_or(until, |r| r.min(until)),
             };
             if rt.stopped() {
                 return Ok(None);
