@@ -13,4 +13,5 @@ pub mod nn;
 pub mod nodes;
 pub mod plot;
 pub mod rl;
+pub mod security;
 pub mod transport;

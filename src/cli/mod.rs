@@ -15,6 +15,7 @@ mod launch;
 mod map;
 mod progress;
 mod run;
+mod security;
 
 use clap::{Parser, Subcommand};
 
@@ -43,6 +44,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// Inspect a recorded bag: info, plot, export.
     Bag(bag::BagArgs),
+    /// Make DDS Security keystores and enclaves (SROS2's layout).
+    Security(security::SecurityArgs),
 }
 
 /// An error that carries the process's exit code (2: refused before
@@ -100,5 +103,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Launch(a) => launch::run(a),
         Command::Run(a) => run::run(a),
         Command::Bag(a) => bag::run(a),
+        Command::Security(a) => security::run(a),
     }
 }
