@@ -861,6 +861,7 @@ fn bag_play_at_rate_0_over_ros2_delivers_every_message() {
         localhost_only: true,
         node_name: "play_rate0_test".into(),
         node_namespace: "/".into(),
+        ..Default::default()
     })
     .unwrap();
     let mut evals = Subscriber::<EvalResult>::new(&t as &dyn Transport, topics.eval()).unwrap();

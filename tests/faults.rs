@@ -329,6 +329,7 @@ fn kill_9_of_every_node_over_ros2() {
         localhost_only: true,
         node_name: "fault_probe".into(),
         node_namespace: "/".into(),
+        ..Default::default()
     })
     .unwrap();
     matrix(

@@ -449,6 +449,7 @@ fn a_foreign_ros2_participant_changes_nothing() {
         localhost_only: true,
         node_name: "watcher".into(),
         node_namespace: "/".into(),
+        ..Default::default()
     })
     .unwrap();
     let _idle = Ros2Transport::new(&Ros2Config {
@@ -456,6 +457,7 @@ fn a_foreign_ros2_participant_changes_nothing() {
         localhost_only: true,
         node_name: "idle".into(),
         node_namespace: "/".into(),
+        ..Default::default()
     })
     .unwrap();
     let topics = Topics::new("/foreign");
@@ -773,6 +775,7 @@ fn ros2_environment_is_honoured() {
         localhost_only: true,
         node_name: "env_probe".into(),
         node_namespace: "/".into(),
+        ..Default::default()
     })
     .unwrap();
     let mut s = Subscriber::<DiagnosticArray>::new(&probe, Topics::diagnostics()).unwrap();

@@ -175,3 +175,95 @@ fn a_keystore_and_an_enclave_check_out_with_openssl() {
     let _ = std::fs::remove_dir_all(&ks);
     let _ = std::fs::remove_dir_all(&other);
 }
+
+/// DDS Security over the ros2 transport: enclaves of one keystore talk
+/// (payload lengths that are and are not a multiple of 4), an
+/// unauthenticated participant on the same domain hears nothing and is
+/// not heard.
+mod dds {
+    use super::*;
+    use empower::transport::ros2::{Ros2Config, Ros2Transport};
+    use empower::transport::topics::{Qos, Topic};
+    use empower::transport::Transport;
+    use std::time::{Duration, Instant};
+
+    fn transport(domain: u16, name: &str, enclave: Option<PathBuf>) -> Ros2Transport {
+        Ros2Transport::new(&Ros2Config {
+            domain_id: domain,
+            localhost_only: true,
+            node_name: name.into(),
+            node_namespace: "/".into(),
+            enclave,
+        })
+        .unwrap()
+    }
+
+    /// A CDR message whose body is `14 + 4 + extra` bytes.
+    fn msg(i: u32, extra: usize) -> Vec<u8> {
+        let mut v = vec![0, 1, 0, 0];
+        v.extend_from_slice(b"PLAINTEXT-MARK");
+        v.extend_from_slice(&i.to_le_bytes());
+        v.extend(std::iter::repeat_n(7u8, extra));
+        v
+    }
+
+    /// Messages `sub` took within `wait` while `publ` published.
+    fn heard(publ: &dyn Transport, sub: &dyn Transport, topic: &Topic, wait: Duration) -> usize {
+        let mut s = sub.subscriber(topic).unwrap();
+        let mut p = publ.publisher(topic).unwrap();
+        let (t0, mut n, mut i) = (Instant::now(), 0, 0u32);
+        while t0.elapsed() < wait {
+            p.publish(&msg(i, i as usize % 4)).unwrap();
+            i += 1;
+            while let Some(m) = s.recv_timeout(Duration::from_millis(50)).unwrap() {
+                assert!(m.windows(14).any(|w| w == b"PLAINTEXT-MARK"));
+                n += 1;
+            }
+        }
+        n
+    }
+
+    fn topic(name: &str) -> Topic {
+        Topic {
+            name: name.into(),
+            ros_type: "std_msgs/msg/String".into(),
+            qos: Qos::MONITOR,
+        }
+    }
+
+    #[test]
+    fn only_enclaves_of_the_keystore_talk() {
+        if Command::new("openssl").arg("version").output().is_err() {
+            eprintln!("skipped: no openssl");
+            return;
+        }
+        let ks = fresh("dds");
+        let domain = 61;
+        let o = empower(&["security", "create-keystore", p(&ks), "--domain-id", "61"]);
+        assert!(o.status.success(), "{}", text(&o));
+        for e in ["/sec/a", "/sec/b"] {
+            let o = empower(&["security", "create-enclave", p(&ks), e, "--domain-id", "61"]);
+            assert!(o.status.success(), "{}", text(&o));
+        }
+        let enclave = |n: &str| Some(empower::security::enclave_dir(&ks, n));
+        let a = transport(domain, "a", enclave("/sec/a"));
+        let b = transport(domain, "b", enclave("/sec/b"));
+        let ab = heard(&a, &b, &topic("/sec/x"), Duration::from_secs(6));
+        let plain = transport(domain, "plain", None);
+        let a_plain = heard(&a, &plain, &topic("/sec/y"), Duration::from_secs(3));
+        let plain_b = heard(&plain, &b, &topic("/sec/z"), Duration::from_secs(3));
+        eprintln!(
+            "secure a -> secure b: {ab}; a -> unauthenticated: {a_plain}; unauthenticated -> b: {plain_b}"
+        );
+        assert!(ab > 10, "two enclaves of one keystore talk: {ab}");
+        assert_eq!(
+            a_plain, 0,
+            "an unauthenticated participant read a secure topic"
+        );
+        assert_eq!(
+            plain_b, 0,
+            "a secure reader took an unauthenticated writer's message"
+        );
+        let _ = std::fs::remove_dir_all(&ks);
+    }
+}

@@ -618,6 +618,7 @@ fn ros2(case: &str) -> Pair {
                 localhost_only: true,
                 node_name: format!("conformance_{side}"),
                 node_namespace: "/".into(),
+                ..Default::default()
             })
             .unwrap(),
         )

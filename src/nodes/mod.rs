@@ -190,6 +190,7 @@ pub fn make_transport(
                 localhost_only: dds.localhost_only,
                 node_name: node_name.to_string(),
                 node_namespace: p.namespace.clone(),
+                enclave: None,
             };
             Arc::new(crate::transport::ros2::Ros2Transport::new(&cfg).context("ros2 transport")?)
         }

@@ -102,6 +102,10 @@ pub struct Ros2Config {
     /// ROS 2 node name and namespace announced in the graph.
     pub node_name: String,
     pub node_namespace: String,
+    /// DDS Security on, with this enclave's files (SROS2's names:
+    /// `cert.pem`, `key.pem`, `identity_ca.cert.pem`,
+    /// `permissions_ca.cert.pem`, `governance.p7s`, `permissions.p7s`).
+    pub enclave: Option<std::path::PathBuf>,
 }
 
 impl Default for Ros2Config {
@@ -111,6 +115,7 @@ impl Default for Ros2Config {
             localhost_only: true,
             node_name: "empower".into(),
             node_namespace: "/".into(),
+            enclave: None,
         }
     }
 }
@@ -474,6 +479,8 @@ pub struct Ros2Transport {
     retired: Retired,
     /// The node's fully qualified ROS name (`/empower/learner`).
     node: String,
+    /// DDS Security on: payloads are padded to a multiple of 4 bytes.
+    secure: bool,
     parameters: Mutex<Option<services::Server>>,
     lifecycle: Mutex<Option<services::Server>>,
 }
@@ -562,7 +569,21 @@ impl Ros2Transport {
             if cfg.localhost_only {
                 b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
             }
-            b.build().map_err(|e| err("participant", e))
+            if let Some(dir) = &cfg.enclave {
+                b = b.builtin_security(
+                    rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                        dir,
+                        String::new(),
+                    ),
+                );
+            }
+            b.build().map_err(|e| match &cfg.enclave {
+                Some(dir) => TransportError::Setup {
+                    backend: "ros2",
+                    message: format!("DDS Security with enclave {}: {e:?}", dir.display()),
+                },
+                None => err("participant", e),
+            })
         };
         let dp = participant()?;
         let base = QosPolicyBuilder::new().build();
@@ -580,6 +601,7 @@ impl Ros2Transport {
         Ok(Ros2Transport {
             matches,
             loopback: Arc::default(),
+            secure: cfg.enclave.is_some(),
             dp,
             publisher,
             subscriber,
@@ -615,6 +637,8 @@ struct Ros2Publisher {
     closing: Arc<AtomicBool>,
     loopback: Arc<Loopback>,
     waker: Arc<mio::Waker>,
+    /// Pad payloads to a multiple of 4 bytes (secure runs; see `payload`).
+    pad: bool,
 }
 
 /// Writers whose publisher was dropped, kept in the participant until the
@@ -640,6 +664,25 @@ impl Ros2Publisher {
         self.writer.as_ref().expect("taken only on drop")
     }
 
+    /// The DDS payload of a CDR message (its body, after the 4-byte
+    /// header). Secure runs pad it with zeros to a multiple of 4 bytes:
+    /// RustDDS 0.15.1 pads a DATA submessage's payload to 4 bytes and its
+    /// AES-GCM decoding then reads the footer from the padded end, so an
+    /// encrypted payload of another length never decrypts. CDR readers
+    /// ignore trailing bytes (ours take up to 3).
+    fn payload(&self, bytes: &[u8]) -> RawCdr {
+        let body = &bytes[4..];
+        let pad = if self.pad {
+            (4 - body.len() % 4) % 4
+        } else {
+            0
+        };
+        let mut v = rustdds::bytes::BytesMut::with_capacity(body.len() + pad);
+        v.extend_from_slice(body);
+        v.resize(body.len() + pad, 0);
+        RawCdr(v.freeze())
+    }
+
     /// To this process's own subscribers of the topic.
     fn deliver_here(&self, bytes: &[u8]) {
         if self.loopback.deliver(&self.spec, bytes) {
@@ -655,7 +698,7 @@ impl RawPublisher for Ros2Publisher {
             return Err(err(&self.topic, "message shorter than its CDR header"));
         }
         self.deliver_here(bytes);
-        let mut payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
+        let mut payload = self.payload(bytes);
         loop {
             match self.writer().write(payload, None) {
                 Ok(()) => return Ok(()),
@@ -687,7 +730,7 @@ impl RawPublisher for Ros2Publisher {
         if self.closing.load(Ordering::Relaxed) {
             return Err(TransportError::Closed);
         }
-        let payload = RawCdr(rustdds::bytes::Bytes::copy_from_slice(&bytes[4..]));
+        let payload = self.payload(bytes);
         match self.writer().write(payload, None) {
             Ok(()) => {
                 self.deliver_here(bytes);
@@ -817,6 +860,7 @@ impl Transport for Ros2Transport {
             closing: self.closing.clone(),
             loopback: self.loopback.clone(),
             waker: self.reactor.waker.clone(),
+            pad: self.secure,
         });
         if topic.qos.never_waits && topic.qos.latched {
             return Ok(Box::new(super::newest::NewestPublisher::new(
