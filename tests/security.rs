@@ -43,6 +43,15 @@ fn p(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
+/// Whether the `openssl` tool is here (it says so when not: skipped).
+fn have_openssl() -> bool {
+    let ok = Command::new("openssl").arg("version").output().is_ok();
+    if !ok {
+        eprintln!("skipped: no openssl");
+    }
+    ok
+}
+
 fn mode(path: &Path) -> u32 {
     use std::os::unix::fs::PermissionsExt;
     std::fs::metadata(path).unwrap().permissions().mode() & 0o777
@@ -50,8 +59,7 @@ fn mode(path: &Path) -> u32 {
 
 #[test]
 fn a_keystore_and_an_enclave_check_out_with_openssl() {
-    if Command::new("openssl").arg("version").output().is_err() {
-        eprintln!("skipped: no openssl");
+    if !have_openssl() {
         return;
     }
     let ks = fresh("ks");
@@ -233,8 +241,7 @@ mod dds {
 
     #[test]
     fn only_enclaves_of_the_keystore_talk() {
-        if Command::new("openssl").arg("version").output().is_err() {
-            eprintln!("skipped: no openssl");
+        if !have_openssl() {
             return;
         }
         let ks = fresh("dds");

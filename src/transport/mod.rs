@@ -112,11 +112,7 @@ pub trait RawPublisher: Send {
         fill: &mut dyn FnMut(&mut [std::mem::MaybeUninit<u8>]),
     ) -> Result<(), TransportError> {
         check_size("(publish_with)", len)?;
-        let mut buf: Vec<u8> = Vec::with_capacity(len);
-        fill(&mut buf.spare_capacity_mut()[..len]);
-        // SAFETY: `fill` initialised all `len` bytes (the contract above).
-        unsafe { buf.set_len(len) };
-        self.publish(&buf)
+        self.publish(&filled(len, fill))
     }
 
     /// One attempt at sending: `Ok(false)` if the transport could not take
@@ -300,6 +296,19 @@ impl LifecycleCell {
             .map(|mut r| std::mem::take(&mut *r))
             .unwrap_or_default()
     }
+}
+
+/// A buffer of `len` bytes written by `fill` (the contract of
+/// [`RawPublisher::publish_with`]: `fill` writes every byte).
+pub(crate) fn filled(
+    len: usize,
+    fill: &mut dyn FnMut(&mut [std::mem::MaybeUninit<u8>]),
+) -> Vec<u8> {
+    let mut buf: Vec<u8> = Vec::with_capacity(len);
+    fill(&mut buf.spare_capacity_mut()[..len]);
+    // SAFETY: `fill` initialised all `len` bytes (the contract above).
+    unsafe { buf.set_len(len) };
+    buf
 }
 
 /// Refuses messages above [`MAX_MESSAGE_BYTES`] (every backend calls this).

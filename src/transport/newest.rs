@@ -169,11 +169,7 @@ impl RawPublisher for NewestPublisher {
         fill: &mut dyn FnMut(&mut [MaybeUninit<u8>]),
     ) -> Result<(), TransportError> {
         super::check_size("(newest)", len)?;
-        let mut buf: Vec<u8> = Vec::with_capacity(len);
-        fill(&mut buf.spare_capacity_mut()[..len]);
-        // SAFETY: `fill` initialised all `len` bytes (the trait's contract).
-        unsafe { buf.set_len(len) };
-        self.queue(buf)
+        self.queue(super::filled(len, fill))
     }
 
     fn blocked_for(&self) -> Option<Duration> {

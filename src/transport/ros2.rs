@@ -683,6 +683,15 @@ impl Ros2Publisher {
         RawCdr(v.freeze())
     }
 
+    /// A message DDS can carry: within the size limit, with its CDR header.
+    fn check(&self, bytes: &[u8]) -> Result<(), TransportError> {
+        super::check_size(&self.topic, bytes.len())?;
+        if bytes.len() < 4 {
+            return Err(err(&self.topic, "message shorter than its CDR header"));
+        }
+        Ok(())
+    }
+
     /// To this process's own subscribers of the topic.
     fn deliver_here(&self, bytes: &[u8]) {
         if self.loopback.deliver(&self.spec, bytes) {
@@ -693,10 +702,7 @@ impl Ros2Publisher {
 
 impl RawPublisher for Ros2Publisher {
     fn publish(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        super::check_size(&self.topic, bytes.len())?;
-        if bytes.len() < 4 {
-            return Err(err(&self.topic, "message shorter than its CDR header"));
-        }
+        self.check(bytes)?;
         self.deliver_here(bytes);
         let mut payload = self.payload(bytes);
         loop {
@@ -723,10 +729,7 @@ impl RawPublisher for Ros2Publisher {
     /// One write, waiting at most the QoS's blocking time for room; this
     /// process's own subscribers get the message once DDS took it.
     fn try_publish(&mut self, bytes: &[u8]) -> Result<bool, TransportError> {
-        super::check_size(&self.topic, bytes.len())?;
-        if bytes.len() < 4 {
-            return Err(err(&self.topic, "message shorter than its CDR header"));
-        }
+        self.check(bytes)?;
         if self.closing.load(Ordering::Relaxed) {
             return Err(TransportError::Closed);
         }
