@@ -19,6 +19,7 @@ fn weights() -> PolicyWeights {
         algorithm: "ab".into(),
         phase: String::new(),
         evaluate: true,
+        layout: "rows-v1".into(),
         shapes: vec![LayerShape { rows: 2, cols: 3 }],
         data: vec![1.0, -2.0],
         checksum: 0x0102_0304_0506_0708,
@@ -47,12 +48,15 @@ fn policy_weights_bytes_match_hand_derived_cdr() {
         1, 0, 0, 0, 0,                      // 72 phase ""
         1,                                  // 77 evaluate
         0, 0,                               // 78 pad
-        1, 0, 0, 0,                         // 80 shapes: 1 element
-        2, 0, 0, 0, 3, 0, 0, 0,             // 84 rows, cols
-        2, 0, 0, 0,                         // 92 data: 2 floats
-        0x00, 0x00, 0x80, 0x3f,             // 96 1.0f32
-        0x00, 0x00, 0x00, 0xc0,             // 100 -2.0f32
-        8, 7, 6, 5, 4, 3, 2, 1,             // 104 checksum
+        8, 0, 0, 0,                         // 80 layout (len incl. NUL)
+        b'r', b'o', b'w', b's', b'-', b'v', b'1', 0,
+        1, 0, 0, 0,                         // 92 shapes: 1 element
+        2, 0, 0, 0, 3, 0, 0, 0,             // 96 rows, cols
+        2, 0, 0, 0,                         // 104 data: 2 floats
+        0x00, 0x00, 0x80, 0x3f,             // 108 1.0f32
+        0x00, 0x00, 0x00, 0xc0,             // 112 -2.0f32
+        0, 0, 0, 0,                         // 116 pad to 8
+        8, 7, 6, 5, 4, 3, 2, 1,             // 120 checksum
     ];
     let bytes = weights().encode();
     assert_eq!(bytes, want);
@@ -206,7 +210,7 @@ fn truncated_or_corrupt_messages_are_errors_not_panics() {
     }
     // A sequence count far beyond the message: an error naming the field.
     let mut w = weights().encode();
-    w[4 + 92..4 + 96].copy_from_slice(&u32::MAX.to_le_bytes());
+    w[4 + 104..4 + 108].copy_from_slice(&u32::MAX.to_le_bytes());
     let e = PolicyWeights::decode(&w).unwrap_err().to_string();
     assert!(e.contains("PolicyWeights.data"), "{e}");
     // Big-endian encapsulation is refused.
@@ -227,6 +231,7 @@ fn weights_shape_and_checksum_are_checked() {
     let p = empower::nn::Params {
         shapes: empower::nn::Shapes(vec![(2, 2), (1, 2)]),
         data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+        layout: empower::nn::Layout::Mlp,
     };
     let w = PolicyWeights::from_params(&p);
     assert_eq!(w.to_params().unwrap(), p);
@@ -254,6 +259,38 @@ fn weights_shape_and_checksum_are_checked() {
             count: 2
         }
     );
+}
+
+/// The layout travels with the weights, and a layout this build does not
+/// know is refused (by the copy and by the in-place read alike).
+#[test]
+fn weights_carry_their_layout() {
+    use empower::msgs::WeightsView;
+    use empower::nn::Layout;
+    let p = empower::nn::Params {
+        shapes: empower::nn::Shapes(vec![(2, 3), (1, 2), (2, 2), (1, 2)]),
+        data: (0..14).map(|i| i as f32).collect(),
+        layout: Layout::Rows,
+    };
+    let w = PolicyWeights::from_params(&p);
+    assert_eq!(w.layout, "rows-v1");
+    let bytes = w.encode();
+    assert_eq!(
+        PolicyWeights::decode(&bytes).unwrap().to_params().unwrap(),
+        p
+    );
+    let v = WeightsView::parse(&bytes).unwrap();
+    assert_eq!(v.layout(), Ok(Layout::Rows));
+    assert_eq!(v.to_params().unwrap(), p);
+    let mut bad = w.clone();
+    bad.layout = "rows-v2".into();
+    let e = bad.to_params().unwrap_err();
+    assert!(matches!(e, WireError::Layout { .. }), "{e}");
+    assert!(e.to_string().contains("rows-v2"), "{e}");
+    let bytes = bad.encode();
+    let v = WeightsView::parse(&bytes).unwrap();
+    assert!(v.check(&v.layer_shapes()).is_err());
+    assert!(v.to_params().is_err());
 }
 
 /// Field names and order of each `.msg` file (constants and comments skipped).

@@ -517,6 +517,79 @@ fn onehot_net_wire_format_is_the_mlps() {
     assert_eq!(c.export().data, before.data);
 }
 
+/// The stored layout (`rows-v1`, what a learner sends its workers) is the
+/// Mlp's weights with the first and hidden weight tensors transposed
+/// (checked against nalgebra's own transpose); it converts back to the
+/// Mlp layout bit for bit, and a one-hot net, a plain Mlp and a net of
+/// other sizes import it as they import the Mlp layout.
+#[test]
+fn onehot_net_sends_its_stored_layout() {
+    use empower::nn::{Activation, Head, Layout, OneHotNet, Params, Rng};
+    let bits = |v: &[F]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let net = |hidden: &[usize], seed| {
+        OneHotNet::new(
+            37,
+            hidden,
+            5,
+            Head::Softmax,
+            Activation::Relu,
+            0.5,
+            &mut Rng::new(seed),
+        )
+    };
+    for hidden in [&[20, 33][..], &[]] {
+        let mut a = net(hidden, 4);
+        let s = a.export_stored();
+        assert_eq!(s.layout, Layout::Rows);
+        let mlp = a.to_mlp();
+        let n = mlp.layers.len();
+        let mut want = Vec::new();
+        let mut shapes = Vec::new();
+        for (l, lin) in mlp.layers.iter().enumerate() {
+            let w = if l == 0 || l + 1 < n {
+                lin.w.transpose()
+            } else {
+                lin.w.clone()
+            };
+            shapes.push(w.shape());
+            shapes.push(lin.b.shape());
+            want.extend_from_slice(w.as_slice());
+            want.extend_from_slice(lin.b.as_slice());
+        }
+        assert_eq!(s.shapes.0, shapes);
+        assert_eq!(bits(&s.data), bits(&want));
+        let back = s.to_mlp_layout().unwrap();
+        assert_eq!(back.layout, Layout::Mlp);
+        assert_eq!(back.shapes, a.export().shapes);
+        assert_eq!(bits(&back.data), bits(&a.export().data));
+
+        let mut b = net(hidden, 5);
+        assert_ne!(bits(&b.export().data), bits(&a.export().data));
+        b.import(&s).unwrap();
+        assert_eq!(bits(&b.export().data), bits(&a.export().data));
+        assert_eq!(b.probs::<5>(&[0, 36]), a.probs::<5>(&[0, 36]));
+        let mut m = net(hidden, 6).to_mlp();
+        m.import(&s).unwrap();
+        assert_eq!(bits(&m.export().data), bits(&a.export().data));
+    }
+    // Other sizes: refused, nothing written.
+    let s = net(&[20, 33], 4).export_stored();
+    let mut c = net(&[20, 32], 7);
+    let before = c.export();
+    let err = c.import(&s).unwrap_err().to_string();
+    assert!(err.contains("32") && err.contains("33"), "{err}");
+    assert_eq!(c.export().data, before.data);
+    // Not whole layers: no conversion, no panic.
+    let odd = Params {
+        shapes: empower::nn::Shapes(vec![(2, 3)]),
+        data: vec![0.0; 6],
+        layout: Layout::Rows,
+    };
+    assert!(odd.to_mlp_layout().is_err());
+    let mut m = Mlp::new(&[3, 2], Activation::Relu, 1.0, &mut Rng::new(1));
+    assert!(m.import(&odd).is_err());
+}
+
 /// An actor holding a learner's exported weights computes, while acting,
 /// exactly the learner's rows (bit for bit), so a learner that takes them
 /// instead of computing them updates to the same weights; rows of other
@@ -656,10 +729,12 @@ fn params_take_another_networks_output_layer() {
     let a = Params {
         shapes: shapes.clone(),
         data: (0..n).map(|i| i as f32).collect(),
+        layout: empower::nn::Layout::Mlp,
     };
     let b = Params {
         shapes: shapes.clone(),
         data: (0..n).map(|i| -(i as f32)).collect(),
+        layout: empower::nn::Layout::Mlp,
     };
     let c = a.with_output_layer_of(&b).unwrap();
     assert_eq!(c.shapes, shapes);
@@ -669,6 +744,7 @@ fn params_take_another_networks_output_layer() {
     let other = Params {
         shapes: Shapes(vec![(3, 2), (1, 2), (2, 4), (1, 4)]),
         data: vec![0.0; 16],
+        layout: empower::nn::Layout::Mlp,
     };
     assert!(a.with_output_layer_of(&other).is_none());
 }
@@ -682,10 +758,12 @@ fn params_shrink_towards_a_fresh_network() {
     let a = Params {
         shapes: shapes.clone(),
         data: vec![4.0, 8.0, -4.0, 0.0, 12.0, 40.0, 1.0, 2.0, 3.0],
+        layout: empower::nn::Layout::Mlp,
     };
     let b = Params {
         shapes: shapes.clone(),
         data: vec![0.0, 4.0, 4.0, -8.0, 0.0, 0.0, 1.0, 6.0, -1.0],
+        layout: empower::nn::Layout::Mlp,
     };
     let c = a.shrunk_towards(&b, 0.25).unwrap();
     assert_eq!(c.shapes, shapes);
@@ -693,6 +771,7 @@ fn params_shrink_towards_a_fresh_network() {
     let other = Params {
         shapes: Shapes(vec![(3, 2), (1, 3)]),
         data: vec![0.0; 9],
+        layout: empower::nn::Layout::Mlp,
     };
     assert!(a.shrunk_towards(&other, 0.5).is_none());
 }

@@ -383,6 +383,7 @@ fn env_node_rejects_bad_weights_and_keeps_running() {
     let mut shapes_bad = PolicyWeights::from_params(&empower::nn::Params {
         shapes: empower::nn::Shapes(vec![(3, 3)]),
         data: vec![0.0; 9],
+        layout: empower::nn::Layout::Mlp,
     });
     shapes_bad.phase = "pretrain".into();
     send(&shapes_bad, 3, &mut weights);

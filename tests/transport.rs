@@ -503,6 +503,7 @@ pub fn weights_in_place(t: Pair, ns: &str) {
     let params = Params {
         shapes: Shapes(vec![(10, 100)]),
         data: (0..1000).map(|i| i as f32 * 0.25 - 7.0).collect(),
+        layout: empower::nn::Layout::Mlp,
     };
     let mut w = PolicyWeights::from_params(&params);
     w.policy_version = 3;

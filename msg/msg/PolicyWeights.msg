@@ -13,6 +13,14 @@ string phase
 # The learner asks for an evaluation of these weights (an evaluation point
 # of the phase); the evaluator answers with an EvalResult of this version.
 bool evaluate
+# How data lays out the network's tensors (each rows x cols, column-major):
+# "mlp-v1": every weight tensor is inputs x outputs, each followed by its
+#   1 x outputs bias (a CNN's convolutions first);
+# "rows-v1": one MLP of n layers (2n tensors, weight then bias) whose first
+#   and hidden weight tensors are outputs x inputs (transposed: one input's
+#   weights contiguous) and whose output layer is inputs x outputs; what the
+#   learner's one-hot nets store, sent without a transpose.
+string layout
 # Architecture: one shape per tensor, in order; data is their concatenation.
 LayerShape[] shapes
 float32[] data

@@ -24,7 +24,7 @@ use super::{BagError, BagReader};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{Message, PolicyWeights, TrainStats, TransitionBatch, WeightsView};
-use crate::nn::Params;
+use crate::nn::{Layout, Params};
 use crate::nodes::learner::phase_agent;
 use crate::nodes::params::RunParams;
 use crate::nodes::DONE;
@@ -141,6 +141,7 @@ enum Event {
         phase: String,
         phase_steps: u64,
         checksum: u64,
+        layout: Layout,
         seq: u64,
     },
     /// An update on the batches of `version`.
@@ -215,6 +216,10 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     continue;
                 }
                 out.recorded += 1;
+                let layout = w.layout().map_err(|e| VerifyError::Decode {
+                    topic: m.topic.clone(),
+                    message: e.to_string(),
+                })?;
                 if Params::checksum_of(&w.data) != w.checksum {
                     out.damaged += 1;
                     continue;
@@ -224,6 +229,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     phase: w.head.phase.clone(),
                     phase_steps: w.head.phase_env_steps,
                     checksum: w.checksum,
+                    layout,
                     seq: w.head.header.seq,
                 });
             }
@@ -254,6 +260,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 phase,
                 phase_steps,
                 checksum,
+                layout,
                 seq,
             } => {
                 // A restarted learner resumes from its checkpoint with a
@@ -269,7 +276,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     out.stopped = Some(stop_reason(e)?);
                     break;
                 }
-                let replayed = replay.checksum();
+                let replayed = replay.checksum(*layout);
                 if replayed == *checksum {
                     out.reproduced += 1;
                 } else if out.mismatches.len() < MISMATCHES_SHOWN {
@@ -411,8 +418,13 @@ impl<'a> Replay<'a> {
         })
     }
 
-    fn checksum(&self) -> u64 {
-        PolicyWeights::from_owned_params(self.agent.export_policy()).checksum
+    /// The checksum of the replayed policy in the layout the learner sent.
+    fn checksum(&self, layout: Layout) -> u64 {
+        let p = match layout {
+            Layout::Rows => self.agent.export_policy_wire(),
+            Layout::Mlp => self.agent.export_policy(),
+        };
+        PolicyWeights::from_owned_params(p).checksum
     }
 
     fn index_of(&self, phase: &str) -> Result<usize, VerifyError> {

@@ -116,6 +116,7 @@ pub fn bench_transport() -> Result<()> {
         let weights = PolicyWeights::from_params(&empower::nn::Params {
             shapes: empower::nn::Shapes(vec![(512, 512)]),
             data: (0..512 * 512).map(|i| i as f32).collect(),
+            layout: empower::nn::Layout::Mlp,
         });
         let mut subs = Vec::new();
         for k in 0..2 {

@@ -4,7 +4,7 @@
 
 use super::{LayerShape, PolicyWeights, TransitionBatch, WeightsView};
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{Params, Shapes};
+use crate::nn::{Layout, Params, Shapes};
 use crate::rl::rollout::Rollout;
 use thiserror::Error;
 
@@ -49,6 +49,8 @@ pub enum WireError {
     },
     #[error("PolicyWeights v{version}: {count} values are not finite (NaN or ±inf)")]
     NotFinite { version: u64, count: usize },
+    #[error("PolicyWeights v{version}: layout {found:?} is none of \"mlp-v1\", \"rows-v1\"")]
+    Layout { version: u64, found: String },
 }
 
 /// A transition batch whose arrays agree with its `num_envs × steps`,
@@ -217,6 +219,7 @@ impl PolicyWeights {
     /// by the caller (the learner computes it beside its finite check).
     pub fn with_checksum(p: Params, checksum: u64) -> PolicyWeights {
         PolicyWeights {
+            layout: p.layout.name().to_string(),
             shapes: p
                 .shapes
                 .0
@@ -236,20 +239,24 @@ impl PolicyWeights {
     /// shapes; the error says which check failed.
     pub fn to_params(&self) -> Result<Params, WireError> {
         let shapes = shape_list(&self.shapes);
+        let layout = layout_of(self.policy_version, &self.layout)?;
         check_weights(self.policy_version, &shapes, &self.data, self.checksum)?;
         Ok(Params {
             shapes,
             data: self.data.clone(),
+            layout,
         })
     }
 
     /// As [`Self::to_params`], moving the data out (left empty).
     pub fn take_params(&mut self) -> Result<Params, WireError> {
         let shapes = shape_list(&self.shapes);
+        let layout = layout_of(self.policy_version, &self.layout)?;
         check_weights(self.policy_version, &shapes, &self.data, self.checksum)?;
         Ok(Params {
             shapes,
             data: std::mem::take(&mut self.data),
+            layout,
         })
     }
 }
@@ -258,11 +265,18 @@ impl WeightsView<'_> {
     /// Copies the parameters out, if the checksum and shapes agree.
     pub fn to_params(&self) -> Result<Params, WireError> {
         let shapes = shape_list(&self.shapes);
+        let layout = self.layout()?;
         check_weights(self.head.policy_version, &shapes, &self.data, self.checksum)?;
         Ok(Params {
             shapes,
             data: self.data.to_vec(),
+            layout,
         })
+    }
+
+    /// The layout the data is in, if it is one this build knows.
+    pub fn layout(&self) -> Result<Layout, WireError> {
+        layout_of(self.head.policy_version, &self.head.layout)
     }
 
     /// The layer shapes, as a network states them.
@@ -273,6 +287,7 @@ impl WeightsView<'_> {
     /// The checks of [`PolicyWeights::take_params`] (`shapes` is
     /// [`Self::layer_shapes`]), on the data where it lies.
     pub fn check(&self, shapes: &Shapes) -> Result<(), WireError> {
+        self.layout()?;
         check_weights(self.head.policy_version, shapes, &self.data, self.checksum)
     }
 
@@ -287,11 +302,19 @@ impl WeightsView<'_> {
             algorithm: h.algorithm,
             phase: h.phase,
             evaluate: h.evaluate,
+            layout: h.layout,
             shapes: self.shapes.clone(),
             data: self.data.to_vec(),
             checksum: self.checksum,
         }
     }
+}
+
+fn layout_of(version: u64, name: &str) -> Result<Layout, WireError> {
+    Layout::parse(name).ok_or_else(|| WireError::Layout {
+        version,
+        found: name.to_string(),
+    })
 }
 
 fn shape_list(shapes: &[LayerShape]) -> Shapes {

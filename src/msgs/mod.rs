@@ -281,6 +281,7 @@ cdr_struct!(
         algorithm: String,
         phase: String,
         evaluate: bool,
+        layout: String,
         shapes: Vec<LayerShape>,
         data: Vec<f32>,
         checksum: u64,
@@ -372,6 +373,8 @@ pub struct WeightsHead {
     pub algorithm: String,
     pub phase: String,
     pub evaluate: bool,
+    /// How `data` lays out the tensors ([`crate::nn::Layout`]'s names).
+    pub layout: String,
 }
 
 /// A PolicyWeights read in place: the flat data is borrowed from the
@@ -399,6 +402,7 @@ impl<'a> WeightsView<'a> {
             algorithm: String::read(&mut r)?,
             phase: String::read(&mut r)?,
             evaluate: bool::read(&mut r)?,
+            layout: String::read(&mut r)?,
         };
         field(&mut r, "shapes");
         let shapes = Vec::<LayerShape>::read(&mut r)?;
@@ -446,6 +450,7 @@ impl WeightsHead {
             algorithm: String::read(&mut r).ok()?,
             phase: String::read(&mut r).ok()?,
             evaluate: bool::read(&mut r).ok()?,
+            layout: String::read(&mut r).ok()?,
         })
     }
 }

@@ -20,7 +20,7 @@ pub use adam::Adam;
 pub use linear::Linear;
 pub use mlp::{Activation, Input, Mlp, MlpCache};
 pub use onehot::{Head, NetTimes, OneHotNet, RowsError};
-pub use params::{ParamError, Params, ParamsRef, Shapes};
+pub use params::{Layout, ParamError, Params, ParamsRef, Shapes};
 pub use rng::Rng;
 
 /// The scalar of every network.

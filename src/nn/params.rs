@@ -1,7 +1,52 @@
-//! Flat parameter export/import with layer shapes (what a weights message
-//! carries).
+//! Flat parameter export/import with layer shapes and their layout (what a
+//! weights message carries).
 
 use super::F;
+use std::borrow::Cow;
+
+/// How a flat parameter list lays out its network's weight tensors. Each
+/// tensor is `rows × cols`, column-major, as its shape says; the layout
+/// says what the rows are, so a reader can run the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Layout {
+    /// `mlp-v1`: every weight tensor is `inputs × outputs` (one output's
+    /// weights contiguous), each followed by its `1 × outputs` bias; a
+    /// CNN's convolutions come first. What [`super::Mlp`] and
+    /// [`super::cnn::Cnn`] store, and what concatenations (actor | critic)
+    /// and checkpoints use.
+    #[default]
+    Mlp,
+    /// `rows-v1`: one MLP of `n` layers (`2n` tensors, weight then bias)
+    /// whose first and hidden weight tensors are stored transposed,
+    /// `outputs × inputs` (one input's weights contiguous: a one-hot
+    /// state's first-layer weights are one run), and whose output layer is
+    /// `inputs × outputs`; a one-layer net's only layer counts as first.
+    /// What [`super::OneHotNet`] stores, so its weights travel without a
+    /// transpose on either side.
+    Rows,
+}
+
+impl Layout {
+    /// The name a weights message carries.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Mlp => "mlp-v1",
+            Layout::Rows => "rows-v1",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Layout> {
+        [Layout::Mlp, Layout::Rows]
+            .into_iter()
+            .find(|l| l.name() == name)
+    }
+
+    /// Whether tensor `t` of `count` is a weight stored `outputs × inputs`.
+    pub fn is_transposed(self, t: usize, count: usize) -> bool {
+        let layers = count / 2;
+        self == Layout::Rows && t.is_multiple_of(2) && (t == 0 || t / 2 + 1 < layers)
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Shapes(pub Vec<(usize, usize)>);
@@ -26,6 +71,7 @@ impl std::fmt::Display for Shapes {
 pub struct Params {
     pub shapes: Shapes,
     pub data: Vec<F>,
+    pub layout: Layout,
 }
 
 impl Params {
@@ -55,6 +101,7 @@ impl Params {
 pub struct ParamsRef<'a> {
     pub shapes: &'a Shapes,
     pub data: &'a [F],
+    pub layout: Layout,
 }
 
 impl Params {
@@ -62,16 +109,65 @@ impl Params {
         ParamsRef {
             shapes: &self.shapes,
             data: &self.data,
+            layout: self.layout,
         }
     }
 }
 
-impl ParamsRef<'_> {
+impl<'a> ParamsRef<'a> {
     pub fn to_params(&self) -> Params {
         Params {
             shapes: self.shapes.clone(),
             data: self.data.to_vec(),
+            layout: self.layout,
         }
+    }
+
+    /// These parameters in [`Layout::Mlp`]: borrowed as they are if they
+    /// are already, else transposed into a copy (an error if a
+    /// [`Layout::Rows`] list is not whole layers).
+    pub fn in_mlp_layout(&self) -> Result<Cow<'a, [F]>, ParamError> {
+        if self.layout == Layout::Mlp {
+            return Ok(Cow::Borrowed(self.data));
+        }
+        let count = self.shapes.0.len();
+        if !count.is_multiple_of(2) || self.data.len() != self.shapes.len() {
+            return Err(ParamError::Layout {
+                layout: self.layout.name(),
+                found: self.shapes.to_string(),
+            });
+        }
+        let mut out = vec![0.0; self.data.len()];
+        let mut off = 0;
+        for (t, &(r, c)) in self.shapes.0.iter().enumerate() {
+            let (src, dst) = (&self.data[off..off + r * c], &mut out[off..off + r * c]);
+            if self.layout.is_transposed(t, count) {
+                super::onehot::transpose::transpose_into(src, r, c, dst);
+            } else {
+                dst.copy_from_slice(src);
+            }
+            off += r * c;
+        }
+        Ok(Cow::Owned(out))
+    }
+
+    /// The shapes these parameters have in [`Layout::Mlp`].
+    pub fn mlp_shapes(&self) -> Shapes {
+        let count = self.shapes.0.len();
+        Shapes(
+            self.shapes
+                .0
+                .iter()
+                .enumerate()
+                .map(|(t, &(r, c))| {
+                    if self.layout.is_transposed(t, count) {
+                        (c, r)
+                    } else {
+                        (r, c)
+                    }
+                })
+                .collect(),
+        )
     }
 
     /// Whether these parameters fit a receiver of shapes `mine` exactly.
@@ -98,6 +194,10 @@ pub enum ParamError {
     ShapeMismatch { expected: String, found: String },
     #[error("weights carry {found} values, the shapes need {expected}")]
     Length { expected: usize, found: usize },
+    #[error(
+        "weights in layout {layout} must be whole layers (weight, bias), found shapes {found}"
+    )]
+    Layout { layout: &'static str, found: String },
 }
 
 impl Params {
@@ -110,17 +210,33 @@ impl Params {
         Params {
             shapes: Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect()),
             data,
+            layout: Layout::Mlp,
         }
     }
 
-    /// Copies into tensors of exactly these shapes, or says what differs.
+    /// These parameters in [`Layout::Mlp`] (a copy only if they are not).
+    pub fn to_mlp_layout(&self) -> Result<Cow<'_, Params>, ParamError> {
+        if self.layout == Layout::Mlp {
+            return Ok(Cow::Borrowed(self));
+        }
+        let v = self.view();
+        Ok(Cow::Owned(Params {
+            shapes: v.mlp_shapes(),
+            data: v.in_mlp_layout()?.into_owned(),
+            layout: Layout::Mlp,
+        }))
+    }
+
+    /// Copies into tensors of exactly these shapes (in [`Layout::Mlp`];
+    /// other layouts are converted first), or says what differs.
     pub fn load_into(&self, mut tensors: Vec<&mut super::Mat>) -> Result<(), ParamError> {
+        let p = self.to_mlp_layout()?;
         let mine = Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect());
-        self.check_shapes(&mine)?;
+        p.check_shapes(&mine)?;
         let mut off = 0;
         for m in tensors.iter_mut() {
             let n = m.len();
-            m.as_mut_slice().copy_from_slice(&self.data[off..off + n]);
+            m.as_mut_slice().copy_from_slice(&p.data[off..off + n]);
             off += n;
         }
         Ok(())
@@ -131,9 +247,11 @@ impl Params {
         self.view().check_shapes(mine)
     }
 
-    /// Splits concatenated parameters after `n` tensors (e.g. actor | critic).
+    /// Splits concatenated parameters after `n` tensors (e.g. actor | critic);
+    /// [`Layout::Mlp`] only (`None` otherwise), as are the concatenation
+    /// and the blends below: [`Layout::Rows`] is one net's wire form.
     pub fn split_at(&self, n: usize) -> Option<(Params, Params)> {
-        if n > self.shapes.0.len() {
+        if n > self.shapes.0.len() || self.layout != Layout::Mlp {
             return None;
         }
         let a = Shapes(self.shapes.0[..n].to_vec());
@@ -146,10 +264,12 @@ impl Params {
             Params {
                 shapes: a,
                 data: self.data[..k].to_vec(),
+                layout: Layout::Mlp,
             },
             Params {
                 shapes: b,
                 data: self.data[k..].to_vec(),
+                layout: Layout::Mlp,
             },
         ))
     }
@@ -173,7 +293,10 @@ impl Params {
     /// (the interpolation form of D'Oro et al., 2023); `None` if the shapes
     /// differ.
     pub fn shrunk_towards(&self, fresh: &Params, keep: F) -> Option<Params> {
-        if self.shapes != fresh.shapes || self.data.len() != fresh.data.len() {
+        if self.shapes != fresh.shapes
+            || self.data.len() != fresh.data.len()
+            || self.layout != fresh.layout
+        {
             return None;
         }
         let data = self
@@ -185,10 +308,14 @@ impl Params {
         Some(Params {
             shapes: self.shapes.clone(),
             data,
+            layout: self.layout,
         })
     }
 
+    /// Both lists one after the other, in [`Layout::Mlp`] (the learners
+    /// concatenate their nets' `export`s, which are).
     pub fn concat(&self, other: &Params) -> Params {
+        debug_assert!(self.layout == Layout::Mlp && other.layout == Layout::Mlp);
         let mut shapes = self.shapes.0.clone();
         shapes.extend_from_slice(&other.shapes.0);
         let mut data = self.data.clone();
@@ -196,6 +323,7 @@ impl Params {
         Params {
             shapes: Shapes(shapes),
             data,
+            layout: Layout::Mlp,
         }
     }
 }

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 /// The policy's weights with their checksum, or the first value that is
 /// not finite (its index and value).
 pub fn export_weights(agent: &dyn OnPolicy) -> std::result::Result<PolicyWeights, (usize, F)> {
-    let p = agent.export_policy();
+    let p = agent.export_policy_wire();
     // The checksum and the finite check side by side where the join is
     // cheap (a learner process's thread is a pool worker; a learner thread
     // of the local transport is not). A pass without early exit vectorises
@@ -71,10 +71,20 @@ pub fn receive(
         _ => return Received::Copied(v.to_weights()),
     };
     let t = Instant::now();
+    let layout = match v.layout() {
+        Ok(layout) => layout,
+        Err(e) => {
+            return Received::Imported {
+                head: v.head.clone(),
+                outcome: Err(format!("rejected weights: {e}")),
+            }
+        }
+    };
     let shapes = v.layer_shapes();
     let p = ParamsRef {
         shapes: &shapes,
         data: &v.data,
+        layout,
     };
     let version = v.head.policy_version;
     let checked = || {

@@ -28,6 +28,12 @@ pub trait OnPolicy {
     /// Action distributions for a batch of (state, goal) observations.
     fn probs(&mut self, states: &[usize], goals: &[Option<usize>]) -> Vec<[F; NUM_ACTIONS]>;
     fn export_policy(&self) -> Params;
+    /// The policy as it travels to env workers: in the net's own storage
+    /// layout where it has one ([`crate::nn::Layout::Rows`] for one-hot
+    /// policies, no transpose), else as [`Self::export_policy`].
+    fn export_policy_wire(&self) -> Params {
+        self.export_policy()
+    }
     /// Everything a fine-tuning run may start from (policy, maybe critic).
     fn export_all(&self) -> Params {
         self.export_policy()
@@ -88,6 +94,9 @@ macro_rules! on_policy {
             }
             fn export_policy(&self) -> Params {
                 $ty::export_policy(self)
+            }
+            fn export_policy_wire(&self) -> Params {
+                self.$policy.export_stored()
             }
             fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
                 $ty::import_policy(self, p)

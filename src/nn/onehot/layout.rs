@@ -1,5 +1,5 @@
-//! How a one-hot net stores its weights, and the conversions to the wire's
-//! (and [`Mlp`]'s) layout.
+//! How a one-hot net stores its weights ([`crate::nn::Layout::Rows`], as
+//! they also travel), and the conversions to [`Mlp`]'s layout.
 //!
 //! The row kernels want one state's weights, and one hidden input's, as a
 //! contiguous row: the first and the hidden layers hold Wᵀ. The output
@@ -7,11 +7,12 @@
 //! Gradients share the layout; Adam is elementwise, so it does not care.
 
 use super::transpose::transpose_into;
-use crate::nn::{Linear, Mlp, ParamError, Params, ParamsRef, Shapes};
+use crate::nn::{Layout, Linear, Mlp, ParamError, Params, ParamsRef, Shapes};
 
-/// Whether layer `l` of `n` is stored transposed.
+/// Whether layer `l` of `n` is stored transposed (the rule of
+/// [`Layout::Rows`]).
 pub fn transposed(l: usize, n: usize) -> bool {
-    l == 0 || l + 1 < n
+    Layout::Rows.is_transposed(2 * l, 2 * n)
 }
 
 /// Layer sizes (inputs, outputs), whatever the storage.
@@ -92,8 +93,8 @@ pub fn convert(mlp: &Mlp) -> Mlp {
     out
 }
 
-/// Shapes in [`Mlp`]'s layout and tensor order (the wire format).
-pub fn wire_shapes(net: &Mlp) -> Shapes {
+/// Shapes in [`Mlp`]'s layout and tensor order ([`Layout::Mlp`]).
+pub fn mlp_shapes(net: &Mlp) -> Shapes {
     let n = net.layers.len();
     let mut v = Vec::new();
     for (l, lin) in net.layers.iter().enumerate() {
@@ -103,17 +104,17 @@ pub fn wire_shapes(net: &Mlp) -> Shapes {
     Shapes(v)
 }
 
-/// A storage-layout net's weights in the wire format.
-pub fn to_wire(net: &Mlp) -> Params {
+/// A storage-layout net's weights in [`Layout::Mlp`].
+pub fn to_mlp_params(net: &Mlp) -> Params {
     let n = net.layers.len();
-    let shapes = wire_shapes(net);
+    let shapes = mlp_shapes(net);
     let mut data = vec![0.0; shapes.len()];
     let mut off = 0;
     for (l, lin) in net.layers.iter().enumerate() {
         let (w, b) = (lin.w.as_slice(), lin.b.as_slice());
         let dst = &mut data[off..off + w.len()];
         if transposed(l, n) {
-            // Stored out × in; the wire holds in × out (column-major).
+            // Stored out × in; the Mlp layout holds in × out (column-major).
             transpose_into(w, lin.w.nrows(), lin.w.ncols(), dst);
         } else {
             dst.copy_from_slice(w);
@@ -122,20 +123,24 @@ pub fn to_wire(net: &Mlp) -> Params {
         data[off..off + b.len()].copy_from_slice(b);
         off += b.len();
     }
-    Params { shapes, data }
+    Params {
+        shapes,
+        data,
+        layout: Layout::Mlp,
+    }
 }
 
-/// Loads wire-format weights into a storage-layout net; the shapes must
+/// Loads [`Layout::Mlp`] weights into a storage-layout net; the shapes must
 /// match exactly (nothing is written otherwise).
-pub fn from_wire(net: &mut Mlp, p: ParamsRef<'_>) -> Result<(), ParamError> {
-    p.check_shapes(&wire_shapes(net))?;
+pub fn from_mlp_params(net: &mut Mlp, p: ParamsRef<'_>) -> Result<(), ParamError> {
+    p.check_shapes(&mlp_shapes(net))?;
     let n = net.layers.len();
     let mut off = 0;
     for (l, lin) in net.layers.iter_mut().enumerate() {
         let (r, c) = lin.w.shape();
         let src = &p.data[off..off + r * c];
         if transposed(l, n) {
-            // The wire's in × out is c × r here.
+            // The Mlp layout's in × out is c × r here.
             transpose_into(src, c, r, lin.w.as_mut_slice());
         } else {
             lin.w.as_mut_slice().copy_from_slice(src);

@@ -9,8 +9,9 @@
 //! per-sample computation ([`crate::nn::Mlp`] on one-hot input, checked
 //! against finite differences, is the reference the tests compare with);
 //! the row kernels also skip the zeros a ReLU leaves, which a dense gemm
-//! cannot. Weights are stored in the kernels' layout ([`layout`]); the
-//! wire format is [`Mlp`]'s.
+//! cannot. Weights are stored in the kernels' layout ([`layout`]), which
+//! is also how they travel to env workers ([`crate::nn::Layout::Rows`]);
+//! checkpoints and experiments take them in [`Mlp`]'s.
 //!
 //! No method hands out the weights mutably without marking the cache
 //! stale: [`OneHotNet::step`], [`OneHotNet::import`] and
@@ -28,11 +29,12 @@ pub mod layout;
 pub mod transpose;
 
 use crate::nn::{
-    clip_grad_norm, Activation, Adam, Mat, Mlp, ParamError, Params, ParamsRef, Rng, F,
+    clip_grad_norm, Activation, Adam, Layout, Mat, Mlp, ParamError, Params, ParamsRef, Rng, Shapes,
+    F,
 };
 use cache::{RowCache, Tail};
 use kernels::{backward_rows, forward_row, Scratch};
-use layout::{convert, from_wire, to_wire, RowLayout};
+use layout::{convert, from_mlp_params, to_mlp_params, RowLayout};
 use std::time::{Duration, Instant};
 
 /// Where a net's time went (for `empower bench learn`); phases split over
@@ -131,20 +133,48 @@ impl OneHotNet {
         self.import(&mlp.export())
     }
 
-    /// Weights in [`Mlp`]'s layout and tensor order (the wire format).
+    /// Weights in [`Mlp`]'s layout and tensor order ([`Layout::Mlp`]).
     pub fn export(&self) -> Params {
-        to_wire(&self.net)
+        to_mlp_params(&self.net)
     }
 
-    /// Loads [`Self::export`]-layout weights; the shapes must match exactly.
+    /// Weights as this net stores them ([`Layout::Rows`]): a copy, no
+    /// transpose; what the learner sends its env workers.
+    pub fn export_stored(&self) -> Params {
+        Params {
+            layout: Layout::Rows,
+            ..Params::from_tensors(&self.net.tensors())
+        }
+    }
+
+    /// Loads weights of [`Self::export`] or [`Self::export_stored`]; the
+    /// shapes must match exactly.
     pub fn import(&mut self, p: &Params) -> Result<(), ParamError> {
         self.import_view(p.view())
     }
 
     /// As [`Self::import`], from weights where they lie (a received
-    /// message's buffer).
+    /// message's buffer). Nothing is written unless the shapes match.
     pub fn import_view(&mut self, p: ParamsRef<'_>) -> Result<(), ParamError> {
-        from_wire(&mut self.net, p)?;
+        match p.layout {
+            Layout::Mlp => from_mlp_params(&mut self.net, p)?,
+            Layout::Rows => {
+                let tensors = self.net.tensors();
+                let mine = Shapes(tensors.iter().map(|m| m.shape()).collect());
+                p.check_shapes(&mine)?;
+                let mut off = 0;
+                for m in self
+                    .net
+                    .layers
+                    .iter_mut()
+                    .flat_map(|l| [&mut l.w, &mut l.b])
+                {
+                    let n = m.len();
+                    m.as_mut_slice().copy_from_slice(&p.data[off..off + n]);
+                    off += n;
+                }
+            }
+        }
         self.cache.invalidate();
         Ok(())
     }

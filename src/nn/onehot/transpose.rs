@@ -1,8 +1,9 @@
-//! Matrix transposition between the one-hot net's storage layout and the
-//! wire's. Every weights message is transposed twice (the learner's export,
-//! each actor's import), 1.1 MB for the paper's 2×256 net on 835 states, so
-//! on x86 with AVX it moves 8 × 8 blocks through registers; elsewhere it
-//! falls back to cache-sized blocks of scalar copies.
+//! Matrix transposition between the one-hot net's storage layout and
+//! [`crate::nn::Mlp`]'s (checkpoints, experiments, weights in the `mlp-v1`
+//! layout; weights messages travel in the storage layout since 2026-12-24,
+//! where each was transposed twice), 1.1 MB for the paper's 2×256 net on
+//! 835 states, so on x86 with AVX it moves 8 × 8 blocks through registers;
+//! elsewhere it falls back to cache-sized blocks of scalar copies.
 
 use crate::nn::F;
 

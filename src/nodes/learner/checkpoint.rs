@@ -182,6 +182,7 @@ mod tests {
         Params {
             shapes: Shapes(vec![(1, 2)]),
             data: vec![v, v],
+            layout: crate::nn::Layout::Mlp,
         }
     }
 

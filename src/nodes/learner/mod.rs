@@ -113,6 +113,7 @@ pub(crate) fn publish_done(
     let mut done = PolicyWeights::from_params(&Params {
         shapes: crate::nn::Shapes(vec![]),
         data: vec![],
+        layout: crate::nn::Layout::Mlp,
     });
     done.policy_version = version;
     done.env_steps = env_steps;

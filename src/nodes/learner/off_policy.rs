@@ -132,7 +132,7 @@ impl Learner<'_> {
     fn publish(&mut self, rt: &mut Runtime, ph: &mut PhaseRun) -> Result<Option<PolicyWeights>> {
         self.version += 1;
         let version = self.version;
-        let mut w = PolicyWeights::from_params(&ph.dqn.export_q());
+        let mut w = PolicyWeights::from_owned_params(ph.dqn.export_q_wire());
         w.policy_version = version;
         w.env_steps = self.total;
         w.phase_env_steps = ph.steps;

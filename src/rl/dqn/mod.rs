@@ -160,6 +160,11 @@ pub trait QNet: Send {
         None
     }
     fn export(&self) -> Params;
+    /// As the learner sends it to env workers: the storage layout where the
+    /// net has one (no transpose), else [`Self::export`].
+    fn export_wire(&self) -> Params {
+        self.export()
+    }
     fn import(&mut self, p: &Params) -> Result<(), ParamError>;
 }
 
@@ -205,6 +210,9 @@ impl QNet for OneHotQ {
     }
     fn export(&self) -> Params {
         self.net.export()
+    }
+    fn export_wire(&self) -> Params {
+        self.net.export_stored()
     }
     fn import(&mut self, p: &Params) -> Result<(), ParamError> {
         self.net.import(p)
@@ -444,6 +452,11 @@ impl Dqn {
 
     pub fn export_q(&self) -> Params {
         self.q.export()
+    }
+
+    /// The Q-network as it travels to env workers ([`QNet::export_wire`]).
+    pub fn export_q_wire(&self) -> Params {
+        self.q.export_wire()
     }
 
     /// Loads a (pre-trained) Q-network into both online and target nets.
