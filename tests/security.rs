@@ -217,11 +217,23 @@ mod dds {
 
     /// Messages `sub` took within `wait` while `publ` published.
     fn heard(publ: &dyn Transport, sub: &dyn Transport, topic: &Topic, wait: Duration) -> usize {
+        heard_sized(publ, sub, topic, wait, 0)
+    }
+
+    /// As [`heard`], with messages `extra` bytes longer (large ones go out
+    /// in fragments).
+    fn heard_sized(
+        publ: &dyn Transport,
+        sub: &dyn Transport,
+        topic: &Topic,
+        wait: Duration,
+        extra: usize,
+    ) -> usize {
         let mut s = sub.subscriber(topic).unwrap();
         let mut p = publ.publisher(topic).unwrap();
         let (t0, mut n, mut i) = (Instant::now(), 0, 0u32);
         while t0.elapsed() < wait {
-            p.publish(&msg(i, i as usize % 4)).unwrap();
+            p.publish(&msg(i, extra + i as usize % 4)).unwrap();
             i += 1;
             while let Some(m) = s.recv_timeout(Duration::from_millis(50)).unwrap() {
                 assert!(m.windows(14).any(|w| w == b"PLAINTEXT-MARK"));
@@ -229,6 +241,86 @@ mod dds {
             }
         }
         n
+    }
+
+    /// Frames on the loopback interface, counted by a thread while the
+    /// capture is open (an AF_PACKET socket: root only).
+    struct Capture {
+        stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        thread: std::thread::JoinHandle<(usize, usize)>,
+    }
+
+    impl Capture {
+        /// Starts counting frames, and those that hold `needle`; `None`
+        /// without the right to capture.
+        fn start(needle: &'static [u8]) -> Option<Capture> {
+            let proto = (libc::ETH_P_ALL as u16).to_be();
+            // SAFETY: plain socket calls on a descriptor this function owns;
+            // every struct passed is zero-initialised and sized as the
+            // kernel expects.
+            let fd = unsafe {
+                let fd = libc::socket(libc::AF_PACKET, libc::SOCK_RAW, proto as i32);
+                if fd < 0 {
+                    return None;
+                }
+                let mut addr: libc::sockaddr_ll = std::mem::zeroed();
+                addr.sll_family = libc::AF_PACKET as u16;
+                addr.sll_protocol = proto;
+                addr.sll_ifindex = libc::if_nametoindex(c"lo".as_ptr()) as i32;
+                let len = std::mem::size_of::<libc::sockaddr_ll>() as u32;
+                let big: libc::c_int = 32 << 20;
+                let tv = libc::timeval {
+                    tv_sec: 0,
+                    tv_usec: 100_000,
+                };
+                let sz = |n: usize| n as libc::socklen_t;
+                if libc::bind(fd, (&addr as *const libc::sockaddr_ll).cast(), len) != 0
+                    || libc::setsockopt(
+                        fd,
+                        libc::SOL_SOCKET,
+                        libc::SO_RCVBUFFORCE,
+                        (&big as *const libc::c_int).cast(),
+                        sz(std::mem::size_of::<libc::c_int>()),
+                    ) != 0
+                    || libc::setsockopt(
+                        fd,
+                        libc::SOL_SOCKET,
+                        libc::SO_RCVTIMEO,
+                        (&tv as *const libc::timeval).cast(),
+                        sz(std::mem::size_of::<libc::timeval>()),
+                    ) != 0
+                {
+                    libc::close(fd);
+                    return None;
+                }
+                fd
+            };
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = stop.clone();
+            let thread = std::thread::spawn(move || {
+                let (mut frames, mut marked) = (0, 0);
+                let mut buf = vec![0u8; 1 << 16];
+                while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                    // SAFETY: `buf` is writable for its length.
+                    let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), 0) };
+                    if n > 0 {
+                        frames += 1;
+                        let f = &buf[..n as usize];
+                        marked += usize::from(f.windows(needle.len()).any(|w| w == needle));
+                    }
+                }
+                // SAFETY: the descriptor is this thread's and closed once.
+                unsafe { libc::close(fd) };
+                (frames, marked)
+            });
+            Some(Capture { stop, thread })
+        }
+
+        /// (frames seen, frames holding the needle).
+        fn finish(self) -> (usize, usize) {
+            self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            self.thread.join().unwrap()
+        }
     }
 
     fn topic(name: &str) -> Topic {
@@ -255,13 +347,51 @@ mod dds {
         let enclave = |n: &str| Some(empower::security::enclave_dir(&ks, n));
         let a = transport(domain, "a", enclave("/sec/a"));
         let b = transport(domain, "b", enclave("/sec/b"));
+        // What goes over the loopback while the enclaves talk: the
+        // marker every message carries must not be in any frame; while two
+        // unauthenticated participants talk, it is (the capture works).
+        let secure_capture = Capture::start(b"PLAINTEXT-MARK");
         let ab = heard(&a, &b, &topic("/sec/x"), Duration::from_secs(6));
+        // Messages of 60 KB, the largest RustDDS 0.15.1 delivers secured:
+        // a sample that needs fragments (from ~64 KB) never arrives
+        // (docs/system.md, "DDS Security").
+        let ab_big = heard_sized(&a, &b, &topic("/sec/v"), Duration::from_secs(3), 60_000);
+        let secure_frames = secure_capture.map(Capture::finish);
+        assert!(ab_big > 5, "large secure messages arrive: {ab_big}");
         let plain = transport(domain, "plain", None);
         let a_plain = heard(&a, &plain, &topic("/sec/y"), Duration::from_secs(3));
         let plain_b = heard(&plain, &b, &topic("/sec/z"), Duration::from_secs(3));
-        eprintln!(
-            "secure a -> secure b: {ab}; a -> unauthenticated: {a_plain}; unauthenticated -> b: {plain_b}"
+        // The control: two unauthenticated participants, in plaintext.
+        let plain2 = transport(domain, "plain2", None);
+        let plain_capture = Capture::start(b"PLAINTEXT-MARK");
+        let plain_plain = heard(&plain, &plain2, &topic("/sec/w"), Duration::from_secs(3));
+        let plain_frames = plain_capture.map(Capture::finish);
+        assert!(
+            plain_plain > 10,
+            "two plain participants talk: {plain_plain}"
         );
+        eprintln!(
+            "secure a -> secure b: {ab} (and {ab_big} of 60 KB); a -> unauthenticated: {a_plain}; unauthenticated -> b: {plain_b}"
+        );
+        match (secure_frames, plain_frames) {
+            (Some((frames, marked)), Some((plain_frames, plain_marked))) => {
+                eprintln!(
+                    "loopback while secure: {frames} frames, {marked} with the plaintext; \
+                     while two unauthenticated participants talk: {plain_frames} \
+                     frames, {plain_marked} with it"
+                );
+                assert!(frames > ab, "the capture saw the secure traffic: {frames}");
+                assert_eq!(
+                    marked, 0,
+                    "a secure message crossed the loopback in plaintext"
+                );
+                assert!(
+                    plain_marked > 0,
+                    "the capture sees plaintext where there is some"
+                );
+            }
+            _ => eprintln!("no packet capture (needs root): the plaintext check is skipped"),
+        }
         assert!(ab > 10, "two enclaves of one keystore talk: {ab}");
         assert_eq!(
             a_plain, 0,
@@ -270,6 +400,78 @@ mod dds {
         assert_eq!(
             plain_b, 0,
             "a secure reader took an unauthenticated writer's message"
+        );
+        let _ = std::fs::remove_dir_all(&ks);
+    }
+
+    /// An enclave may publish only the topics its signed permissions name.
+    #[test]
+    fn an_enclave_publishes_only_its_permitted_topics() {
+        if !have_openssl() {
+            return;
+        }
+        let ks = fresh("dds-perm");
+        let domain = 62;
+        let o = empower(&["security", "create-keystore", p(&ks), "--domain-id", "62"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let o = empower(&[
+            "security",
+            "create-enclave",
+            p(&ks),
+            "/sec/reader",
+            "--domain-id",
+            "62",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let o = empower(&[
+            "security",
+            "create-enclave",
+            p(&ks),
+            "/sec/writer",
+            "--domain-id",
+            "62",
+            "--publish",
+            // A ROS 2 node also publishes its graph (ros2-client makes the
+            // writer with the node).
+            "rt/sec/allowed,ros_discovery_info",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let enclave = |n: &str| Some(empower::security::enclave_dir(&ks, n));
+        let reader = transport(domain, "reader", enclave("/sec/reader"));
+        let writer = transport(domain, "writer", enclave("/sec/writer"));
+        let allowed = heard(
+            &writer,
+            &reader,
+            &topic("/sec/allowed"),
+            Duration::from_secs(4),
+        );
+        // The publisher of a topic the permissions lack is refused, or if
+        // made, reaches nobody.
+        let denied = {
+            let t = topic("/sec/denied");
+            let mut s = reader.subscriber(&t).unwrap();
+            let refused = writer.publisher(&t).err().map(|e| e.to_string());
+            let mut n = 0;
+            if refused.is_none() {
+                let mut p = writer.publisher(&t).unwrap();
+                let t0 = Instant::now();
+                for i in 0..40u32 {
+                    let _ = p.publish(&msg(i, 0));
+                    while let Some(_m) = s.recv_timeout(Duration::from_millis(50)).unwrap() {
+                        n += 1;
+                    }
+                }
+                assert!(t0.elapsed() >= Duration::from_secs(2));
+            }
+            eprintln!(
+                "permitted topic: {allowed} heard; denied topic: refused {refused:?}, {n} heard"
+            );
+            n
+        };
+        assert!(allowed > 10, "the permitted topic is heard: {allowed}");
+        assert_eq!(
+            denied, 0,
+            "a topic outside the permissions reached a reader"
         );
         let _ = std::fs::remove_dir_all(&ks);
     }
