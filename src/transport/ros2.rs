@@ -517,13 +517,38 @@ fn qos(topic: &Topic) -> QosPolicies {
     }
 }
 
-/// A writer's QoS: the topic's; for a never-waiting topic also a send
+/// The Deadline a writer offers, which sets RustDDS's repair pacing (a
+/// fifth of it between repair rounds to a reader, at least 1 ms; 10 ms
+/// without one): nothing promises or checks a sample this often.
+const REPAIR_DEADLINE_MS: i64 = 5;
+/// The liveliness lease a writer offers (manual by topic), which sets
+/// RustDDS's heartbeat period (a third of it; 1 s without, 100 ms while a
+/// reader is behind): a reader learns of a lost last sample within 20 ms.
+/// RustDDS readers do not expire a writer by it; a ROS 2 reader of the
+/// default QoS (automatic, infinite) matches it.
+const HEARTBEAT_LEASE_MS: i64 = 60;
+
+/// Repair that keeps up with a lossy link: at 5 % random UDP loss the ros2
+/// quickstart ran at ≈ 1.4 % of its clean rate with RustDDS's default
+/// pacing, at ≈ 21 % with this (`docs/performance.md`, `tests/lossy.rs`).
+fn fast_repair() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .deadline(policy::Deadline(rustdds::Duration::from_millis(
+            REPAIR_DEADLINE_MS,
+        )))
+        .liveliness(policy::Liveliness::ManualByTopic {
+            lease_duration: rustdds::Duration::from_millis(HEARTBEAT_LEASE_MS),
+        })
+        .build()
+}
+
+/// A writer's QoS: the topic's with [`fast_repair`]; for a never-waiting topic also a send
 /// window of one sample (RustDDS's default lets 8192 go out
 /// unacknowledged), so that a reader that acknowledges nothing shows at
 /// the next write: it cannot be admitted, and the sender thread's
 /// message waits (`blocked_for`).
 fn qos_writer(topic: &Topic) -> QosPolicies {
-    let q = qos(topic);
+    let q = qos(topic).modify_by(&fast_repair());
     if !topic.qos.never_waits {
         return q;
     }
