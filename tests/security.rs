@@ -331,19 +331,29 @@ mod dds {
         }
     }
 
+    /// A fresh keystore `name` of `domain` with these enclaves, each with
+    /// its extra `create-enclave` arguments.
+    fn keystore(name: &str, domain: u16, enclaves: &[(&str, &[&str])]) -> PathBuf {
+        let ks = fresh(name);
+        let d = domain.to_string();
+        let o = empower(&["security", "create-keystore", p(&ks), "--domain-id", &d]);
+        assert!(o.status.success(), "{}", text(&o));
+        for (e, extra) in enclaves {
+            let mut args = vec!["security", "create-enclave", p(&ks), e, "--domain-id", &d];
+            args.extend_from_slice(extra);
+            let o = empower(&args);
+            assert!(o.status.success(), "{}", text(&o));
+        }
+        ks
+    }
+
     #[test]
     fn only_enclaves_of_the_keystore_talk() {
         if !have_openssl() {
             return;
         }
-        let ks = fresh("dds");
         let domain = 61;
-        let o = empower(&["security", "create-keystore", p(&ks), "--domain-id", "61"]);
-        assert!(o.status.success(), "{}", text(&o));
-        for e in ["/sec/a", "/sec/b"] {
-            let o = empower(&["security", "create-enclave", p(&ks), e, "--domain-id", "61"]);
-            assert!(o.status.success(), "{}", text(&o));
-        }
+        let ks = keystore("dds", domain, &[("/sec/a", &[]), ("/sec/b", &[])]);
         let enclave = |n: &str| Some(empower::security::enclave_dir(&ks, n));
         let a = transport(domain, "a", enclave("/sec/a"));
         let b = transport(domain, "b", enclave("/sec/b"));
@@ -410,32 +420,15 @@ mod dds {
         if !have_openssl() {
             return;
         }
-        let ks = fresh("dds-perm");
         let domain = 62;
-        let o = empower(&["security", "create-keystore", p(&ks), "--domain-id", "62"]);
-        assert!(o.status.success(), "{}", text(&o));
-        let o = empower(&[
-            "security",
-            "create-enclave",
-            p(&ks),
-            "/sec/reader",
-            "--domain-id",
-            "62",
-        ]);
-        assert!(o.status.success(), "{}", text(&o));
-        let o = empower(&[
-            "security",
-            "create-enclave",
-            p(&ks),
-            "/sec/writer",
-            "--domain-id",
-            "62",
-            "--publish",
-            // A ROS 2 node also publishes its graph (ros2-client makes the
-            // writer with the node).
-            "rt/sec/allowed,ros_discovery_info",
-        ]);
-        assert!(o.status.success(), "{}", text(&o));
+        // A ROS 2 node also publishes its graph (ros2-client makes the
+        // writer with the node).
+        let only = ["--publish", "rt/sec/allowed,ros_discovery_info"];
+        let ks = keystore(
+            "dds-perm",
+            domain,
+            &[("/sec/reader", &[]), ("/sec/writer", &only)],
+        );
         let enclave = |n: &str| Some(empower::security::enclave_dir(&ks, n));
         let reader = transport(domain, "reader", enclave("/sec/reader"));
         let writer = transport(domain, "writer", enclave("/sec/writer"));
