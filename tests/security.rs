@@ -192,7 +192,7 @@ mod dds {
     use super::*;
     use empower::transport::ros2::{Ros2Config, Ros2Transport};
     use empower::transport::topics::{Qos, Topic};
-    use empower::transport::Transport;
+    use empower::transport::{RawPublisher, RawSubscriber, Transport};
     use std::time::{Duration, Instant};
 
     fn transport(domain: u16, name: &str, enclave: Option<PathBuf>) -> Ros2Transport {
@@ -231,6 +231,17 @@ mod dds {
     ) -> usize {
         let mut s = sub.subscriber(topic).unwrap();
         let mut p = publ.publisher(topic).unwrap();
+        count_heard(p.as_mut(), s.as_mut(), wait, extra)
+    }
+
+    /// Messages `s` took within `wait` while `p` published (each must be
+    /// one of them: it carries the marker).
+    fn count_heard(
+        p: &mut dyn RawPublisher,
+        s: &mut dyn RawSubscriber,
+        wait: Duration,
+        extra: usize,
+    ) -> usize {
         let (t0, mut n, mut i) = (Instant::now(), 0, 0u32);
         while t0.elapsed() < wait {
             p.publish(&msg(i, extra + i as usize % 4)).unwrap();
@@ -273,22 +284,21 @@ mod dds {
                     tv_sec: 0,
                     tv_usec: 100_000,
                 };
-                let sz = |n: usize| n as libc::socklen_t;
+                // SAFETY (of each call): `v` is a live value of the option's type.
+                let set = |opt, v: *const libc::c_void, n: usize| {
+                    libc::setsockopt(fd, libc::SOL_SOCKET, opt, v, n as libc::socklen_t) == 0
+                };
                 if libc::bind(fd, (&addr as *const libc::sockaddr_ll).cast(), len) != 0
-                    || libc::setsockopt(
-                        fd,
-                        libc::SOL_SOCKET,
+                    || !set(
                         libc::SO_RCVBUFFORCE,
                         (&big as *const libc::c_int).cast(),
-                        sz(std::mem::size_of::<libc::c_int>()),
-                    ) != 0
-                    || libc::setsockopt(
-                        fd,
-                        libc::SOL_SOCKET,
+                        std::mem::size_of::<libc::c_int>(),
+                    )
+                    || !set(
                         libc::SO_RCVTIMEO,
                         (&tv as *const libc::timeval).cast(),
-                        sz(std::mem::size_of::<libc::timeval>()),
-                    ) != 0
+                        std::mem::size_of::<libc::timeval>(),
+                    )
                 {
                     libc::close(fd);
                     return None;
@@ -440,27 +450,18 @@ mod dds {
         );
         // The publisher of a topic the permissions lack is refused, or if
         // made, reaches nobody.
-        let denied = {
-            let t = topic("/sec/denied");
-            let mut s = reader.subscriber(&t).unwrap();
-            let refused = writer.publisher(&t).err().map(|e| e.to_string());
-            let mut n = 0;
-            if refused.is_none() {
-                let mut p = writer.publisher(&t).unwrap();
-                let t0 = Instant::now();
-                for i in 0..40u32 {
-                    let _ = p.publish(&msg(i, 0));
-                    while let Some(_m) = s.recv_timeout(Duration::from_millis(50)).unwrap() {
-                        n += 1;
-                    }
-                }
-                assert!(t0.elapsed() >= Duration::from_secs(2));
-            }
-            eprintln!(
-                "permitted topic: {allowed} heard; denied topic: refused {refused:?}, {n} heard"
-            );
-            n
+        let t = topic("/sec/denied");
+        let mut s = reader.subscriber(&t).unwrap();
+        let (refused, denied) = match writer.publisher(&t) {
+            Err(e) => (Some(e.to_string()), 0),
+            Ok(mut p) => (
+                None,
+                count_heard(p.as_mut(), s.as_mut(), Duration::from_secs(2), 0),
+            ),
         };
+        eprintln!(
+            "permitted topic: {allowed} heard; denied topic: refused {refused:?}, {denied} heard"
+        );
         assert!(allowed > 10, "the permitted topic is heard: {allowed}");
         assert_eq!(
             denied, 0,

@@ -114,7 +114,7 @@ impl Params {
     }
 }
 
-impl<'a> ParamsRef<'a> {
+impl ParamsRef<'_> {
     pub fn to_params(&self) -> Params {
         Params {
             shapes: self.shapes.clone(),
@@ -123,51 +123,18 @@ impl<'a> ParamsRef<'a> {
         }
     }
 
-    /// These parameters in [`Layout::Mlp`]: borrowed as they are if they
-    /// are already, else transposed into a copy (an error if a
-    /// [`Layout::Rows`] list is not whole layers).
-    pub fn in_mlp_layout(&self) -> Result<Cow<'a, [F]>, ParamError> {
-        if self.layout == Layout::Mlp {
-            return Ok(Cow::Borrowed(self.data));
-        }
-        let count = self.shapes.0.len();
-        if !count.is_multiple_of(2) || self.data.len() != self.shapes.len() {
-            return Err(ParamError::Layout {
-                layout: self.layout.name(),
-                found: self.shapes.to_string(),
-            });
-        }
-        let mut out = vec![0.0; self.data.len()];
+    /// Copies into tensors of exactly these shapes, in this layout (no
+    /// conversion), or says what differs; nothing is written then.
+    pub fn copy_into(&self, mut tensors: Vec<&mut super::Mat>) -> Result<(), ParamError> {
+        let mine = Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect());
+        self.check_shapes(&mine)?;
         let mut off = 0;
-        for (t, &(r, c)) in self.shapes.0.iter().enumerate() {
-            let (src, dst) = (&self.data[off..off + r * c], &mut out[off..off + r * c]);
-            if self.layout.is_transposed(t, count) {
-                super::onehot::transpose::transpose_into(src, r, c, dst);
-            } else {
-                dst.copy_from_slice(src);
-            }
-            off += r * c;
+        for m in tensors.iter_mut() {
+            let n = m.len();
+            m.as_mut_slice().copy_from_slice(&self.data[off..off + n]);
+            off += n;
         }
-        Ok(Cow::Owned(out))
-    }
-
-    /// The shapes these parameters have in [`Layout::Mlp`].
-    pub fn mlp_shapes(&self) -> Shapes {
-        let count = self.shapes.0.len();
-        Shapes(
-            self.shapes
-                .0
-                .iter()
-                .enumerate()
-                .map(|(t, &(r, c))| {
-                    if self.layout.is_transposed(t, count) {
-                        (c, r)
-                    } else {
-                        (r, c)
-                    }
-                })
-                .collect(),
-        )
+        Ok(())
     }
 
     /// Whether these parameters fit a receiver of shapes `mine` exactly.
@@ -214,32 +181,43 @@ impl Params {
         }
     }
 
-    /// These parameters in [`Layout::Mlp`] (a copy only if they are not).
+    /// These parameters in [`Layout::Mlp`] (a copy only if they are not;
+    /// an error if a [`Layout::Rows`] list is not whole layers).
     pub fn to_mlp_layout(&self) -> Result<Cow<'_, Params>, ParamError> {
         if self.layout == Layout::Mlp {
             return Ok(Cow::Borrowed(self));
         }
-        let v = self.view();
+        let count = self.shapes.0.len();
+        if !count.is_multiple_of(2) || self.data.len() != self.shapes.len() {
+            return Err(ParamError::Layout {
+                layout: self.layout.name(),
+                found: self.shapes.to_string(),
+            });
+        }
+        let (mut shapes, mut data) = (Vec::with_capacity(count), vec![0.0; self.data.len()]);
+        let mut off = 0;
+        for (t, &(r, c)) in self.shapes.0.iter().enumerate() {
+            let (src, dst) = (&self.data[off..off + r * c], &mut data[off..off + r * c]);
+            if self.layout.is_transposed(t, count) {
+                super::onehot::transpose::transpose_into(src, r, c, dst);
+                shapes.push((c, r));
+            } else {
+                dst.copy_from_slice(src);
+                shapes.push((r, c));
+            }
+            off += r * c;
+        }
         Ok(Cow::Owned(Params {
-            shapes: v.mlp_shapes(),
-            data: v.in_mlp_layout()?.into_owned(),
+            shapes: Shapes(shapes),
+            data,
             layout: Layout::Mlp,
         }))
     }
 
     /// Copies into tensors of exactly these shapes (in [`Layout::Mlp`];
     /// other layouts are converted first), or says what differs.
-    pub fn load_into(&self, mut tensors: Vec<&mut super::Mat>) -> Result<(), ParamError> {
-        let p = self.to_mlp_layout()?;
-        let mine = Shapes(tensors.iter().map(|m| (m.nrows(), m.ncols())).collect());
-        p.check_shapes(&mine)?;
-        let mut off = 0;
-        for m in tensors.iter_mut() {
-            let n = m.len();
-            m.as_mut_slice().copy_from_slice(&p.data[off..off + n]);
-            off += n;
-        }
-        Ok(())
+    pub fn load_into(&self, tensors: Vec<&mut super::Mat>) -> Result<(), ParamError> {
+        self.to_mlp_layout()?.view().copy_into(tensors)
     }
 
     /// Whether these parameters fit a receiver of shapes `mine` exactly.

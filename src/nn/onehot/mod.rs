@@ -29,8 +29,7 @@ pub mod layout;
 pub mod transpose;
 
 use crate::nn::{
-    clip_grad_norm, Activation, Adam, Layout, Mat, Mlp, ParamError, Params, ParamsRef, Rng, Shapes,
-    F,
+    clip_grad_norm, Activation, Adam, Layout, Mat, Mlp, ParamError, Params, ParamsRef, Rng, F,
 };
 use cache::{RowCache, Tail};
 use kernels::{backward_rows, forward_row, Scratch};
@@ -158,22 +157,13 @@ impl OneHotNet {
     pub fn import_view(&mut self, p: ParamsRef<'_>) -> Result<(), ParamError> {
         match p.layout {
             Layout::Mlp => from_mlp_params(&mut self.net, p)?,
-            Layout::Rows => {
-                let tensors = self.net.tensors();
-                let mine = Shapes(tensors.iter().map(|m| m.shape()).collect());
-                p.check_shapes(&mine)?;
-                let mut off = 0;
-                for m in self
-                    .net
+            Layout::Rows => p.copy_into(
+                self.net
                     .layers
                     .iter_mut()
                     .flat_map(|l| [&mut l.w, &mut l.b])
-                {
-                    let n = m.len();
-                    m.as_mut_slice().copy_from_slice(&p.data[off..off + n]);
-                    off += n;
-                }
-            }
+                    .collect(),
+            )?,
         }
         self.cache.invalidate();
         Ok(())
