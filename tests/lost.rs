@@ -89,13 +89,16 @@ fn launch(f: &Path, drop: Option<&str>) -> Output {
         Some(d) => c.env("EMPOWER_DROP", d),
         None => c.env_remove("EMPOWER_DROP"),
     };
-    common::wait_for(
+    let run_id = f.file_stem().unwrap();
+    let run = f.parent().unwrap().join("runs").join(run_id);
+    common::wait_for_run(
         c.stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
             .spawn()
             .unwrap(),
         LIMIT,
+        Some(&run),
     )
 }
 

@@ -88,11 +88,16 @@ fn samples() -> Vec<Vec<u8>> {
         last_states: vec![1, 1],
         last_goals: vec![-1, 3],
         episode_returns: vec![1.5],
+        behaviour_log_probs: vec![-0.5, -1.0, -2.0, -0.25],
         phase: "pretrain".into(),
         ..Default::default()
     };
     b.header.run_id = "run".into();
     assert!(ValidBatch::check(b.clone(), 6).is_ok());
+    // Without log-probabilities (a run without policy lag) too.
+    let mut plain = b.clone();
+    plain.behaviour_log_probs.clear();
+    assert!(ValidBatch::check(plain, 6).is_ok());
     // Each check names what failed.
     let err = |f: &dyn Fn(&mut TransitionBatch), n: usize| {
         let mut bad = b.clone();
@@ -122,6 +127,18 @@ fn samples() -> Vec<Vec<u8>> {
         err(&|b| b.last_goals.push(0), 6).to_string(),
         "TransitionBatch.last_goals: 3 entries, num_envs = 2"
     );
+    assert_eq!(
+        err(&|b| b.behaviour_log_probs.truncate(3), 6).to_string(),
+        "TransitionBatch.behaviour_log_probs: 3 entries, 0 or num_envs × steps = 4"
+    );
+    assert_eq!(
+        err(&|b| b.behaviour_log_probs[2] = f32::NAN, 6).to_string(),
+        "TransitionBatch.behaviour_log_probs: NaN is not a log-probability (expected ≤ 0)"
+    );
+    assert_eq!(
+        err(&|b| b.behaviour_log_probs[2] = 0.5, 6),
+        WireError::LogProb(0.5)
+    );
     let g = GridMap {
         name: "x".into(),
         rows: 1,
@@ -139,6 +156,9 @@ fn samples() -> Vec<Vec<u8>> {
     };
     let t = TrainStats {
         entropy: 1.2,
+        batch_workers: vec![0, 1],
+        batch_env_steps: vec![512, 1024],
+        batch_versions: vec![7, 6],
         ..Default::default()
     };
     let em = EmpowermentMap {

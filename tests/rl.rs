@@ -81,6 +81,11 @@ fn tiny() -> (VecEnv, VecEnv) {
 }
 
 fn learns(agent: &mut dyn OnPolicy, steps: u64) -> f64 {
+    learns_behind(agent, steps, 0)
+}
+
+/// [`learns`] with every rollout acting on weights `lag` updates old.
+fn learns_behind(agent: &mut dyn OnPolicy, steps: u64, lag: usize) -> f64 {
     let (mut env, eval) = tiny();
     let spec = EvalSpec {
         every: steps,
@@ -88,7 +93,7 @@ fn learns(agent: &mut dyn OnPolicy, steps: u64) -> f64 {
         deterministic: true,
         seed: 9,
     };
-    let curve = train_on_policy(agent, &mut env, &eval, steps, &spec, |_, _, _| {});
+    let curve = train_on_policy(agent, &mut env, &eval, steps, &spec, lag, |_, _, _| {});
     let last = curve.last().unwrap();
     assert!(
         curve[0].fraction_of_optimal < 0.8,
@@ -312,7 +317,7 @@ fn ppo_cnn_reads_the_goal_from_pixels() {
         deterministic: true,
         seed: 5,
     };
-    let curve = train_on_policy(&mut a, &mut env, &eval, 30_000, &spec, |_, _, _| {});
+    let curve = train_on_policy(&mut a, &mut env, &eval, 30_000, &spec, 0, |_, _, _| {});
     let (first, last) = (curve[0], *curve.last().unwrap());
     assert!(first.fraction_of_optimal < 0.8, "untrained: {first:?}");
     assert!(last.fraction_of_optimal >= 0.9, "trained: {last:?}");
@@ -614,5 +619,159 @@ fn act_collects_what_collect_does_without_the_critic() {
             Ppo::new(cfg, 25, seed)
         },
         |_| None,
+    );
+}
+
+fn reinforce_cfg(baseline: bool) -> ReinforceConfig {
+    ReinforceConfig {
+        hidden: vec![64, 64],
+        lr: 3e-3,
+        baseline,
+        baseline_lr: 3e-3,
+        entropy_coef: 0.01,
+        steps_per_update: 12,
+        ..Default::default()
+    }
+}
+
+fn actor_critic_cfg() -> ActorCriticConfig {
+    ActorCriticConfig {
+        hidden: vec![64, 64],
+        actor_lr: 1e-3,
+        critic_lr: 1e-2,
+        gamma: 0.9,
+        entropy_coef: 0.01,
+        steps_per_update: 12,
+        ..Default::default()
+    }
+}
+
+// Bounded policy lag: the corrected learners still learn when every rollout
+// acts on weights one (or two) updates old — the worst a distributed run
+// with `max_policy_lag` 1 (2) allows.
+#[test]
+fn reinforce_learns_open_5x5_one_version_behind() {
+    let mut a = Reinforce::new(reinforce_cfg(false), 25, 3);
+    let f = learns_behind(&mut a, 150_000, 1);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}
+
+#[test]
+fn reinforce_with_baseline_learns_open_5x5_two_versions_behind() {
+    let mut a = Reinforce::new(reinforce_cfg(true), 25, 4);
+    let f = learns_behind(&mut a, 150_000, 2);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}
+
+#[test]
+fn actor_critic_learns_open_5x5_one_version_behind() {
+    let mut a = ActorCritic::new(actor_critic_cfg(), 25, 5);
+    let f = learns_behind(&mut a, 150_000, 1);
+    assert!(f >= 0.9, "fraction of optimal {f}");
+}
+
+/// ρ_t = min(1, π/μ), against probabilities written out by hand.
+#[test]
+fn truncated_ratios_by_hand() {
+    use empower::nn::Mat;
+    use empower::rl::lag::{truncated_ratios, RHO_BAR};
+    let probs = [[0.5f32, 0.25, 0.25], [0.1, 0.6, 0.3]];
+    let mut logp = Mat::zeros(2, 3);
+    for (i, row) in probs.iter().enumerate() {
+        for (j, p) in row.iter().enumerate() {
+            logp[(i, j)] = p.ln();
+        }
+    }
+    // Step 0: π = 0.25 against μ = 0.5, ρ = 0.5; step 1: π = 0.6 against
+    // μ = 0.2, 3, truncated to 1.
+    let rho = truncated_ratios(&logp, &[1, 1], &[0.5f32.ln(), 0.2f32.ln()], RHO_BAR);
+    assert!((rho[0] - 0.5).abs() < 1e-6, "{rho:?}");
+    assert_eq!(rho[1], 1.0, "{rho:?}");
+    let untruncated = truncated_ratios(&logp, &[1, 1], &[0.5f32.ln(), 0.2f32.ln()], 10.0);
+    assert!((untruncated[1] - 3.0).abs() < 1e-5, "{untruncated:?}");
+}
+
+/// The behaviour log-probabilities a rollout carries are those of the
+/// acting policy's table, step by step.
+#[test]
+fn a_rollout_carries_its_actions_log_probabilities() {
+    let mut a = Reinforce::new(reinforce_cfg(false), 25, 8);
+    let (mut env, _) = tiny();
+    for _ in 0..5 {
+        let ro = a.collect(&mut env);
+        a.update(&ro);
+    }
+    let table: Vec<[f32; empower::gridworld::NUM_ACTIONS]> = a.policy.prob_table();
+    let ro = a.collect(&mut env);
+    assert!(!ro.stale);
+    assert_eq!(ro.behaviour_logp.len(), ro.len());
+    for k in 0..ro.len() {
+        let want = table[ro.obs[k]][ro.actions[k]].ln();
+        assert!(
+            (ro.behaviour_logp[k] - want).abs() < 1e-6,
+            "step {k}: {} vs {want}",
+            ro.behaviour_logp[k]
+        );
+    }
+}
+
+/// A rollout marked stale whose behaviour policy is in fact the current
+/// one (ρ = 1 up to rounding) updates as the on-policy rollout does: the
+/// correction reduces to the paper's update.
+#[test]
+fn a_stale_rollout_of_the_current_weights_updates_as_a_fresh_one() {
+    fn check(name: &str, make: impl Fn() -> Box<dyn OnPolicy>) {
+        let (mut fresh, mut late) = (make(), make());
+        let (mut env, _) = tiny();
+        for _ in 0..3 {
+            let ro = fresh.collect(&mut env);
+            let mut ro_late = ro.clone();
+            ro_late.stale = true;
+            fresh.update(&ro);
+            late.update(&ro_late);
+        }
+        let (a, b) = (fresh.export_policy(), late.export_policy());
+        let worst = a
+            .data
+            .iter()
+            .zip(&b.data)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "{name}: weights differ by {worst}");
+        assert!(a.data != make().export_policy().data, "{name}: it learned");
+    }
+    check("reinforce", || {
+        Box::new(Reinforce::new(reinforce_cfg(false), 25, 6))
+    });
+    check("reinforce+baseline", || {
+        Box::new(Reinforce::new(reinforce_cfg(true), 25, 6))
+    });
+    check("actor-critic", || {
+        Box::new(ActorCritic::new(actor_critic_cfg(), 25, 6))
+    });
+}
+
+/// A rollout of much older weights is not taken at face value: where the
+/// new policy likes the old one's actions less (ρ_t < 1), the corrected
+/// update differs from the uncorrected one.
+#[test]
+fn a_rollout_of_older_weights_is_corrected() {
+    let mut old = Reinforce::new(reinforce_cfg(false), 25, 7);
+    let (mut env, _) = tiny();
+    let behind = old.collect(&mut env);
+    let mut learner = old.clone();
+    for _ in 0..30 {
+        let ro = learner.collect(&mut env);
+        learner.update(&ro);
+    }
+    let (mut plain, mut corrected) = (learner.clone(), learner.clone());
+    plain.update(&behind);
+    let mut late = behind.clone();
+    late.stale = true;
+    corrected.update(&late);
+    assert_ne!(
+        plain.export_policy().data,
+        corrected.export_policy().data,
+        "the correction changes the update"
     );
 }

@@ -17,3 +17,9 @@ float32 entropy
 float64 sps
 # Mean return of the episodes finished in the batches of this update.
 float64 episodic_return
+# The batches this update trained on, one entry per batch: the worker, its
+# env_steps (with the worker, the batch's identity) and its policy_version
+# (older than policy_version by at most max_policy_lag).
+uint32[] batch_workers
+uint64[] batch_env_steps
+uint64[] batch_versions

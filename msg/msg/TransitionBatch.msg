@@ -30,3 +30,8 @@ uint32[] last_states
 int32[] last_goals
 # Returns of the episodes that ended inside this batch.
 float64[] episode_returns
+# log mu(a_t|s_t): each action's log-probability under the weights that
+# chose it (policy_version), one per transition; sent when the run allows a
+# policy lag (max_policy_lag > 0), for the learner's importance weights;
+# empty otherwise.
+float32[] behaviour_log_probs

@@ -40,6 +40,10 @@ pub fn learner_params(
             .unwrap_or_else(|| "learner".into());
         return Ok(NodeParams::parse(&text, &origin, "learner", &name)?);
     }
+    // Read as a learner's, another node's file may fail (an env node's
+    // `worker_id` is no learner key): that error counts only if no
+    // learner's file is found.
+    let mut refused = None;
     for f in files {
         let mut r = BagReader::open(f)?;
         // The record comes first, before any message.
@@ -49,12 +53,21 @@ pub fn learner_params(
         };
         for (name, text) in rec {
             let origin = format!("{}: {PARAMS_RECORD} {name}", f.display());
-            let p = NodeParams::parse(text, &origin, "learner", name)?;
+            let p = match NodeParams::parse(text, &origin, "learner", name) {
+                Ok(p) => p,
+                Err(e) => {
+                    refused.get_or_insert(e);
+                    continue;
+                }
+            };
             let kind = p.run.nodes.get(name);
             if kind == Some(&NodeKind::Learner) || (kind.is_none() && name == "learner") {
                 return Ok(p);
             }
         }
+    }
+    if let Some(e) = refused {
+        return Err(e.into());
     }
     Err(RecordedParamsError::Missing(
         files

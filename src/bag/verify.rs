@@ -290,23 +290,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 }
             }
             Event::Update(s) => {
-                let key = (s.policy_version, s.phase.clone());
-                // This update's batches: the first that add up to what it
-                // trained on, one per worker (as the learner keeps them).
-                let chosen = pending.get(&key).and_then(|list| {
-                    let mut by_worker: BTreeMap<u32, &TransitionBatch> = BTreeMap::new();
-                    for b in list {
-                        by_worker.insert(b.worker_id, b);
-                        let n: u64 = by_worker
-                            .values()
-                            .map(|b| b.num_envs as u64 * b.steps as u64)
-                            .sum();
-                        if n == s.transitions as u64 {
-                            return Some(by_worker.into_values().cloned().collect::<Vec<_>>());
-                        }
-                    }
-                    None
-                });
+                let chosen = choose(&pending, s);
                 let Some(batches) = chosen else {
                     if streamed_all {
                         out.stopped = Some(format!(
@@ -330,12 +314,16 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     }
                     continue;
                 };
-                // Older versions' batches are never used after this.
-                let kept = pending.split_off(&(s.policy_version + 1, String::new()));
-                out.unused_batches += pending
-                    .into_iter()
-                    .map(|(k, v)| v.len() as u64 - u64::from(k == key))
-                    .sum::<u64>();
+                // A batch is trained on once; batches older than this
+                // update's window are never used after it.
+                for b in &batches {
+                    if let Some(list) = pending.get_mut(&(b.policy_version, b.phase.clone())) {
+                        list.retain(|p| (p.worker_id, p.env_steps) != (b.worker_id, b.env_steps));
+                    }
+                }
+                let floor = s.policy_version.saturating_sub(run.max_policy_lag);
+                let kept = pending.split_off(&(floor, String::new()));
+                out.unused_batches += pending.values().map(|v| v.len() as u64).sum::<u64>();
                 pending = kept;
                 let restarted = last_stats_seq.is_some_and(|l| s.header.seq <= l);
                 last_stats_seq = Some(s.header.seq);
@@ -355,6 +343,34 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
     out.unused_batches += pending.values().map(|v| v.len() as u64).sum::<u64>();
     out.updates = replay.updates_replayed;
     Ok(out)
+}
+
+/// The batches the update `s` trained on, as its record names them
+/// (worker, env steps, version), if all are in `pending`; in the learner's
+/// order (by worker).
+fn choose(
+    pending: &BTreeMap<(u64, String), Vec<TransitionBatch>>,
+    s: &TrainStats,
+) -> Option<Vec<TransitionBatch>> {
+    let ids = s
+        .batch_workers
+        .iter()
+        .zip(&s.batch_env_steps)
+        .zip(&s.batch_versions);
+    let mut chosen = Vec::new();
+    for ((&worker, &steps), &version) in ids {
+        let list = pending.get(&(version, s.phase.clone()))?;
+        let b = list
+            .iter()
+            .find(|b| b.worker_id == worker && b.env_steps == steps)?;
+        chosen.push(b.clone());
+    }
+    chosen.sort_by_key(|b| b.worker_id);
+    let n: u64 = chosen
+        .iter()
+        .map(|b| b.num_envs as u64 * b.steps as u64)
+        .sum();
+    (n == s.transitions as u64 && n > 0).then_some(chosen)
 }
 
 /// Where the record stops being replayable: a reason to report (the
@@ -518,9 +534,11 @@ impl<'a> Replay<'a> {
             .iter()
             .map(|b| ValidBatch::check(b.clone(), n))
             .collect();
-        let ro = valid.and_then(|v| rollout_from_batches(&v)).map_err(|e| {
+        let mut ro = valid.and_then(|v| rollout_from_batches(&v)).map_err(|e| {
             VerifyError::Replay(format!("the batches of version {}: {e}", s.policy_version))
         })?;
+        // As the learner: batches of older weights are corrected for.
+        ro.stale = batches.iter().any(|b| b.policy_version < s.policy_version);
         self.agent.update(&ro);
         self.steps += ro.len() as u64;
         self.updates += 1;

@@ -235,7 +235,12 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     let params = format!(
         "/**:\n  ros__parameters:\n    map: large\n    algorithm: reinforce\n    goal: [1, 1]\n    phases: [{{name: pretrain, steps: {steps}}}]\n    eval_every: {steps}\n"
     );
-    std::fs::write(dir.join("params.yaml"), params)?;
+    std::fs::write(dir.join("params.yaml"), &params)?;
+    // The same run with a policy lag of 1 (workers act ahead of the learner).
+    std::fs::write(
+        dir.join("params_lag1.yaml"),
+        format!("{params}    max_policy_lag: 1\n"),
+    )?;
     println!("== bench pipeline: REINFORCE, map large (835 cells), 16 envs, MLP 2x256, {steps} pre-training steps; rate = env steps / learner wall time");
     // The in-process training loop of `bench learn` before, between and
     // after the pipelines: the host's speed drifts within minutes, so each
@@ -258,19 +263,25 @@ pub fn bench_pipeline(steps: u64) -> Result<()> {
     println!("    {split}");
     rates.push((label, rate));
     run_loop(&mut loops)?;
-    for (label, kind, recorder) in [
-        ("nodes as threads (local)", "local", true),
-        ("iceoryx2 processes, no recorder", "iceoryx2", false),
-        ("iceoryx2 processes + recorder", "iceoryx2", true),
+    for (label, kind, recorder, lag) in [
+        ("nodes as threads (local)", "local", true, 0),
+        ("iceoryx2 processes, no recorder", "iceoryx2", false, 0),
+        ("iceoryx2 processes + recorder", "iceoryx2", true, 0),
+        ("iceoryx2 + recorder, policy lag 1", "iceoryx2", true, 1),
     ] {
         let mut nodes = String::new();
         if recorder {
             nodes.push_str("  - node: {exec: recorder}\n");
         }
         nodes.push_str("  - node: {exec: reward}\n  - node: {exec: evaluator}\n  - node: {exec: env, name: env_0}\n  - node: {exec: learner}\n");
-        let run_id = format!("bench_{kind}_{recorder}");
+        let run_id = format!("bench_{kind}_{recorder}_{lag}");
+        let params = if lag > 0 {
+            "params_lag1.yaml"
+        } else {
+            "params.yaml"
+        };
         let text = format!(
-            "run_id: {run_id}\nruns_dir: {}\ntransport: {{kind: {kind}, namespace: /bench_pipeline_{}}}\nparams: params.yaml\nlaunch:\n{nodes}",
+            "run_id: {run_id}\nruns_dir: {}\ntransport: {{kind: {kind}, namespace: /bench_pipeline_{}}}\nparams: {params}\nlaunch:\n{nodes}",
             dir.join("runs").display(),
             std::process::id()
         );

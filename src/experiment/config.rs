@@ -133,6 +133,13 @@ pub struct ExperimentConfig {
     /// endpoint's mass split evenly over its first actions).
     #[serde(default)]
     pub pi_star: PiStar,
+    /// On-policy learners: each rollout acts on the weights this many
+    /// updates old, corrected for by truncated importance weights
+    /// (REINFORCE ± baseline), V-trace (actor-critic) or PPO's own ratio —
+    /// in process, the worst case of a distributed run's
+    /// `max_policy_lag`. 0 (the paper's): strictly on-policy.
+    #[serde(default)]
+    pub max_policy_lag: usize,
     /// Discounted-empowerment λ and H.
     #[serde(default = "default_lambda")]
     pub lambda: f64,
@@ -258,6 +265,15 @@ impl ExperimentConfig {
             return bad(
                 "pi_star",
                 format!("split needs a deterministic map (slip 0, got {}); on a stochastic map π* is Blahut–Arimoto's output (ba)", self.slip),
+            );
+        }
+        if self.max_policy_lag > 0 && self.algorithm.is_dqn() {
+            return bad(
+                "max_policy_lag",
+                format!(
+                    "applies to on-policy learners; {:?} is off-policy already (expected 0)",
+                    self.algorithm
+                ),
             );
         }
         if self.eval_every == 0 {

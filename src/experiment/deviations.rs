@@ -103,6 +103,7 @@ pub fn deviations(cfg: &ExperimentConfig) -> Vec<String> {
         cfg.pi_star.name().into(),
         PiStar::Ba.name().into(),
     );
+    differ("max_policy_lag", cfg.max_policy_lag.to_string(), "0".into());
     differ("lambda", cfg.lambda.to_string(), "0.95".into());
     differ("H", cfg.h.to_string(), "32".into());
     learner(cfg, &mut differ);

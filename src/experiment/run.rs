@@ -117,12 +117,16 @@ pub fn plan(
     Ok((world, goals, jobs))
 }
 
-/// The learner of a run: the agent, trained in process.
-struct Learner(Agent);
+/// The learner of a run: the agent, trained in process, and the policy lag
+/// its rollouts act with (`max_policy_lag`).
+struct Learner(Agent, usize);
 
 impl Learner {
     fn new(cfg: &ExperimentConfig, world: &Gridworld, seed: u64) -> Learner {
-        Learner(Agent::new(cfg.algorithm, cfg.configs(), world, seed))
+        Learner(
+            Agent::new(cfg.algorithm, cfg.configs(), world, seed),
+            cfg.max_policy_lag,
+        )
     }
 
     fn train(
@@ -134,17 +138,24 @@ impl Learner {
         progress: &Progress,
         mut log: Option<&mut TrainLog>,
     ) -> Vec<Evaluation> {
+        let lag = self.1;
         match &mut self.0 {
-            Agent::OnPolicy(a) => {
-                train_on_policy(a.as_mut(), env, eval_env, steps, spec, |m, ro, steps| {
+            Agent::OnPolicy(a) => train_on_policy(
+                a.as_mut(),
+                env,
+                eval_env,
+                steps,
+                spec,
+                lag,
+                |m, ro, steps| {
                     progress
                         .env_steps
                         .fetch_add(m.transitions as u64, Ordering::Relaxed);
                     if let Some(log) = log.as_deref_mut() {
                         log.update(m, ro, steps);
                     }
-                })
-            }
+                },
+            ),
             Agent::OffPolicy(d) => train_dqn(d, env, eval_env, steps, spec, |n| {
                 progress.env_steps.fetch_add(n, Ordering::Relaxed);
             }),

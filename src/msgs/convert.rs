@@ -19,6 +19,8 @@ pub enum WireError {
     },
     #[error("TransitionBatch.actions: action {0} is not in 0..{NUM_ACTIONS}")]
     Action(u8),
+    #[error("TransitionBatch.behaviour_log_probs: {0} is not a log-probability (expected ≤ 0)")]
+    LogProb(f32),
     #[error("worker {worker}: state {state} is not below the map's {n_states} states")]
     State {
         worker: u32,
@@ -72,6 +74,14 @@ impl ValidBatch {
             ("dones", b.dones.len()),
             ("next_states", b.next_states.len()),
         ];
+        if !b.behaviour_log_probs.is_empty() && b.behaviour_log_probs.len() != n {
+            return Err(WireError::Length {
+                field: "behaviour_log_probs",
+                len: b.behaviour_log_probs.len(),
+                expected_what: "0 or num_envs × steps",
+                expected: n,
+            });
+        }
         let per_env = [
             ("last_states", b.last_states.len()),
             ("last_goals", b.last_goals.len()),
@@ -96,6 +106,13 @@ impl ValidBatch {
         }
         if let Some(&a) = b.actions.iter().find(|&&a| a as usize >= NUM_ACTIONS) {
             return Err(WireError::Action(a));
+        }
+        if let Some(&x) = b
+            .behaviour_log_probs
+            .iter()
+            .find(|&&x| x.is_nan() || x > 0.0)
+        {
+            return Err(WireError::LogProb(x));
         }
         let all = b.states.iter().chain(&b.next_states).chain(&b.last_states);
         if let Some(&state) = all.clone().find(|&&s| s as usize >= n_states) {
@@ -176,6 +193,8 @@ pub fn rollout_from_batches(batches: &[ValidBatch]) -> Result<Rollout, WireError
         n_envs,
         ..Default::default()
     };
+    // Behaviour log-probabilities only if every batch has them.
+    let logp = batches.iter().all(|b| !b.behaviour_log_probs.is_empty());
     for t in 0..first.steps as usize {
         for b in batches {
             let e = b.num_envs as usize;
@@ -189,7 +208,11 @@ pub fn rollout_from_batches(batches: &[ValidBatch]) -> Result<Rollout, WireError
             ro.rewards.extend_from_slice(&b.rewards[r.clone()]);
             ro.dones.extend_from_slice(&b.dones[r.clone()]);
             ro.next_obs
-                .extend(b.next_states[r].iter().map(|&s| s as usize));
+                .extend(b.next_states[r.clone()].iter().map(|&s| s as usize));
+            if logp {
+                ro.behaviour_logp
+                    .extend_from_slice(&b.behaviour_log_probs[r]);
+            }
         }
     }
     for b in batches {

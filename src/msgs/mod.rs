@@ -248,6 +248,7 @@ cdr_struct!(
         last_states: Vec<u32>,
         last_goals: Vec<i32>,
         episode_returns: Vec<f64>,
+        behaviour_log_probs: Vec<f32>,
     }
 );
 message!(
@@ -341,6 +342,9 @@ cdr_struct!(
         entropy: f32,
         sps: f64,
         episodic_return: f64,
+        batch_workers: Vec<u32>,
+        batch_env_steps: Vec<u64>,
+        batch_versions: Vec<u64>,
     }
 );
 message!(TrainStats, "TrainStats.msg", [HEADER_DEP, TIME_DEP]);

@@ -2,6 +2,7 @@
 //! Config → networks → loss → update.
 
 use super::env::VecEnv;
+use super::lag::{truncated_ratios, weighted, RHO_BAR};
 use super::nets::{policy_net, value_net};
 use super::rollout::{sample_rollout, Rollout};
 use super::Metrics;
@@ -89,7 +90,8 @@ impl ActorCritic {
         sample_rollout(&mut self.actor, None, env, steps, &mut self.rng)
     }
 
-    /// TD(0): δ = r + γ V(s') − V(s). Episodes end only by the time limit,
+    /// TD(0): δ = r + γ V(s') − V(s) (V-trace's ρ-weighted δ for a
+    /// rollout of older weights). Episodes end only by the time limit,
     /// which is not part of the state, so s' is bootstrapped also at the
     /// limit (partial-episode bootstrapping, Pardo et al. 2018).
     pub fn update(&mut self, ro: &Rollout) -> Metrics {
@@ -103,10 +105,20 @@ impl ActorCritic {
         } = self;
         let v = critic.values(&ro.obs);
         let v_next = critic.values(&ro.next_obs);
-        let targets: Vec<F> = (0..ro.len())
+        let mut targets: Vec<F> = (0..ro.len())
             .map(|k| ro.rewards[k] + cfg.gamma * v_next[k])
             .collect();
-        let adv: Vec<F> = targets.iter().zip(&v).map(|(t, v)| t - v).collect();
+        let mut adv: Vec<F> = targets.iter().zip(&v).map(|(t, v)| t - v).collect();
+        // From an older policy's actions: V-trace with n = 1 (see `lag`),
+        // v_s = V(s) + ρ_s δ_s for the critic, ρ_s δ_s for the actor.
+        let mut logp = None;
+        if ro.stale {
+            let lp = actor.log_probs_of(&ro.obs);
+            let rho = truncated_ratios(&lp, &ro.actions, &ro.behaviour_logp, RHO_BAR);
+            adv = weighted(&adv, &rho);
+            targets = v.iter().zip(&adv).map(|(v, a)| v + a).collect();
+            logp = Some(lp);
+        }
         // Critic: L(φ) = mean_t ½(V_φ(s_t) − (r_t + γ V(s_t+1)))².
         let critic_step = || {
             let (loss, dv) = half_mse(&v, &targets);
@@ -116,7 +128,7 @@ impl ActorCritic {
         };
         // Actor: L(θ) = mean_t[−δ_t log π_θ(a_t|s_t)] − β mean_t H(π_θ(·|s_t)).
         let actor_step = || {
-            let logp = actor.log_probs_of(&ro.obs);
+            let logp = logp.unwrap_or_else(|| actor.log_probs_of(&ro.obs));
             let mut dlogits = Mat::zeros(0, 0);
             let (loss, entropy) =
                 pg_entropy_grad(&logp, &ro.actions, &adv, cfg.entropy_coef, &mut dlogits);

@@ -10,6 +10,7 @@ pub mod bc;
 pub mod dqn;
 pub mod env;
 pub mod eval;
+pub mod lag;
 pub mod nets;
 pub mod pixels;
 pub mod ppo;

@@ -341,7 +341,12 @@ impl Ppo {
     fn advantages(&mut self, ro: &Rollout) -> (Vec<F>, Vec<F>, Vec<F>) {
         let (logp, v) = self.nets.infer(&ro.obs, &ro.goals);
         let (_, next_v) = self.nets.infer(&ro.next_obs, &ro.goals);
-        let old_logp = (0..ro.len()).map(|k| logp[(k, ro.actions[k])]).collect();
+        // The ratio's denominator is the policy that acted: the current one,
+        // or for a rollout of older weights (policy lag) the recorded μ.
+        let old_logp = match ro.stale {
+            false => (0..ro.len()).map(|k| logp[(k, ro.actions[k])]).collect(),
+            true => ro.behaviour_logp.clone(),
+        };
         let (adv, ret) = gae(
             &ro.rewards,
             &ro.dones,

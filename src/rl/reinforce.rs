@@ -3,6 +3,7 @@
 //! loss → update.
 
 use super::env::VecEnv;
+use super::lag::{truncated_ratios, weighted, RHO_BAR};
 use super::nets::{policy_net, value_net};
 use super::returns::{discounted_returns, normalize};
 use super::rollout::{sample_rollout, Rollout};
@@ -131,12 +132,23 @@ impl Reinforce {
         if cfg.normalize_advantages {
             normalize(&mut adv);
         }
-        // Policy: L(θ) = mean_t[−A_t log π_θ(a_t|s_t)] − β mean_t H(π_θ(·|s_t)).
+        // Policy: L(θ) = mean_t[−A_t log π_θ(a_t|s_t)] − β mean_t H(π_θ(·|s_t));
+        // from an older policy's actions, A_t weighted by the truncated
+        // ratio ρ_t (see `lag`).
         let mut policy_step = || {
             let logp = policy.log_probs_of(&ro.obs);
+            let late;
+            let adv = match ro.stale {
+                false => &adv,
+                true => {
+                    let rho = truncated_ratios(&logp, &ro.actions, &ro.behaviour_logp, RHO_BAR);
+                    late = weighted(&adv, &rho);
+                    &late
+                }
+            };
             let mut dlogits = Mat::zeros(0, 0);
             let (loss, entropy) =
-                pg_entropy_grad(&logp, &ro.actions, &adv, cfg.entropy_coef, &mut dlogits);
+                pg_entropy_grad(&logp, &ro.actions, adv, cfg.entropy_coef, &mut dlogits);
             policy.backward(&ro.obs, &dlogits);
             policy.step(opt, cfg.max_grad_norm);
             (loss, entropy)

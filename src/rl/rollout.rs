@@ -21,6 +21,13 @@ pub struct Rollout {
     pub last_goals: Vec<Option<usize>>,
     /// Returns of the episodes that finished inside this rollout.
     pub episode_returns: Vec<f64>,
+    /// log μ(a_t|s_t): the log-probability of each action under the
+    /// policy that chose it (the importance weights of a late update).
+    pub behaviour_logp: Vec<f32>,
+    /// The actions were chosen by older weights than the ones the update
+    /// starts from (bounded policy lag): the update corrects for it (see
+    /// [`super::lag`]). False: an on-policy update, as the paper's.
+    pub stale: bool,
 }
 
 impl Rollout {
@@ -46,6 +53,7 @@ pub fn collect(
         ..Default::default()
     };
     r.obs.reserve(steps * n);
+    r.behaviour_logp.reserve(steps * n);
     let mut out = StepOut::default();
     let mut acts = vec![0usize; n];
     for _ in 0..steps {
@@ -53,6 +61,7 @@ pub fn collect(
         let p = probs(&env.states, &goals);
         for (a, p) in acts.iter_mut().zip(&p) {
             *a = rng.categorical(p);
+            r.behaviour_logp.push(p[*a].ln());
         }
         r.obs.extend_from_slice(&env.states);
         r.goals.extend_from_slice(&goals);

@@ -12,6 +12,7 @@ use super::rollout::Rollout;
 use super::Metrics;
 use crate::gridworld::NUM_ACTIONS;
 use crate::nn::{NetTimes, ParamError, Params, ParamsRef, RowsError, F};
+use std::collections::VecDeque;
 
 /// What a node or a sweep needs from an on-policy learner.
 pub trait OnPolicy {
@@ -182,21 +183,29 @@ pub fn evaluate_agent(
 /// Trains for `total_steps` environment steps, evaluating on `eval_env` by
 /// the phase's [`EvalSchedule`] (step 0, every `spec.every` steps, the
 /// last update). `on_update` sees each update's metrics and the running
-/// step count.
+/// step count. `lag` > 0: each rollout acts on the weights `lag` updates
+/// older than the ones the update starts from (the first updates on the
+/// oldest there are), the worst a distributed run with `max_policy_lag:
+/// lag` allows; 0 is the paper's on-policy loop.
 pub fn train_on_policy(
     agent: &mut dyn OnPolicy,
     env: &mut VecEnv,
     eval_env: &VecEnv,
     total_steps: u64,
     spec: &EvalSpec,
+    lag: usize,
     mut on_update: impl FnMut(&Metrics, &Rollout, u64),
 ) -> Vec<Evaluation> {
     let mut schedule = EvalSchedule::new(spec.every);
     schedule.done(0);
     let mut curve = vec![evaluate_agent(agent, eval_env, spec, spec.seed_at(0), 0)];
     let mut steps = 0u64;
+    let mut past = VecDeque::new();
     while steps < total_steps {
-        let ro = agent.collect(env);
+        let ro = match lag {
+            0 => agent.collect(env),
+            _ => collect_behind(agent, env, &mut past, lag),
+        };
         let m = agent.update(&ro);
         steps += ro.len() as u64;
         on_update(&m, &ro, steps);
@@ -211,4 +220,29 @@ pub fn train_on_policy(
         }
     }
     curve
+}
+
+/// A rollout of the oldest of the last `lag + 1` weights versions (`past`
+/// keeps them), marked stale unless that is the current one.
+fn collect_behind(
+    agent: &mut dyn OnPolicy,
+    env: &mut VecEnv,
+    past: &mut VecDeque<Params>,
+    lag: usize,
+) -> Rollout {
+    let now = agent.export_policy();
+    past.push_back(now.clone());
+    if past.len() > lag + 1 {
+        past.pop_front();
+    }
+    if past.len() == 1 {
+        return agent.collect(env);
+    }
+    // The agent's own weights, exported a moment ago: they fit.
+    let fit = "an agent takes its own exported weights";
+    agent.import_policy(&past[0]).expect(fit);
+    let mut ro = agent.collect(env);
+    agent.import_policy(&now).expect(fit);
+    ro.stale = true;
+    ro
 }

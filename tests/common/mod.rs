@@ -38,7 +38,34 @@ pub fn wait(child: Child) -> Output {
     wait_for(child, DEADLINE)
 }
 
-pub fn wait_for(mut child: Child, limit: Duration) -> Output {
+pub fn wait_for(child: Child, limit: Duration) -> Output {
+    wait_for_run(child, limit, None)
+}
+
+/// The last lines of every node log in `run`'s `logs/` folder: what a
+/// stalled run's nodes were doing when it was killed.
+fn log_tails(run: &Path) -> String {
+    let Ok(dir) = std::fs::read_dir(run.join("logs")) else {
+        return format!("(no logs in {})", run.display());
+    };
+    let mut files: Vec<PathBuf> = dir.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    files.sort();
+    let mut out = String::new();
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        out.push_str(&format!("--- {} (last 30 lines)\n", f.display()));
+        for l in &lines[lines.len().saturating_sub(30)..] {
+            out.push_str(l);
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// `wait_for` of a launcher whose run folder is `run`: a stalled run's
+/// failure also shows its nodes' logs (CI keeps nothing else).
+pub fn wait_for_run(mut child: Child, limit: Duration, run: Option<&Path>) -> Output {
     use std::sync::{Arc, Mutex};
     // Read into shared buffers: after a kill, a grandchild may still hold
     // a pipe open, and what was read so far is what the failure shows.
@@ -80,9 +107,10 @@ pub fn wait_for(mut child: Child, limit: Duration) -> Output {
             }
         }
         None => panic!(
-            "still running after {limit:?}, killed:\n{}\n{}",
+            "still running after {limit:?}, killed:\n{}\n{}\n{}",
             String::from_utf8_lossy(&take(&out)),
-            String::from_utf8_lossy(&take(&err))
+            String::from_utf8_lossy(&take(&err)),
+            run.map(log_tails).unwrap_or_default()
         ),
     }
 }

@@ -41,7 +41,37 @@ enum Step {
     Stopped,
 }
 
-/// An on-policy worker: one batch per weights version.
+/// Where a worker stands in its phase, for acting ahead of the learner
+/// under a policy lag k: batch j of the phase (from 0) is the one update
+/// `base + j` trains on, so it may be acted on with any version ≥ base + j
+/// − k (the learner drops what is older).
+#[derive(Debug, Default, Clone, Copy)]
+struct Ahead {
+    /// The version of the phase's first weights.
+    base: u64,
+    /// Batches sent in the phase.
+    sent: u64,
+    /// The phase's env steps at the newest weights, and the learner's per
+    /// update (all workers' batches; known after the first rollout).
+    at: u64,
+    per_update: u64,
+}
+
+impl Ahead {
+    /// Batches sent beyond those of the weights held (`version`): how many
+    /// updates the next batch's lies past the one these weights start.
+    fn beyond(&self, version: u64) -> u64 {
+        self.sent.saturating_sub(version.saturating_sub(self.base))
+    }
+
+    /// The phase's env steps when the next batch would be trained on.
+    fn due_at(&self, version: u64) -> u64 {
+        self.at + self.beyond(version) * self.per_update
+    }
+}
+
+/// An on-policy worker: one batch per weights version, or under a policy
+/// lag as many as the lag allows.
 struct OnPolicyWorker<'a> {
     ctx: &'a NodeCtx,
     w: Worker,
@@ -59,6 +89,11 @@ struct OnPolicyWorker<'a> {
     alone: bool,
     times: BatchTimes,
     batches: u32,
+    /// The run's `max_policy_lag`: with k ≥ 1 the worker acts again on the
+    /// weights it holds, up to k batches ahead of the learner (see
+    /// [`Ahead`]), instead of waiting for each update.
+    lag: u64,
+    ahead: Ahead,
     /// Weights refused: of a phase the run does not have, or failing their
     /// check (dropped, counted in the status with those the subscriber
     /// refused).
@@ -72,7 +107,10 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     // against the work of computing them); over DDS workers may be on
     // other hosts, so nothing is sent. Not waited for: a learner that
     // misses them computes them.
-    let rows_out = match ctx.transport.one_host() && ctx.params.node.env.share_rows {
+    // Under a policy lag the learner may train on older weights than the
+    // rows': none are shared.
+    let share = ctx.params.node.env.share_rows && run.max_policy_lag == 0;
+    let rows_out = match ctx.transport.one_host() && share {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
             ctx.topics().policy_rows(),
@@ -97,6 +135,8 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
         times: BatchTimes::default(),
         batches: 0,
         refused: 0,
+        lag: run.max_policy_lag,
+        ahead: Ahead::default(),
     };
     loop {
         match worker.receive(rt)? {
@@ -144,6 +184,9 @@ impl OnPolicyWorker<'_> {
             if rt.stopped() {
                 return Ok(Step::Stopped);
             }
+            if let Some(step) = self.act_ahead() {
+                return Ok(step);
+            }
             rt.wait(None)?;
             return Ok(Step::Skip);
         };
@@ -165,11 +208,32 @@ impl OnPolicyWorker<'_> {
                     return Ok(Step::Skip);
                 }
                 self.count_refused(rt, 0);
-                let (v, stamp, at) = (head.policy_version, head.header.stamp, head.phase_env_steps);
-                Ok(Step::Act(v, stamp, at))
+                let (v, stamp) = (head.policy_version, head.header.stamp);
+                self.ahead.at = head.phase_env_steps;
+                Ok(Step::Act(v, stamp, self.ahead.due_at(v)))
             }
             Received::Copied(w) => self.enter_phase(rt, w),
         }
+    }
+
+    /// Under a policy lag, with no newer weights: another batch on the
+    /// weights held, if the next batch may be that far behind and the
+    /// phase will still train on it.
+    fn act_ahead(&self) -> Option<Step> {
+        let (phase, _, _) = self.state.as_ref()?;
+        let (version, stamp) = self.last.clone()?;
+        let a = &self.ahead;
+        if self.lag == 0
+            || self.sent.is_none()
+            || a.sent > version.saturating_sub(a.base) + self.lag
+        {
+            return None;
+        }
+        let Some(WirePhase::Train(p)) = self.ctx.params.run.wire_phase(phase) else {
+            return None;
+        };
+        let at = a.due_at(version);
+        (at < p.steps).then_some(Step::Act(version, stamp, at))
     }
 
     /// Counts `n` more refused weights in the status.
@@ -212,6 +276,11 @@ impl OnPolicyWorker<'_> {
         }
         let env = phase_env(ctx, world, goal, &w.phase, reward, env_seed);
         self.state = Some((w.phase.clone(), agent, env));
+        self.ahead = Ahead {
+            base: w.policy_version,
+            at: w.phase_env_steps,
+            ..Ahead::default()
+        };
         self.times.check += t1.elapsed();
         Ok(Step::Act(
             w.policy_version,
@@ -258,6 +327,11 @@ impl OnPolicyWorker<'_> {
             }
         }
         let mut b = batch_from_rollout(&ro, self.w.wid);
+        if self.lag > 0 {
+            b.behaviour_log_probs = ro.behaviour_logp.clone();
+        }
+        self.ahead.sent += 1;
+        self.ahead.per_update = (ro.len() * run.num_workers) as u64;
         b.policy_version = version;
         b.env_steps = self.steps;
         b.phase = phase.clone();

@@ -16,6 +16,8 @@ pub trait Answer {
     fn worker(&self) -> u32;
     fn version(&self) -> u64;
     fn phase(&self) -> &str;
+    /// The answer's identity within its worker's (a repeat has the same).
+    fn serial(&self) -> u64;
 }
 
 impl Answer for crate::msgs::TransitionBatch {
@@ -27,6 +29,9 @@ impl Answer for crate::msgs::TransitionBatch {
     }
     fn phase(&self) -> &str {
         &self.phase
+    }
+    fn serial(&self) -> u64 {
+        self.env_steps
     }
 }
 
@@ -58,11 +63,17 @@ fn resend_or_wait(retry: &mut Retry, now: Instant) -> Next {
 /// has come, the others get `worker_timeout`; until one comes, the weights
 /// are sent again on the retry clock (they, a batch or a rewarded batch
 /// was lost, and every node answers a repeat with what it sent before).
+/// With a policy lag k, a batch of any of the versions `version − k ..=
+/// version` answers, the oldest of a worker's first; its later ones wait
+/// for the next versions ([`Gather::take_ahead`]).
 #[derive(Debug)]
 pub struct Gather<B> {
     version: u64,
     phase: String,
+    lag: u64,
     got: BTreeMap<u32, B>,
+    /// Batches of workers already answered, for the next versions.
+    ahead: Vec<B>,
     first_at: Option<Instant>,
     worker_timeout: Duration,
     retry: Retry,
@@ -74,6 +85,7 @@ impl<B: Answer> Gather<B> {
     pub fn new(
         version: u64,
         phase: &str,
+        lag: u64,
         worker_timeout: Duration,
         resend: Duration,
         now: Instant,
@@ -81,7 +93,9 @@ impl<B: Answer> Gather<B> {
         Gather {
             version,
             phase: phase.to_string(),
+            lag,
             got: BTreeMap::new(),
+            ahead: Vec::new(),
             first_at: None,
             worker_timeout,
             retry: Retry::starting(resend, now),
@@ -95,14 +109,32 @@ impl<B: Answer> Gather<B> {
     }
 
     /// A batch arrived: kept if it answers this version in this phase (a
-    /// worker's repeat replaces its first), else counted stale.
+    /// worker's repeat replaces its first; without a lag, so does any
+    /// other batch of the worker), else counted stale.
     pub fn offer(&mut self, batch: B, now: Instant) {
-        if batch.version() == self.version && batch.phase() == self.phase {
-            self.first_at.get_or_insert(now);
-            self.got.insert(batch.worker(), batch);
-        } else {
+        let v = batch.version();
+        if batch.phase() != self.phase || v > self.version || v + self.lag < self.version {
             self.stale += 1;
+            return;
         }
+        let same = |a: &B, b: &B| a.worker() == b.worker() && a.serial() == b.serial();
+        match self.got.get(&batch.worker()) {
+            Some(held) if self.lag > 0 && !same(held, &batch) => {
+                if !self.ahead.iter().any(|a| same(a, &batch)) {
+                    self.ahead.push(batch);
+                }
+            }
+            _ => {
+                self.first_at.get_or_insert(now);
+                self.got.insert(batch.worker(), batch);
+            }
+        }
+    }
+
+    /// The later batches of workers that answered, in arrival order: for
+    /// the next version's gather to be offered first.
+    pub fn take_ahead(&mut self) -> Vec<B> {
+        std::mem::take(&mut self.ahead)
     }
 
     /// With `want` live workers: train, resend or wait. `held`: a worker

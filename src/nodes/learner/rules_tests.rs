@@ -18,11 +18,75 @@ impl Answer for B {
     fn phase(&self) -> &str {
         self.2
     }
+    fn serial(&self) -> u64 {
+        0
+    }
 }
 
 fn gather(t0: Instant) -> Gather<B> {
     // Workers answer within 50 ms of the first; weights again after 1 s.
-    Gather::new(7, "pretrain", 50 * MS, 1000 * MS, t0)
+    Gather::new(7, "pretrain", 0, 50 * MS, 1000 * MS, t0)
+}
+
+/// A batch under a policy lag: worker, version, serial (its env steps).
+#[derive(Debug, PartialEq)]
+struct L(u32, u64, u64);
+
+impl Answer for L {
+    fn worker(&self) -> u32 {
+        self.0
+    }
+    fn version(&self) -> u64 {
+        self.1
+    }
+    fn phase(&self) -> &str {
+        "pretrain"
+    }
+    fn serial(&self) -> u64 {
+        self.2
+    }
+}
+
+#[test]
+fn under_a_lag_older_batches_answer_and_later_ones_wait_their_turn() {
+    let t0 = Instant::now();
+    // Version 7 with a lag of 1: batches of 6 and 7 answer.
+    let mut g = Gather::new(7, "pretrain", 1, 50 * MS, 1000 * MS, t0);
+    g.offer(L(0, 5, 100), t0);
+    assert_eq!((g.count(), g.stale), (0, 1), "two versions behind: dropped");
+    g.offer(L(0, 6, 200), t0);
+    // The same worker's next batch (on 7) is the next version's.
+    g.offer(L(0, 7, 300), t0);
+    // A repeat of either is not a second answer.
+    g.offer(L(0, 6, 200), t0);
+    g.offer(L(0, 7, 300), t0);
+    assert_eq!(g.count(), 1);
+    g.offer(L(1, 7, 250), t0);
+    assert_eq!(g.next(t0, 2, false), Next::Proceed);
+    let ahead = g.take_ahead();
+    assert_eq!(ahead, [L(0, 7, 300)]);
+    let held: Vec<u64> = g.into_batches().values().map(|b| b.2).collect();
+    assert_eq!(held, [200, 250]);
+    // Offered to version 8 first: worker 0 has answered already.
+    let mut next = Gather::new(8, "pretrain", 1, 50 * MS, 1000 * MS, t0);
+    for b in ahead {
+        next.offer(b, t0);
+    }
+    assert_eq!(next.next(t0, 2, false), Next::Wait(t0 + 50 * MS));
+    next.offer(L(1, 9, 1), t0);
+    assert_eq!(next.stale, 1, "a version the learner has not published");
+}
+
+#[test]
+fn without_a_lag_a_workers_later_batch_replaces_its_first() {
+    let t0 = Instant::now();
+    let mut g = Gather::new(7, "pretrain", 0, 50 * MS, 1000 * MS, t0);
+    g.offer(L(0, 7, 100), t0);
+    g.offer(L(0, 7, 5), t0);
+    g.offer(L(0, 6, 1), t0);
+    assert_eq!((g.count(), g.stale), (1, 1));
+    assert!(g.take_ahead().is_empty());
+    assert_eq!(g.into_batches()[&0], L(0, 7, 5));
 }
 
 #[test]

@@ -132,6 +132,13 @@ pub struct RunParams {
     pub env: EnvConfig,
     /// Number of env worker processes the learner expects per update.
     pub num_workers: usize,
+    /// On-policy learners: how many weights versions a batch may be behind
+    /// the learner's. 0 (the paper's strict on-policy protocol): one batch
+    /// per version, workers wait for each update. k ≥ 1: workers keep
+    /// acting on the newest weights they hold while the learner updates;
+    /// the learner corrects batches of older weights (truncated importance
+    /// weights, V-trace, PPO's ratio) and drops those more than k behind.
+    pub max_policy_lag: u64,
     pub eval_every: u64,
     pub eval_episodes: usize,
     /// Evaluation actions: `greedy` or `sample`.
@@ -194,6 +201,7 @@ impl Default for RunParams {
             seed: 0,
             env: EnvConfig::default(),
             num_workers: 1,
+            max_policy_lag: 0,
             eval_every: 25_000,
             eval_episodes: 5,
             eval_policy: EvalPolicy::Greedy,

@@ -89,6 +89,15 @@ fn values(r: &RunParams) -> Result<(), Bad> {
     if r.num_workers == 0 {
         return bad("num_workers", "must be ≥ 1");
     }
+    if r.max_policy_lag > 0 && r.algorithm.is_dqn() {
+        return bad(
+            "max_policy_lag",
+            format!(
+                "applies to on-policy learners; {:?} is off-policy already (expected 0)",
+                r.algorithm
+            ),
+        );
+    }
     if r.env.num_envs == 0 || r.env.episode_length == 0 {
         return bad("env", "num_envs and episode_length must be ≥ 1");
     }

@@ -7,6 +7,7 @@ mod version;
 use super::rows::SharedRows;
 use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress, StepRate};
 use crate::gridworld::Gridworld;
+use crate::msgs::TransitionBatch;
 use crate::nn::{NetTimes, Params};
 use crate::nodes::node::{Node, Stream};
 use crate::nodes::runtime::Runtime;
@@ -98,6 +99,8 @@ pub(super) struct Learner<'a> {
     peers: Peers,
     workers: Vec<String>,
     stale: u64,
+    /// Batches that came during a gather for later versions (policy lag).
+    carry: Vec<TransitionBatch>,
     log_wait: Instant,
     times: UpdateTimes,
     /// The networks' share of the updates (summed over the phases' agents).
@@ -139,7 +142,12 @@ impl<'a> Learner<'a> {
             ctx,
             world: ctx.world()?,
             ports: LearnerPorts::open(ctx)?,
-            rows: SharedRows::open(ctx)?,
+            // Under a policy lag a batch's rows may be of older weights
+            // than the update's: none are shared.
+            rows: match run.max_policy_lag {
+                0 => SharedRows::open(ctx)?,
+                _ => None,
+            },
             ck: Checkpoints::of_run(Path::new(&run.run_dir)),
             ck_on: ctx.params.node.learner.checkpoint_every > 0,
             st: CheckpointState {
@@ -153,6 +161,7 @@ impl<'a> Learner<'a> {
             peers: Peers::new(ctx),
             workers: ctx.nodes_of(&[NodeKind::Env]),
             stale: 0,
+            carry: Vec::new(),
             log_wait: Instant::now(),
             times: UpdateTimes::default(),
             nets: NetTimes::default(),

@@ -91,6 +91,24 @@ impl Learner<'_> {
         })
     }
 
+    /// The gather of `w`'s batches, offered first what came ahead of its
+    /// turn during the last one (policy lag).
+    fn new_gather(
+        &mut self,
+        w: &PolicyWeights,
+        phase: &Phase,
+        timeout: Duration,
+    ) -> Gather<TransitionBatch> {
+        let resend = Duration::from_millis(self.ctx.params.node.learner.resend_ms);
+        let lag = self.ctx.params.run.max_policy_lag;
+        let now = Instant::now();
+        let mut g = Gather::new(w.policy_version, &phase.name, lag, timeout, resend, now);
+        for b in std::mem::take(&mut self.carry) {
+            g.offer(b, now);
+        }
+        g
+    }
+
     /// The batches of `w`'s version (see [`rules::Gather`]); `None` if
     /// stopped first. A reward node that restarted gets the same weights
     /// again as a new version.
@@ -102,14 +120,7 @@ impl Learner<'_> {
     ) -> Result<Option<Gather<TransitionBatch>>> {
         let node = &self.ctx.params.node.learner;
         let timeout = Duration::from_millis(node.worker_timeout_ms.max(1));
-        let resend = Duration::from_millis(node.resend_ms);
-        let mut g = Gather::new(
-            w.policy_version,
-            &phase.name,
-            timeout,
-            resend,
-            Instant::now(),
-        );
+        let mut g = self.new_gather(w, phase, timeout);
         // A long wait is logged once every 10 s of it.
         self.log_wait = Instant::now();
         loop {
@@ -171,6 +182,7 @@ impl Learner<'_> {
             }
         }
         self.stale += g.stale;
+        self.carry = g.take_ahead();
         rt.dropped("transitions/rewarded", self.ports.batches.rejected());
         Ok(Some(g))
     }
@@ -188,12 +200,18 @@ impl Learner<'_> {
         let version = g.version();
         let got = g.into_batches();
         let from: Vec<u32> = got.keys().copied().collect();
+        // What the update trains on, for the record (`bag verify` follows it).
+        let ids = got
+            .values()
+            .map(|b| (b.worker_id, b.env_steps, b.policy_version));
+        let (batch_workers, batch_env_steps, batch_versions): (Vec<_>, Vec<_>, Vec<u64>) =
+            ids.collect();
         let n_states = self.world.num_states();
         let list: Result<Vec<ValidBatch>, _> = got
             .into_values()
             .map(|b| ValidBatch::check(b, n_states))
             .collect();
-        let ro = match list.and_then(|l| rollout_from_batches(&l)) {
+        let mut ro = match list.and_then(|l| rollout_from_batches(&l)) {
             Ok(r) => r,
             Err(e) => {
                 self.ctx
@@ -208,6 +226,14 @@ impl Learner<'_> {
             r.await_rows(rt, version, &phase.name, &from, rows_wait)?;
             let agent = ph.agent.as_mut();
             r.adopt(self.ctx, rt, agent, version, &phase.name, from.into_iter())?;
+        }
+        // A batch of older weights: the update corrects for it (`rl::lag`).
+        ro.stale = batch_versions.iter().any(|&v| v < version);
+        if ro.stale && ro.behaviour_logp.is_empty() {
+            self.ctx.log(format!(
+                "update v{version}: batches of older weights without behaviour_log_probs; not trained on"
+            ));
+            return Ok(());
         }
         let m = ph.agent.update(&ro);
         self.times.update += t_update.elapsed();
@@ -228,6 +254,9 @@ impl Learner<'_> {
             entropy: m.entropy,
             sps,
             episodic_return: mean_return(returns),
+            batch_workers,
+            batch_env_steps,
+            batch_versions,
             ..Default::default()
         })?;
         if self.ck_on
