@@ -311,6 +311,25 @@ fn paper_readings_are_keys_and_deviations_are_stated() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("pi_star"), "{e}");
+    // DQN evaluates greedily on its Q-values and is off-policy already:
+    // a sampled evaluation or a policy lag would be a setting that does
+    // nothing, so they are refused, naming the key.
+    let dqn_with = |extra: &str| {
+        let text = BASE.replace("algorithm: reinforce", "algorithm: dqn_mlp");
+        ExperimentConfig::parse(&format!("{text}{extra}"), "x.yaml")
+            .unwrap_err()
+            .to_string()
+    };
+    let e = dqn_with("eval_policy: sample\n");
+    assert!(e.contains("x.yaml: eval_policy") && e.contains("greedy"), "{e}");
+    let e = dqn_with("max_policy_lag: 1\n");
+    assert!(e.contains("x.yaml: max_policy_lag"), "{e}");
+    let lag = ExperimentConfig::parse(&format!("{BASE}max_policy_lag: 1\n"), "x.yaml").unwrap();
+    assert!(
+        deviations(&lag).iter().any(|x| x == "max_policy_lag: 1 (paper: 0)"),
+        "{:?}",
+        deviations(&lag)
+    );
     // DQN and PPO: the paper's 10 gradient steps and 1024 steps per env are
     // the defaults; anything else is stated.
     let dqn = BASE.replace("algorithm: reinforce", "algorithm: dqn_mlp");

@@ -162,6 +162,19 @@ fn bad_files_are_refused_before_anything_starts() {
             NODES.into(),
             "eval_every",
         ),
+        // A policy lag is for on-policy learners; DQN is off-policy already.
+        (
+            "dqn_lag",
+            with("max_policy_lag", "1").replace("algorithm: reinforce", "algorithm: dqn_mlp"),
+            NODES.into(),
+            "max_policy_lag: applies to on-policy learners",
+        ),
+        (
+            "dqn_sample",
+            with("eval_policy", "sample").replace("algorithm: reinforce", "algorithm: dqn_mlp"),
+            NODES.into(),
+            "nothing to sample",
+        ),
         // ROS 2's name rules, and delays that are delays.
         (
             "node_name",

@@ -85,7 +85,8 @@ struct OnPolicyWorker<'a> {
     steps: u64,
     /// The run's only worker splits each rollout step's new rows over both
     /// cores, as the in-process loop does; several workers would contend
-    /// for the cores, so each keeps its rollout on one.
+    /// for the cores, so each keeps its rollout on one (as does a lone
+    /// worker under a policy lag: it acts while the learner updates).
     alone: bool,
     times: BatchTimes,
     batches: u32,
@@ -131,7 +132,7 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
         last: None,
         sent: None,
         steps: 0,
-        alone: run.num_workers == 1,
+        alone: run.num_workers == 1 && run.max_policy_lag == 0,
         times: BatchTimes::default(),
         batches: 0,
         refused: 0,

@@ -8,6 +8,7 @@ use super::{LifecycleMode, RunParams, TransportKind};
 use crate::nodes::ros_names;
 use crate::nodes::DONE;
 use crate::rl::agent::Empowerment;
+use crate::rl::eval::EvalPolicy;
 
 /// The key that fails and why.
 type Bad = (String, String);
@@ -88,6 +89,12 @@ fn values(r: &RunParams) -> Result<(), Bad> {
     }
     if r.num_workers == 0 {
         return bad("num_workers", "must be ≥ 1");
+    }
+    if r.eval_policy == EvalPolicy::Sample && r.algorithm.is_dqn() {
+        return bad(
+            "eval_policy",
+            format!("{:?} acts greedily on its Q-values, so there is nothing to sample (expected greedy)", r.algorithm),
+        );
     }
     if r.max_policy_lag > 0 && r.algorithm.is_dqn() {
         return bad(
