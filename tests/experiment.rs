@@ -321,12 +321,17 @@ fn paper_readings_are_keys_and_deviations_are_stated() {
             .to_string()
     };
     let e = dqn_with("eval_policy: sample\n");
-    assert!(e.contains("x.yaml: eval_policy") && e.contains("greedy"), "{e}");
+    assert!(
+        e.contains("x.yaml: eval_policy") && e.contains("greedy"),
+        "{e}"
+    );
     let e = dqn_with("max_policy_lag: 1\n");
     assert!(e.contains("x.yaml: max_policy_lag"), "{e}");
     let lag = ExperimentConfig::parse(&format!("{BASE}max_policy_lag: 1\n"), "x.yaml").unwrap();
     assert!(
-        deviations(&lag).iter().any(|x| x == "max_policy_lag: 1 (paper: 0)"),
+        deviations(&lag)
+            .iter()
+            .any(|x| x == "max_policy_lag: 1 (paper: 0)"),
         "{:?}",
         deviations(&lag)
     );

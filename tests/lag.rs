@@ -12,7 +12,7 @@ use empower::msgs::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn params(lag: u64) -> String {
+fn params(lag: u64, workers: usize) -> String {
     format!(
         r#"
 /**:
@@ -22,7 +22,7 @@ fn params(lag: u64) -> String {
     goal: [11, 11]
     seed: 3
     max_policy_lag: {lag}
-    num_workers: 2
+    num_workers: {workers}
     phases:
       - {{name: pretrain, steps: 8192}}
       - {{name: finetune, steps: 4096, init: pretrain}}
@@ -34,12 +34,19 @@ fn params(lag: u64) -> String {
     )
 }
 
-fn launch_file(d: &Path, run_id: &str, transport: &str, lag: u64) -> PathBuf {
+fn launch_file(d: &Path, run_id: &str, transport: &str, lag: u64, workers: usize) -> PathBuf {
     std::fs::create_dir_all(d).unwrap();
-    let p = format!("p{lag}.yaml");
-    std::fs::write(d.join(&p), params(lag)).unwrap();
+    let p = format!("p{lag}_{workers}.yaml");
+    std::fs::write(d.join(&p), params(lag, workers)).unwrap();
     let f = d.join(format!("{run_id}.yaml"));
-    let nodes = "  - node: {exec: recorder}\n  - node: {exec: reward}\n  - node: {exec: evaluator}\n  - node: {exec: env, name: env_0, param: [{name: worker_id, value: 0}]}\n  - node: {exec: env, name: env_1, param: [{name: worker_id, value: 1}]}\n  - node: {exec: learner}\n";
+    let mut nodes =
+        "  - node: {exec: recorder}\n  - node: {exec: reward}\n  - node: {exec: evaluator}\n  - node: {exec: learner}\n"
+            .to_string();
+    for w in 0..workers {
+        nodes.push_str(&format!(
+            "  - node: {{exec: env, name: env_{w}, param: [{{name: worker_id, value: {w}}}]}}\n"
+        ));
+    }
     std::fs::write(
         &f,
         format!(
@@ -52,12 +59,26 @@ fn launch_file(d: &Path, run_id: &str, transport: &str, lag: u64) -> PathBuf {
 }
 
 fn run(base: &Path, run_id: &str, transport: &str, lag: u64) -> PathBuf {
-    let f = launch_file(base, run_id, transport, lag);
-    let o = common::output(
-        Command::new(env!("CARGO_BIN_EXE_empower"))
-            .args(["launch", "--quiet", "--overwrite"])
-            .arg(&f),
-    );
+    run_with(base, run_id, transport, lag, 2, None)
+}
+
+/// A run of `workers` env nodes; `drop`: an `EMPOWER_DROP` rule.
+fn run_with(
+    base: &Path,
+    run_id: &str,
+    transport: &str,
+    lag: u64,
+    workers: usize,
+    drop: Option<&str>,
+) -> PathBuf {
+    let f = launch_file(base, run_id, transport, lag, workers);
+    let mut c = Command::new(env!("CARGO_BIN_EXE_empower"));
+    c.args(["launch", "--quiet", "--overwrite"]).arg(&f);
+    match drop {
+        Some(d) => c.env("EMPOWER_DROP", d),
+        None => c.env_remove("EMPOWER_DROP"),
+    };
+    let o = common::output(&mut c);
     let text = format!(
         "{}\n{}",
         String::from_utf8_lossy(&o.stdout),
@@ -150,4 +171,31 @@ fn a_run_with_policy_lag_trains_on_older_batches_and_replays_over_ros2() {
             std::process::id()
         ),
     );
+}
+
+/// Under a lag a lost batch, rewarded batch or weights message costs no
+/// run: a lone worker's next batch answers the update (or the weights go
+/// out again), and the record still replays.
+#[test]
+fn a_lost_message_under_policy_lag_costs_no_run() {
+    let base = std::env::temp_dir().join(format!("empower_lag_lost_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let transport = format!(
+        "{{kind: iceoryx2, namespace: /lag_lost_{}}}",
+        std::process::id()
+    );
+    for (i, drop) in ["transitions/raw:5", "transitions/rewarded:7", "policy:3"]
+        .iter()
+        .enumerate()
+    {
+        let run = run_with(&base, &format!("drop{i}"), &transport, 1, 1, Some(drop));
+        let mut logs = String::new();
+        for e in std::fs::read_dir(run.join("logs")).unwrap() {
+            logs.push_str(&std::fs::read_to_string(e.unwrap().path()).unwrap_or_default());
+        }
+        assert!(logs.contains("dropped (EMPOWER_DROP)"), "{drop}: {logs}");
+        let v = verify(&run);
+        assert!(v.contains("reproduced"), "{drop}: {v}");
+    }
+    let _ = std::fs::remove_dir_all(&base);
 }

@@ -387,6 +387,26 @@ fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
         3,
     );
     assert!(other.import_policy(&w).is_err());
+    // Putting everything back (what the in-process policy lag does after
+    // acting on older weights) keeps the critic even without load_critic.
+    let mut all = Ppo::new_cnn(cfg(false), &env.world, 2);
+    all.import_all(&w).unwrap();
+    assert_eq!(all.nets.infer(&s, &g), (lp_src, v_src));
+}
+
+#[test]
+fn ppo_learns_open_5x5_one_version_behind() {
+    use empower::rl::ppo::{Ppo, PpoConfig};
+    let cfg = PpoConfig {
+        hidden: vec![64, 64],
+        lr: 1e-3,
+        steps_per_update: 24,
+        gamma: 0.9,
+        ..Default::default()
+    };
+    let mut a = Ppo::new(cfg, 25, 6);
+    let f = learns_behind(&mut a, 50_000, 1);
+    assert!(f >= 0.9, "fraction of optimal {f}");
 }
 
 /// Every (role, index) stream of a root seed is its own: 6 roles × 900

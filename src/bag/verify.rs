@@ -290,6 +290,18 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 }
             }
             Event::Update(s) => {
+                let (w, e, v) = (
+                    s.batch_workers.len(),
+                    s.batch_env_steps.len(),
+                    s.batch_versions.len(),
+                );
+                if w != e || w != v {
+                    out.stopped = Some(format!(
+                        "the update on the batches of version {} names {w} workers, {e} env steps and {v} versions (expected as many of each)",
+                        s.policy_version
+                    ));
+                    break;
+                }
                 let chosen = choose(&pending, s);
                 let Some(batches) = chosen else {
                     if streamed_all {

@@ -119,7 +119,8 @@ impl ActorCritic {
             targets = v.iter().zip(&adv).map(|(v, a)| v + a).collect();
             logp = Some(lp);
         }
-        // Critic: L(φ) = mean_t ½(V_φ(s_t) − (r_t + γ V(s_t+1)))².
+        // Critic: L(φ) = mean_t ½(V_φ(s_t) − (r_t + γ V(s_t+1)))² (its
+        // V-trace target for a rollout of older weights).
         let critic_step = || {
             let (loss, dv) = half_mse(&v, &targets);
             critic.backward(&ro.obs, &dv);

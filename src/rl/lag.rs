@@ -11,8 +11,10 @@
 //! toward μ's values, bounded in variance, and exact when π = μ).
 //! Actor-critic uses V-trace (IMPALA eq. 1) with n = 1, the horizon of
 //! its one-step critic: the critic's target is
-//! v_s = V(x_s) + ρ_s (r_s + γ V(x_{s+1}) − V(x_s)) and the actor's
-//! advantage ρ_s (r_s + γ V(x_{s+1}) − V(x_s)) (c̄ plays no part at n = 1).
+//! v_s = V(x_s) + ρ_s (r_s + γ V(x_{s+1}) − V(x_s)) (c̄ plays no part at
+//! n = 1). The actor's advantage is ρ_s (r_s + γ V(x_{s+1}) − V(x_s)):
+//! IMPALA's has the target v_{s+1} where this has V(x_{s+1}), which keeps
+//! the one-step TD advantage of the on-policy update when π = μ.
 //! A fresh rollout (π = μ) takes neither: its update is the on-policy one,
 //! bit for bit.
 

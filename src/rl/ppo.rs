@@ -443,6 +443,11 @@ impl Ppo {
     pub fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         self.nets.import(p, self.cfg.load_critic)
     }
+
+    /// Loads what [`Self::export_all`] gave, critic included.
+    pub fn import_all(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.nets.import(p, true)
+    }
 }
 
 fn probs_of(logp: &Mat) -> Vec<[F; NUM_ACTIONS]> {

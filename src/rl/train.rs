@@ -40,6 +40,11 @@ pub trait OnPolicy {
         self.export_policy()
     }
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError>;
+    /// Puts back what [`Self::export_all`] gave, critic included (PPO's
+    /// policy import may start its critic afresh; this never does).
+    fn import_all(&mut self, p: &Params) -> Result<(), ParamError> {
+        self.import_policy(p)
+    }
     /// As [`Self::import_policy`], from weights where they lie (an env
     /// worker imports straight from the received message); one-hot
     /// policies read them in place, others copy them first.
@@ -154,6 +159,9 @@ impl OnPolicy for Ppo {
     fn import_policy(&mut self, p: &Params) -> Result<(), ParamError> {
         Ppo::import_policy(self, p)
     }
+    fn import_all(&mut self, p: &Params) -> Result<(), ParamError> {
+        Ppo::import_all(self, p)
+    }
     fn times(&self) -> NetTimes {
         Ppo::times(self)
     }
@@ -230,19 +238,20 @@ fn collect_behind(
     past: &mut VecDeque<Params>,
     lag: usize,
 ) -> Rollout {
-    let now = agent.export_policy();
-    past.push_back(now.clone());
+    past.push_back(agent.export_policy());
     if past.len() > lag + 1 {
         past.pop_front();
     }
     if past.len() == 1 {
         return agent.collect(env);
     }
-    // The agent's own weights, exported a moment ago: they fit.
+    // The agent's own weights, exported a moment ago: they fit. All of it
+    // is put back (a shared torso, a critic), not only the policy.
     let fit = "an agent takes its own exported weights";
+    let now = agent.export_all();
     agent.import_policy(&past[0]).expect(fit);
     let mut ro = agent.collect(env);
-    agent.import_policy(&now).expect(fit);
+    agent.import_all(&now).expect(fit);
     ro.stale = true;
     ro
 }

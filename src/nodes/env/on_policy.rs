@@ -55,6 +55,9 @@ struct Ahead {
     /// update (all workers' batches; known after the first rollout).
     at: u64,
     per_update: u64,
+    /// The net holds weights that failed their check (imported beside
+    /// it): nothing more is acted on until good ones come.
+    spoiled: bool,
 }
 
 impl Ahead {
@@ -206,12 +209,17 @@ impl OnPolicyWorker<'_> {
                 if let Err(e) = outcome {
                     self.ctx.log(e);
                     self.count_refused(rt, 1);
+                    self.ahead.spoiled = true;
                     return Ok(Step::Skip);
                 }
                 self.count_refused(rt, 0);
-                let (v, stamp) = (head.policy_version, head.header.stamp);
-                self.ahead.at = head.phase_env_steps;
-                Ok(Step::Act(v, stamp, self.ahead.due_at(v)))
+                let (v, stamp, at) = (head.policy_version, head.header.stamp, head.phase_env_steps);
+                self.ahead.at = at;
+                self.ahead.spoiled = false;
+                // New weights of a phase still training are always answered
+                // (the learner waits for them), also when acting ahead had
+                // counted the phase as done.
+                Ok(Step::Act(v, stamp, at))
             }
             Received::Copied(w) => self.enter_phase(rt, w),
         }
@@ -225,6 +233,7 @@ impl OnPolicyWorker<'_> {
         let (version, stamp) = self.last.clone()?;
         let a = &self.ahead;
         if self.lag == 0
+            || a.spoiled
             || self.sent.is_none()
             || a.sent > version.saturating_sub(a.base) + self.lag
         {

@@ -16,7 +16,7 @@ use crate::rl::agent;
 use crate::rl::seeds::{JobKind, Role};
 use crate::rl::train::OnPolicy;
 use anyhow::{bail, Context, Result};
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -101,6 +101,9 @@ pub(super) struct Learner<'a> {
     stale: u64,
     /// Batches that came during a gather for later versions (policy lag).
     carry: Vec<TransitionBatch>,
+    /// (worker, env steps) of the batches the last updates trained on
+    /// (policy lag only; see `note_trained`).
+    trained: VecDeque<(u32, u64)>,
     log_wait: Instant,
     times: UpdateTimes,
     /// The networks' share of the updates (summed over the phases' agents).
@@ -162,6 +165,7 @@ impl<'a> Learner<'a> {
             workers: ctx.nodes_of(&[NodeKind::Env]),
             stale: 0,
             carry: Vec::new(),
+            trained: VecDeque::new(),
             log_wait: Instant::now(),
             times: UpdateTimes::default(),
             nets: NetTimes::default(),

@@ -14,7 +14,11 @@ use crate::nodes::runtime::Runtime;
 use crate::nodes::NodeKind;
 use crate::rl::train::OnPolicy;
 use anyhow::{bail, Result};
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
+
+/// Workers, env steps and versions of an update's batches.
+type BatchIds = (Vec<u32>, Vec<u64>, Vec<u64>);
 
 impl Learner<'_> {
     /// The agent's weights as the next version, and at an evaluation point
@@ -104,9 +108,40 @@ impl Learner<'_> {
         let now = Instant::now();
         let mut g = Gather::new(w.policy_version, &phase.name, lag, timeout, resend, now);
         for b in std::mem::take(&mut self.carry) {
-            g.offer(b, now);
+            self.offer(&mut g, b);
         }
         g
+    }
+
+    /// Offers a batch to the gather, unless (under a lag) it is a late
+    /// copy of one an earlier update trained on: dropped as stale.
+    fn offer(&mut self, g: &mut Gather<TransitionBatch>, b: TransitionBatch) {
+        if self.trained.contains(&(b.worker_id, b.env_steps)) {
+            self.stale += 1;
+            return;
+        }
+        g.offer(b, Instant::now());
+    }
+
+    /// The identities of the batches an update trains on: (workers, their
+    /// env steps, versions). Under a lag they are kept (a late copy of one
+    /// may come within a later update's window); the last few per worker
+    /// are enough: a copy is at most a lag late.
+    fn note_trained(&mut self, got: &BTreeMap<u32, TransitionBatch>) -> BatchIds {
+        let ids = got
+            .values()
+            .map(|b| (b.worker_id, b.env_steps, b.policy_version));
+        let (workers, steps, versions): BatchIds = ids.collect();
+        let run = &self.ctx.params.run;
+        if run.max_policy_lag > 0 {
+            let keep = 4 * (run.max_policy_lag as usize + 1) * run.num_workers;
+            self.trained
+                .extend(workers.iter().copied().zip(steps.iter().copied()));
+            while self.trained.len() > keep {
+                self.trained.pop_front();
+            }
+        }
+        (workers, steps, versions)
     }
 
     /// The batches of `w`'s version (see [`rules::Gather`]); `None` if
@@ -125,7 +160,7 @@ impl Learner<'_> {
         self.log_wait = Instant::now();
         loop {
             while let Some(b) = self.ports.batches.try_recv()? {
-                g.offer(b, Instant::now());
+                self.offer(&mut g, b);
             }
             if let Some(r) = self.rows.as_mut() {
                 r.poll()?;
@@ -201,11 +236,7 @@ impl Learner<'_> {
         let got = g.into_batches();
         let from: Vec<u32> = got.keys().copied().collect();
         // What the update trains on, for the record (`bag verify` follows it).
-        let ids = got
-            .values()
-            .map(|b| (b.worker_id, b.env_steps, b.policy_version));
-        let (batch_workers, batch_env_steps, batch_versions): (Vec<_>, Vec<_>, Vec<u64>) =
-            ids.collect();
+        let (batch_workers, batch_env_steps, batch_versions) = self.note_trained(&got);
         let n_states = self.world.num_states();
         let list: Result<Vec<ValidBatch>, _> = got
             .into_values()
