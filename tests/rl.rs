@@ -105,46 +105,21 @@ fn learns_behind(agent: &mut dyn OnPolicy, steps: u64, lag: usize) -> f64 {
 
 #[test]
 fn reinforce_learns_open_5x5() {
-    let cfg = ReinforceConfig {
-        hidden: vec![64, 64],
-        lr: 3e-3,
-        entropy_coef: 0.01,
-        steps_per_update: 12,
-        ..Default::default()
-    };
-    let mut a = Reinforce::new(cfg, 25, 3);
+    let mut a = Reinforce::new(reinforce_cfg(false), 25, 3);
     let f = learns(&mut a, 150_000);
     assert!(f >= 0.9, "fraction of optimal {f}");
 }
 
 #[test]
 fn reinforce_with_baseline_learns_open_5x5() {
-    let cfg = ReinforceConfig {
-        hidden: vec![64, 64],
-        lr: 3e-3,
-        baseline: true,
-        baseline_lr: 3e-3,
-        entropy_coef: 0.01,
-        steps_per_update: 12,
-        ..Default::default()
-    };
-    let mut a = Reinforce::new(cfg, 25, 4);
+    let mut a = Reinforce::new(reinforce_cfg(true), 25, 4);
     let f = learns(&mut a, 150_000);
     assert!(f >= 0.9, "fraction of optimal {f}");
 }
 
 #[test]
 fn actor_critic_learns_open_5x5() {
-    let cfg = ActorCriticConfig {
-        hidden: vec![64, 64],
-        actor_lr: 1e-3,
-        critic_lr: 1e-2,
-        gamma: 0.9,
-        entropy_coef: 0.01,
-        steps_per_update: 12,
-        ..Default::default()
-    };
-    let mut a = ActorCritic::new(cfg, 25, 5);
+    let mut a = ActorCritic::new(actor_critic_cfg(), 25, 5);
     let f = learns(&mut a, 150_000);
     assert!(f >= 0.9, "fraction of optimal {f}");
 }
@@ -230,15 +205,7 @@ fn behaviour_cloning_reproduces_pi_star() {
 
 #[test]
 fn ppo_learns_open_5x5() {
-    use empower::rl::ppo::{Ppo, PpoConfig};
-    let cfg = PpoConfig {
-        hidden: vec![64, 64],
-        lr: 1e-3,
-        steps_per_update: 24,
-        gamma: 0.9,
-        ..Default::default()
-    };
-    let mut a = Ppo::new(cfg, 25, 6);
+    let mut a = empower::rl::ppo::Ppo::new(ppo_cfg(), 25, 6);
     let f = learns(&mut a, 50_000);
     assert!(f >= 0.9, "fraction of optimal {f}");
 }
@@ -396,15 +363,7 @@ fn ppo_cnn_policy_only_import_keeps_a_fresh_critic() {
 
 #[test]
 fn ppo_learns_open_5x5_one_version_behind() {
-    use empower::rl::ppo::{Ppo, PpoConfig};
-    let cfg = PpoConfig {
-        hidden: vec![64, 64],
-        lr: 1e-3,
-        steps_per_update: 24,
-        gamma: 0.9,
-        ..Default::default()
-    };
-    let mut a = Ppo::new(cfg, 25, 6);
+    let mut a = empower::rl::ppo::Ppo::new(ppo_cfg(), 25, 6);
     let f = learns_behind(&mut a, 50_000, 1);
     assert!(f >= 0.9, "fraction of optimal {f}");
 }
@@ -650,6 +609,16 @@ fn reinforce_cfg(baseline: bool) -> ReinforceConfig {
         baseline_lr: 3e-3,
         entropy_coef: 0.01,
         steps_per_update: 12,
+        ..Default::default()
+    }
+}
+
+fn ppo_cfg() -> empower::rl::ppo::PpoConfig {
+    empower::rl::ppo::PpoConfig {
+        hidden: vec![64, 64],
+        lr: 1e-3,
+        steps_per_update: 24,
+        gamma: 0.9,
         ..Default::default()
     }
 }

@@ -267,20 +267,11 @@ impl ExperimentConfig {
                 format!("split needs a deterministic map (slip 0, got {}); on a stochastic map π* is Blahut–Arimoto's output (ba)", self.slip),
             );
         }
-        if self.eval_policy == EvalPolicy::Sample && self.algorithm.is_dqn() {
-            return bad(
-                "eval_policy",
-                format!("{:?} acts greedily on its Q-values, so there is nothing to sample (expected greedy)", self.algorithm),
-            );
-        }
-        if self.max_policy_lag > 0 && self.algorithm.is_dqn() {
-            return bad(
-                "max_policy_lag",
-                format!(
-                    "applies to on-policy learners; {:?} is off-policy already (expected 0)",
-                    self.algorithm
-                ),
-            );
+        if let Some((key, why)) = self
+            .algorithm
+            .refuses(self.eval_policy, self.max_policy_lag as u64)
+        {
+            return bad(key, why);
         }
         if self.eval_every == 0 {
             return bad("eval_every", "must be > 0".into());

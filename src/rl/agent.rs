@@ -5,6 +5,7 @@
 
 use super::actor_critic::{ActorCritic, ActorCriticConfig};
 use super::dqn::{Dqn, DqnConfig};
+use super::eval::EvalPolicy;
 use super::pixels::CnnConfig;
 use super::ppo::{Ppo, PpoConfig};
 use super::reinforce::{Reinforce, ReinforceConfig};
@@ -41,6 +42,29 @@ impl Algorithm {
     /// Off-policy (a replay buffer; workers stream without waiting).
     pub fn is_dqn(self) -> bool {
         matches!(self, Algorithm::Dqn | Algorithm::DqnMlp)
+    }
+
+    /// Settings that would do nothing for this algorithm, as (key, why):
+    /// DQN evaluates greedily on its Q-values (nothing to sample) and is
+    /// off-policy already (no policy lag to correct).
+    pub fn refuses(self, eval: EvalPolicy, max_policy_lag: u64) -> Option<(&'static str, String)> {
+        if !self.is_dqn() {
+            return None;
+        }
+        if eval == EvalPolicy::Sample {
+            return Some((
+                "eval_policy",
+                format!("{self:?} acts greedily on its Q-values, so there is nothing to sample (expected greedy)"),
+            ));
+        }
+        (max_policy_lag > 0).then(|| {
+            (
+                "max_policy_lag",
+                format!(
+                    "applies to on-policy learners; {self:?} is off-policy already (expected 0)"
+                ),
+            )
+        })
     }
 }
 

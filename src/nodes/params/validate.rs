@@ -8,7 +8,6 @@ use super::{LifecycleMode, RunParams, TransportKind};
 use crate::nodes::ros_names;
 use crate::nodes::DONE;
 use crate::rl::agent::Empowerment;
-use crate::rl::eval::EvalPolicy;
 
 /// The key that fails and why.
 type Bad = (String, String);
@@ -90,20 +89,8 @@ fn values(r: &RunParams) -> Result<(), Bad> {
     if r.num_workers == 0 {
         return bad("num_workers", "must be ≥ 1");
     }
-    if r.eval_policy == EvalPolicy::Sample && r.algorithm.is_dqn() {
-        return bad(
-            "eval_policy",
-            format!("{:?} acts greedily on its Q-values, so there is nothing to sample (expected greedy)", r.algorithm),
-        );
-    }
-    if r.max_policy_lag > 0 && r.algorithm.is_dqn() {
-        return bad(
-            "max_policy_lag",
-            format!(
-                "applies to on-policy learners; {:?} is off-policy already (expected 0)",
-                r.algorithm
-            ),
-        );
+    if let Some((key, why)) = r.algorithm.refuses(r.eval_policy, r.max_policy_lag) {
+        return bad(key, why);
     }
     if r.env.num_envs == 0 || r.env.episode_length == 0 {
         return bad("env", "num_envs and episode_length must be ≥ 1");
