@@ -1,11 +1,14 @@
 //! env node: N environment copies acting with the newest policy received;
 //! exactly one batch per weights version (none for a phase's last weights,
 //! which no update trains on), so the learner's on-policy updates see only
-//! data of the version they sent; weights that come again are answered
-//! with the same batch again (the learner asks again for what it lost).
+//! data of the version they sent — or, under `max_policy_lag: k`, also
+//! batches on the weights it holds while the learner updates, as far as
+//! k allows (`ahead`); weights that come again are answered with the same
+//! batch again (the learner asks again for what it lost).
 //! Weights are accepted from the run's learner only, and only of the run's
 //! phases (others are dropped and counted); `done` ends the node's work.
 
+mod ahead;
 mod dqn;
 mod on_policy;
 

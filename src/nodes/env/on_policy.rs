@@ -1,5 +1,6 @@
 //! The on-policy worker: one rollout, and one batch, per weights version.
 
+use super::ahead::Ahead;
 use super::{phase_env, phase_seeds, weights_phase, Phase, Worker};
 use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch};
@@ -39,38 +40,6 @@ enum Step {
     Done,
     /// Asked to stop.
     Stopped,
-}
-
-/// Where a worker stands in its phase, for acting ahead of the learner
-/// under a policy lag k: batch j of the phase (from 0) is the one update
-/// `base + j` trains on, so it may be acted on with any version ≥ base + j
-/// − k (the learner drops what is older).
-#[derive(Debug, Default, Clone, Copy)]
-struct Ahead {
-    /// The version of the phase's first weights.
-    base: u64,
-    /// Batches sent in the phase.
-    sent: u64,
-    /// The phase's env steps at the newest weights, and the learner's per
-    /// update (all workers' batches; known after the first rollout).
-    at: u64,
-    per_update: u64,
-    /// The net holds weights that failed their check (imported beside
-    /// it): nothing more is acted on until good ones come.
-    spoiled: bool,
-}
-
-impl Ahead {
-    /// Batches sent beyond those of the weights held (`version`): how many
-    /// updates the next batch's lies past the one these weights start.
-    fn beyond(&self, version: u64) -> u64 {
-        self.sent.saturating_sub(version.saturating_sub(self.base))
-    }
-
-    /// The phase's env steps when the next batch would be trained on.
-    fn due_at(&self, version: u64) -> u64 {
-        self.at + self.beyond(version) * self.per_update
-    }
 }
 
 /// An on-policy worker: one batch per weights version, or under a policy
@@ -232,11 +201,7 @@ impl OnPolicyWorker<'_> {
         let (phase, _, _) = self.state.as_ref()?;
         let (version, stamp) = self.last.clone()?;
         let a = &self.ahead;
-        if self.lag == 0
-            || a.spoiled
-            || self.sent.is_none()
-            || a.sent > version.saturating_sub(a.base) + self.lag
-        {
+        if self.sent.is_none() || !a.allows(version, self.lag) {
             return None;
         }
         let Some(WirePhase::Train(p)) = self.ctx.params.run.wire_phase(phase) else {

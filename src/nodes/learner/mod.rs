@@ -7,8 +7,9 @@
 //! * Each update publishes weights (version v; `evaluate` set at the
 //!   phase's evaluation points), then, at an evaluation point, waits for
 //!   the evaluator's result of v, and gathers the batches of v (stale ones
-//!   are dropped: on-policy). After the first batch it waits at most
-//!   `worker_timeout_ms` for the other live workers.
+//!   are dropped: on-policy; under `max_policy_lag: k` batches of v − k
+//!   .. v answer, corrected for by the update). After the first batch it
+//!   waits at most `worker_timeout_ms` for the other live workers.
 //! * A node of the graph that restarts while the learner waits for it
 //!   (its batch or evaluation may have died with it) gets the current
 //!   weights again as a new version. A node silent or failed for

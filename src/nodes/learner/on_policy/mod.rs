@@ -1,6 +1,7 @@
 //! The on-policy learners (REINFORCE ± baseline, actor-critic, PPO): one
 //! batch per live worker for each weights version, then an update.
 
+mod carry;
 mod end;
 mod version;
 
