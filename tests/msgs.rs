@@ -541,3 +541,40 @@ fn no_msg_field_is_a_keyword() {
     }
     assert!(checked > 50, "read the .msg files ({checked} names)");
 }
+
+/// A rollout of batches older than the update's weights is stale and
+/// carries the batches' behaviour log-probabilities; without them it is
+/// refused (nothing to correct by); batches of the update's own version
+/// make an on-policy rollout.
+#[test]
+fn older_batches_make_a_stale_rollout_only_with_their_log_probabilities() {
+    use empower::msgs::convert::rollout_from_batches;
+    let b = TransitionBatch::decode(&samples()[0]).unwrap();
+    let at = |version: u64, logp: bool| {
+        let mut b = b.clone();
+        b.policy_version = version;
+        if !logp {
+            b.behaviour_log_probs.clear();
+        }
+        ValidBatch::check(b, 6).unwrap()
+    };
+    let fresh = rollout_from_batches(&[at(7, false)], 7).unwrap();
+    assert!(!fresh.stale);
+    let late = rollout_from_batches(&[at(7, true), at(6, true)], 7).unwrap();
+    assert!(late.stale);
+    // Time-major, worker after worker within each step (2 envs × 2 steps
+    // each: the sample's [-0.5, -1.0 | -2.0, -0.25]).
+    assert_eq!(
+        late.behaviour_logp,
+        [-0.5, -1.0, -0.5, -1.0, -2.0, -0.25, -2.0, -0.25]
+    );
+    let e = rollout_from_batches(&[at(7, true), at(6, false)], 7).unwrap_err();
+    assert_eq!(
+        e,
+        WireError::NoBehaviour {
+            worker: 0,
+            version: 6,
+            update: 7
+        }
+    );
+}

@@ -546,11 +546,11 @@ impl<'a> Replay<'a> {
             .iter()
             .map(|b| ValidBatch::check(b.clone(), n))
             .collect();
-        let mut ro = valid.and_then(|v| rollout_from_batches(&v)).map_err(|e| {
-            VerifyError::Replay(format!("the batches of version {}: {e}", s.policy_version))
-        })?;
-        // As the learner: batches of older weights are corrected for.
-        ro.stale = batches.iter().any(|b| b.policy_version < s.policy_version);
+        let ro = valid
+            .and_then(|v| rollout_from_batches(&v, s.policy_version))
+            .map_err(|e| {
+                VerifyError::Replay(format!("the batches of version {}: {e}", s.policy_version))
+            })?;
         self.agent.update(&ro);
         self.steps += ro.len() as u64;
         self.updates += 1;

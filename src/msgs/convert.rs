@@ -36,6 +36,12 @@ pub enum WireError {
     },
     #[error("no batches")]
     NoBatches,
+    #[error("worker {worker}: a batch of weights v{version}, older than the update's v{update}, without behaviour_log_probs (nothing to correct it by)")]
+    NoBehaviour {
+        worker: u32,
+        version: u64,
+        update: u64,
+    },
     #[error("PolicyWeights v{version}: shapes {shapes} need {need} values, data has {have}")]
     WeightsLength {
         version: u64,
@@ -175,11 +181,26 @@ pub fn batch_from_rollout(ro: &Rollout, worker_id: u32) -> TransitionBatch {
 }
 
 /// Joins batches of equal length into one time-major rollout over all
-/// their envs (worker after worker within each time step).
-pub fn rollout_from_batches(batches: &[ValidBatch]) -> Result<Rollout, WireError> {
+/// their envs (worker after worker within each time step), for the update
+/// that starts from weights `version`: batches of older weights make it
+/// stale (corrected for by the update, `rl::lag`), and need their
+/// behaviour log-probabilities.
+pub fn rollout_from_batches(batches: &[ValidBatch], version: u64) -> Result<Rollout, WireError> {
     let Some(first) = batches.first() else {
         return Err(WireError::NoBatches);
     };
+    let older = |b: &&ValidBatch| b.policy_version < version;
+    if let Some(b) = batches
+        .iter()
+        .filter(older)
+        .find(|b| b.behaviour_log_probs.is_empty())
+    {
+        return Err(WireError::NoBehaviour {
+            worker: b.worker_id,
+            version: b.policy_version,
+            update: version,
+        });
+    }
     if let Some(b) = batches.iter().find(|b| b.steps != first.steps) {
         return Err(WireError::Steps {
             worker: b.worker_id,
@@ -191,6 +212,7 @@ pub fn rollout_from_batches(batches: &[ValidBatch]) -> Result<Rollout, WireError
     let n_envs: usize = batches.iter().map(|b| b.num_envs as usize).sum();
     let mut ro = Rollout {
         n_envs,
+        stale: batches.iter().any(|b| older(&b)),
         ..Default::default()
     };
     // Behaviour log-probabilities only if every batch has them.

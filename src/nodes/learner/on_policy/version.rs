@@ -189,7 +189,7 @@ impl Learner<'_> {
             .into_values()
             .map(|b| ValidBatch::check(b, n_states))
             .collect();
-        let mut ro = match list.and_then(|l| rollout_from_batches(&l)) {
+        let ro = match list.and_then(|l| rollout_from_batches(&l, version)) {
             Ok(r) => r,
             Err(e) => {
                 self.ctx
@@ -204,14 +204,6 @@ impl Learner<'_> {
             r.await_rows(rt, version, &phase.name, &from, rows_wait)?;
             let agent = ph.agent.as_mut();
             r.adopt(self.ctx, rt, agent, version, &phase.name, from.into_iter())?;
-        }
-        // A batch of older weights: the update corrects for it (`rl::lag`).
-        ro.stale = batch_versions.iter().any(|&v| v < version);
-        if ro.stale && ro.behaviour_logp.is_empty() {
-            self.ctx.log(format!(
-                "update v{version}: batches of older weights without behaviour_log_probs; not trained on"
-            ));
-            return Ok(());
         }
         let m = ph.agent.update(&ro);
         self.times.update += t_update.elapsed();
