@@ -380,6 +380,8 @@ pub fn validate(plan: &Plan, file: &str) -> Result<(), LaunchError> {
     // Fault injection for tests: a value no node could follow is refused.
     crate::transport::faults::from_env()
         .map_err(|m| bad(crate::transport::faults::VAR, format!("(environment) {m}")))?;
+    crate::transport::delay::from_env()
+        .map_err(|m| bad(crate::transport::delay::VAR, format!("(environment) {m}")))?;
     if !plain_name(&plan.file.run_id) {
         return Err(bad(
             "run_id",

@@ -105,6 +105,21 @@ if [ {cut} = true ]; then
   ip netns exec ${{T}}br ip link set ${{T}}p3 up
   echo "back_at=$(date +%s.%N)"
 fi
+# A stalled run is shown, not just killed: every log's tail, then the
+# clean-up ends the processes (the test's own deadline would leave them).
+for i in $(seq 1 1200); do kill -0 $L 2>/dev/null || break; sleep 0.1; done
+if kill -0 $L 2>/dev/null; then
+  echo "stalled: still running after 120 s"
+  for f in {d}/{name}.out {d}/{name}_env0.log {d}/{name}_env1.log {d}/runs/{name}/logs/*; do
+    echo "--- $f"; tail -n 40 $f 2>/dev/null
+  done
+  # Where each process waits (gdb where installed: .ci/run installs it).
+  for h in h1 h2 h3; do for p in $(ip netns pids ${{T}}$h 2>/dev/null); do
+    echo "=== $p $(tr '\0' ' ' < /proc/$p/cmdline | cut -c1-100)"
+    timeout 30 gdb -p $p -batch -nx -ex 'thread apply all bt 14' 2>/dev/null | grep -E '^Thread|^#' | sed -E 's/ 0x[0-9a-f]+ in / /; s/ \(.*\) at / at /' | cut -c1-160 | head -n 300
+  done; done
+  kill $L $E0 $E1 2>/dev/null
+fi
 wait $L; echo "launch_exit=$?"
 wait $E0; echo "env0_exit=$?"
 wait $E1; echo "env1_exit=$?"

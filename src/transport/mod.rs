@@ -31,6 +31,7 @@
 //! * **Size.** Messages above [`MAX_MESSAGE_BYTES`] are refused with
 //!   [`TransportError::TooLarge`] on every backend.
 
+pub mod delay;
 pub mod faults;
 pub mod iceoryx2;
 pub mod local;

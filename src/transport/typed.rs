@@ -26,8 +26,12 @@ impl<M: Message> Publisher<M> {
         run_id: &str,
         node: &str,
     ) -> Result<Publisher<M>, TransportError> {
+        let mut raw = t.publisher(&topic)?;
+        if let Some(d) = super::delay::delay_of(node, &topic.name) {
+            raw = Box::new(super::delay::Delayed::new(raw, d, &topic.name));
+        }
         Ok(Publisher {
-            raw: t.publisher(&topic)?,
+            raw,
             topic,
             run_id: run_id.to_string(),
             node: node.to_string(),

@@ -63,6 +63,77 @@ fn log_tails(run: &Path) -> String {
     out
 }
 
+/// The processes below `root` (children, theirs, …), from `/proc`.
+fn descendants(root: u32) -> Vec<u32> {
+    let mut parent = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        // `pid (comm) state ppid …`: the name may hold spaces, not `)`.
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        let ppid = stat.rsplit_once(')').and_then(|(_, rest)| {
+            rest.split_whitespace()
+                .nth(1)
+                .and_then(|p| p.parse::<u32>().ok())
+        });
+        if let Some(pp) = ppid {
+            parent.push((pid, pp));
+        }
+    }
+    let mut out = vec![];
+    let mut todo = vec![root];
+    while let Some(p) = todo.pop() {
+        for &(c, _) in parent.iter().filter(|&&(_, pp)| pp == p) {
+            out.push(c);
+            todo.push(c);
+        }
+    }
+    out
+}
+
+/// Where every thread of the processes below `root` waits, by gdb (if
+/// installed; `.ci/run` installs it): what a stalled run was stuck in.
+fn stacks(root: u32) -> String {
+    let mut out = String::new();
+    for pid in descendants(root) {
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if !cmd.contains("empower") {
+            continue;
+        }
+        let bt = Command::new("timeout")
+            .args(["30", "gdb", "-p", &pid.to_string(), "-batch", "-nx"])
+            .args(["-ex", "thread apply all bt 14"])
+            .stdin(Stdio::null())
+            .stderr(Stdio::null())
+            .output();
+        let Ok(bt) = bt else {
+            return "(no gdb: no stacks)".into();
+        };
+        out.push_str(&format!("=== {pid} {}\n", &cmd[..cmd.len().min(100)]));
+        let text = String::from_utf8_lossy(&bt.stdout);
+        let frames = text
+            .lines()
+            .filter(|l| l.starts_with("Thread") || l.starts_with('#'))
+            .take(300);
+        for l in frames {
+            // `#3  0x… in name (args…) at file:line`: the name and place.
+            let l = match l.split_once(" in ") {
+                Some((n, rest)) => {
+                    let name = rest.split(" (").next().unwrap_or(rest);
+                    let at = rest.rsplit_once(" at ").map_or("", |(_, a)| a);
+                    format!("{} {name} {at}", n.split_whitespace().next().unwrap_or(""))
+                }
+                None => l.to_string(),
+            };
+            out.push_str(&l[..l.len().min(160)]);
+            out.push('\n');
+        }
+    }
+    out
+}
+
 /// `wait_for` of a launcher whose run folder is `run`: a stalled run's
 /// failure also shows its nodes' logs (CI keeps nothing else).
 pub fn wait_for_run(mut child: Child, limit: Duration, run: Option<&Path>) -> Output {
@@ -85,12 +156,20 @@ pub fn wait_for_run(mut child: Child, limit: Duration, run: Option<&Path>) -> Ou
     let (out, ho) = pipe(child.stdout.take().map(|p| Box::new(p) as _));
     let (err, he) = pipe(child.stderr.take().map(|p| Box::new(p) as _));
     let t0 = Instant::now();
+    let mut stuck = String::new();
     let status = loop {
         if let Some(s) = child.try_wait().expect("the child can be waited for") {
             break Some(s);
         }
         if t0.elapsed() > limit {
+            // Where it hangs, then an end to it: the child and, by PID,
+            // what it started (a grandchild may not die with it).
+            stuck = stacks(child.id());
+            let below = descendants(child.id());
             let _ = child.kill();
+            for p in below {
+                unsafe { libc::kill(p as i32, libc::SIGKILL) };
+            }
             let _ = child.wait();
             break None;
         }
@@ -107,7 +186,7 @@ pub fn wait_for_run(mut child: Child, limit: Duration, run: Option<&Path>) -> Ou
             }
         }
         None => panic!(
-            "still running after {limit:?}, killed:\n{}\n{}\n{}",
+            "still running after {limit:?}, killed:\n{}\n{}\n{}\n{stuck}",
             String::from_utf8_lossy(&take(&out)),
             String::from_utf8_lossy(&take(&err)),
             run.map(log_tails).unwrap_or_default()
