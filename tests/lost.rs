@@ -83,12 +83,22 @@ fn logs(run: &Path) -> String {
 }
 
 fn launch(f: &Path, drop: Option<&str>) -> Output {
+    match drop {
+        Some(d) => launch_with(f, &[("EMPOWER_DROP", d)]),
+        None => launch_with(f, &[]),
+    }
+}
+
+/// A launch with these test flags set (and no other).
+fn launch_with(f: &Path, flags: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_empower"));
     c.args(["launch", "--quiet", "--overwrite"]).arg(f);
-    match drop {
-        Some(d) => c.env("EMPOWER_DROP", d),
-        None => c.env_remove("EMPOWER_DROP"),
-    };
+    for v in ["EMPOWER_DROP", "EMPOWER_STALL", "EMPOWER_DDS_RESTARTS"] {
+        c.env_remove(v);
+    }
+    for (k, v) in flags {
+        c.env(k, v);
+    }
     let run_id = f.file_stem().unwrap();
     let run = f.parent().unwrap().join("runs").join(run_id);
     common::wait_for_run(
@@ -257,4 +267,37 @@ fn a_lost_message_of_any_topic_costs_time_not_the_run_over_ros2() {
             std::process::id()
         ),
     );
+}
+
+/// A node stuck for good in a DDS call — RustDDS 0.15.1's discovery
+/// deadlock (`transport::ros2::watch`), caused here by `EMPOWER_STALL`:
+/// the reward node's reader of the raw batches is never made — starts over
+/// in the same process after 10 s, and the run ends with the clean run's
+/// table and a bag that replays. Without the watch the run hangs.
+#[test]
+fn a_node_stuck_in_dds_starts_over_and_the_run_completes() {
+    let pid = std::process::id();
+    let base = std::env::temp_dir().join(format!("empower_stuck_{pid}"));
+    let _ = std::fs::remove_dir_all(&base);
+    let transport =
+        format!("{{kind: ros2, namespace: /stuck_{pid}, domain_id: 74, localhost_only: true}}");
+    let o = launch(&launch_file(&base, "clean", &transport), None);
+    assert!(o.status.success(), "clean: {}", text(&o));
+    let table = summary(&o);
+    assert_eq!(table.len(), 3, "{}", text(&o));
+    let f = launch_file(&base, "stuck", &transport);
+    let o = launch_with(&f, &[("EMPOWER_STALL", "reward@transitions/raw")]);
+    assert!(o.status.success(), "stuck: {}", text(&o));
+    assert_eq!(summary(&o), table, "the clean run's table");
+    let run = base.join("runs/stuck");
+    let log = std::fs::read_to_string(run.join("logs/reward.log")).unwrap();
+    for says in [
+        "stalled on purpose",
+        "has not returned in 10 s",
+        "starting over (1 of 3)",
+    ] {
+        assert!(log.contains(says), "the reward node says {says:?}:\n{log}");
+    }
+    verify(&run);
+    let _ = std::fs::remove_dir_all(&base);
 }

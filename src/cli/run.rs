@@ -105,6 +105,10 @@ pub fn run(a: RunArgs) -> Result<()> {
             .build_global()
             .context("starting the thread pool")?;
     }
+    {
+        let name = name.clone();
+        empower::transport::ros2::watch::install(move |what| start_over(&name, what));
+    }
     let transport = make_transport(&params.run.transport, &name, None)?;
     // Log lines also on /rosout (ros2), as ROS 2 nodes do.
     nodes::rosout::start(transport.as_ref(), &params.run.transport.namespace, &name)
@@ -138,6 +142,38 @@ pub fn run(a: RunArgs) -> Result<()> {
         Err(e) => ctx.log(format!("error: {e:#}")),
     }
     r
+}
+
+/// Restarts of a node stuck in DDS so far (see [`start_over`]).
+const RESTARTS: &str = empower::transport::ros2::watch::RESTARTS_VAR;
+
+/// A node stuck in a DDS call (`transport::ros2::watch`: a RustDDS
+/// deadlock no thread of it can leave) starts over: the same program and
+/// arguments in the same process, so that its PID (which a launcher
+/// supervises), its log and its place in the run stay; peers see a
+/// restart, as after a respawn. At most 3 times, then it fails.
+fn start_over(name: &str, what: &str) {
+    use std::os::unix::process::CommandExt;
+    let n: u32 = std::env::var(RESTARTS)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let limit = empower::transport::ros2::watch::LIMIT.as_secs();
+    eprintln!("{name}: {what} has not returned in {limit} s (a RustDDS deadlock)");
+    if n >= 3 {
+        eprintln!("{name}: stuck in DDS {} times; giving up", n + 1);
+        std::process::exit(1);
+    }
+    eprintln!("{name}: starting over ({} of 3)", n + 1);
+    let mut args = std::env::args_os();
+    let argv0 = args.next().unwrap_or_default();
+    let exe = std::env::current_exe().map_or(argv0, |p| p.into_os_string());
+    let e = std::process::Command::new(exe)
+        .args(args)
+        .env(RESTARTS, (n + 1).to_string())
+        .exec();
+    eprintln!("{name}: cannot start over: {e}");
+    std::process::exit(1);
 }
 
 #[cfg(test)]

@@ -22,6 +22,7 @@
 mod lifecycle;
 mod params;
 mod services;
+pub mod watch;
 
 use super::{RawPublisher, RawSubscriber, Topic, Transport, TransportError, Waker};
 use mio::{Events, Interest, Poll, Token};
@@ -370,6 +371,7 @@ impl Graph {
     ) -> Result<Graph, TransportError> {
         use ros2_client::builtin_topics::ros_discovery;
         let name = ros_node_name(&cfg.node_namespace, &cfg.node_name);
+        let _watched = watch::arm(|| "creating the DDS writer of ros_discovery_info".into());
         let topic = dp
             .create_topic(
                 ros_discovery::TOPIC_NAME.to_string(),
@@ -871,6 +873,7 @@ impl Transport for Ros2Transport {
     }
 
     fn publisher(&self, topic: &Topic) -> Result<Box<dyn RawPublisher>, TransportError> {
+        let _watched = watch::arm(|| format!("creating a DDS writer of {}", topic.name));
         let t = self.dds_topic(topic)?;
         let writer = self
             .publisher
@@ -900,6 +903,8 @@ impl Transport for Ros2Transport {
     }
 
     fn subscriber(&self, topic: &Topic) -> Result<Box<dyn RawSubscriber>, TransportError> {
+        let _watched = watch::arm(|| format!("creating a DDS reader of {}", topic.name));
+        watch::injected_stall(&self.node, &topic.name);
         let t = self.dds_topic(topic)?;
         let mut reader = self
             .subscriber

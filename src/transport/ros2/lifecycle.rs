@@ -114,6 +114,7 @@ fn transition(from: u8, to: u8) -> u8 {
 /// Publishes every change of `state` on `<fqn>/transition_event`.
 fn events(dds: &Dds<'_>, fqn: &str, state: &LifecycleCell) -> Result<(), TransportError> {
     let name = format!("{fqn}/transition_event");
+    let _watched = super::watch::arm(|| format!("creating a DDS writer of {name}"));
     let topic = dds
         .dp
         .create_topic(

@@ -82,6 +82,8 @@ pub(super) fn start(
     let mut endpoints: Endpoints = Vec::new();
     for (i, s) in services.into_iter().enumerate() {
         let name = s.name;
+        let _watched =
+            super::watch::arm(|| format!("creating the DDS endpoints of service {name}"));
         let topic = |dir: &str, suffix: &str, part: &str| {
             dds.dp
                 .create_topic(
