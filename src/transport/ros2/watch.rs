@@ -32,8 +32,11 @@ pub const LIMIT: Duration = Duration::from_secs(10);
 
 type Handler = Box<dyn Fn(&str) + Send + Sync>;
 
+/// The last id given out, and the calls being watched: since when, what.
+type Calls = (u64, BTreeMap<u64, (Instant, String)>);
+
 struct Watch {
-    armed: Mutex<(u64, BTreeMap<u64, (Instant, String)>)>,
+    armed: Mutex<Calls>,
     on_stall: Handler,
 }
 
