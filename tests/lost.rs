@@ -8,7 +8,8 @@
 //! which `bag verify` names), and the node that noticed says what it asked
 //! for again or what it ended without. Over iceoryx2
 //! and over ros2 (loopback only). Without the recovery each of these runs
-//! hangs until the test's deadline.
+//! hangs until the test's deadline. Also here: a node stuck for good in a
+//! DDS call starts over, and the run still ends with the clean table.
 
 mod common;
 
