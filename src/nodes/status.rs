@@ -155,7 +155,8 @@ pub struct RunStatus {
     pub final_counts: bool,
     /// Input dropped, per topic.
     pub dropped: Counts,
-    /// The recorder: the newest evaluated weights version it has recorded.
+    /// The recorder: the newest evaluation point it has recorded (the
+    /// weights marked for evaluation and their result).
     pub recorded_version: Option<u64>,
     /// The learner: the version whose evaluation it waits for (or waited
     /// for last), set before those weights go out.

@@ -177,8 +177,9 @@ pub(crate) fn await_end(
 
 /// Waits for the evaluation of the weights `w` just published (see
 /// [`rules::EvalWait`]): the evaluator's result, and each live recorder of
-/// the graph having recorded those weights (its status's
-/// `recorded_version`); lost weights or a lost result: `w` goes out again.
+/// the graph having recorded those weights and their result (its status's
+/// `recorded_version`); lost weights or a lost result: `w` goes out again
+/// (and the evaluator answers with the same result again).
 /// A restarted evaluator needs nothing re-sent: the weights are latched,
 /// so it receives them (with `evaluate` set) as it starts. Returns `false`
 /// if stopped first.

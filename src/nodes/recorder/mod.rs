@@ -53,6 +53,9 @@ struct Recorder<'a> {
     ctx: &'a NodeCtx,
     topics: Topics,
     policy: String,
+    eval: String,
+    /// Evaluation points recorded so far (see [`Evaluation`]).
+    evaluation: Evaluation,
     /// Our messages (standard ones, the OccupancyGrid views, carry no run
     /// header).
     ours: BTreeSet<String>,
@@ -101,6 +104,8 @@ impl<'a> Node<'a> for RecorderNode<'a> {
         let r = Recorder {
             ctx,
             policy: topics.policy().name,
+            eval: topics.eval().name,
+            evaluation: Evaluation::default(),
             ours: all
                 .iter()
                 .filter(|t| t.ros_type.starts_with(crate::msgs::PACKAGE))
@@ -244,9 +249,10 @@ impl Recorder<'_> {
     }
 
     /// One of our messages: its publication time, or skipped (another
-    /// run's, a repeat); weights marked for evaluation are announced as
-    /// recorded (the learner waits for that before it moves past an
-    /// evaluation point).
+    /// run's, a repeat); an evaluation point whose weights and result are
+    /// both recorded is announced (the learner waits for that before it
+    /// moves past the point, and sends the weights again meanwhile, which
+    /// the evaluator answers with its result again).
     fn ours_time(&mut self, rt: &Runtime, name: &str, data: &[u8]) -> Ours {
         let Some(h) = peek_header(data) else {
             return Ours::Unreadable;
@@ -272,12 +278,47 @@ impl Recorder<'_> {
                 if w.phase == DONE {
                     self.done = true;
                 } else if w.evaluate {
-                    let v = w.policy_version;
-                    rt.set(|s| s.recorded_version = Some(v));
+                    self.evaluation.weights(w.policy_version, rt);
                 }
+            }
+        } else if name == self.eval {
+            if let Ok(e) = crate::msgs::EvalResult::decode(data) {
+                self.evaluation.result(e.policy_version, rt);
             }
         }
         Ours::Record(publish_time)
+    }
+}
+
+/// The evaluation points in the bag: versions whose weights (marked for
+/// evaluation) came, and whose results came. Both, in either order, make
+/// a point recorded (`recorded_version`, the newest such): a result the
+/// recorder missed (over DDS, a reader that matched its writer late
+/// skips what was written before) holds the learner at that point until
+/// the evaluator's answer comes again.
+#[derive(Debug, Default)]
+struct Evaluation {
+    weights: BTreeSet<u64>,
+    results: BTreeSet<u64>,
+}
+
+impl Evaluation {
+    fn weights(&mut self, version: u64, rt: &Runtime) {
+        self.weights.insert(version);
+        self.announce(version, rt);
+    }
+
+    fn result(&mut self, version: u64, rt: &Runtime) {
+        self.results.insert(version);
+        self.announce(version, rt);
+    }
+
+    fn announce(&mut self, v: u64, rt: &Runtime) {
+        if self.weights.contains(&v) && self.results.contains(&v) {
+            rt.set(|s| s.recorded_version = Some(s.recorded_version.map_or(v, |r| r.max(v))));
+            self.weights.retain(|&w| w > v);
+            self.results.retain(|&r| r > v);
+        }
     }
 }
 
