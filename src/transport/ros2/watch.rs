@@ -11,8 +11,9 @@
 //! loop waits for that read lock (`update_participant`), which a thread
 //! creating an endpoint has queued for writing behind it (`std`'s RwLock
 //! lets a waiting writer go first). None of the three moves again. Seen
-//! about once in 200 starts of a six-participant run over three network
-//! namespaces (gdb stacks in `docs/system.md`). Endpoint creation takes
+//! twice in 566 starts of a six-participant run over three network
+//! namespaces, 3 times in 33 on a loaded machine (gdb stacks in
+//! `docs/system.md`). Endpoint creation takes
 //! milliseconds otherwise, so the limit is far from any honest call.
 //!
 //! `EMPOWER_STALL=NODE@TOPIC` (a test flag, like `EMPOWER_DROP`) makes
