@@ -46,37 +46,20 @@ impl DelayRule {
 
 /// Parses a value of `EMPOWER_DELAY`.
 pub fn parse(value: &str) -> Result<Vec<DelayRule>, String> {
-    value
-        .split(',')
-        .map(str::trim)
-        .filter(|r| !r.is_empty())
-        .map(|r| {
-            let bad = || format!("{VAR}: rule {r:?} is not [NODE@]TOPIC:MS with MS ≥ 0");
-            let (who, ms) = r.rsplit_once(':').ok_or_else(bad)?;
-            let ms: u64 = ms.parse().map_err(|_| bad())?;
-            let (node, topic) = match who.split_once('@') {
-                Some((n, t)) => (Some(n.to_string()), t),
-                None => (None, who),
-            };
-            let topic = topic.trim_start_matches('/');
-            if topic.is_empty() || node.as_deref() == Some("") {
-                return Err(bad());
-            }
-            Ok(DelayRule {
-                node,
-                topic: topic.to_string(),
-                delay: Duration::from_millis(ms),
-            })
-        })
-        .collect()
+    super::faults::parse_rules(
+        VAR,
+        "[NODE@]TOPIC:MS with MS ≥ 0",
+        value,
+        |node, topic, v| {
+            let delay = Duration::from_millis(v.parse().ok()?);
+            Some(DelayRule { node, topic, delay })
+        },
+    )
 }
 
 /// The rules of this process's environment.
 pub fn from_env() -> Result<Vec<DelayRule>, String> {
-    match std::env::var(VAR) {
-        Ok(v) => parse(&v),
-        Err(_) => Ok(Vec::new()),
-    }
+    super::faults::env_rules(VAR, parse)
 }
 
 fn rules() -> &'static [DelayRule] {

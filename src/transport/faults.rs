@@ -29,14 +29,34 @@ pub struct DropRule {
 
 /// Parses a value of `EMPOWER_DROP`.
 pub fn parse(value: &str) -> Result<Vec<DropRule>, String> {
+    parse_rules(
+        VAR,
+        "[NODE@]TOPIC:N with N ≥ 1",
+        value,
+        |node, topic, v| {
+            let nth = v.parse().ok().filter(|&n| n >= 1)?;
+            Some(DropRule { node, topic, nth })
+        },
+    )
+}
+
+/// The rules of a test flag's value (`EMPOWER_DROP`, `EMPOWER_DELAY`):
+/// comma-separated `[NODE@]TOPIC:VALUE`, each made by `make(node, topic,
+/// value)`; one it refuses (`None`) or of another form is an error naming
+/// the rule and `form`.
+pub(super) fn parse_rules<T>(
+    var: &str,
+    form: &str,
+    value: &str,
+    make: impl Fn(Option<String>, String, &str) -> Option<T>,
+) -> Result<Vec<T>, String> {
     value
         .split(',')
         .map(str::trim)
         .filter(|r| !r.is_empty())
         .map(|r| {
-            let bad = || format!("{VAR}: rule {r:?} is not [NODE@]TOPIC:N with N ≥ 1");
-            let (who, nth) = r.rsplit_once(':').ok_or_else(bad)?;
-            let nth: u64 = nth.parse().ok().filter(|&n| n >= 1).ok_or_else(bad)?;
+            let bad = || format!("{var}: rule {r:?} is not {form}");
+            let (who, v) = r.rsplit_once(':').ok_or_else(bad)?;
             let (node, topic) = match who.split_once('@') {
                 Some((n, t)) => (Some(n.to_string()), t),
                 None => (None, who),
@@ -45,22 +65,23 @@ pub fn parse(value: &str) -> Result<Vec<DropRule>, String> {
             if topic.is_empty() || node.as_deref() == Some("") {
                 return Err(bad());
             }
-            Ok(DropRule {
-                node,
-                topic: topic.to_string(),
-                nth,
-            })
+            make(node, topic.to_string(), v).ok_or_else(bad)
         })
         .collect()
+}
+
+/// A test flag's rules in this process's environment (none if unset).
+pub(super) fn env_rules<T>(
+    var: &str,
+    parse: fn(&str) -> Result<Vec<T>, String>,
+) -> Result<Vec<T>, String> {
+    std::env::var(var).map_or(Ok(Vec::new()), |v| parse(&v))
 }
 
 /// The rules of this process's environment (read once; a malformed value
 /// is an error here and drops nothing in a node).
 pub fn from_env() -> Result<Vec<DropRule>, String> {
-    match std::env::var(VAR) {
-        Ok(v) => parse(&v),
-        Err(_) => Ok(Vec::new()),
-    }
+    env_rules(VAR, parse)
 }
 
 fn rules() -> &'static [DropRule] {
