@@ -37,7 +37,7 @@ impl DelayRule {
             "*" => true,
             t => match t.strip_suffix("/*") {
                 Some(under) => name.contains(&format!("/{under}/")),
-                None => name.strip_suffix(t).is_some_and(|head| head.ends_with('/')),
+                None => super::faults::is_topic(name, t),
             },
         };
         topic_ok && self.node.as_deref().is_none_or(|n| n == node)
@@ -122,9 +122,18 @@ impl Delayed {
         }
     }
 
-    fn pending(&self) -> bool {
-        let q = self.shared.queue.lock().unwrap();
-        !q.due.is_empty() || q.sending
+    /// Waits until every held message has gone out, at most until
+    /// `end`; whether they all did. (The sending thread signals each send.)
+    fn drained_by(&self, end: Instant) -> bool {
+        let mut q = self.shared.queue.lock().unwrap();
+        while !q.due.is_empty() || q.sending {
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return false;
+            }
+            q = self.shared.changed.wait_timeout(q, left).unwrap().0;
+        }
+        true
     }
 }
 
@@ -182,11 +191,8 @@ impl RawPublisher for Delayed {
     /// flush, within `timeout` in all.
     fn flush(&mut self, timeout: Duration) -> Result<bool, TransportError> {
         let end = Instant::now() + timeout;
-        while self.pending() {
-            if Instant::now() >= end {
-                return Ok(false);
-            }
-            std::thread::sleep(Duration::from_millis(1));
+        if !self.drained_by(end) {
+            return Ok(false);
         }
         let left = end.saturating_duration_since(Instant::now());
         self.shared.inner.lock().unwrap().flush(left)
@@ -197,16 +203,9 @@ impl Drop for Delayed {
     /// What is held still goes out; a send that cannot (a reader that never
     /// takes it) is left to its thread after 5 s, so that no exit hangs.
     fn drop(&mut self) {
-        let mut q = self.shared.queue.lock().unwrap();
-        q.closed = true;
+        self.shared.queue.lock().unwrap().closed = true;
         self.shared.changed.notify_all();
-        let end = Instant::now() + Duration::from_secs(5);
-        while (!q.due.is_empty() || q.sending) && Instant::now() < end {
-            let left = end.saturating_duration_since(Instant::now());
-            q = self.shared.changed.wait_timeout(q, left).unwrap().0;
-        }
-        let done = q.due.is_empty() && !q.sending;
-        drop(q);
+        let done = self.drained_by(Instant::now() + Duration::from_secs(5));
         if let (true, Some(t)) = (done, self.thread.take()) {
             let _ = t.join();
         }

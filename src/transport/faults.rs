@@ -97,12 +97,16 @@ fn rules() -> &'static [DropRule] {
 /// Whether `node`'s message `seq` on topic `name` (full name) is dropped.
 pub fn drops(node: &str, name: &str, seq: u64) -> bool {
     rules().iter().any(|r| {
-        r.nth == seq + 1
-            && r.node.as_deref().is_none_or(|n| n == node)
-            && name
-                .strip_suffix(r.topic.as_str())
-                .is_some_and(|head| head.ends_with('/'))
+        r.nth == seq + 1 && r.node.as_deref().is_none_or(|n| n == node) && is_topic(name, &r.topic)
     })
+}
+
+/// Whether full topic name `name` is relative topic `rel` (`/run/policy`
+/// is `policy`, `/run/policy/worker_0` is not): how the test flags name
+/// topics.
+pub(crate) fn is_topic(name: &str, rel: &str) -> bool {
+    name.strip_suffix(rel.trim_matches('/'))
+        .is_some_and(|head| head.ends_with('/'))
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ impl Ahead {
     /// Whether the next batch may act on `version` under a lag of `lag`
     /// (never at lag 0: one batch per version; never on refused weights).
     pub fn allows(&self, version: u64, lag: u64) -> bool {
-        lag > 0 && !self.spoiled && self.sent <= version.saturating_sub(self.base) + lag
+        lag > 0 && !self.spoiled && self.beyond(version) <= lag
     }
 
     /// The phase's env steps when the next batch would be trained on.

@@ -13,8 +13,8 @@
 //! lets a waiting writer go first). None of the three moves again. Seen
 //! twice in 566 starts of a six-participant run over three network
 //! namespaces, 3 times in 33 on a loaded machine (gdb stacks in
-//! `docs/system.md`). Endpoint creation takes
-//! milliseconds otherwise, so the limit is far from any honest call.
+//! `docs/system.md`). Endpoint creation takes milliseconds otherwise, so
+//! the limit is far from any honest call.
 //!
 //! `EMPOWER_STALL=NODE@TOPIC` (a test flag, like `EMPOWER_DROP`) makes
 //! node NODE's first creation of a reader of relative topic TOPIC hang
@@ -117,10 +117,7 @@ pub fn injected_stall(fqn: &str, topic: &str) {
         return;
     };
     let node_ok = fqn.rsplit('/').next() == Some(node);
-    let topic_ok = topic
-        .strip_suffix(rel.trim_matches('/'))
-        .is_some_and(|head| head.ends_with('/'));
-    if node_ok && topic_ok {
+    if node_ok && crate::transport::faults::is_topic(topic, rel) {
         tracing::warn!("{fqn}: {topic}: stalled on purpose ({STALL_VAR})");
         loop {
             std::thread::park();
