@@ -23,6 +23,7 @@ fn weights() -> PolicyWeights {
         shapes: vec![LayerShape { rows: 2, cols: 3 }],
         data: vec![1.0, -2.0],
         checksum: 0x0102_0304_0506_0708,
+        data_f16: Vec::new(),
     }
 }
 
@@ -57,10 +58,98 @@ fn policy_weights_bytes_match_hand_derived_cdr() {
         0x00, 0x00, 0x00, 0xc0,             // 112 -2.0f32
         0, 0, 0, 0,                         // 116 pad to 8
         8, 7, 6, 5, 4, 3, 2, 1,             // 120 checksum
+        0, 0, 0, 0,                         // 128 data_f16: empty
     ];
     let bytes = weights().encode();
     assert_eq!(bytes, want);
     assert_eq!(PolicyWeights::decode(&bytes).unwrap(), weights());
+    // Recorded before data_f16 existed: the same message without it.
+    let old = &want[..want.len() - 4];
+    assert_eq!(PolicyWeights::decode(old).unwrap(), weights());
+    let v = WeightsView::parse(old).unwrap();
+    assert_eq!(
+        (&v.data[..], v.checksum),
+        (&[1.0, -2.0][..], weights().checksum)
+    );
+
+    // In half precision: data empty, the values as binary16 bits
+    // (1.0 = 0x3c00, -2.0 = 0xc000).
+    let mut half = weights();
+    half.data.clear();
+    half.data_f16 = vec![0x3c00, 0xc000];
+    // Byte indices here count the 4-byte encapsulation (body offset + 4).
+    let bytes = half.encode();
+    assert_eq!(&bytes[..108], &want[..108], "up to data");
+    assert_eq!(&bytes[108..112], &[0, 0, 0, 0], "data: empty (no padding)");
+    assert_eq!(&bytes[112..116], &[0, 0, 0, 0], "pad to 8");
+    assert_eq!(&bytes[116..124], &[8, 7, 6, 5, 4, 3, 2, 1], "checksum");
+    assert_eq!(
+        &bytes[124..],
+        &[2, 0, 0, 0, 0x00, 0x3c, 0x00, 0xc0],
+        "data_f16"
+    );
+    assert_eq!(PolicyWeights::decode(&bytes).unwrap(), half);
+    let v = WeightsView::parse(&bytes).unwrap();
+    assert_eq!(&v.data[..], &[1.0, -2.0]);
+    assert_eq!(v.precision, empower::nn::Precision::F16);
+}
+
+/// A half-precision message's checksum is of the values a receiver acts on
+/// (the halves widened); both decoders widen them and check it, and a
+/// message that carries both float32 and half values is refused.
+#[test]
+fn half_precision_weights_are_checked_as_widened() {
+    let p = empower::nn::Params {
+        shapes: empower::nn::Shapes(vec![(2, 2), (1, 2)]),
+        data: vec![1.0 / 3.0, 2.0, -0.1, 4.0, 5.5, 1e-3],
+        layout: empower::nn::Layout::Mlp,
+    };
+    let w = PolicyWeights::half_precision(p.clone()).unwrap();
+    assert!(w.data.is_empty());
+    assert_eq!(w.data_f16[0], 0x3555);
+    let back = w.to_params().unwrap();
+    assert_eq!(back.data, empower::nn::precision::rounded(&p.data));
+    assert_eq!(back.data[0], 0.333_251_95);
+    assert_eq!(w.checksum, empower::nn::Params::checksum_of(&back.data));
+    let bytes = w.encode();
+    let v = WeightsView::parse(&bytes).unwrap();
+    assert_eq!(v.to_params().unwrap(), back);
+    assert_eq!(
+        PolicyWeights::decode(&bytes)
+            .unwrap()
+            .take_params()
+            .unwrap(),
+        back
+    );
+    let mut bad = w.clone();
+    bad.data_f16[1] ^= 1;
+    assert!(matches!(bad.to_params(), Err(WireError::Checksum { .. })));
+    assert!(WeightsView::parse(&bad.encode())
+        .unwrap()
+        .check(&back.shapes)
+        .is_err());
+    let mut both = w.clone();
+    both.data = back.data.clone();
+    let e = both.to_params().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            WireError::TwoPrecisions {
+                data: 6,
+                half: 6,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = WeightsView::parse(&both.encode()).unwrap_err();
+    assert!(e.to_string().contains("both carry values"), "{e}");
+    // Beyond binary16's range a weight cannot be sent so.
+    let big = empower::nn::Params {
+        data: vec![1.0, 7e4, 0.0, 0.0, 0.0, 0.0],
+        ..p
+    };
+    assert_eq!(PolicyWeights::half_precision(big).unwrap_err(), (1, 7e4));
 }
 
 #[test]
@@ -173,6 +262,12 @@ fn samples() -> Vec<Vec<u8>> {
         t.encode(),
         em.encode(),
         weights().encode(),
+        PolicyWeights {
+            data: Vec::new(),
+            data_f16: vec![0x3c00, 0xc000],
+            ..weights()
+        }
+        .encode(),
     ]
 }
 
@@ -216,7 +311,22 @@ fn serde_cdr_gives_our_bytes() {
 fn truncated_or_corrupt_messages_are_errors_not_panics() {
     let s = samples();
     for (k, bytes) in s.iter().enumerate() {
+        // A weights message cut just before data_f16 is one recorded before
+        // that field existed: it decodes (a half-precision one then carries
+        // no values, which the shapes' check refuses).
+        let before_f16 = match k {
+            5 => Some(bytes.len() - 4),
+            6 => Some(bytes.len() - 8),
+            _ => None,
+        };
         for len in 0..bytes.len() - 3 {
+            if Some(len) == before_f16 {
+                let w = PolicyWeights::decode(&bytes[..len]).unwrap();
+                let full = PolicyWeights::decode(bytes).unwrap();
+                assert_eq!(w.data, full.data, "message {k} cut before data_f16");
+                assert!(w.data_f16.is_empty());
+                continue;
+            }
             let r = match k {
                 0 => TransitionBatch::decode(&bytes[..len]).map(|_| ()),
                 1 => GridMap::decode(&bytes[..len]).map(|_| ()),
@@ -545,10 +655,12 @@ fn no_msg_field_is_a_keyword() {
 /// A rollout of batches older than the update's weights is stale and
 /// carries the batches' behaviour log-probabilities; without them it is
 /// refused (nothing to correct by); batches of the update's own version
-/// make an on-policy rollout.
+/// make an on-policy rollout, unless the weights went out in half
+/// precision (the workers acted on the rounded policy).
 #[test]
 fn older_batches_make_a_stale_rollout_only_with_their_log_probabilities() {
     use empower::msgs::convert::rollout_from_batches;
+    use empower::nn::Precision::{F16, F32};
     let b = TransitionBatch::decode(&samples()[0]).unwrap();
     let at = |version: u64, logp: bool| {
         let mut b = b.clone();
@@ -558,9 +670,9 @@ fn older_batches_make_a_stale_rollout_only_with_their_log_probabilities() {
         }
         ValidBatch::check(b, 6).unwrap()
     };
-    let fresh = rollout_from_batches(&[at(7, false)], 7).unwrap();
+    let fresh = rollout_from_batches(&[at(7, false)], 7, F32).unwrap();
     assert!(!fresh.stale);
-    let late = rollout_from_batches(&[at(7, true), at(6, true)], 7).unwrap();
+    let late = rollout_from_batches(&[at(7, true), at(6, true)], 7, F32).unwrap();
     assert!(late.stale);
     // Time-major, worker after worker within each step (2 envs × 2 steps
     // each: the sample's [-0.5, -1.0 | -2.0, -0.25]).
@@ -568,12 +680,21 @@ fn older_batches_make_a_stale_rollout_only_with_their_log_probabilities() {
         late.behaviour_logp,
         [-0.5, -1.0, -0.5, -1.0, -2.0, -0.25, -2.0, -0.25]
     );
-    let e = rollout_from_batches(&[at(7, true), at(6, false)], 7).unwrap_err();
+    let e = rollout_from_batches(&[at(7, true), at(6, false)], 7, F32).unwrap_err();
     assert_eq!(
         e,
         WireError::NoBehaviour {
             worker: 0,
             version: 6,
+            update: 7
+        }
+    );
+    assert!(rollout_from_batches(&[at(7, true)], 7, F16).unwrap().stale);
+    assert_eq!(
+        rollout_from_batches(&[at(7, false)], 7, F16).unwrap_err(),
+        WireError::NoBehaviour {
+            worker: 0,
+            version: 7,
             update: 7
         }
     );

@@ -23,7 +23,13 @@ bool evaluate
 string layout
 # Architecture: one shape per tensor, in order; data is their concatenation.
 LayerShape[] shapes
+# The values, float32 (empty when they travel in data_f16).
 float32[] data
-# XXH64 (seed 0) of the little-endian bytes of data; receivers reject a
-# mismatch.
+# XXH64 (seed 0) of the little-endian bytes of the float32 values a receiver
+# acts on (data, or data_f16 widened); receivers reject a mismatch.
 uint64 checksum
+# The values in half precision (the run's weights_precision: f16): IEEE 754
+# binary16 bit patterns, each the learner's float32 value rounded to nearest
+# (ties to even); receivers widen them to float32 (exact), and data is then
+# empty. Empty with float32 data, and absent from bags recorded before it.
+uint16[] data_f16

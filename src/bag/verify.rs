@@ -24,7 +24,7 @@ use super::{BagError, BagReader};
 use crate::gridworld::Gridworld;
 use crate::msgs::convert::{rollout_from_batches, ValidBatch};
 use crate::msgs::{Message, PolicyWeights, TrainStats, TransitionBatch, WeightsView};
-use crate::nn::{Layout, Params};
+use crate::nn::{Layout, Params, Precision};
 use crate::nodes::learner::phase_agent;
 use crate::nodes::params::RunParams;
 use crate::nodes::DONE;
@@ -142,6 +142,7 @@ enum Event {
         phase_steps: u64,
         checksum: u64,
         layout: Layout,
+        precision: Precision,
         seq: u64,
     },
     /// An update on the batches of `version`.
@@ -230,6 +231,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     phase_steps: w.head.phase_env_steps,
                     checksum: w.checksum,
                     layout,
+                    precision: w.precision,
                     seq: w.head.header.seq,
                 });
             }
@@ -261,6 +263,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                 phase_steps,
                 checksum,
                 layout,
+                precision,
                 seq,
             } => {
                 // A restarted learner resumes from its checkpoint with a
@@ -276,7 +279,7 @@ pub fn verify(files: &[PathBuf], params: Option<&Path>) -> Result<Verification, 
                     out.stopped = Some(stop_reason(e)?);
                     break;
                 }
-                let replayed = replay.checksum(*layout);
+                let replayed = replay.checksum(*layout, *precision);
                 if replayed == *checksum {
                     out.reproduced += 1;
                 } else if out.mismatches.len() < MISMATCHES_SHOWN {
@@ -446,13 +449,17 @@ impl<'a> Replay<'a> {
         })
     }
 
-    /// The checksum of the replayed policy in the layout the learner sent.
-    fn checksum(&self, layout: Layout) -> u64 {
+    /// The checksum of the replayed policy in the layout and precision the
+    /// learner sent.
+    fn checksum(&self, layout: Layout, precision: Precision) -> u64 {
         let p = match layout {
             Layout::Rows => self.agent.export_policy_wire(),
             Layout::Mlp => self.agent.export_policy(),
         };
-        PolicyWeights::from_owned_params(p).checksum
+        match precision {
+            Precision::F32 => PolicyWeights::from_owned_params(p).checksum,
+            Precision::F16 => Params::checksum_of(&crate::nn::precision::rounded(&p.data)),
+        }
     }
 
     fn index_of(&self, phase: &str) -> Result<usize, VerifyError> {
@@ -547,7 +554,7 @@ impl<'a> Replay<'a> {
             .map(|b| ValidBatch::check(b.clone(), n))
             .collect();
         let ro = valid
-            .and_then(|v| rollout_from_batches(&v, s.policy_version))
+            .and_then(|v| rollout_from_batches(&v, s.policy_version, self.run.weights_precision))
             .map_err(|e| {
                 VerifyError::Replay(format!("the batches of version {}: {e}", s.policy_version))
             })?;

@@ -30,7 +30,7 @@ fn ms(runs: usize, reps: usize, mut f: impl FnMut()) -> f64 {
 
 pub fn bench_cdr(world: &Gridworld, runs: usize) -> Result<()> {
     let agent = Reinforce::new(ReinforceConfig::default(), world.num_states(), 1);
-    let w = empower::nodes::handoff::export_weights(&agent)
+    let w = empower::nodes::handoff::export_weights(&agent, empower::nn::Precision::F32)
         .map_err(|(i, x)| anyhow::anyhow!("weight {i} is {x}"))?;
     let ours = w.encode();
     // Ours carries the 4-byte encapsulation header; serde CDR the body.

@@ -80,6 +80,7 @@ pub fn reinforce_loop_rate(map: &str, steps: u64) -> Result<(f64, String)> {
 /// where an update's time went.
 pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
     use empower::msgs::{Message, WeightsView};
+    use empower::nn::Precision;
     use empower::nodes::handoff::{export_weights, policy_rows, receive, take_rows, Received};
     use std::mem::MaybeUninit;
     let (world, reward) = pretraining(map)?;
@@ -95,7 +96,7 @@ pub fn reinforce_handoff_rate(map: &str, steps: u64) -> Result<(f64, String)> {
         let mut one =
             |learner: &mut Reinforce, version: u64, split: &mut [Duration; 6]| -> Result<usize> {
                 let mut lap = Lap::new(split);
-                let mut w = export_weights(learner)
+                let mut w = export_weights(learner, Precision::F32)
                     .map_err(|(i, x)| anyhow::anyhow!("weights diverged: value {i} is {x}"))?;
                 w.policy_version = version;
                 w.phase = "pretrain".into();

@@ -241,6 +241,13 @@ impl<'a> CdrReader<'a> {
         Ok(n)
     }
 
+    /// Whether every byte was read (a field appended to a message after
+    /// some of its bags were recorded is absent from those; a message that
+    /// ends 4-aligned, as one ending in a u64 does, has no padding).
+    pub fn at_end(&self) -> bool {
+        self.pos == self.data.len()
+    }
+
     /// Errors unless every byte was read (allowing ≤ 3 bytes of padding).
     pub fn finish(&self) -> Result<(), CdrError> {
         let extra = self.data.len() - self.pos;
@@ -331,6 +338,7 @@ macro_rules! primitive {
 
 primitive!(u8, 1);
 primitive!(i8, 1);
+primitive!(u16, 2);
 primitive!(i32, 4);
 primitive!(u32, 4);
 primitive!(u64, 8);

@@ -4,7 +4,7 @@
 
 use super::{LayerShape, PolicyWeights, TransitionBatch, WeightsView};
 use crate::gridworld::NUM_ACTIONS;
-use crate::nn::{Layout, Params, Shapes};
+use crate::nn::{Layout, Params, Precision, Shapes};
 use crate::rl::rollout::Rollout;
 use thiserror::Error;
 
@@ -36,7 +36,7 @@ pub enum WireError {
     },
     #[error("no batches")]
     NoBatches,
-    #[error("worker {worker}: a batch of weights v{version}, older than the update's v{update}, without behaviour_log_probs (nothing to correct it by)")]
+    #[error("worker {worker}: a batch of weights v{version} (the update's: v{update}; older, or sent in half precision) without behaviour_log_probs (nothing to correct it by)")]
     NoBehaviour {
         worker: u32,
         version: u64,
@@ -57,6 +57,12 @@ pub enum WireError {
     },
     #[error("PolicyWeights v{version}: {count} values are not finite (NaN or ±inf)")]
     NotFinite { version: u64, count: usize },
+    #[error("PolicyWeights v{version}: data ({data} values) and data_f16 ({half}) both carry values (expected one of them)")]
+    TwoPrecisions {
+        version: u64,
+        data: usize,
+        half: usize,
+    },
     #[error("PolicyWeights v{version}: layout {found:?} is none of \"mlp-v1\", \"rows-v1\"")]
     Layout { version: u64, found: String },
 }
@@ -182,14 +188,21 @@ pub fn batch_from_rollout(ro: &Rollout, worker_id: u32) -> TransitionBatch {
 
 /// Joins batches of equal length into one time-major rollout over all
 /// their envs (worker after worker within each time step), for the update
-/// that starts from weights `version`: batches of older weights make it
-/// stale (corrected for by the update, `rl::lag`), and need their
-/// behaviour log-probabilities.
-pub fn rollout_from_batches(batches: &[ValidBatch], version: u64) -> Result<Rollout, WireError> {
+/// that starts from weights `version`, which went out in `precision`:
+/// batches of older weights, and every batch of weights that went out
+/// rounded to half precision, were acted on by another policy than the
+/// learner's; they make the rollout stale (corrected for by the update,
+/// `rl::lag`), and need their behaviour log-probabilities.
+pub fn rollout_from_batches(
+    batches: &[ValidBatch],
+    version: u64,
+    precision: Precision,
+) -> Result<Rollout, WireError> {
     let Some(first) = batches.first() else {
         return Err(WireError::NoBatches);
     };
-    let older = |b: &&ValidBatch| b.policy_version < version;
+    let rounded = precision == Precision::F16;
+    let older = |b: &&ValidBatch| rounded || b.policy_version < version;
     if let Some(b) = batches
         .iter()
         .filter(older)
@@ -280,21 +293,63 @@ impl PolicyWeights {
         }
     }
 
+    /// As [`Self::with_checksum`], the values in half precision
+    /// (`data_f16`; `data` empty): each of `p`'s rounded to binary16;
+    /// the checksum is of the rounded values as a receiver widens them.
+    /// `Err` names the first value that is not finite once rounded (beyond
+    /// ±65504 a value becomes ±inf).
+    pub fn half_precision(p: Params) -> Result<PolicyWeights, (usize, f32)> {
+        let bits = crate::nn::precision::to_f16_bits(&p.data);
+        let wide = crate::nn::precision::widen(&bits);
+        if let Some(i) = wide.iter().position(|x| !x.is_finite()) {
+            return Err((i, p.data[i]));
+        }
+        let checksum = Params::checksum_of(&wide);
+        let mut w = PolicyWeights::with_checksum(
+            Params {
+                data: Vec::new(),
+                ..p
+            },
+            checksum,
+        );
+        w.data_f16 = bits;
+        Ok(w)
+    }
+
+    /// The values a receiver acts on: `data`, or `data_f16` widened.
+    fn values(&self) -> Result<std::borrow::Cow<'_, [f32]>, WireError> {
+        match (self.data.is_empty(), self.data_f16.is_empty()) {
+            (_, true) => Ok(std::borrow::Cow::Borrowed(&self.data)),
+            (true, false) => Ok(std::borrow::Cow::Owned(crate::nn::precision::widen(
+                &self.data_f16,
+            ))),
+            (false, false) => Err(WireError::TwoPrecisions {
+                version: self.policy_version,
+                data: self.data.len(),
+                half: self.data_f16.len(),
+            }),
+        }
+    }
+
     /// The parameters, if the checksum and the data length agree with the
     /// shapes; the error says which check failed.
     pub fn to_params(&self) -> Result<Params, WireError> {
         let shapes = shape_list(&self.shapes);
         let layout = layout_of(self.policy_version, &self.layout)?;
-        check_weights(self.policy_version, &shapes, &self.data, self.checksum)?;
+        let data = self.values()?;
+        check_weights(self.policy_version, &shapes, &data, self.checksum)?;
         Ok(Params {
             shapes,
-            data: self.data.clone(),
+            data: data.into_owned(),
             layout,
         })
     }
 
     /// As [`Self::to_params`], moving the data out (left empty).
     pub fn take_params(&mut self) -> Result<Params, WireError> {
+        if !self.data_f16.is_empty() {
+            return self.to_params();
+        }
         let shapes = shape_list(&self.shapes);
         let layout = layout_of(self.policy_version, &self.layout)?;
         check_weights(self.policy_version, &shapes, &self.data, self.checksum)?;
@@ -351,6 +406,9 @@ impl WeightsView<'_> {
             shapes: self.shapes.clone(),
             data: self.data.to_vec(),
             checksum: self.checksum,
+            // Half-precision values arrive widened in `data`; the checksum
+            // is of those.
+            data_f16: Vec::new(),
         }
     }
 }

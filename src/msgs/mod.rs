@@ -272,22 +272,69 @@ impl TransitionBatch {
     }
 }
 
-cdr_struct!(
-    /// `empower_msgs/PolicyWeights`: flat parameters with their shapes.
-    PolicyWeights {
-        header: MsgHeader,
-        policy_version: u64,
-        env_steps: u64,
-        phase_env_steps: u64,
-        algorithm: String,
-        phase: String,
-        evaluate: bool,
-        layout: String,
-        shapes: Vec<LayerShape>,
-        data: Vec<f32>,
-        checksum: u64,
+/// `empower_msgs/PolicyWeights`: flat parameters with their shapes, in
+/// float32 (`data`) or half precision (`data_f16`). Its CDR is written by
+/// hand only to read bags recorded before `data_f16` (appended) existed.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PolicyWeights {
+    pub header: MsgHeader,
+    pub policy_version: u64,
+    pub env_steps: u64,
+    pub phase_env_steps: u64,
+    pub algorithm: String,
+    pub phase: String,
+    pub evaluate: bool,
+    pub layout: String,
+    pub shapes: Vec<LayerShape>,
+    pub data: Vec<f32>,
+    pub checksum: u64,
+    pub data_f16: Vec<u16>,
+}
+
+impl Cdr for PolicyWeights {
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
+        self.policy_version.write(w);
+        self.env_steps.write(w);
+        self.phase_env_steps.write(w);
+        self.algorithm.write(w);
+        self.phase.write(w);
+        self.evaluate.write(w);
+        self.layout.write(w);
+        self.shapes.write(w);
+        self.data.write(w);
+        self.checksum.write(w);
+        self.data_f16.write(w);
     }
-);
+    fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
+        let h = WeightsHead::read_fields(r)?;
+        r.field = "shapes";
+        let shapes = Vec::<LayerShape>::read(r)?;
+        r.field = "data";
+        let data = Vec::<f32>::read(r)?;
+        r.field = "checksum";
+        let checksum = u64::read(r)?;
+        r.field = "data_f16";
+        let data_f16 = match r.at_end() {
+            true => Vec::new(),
+            false => Vec::<u16>::read(r)?,
+        };
+        Ok(PolicyWeights {
+            header: h.header,
+            policy_version: h.policy_version,
+            env_steps: h.env_steps,
+            phase_env_steps: h.phase_env_steps,
+            algorithm: h.algorithm,
+            phase: h.phase,
+            evaluate: h.evaluate,
+            layout: h.layout,
+            shapes,
+            data,
+            checksum,
+            data_f16,
+        })
+    }
+}
 message!(
     PolicyWeights,
     "PolicyWeights.msg",
@@ -389,25 +436,18 @@ pub struct WeightsHead {
 pub struct WeightsView<'a> {
     pub head: WeightsHead,
     pub shapes: Vec<LayerShape>,
+    /// The values (half-precision ones widened: see `precision`).
     pub data: std::borrow::Cow<'a, [f32]>,
     pub checksum: u64,
+    /// How the values travelled: `data` or `data_f16`.
+    pub precision: crate::nn::Precision,
 }
 
 impl<'a> WeightsView<'a> {
     pub fn parse(bytes: &'a [u8]) -> Result<WeightsView<'a>, CdrError> {
         let mut r = CdrReader::new(bytes, "PolicyWeights")?;
         let field = |r: &mut CdrReader<'a>, f: &'static str| r.field = f;
-        field(&mut r, "header");
-        let head = WeightsHead {
-            header: MsgHeader::read(&mut r)?,
-            policy_version: u64::read(&mut r)?,
-            env_steps: u64::read(&mut r)?,
-            phase_env_steps: u64::read(&mut r)?,
-            algorithm: String::read(&mut r)?,
-            phase: String::read(&mut r)?,
-            evaluate: bool::read(&mut r)?,
-            layout: String::read(&mut r)?,
-        };
+        let head = WeightsHead::read_fields(&mut r)?;
         field(&mut r, "shapes");
         let shapes = Vec::<LayerShape>::read(&mut r)?;
         field(&mut r, "data");
@@ -433,12 +473,32 @@ impl<'a> WeightsView<'a> {
         };
         field(&mut r, "checksum");
         let checksum = u64::read(&mut r)?;
+        field(&mut r, "data_f16");
+        let half = match r.at_end() {
+            true => Vec::new(),
+            false => Vec::<u16>::read(&mut r)?,
+        };
         r.finish()?;
+        let (data, precision) = match (data.is_empty(), half.is_empty()) {
+            (_, true) => (data, crate::nn::Precision::F32),
+            (true, false) => (
+                std::borrow::Cow::Owned(crate::nn::precision::widen(&half)),
+                crate::nn::Precision::F16,
+            ),
+            (false, false) => {
+                return Err(r.invalid(format!(
+                    "data ({} values) and data_f16 ({}) both carry values (expected one of them)",
+                    data.len(),
+                    half.len()
+                )))
+            }
+        };
         Ok(WeightsView {
             head,
             shapes,
             data,
             checksum,
+            precision,
         })
     }
 }
@@ -446,15 +506,35 @@ impl<'a> WeightsView<'a> {
 impl WeightsHead {
     pub fn peek(bytes: &[u8]) -> Option<WeightsHead> {
         let mut r = CdrReader::new(bytes, "PolicyWeights").ok()?;
-        Some(WeightsHead {
-            header: MsgHeader::read(&mut r).ok()?,
-            policy_version: u64::read(&mut r).ok()?,
-            env_steps: u64::read(&mut r).ok()?,
-            phase_env_steps: u64::read(&mut r).ok()?,
-            algorithm: String::read(&mut r).ok()?,
-            phase: String::read(&mut r).ok()?,
-            evaluate: bool::read(&mut r).ok()?,
-            layout: String::read(&mut r).ok()?,
+        WeightsHead::read_fields(&mut r).ok()
+    }
+
+    fn read_fields(r: &mut CdrReader) -> Result<WeightsHead, CdrError> {
+        r.field = "header";
+        let header = MsgHeader::read(r)?;
+        r.field = "policy_version";
+        let policy_version = u64::read(r)?;
+        r.field = "env_steps";
+        let env_steps = u64::read(r)?;
+        r.field = "phase_env_steps";
+        let phase_env_steps = u64::read(r)?;
+        r.field = "algorithm";
+        let algorithm = String::read(r)?;
+        r.field = "phase";
+        let phase = String::read(r)?;
+        r.field = "evaluate";
+        let evaluate = bool::read(r)?;
+        r.field = "layout";
+        let layout = String::read(r)?;
+        Ok(WeightsHead {
+            header,
+            policy_version,
+            env_steps,
+            phase_env_steps,
+            algorithm,
+            phase,
+            evaluate,
+            layout,
         })
     }
 }

@@ -12,6 +12,7 @@ pub mod loss;
 pub mod mlp;
 pub mod onehot;
 pub mod params;
+pub mod precision;
 pub mod rng;
 pub mod rows;
 pub mod xxh64;
@@ -21,6 +22,7 @@ pub use linear::Linear;
 pub use mlp::{Activation, Input, Mlp, MlpCache};
 pub use onehot::{Head, NetTimes, OneHotNet, RowsError};
 pub use params::{Layout, ParamError, Params, ParamsRef, Shapes};
+pub use precision::Precision;
 pub use rng::Rng;
 
 /// The scalar of every network.

@@ -6,15 +6,21 @@
 //! `empower bench`, which measures the handoff without a transport.
 
 use crate::msgs::{PolicyRows, PolicyWeights, Time, WeightsHead, WeightsView};
-use crate::nn::{ParamsRef, RowsError, F};
+use crate::nn::{ParamsRef, Precision, RowsError, F};
 use crate::rl::env::VecEnv;
 use crate::rl::train::OnPolicy;
 use std::time::{Duration, Instant};
 
-/// The policy's weights with their checksum, or the first value that is
-/// not finite (its index and value).
-pub fn export_weights(agent: &dyn OnPolicy) -> std::result::Result<PolicyWeights, (usize, F)> {
+/// The policy's weights with their checksum, in `precision`, or the first
+/// value that is not finite (its index and value).
+pub fn export_weights(
+    agent: &dyn OnPolicy,
+    precision: Precision,
+) -> std::result::Result<PolicyWeights, (usize, F)> {
     let p = agent.export_policy_wire();
+    if precision == Precision::F16 {
+        return PolicyWeights::half_precision(p);
+    }
     // The checksum and the finite check side by side where the join is
     // cheap (a learner process's thread is a pool worker; a learner thread
     // of the local transport is not). A pass without early exit vectorises

@@ -4,6 +4,7 @@ use super::ahead::Ahead;
 use super::{phase_env, phase_seeds, weights_phase, Phase, Worker};
 use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch};
+use crate::nn::Precision;
 use crate::nodes::handoff::{policy_rows, receive, Received};
 use crate::nodes::params::WirePhase;
 use crate::nodes::runtime::{NodeState, Runtime};
@@ -81,8 +82,11 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     // other hosts, so nothing is sent. Not waited for: a learner that
     // misses them computes them.
     // Under a policy lag the learner may train on older weights than the
-    // rows': none are shared.
-    let share = ctx.params.node.env.share_rows && run.max_policy_lag == 0;
+    // rows', and in half precision the rows are of the rounded weights:
+    // none are shared.
+    let share = ctx.params.node.env.share_rows
+        && run.max_policy_lag == 0
+        && run.weights_precision == Precision::F32;
     let rows_out = match ctx.transport.one_host() && share {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
@@ -302,7 +306,9 @@ impl OnPolicyWorker<'_> {
             }
         }
         let mut b = batch_from_rollout(&ro, self.w.wid);
-        if self.lag > 0 {
+        // What the learner corrects by when it trains on another policy's
+        // actions (older weights, or these rounded to half precision).
+        if self.lag > 0 || run.weights_precision == Precision::F16 {
             b.behaviour_log_probs = ro.behaviour_logp.clone();
         }
         self.ahead.sent += 1;

@@ -29,6 +29,7 @@ use crate::rl::seeds::Seeds;
 
 use super::NodeKind;
 use crate::gridworld::rewards::RewardNormalisation;
+use crate::nn::Precision;
 use crate::rl::actor_critic::ActorCriticConfig;
 use crate::rl::dqn::DqnConfig;
 use crate::rl::env::EnvConfig;
@@ -139,6 +140,12 @@ pub struct RunParams {
     /// the learner corrects batches of older weights (truncated importance
     /// weights, V-trace, PPO's ratio) and drops those more than k behind.
     pub max_policy_lag: u64,
+    /// How on-policy learners send their weights: `f32` (the default: the
+    /// workers act on exactly the learner's policy) or `f16` (half the
+    /// bytes, for slow or lossy links: workers act on the weights rounded
+    /// to binary16, and the learner corrects each batch as one of another
+    /// policy, as under a lag; the updates stay float32).
+    pub weights_precision: Precision,
     pub eval_every: u64,
     pub eval_episodes: usize,
     /// Evaluation actions: `greedy` or `sample`.
@@ -202,6 +209,7 @@ impl Default for RunParams {
             env: EnvConfig::default(),
             num_workers: 1,
             max_policy_lag: 0,
+            weights_precision: Precision::F32,
             eval_every: 25_000,
             eval_episodes: 5,
             eval_policy: EvalPolicy::Greedy,

@@ -9,7 +9,7 @@ use super::rows::SharedRows;
 use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress, StepRate};
 use crate::gridworld::Gridworld;
 use crate::msgs::TransitionBatch;
-use crate::nn::{NetTimes, Params};
+use crate::nn::{NetTimes, Params, Precision};
 use crate::nodes::node::{Node, Stream};
 use crate::nodes::runtime::Runtime;
 use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
@@ -147,9 +147,10 @@ impl<'a> Learner<'a> {
             world: ctx.world()?,
             ports: LearnerPorts::open(ctx)?,
             // Under a policy lag a batch's rows may be of older weights
-            // than the update's: none are shared.
-            rows: match run.max_policy_lag {
-                0 => SharedRows::open(ctx)?,
+            // than the update's, in half precision they are of the rounded
+            // weights: none are shared.
+            rows: match (run.max_policy_lag, run.weights_precision) {
+                (0, Precision::F32) => SharedRows::open(ctx)?,
                 _ => None,
             },
             ck: Checkpoints::of_run(Path::new(&run.run_dir)),

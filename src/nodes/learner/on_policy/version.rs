@@ -189,7 +189,9 @@ impl Learner<'_> {
             .into_values()
             .map(|b| ValidBatch::check(b, n_states))
             .collect();
-        let ro = match list.and_then(|l| rollout_from_batches(&l, version)) {
+        let ro = match list
+            .and_then(|l| rollout_from_batches(&l, version, self.ctx.params.run.weights_precision))
+        {
             Ok(r) => r,
             Err(e) => {
                 self.ctx
@@ -250,7 +252,7 @@ fn weights_msg(
     phase: &Phase,
     st: &CheckpointState,
 ) -> Result<PolicyWeights> {
-    let mut w = match export_weights(agent) {
+    let mut w = match export_weights(agent, run.weights_precision) {
         Ok(w) => w,
         Err((i, x)) => bail!(
             "phase {}: the policy's weights diverged at {} env steps (value {i} is {x})",
