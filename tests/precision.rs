@@ -6,8 +6,9 @@
 //! (the replayed float32 weights, rounded as the learner rounded them) and
 //! `bag eval` the recorded evaluations. An independent reader (Python's
 //! mcap-ros2-support with CPython's binary16 codec) widens the recorded
-//! halves to the same float32 bytes our receivers act on. Over iceoryx2
-//! and over ros2 (loopback only).
+//! halves to the same float32 bytes our receivers act on, and the Python
+//! analysis example (rosbags, NumPy) reads them. Over iceoryx2 and over
+//! ros2 (loopback only).
 
 mod common;
 
@@ -202,6 +203,25 @@ fn check_python(kind: &str, py: &Path, base: &Path, run: &Path, views: &[(u64, u
         Some(views.len() as u64),
         "{kind}: {said}"
     );
+    // The analysis example (rosbags, NumPy) reads them too.
+    let o = common::output(
+        Command::new(py)
+            .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs/analysis.py"))
+            .arg(run)
+            .arg(base.join("curve.png")),
+    );
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{kind}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let n = WeightsView::parse(&views[0].2).unwrap().data.len();
+    let line = format!(
+        "{} weights messages recorded, {n} float32 values each",
+        views.len()
+    );
+    assert!(text.contains(&line), "{kind}: {text}");
     for (version, seq, bytes) in views {
         let w = WeightsView::parse(bytes).unwrap();
         let ours: Vec<u8> = w.data.iter().flat_map(|x| x.to_le_bytes()).collect();
