@@ -4,7 +4,9 @@
 //! link would), a short quickstart-like run completes with exactly the
 //! evaluation table of the same run without loss, at 1 % and at 5 %. DDS's
 //! reliable delivery repairs every loss; the strict on-policy protocol
-//! makes the result independent of timing. Prints each run's rate
+//! makes the result independent of timing. The table the launcher prints
+//! counts every evaluation the bag has (its own reader once missed some
+//! over loss; it then reads them from the bag). Prints each run's rate
 //! (`-- --nocapture`). Needs root and `nft` (`.ci/run` installs nftables);
 //! says so and skips without.
 
@@ -35,7 +37,8 @@ const PARAMS: &str = r#"
 
 /// Runs the file's run in a fresh network namespace whose loopback drops
 /// `loss` % of UDP packets; returns its wall time and evaluation table
-/// (phase, phase steps, and the bits of each figure).
+/// (phase, phase steps, and the bits of each figure), after checking that
+/// the table the launcher printed has as many evaluations per phase.
 fn run(dir: &Path, name: &str, loss: u32) -> (Duration, Vec<(String, u64, [u64; 3])>) {
     std::fs::write(dir.join(format!("{name}_p.yaml")), PARAMS).unwrap();
     let file = dir.join(format!("{name}.yaml"));
@@ -72,7 +75,7 @@ fn run(dir: &Path, name: &str, loss: u32) -> (Duration, Vec<(String, u64, [u64; 
         String::from_utf8_lossy(&o.stderr)
     );
     let (msgs, _) = read_bag(&dir.join(format!("runs/{name}/run.mcap"))).unwrap();
-    let table = msgs
+    let table: Vec<(String, u64, [u64; 3])> = msgs
         .iter()
         .filter(|m| m.topic.ends_with("/eval"))
         .map(|m| {
@@ -85,6 +88,25 @@ fn run(dir: &Path, name: &str, loss: u32) -> (Duration, Vec<(String, u64, [u64; 
             (e.phase, e.phase_env_steps, bits)
         })
         .collect();
+    let printed = String::from_utf8_lossy(&o.stdout);
+    for phase in ["pretrain", "finetune"] {
+        // One per evaluation point, as the launcher counts them.
+        let points: std::collections::BTreeSet<u64> = table
+            .iter()
+            .filter(|(p, ..)| p == phase)
+            .map(|t| t.1)
+            .collect();
+        let in_bag = points.len();
+        let row = printed
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(phase));
+        let evals = row.and_then(|l| l.split_whitespace().nth(1));
+        assert_eq!(
+            evals,
+            Some(in_bag.to_string().as_str()),
+            "{name} ({loss} % loss): the printed table's {phase} row against {in_bag} evaluations in the bag:\n{printed}"
+        );
+    }
     (took, table)
 }
 

@@ -12,7 +12,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use empower::launch::{plan, Plan, PlannedNode};
-use empower::msgs::{DiagnosticArray, EvalResult, TrainStats};
+use empower::msgs::{DiagnosticArray, EvalResult, Message, TrainStats};
 use empower::nodes::learner::{resume_params, Checkpoints};
 use empower::nodes::params::TransportKind;
 use empower::nodes::runtime::{NodeState, RunKey, RunStatus, DRAIN_GRACE};
@@ -24,7 +24,7 @@ use empower::transport::local::LocalTransport;
 use empower::transport::topics::Topics;
 use empower::transport::{Filter, Subscriber, Transport};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -412,9 +412,9 @@ struct Heard {
     key: RunKey,
     evals: Vec<EvalResult>,
     /// Per evaluator: the evaluations its final status says it published,
-    /// and the last sequence number (+ 1) received from it.
+    /// and the sequence numbers of those received from it.
     evals_final: BTreeMap<String, u64>,
-    evals_seen: BTreeMap<String, u64>,
+    evals_seen: BTreeMap<String, BTreeSet<u64>>,
     last_stats: Option<TrainStats>,
     states: BTreeMap<String, NodeState>,
     /// Every node's last status, kept in the run folder (`status.json`).
@@ -423,11 +423,15 @@ struct Heard {
 
 impl Heard {
     fn new(plan: &Plan) -> Heard {
+        Heard::of(RunKey {
+            run_id: plan.file.run_id.clone(),
+            namespace: Topics::new(&plan.file.transport.namespace).namespace,
+        })
+    }
+
+    fn of(key: RunKey) -> Heard {
         Heard {
-            key: RunKey {
-                run_id: plan.file.run_id.clone(),
-                namespace: Topics::new(&plan.file.transport.namespace).namespace,
-            },
+            key,
             evals: Vec::new(),
             evals_final: BTreeMap::new(),
             evals_seen: BTreeMap::new(),
@@ -462,18 +466,40 @@ impl Heard {
     }
 
     /// Keeps an evaluation for the summary, noting how far its evaluator got.
+    /// (Once per evaluator and sequence number: the bag may repeat one.)
     fn eval(&mut self, e: EvalResult) {
-        self.evals_seen
-            .insert(e.header.publisher.clone(), e.header.seq + 1);
-        self.evals.push(e);
+        let seen = self.evals_seen.entry(e.header.publisher.clone());
+        if seen.or_default().insert(e.header.seq) {
+            self.evals.push(e);
+        }
     }
 
-    /// Whether an evaluator's final status announced evaluations that
-    /// have not arrived.
-    fn evals_missing(&self) -> bool {
-        self.evals_final
+    /// Takes the evaluations of `topic` in the bag at `path` that this
+    /// run's evaluators published (a bag it cannot read adds nothing).
+    fn evals_from_bag(&mut self, path: &Path, topic: &str) {
+        let Ok(reader) = empower::bag::reader::BagReader::open(path) else {
+            return;
+        };
+        for m in reader.filter(|m| m.topic == topic) {
+            let Ok(e) = EvalResult::decode(&m.data) else {
+                continue;
+            };
+            let ours = e.header.run_id == self.key.run_id;
+            if ours && self.evals_final.contains_key(&e.header.publisher) {
+                self.eval(e);
+            }
+        }
+    }
+
+    /// How many evaluations the evaluators' final statuses announced that
+    /// have not arrived (a gap anywhere, not only at the end).
+    fn evals_missing(&self) -> u64 {
+        let got = |n: &String| self.evals_seen.get(n).map_or(0, |s| s.len() as u64);
+        let short = self
+            .evals_final
             .iter()
-            .any(|(n, want)| self.evals_seen.get(n).copied().unwrap_or(0) < *want)
+            .map(|(n, want)| want.saturating_sub(got(n)));
+        short.sum()
     }
 
     /// The progress bar's message: phase, last evaluation, node states.
@@ -637,7 +663,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     // grace, as the nodes' own drains are.
     if matches!(sup.outcome(), Some(Outcome::Finished)) {
         let until = tokio::time::Instant::now() + DRAIN_GRACE;
-        while heard.evals_missing() {
+        while heard.evals_missing() > 0 {
             match tokio::time::timeout_at(until, rx.recv()).await {
                 Ok(Some(i)) => take_input(&mut heard, i, &say),
                 _ => break,
@@ -653,6 +679,9 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     }
     write_status(plan, &heard.last_status)?;
     mend_bags(plan, &say);
+    if heard.evals_missing() > 0 {
+        evals_from_bags(plan, &mut heard, &say);
+    }
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -662,29 +691,62 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     Ok(outcome)
 }
 
+/// The bag files of each recorder this launcher started, and whether the
+/// recorder writes the run folder's own (not a `bag:` of its own).
+fn local_bags(plan: &Plan) -> Vec<(Vec<PathBuf>, bool)> {
+    let recorders = plan
+        .nodes
+        .iter()
+        .filter(|n| n.kind == NodeKind::Recorder && !n.remote);
+    let bags = recorders.map(|n| match n.params.node.recorder.bag.as_str() {
+        "" => (
+            empower::bag::folder::bag_files(&plan.run_dir).unwrap_or_default(),
+            true,
+        ),
+        bag => (vec![PathBuf::from(bag)], false),
+    });
+    bags.collect()
+}
+
 /// Every node of this launcher has ended: a bag its recorder left without
 /// an end (killed, not respawned) is made whole, and the folder's rosbag2
 /// metadata lists it, so stock readers need no `bag recover`.
 fn mend_bags(plan: &Plan, say: &dyn Fn(&str)) {
-    for n in plan.nodes.iter() {
-        if n.kind != NodeKind::Recorder || n.remote {
-            continue;
-        }
-        let bag = &n.params.node.recorder.bag;
-        let bags = if bag.is_empty() {
-            empower::bag::folder::bag_files(&plan.run_dir).unwrap_or_default()
-        } else {
-            vec![PathBuf::from(bag)]
-        };
+    for (bags, in_folder) in local_bags(plan) {
         let mended = empower::bag::mend::make_whole(&bags);
         for m in &mended {
             say(&format!("launch: {m}"));
         }
-        if !mended.is_empty() && bag.is_empty() {
+        if !mended.is_empty() && in_folder {
             if let Err(e) = empower::bag::folder::write_metadata(&plan.run_dir) {
                 say(&format!("launch: the bag folder's metadata.yaml: {e}"));
             }
         }
+    }
+}
+
+/// The evaluations the launcher's own subscription missed, read from the
+/// run's bags. Its reader is a reliable DDS reader like the recorder's, yet
+/// over a lossy link it has been seen to miss a few (3 of 67 at 1 % UDP
+/// loss) that the recorder got; the table and the curves would then differ
+/// from a clean run's. Reads whole bags, so only when something is missing.
+fn evals_from_bags(plan: &Plan, heard: &mut Heard, say: &dyn Fn(&str)) {
+    let before = heard.evals_missing();
+    let topic = Topics::new(&plan.file.transport.namespace).eval().name;
+    for path in local_bags(plan).into_iter().flat_map(|(bags, _)| bags) {
+        heard.evals_from_bag(&path, &topic);
+    }
+    let after = heard.evals_missing();
+    if after < before {
+        say(&format!(
+            "launch: {} evaluations the launcher did not receive were read from the bag",
+            before - after
+        ));
+    }
+    if after > 0 {
+        say(&format!(
+            "launch: {after} evaluations the evaluators published are missing from the table"
+        ));
     }
 }
 
@@ -878,4 +940,68 @@ fn summary(plan: &Plan, evals: &[EvalResult]) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use empower::bag::BagWriter;
+    use empower::msgs::{all_schemas, MsgHeader};
+
+    fn eval(run: &str, publisher: &str, seq: u64) -> EvalResult {
+        EvalResult {
+            header: MsgHeader {
+                run_id: run.into(),
+                publisher: publisher.into(),
+                seq,
+                ..Default::default()
+            },
+            phase: "pretrain".into(),
+            phase_env_steps: 1000 * (seq + 1),
+            ..Default::default()
+        }
+    }
+
+    /// A gap anywhere in an evaluator's sequence is missing, and the bag
+    /// fills it: once each, only this run's, only announced evaluators'.
+    #[test]
+    fn evaluations_the_launcher_missed_are_read_from_the_bag() {
+        let dir = std::env::temp_dir().join(format!("empower-heard-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bag = dir.join("run.mcap");
+        let topics = Topics::new("/t");
+        let topic = topics.eval();
+        let mut w = BagWriter::create(&bag, std::slice::from_ref(&topic), &all_schemas()).unwrap();
+        let recorded = [
+            eval("r", "evaluator", 0),
+            eval("r", "evaluator", 1),
+            eval("r", "evaluator", 2),
+            eval("other", "evaluator", 1),
+            eval("r", "intruder", 7),
+        ];
+        for (i, e) in recorded.iter().enumerate() {
+            w.write(&topic.name, i as u64, i as u64, &e.encode())
+                .unwrap();
+        }
+        w.finish().unwrap();
+        let mut h = Heard::of(RunKey {
+            run_id: "r".into(),
+            namespace: "/t".into(),
+        });
+        h.evals_final.insert("evaluator".into(), 3);
+        h.eval(eval("r", "evaluator", 0));
+        h.eval(eval("r", "evaluator", 2));
+        assert_eq!(h.evals_missing(), 1, "the middle one is missing");
+        h.evals_from_bag(&bag, &topic.name);
+        assert_eq!(h.evals_missing(), 0);
+        let got: Vec<(String, u64)> = h
+            .evals
+            .iter()
+            .map(|e| (e.header.publisher.clone(), e.header.seq))
+            .collect();
+        let want = [("evaluator", 0), ("evaluator", 2), ("evaluator", 1)];
+        let want: Vec<(String, u64)> = want.iter().map(|(p, s)| (p.to_string(), *s)).collect();
+        assert_eq!(got, want);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
