@@ -491,6 +491,19 @@ impl Heard {
         }
     }
 
+    /// Whether an evaluator's last announced evaluation has not arrived
+    /// (it may still be on its way). DDS delivers a publisher's messages in
+    /// order, so a gap before the last one received is not: it was lost.
+    fn evals_pending(&self) -> bool {
+        let next = |n: &String| {
+            self.evals_seen
+                .get(n)
+                .and_then(|s| s.last())
+                .map_or(0, |l| l + 1)
+        };
+        self.evals_final.iter().any(|(n, want)| next(n) < *want)
+    }
+
     /// How many evaluations the evaluators' final statuses announced that
     /// have not arrived (a gap anywhere, not only at the end).
     fn evals_missing(&self) -> u64 {
@@ -663,7 +676,7 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     // grace, as the nodes' own drains are.
     if matches!(sup.outcome(), Some(Outcome::Finished)) {
         let until = tokio::time::Instant::now() + DRAIN_GRACE;
-        while heard.evals_missing() > 0 {
+        while heard.evals_pending() {
             match tokio::time::timeout_at(until, rx.recv()).await {
                 Ok(Some(i)) => take_input(&mut heard, i, &say),
                 _ => break,
@@ -992,6 +1005,10 @@ mod tests {
         h.eval(eval("r", "evaluator", 0));
         h.eval(eval("r", "evaluator", 2));
         assert_eq!(h.evals_missing(), 1, "the middle one is missing");
+        assert!(
+            !h.evals_pending(),
+            "the last one arrived: nothing to wait for"
+        );
         h.evals_from_bag(&bag, &topic.name);
         assert_eq!(h.evals_missing(), 0);
         let got: Vec<(String, u64)> = h
