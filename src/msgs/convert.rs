@@ -391,25 +391,12 @@ impl WeightsView<'_> {
         check_weights(self.head.policy_version, shapes, &self.data, self.checksum)
     }
 
-    /// The whole message, copied out.
+    /// The whole message, copied out. Half-precision values arrive
+    /// widened in `data`, and the checksum is of those: the copy carries
+    /// them as float32.
     pub fn to_weights(&self) -> PolicyWeights {
-        let h = self.head.clone();
-        PolicyWeights {
-            header: h.header,
-            policy_version: h.policy_version,
-            env_steps: h.env_steps,
-            phase_env_steps: h.phase_env_steps,
-            algorithm: h.algorithm,
-            phase: h.phase,
-            evaluate: h.evaluate,
-            layout: h.layout,
-            shapes: self.shapes.clone(),
-            data: self.data.to_vec(),
-            checksum: self.checksum,
-            // Half-precision values arrive widened in `data`; the checksum
-            // is of those.
-            data_f16: Vec::new(),
-        }
+        let (shapes, data) = (self.shapes.clone(), self.data.to_vec());
+        PolicyWeights::from_head(self.head.clone(), shapes, data, self.checksum)
     }
 }
 

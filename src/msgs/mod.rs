@@ -319,7 +319,21 @@ impl Cdr for PolicyWeights {
             true => Vec::new(),
             false => Vec::<u16>::read(r)?,
         };
-        Ok(PolicyWeights {
+        let mut w = PolicyWeights::from_head(h, shapes, data, checksum);
+        w.data_f16 = data_f16;
+        Ok(w)
+    }
+}
+
+impl PolicyWeights {
+    /// The message of this head with float32 values (`data_f16` empty).
+    pub fn from_head(
+        h: WeightsHead,
+        shapes: Vec<LayerShape>,
+        data: Vec<f32>,
+        checksum: u64,
+    ) -> PolicyWeights {
+        PolicyWeights {
             header: h.header,
             policy_version: h.policy_version,
             env_steps: h.env_steps,
@@ -331,8 +345,8 @@ impl Cdr for PolicyWeights {
             shapes,
             data,
             checksum,
-            data_f16,
-        })
+            data_f16: Vec::new(),
+        }
     }
 }
 message!(
