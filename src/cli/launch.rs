@@ -412,7 +412,7 @@ struct Heard {
     key: RunKey,
     evals: Vec<EvalResult>,
     /// Per evaluator: the evaluations its final status says it published,
-    /// and the sequence numbers of those received from it.
+    /// and the sequence numbers received from its current instance.
     evals_final: BTreeMap<String, u64>,
     evals_seen: BTreeMap<String, BTreeSet<u64>>,
     last_stats: Option<TrainStats>,
@@ -466,12 +466,9 @@ impl Heard {
     }
 
     /// Keeps an evaluation for the summary, noting how far its evaluator got.
-    /// (Once per evaluator and sequence number: the bag may repeat one.)
     fn eval(&mut self, e: EvalResult) {
-        let seen = self.evals_seen.entry(e.header.publisher.clone());
-        if seen.or_default().insert(e.header.seq) {
-            self.evals.push(e);
-        }
+        note_seq(&mut self.evals_seen, &e);
+        self.evals.push(e);
     }
 
     /// Takes the evaluations of `topic` in the bag at `path` that this
@@ -480,14 +477,26 @@ impl Heard {
         let Ok(reader) = empower::bag::reader::BagReader::open(path) else {
             return;
         };
+        let mut in_bag = BTreeMap::new();
         for m in reader.filter(|m| m.topic == topic) {
             let Ok(e) = EvalResult::decode(&m.data) else {
                 continue;
             };
             let ours = e.header.run_id == self.key.run_id;
-            if ours && self.evals_final.contains_key(&e.header.publisher) {
-                self.eval(e);
+            if !ours || !self.evals_final.contains_key(&e.header.publisher) {
+                continue;
             }
+            note_seq(&mut in_bag, &e);
+            // A message is its header (publisher, number, stamp): one the
+            // launcher has is not taken twice.
+            if !self.evals.iter().any(|h| h.header == e.header) {
+                self.evals.push(e);
+            }
+        }
+        // The final statuses are the last instances': both the bag's and
+        // the launcher's last instance of an evaluator are that one.
+        for (n, seqs) in in_bag {
+            self.evals_seen.entry(n).or_default().extend(seqs);
         }
     }
 
@@ -702,6 +711,17 @@ async fn supervise(plan: &Plan, quiet: bool) -> Result<Outcome> {
     report(&l, &outcome, t0)?;
     summary(plan, &heard.evals)?;
     Ok(outcome)
+}
+
+/// Notes an evaluation's sequence number among its publisher's. A
+/// respawned evaluator numbers from 0 again and its final status counts
+/// only its own, so a number not above the last starts a new instance.
+fn note_seq(seen: &mut BTreeMap<String, BTreeSet<u64>>, e: &EvalResult) {
+    let s = seen.entry(e.header.publisher.clone()).or_default();
+    if s.last().is_some_and(|&l| e.header.seq <= l) {
+        s.clear();
+    }
+    s.insert(e.header.seq);
 }
 
 /// The bag files of each recorder this launcher started, and whether the
@@ -985,7 +1005,15 @@ mod tests {
         let topics = Topics::new("/t");
         let topic = topics.eval();
         let mut w = BagWriter::create(&bag, std::slice::from_ref(&topic), &all_schemas()).unwrap();
+        // A first instance of the evaluator (killed after two), then its
+        // respawn, which numbers from 0 again.
+        let mut first = [eval("r", "evaluator", 0), eval("r", "evaluator", 1)];
+        for e in first.iter_mut() {
+            e.header.stamp.sec = 1;
+        }
         let recorded = [
+            first[0].clone(),
+            first[1].clone(),
             eval("r", "evaluator", 0),
             eval("r", "evaluator", 1),
             eval("r", "evaluator", 2),
@@ -1002,6 +1030,8 @@ mod tests {
             namespace: "/t".into(),
         });
         h.evals_final.insert("evaluator".into(), 3);
+        h.eval(first[0].clone());
+        h.eval(first[1].clone());
         h.eval(eval("r", "evaluator", 0));
         h.eval(eval("r", "evaluator", 2));
         assert_eq!(h.evals_missing(), 1, "the middle one is missing");
@@ -1016,7 +1046,13 @@ mod tests {
             .iter()
             .map(|e| (e.header.publisher.clone(), e.header.seq))
             .collect();
-        let want = [("evaluator", 0), ("evaluator", 2), ("evaluator", 1)];
+        let want = [
+            ("evaluator", 0),
+            ("evaluator", 1),
+            ("evaluator", 0),
+            ("evaluator", 2),
+            ("evaluator", 1),
+        ];
         let want: Vec<(String, u64)> = want.iter().map(|(p, s)| (p.to_string(), *s)).collect();
         assert_eq!(got, want);
         let _ = std::fs::remove_dir_all(&dir);
