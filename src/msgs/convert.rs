@@ -318,17 +318,14 @@ impl PolicyWeights {
 
     /// The values a receiver acts on: `data`, or `data_f16` widened.
     fn values(&self) -> Result<std::borrow::Cow<'_, [f32]>, WireError> {
-        match (self.data.is_empty(), self.data_f16.is_empty()) {
-            (_, true) => Ok(std::borrow::Cow::Borrowed(&self.data)),
-            (true, false) => Ok(std::borrow::Cow::Owned(crate::nn::precision::widen(
-                &self.data_f16,
-            ))),
-            (false, false) => Err(WireError::TwoPrecisions {
+        let data = std::borrow::Cow::Borrowed(self.data.as_slice());
+        super::acted_values(data, &self.data_f16)
+            .map(|(values, _)| values)
+            .map_err(|(data, half)| WireError::TwoPrecisions {
                 version: self.policy_version,
-                data: self.data.len(),
-                half: self.data_f16.len(),
-            }),
-        }
+                data,
+                half,
+            })
     }
 
     /// The parameters, if the checksum and the data length agree with the

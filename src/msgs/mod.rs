@@ -307,21 +307,45 @@ impl Cdr for PolicyWeights {
         self.data_f16.write(w);
     }
     fn read(r: &mut CdrReader) -> Result<Self, CdrError> {
-        let h = WeightsHead::read_fields(r)?;
+        let h = WeightsHead::read(r)?;
         r.field = "shapes";
         let shapes = Vec::<LayerShape>::read(r)?;
         r.field = "data";
         let data = Vec::<f32>::read(r)?;
         r.field = "checksum";
         let checksum = u64::read(r)?;
-        r.field = "data_f16";
-        let data_f16 = match r.at_end() {
-            true => Vec::new(),
-            false => Vec::<u16>::read(r)?,
-        };
+        let data_f16 = read_data_f16(r)?;
         let mut w = PolicyWeights::from_head(h, shapes, data, checksum);
         w.data_f16 = data_f16;
         Ok(w)
+    }
+}
+
+/// `PolicyWeights.data_f16`, the last field: absent from bags recorded
+/// before it was appended, read then as empty.
+fn read_data_f16(r: &mut CdrReader) -> Result<Vec<u16>, CdrError> {
+    r.field = "data_f16";
+    match r.at_end() {
+        true => Ok(Vec::new()),
+        false => Vec::<u16>::read(r),
+    }
+}
+
+/// Values and the precision they travelled in ([`acted_values`]).
+pub(crate) type ActedValues<'a> = (std::borrow::Cow<'a, [f32]>, crate::nn::Precision);
+
+/// The float32 values a receiver of a weights message acts on, and how they
+/// travelled: `data`, or `data_f16` widened (`data` then empty). Both
+/// carrying values is an error, holding their lengths.
+pub(crate) fn acted_values<'a>(
+    data: std::borrow::Cow<'a, [f32]>,
+    half: &[u16],
+) -> Result<ActedValues<'a>, (usize, usize)> {
+    use crate::nn::{precision::widen, Precision};
+    match (data.is_empty(), half.is_empty()) {
+        (_, true) => Ok((data, Precision::F32)),
+        (true, false) => Ok((std::borrow::Cow::Owned(widen(half)), Precision::F16)),
+        (false, false) => Err((data.len(), half.len())),
     }
 }
 
@@ -427,20 +451,21 @@ pub fn all_schemas() -> Vec<(String, String)> {
     ]
 }
 
-/// The leading fields of a PolicyWeights message, read without decoding
-/// (or copying) its arrays.
-#[derive(Debug, Clone, PartialEq)]
-pub struct WeightsHead {
-    pub header: MsgHeader,
-    pub policy_version: u64,
-    pub env_steps: u64,
-    pub phase_env_steps: u64,
-    pub algorithm: String,
-    pub phase: String,
-    pub evaluate: bool,
-    /// How `data` lays out the tensors ([`crate::nn::Layout`]'s names).
-    pub layout: String,
-}
+cdr_struct!(
+    /// The leading fields of a PolicyWeights message, read without decoding
+    /// (or copying) its arrays.
+    WeightsHead {
+        header: MsgHeader,
+        policy_version: u64,
+        env_steps: u64,
+        phase_env_steps: u64,
+        algorithm: String,
+        phase: String,
+        evaluate: bool,
+        /// How `data` lays out the tensors ([`crate::nn::Layout`]'s names).
+        layout: String,
+    }
+);
 
 /// A PolicyWeights read in place: the flat data is borrowed from the
 /// message's bytes (a shared-memory sample on iceoryx2) instead of copied,
@@ -461,7 +486,7 @@ impl<'a> WeightsView<'a> {
     pub fn parse(bytes: &'a [u8]) -> Result<WeightsView<'a>, CdrError> {
         let mut r = CdrReader::new(bytes, "PolicyWeights")?;
         let field = |r: &mut CdrReader<'a>, f: &'static str| r.field = f;
-        let head = WeightsHead::read_fields(&mut r)?;
+        let head = WeightsHead::read(&mut r)?;
         field(&mut r, "shapes");
         let shapes = Vec::<LayerShape>::read(&mut r)?;
         field(&mut r, "data");
@@ -487,26 +512,13 @@ impl<'a> WeightsView<'a> {
         };
         field(&mut r, "checksum");
         let checksum = u64::read(&mut r)?;
-        field(&mut r, "data_f16");
-        let half = match r.at_end() {
-            true => Vec::new(),
-            false => Vec::<u16>::read(&mut r)?,
-        };
+        let half = read_data_f16(&mut r)?;
         r.finish()?;
-        let (data, precision) = match (data.is_empty(), half.is_empty()) {
-            (_, true) => (data, crate::nn::Precision::F32),
-            (true, false) => (
-                std::borrow::Cow::Owned(crate::nn::precision::widen(&half)),
-                crate::nn::Precision::F16,
-            ),
-            (false, false) => {
-                return Err(r.invalid(format!(
-                    "data ({} values) and data_f16 ({}) both carry values (expected one of them)",
-                    data.len(),
-                    half.len()
-                )))
-            }
-        };
+        let (data, precision) = acted_values(data, &half).map_err(|(d, h)| {
+            r.invalid(format!(
+                "data ({d} values) and data_f16 ({h}) both carry values (expected one of them)"
+            ))
+        })?;
         Ok(WeightsView {
             head,
             shapes,
@@ -520,35 +532,6 @@ impl<'a> WeightsView<'a> {
 impl WeightsHead {
     pub fn peek(bytes: &[u8]) -> Option<WeightsHead> {
         let mut r = CdrReader::new(bytes, "PolicyWeights").ok()?;
-        WeightsHead::read_fields(&mut r).ok()
-    }
-
-    fn read_fields(r: &mut CdrReader) -> Result<WeightsHead, CdrError> {
-        r.field = "header";
-        let header = MsgHeader::read(r)?;
-        r.field = "policy_version";
-        let policy_version = u64::read(r)?;
-        r.field = "env_steps";
-        let env_steps = u64::read(r)?;
-        r.field = "phase_env_steps";
-        let phase_env_steps = u64::read(r)?;
-        r.field = "algorithm";
-        let algorithm = String::read(r)?;
-        r.field = "phase";
-        let phase = String::read(r)?;
-        r.field = "evaluate";
-        let evaluate = bool::read(r)?;
-        r.field = "layout";
-        let layout = String::read(r)?;
-        Ok(WeightsHead {
-            header,
-            policy_version,
-            env_steps,
-            phase_env_steps,
-            algorithm,
-            phase,
-            evaluate,
-            layout,
-        })
+        WeightsHead::read(&mut r).ok()
     }
 }
