@@ -269,7 +269,12 @@ impl ExperimentConfig {
         }
         if let Some((key, why)) = self
             .algorithm
-            .refuses(self.eval_policy, self.max_policy_lag as u64)
+            // Experiments train in one process: weights never travel.
+            .refuses(
+                self.eval_policy,
+                self.max_policy_lag as u64,
+                crate::nn::Precision::F32,
+            )
         {
             return bad(key, why);
         }

@@ -45,9 +45,15 @@ impl Algorithm {
     }
 
     /// Settings that would do nothing for this algorithm, as (key, why):
-    /// DQN evaluates greedily on its Q-values (nothing to sample) and is
-    /// off-policy already (no policy lag to correct).
-    pub fn refuses(self, eval: EvalPolicy, max_policy_lag: u64) -> Option<(&'static str, String)> {
+    /// DQN evaluates greedily on its Q-values (nothing to sample), is
+    /// off-policy already (no policy lag to correct) and sends its
+    /// Q-network in float32 (no correction for rounded weights).
+    pub fn refuses(
+        self,
+        eval: EvalPolicy,
+        max_policy_lag: u64,
+        weights_precision: crate::nn::Precision,
+    ) -> Option<(&'static str, String)> {
         if !self.is_dqn() {
             return None;
         }
@@ -57,11 +63,19 @@ impl Algorithm {
                 format!("{self:?} acts greedily on its Q-values, so there is nothing to sample (expected greedy)"),
             ));
         }
-        (max_policy_lag > 0).then(|| {
-            (
+        if max_policy_lag > 0 {
+            return Some((
                 "max_policy_lag",
                 format!(
                     "applies to on-policy learners; {self:?} is off-policy already (expected 0)"
+                ),
+            ));
+        }
+        (weights_precision != crate::nn::Precision::F32).then(|| {
+            (
+                "weights_precision",
+                format!(
+                    "applies to on-policy learners; {self:?} sends its Q-network in float32 (expected f32)"
                 ),
             )
         })

@@ -4,7 +4,6 @@ use super::ahead::Ahead;
 use super::{phase_env, phase_seeds, weights_phase, Phase, Worker};
 use crate::msgs::convert::batch_from_rollout;
 use crate::msgs::{PolicyRows, PolicyWeights, Time, TransitionBatch};
-use crate::nn::Precision;
 use crate::nodes::handoff::{policy_rows, receive, Received};
 use crate::nodes::params::WirePhase;
 use crate::nodes::runtime::{NodeState, Runtime};
@@ -81,12 +80,8 @@ pub(super) fn run(ctx: &NodeCtx, rt: &mut Runtime, w: Worker) -> Result<()> {
     // against the work of computing them); over DDS workers may be on
     // other hosts, so nothing is sent. Not waited for: a learner that
     // misses them computes them.
-    // Under a policy lag the learner may train on older weights than the
-    // rows', and in half precision the rows are of the rounded weights:
-    // none are shared.
-    let share = ctx.params.node.env.share_rows
-        && run.max_policy_lag == 0
-        && run.weights_precision == Precision::F32;
+    // Only rows of the learner's own policy are of use to it.
+    let share = ctx.params.node.env.share_rows && run.acts_on_learners_policy();
     let rows_out = match ctx.transport.one_host() && share {
         true => Some(Publisher::<PolicyRows>::new(
             ctx.transport.as_ref(),
@@ -308,7 +303,7 @@ impl OnPolicyWorker<'_> {
         let mut b = batch_from_rollout(&ro, self.w.wid);
         // What the learner corrects by when it trains on another policy's
         // actions (older weights, or these rounded to half precision).
-        if self.lag > 0 || run.weights_precision == Precision::F16 {
+        if !run.acts_on_learners_policy() {
             b.behaviour_log_probs = ro.behaviour_logp.clone();
         }
         self.ahead.sent += 1;

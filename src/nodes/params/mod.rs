@@ -84,6 +84,15 @@ impl RunParams {
             .map(WirePhase::Train)
     }
 
+    /// Whether workers act on exactly the policy the learner updates:
+    /// not under a policy lag (a batch may be of older weights) nor in half
+    /// precision (they act on the rounded weights). Otherwise every batch
+    /// carries its behaviour log-probabilities, and the policy rows a
+    /// worker computed are not the learner's, so none are shared.
+    pub fn acts_on_learners_policy(&self) -> bool {
+        self.max_policy_lag == 0 && self.weights_precision == Precision::F32
+    }
+
     /// The seeds of `run.seed`.
     pub fn seeds(&self) -> Seeds {
         Seeds::new(self.seed)

@@ -5,7 +5,6 @@
 //! checks on top.
 
 use super::{LifecycleMode, RunParams, TransportKind};
-use crate::nn::Precision;
 use crate::nodes::ros_names;
 use crate::nodes::DONE;
 use crate::rl::agent::Empowerment;
@@ -90,17 +89,11 @@ fn values(r: &RunParams) -> Result<(), Bad> {
     if r.num_workers == 0 {
         return bad("num_workers", "must be ≥ 1");
     }
-    if let Some((key, why)) = r.algorithm.refuses(r.eval_policy, r.max_policy_lag) {
+    let refused = r
+        .algorithm
+        .refuses(r.eval_policy, r.max_policy_lag, r.weights_precision);
+    if let Some((key, why)) = refused {
         return bad(key, why);
-    }
-    if r.algorithm.is_dqn() && r.weights_precision != Precision::F32 {
-        return bad(
-            "weights_precision",
-            format!(
-                "applies to on-policy learners; {:?} sends its Q-network in float32 (expected f32)",
-                r.algorithm
-            ),
-        );
     }
     if r.env.num_envs == 0 || r.env.episode_length == 0 {
         return bad("env", "num_envs and episode_length must be ≥ 1");

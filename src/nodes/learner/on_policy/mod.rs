@@ -9,7 +9,7 @@ use super::rows::SharedRows;
 use super::{resume_params, CheckpointState, Checkpoints, Peers, Progress, StepRate};
 use crate::gridworld::Gridworld;
 use crate::msgs::TransitionBatch;
-use crate::nn::{NetTimes, Params, Precision};
+use crate::nn::{NetTimes, Params};
 use crate::nodes::node::{Node, Stream};
 use crate::nodes::runtime::Runtime;
 use crate::nodes::{EvalSchedule, LearnerPorts, NodeCtx, NodeKind};
@@ -146,12 +146,10 @@ impl<'a> Learner<'a> {
             ctx,
             world: ctx.world()?,
             ports: LearnerPorts::open(ctx)?,
-            // Under a policy lag a batch's rows may be of older weights
-            // than the update's, in half precision they are of the rounded
-            // weights: none are shared.
-            rows: match (run.max_policy_lag, run.weights_precision) {
-                (0, Precision::F32) => SharedRows::open(ctx)?,
-                _ => None,
+            // A worker's rows are of use only if it acted on this policy.
+            rows: match run.acts_on_learners_policy() {
+                true => SharedRows::open(ctx)?,
+                false => None,
             },
             ck: Checkpoints::of_run(Path::new(&run.run_dir)),
             ck_on: ctx.params.node.learner.checkpoint_every > 0,
